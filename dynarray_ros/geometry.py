@@ -1,0 +1,320 @@
+# Copyright 2026 dynarray_ros developers
+# Licensed under the Apache License, Version 2.0
+"""
+Rigid transforms, unit quaternions (x, y, z, w), pose interpolation and the speed of sound.
+
+Conventions: a ``Transform`` named ``T_a_b`` maps points expressed in frame ``b`` into frame ``a``
+(``p_a = R @ p_b + t``), so ``T_a_c = T_a_b.compose(T_b_c)``.  Quaternions are ROS-ordered
+``(x, y, z, w)`` and returned with ``w >= 0``.  Distances in metres, times in seconds.
+"""
+
+from bisect import bisect_left
+from dataclasses import dataclass
+import math
+from typing import Optional
+
+import numpy as np
+
+# A quaternion whose norm is within this of 1 is renormalised silently (float32 round trips,
+# ROS message rounding); anything further away is a caller bug and is rejected.
+QUATERNION_NORM_TOLERANCE = 1e-2
+
+
+def normalize_quaternion(q, tolerance=QUATERNION_NORM_TOLERANCE):
+    """
+    Return the unit quaternion of ``q`` (x, y, z, w), shape (4,).
+
+    Raises ``ValueError`` when ``q`` is not finite, has the wrong shape or its norm differs from 1 by
+    more than ``tolerance``.
+    """
+    q = np.asarray(q, dtype=float)
+    if q.shape != (4,):
+        raise ValueError(f'quaternion must have shape (4,) as (x, y, z, w), got {q.shape}')
+    if not np.all(np.isfinite(q)):
+        raise ValueError(f'quaternion is not finite: {q.tolist()}')
+    norm = float(np.linalg.norm(q))
+    if abs(norm - 1.0) > tolerance:
+        raise ValueError(f'quaternion {q.tolist()} is not a unit quaternion (norm {norm:.6g}, '
+                         f'tolerance {tolerance:g})')
+    return q / norm
+
+
+def quaternion_to_matrix(q):
+    """
+    Rotation matrix (3, 3) of a unit quaternion ``q`` = (x, y, z, w), shape (4,).
+
+    Nearly-unit quaternions are renormalised; see ``normalize_quaternion`` for the errors.
+    """
+    x, y, z, w = normalize_quaternion(q)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def _check_rotation(R, tolerance=1e-6):
+    R = np.asarray(R, dtype=float)
+    if R.shape != (3, 3):
+        raise ValueError(f'rotation must have shape (3, 3), got {R.shape}')
+    if not np.all(np.isfinite(R)):
+        raise ValueError('rotation matrix is not finite')
+    err = float(np.max(np.abs(R @ R.T - np.eye(3))))
+    if err > tolerance or np.linalg.det(R) < 0:
+        raise ValueError(f'matrix is not a proper rotation (|R R^T - I|max = {err:.3g}, '
+                         f'det = {np.linalg.det(R):.6g})')
+    return R
+
+
+def matrix_to_quaternion(R):
+    """
+    Return the unit quaternion (x, y, z, w), shape (4,), ``w >= 0``, of a rotation matrix ``R`` (3, 3).
+
+    Uses the numerically stable largest-diagonal branch (Shepperd).  Raises ``ValueError`` when
+    ``R`` is not orthonormal with determinant +1 (tolerance 1e-6).
+    """
+    R = _check_rotation(R)
+    tr = np.trace(R)
+    diag = np.diag(R)
+    if tr >= diag.max():
+        w = 0.5 * math.sqrt(max(1.0 + tr, 0.0))
+        s = 0.25 / w
+        q = [(R[2, 1] - R[1, 2]) * s, (R[0, 2] - R[2, 0]) * s, (R[1, 0] - R[0, 1]) * s, w]
+    else:
+        i = int(np.argmax(diag))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        v = 0.5 * math.sqrt(max(1.0 + R[i, i] - R[j, j] - R[k, k], 0.0))
+        s = 0.25 / v
+        q = [0.0, 0.0, 0.0, (R[k, j] - R[j, k]) * s]
+        q[i] = v
+        q[j] = (R[j, i] + R[i, j]) * s
+        q[k] = (R[k, i] + R[i, k]) * s
+    q = np.asarray(q)
+    if q[3] < 0:
+        q = -q
+    return q / np.linalg.norm(q)
+
+
+def slerp(q0, q1, fraction):
+    """
+    Spherical linear interpolation between unit quaternions (4,) at ``fraction`` in [0, 1].
+
+    Takes the short way round (q and -q are the same rotation).  Returns a unit quaternion (4,).
+    """
+    q0 = normalize_quaternion(q0)
+    q1 = normalize_quaternion(q1)
+    dot = float(np.dot(q0, q1))
+    if dot < 0.0:
+        q1, dot = -q1, -dot
+    if dot > 0.9995:
+        # nearly parallel: linear interpolation is exact to first order and avoids 0/0
+        q = q0 + fraction * (q1 - q0)
+        return q / np.linalg.norm(q)
+    theta = math.acos(min(dot, 1.0))
+    s = math.sin(theta)
+    return (math.sin((1.0 - fraction) * theta) * q0 + math.sin(fraction * theta) * q1) / s
+
+
+@dataclass(frozen=True, eq=False)
+class Transform:
+    """
+    Rigid transform ``p_a = rotation @ p_b + translation``.
+
+    Attributes
+    ----------
+    rotation : ndarray (3, 3)
+        Proper rotation matrix.
+    translation : ndarray (3,)
+        Translation in metres.
+
+    """
+
+    rotation: np.ndarray
+    translation: np.ndarray
+
+    def __post_init__(self):
+        R = _check_rotation(self.rotation)
+        t = np.asarray(self.translation, dtype=float)
+        if t.shape != (3,):
+            raise ValueError(f'translation must have shape (3,), got {t.shape}')
+        if not np.all(np.isfinite(t)):
+            raise ValueError(f'translation is not finite: {t.tolist()}')
+        R = R.copy()
+        t = t.copy()
+        R.setflags(write=False)
+        t.setflags(write=False)
+        object.__setattr__(self, 'rotation', R)
+        object.__setattr__(self, 'translation', t)
+
+    @classmethod
+    def identity(cls):
+        """Return the identity transform."""
+        return cls(np.eye(3), np.zeros(3))
+
+    @classmethod
+    def from_pose(cls, position, quaternion):
+        """Transform from a position (3,) in metres and an orientation quaternion (x, y, z, w) (4,)."""
+        return cls(quaternion_to_matrix(quaternion), np.asarray(position, dtype=float))
+
+    @property
+    def quaternion(self):
+        """Return the orientation as a unit quaternion, shape (4,) ordered x, y, z, w."""
+        return matrix_to_quaternion(self.rotation)
+
+    def as_matrix(self):
+        """Homogeneous 4x4 matrix, shape (4, 4)."""
+        m = np.eye(4)
+        m[:3, :3] = self.rotation
+        m[:3, 3] = self.translation
+        return m
+
+    def apply(self, points):
+        """Map points (n, 3) or a single point (3,) in metres; returns the same shape."""
+        p = np.asarray(points, dtype=float)
+        if p.shape[-1:] != (3,) or p.ndim > 2:
+            raise ValueError(f'points must have shape (3,) or (n, 3), got {p.shape}')
+        return p @ self.rotation.T + self.translation
+
+    def compose(self, other):
+        """Return ``self * other`` (``other`` first, then ``self``), so ``T_a_c = T_a_b * T_b_c``."""
+        return Transform(self.rotation @ other.rotation, self.rotation @ other.translation + self.translation)
+
+    def inverse(self):
+        """Return the inverse transform (``T_b_a`` of ``T_a_b``)."""
+        Rt = self.rotation.T
+        return Transform(Rt, -Rt @ self.translation)
+
+    def __repr__(self):
+        q = np.round(self.quaternion, 6).tolist()
+        return f'Transform(translation={np.round(self.translation, 6).tolist()}, quaternion_xyzw={q})'
+
+
+class PoseBuffer:
+    """
+    Time-stamped poses (e.g. world <- base) with interpolation at arbitrary stamps.
+
+    Parameters
+    ----------
+    max_poses : int
+        The oldest poses are dropped beyond this many.
+    max_span_s : float
+        Poses older than the newest stamp minus this (s) are dropped.
+    tolerance_s : float
+        A query up to this many seconds outside the buffered span returns the nearest end pose
+        (held, not extrapolated); further outside returns ``None``.
+
+    """
+
+    def __init__(self, max_poses=2000, max_span_s=30.0, tolerance_s=0.02):
+        if max_poses < 1:
+            raise ValueError(f'max_poses must be >= 1, got {max_poses}')
+        if not max_span_s > 0:
+            raise ValueError(f'max_span_s must be > 0, got {max_span_s}')
+        if not tolerance_s >= 0:
+            raise ValueError(f'tolerance_s must be >= 0, got {tolerance_s}')
+        self.max_poses = int(max_poses)
+        self.max_span_s = float(max_span_s)
+        self.tolerance_s = float(tolerance_s)
+        self._stamps = []
+        self._positions = []
+        self._quaternions = []
+
+    def __len__(self):
+        return len(self._stamps)
+
+    @property
+    def span(self):
+        """(oldest, newest) buffered stamps in seconds, or ``None`` when empty."""
+        if not self._stamps:
+            return None
+        return self._stamps[0], self._stamps[-1]
+
+    def clear(self):
+        """Forget all poses."""
+        self._stamps.clear()
+        self._positions.clear()
+        self._quaternions.clear()
+
+    def add(self, stamp, transform):
+        """
+        Insert ``transform`` (a ``Transform``) at ``stamp`` (s); a pose at an equal stamp is replaced.
+
+        Out-of-order stamps are inserted in order.  Raises ``ValueError`` for a non-finite stamp.
+        """
+        if not isinstance(transform, Transform):
+            raise TypeError(f'transform must be a Transform, got {type(transform).__name__}')
+        self._insert(stamp, transform.translation, transform.quaternion)
+
+    def add_pose(self, stamp, position, quaternion):
+        """
+        Insert a pose given as position (3,) m and quaternion (x, y, z, w) (4,) at ``stamp`` (s).
+
+        Nearly-unit quaternions are renormalised; NaN or clearly non-unit ones raise ``ValueError``.
+        """
+        p = np.asarray(position, dtype=float)
+        if p.shape != (3,) or not np.all(np.isfinite(p)):
+            raise ValueError(f'position must be a finite (3,) vector, got {p!r}')
+        self._insert(stamp, p, normalize_quaternion(quaternion))
+
+    def _insert(self, stamp, position, quaternion):
+        stamp = float(stamp)
+        if not math.isfinite(stamp):
+            raise ValueError(f'pose stamp is not finite: {stamp}')
+        i = bisect_left(self._stamps, stamp)
+        if i < len(self._stamps) and self._stamps[i] == stamp:
+            self._positions[i] = np.array(position, dtype=float)
+            self._quaternions[i] = np.array(quaternion, dtype=float)
+        else:
+            self._stamps.insert(i, stamp)
+            self._positions.insert(i, np.array(position, dtype=float))
+            self._quaternions.insert(i, np.array(quaternion, dtype=float))
+        newest = self._stamps[-1]
+        drop = 0
+        while (len(self._stamps) - drop > self.max_poses
+               or (len(self._stamps) - drop > 1 and self._stamps[drop] < newest - self.max_span_s)):
+            drop += 1
+        if drop:
+            del self._stamps[:drop]
+            del self._positions[:drop]
+            del self._quaternions[:drop]
+
+    def at(self, stamp) -> Optional[Transform]:
+        """
+        Pose at ``stamp`` (s): lerp of positions and slerp of orientations between neighbours.
+
+        Returns ``None`` when the buffer is empty, the stamp is not finite, or it lies more than
+        ``tolerance_s`` outside the buffered span.
+        """
+        stamp = float(stamp)
+        if not self._stamps or not math.isfinite(stamp):
+            return None
+        first, last = self._stamps[0], self._stamps[-1]
+        if stamp <= first:
+            if first - stamp > self.tolerance_s:
+                return None
+            return Transform.from_pose(self._positions[0], self._quaternions[0])
+        if stamp >= last:
+            if stamp - last > self.tolerance_s:
+                return None
+            return Transform.from_pose(self._positions[-1], self._quaternions[-1])
+        i = bisect_left(self._stamps, stamp)
+        t0, t1 = self._stamps[i - 1], self._stamps[i]
+        f = (stamp - t0) / (t1 - t0)
+        p = (1.0 - f) * self._positions[i - 1] + f * self._positions[i]
+        q = slerp(self._quaternions[i - 1], self._quaternions[i], f)
+        return Transform.from_pose(p, q)
+
+
+def speed_of_sound(temperature_c=None):
+    """
+    Speed of sound in dry air in m/s: 331.3 * sqrt(1 + T / 273.15), or 343.0 when ``T`` is None.
+
+    ``temperature_c`` is the air temperature in degrees Celsius; raises ``ValueError`` when it is
+    not finite or at/below absolute zero.
+    """
+    if temperature_c is None:
+        return 343.0
+    t = float(temperature_c)
+    if not math.isfinite(t) or t <= -273.15:
+        raise ValueError(f'air temperature must be finite and above -273.15 degC, got {temperature_c}')
+    return 331.3 * math.sqrt(1.0 + t / 273.15)
