@@ -1,0 +1,511 @@
+# Copyright 2026 dynarray_ros developers
+# Licensed under the Apache License, Version 2.0
+"""
+Simulated scenes for the simulator node and the demo: room, source, wireless microphones, robot tour.
+
+A scenario file (YAML) describes what the simulator renders; the array file (see `array_config`)
+describes the hardware. Wireless microphones are linked to the array file by name: the scenario gives
+where each fiducial stands in the world, the array file gives the microphone's offset in the marker
+frame. All positions are in the array file's world frame (REP 105 ``odom``), metres; yaw in radians
+about +z; durations in seconds.
+
+Also here: the ROS-free robot kinematics (a unicycle integrating ``cmd_vel``-style commands) and the
+scripted tour controller that drives it from stop to stop and dwells at each.
+"""
+
+from dataclasses import dataclass, field
+import math
+from pathlib import Path
+from typing import List, Optional, Sequence, Tuple
+
+import numpy as np
+import yaml
+
+__all__ = [
+    'ScenarioError', 'RoomSpec', 'SourceSpec', 'NoiseSpec', 'SimCameraSpec', 'WirelessMicrophonePose',
+    'TourStop', 'RobotSpec', 'Scenario', 'parse_scenario', 'load_scenario', 'default_scenario_file',
+    'marker_rotation_facing', 'yaw_to_quaternion', 'RobotKinematics', 'TourController', 'wrap_angle',
+]
+
+
+class ScenarioError(ValueError):
+    """A scenario file or dictionary is malformed; the message names the offending key."""
+
+
+@dataclass
+class RoomSpec:
+    """A shoebox room: ``dimensions`` (3,) m, ``origin`` (3,) world position of its minimum corner, m."""
+
+    dimensions: np.ndarray
+    origin: np.ndarray
+    rt60_s: float = 0.3
+
+    def to_room(self, points_world):
+        """Convert world points (n, 3) m to room coordinates (n, 3) m (minimum corner at 0)."""
+        return np.asarray(points_world, dtype=float) - self.origin
+
+    def contains(self, points_world, margin=0.0):
+        """Return a boolean (n,) mask of the world points (n, 3) m at least ``margin`` m inside the room."""
+        p = self.to_room(np.atleast_2d(points_world))
+        return np.all((p >= margin) & (p <= self.dimensions - margin), axis=1)
+
+
+@dataclass
+class SourceSpec:
+    """The sound source: world ``position`` (3,) m, signal ``kind``, level in dB SPL at 1 m."""
+
+    position: np.ndarray
+    kind: str = 'noise'
+    level_db: float = 65.0
+
+
+@dataclass
+class NoiseSpec:
+    """Noise levels in dB SPL: diffuse ambient, robot ego noise (at a base-frame point), sensor noise."""
+
+    ambient_db: float = 35.0
+    ego_db: Optional[float] = None
+    ego_position: np.ndarray = field(default_factory=lambda: np.array([-0.2, 0.0, 0.4]))
+    sensor_db: Optional[float] = None
+
+
+@dataclass
+class SimCameraSpec:
+    """The simulated camera: pinhole intrinsics (pixels), image rate (Hz of simulated time), noise."""
+
+    width: int = 640
+    height: int = 480
+    fx: float = 520.0
+    fy: float = 520.0
+    cx: float = 319.5
+    cy: float = 239.5
+    rate_hz: float = 3.0
+    pixel_noise: float = 2.0
+    encoding: str = 'mono8'
+
+    def matrix(self):
+        """Return the camera matrix K (3, 3) in pixels."""
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+
+@dataclass
+class WirelessMicrophonePose:
+    """
+    Where a wireless microphone's fiducial stands.
+
+    ``marker_position`` (3,) m and ``marker_rotation`` (3, 3) map marker-frame points into the world
+    (marker frame: origin at the square's centre, x right, y up, z out of the printed face);
+    ``offset`` (3,) m is the microphone in the marker frame (from the array file).
+    """
+
+    name: str
+    channel: int
+    fiducial_id: int
+    marker_position: np.ndarray
+    marker_rotation: np.ndarray
+    offset: np.ndarray
+    marker_size: float
+
+    @property
+    def position(self):
+        """World position of the microphone, (3,) m."""
+        return self.marker_position + self.marker_rotation @ self.offset
+
+
+@dataclass
+class TourStop:
+    """One tour location: base position (x, y) m in the world, final yaw rad, dwell time s."""
+
+    position: np.ndarray
+    yaw: float
+    dwell_s: float
+
+
+@dataclass
+class RobotSpec:
+    """Robot start pose and speed limits (m/s, rad/s)."""
+
+    start_position: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    start_yaw: float = 0.0
+    max_linear_speed: float = 0.5
+    max_angular_speed: float = 1.2
+
+
+@dataclass
+class Scenario:
+    """A whole simulated scene (see the module docstring)."""
+
+    room: RoomSpec
+    source: SourceSpec
+    noise: NoiseSpec
+    camera: SimCameraSpec
+    robot: RobotSpec
+    wireless: List[WirelessMicrophonePose]
+    tour: List[TourStop]
+    seed: int = 0
+
+    def wireless_positions(self):
+        """Return {name: world position (3,) m} of the wireless microphones."""
+        return {w.name: w.position for w in self.wireless}
+
+    def tour_positions(self):
+        """Return the tour's base positions (n_stops, 2) m (start pose first)."""
+        pts = [self.robot.start_position] + [s.position for s in self.tour]
+        return np.array(pts, dtype=float)
+
+
+def default_scenario_file():
+    """Return the path of ``config/scenario_default.yaml`` (installed share dir or source tree)."""
+    here = Path(__file__).resolve()
+    candidates = [here.parents[1] / 'config' / 'scenario_default.yaml']
+    try:  # installed layout: <prefix>/lib/pythonX/site-packages/dynarray_ros -> <prefix>/share/dynarray_ros
+        from ament_index_python.packages import get_package_share_directory
+        candidates.insert(0, Path(get_package_share_directory('dynarray_ros')) / 'config'
+                          / 'scenario_default.yaml')
+    except Exception:  # noqa: BLE001 - ament index absent or package not installed
+        pass
+    for prefix in here.parents:
+        candidates.append(prefix / 'share' / 'dynarray_ros' / 'config' / 'scenario_default.yaml')
+    for c in candidates:
+        if c.is_file():
+            return str(c)
+    return str(candidates[-1])
+
+
+def _vector(value, key, n):
+    try:
+        arr = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise ScenarioError(f'{key}: expected {n} numbers, got {value!r}') from exc
+    if arr.shape != (n,) or not np.all(np.isfinite(arr)):
+        raise ScenarioError(f'{key}: expected {n} finite numbers, got {value!r}')
+    return arr
+
+
+def _number(value, key, minimum=None, strict=False):
+    try:
+        x = float(value)
+    except (TypeError, ValueError) as exc:
+        raise ScenarioError(f'{key}: expected a number, got {value!r}') from exc
+    if not math.isfinite(x):
+        raise ScenarioError(f'{key}: expected a finite number, got {value!r}')
+    if minimum is not None and (x < minimum or (strict and x == minimum)):
+        raise ScenarioError(f'{key}: must be {">" if strict else ">="} {minimum}, got {x}')
+    return x
+
+
+def _optional_number(d, k, key, minimum=None):
+    v = d.get(k)
+    return None if v is None else _number(v, key, minimum)
+
+
+def _section(d, k, key, required=True):
+    v = d.get(k)
+    if v is None:
+        if required:
+            raise ScenarioError(f'{key}: missing')
+        return {}
+    if not isinstance(v, dict):
+        raise ScenarioError(f'{key}: expected a mapping, got {type(v).__name__}')
+    return v
+
+
+def wrap_angle(a):
+    """Wrap angles (rad) to [-pi, pi)."""
+    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def yaw_to_quaternion(yaw):
+    """Return the quaternion (x, y, z, w) of a rotation by ``yaw`` rad about +z."""
+    return np.array([0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0)])
+
+
+def _quaternion_matrix(q):
+    x, y, z, w = q / np.linalg.norm(q)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def marker_rotation_facing(marker_position, target):
+    """
+    Return the rotation (3, 3) world<-marker of an upright marker facing ``target`` (3,) m.
+
+    The marker stays vertical (its y axis is world +z); its z axis points horizontally towards the target.
+    """
+    d = np.asarray(target, dtype=float) - np.asarray(marker_position, dtype=float)
+    d[2] = 0.0
+    n = np.linalg.norm(d)
+    if n < 1e-9:
+        raise ScenarioError('face_towards: the target is straight above or below the marker')
+    z = d / n
+    y = np.array([0.0, 0.0, 1.0])
+    x = np.cross(y, z)
+    return np.column_stack([x, y, z])
+
+
+def _mic_entries(array_config):
+    if array_config is None:
+        return {}
+    return {m.name: m for m in array_config.microphones}
+
+
+def parse_scenario(data, array_config=None):
+    """
+    Build a `Scenario` from a parsed YAML mapping.
+
+    Parameters
+    ----------
+    data : dict
+        The scenario (see ``config/scenario_default.yaml`` for every key).
+    array_config : ArrayConfig, optional
+        The array description; it supplies each wireless microphone's channel, fiducial id, offset
+        (marker frame, m) and the marker size. Without it the scenario must give them itself.
+
+    Raises
+    ------
+    ScenarioError
+        With a message naming the offending key.
+
+    """
+    if not isinstance(data, dict):
+        raise ScenarioError(f'scenario: expected a mapping at the top level, got {type(data).__name__}')
+    room_d = _section(data, 'room', 'room')
+    dims = _vector(room_d.get('dimensions'), 'room.dimensions', 3)
+    if np.any(dims <= 0):
+        raise ScenarioError(f'room.dimensions: must be positive, got {dims.tolist()}')
+    room = RoomSpec(dims, _vector(room_d.get('origin', [0.0, 0.0, 0.0]), 'room.origin', 3),
+                    _number(room_d.get('rt60', 0.3), 'room.rt60', 0.0))
+
+    src_d = _section(data, 'source', 'source')
+    source = SourceSpec(_vector(src_d.get('position'), 'source.position', 3),
+                        str(src_d.get('signal', 'noise')),
+                        _number(src_d.get('level_db', 65.0), 'source.level_db'))
+    if not room.contains(source.position)[0]:
+        raise ScenarioError(f'source.position: {source.position.tolist()} is outside the room')
+
+    noise_d = _section(data, 'noise', 'noise', required=False)
+    noise = NoiseSpec(_number(noise_d.get('ambient_db', 35.0), 'noise.ambient_db'),
+                      _optional_number(noise_d, 'ego_db', 'noise.ego_db'),
+                      _vector(noise_d.get('ego_position', [-0.2, 0.0, 0.4]), 'noise.ego_position', 3),
+                      _optional_number(noise_d, 'sensor_db', 'noise.sensor_db'))
+
+    cam_d = _section(data, 'camera', 'camera', required=False)
+    cam = SimCameraSpec()
+    for k in ('width', 'height'):
+        if k in cam_d:
+            setattr(cam, k, int(_number(cam_d[k], f'camera.{k}', 1)))
+    for k in ('fx', 'fy', 'rate_hz'):
+        if k in cam_d:
+            setattr(cam, k, _number(cam_d[k], f'camera.{k}', 0.0, strict=True))
+    for k in ('cx', 'cy', 'pixel_noise'):
+        if k in cam_d:
+            setattr(cam, k, _number(cam_d[k], f'camera.{k}', 0.0))
+    if 'cx' not in cam_d:
+        cam.cx = (cam.width - 1) / 2.0
+    if 'cy' not in cam_d:
+        cam.cy = (cam.height - 1) / 2.0
+    cam.encoding = str(cam_d.get('encoding', cam.encoding))
+
+    robot_d = _section(data, 'robot', 'robot', required=False)
+    start_d = _section(robot_d, 'start', 'robot.start', required=False)
+    robot = RobotSpec(_vector(start_d.get('position', [0.0, 0.0]), 'robot.start.position', 2),
+                      _number(start_d.get('yaw', 0.0), 'robot.start.yaw'),
+                      _number(robot_d.get('max_linear_speed', 0.5), 'robot.max_linear_speed', 0.0, True),
+                      _number(robot_d.get('max_angular_speed', 1.2), 'robot.max_angular_speed', 0.0, True))
+
+    mics = _mic_entries(array_config)
+    default_size = None
+    if array_config is not None:
+        default_size = float(array_config.fiducials.size)
+    wl = data.get('wireless_microphones', [])
+    if not isinstance(wl, list):
+        raise ScenarioError('wireless_microphones: expected a list')
+    wireless = []
+    for i, w in enumerate(wl):
+        key = f'wireless_microphones[{i}]'
+        if not isinstance(w, dict) or 'name' not in w:
+            raise ScenarioError(f'{key}: expected a mapping with a name')
+        name = str(w['name'])
+        entry = mics.get(name)
+        if array_config is not None and (entry is None or entry.mount != 'fiducial'):
+            raise ScenarioError(f'{key}.name: {name!r} is not a fiducial-mounted microphone of the '
+                                'array file')
+        pos = _vector(w.get('marker_position'), f'{key}.marker_position', 3)
+        if 'orientation' in w:
+            q = _vector(w['orientation'], f'{key}.orientation', 4)
+            if np.linalg.norm(q) < 1e-9:
+                raise ScenarioError(f'{key}.orientation: zero quaternion')
+            rot = _quaternion_matrix(q)
+        elif 'face_towards' in w:
+            rot = marker_rotation_facing(pos, _vector(w['face_towards'], f'{key}.face_towards', 3))
+        else:
+            raise ScenarioError(f'{key}: give orientation [x, y, z, w] or face_towards [x, y, z]')
+        channel = w.get('channel', entry.channel if entry is not None else None)
+        fid = w.get('fiducial_id', entry.fiducial_id if entry is not None else None)
+        offset = w.get('offset', entry.offset if entry is not None else [0.0, 0.0, 0.0])
+        size = w.get('marker_size', (entry.size if entry is not None and entry.size else default_size))
+        if channel is None or fid is None or size is None:
+            raise ScenarioError(f'{key}: channel, fiducial_id and marker_size are needed without an '
+                                'array file')
+        wp = WirelessMicrophonePose(name, int(channel), int(fid), pos, rot,
+                                    _vector(offset, f'{key}.offset', 3),
+                                    _number(size, f'{key}.marker_size', 0.0, True))
+        if not room.contains(wp.position)[0]:
+            raise ScenarioError(f'{key}.marker_position: the microphone {wp.position.tolist()} is '
+                                'outside the room')
+        wireless.append(wp)
+
+    tour_d = data.get('tour', [])
+    if not isinstance(tour_d, list):
+        raise ScenarioError('tour: expected a list of stops')
+    tour = []
+    for i, s in enumerate(tour_d):
+        key = f'tour[{i}]'
+        if not isinstance(s, dict):
+            raise ScenarioError(f'{key}: expected a mapping')
+        p = _vector(s.get('position'), f'{key}.position', 2)
+        if not room.contains(np.array([p[0], p[1], 0.0]), margin=0.0)[0]:
+            raise ScenarioError(f'{key}.position: {p.tolist()} is outside the room')
+        tour.append(TourStop(p, _number(s.get('yaw', 0.0), f'{key}.yaw'),
+                             _number(s.get('dwell', 2.0), f'{key}.dwell', 0.0)))
+    seed = int(_number(data.get('seed', 0), 'seed', 0))
+    return Scenario(room, source, noise, cam, robot, wireless, tour, seed)
+
+
+def load_scenario(path, array_config=None):
+    """Read and parse a scenario YAML file (see `parse_scenario`); errors name the file and key."""
+    try:
+        with open(path, 'r', encoding='utf-8') as f:
+            data = yaml.safe_load(f)
+    except OSError as exc:
+        raise ScenarioError(f'scenario file {path}: {exc.strerror}') from exc
+    except yaml.YAMLError as exc:
+        raise ScenarioError(f'scenario file {path}: not valid YAML: {exc}') from exc
+    try:
+        return parse_scenario(data, array_config)
+    except ScenarioError as exc:
+        raise ScenarioError(f'scenario file {path}: {exc}') from None
+
+
+class RobotKinematics:
+    """
+    A planar unicycle (differential-drive) robot: pose (x, y) m and yaw rad in the world frame.
+
+    `step` integrates a body-frame command (linear m/s along base x, angular rad/s about z) exactly
+    along the arc it describes, after clipping it to the speed limits.
+    """
+
+    def __init__(self, x=0.0, y=0.0, yaw=0.0, max_linear_speed=0.5, max_angular_speed=1.2):
+        self.x = float(x)
+        self.y = float(y)
+        self.yaw = float(wrap_angle(yaw))
+        self.max_linear_speed = float(max_linear_speed)
+        self.max_angular_speed = float(max_angular_speed)
+        self.linear = 0.0
+        self.angular = 0.0
+
+    def step(self, dt, linear, angular):
+        """Advance by ``dt`` s under the command (m/s, rad/s); non-finite commands count as zero."""
+        if dt < 0:
+            raise ValueError(f'dt must be >= 0, got {dt}')
+        v = float(linear) if math.isfinite(linear) else 0.0
+        w = float(angular) if math.isfinite(angular) else 0.0
+        v = max(-self.max_linear_speed, min(self.max_linear_speed, v))
+        w = max(-self.max_angular_speed, min(self.max_angular_speed, w))
+        if abs(w) < 1e-9:
+            self.x += v * dt * math.cos(self.yaw)
+            self.y += v * dt * math.sin(self.yaw)
+        else:
+            new_yaw = self.yaw + w * dt
+            r = v / w
+            self.x += r * (math.sin(new_yaw) - math.sin(self.yaw))
+            self.y -= r * (math.cos(new_yaw) - math.cos(self.yaw))
+            self.yaw = float(wrap_angle(new_yaw))
+        self.linear, self.angular = v, w
+
+    def rotation(self):
+        """Return the rotation world<-base (3, 3)."""
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+    def translation(self):
+        """Return the translation world<-base (3,) m (the base frame lies on the floor, z = 0)."""
+        return np.array([self.x, self.y, 0.0])
+
+    def quaternion(self):
+        """Return the world<-base orientation, unit (x, y, z, w) of shape (4,)."""
+        return yaw_to_quaternion(self.yaw)
+
+    def to_world(self, points_base):
+        """Map base-frame points (n, 3) m to world points (n, 3) m."""
+        return np.atleast_2d(points_base) @ self.rotation().T + self.translation()
+
+
+class TourController:
+    """
+    Drive a `RobotKinematics` through tour stops: turn towards, drive to, turn to the stop's yaw, dwell.
+
+    Call `command(t, robot)` with the simulated time t (s) before every integration step; it returns the
+    (linear m/s, angular rad/s) command and advances its state. ``dwelling`` is true while the robot
+    stands still at a stop; ``done`` once the last dwell is over.
+    """
+
+    def __init__(self, stops: Sequence[TourStop], position_tolerance=0.03, yaw_tolerance=0.02,
+                 heading_gain=2.0, distance_gain=1.0):
+        self.stops = list(stops)
+        self.position_tolerance = float(position_tolerance)
+        self.yaw_tolerance = float(yaw_tolerance)
+        self.heading_gain = float(heading_gain)
+        self.distance_gain = float(distance_gain)
+        self.index = 0
+        self.phase = 'drive' if self.stops else 'done'
+        self.dwell_until = None
+        self.arrivals: List[Tuple[int, float]] = []
+
+    @property
+    def done(self):
+        """True once every stop has been visited and dwelt at."""
+        return self.phase == 'done'
+
+    @property
+    def dwelling(self):
+        """True while the robot stands at a stop."""
+        return self.phase == 'dwell'
+
+    def command(self, t, robot: RobotKinematics):
+        """Return the (linear m/s, angular rad/s) command at simulated time ``t`` s for the robot's pose."""
+        while True:
+            if self.phase == 'done':
+                return 0.0, 0.0
+            stop = self.stops[self.index]
+            dx, dy = stop.position[0] - robot.x, stop.position[1] - robot.y
+            dist = math.hypot(dx, dy)
+            if self.phase == 'drive':
+                if dist <= self.position_tolerance:
+                    self.phase = 'align'
+                    continue
+                heading_err = float(wrap_angle(math.atan2(dy, dx) - robot.yaw))
+                w = self.heading_gain * heading_err
+                # turn on the spot first when far off heading, so the path stays near the straight line
+                v = 0.0 if abs(heading_err) > 0.3 else self.distance_gain * dist * math.cos(heading_err)
+                v = min(v, robot.max_linear_speed)
+                return v, w
+            if self.phase == 'align':
+                err = float(wrap_angle(stop.yaw - robot.yaw))
+                if abs(err) <= self.yaw_tolerance:
+                    self.phase = 'dwell'
+                    self.dwell_until = t + stop.dwell_s
+                    self.arrivals.append((self.index, t))
+                    continue
+                w = self.heading_gain * err
+                if abs(w) < 0.1:
+                    w = math.copysign(0.1, err)
+                return 0.0, w
+            if self.phase == 'dwell':
+                if t + 1e-9 >= self.dwell_until:
+                    self.index += 1
+                    self.phase = 'drive' if self.index < len(self.stops) else 'done'
+                    continue
+                return 0.0, 0.0
