@@ -95,6 +95,8 @@ class CameraModel:
         if model not in DISTORTION_MODELS:
             raise CameraModelError('unknown distortion_model %r (supported: %s)'
                                    % (distortion_model, ', '.join(DISTORTION_MODELS)))
+        if D.size > _FULL_D_LENGTH[model] and not np.any(D[_FULL_D_LENGTH[model]:]):
+            D = D[:_FULL_D_LENGTH[model]]  # OpenCV's 12/14-coefficient output with unused zero terms
         if D.size not in _ALLOWED_D_LENGTHS[model]:
             raise CameraModelError('distortion_model %r needs %s coefficients, got %d'
                                    % (model, ' or '.join(str(n) for n in _ALLOWED_D_LENGTHS[model] if n),
@@ -353,8 +355,13 @@ class CameraModel:
         converged = np.all(np.isfinite(xy), axis=-1) & (np.max(np.abs(res), axis=-1) <= 100 * tol)
         jac = self._distortion_jacobian(xy)
         det = jac[:, 0, 0] * jac[:, 1, 1] - jac[:, 0, 1] * jac[:, 1, 0]
-        # beyond the fold of a strong radial model the mapping is not invertible
-        converged &= det > 0
+        # beyond the fold of a strong radial model the mapping is not invertible: the solution must lie on
+        # the rising branch (the image moves outward with the ray) and on the same side of the axis
+        r = np.hypot(xy[:, :1], xy[:, 1:])
+        r_hat = xy / np.maximum(r, 1e-12)
+        radial_slope = np.einsum('ni,nij,nj->n', r_hat, jac, r_hat)
+        on_axis = r[:, 0] < 1e-9
+        converged &= (det > 0) & ((radial_slope > 0) | on_axis) & (np.einsum('ni,ni->n', xy, xd) >= 0)
         if self.distortion_model == 'equidistant':
             converged &= np.hypot(xy[:, 0], xy[:, 1]) < 1e6
         return xy.reshape(shape), converged.reshape(shape[:-1])
