@@ -9,10 +9,11 @@ little-endian, ``is_dense`` true. This module has no ROS import: it works on the
 (field descriptions, bytes, integers) so it can be unit-tested and fuzzed without ROS.
 
 Reading is strict about anything that would make the samples wrong (types, sizes, truncation, duplicate
-names) and lenient about what can be read unambiguously: big-endian packets are byte-swapped and accepted,
-padding after the fields inside a point is skipped, fields whose names are not microphones of the array are
-ignored and reported. Non-finite, constant (e.g. all-zero, a dead receiver) and clipped channels are not
-errors: they are flagged per channel so the caller can leave them out and count them.
+names, a point_step that is not 4 bytes per field) and lenient about what can be read unambiguously:
+big-endian packets are byte-swapped and accepted, fields may come in any order of offsets, fields whose
+names are not microphones of the array are ignored and reported. Non-finite, constant (e.g. all-zero, a
+dead receiver) and clipped channels are not errors: they are flagged per channel so the caller can leave
+them out and count them.
 """
 
 from dataclasses import dataclass, field
@@ -200,9 +201,9 @@ def decode_packet(fields, data, width, height, point_step, row_step, is_bigendia
     Raises
     ------
     AudioPacketError
-        Wrong or duplicate field names, no fields, non-FLOAT32 fields, fields outside or overlapping in the
-        point, width 0 or above ``max_samples``, height other than 1, row_step or data size inconsistent with
-        the geometry, truncated data.
+        Wrong or duplicate field names, no fields, non-FLOAT32 fields, point_step other than 4 bytes per
+        field, fields outside or overlapping in the point, width 0 or above ``max_samples``, height other
+        than 1, row_step or data size inconsistent with the geometry, truncated data.
 
     """
     width = _as_int(width, 'width')
@@ -233,6 +234,9 @@ def decode_packet(fields, data, width, height, point_step, row_step, is_bigendia
             raise AudioPacketError(f'field {name!r} has count {count}, expected 1')
     if point_step <= 0:
         raise AudioPacketError(f'point_step must be positive, got {point_step}')
+    if point_step != 4 * len(specs):
+        raise AudioPacketError(f'point_step inconsistent: {point_step} bytes per sample for {len(specs)} '
+                               f'FLOAT32 fields (expected {4 * len(specs)}; wrong channel count?)')
     spans = sorted((s[1], s[0]) for s in specs)
     for (off, name), (next_off, next_name) in zip(spans, spans[1:] + [(point_step, None)]):
         if off < 0:

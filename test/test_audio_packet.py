@@ -58,14 +58,13 @@ def test_big_endian_is_byte_swapped_and_accepted():
     assert d.byte_swapped
 
 
-def test_padding_and_arbitrary_field_order_are_read():
+def test_fields_in_any_offset_order_are_read():
     x = _signal(2, 50)
-    step = 12  # 4 bytes of padding per point
-    rec = np.zeros(50, dtype={'names': ['b', 'a'], 'formats': ['<f4', '<f4'], 'offsets': [8, 0],
-                              'itemsize': step})
+    rec = np.zeros(50, dtype={'names': ['b', 'a'], 'formats': ['<f4', '<f4'], 'offsets': [4, 0],
+                              'itemsize': 8})
     rec['a'], rec['b'] = x[0], x[1]
-    fields = [FieldSpec('b', 8), FieldSpec('a', 0)]
-    frames, names = unpack_packet(fields, rec.tobytes(), 50, 1, step, step * 50, False)
+    fields = [FieldSpec('b', 4), FieldSpec('a', 0)]
+    frames, names = unpack_packet(fields, rec.tobytes(), 50, 1, 8, 8 * 50, False)
     assert names == ['b', 'a']
     np.testing.assert_array_equal(frames, x[[1, 0]])
 
@@ -138,6 +137,8 @@ def _mutate(case):
         p['row_step'] = 16 * 63
     elif case == 'point_step_small':
         p['point_step'] = 12
+    elif case == 'field_count':
+        f = f[:3]  # 3 fields in a 16-byte point
     elif case == 'point_step_zero':
         p['point_step'] = 0
     elif case == 'wrong_names':
@@ -167,7 +168,8 @@ ERRORS = {
     'truncated': 'truncated data: 1021 bytes, expected row_step*height = 1024',
     'too_long': 'data has 1040 bytes, more than row_step*height = 1024',
     'row_step': 'row_step 1008 is smaller than width*point_step = 1024',
-    'point_step_small': "point_step inconsistent: field 'wireless_b' at offset 12 does not fit",
+    'point_step_small': 'point_step inconsistent: 12 bytes per sample for 4 FLOAT32 fields',
+    'field_count': 'point_step inconsistent: 16 bytes per sample for 3 FLOAT32 fields (expected 12; wrong',
     'point_step_zero': 'point_step must be positive',
     'wrong_names': 'no field is a microphone of the array',
     'width_not_int': 'width must be an integer',
