@@ -1,0 +1,192 @@
+# Copyright 2026 dynarray_ros developers
+# Licensed under the Apache License, Version 2.0
+"""Fiducial detection on exact renders (every dictionary and refinement) and on real photographs."""
+
+from pathlib import Path
+import re
+
+import cv2
+import numpy as np
+import pytest
+
+from dynarray_ros.camera_model import CameraModel
+from dynarray_ros.camera_renderer import MarkerPlacement, render_scene, RenderOptions
+from dynarray_ros.fiducial_detection import (DetectorParams, dictionary_names, FiducialDetector,
+                                             refine_corners_edge, REFINEMENTS)
+from dynarray_ros.geometry import Transform
+
+PHOTOS = Path(__file__).resolve().parents[2] / 'shared' / 'data' / 'apriltag-photos'
+DICTIONARIES = ('DICT_4X4_50', 'DICT_APRILTAG_36h11', 'DICT_ARUCO_ORIGINAL')
+CAMERA = CameraModel.from_fov(640, 480, 60.0)
+
+
+def facing(distance, yaw_deg=0.0, x=0.0, y=0.0, pitch_deg=0.0):
+    """Marker facing the camera (its z towards the camera), turned by yaw about its y and pitch about x."""
+    R = np.diag([1.0, -1.0, -1.0])
+    R = R @ cv2.Rodrigues(np.array([0.0, np.radians(yaw_deg), 0.0]))[0]
+    R = R @ cv2.Rodrigues(np.array([np.radians(pitch_deg), 0.0, 0.0]))[0]
+    return Transform(R, np.array([x, y, distance]))
+
+
+def corner_errors(detection, truth):
+    return detection.corners - truth
+
+
+def radial(err, truth):
+    u = truth - truth.mean(axis=0)
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    return (err * u).sum(axis=1)
+
+
+SCENE = [MarkerPlacement(3, facing(1.2, 25.0, -0.35, -0.1), 0.12),
+         MarkerPlacement(5, facing(2.0, -45.0, 0.45, 0.1), 0.12),
+         MarkerPlacement(9, facing(1.6, 10.0, 0.05, 0.2, pitch_deg=30.0), 0.10)]
+OPTIONS = RenderOptions(defocus_sigma_px=0.7, read_noise=0.008, light_gradient=0.5, light_angle_deg=30.0)
+
+
+@pytest.fixture(scope='module')
+def renders():
+    return {d: render_scene(CAMERA, SCENE, d, OPTIONS, np.random.default_rng(1)) for d in DICTIONARIES}
+
+
+def test_unknown_dictionary_lists_valid_names():
+    with pytest.raises(ValueError) as exc:
+        FiducialDetector('DICT_5X5_42')
+    assert 'DICT_APRILTAG_36h11' in str(exc.value) and 'DICT_4X4_50' in str(exc.value)
+    assert 'DICT_ARUCO_ORIGINAL' in dictionary_names()
+    FiducialDetector('dict_apriltag_36H11')  # names are case-insensitive
+
+
+def test_bad_parameters_are_refused_with_their_name():
+    with pytest.raises(ValueError, match='corner_refinement'):
+        FiducialDetector('DICT_4X4_50', DetectorParams(corner_refinement='magic'))
+    with pytest.raises(ValueError, match='adaptive_thresh_win_size_max'):
+        FiducialDetector('DICT_4X4_50', DetectorParams(adaptive_thresh_win_size_min=23,
+                                                       adaptive_thresh_win_size_max=5))
+    det = FiducialDetector('DICT_4X4_50')
+    with pytest.raises(ValueError, match='single-channel'):
+        det.detect(np.zeros((48, 64, 3), np.uint8))
+    with pytest.raises(ValueError, match='uint8'):
+        det.detect(np.zeros((48, 64), np.float32))
+
+
+@pytest.mark.parametrize('dictionary', DICTIONARIES)
+@pytest.mark.parametrize('refinement', REFINEMENTS)
+def test_renders_every_dictionary_and_refinement(renders, dictionary, refinement):
+    res = renders[dictionary]
+    det = FiducialDetector(dictionary, DetectorParams(corner_refinement=refinement))
+    found = {d.id: d for d in det.detect(res.gray)}
+    assert set(found) == {3, 5, 9}, 'wrong ids: %s' % sorted(found)
+    errs = np.concatenate([corner_errors(found[i], res.true_corners[i]) for i in found])
+    rms = float(np.sqrt((errs ** 2).sum(axis=1).mean()))
+    # every method within a pixel; the unbiased edge fit an order of magnitude better
+    limit = 0.25 if refinement == 'edge' else 1.0
+    assert rms < limit, '%s/%s corner RMS %.3f px' % (dictionary, refinement, rms)
+    for d in found.values():
+        assert d.perimeter_px == pytest.approx(
+            np.linalg.norm(res.true_corners[d.id] - np.roll(res.true_corners[d.id], -1, 0), axis=1).sum(),
+            rel=0.01 if refinement == 'edge' else 0.06)
+
+
+def test_contour_corners_shrink_the_square_and_edge_fit_does_not(renders):
+    """The segmentation bias of the paper: OpenCV's contour corners sit inside the true square."""
+    res = renders['DICT_4X4_50']
+    bias = {}
+    for refinement in ('none', 'edge'):
+        det = FiducialDetector('DICT_4X4_50', DetectorParams(corner_refinement=refinement))
+        rad = [radial(corner_errors(d, res.true_corners[d.id]), res.true_corners[d.id])
+               for d in det.detect(res.gray)]
+        bias[refinement] = float(np.mean(np.concatenate(rad)))
+    assert bias['none'] < -0.2, bias
+    assert abs(bias['edge']) < 0.1, bias
+
+
+def test_edge_refinement_keeps_bad_starts_and_recovers_from_half_pixel_errors(renders):
+    res = renders['DICT_4X4_50']
+    truth = res.true_corners[3]
+    shrunk = truth.mean(axis=0) + (truth - truth.mean(axis=0)) * 0.97  # ~0.6 px inside
+    refined = refine_corners_edge(res.gray, shrunk, 6)
+    assert np.abs(refined - truth).max() < 0.2
+    blank = np.full_like(res.gray, 128)
+    np.testing.assert_array_equal(refine_corners_edge(blank, shrunk, 6), shrunk)
+
+
+def test_small_tags_are_recovered_by_upscaling():
+    """
+    Tags of 12-16 px side (1.5-2 px per bit) at 4.2-5.4 m: finer bit sampling and the upscaled second
+    pass decode nearly all of them, OpenCV's defaults under half."""
+    rng = np.random.default_rng(7)
+    placements = []
+    k = 0
+    for row, y in enumerate((-0.9, -0.3, 0.3, 0.9)):
+        for x in np.linspace(-1.4, 1.4, 6):
+            placements.append(MarkerPlacement(k, facing(4.2 + 0.4 * row, rng.uniform(-30, 30), x, y), 0.12))
+            k += 1
+    opts = RenderOptions(defocus_sigma_px=0.6, read_noise=0.01, background='uniform')
+    res = render_scene(CAMERA, placements, 'DICT_APRILTAG_36h11', opts, rng)
+    ids = set(res.visible_ids)
+    assert len(ids) == 24
+
+    def found(**kw):
+        return {d.id for d in FiducialDetector('DICT_APRILTAG_36h11', DetectorParams(**kw)).detect(res.gray)}
+
+    opencv_like = found(upscale_small=False, perspective_remove_pixel_per_cell=4)
+    tuned = found()
+    assert opencv_like <= ids and tuned <= ids, 'false ids'
+    assert len(opencv_like) <= 14
+    assert len(tuned) >= 21, (len(opencv_like), len(tuned))
+
+
+def test_clutter_without_markers_gives_no_false_ids():
+    opts = RenderOptions(n_clutter_shapes=200, read_noise=0.01)
+    for d in DICTIONARIES:
+        res = render_scene(CAMERA, [], d, opts, np.random.default_rng(3))
+        assert FiducialDetector(d).detect(res.gray) == []
+
+
+# ---------------------------------------------------------------------------------- real photographs
+def _reference(path):
+    tags = []
+    for line in path.read_text().splitlines():
+        nums = [float(v) for v in re.findall(r'-?\d+(?:\.\d+)?', line)]
+        if len(nums) == 9:
+            tags.append(np.array(nums[1:]).reshape(4, 2) - 0.5)  # AprilTag C library: +0.5 px vs OpenCV
+    return tags
+
+
+def _score(detector):
+    found = total = wrong = 0
+    errs = []
+    for jpg in sorted(PHOTOS.glob('*.jpg')):
+        gray = cv2.imread(str(jpg), cv2.IMREAD_GRAYSCALE)
+        refs = _reference(jpg.with_suffix('.txt'))
+        dets = detector.detect(gray)
+        wrong += sum(d.id != 0 for d in dets)  # every tag in these photos is id 0
+        cands = [d.corners for d in dets if d.id == 0]
+        total += len(refs)
+        for r in refs:
+            dist = [np.linalg.norm(c.mean(axis=0) - r.mean(axis=0)) for c in cands]
+            if not dist or min(dist) > 5.0:
+                continue
+            found += 1
+            c = cands[int(np.argmin(dist))]
+            # corner order differs between the libraries: best cyclic shift, either direction
+            best = min((np.roll(cc, s, axis=0) - r for cc in (c, c[::-1]) for s in range(4)),
+                       key=lambda e: float((e ** 2).sum()))
+            errs.append(best)
+    errs = np.concatenate(errs)
+    return found, total, wrong, float(np.sqrt((errs ** 2).sum(axis=1).mean()))
+
+
+@pytest.mark.skipif(not PHOTOS.is_dir(), reason='shared data (real AprilTag photos) not available')
+def test_real_photos_recall_and_corner_accuracy():
+    opencv_like = FiducialDetector('DICT_APRILTAG_36h11', DetectorParams(
+        upscale_small=False, perspective_remove_pixel_per_cell=4, corner_refinement='none'))
+    base_found, total, base_wrong, base_rms = _score(opencv_like)
+    found, total2, wrong, rms = _score(FiducialDetector('DICT_APRILTAG_36h11'))
+    assert total == total2 == 47
+    assert base_found == 36  # OpenCV's defaults, as the data set's README says
+    assert found >= 43, 'recall %d/47' % found
+    assert wrong == 0 and base_wrong == 0
+    # agreement with the AprilTag library's corners: the unbiased edge fit halves the disagreement
+    assert rms < 0.75 and rms < 0.7 * base_rms, (rms, base_rms)
