@@ -25,6 +25,7 @@ __all__ = [
     'ScenarioError', 'RoomSpec', 'SourceSpec', 'NoiseSpec', 'SimCameraSpec', 'WirelessMicrophonePose',
     'TourStop', 'RobotSpec', 'Scenario', 'parse_scenario', 'load_scenario', 'default_scenario_file',
     'marker_rotation_facing', 'yaw_to_quaternion', 'RobotKinematics', 'TourController', 'wrap_angle',
+    'SimulatedWorld',
 ]
 
 
@@ -39,6 +40,7 @@ class RoomSpec:
     dimensions: np.ndarray
     origin: np.ndarray
     rt60_s: float = 0.3
+    max_images: int = 1500
 
     def to_room(self, points_world):
         """Convert world points (n, 3) m to room coordinates (n, 3) m (minimum corner at 0)."""
@@ -61,12 +63,19 @@ class SourceSpec:
 
 @dataclass
 class NoiseSpec:
-    """Noise levels in dB SPL: diffuse ambient, robot ego noise (at a base-frame point), sensor noise."""
+    """
+    Noise levels in dB SPL: diffuse ambient, robot ego noise (at a base-frame point), sensor noise.
+
+    ``full_scale_db`` is the sound pressure level (dB SPL) that reaches digital full scale (+-1.0) at an
+    RMS of 1; ``diffuse_directions`` sets how many plane waves form the ambient field.
+    """
 
     ambient_db: float = 35.0
     ego_db: Optional[float] = None
     ego_position: np.ndarray = field(default_factory=lambda: np.array([-0.2, 0.0, 0.4]))
     sensor_db: Optional[float] = None
+    diffuse_directions: int = 32
+    full_scale_db: float = 94.0
 
 
 @dataclass
@@ -276,7 +285,8 @@ def parse_scenario(data, array_config=None):
     if np.any(dims <= 0):
         raise ScenarioError(f'room.dimensions: must be positive, got {dims.tolist()}')
     room = RoomSpec(dims, _vector(room_d.get('origin', [0.0, 0.0, 0.0]), 'room.origin', 3),
-                    _number(room_d.get('rt60', 0.3), 'room.rt60', 0.0))
+                    _number(room_d.get('rt60', 0.3), 'room.rt60', 0.0, strict=True),
+                    int(_number(room_d.get('max_images', 1500), 'room.max_images', 1)))
 
     src_d = _section(data, 'source', 'source')
     source = SourceSpec(_vector(src_d.get('position'), 'source.position', 3),
@@ -289,7 +299,9 @@ def parse_scenario(data, array_config=None):
     noise = NoiseSpec(_number(noise_d.get('ambient_db', 35.0), 'noise.ambient_db'),
                       _optional_number(noise_d, 'ego_db', 'noise.ego_db'),
                       _vector(noise_d.get('ego_position', [-0.2, 0.0, 0.4]), 'noise.ego_position', 3),
-                      _optional_number(noise_d, 'sensor_db', 'noise.sensor_db'))
+                      _optional_number(noise_d, 'sensor_db', 'noise.sensor_db'),
+                      int(_number(noise_d.get('diffuse_directions', 32), 'noise.diffuse_directions', 1)),
+                      _number(noise_d.get('full_scale_db', 94.0), 'noise.full_scale_db'))
 
     cam_d = _section(data, 'camera', 'camera', required=False)
     cam = SimCameraSpec()
@@ -509,3 +521,154 @@ class TourController:
                     self.phase = 'drive' if self.index < len(self.stops) else 'done'
                     continue
                 return 0.0, 0.0
+
+
+class SimulatedWorld:
+    """
+    A scenario being played: the robot moving through the room, and what its sensors deliver.
+
+    Time ``t`` (s) starts at 0. `advance` moves the robot (scripted tour, overridden by velocity
+    commands while they are fresh); `render_audio` gives the packet every microphone of the scenario
+    records (robot microphones at the base pose passed in, wireless ones where the scenario puts them),
+    continuous across packets; `render_image` the robot camera's view of the wireless microphones'
+    fiducials. Everything is in the array file's world frame except inside the acoustic model, which works
+    in room coordinates (``room.origin`` at 0).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    array_config : ArrayConfig
+    run_tour : bool
+        Drive through ``scenario.tour``; False leaves the robot to velocity commands only.
+    render_options : camera_renderer.RenderOptions, optional
+        Camera rendering settings (default: clutter background, 4 samples per pixel, sensor noise from
+        ``scenario.camera.pixel_noise``).
+
+    """
+
+    def __init__(self, scenario, array_config, run_tour=True, render_options=None):
+        # the heavy core modules are only needed once a scene is actually played
+        from dynarray_ros.acoustic_simulator import AcousticScene, ShoeboxRoom, source_signal
+        from dynarray_ros.camera_model import CameraModel
+        from dynarray_ros.camera_renderer import RenderOptions
+
+        self.scenario = scenario
+        self.config = array_config
+        sc = scenario
+        r = sc.robot
+        self.robot = RobotKinematics(r.start_position[0], r.start_position[1], r.start_yaw,
+                                     r.max_linear_speed, r.max_angular_speed)
+        self.tour = TourController(sc.tour if run_tour else [])
+        self.t = 0.0
+        self._command = None  # (linear, angular, valid until t)
+        self.n_commands = 0
+        fs = float(array_config.sample_rate)
+        c = float(array_config.speed_of_sound)
+        room = ShoeboxRoom(sc.room.dimensions, sc.room.rt60_s, max_images=sc.room.max_images,
+                           speed_of_sound=c, seed=sc.seed)
+        rng = np.random.default_rng(sc.seed)
+        signal = source_signal(sc.source.kind, 20.0, fs, rng)
+        ref = sc.source.level_db  # the acoustic model's levels are relative to the source 1 m away
+
+        def rel(db):
+            return None if db is None else float(db) - ref
+
+        self.scene = AcousticScene(room, sc.room.to_room(sc.source.position), fs, signal,
+                                   ambient_noise_db=rel(sc.noise.ambient_db),
+                                   ego_noise_db=rel(sc.noise.ego_db),
+                                   sensor_noise_db=rel(sc.noise.sensor_db), speed_of_sound=c,
+                                   n_diffuse_directions=sc.noise.diffuse_directions, seed=sc.seed)
+        # digital gain: source level at 1 m relative to full scale, over the signal's RMS
+        self.gain = 10.0 ** ((ref - sc.noise.full_scale_db) / 20.0) / math.sqrt(self.scene.signal_power)
+        placed = {w.name: w for w in sc.wireless}
+        self.microphones = []  # (name, 'robot' | 'fiducial', base position or wireless pose), channel order
+        for m in sorted(array_config.microphones, key=lambda m: m.channel):
+            if m.mount == 'robot':
+                self.microphones.append((m.name, 'robot', np.asarray(m.position, dtype=float)))
+            elif m.name in placed:
+                self.microphones.append((m.name, 'fiducial', placed[m.name]))
+        self.channel_names = [m[0] for m in self.microphones]
+        cam = sc.camera
+        self.camera = CameraModel(cam.width, cam.height, cam.matrix(), np.zeros(5), 'plumb_bob',
+                                  frame_id=array_config.camera.frame)
+        self.render_options = render_options or RenderOptions(
+            samples_per_pixel=4, read_noise=cam.pixel_noise / 255.0, background_seed=sc.seed)
+        self._image_rng = np.random.default_rng(sc.seed + 1)
+
+    # ------------------------------------------------------------------ motion
+    def command_velocity(self, linear, angular, hold_s=0.5):
+        """Drive with (linear m/s, angular rad/s) for the next ``hold_s`` s, overriding the tour."""
+        self._command = (float(linear), float(angular), self.t + float(hold_s))
+        self.n_commands += 1
+
+    @property
+    def under_command(self):
+        """True while a velocity command holds."""
+        return self._command is not None and self.t < self._command[2]
+
+    def advance(self, dt, max_step=0.01):
+        """Advance the world by ``dt`` s, integrating the robot in steps of at most ``max_step`` s."""
+        end = self.t + float(dt)
+        while self.t < end - 1e-12:
+            h = min(max_step, end - self.t)
+            if self.under_command:
+                v, w = self._command[:2]
+            else:
+                v, w = self.tour.command(self.t, self.robot)
+            self.robot.step(h, v, w)
+            self.t += h
+        self.t = end
+
+    def base_transform(self):
+        """Return the world<-base pose now, a `geometry.Transform`."""
+        from dynarray_ros.geometry import Transform
+        return Transform(self.robot.rotation(), self.robot.translation())
+
+    def microphone_positions(self, base_transform=None):
+        """World positions (n_mics, 3) m of the recorded microphones in `channel_names` order."""
+        T = base_transform or self.base_transform()
+        out = []
+        for _, mount, where in self.microphones:
+            out.append(T.apply(where) if mount == 'robot' else where.position)
+        return np.array(out, dtype=float).reshape(-1, 3)
+
+    def source_position(self):
+        """World position (3,) m of the sound source."""
+        return np.asarray(self.scenario.source.position, dtype=float)
+
+    # ------------------------------------------------------------------ sensors
+    def render_audio(self, start_s, n_samples, base_transform=None):
+        """
+        Render the samples of every recorded microphone, (n_mics, n_samples) float32 at full scale +-1.
+
+        ``start_s`` is the simulated time (s) of the first sample; the robot microphones and the ego-noise
+        source stand where ``base_transform`` (world<-base, default: now) puts them for the whole packet.
+        """
+        T = base_transform or self.base_transform()
+        mics = self.scenario.room.to_room(self.microphone_positions(T))
+        ego = None
+        if self.scenario.noise.ego_db is not None:
+            ego = self.scenario.room.to_room(T.apply(self.scenario.noise.ego_position))
+            if not self.scenario.room.contains(T.apply(self.scenario.noise.ego_position))[0]:
+                ego = None
+        frames = self.scene.render(mics, start_s, int(n_samples), ego_noise_position=ego)
+        return (self.gain * frames).astype(np.float32)
+
+    def camera_transform(self, base_transform=None):
+        """Return the world<-camera (optical frame) pose, a `geometry.Transform`."""
+        T = base_transform or self.base_transform()
+        return T.compose(self.config.camera.transform)
+
+    def render_image(self, base_transform=None):
+        """Render the camera image now: a `camera_renderer.RenderResult` (``gray`` (h, w) uint8, truth)."""
+        from dynarray_ros.camera_renderer import MarkerPlacement, render_scene
+        from dynarray_ros.geometry import Transform
+        T_cw = self.camera_transform(base_transform).inverse()
+        markers = []
+        for _, mount, w in self.microphones:
+            if mount != 'fiducial':
+                continue
+            T_wm = Transform(w.marker_rotation, w.marker_position)
+            markers.append(MarkerPlacement(w.fiducial_id, T_cw.compose(T_wm), w.marker_size))
+        return render_scene(self.camera, markers, self.config.fiducials.dictionary, self.render_options,
+                            self._image_rng)

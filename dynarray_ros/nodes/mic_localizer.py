@@ -1,0 +1,282 @@
+# Copyright 2026 dynarray_ros developers
+# Licensed under the Apache License, Version 2.0
+"""
+The visual microphone localizer: camera images of fiducials -> world positions of wireless microphones.
+
+Subscribes ``image_raw`` + ``camera_info`` (sensor-data QoS, so best-effort and reliable cameras both
+connect) and ``odom`` (world<-base); runs the core `MicLocalizer` (detection, marker pose with covariance,
+microphone offset, camera->base->world at the image stamp, tracking); publishes ``microphones``
+(visualization_msgs/MarkerArray): per microphone seen in an image one SPHERE in the world frame, ``ns``
+"microphones", ``id`` = channel, ``text`` = name, ``header.stamp`` = the image stamp, scale = 3 sigma per
+axis from the position covariance; a DELETE once a microphone has not been seen for ``mic_timeout``.
+
+Images wait in a short queue for the odometry that covers their stamp; a worker thread processes them so
+the subscriptions never block.
+"""
+
+from collections import deque
+import sys
+import threading
+import time
+
+import numpy as np
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data
+
+from diagnostic_msgs.msg import DiagnosticArray
+from nav_msgs.msg import Odometry
+from sensor_msgs.msg import CameraInfo, Image
+from visualization_msgs.msg import MarkerArray
+
+from dynarray_ros.array_config import ArrayConfigError, default_array_file, load_array_config
+from dynarray_ros.camera_model import CameraModel
+from dynarray_ros.diagnostics import Diagnostics, ERROR, WARN
+from dynarray_ros.geometry import PoseBuffer
+from dynarray_ros.mic_localization import MicLocalizer
+from dynarray_ros.mic_tracking import MicrophoneTracker
+from dynarray_ros.nodes import conversions as conv
+
+MICROPHONE_NS = 'microphones'
+
+
+def _desc(text, lo=None, hi=None, integer=False, read_only=False):
+    d = ParameterDescriptor(description=text, read_only=read_only)
+    if lo is not None:
+        if integer:
+            d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
+        else:
+            d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi))]
+    return d
+
+
+def microphone_marker(name, channel, position, covariance, frame_id, stamp):
+    """SPHERE of a located microphone: id = channel, text = name, scale = 3 sigma per axis (m)."""
+    C = np.asarray(covariance, dtype=float)
+    sig = np.sqrt(np.clip(np.diag(C), 0.0, None))
+    m = conv.sphere_marker(MICROPHONE_NS, int(channel), frame_id, stamp, position, 1.0, text=str(name))
+    m.scale.x, m.scale.y, m.scale.z = (float(3.0 * s) for s in sig)
+    return m
+
+
+class MicLocalizerNode(Node):
+    """rclpy wrapper of `MicLocalizer` (see the module docstring)."""
+
+    def __init__(self, node_name='mic_localizer', **kwargs):
+        super().__init__(node_name, **kwargs)
+        p = self.declare_parameter
+        p('array_file', '', _desc('Array description YAML; empty: the installed config/array.yaml.',
+                                  read_only=True))
+        p('mic_timeout', 2.0, _desc('A microphone not seen for this long is lost and deleted (s).',
+                                    0.01, 3600.0, read_only=True))
+        p('odom_tolerance', 0.1, _desc('An image stamp may lie this far outside the buffered odometry and '
+                                       'still take the nearest pose (s).', 0.0, 10.0))
+        p('odom_wait', 1.0, _desc('Wall time an image waits for odometry covering its stamp (s).', 0.0, 30.0))
+        p('corner_sigma_px', 0.3, _desc('Marker corner noise assumed for the pose covariance (px).',
+                                        0.01, 20.0, read_only=True))
+        p('queue_size', 5, _desc('Images waiting for processing; beyond this the oldest is dropped and '
+                                 'counted.', 1, 1000, integer=True))
+        p('diagnostics_period', 1.0, _desc('Wall time between two /diagnostics messages (s).', 0.05, 60.0))
+
+        gp = self.get_parameter
+        path = gp('array_file').value or str(default_array_file())
+        self.config = load_array_config(path)
+        self.world_frame = self.config.world_frame
+        channels = {m.name: m.channel for m in self.config.microphones if m.mount == 'fiducial'}
+        tracker = MicrophoneTracker(mic_timeout_s=float(gp('mic_timeout').value), channels=channels)
+        self.localizer = MicLocalizer(self.config, corner_sigma_px=float(gp('corner_sigma_px').value),
+                                      tracker=tracker)
+        self.poses = PoseBuffer(tolerance_s=float(gp('odom_tolerance').value))
+        self.diag = Diagnostics(f'dynarray_ros: {self.get_name()}',
+                                hardware_id=self.get_fully_qualified_name())
+        self._camera = None
+        self._camera_key = None
+        self._queue = deque()
+        self._cv = threading.Condition()
+        self._running = True
+        self._last_odom_stamp = -float('inf')
+        self._published = set()  # channels with a live sphere
+
+        self.create_subscription(Image, 'image_raw', self._on_image, qos_profile_sensor_data)
+        self.create_subscription(CameraInfo, 'camera_info', self._on_camera_info, qos_profile_sensor_data)
+        self.create_subscription(Odometry, 'odom', self._on_odom, 50)
+        self.pub = self.create_publisher(MarkerArray, 'microphones', 10)
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(float(gp('diagnostics_period').value), self._publish_diagnostics, clock=self._wall)
+        self._worker = threading.Thread(target=self._work, name='mic_localizer_worker', daemon=True)
+        self._worker.start()
+        self.get_logger().info(
+            f'array {path}: fiducial microphones {", ".join(sorted(channels)) or "none"} '
+            f'({self.config.fiducials.dictionary}, {self.config.fiducials.size} m)')
+
+    # ----------------------------------------------------------------- inputs (executor thread)
+    def _warn(self, key, message):
+        self.diag.count(key)
+        self.diag.report(WARN, key, time.monotonic())
+        self.get_logger().warning(message, throttle_duration_sec=5.0)
+
+    def _on_camera_info(self, msg):
+        key = (msg.width, msg.height, tuple(msg.k), tuple(msg.d), msg.distortion_model)
+        if key == self._camera_key:
+            return
+        try:
+            camera = CameraModel.from_camera_info(conv.camera_info_to_dict(msg))
+        except ValueError as exc:
+            self._warn('bad camera_info', f'camera_info refused: {exc}')
+            return
+        with self._cv:
+            self._camera = camera
+            self._camera_key = key
+        self.get_logger().info(f'camera model: {camera!r}')
+
+    def _on_odom(self, msg):
+        try:
+            stamp_ns, transform = conv.odometry_to_transform(msg)
+        except ValueError as exc:
+            self._warn('bad odometry', f'odometry refused: {exc}')
+            return
+        with self._cv:
+            self.poses.add(stamp_ns * 1e-9, transform)
+            self._last_odom_stamp = max(self._last_odom_stamp, stamp_ns * 1e-9)
+            self._cv.notify_all()
+
+    def _on_image(self, msg):
+        self.diag.count('images received')
+        self.diag.tick('images', time.monotonic())
+        with self._cv:
+            camera = self._camera
+        if camera is None:
+            self._warn('images without camera_info', 'image received before any valid camera_info: '
+                       'cannot locate markers without intrinsics; image skipped')
+            return
+        try:
+            decoded = conv.image_to_gray(msg)
+        except ValueError as exc:  # ImageEncodingError is a ValueError
+            self._warn('bad images', f'image refused: {exc}')
+            return
+        gray = decoded.gray
+        if (gray.shape[1], gray.shape[0]) != (camera.width, camera.height):
+            self._warn('image size mismatch', f'image is {gray.shape[1]}x{gray.shape[0]} but camera_info '
+                       f'says {camera.width}x{camera.height}; image skipped')
+            return
+        stamp = conv.time_to_seconds(msg.header.stamp)
+        with self._cv:
+            if len(self._queue) >= int(self.get_parameter('queue_size').value):
+                self._queue.popleft()
+                self._warn('image queue drops', 'image processing cannot keep up: oldest image dropped')
+            self._queue.append((stamp, gray, camera, time.monotonic()))
+            self._cv.notify_all()
+
+    # ----------------------------------------------------------------- worker thread
+    def _next_image(self):
+        with self._cv:
+            while self._running and not self._queue:
+                self._cv.wait(0.2)
+            if not self._running:
+                return None
+            stamp, _, _, arrival = self._queue[0]
+            deadline = arrival + float(self.get_parameter('odom_wait').value)
+            while self._running and self._last_odom_stamp < stamp and time.monotonic() < deadline:
+                self._cv.wait(min(0.05, max(1e-3, deadline - time.monotonic())))
+            if not self._running:
+                return None
+            item = self._queue.popleft()
+            pose = self.poses.at(item[0])
+            return item + (pose,)
+
+    def _work(self):
+        while self._running:
+            item = self._next_image()
+            if item is None:
+                return
+            try:
+                self._process(*item)
+            except Exception as exc:  # noqa: BLE001 - a bug must not kill the worker; say it loudly
+                self.diag.count('processing errors')
+                self.diag.report(ERROR, 'processing error', time.monotonic())
+                self.get_logger().error(f'image processing failed: {type(exc).__name__}: {exc}',
+                                        throttle_duration_sec=5.0)
+
+    def _process(self, stamp, gray, camera, arrival, pose):
+        if pose is None:
+            self._warn('images without odometry', f'no odometry at image stamp {stamp:.3f} s: the robot pose '
+                       'is unknown, image skipped')
+            return
+        start = time.monotonic()
+        if self.localizer.camera is not camera:
+            self.localizer.set_camera(camera)
+        result = self.localizer.process_image(gray, stamp, pose)
+        self.diag.latency('processing', time.monotonic() - start)
+        self.diag.latency('image to microphones (wall)', time.monotonic() - arrival)
+        for w in result.warnings:
+            self.get_logger().warning(w, throttle_duration_sec=5.0)
+        if result.unknown_ids:
+            self._warn('unknown marker ids', 'markers not in the array file (ignored): '
+                       + ', '.join(str(i) for i in result.unknown_ids))
+        out = MarkerArray()
+        for name, track in result.tracks.items():
+            loc = next((x for x in result.located if x.name == name), None)
+            if loc is None or track is None:
+                continue
+            out.markers.append(microphone_marker(name, track.channel, track.position, track.covariance,
+                                                 self.world_frame, stamp))
+            self._published.add(int(track.channel))
+        for ev in result.events:
+            if ev.kind == 'lost':
+                channel = self.localizer.tracker.channels.get(ev.name)
+                if channel is None:
+                    continue
+                m = conv.delete_marker(MICROPHONE_NS, channel, self.world_frame, stamp)
+                m.text = ev.name
+                out.markers.append(m)
+                self._published.discard(int(channel))
+                self.diag.count('microphones lost')
+                self.get_logger().info(f'microphone {ev.name} lost (not seen for mic_timeout)')
+            elif ev.kind in ('new', 'moved'):
+                self.diag.count(f'microphones {ev.kind}')
+                self.get_logger().info(f'microphone {ev.name}: {ev.kind}')
+        if out.markers:
+            self.pub.publish(out)
+        self.diag.set_value('microphones located', ', '.join(sorted(self.localizer.tracker.tracks)) or 'none')
+
+    def _publish_diagnostics(self):
+        now = time.monotonic()
+        for k, v in self.localizer.diagnostics().items():
+            self.diag.set_value(k, v)
+        with self._cv:
+            self.diag.set_value('queue length', len(self._queue))
+        self.pub_diag.publish(conv.diagnostic_array([self.diag.status(now)], self.get_clock().now().to_msg()))
+
+    def destroy_node(self):
+        """Stop the worker thread, then destroy the node."""
+        with self._cv:
+            self._running = False
+            self._cv.notify_all()
+        self._worker.join(timeout=5.0)
+        return super().destroy_node()
+
+
+def main(args=None):
+    """Run the node (``ros2 run dynarray_ros mic_localizer``; ROS arguments in ``args``/argv)."""
+    rclpy.init(args=args)
+    try:
+        node = MicLocalizerNode()
+    except (ArrayConfigError, ValueError) as exc:
+        print(f'mic_localizer: {exc}', file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,421 @@
+# Copyright 2026 dynarray_ros developers
+# Licensed under the Apache License, Version 2.0
+"""
+The fusion node: audio packets + microphone positions -> evidence grid -> most likely sound source.
+
+Subscribes ``audio`` (sensor_msgs/PointCloud2, reliable), ``odom`` (nav_msgs/Odometry, world<-base) and
+``microphones`` (visualization_msgs/MarkerArray of located wireless microphones); publishes ``source``
+(geometry_msgs/PointStamped), ``sources`` (MarkerArray), ``evidence_grid`` (PointCloud2 x, y, z,
+intensity) and ``/diagnostics``; offers ``~/reset`` (std_srvs/Trigger).
+
+Everything works from message stamps: robot microphone positions come from the odometry interpolated at
+the packet stamp, wireless microphone positions from the ``microphones`` observation nearest to the
+packet stamp (within ``mic_timeout``). The subscription callback only decodes and queues; a worker thread
+runs the core `SourceLocalizer`, so a slow computation shows up as queue latency (and, past
+``queue_size``, counted drops) in the diagnostics instead of lost or blocked messages.
+"""
+
+from collections import deque
+import math
+import sys
+import threading
+import time
+
+import numpy as np
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy, DurabilityPolicy
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PointStamped
+from nav_msgs.msg import Odometry
+from sensor_msgs.msg import PointCloud2
+from std_srvs.srv import Trigger
+from visualization_msgs.msg import MarkerArray
+
+from dynarray_ros.array_config import ArrayConfigError, default_array_file, load_array_config
+from dynarray_ros.diagnostics import Diagnostics, ERROR, WARN
+from dynarray_ros.geometry import PoseBuffer
+from dynarray_ros.nodes import conversions as conv
+from dynarray_ros.source_localization import SourceLocalizer
+from dynarray_ros.stream_inclusion import KnownMicrophone
+
+MICROPHONE_NS = 'microphones'
+
+
+def _desc(text, lo=None, hi=None, integer=False, read_only=False):
+    d = ParameterDescriptor(description=text, read_only=read_only)
+    if lo is not None:
+        if integer:
+            d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
+        else:
+            d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi))]
+    return d
+
+
+class WirelessMicrophoneStore:
+    """
+    Recent world positions of wireless microphones, as received on ``microphones``.
+
+    Thread-safe. Observations are (stamp s, position (3,) m, sigma m); `at(stamp, timeout)` returns, per
+    microphone, the observation nearest in time to ``stamp`` within ``timeout`` s.
+    """
+
+    def __init__(self, history=64):
+        self._obs = {}
+        self._history = int(history)
+        self._lock = threading.Lock()
+
+    def add(self, name, channel, stamp, position, sigma):
+        """Record one observation (stamp s, position (3,) m, isotropic sigma m)."""
+        with self._lock:
+            obs = self._obs.setdefault(name, deque(maxlen=self._history))
+            obs.append((float(stamp), np.asarray(position, dtype=float), float(sigma), int(channel)))
+
+    def remove(self, name):
+        """Forget a microphone (its marker was deleted: it is lost)."""
+        with self._lock:
+            self._obs.pop(name, None)
+
+    def clear(self):
+        """Forget every microphone."""
+        with self._lock:
+            self._obs.clear()
+
+    def names(self):
+        """Names with at least one observation."""
+        with self._lock:
+            return sorted(self._obs)
+
+    def at(self, stamp, timeout):
+        """Return {name: (position (3,), sigma, channel)} seen within ``timeout`` s of ``stamp`` (s)."""
+        out = {}
+        with self._lock:
+            for name, obs in self._obs.items():
+                best = None
+                for s, p, sig, ch in obs:
+                    dt = abs(s - stamp)
+                    if dt <= timeout and (best is None or dt < best[0]):
+                        best = (dt, p, sig, ch)
+                if best is not None:
+                    out[name] = best[1:]
+        return out
+
+
+class SourceLocalizerNode(Node):
+    """rclpy wrapper of `SourceLocalizer` (see the module docstring)."""
+
+    def __init__(self, node_name='source_localizer', **kwargs):
+        super().__init__(node_name, **kwargs)
+        p = self.declare_parameter
+        p('array_file', '', _desc('Array description YAML; empty: the installed config/array.yaml.',
+                                  read_only=True))
+        p('mic_timeout', 2.0, _desc('A wireless microphone position is used for a packet when it was seen '
+                                    'within this many seconds of the packet stamp (s).', 0.0, 3600.0))
+        p('odom_tolerance', 0.1, _desc('A packet stamp may lie this far outside the buffered odometry and '
+                                       'still take the nearest pose (s).', 0.0, 10.0))
+        p('odom_wait', 1.0, _desc('Wall time a packet waits for odometry that covers its stamp before it is '
+                                  'processed with what is there (s).', 0.0, 30.0))
+        p('robot_mic_sigma', 0.005, _desc('Position uncertainty of robot-mounted microphones (m).', 0.0, 1.0))
+        p('min_log_likelihood', 0.0, _desc('Acceptance threshold on the best cluster\'s combined '
+                                           'log-likelihood L_c before `source` is published.', -1e9, 1e12))
+        p('cluster_fraction', 0.9, _desc('Cells below this fraction of the maximum are discarded before '
+                                         'clustering.', 0.0, 1.0))
+        p('forgetting', 0.0, _desc('Per-update decay of the log-odds towards 0 (0: keep everything; for '
+                                   'moving sources).', 0.0, 1.0))
+        p('evidence_period', 1.0, _desc('Minimum stamp time between two `evidence_grid` clouds (s).',
+                                        0.0, 3600.0))
+        p('evidence_threshold', 0.6, _desc('Cells with a probability above this go into `evidence_grid`.',
+                                           0.0, 1.0))
+        p('queue_size', 2000, _desc('Packets buffered between the subscription and the worker; beyond this '
+                                    'the oldest are dropped and counted.', 1, 1000000, integer=True))
+        p('audio_qos_depth', 200, _desc('Depth of the reliable `audio` subscription.', 10, 100000,
+                                        integer=True))
+        p('diagnostics_period', 1.0, _desc('Wall time between two /diagnostics messages (s).', 0.05, 60.0))
+        p('max_sources', 10, _desc('Clusters shown in `sources`.', 1, 1000, integer=True))
+
+        path = self.get_parameter('array_file').value or str(default_array_file())
+        try:
+            self.config = load_array_config(path)
+        except ArrayConfigError as exc:
+            self.get_logger().fatal(f'array file refused: {exc}')
+            raise
+        gp = self.get_parameter
+        self.localizer = SourceLocalizer(self.config)
+        self.world_frame = self.config.world_frame
+        self.robot_mics = [m for m in self.config.microphones if m.mount == 'robot']
+        self.names = self.config.names
+        self.channel_of = {m.name: m.channel for m in self.config.microphones}
+        self._centers = self.config.grid.centers()
+        self.poses = PoseBuffer(tolerance_s=gp('odom_tolerance').value)
+        self.wireless = WirelessMicrophoneStore()
+        self.diag = Diagnostics(f'dynarray_ros: {self.get_name()}',
+                                hardware_id=self.get_fully_qualified_name())
+        self._queue = deque()
+        self._cv = threading.Condition()
+        self._running = True
+        self._state_lock = threading.Lock()  # guards the localizer against reset during processing
+        self._last_stamp = None
+        self._last_end = None
+        self._last_evidence_stamp = -math.inf
+        self._last_odom_stamp = -math.inf
+
+        audio_qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                               depth=int(gp('audio_qos_depth').value))
+        self.create_subscription(PointCloud2, 'audio', self._on_audio, audio_qos)
+        self.create_subscription(Odometry, 'odom', self._on_odom, 50)
+        self.create_subscription(MarkerArray, 'microphones', self._on_microphones, 50)
+        self.pub_source = self.create_publisher(PointStamped, 'source', 10)
+        self.pub_sources = self.create_publisher(MarkerArray, 'sources', 10)
+        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                             reliability=ReliabilityPolicy.RELIABLE)
+        self.pub_evidence = self.create_publisher(PointCloud2, 'evidence_grid', latched)
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        self._wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(gp('diagnostics_period').value, self._publish_diagnostics, clock=self._wall)
+        self._worker = threading.Thread(target=self._work, name='source_localizer_worker', daemon=True)
+        self._worker.start()
+        self.get_logger().info(
+            f'array {path}: {len(self.names)} microphones ({", ".join(self.names)}), grid '
+            f'{self.config.grid.shape} cells of {self.config.grid.resolution} m in {self.world_frame}')
+
+    # ----------------------------------------------------------------- inputs (executor thread)
+    def _warn(self, key, message):
+        self.diag.count(key)
+        self.diag.report(WARN, message.split(':')[0], time.monotonic())
+        self.get_logger().warning(message, throttle_duration_sec=5.0)
+
+    def _on_odom(self, msg):
+        try:
+            stamp_ns, transform = conv.odometry_to_transform(msg)
+        except (ValueError, TypeError) as exc:
+            self._warn('bad odometry', f'odometry refused: {exc}')
+            return
+        if msg.header.frame_id and msg.header.frame_id != self.world_frame:
+            self._warn('odometry in wrong frame',
+                       f'odometry frame {msg.header.frame_id!r} is not the world frame {self.world_frame!r}; '
+                       'used as if it were')
+        stamp = stamp_ns * 1e-9
+        with self._cv:
+            self.poses.add(stamp, transform)
+            self._last_odom_stamp = max(self._last_odom_stamp, stamp)
+            self._cv.notify_all()
+        self.diag.count('odometry messages')
+
+    def _on_microphones(self, msg):
+        for m in msg.markers:
+            if m.ns != MICROPHONE_NS:
+                continue
+            if m.action in (m.DELETE, m.DELETEALL):
+                if m.action == m.DELETEALL:
+                    self.wireless.clear()
+                    continue
+                name = m.text or self._name_of_channel(m.id)
+                if name:
+                    self.wireless.remove(name)
+                    self.diag.count('microphones lost')
+                continue
+            name = m.text or self._name_of_channel(m.id)
+            if name not in self.channel_of:
+                self._warn('unknown microphones', f'microphone marker id {m.id} text {m.text!r}: not a '
+                           'microphone of the array file; ignored')
+                continue
+            if m.header.frame_id and m.header.frame_id != self.world_frame:
+                self._warn('microphones in wrong frame', f'microphone {name}: frame {m.header.frame_id!r} is '
+                           f'not the world frame {self.world_frame!r}; ignored')
+                continue
+            pos = np.array([m.pose.position.x, m.pose.position.y, m.pose.position.z])
+            scale = np.array([m.scale.x, m.scale.y, m.scale.z])
+            if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(scale))):
+                self._warn('bad microphone markers',
+                           f'microphone {name}: non-finite position or scale; ignored')
+                continue
+            sigma = float(np.sqrt(np.mean((scale / 3.0) ** 2)))  # scale is 3 sigma per axis
+            self.wireless.add(name, self.channel_of[name], conv.time_to_seconds(m.header.stamp), pos, sigma)
+            self.diag.count('microphone observations')
+
+    def _name_of_channel(self, channel):
+        for n, c in self.channel_of.items():
+            if c == channel:
+                return n
+        return None
+
+    def _on_audio(self, msg):
+        arrival = time.monotonic()
+        self.diag.tick('audio packets', arrival)
+        self.diag.count('audio packets received')
+        try:
+            packet = conv.pointcloud2_to_audio(msg, expected_names=self.names)
+        except ValueError as exc:  # AudioPacketError is a ValueError
+            self._warn('bad audio packets', f'audio packet refused: {exc}')
+            return
+        stamp = conv.time_to_seconds(msg.header.stamp)
+        problems = packet.problems()
+        if packet.ignored_fields:
+            self._warn('unknown channel names', 'audio packet: fields not in the array file: '
+                       + ', '.join(packet.ignored_fields))
+        if packet.missing_names:
+            self.diag.count('packets missing microphones')
+        bad = ~packet.usable
+        if np.any(bad):
+            self._warn('unusable channels', 'audio packet: channels left out: ' + '; '.join(
+                p for p in problems if not p.startswith(('fields not', 'microphones missing'))))
+        keep = np.flatnonzero(packet.usable)
+        frames = packet.frames[keep]
+        names = [packet.names[i] for i in keep]
+        self._check_timing(stamp, packet.frames.shape[1])
+        with self._cv:
+            if len(self._queue) >= int(self.get_parameter('queue_size').value):
+                self._queue.popleft()
+                self._warn('queue drops', 'processing cannot keep up: oldest queued packet dropped')
+            self._queue.append((stamp, frames, names, arrival))
+            self._cv.notify_all()
+
+    def _check_timing(self, stamp, n_samples):
+        duration = n_samples / self.config.sample_rate
+        if self._last_stamp is not None:
+            if stamp < self._last_stamp:
+                self._warn('stamps backwards', f'audio stamp {stamp:.6f} s is before the previous one '
+                           f'{self._last_stamp:.6f} s')
+            elif stamp > self._last_end + 0.5 * duration:
+                self.diag.count('audio gaps')
+                self.diag.count('packets missed (estimated)',
+                                int(round((stamp - self._last_end) / duration)))
+        self._last_stamp = stamp
+        self._last_end = stamp + duration
+
+    def _on_reset(self, request, response):
+        with self._state_lock:
+            self.localizer.reset()
+        self._last_evidence_stamp = -math.inf
+        self.diag.count('resets')
+        response.success = True
+        response.message = 'evidence grid cleared'
+        self.get_logger().info('evidence grid cleared on request')
+        return response
+
+    # ----------------------------------------------------------------- worker thread
+    def _next_packet(self):
+        """Block until a packet is queued and odometry covers its stamp (or ``odom_wait`` passed)."""
+        with self._cv:
+            while self._running and not self._queue:
+                self._cv.wait(0.2)
+            if not self._running:
+                return None
+            stamp, _, _, arrival = self._queue[0]
+            wait = float(self.get_parameter('odom_wait').value)
+            deadline = arrival + wait
+            while (self._running and self._last_odom_stamp < stamp and self.robot_mics
+                   and time.monotonic() < deadline):
+                self._cv.wait(min(0.05, max(1e-3, deadline - time.monotonic())))
+            if not self._running:
+                return None
+            return self._queue.popleft()
+
+    def _known_microphones(self, stamp):
+        known = {}
+        with self._cv:
+            pose = self.poses.at(stamp)
+        sigma_r = float(self.get_parameter('robot_mic_sigma').value)
+        if pose is not None:
+            for m in self.robot_mics:
+                known[m.name] = KnownMicrophone(m.name, m.channel, pose.apply(m.position), sigma_r)
+        timeout = float(self.get_parameter('mic_timeout').value)
+        for name, (pos, sigma, channel) in self.wireless.at(stamp, timeout).items():
+            known[name] = KnownMicrophone(name, channel, pos, sigma)
+        return known, pose is not None
+
+    def _work(self):
+        while self._running:
+            item = self._next_packet()
+            if item is None:
+                return
+            try:
+                self._process(*item)
+            except Exception as exc:  # noqa: BLE001 - a bug must not kill the worker; say it loudly
+                self.diag.count('processing errors')
+                self.diag.report(ERROR, 'processing error', time.monotonic())
+                self.get_logger().error(f'packet processing failed: {type(exc).__name__}: {exc}',
+                                        throttle_duration_sec=5.0)
+
+    def _process(self, stamp, frames, names, arrival):
+        start = time.monotonic()
+        self.diag.latency('queue wait', start - arrival)
+        known, have_pose = self._known_microphones(stamp)
+        if not have_pose and self.robot_mics:
+            self.diag.count('packets without odometry')
+        with self._state_lock:
+            result = self.localizer.process_packet(frames, names, stamp, known)
+            clusters = list(result.clusters) if result.used else []
+            evidence = None
+            period = float(self.get_parameter('evidence_period').value)
+            if result.used and stamp - self._last_evidence_stamp >= period:
+                evidence = self.localizer.evidence.probability()
+                self._last_evidence_stamp = stamp
+        done = time.monotonic()
+        self.diag.latency('processing', done - start)
+        self.diag.tick('processed packets', done)
+        if not result.used:
+            self.diag.count('packets not used')
+            self.diag.count(f'not used: {result.reason}')
+            return
+        self.diag.count('packets used')
+        self.diag.set_value('microphones in use', ', '.join(result.mic_ids))
+        header_stamp = conv.seconds_to_time(stamp)
+        threshold = float(self.get_parameter('min_log_likelihood').value)
+        if clusters and clusters[0].log_likelihood >= threshold:
+            best = clusters[0]
+            self.pub_source.publish(conv.point_stamped(best.centroid, self.world_frame, header_stamp))
+            self.diag.count('sources published')
+            self.diag.set_value('best source', '[%.2f, %.2f, %.2f] L_c=%.1f'
+                                % (*best.centroid, best.log_likelihood))
+        n_max = int(self.get_parameter('max_sources').value)
+        self.pub_sources.publish(conv.sources_marker_array(clusters[:n_max], self.world_frame, header_stamp))
+        if evidence is not None:
+            keep = evidence > float(self.get_parameter('evidence_threshold').value)
+            self.pub_evidence.publish(conv.evidence_cloud(self._centers[keep], evidence[keep],
+                                                          self.world_frame, header_stamp))
+        self.diag.latency('packet to source (wall)', time.monotonic() - arrival)
+
+    def _publish_diagnostics(self):
+        now = time.monotonic()
+        with self._cv:
+            self.diag.set_value('queue length', len(self._queue))
+        self.diag.set_value('wireless microphones seen', ', '.join(self.wireless.names()) or 'none')
+        self.diag.set_value('evidence updates', int(self.localizer.evidence.n_updates))
+        status = self.diag.status(now)
+        self.pub_diag.publish(conv.diagnostic_array([status], self.get_clock().now().to_msg()))
+
+    def destroy_node(self):
+        """Stop the worker thread, then destroy the node."""
+        with self._cv:
+            self._running = False
+            self._cv.notify_all()
+        self._worker.join(timeout=5.0)
+        return super().destroy_node()
+
+
+def main(args=None):
+    """Run the node (``ros2 run dynarray_ros source_localizer``; ROS arguments in ``args``/argv)."""
+    rclpy.init(args=args)
+    try:
+        node = SourceLocalizerNode()
+    except (ArrayConfigError, ValueError) as exc:
+        print(f'source_localizer: {exc}', file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
