@@ -1,0 +1,221 @@
+# Copyright 2026 dynarray_ros developers
+# Licensed under the Apache License, Version 2.0
+"""
+The whole audio path: packet -> stream inclusion -> spatial likelihood -> evidence grid -> sources.
+
+Used alike by the fusion node, the evaluation and the tests.  Every packet is either used or
+skipped with a reason, and counted; nothing is guessed.  Channels with NaN/Inf samples are left
+out of that packet (the packet is still used when two or more good known channels remain).
+"""
+
+from dataclasses import dataclass, field
+import math
+import time
+from typing import Optional
+
+import numpy as np
+
+from .evidence_grid import EvidenceGrid
+from .gcc_phat import DEFAULT_N_DELAYS
+from .source_extraction import extract_sources, SourceCluster
+from .spatial_grid import GridSpec
+from .spatial_likelihood import SpatialLikelihood
+from .stream_inclusion import DEFAULT_MIN_SEPARATION, microphone_pairs, select_streams
+
+COUNTER_NAMES = ('packets_in', 'packets_used', 'skipped_too_few_mics', 'skipped_no_valid_pair', 'bad_input',
+                 'bad_channels', 'dropped_pairs', 'flat_measurements')
+
+
+@dataclass
+class PacketResult:
+    """
+    Outcome of one packet.
+
+    Attributes
+    ----------
+    used : bool
+        Whether the packet updated the evidence grid.
+    reason : str
+        Why it was skipped, or what was left out of it ('' when used in full).
+    mic_ids : list[str]
+        Microphones used.
+    clusters : list[SourceCluster]
+        Ranked source hypotheses after this packet (empty when not extracted).
+    stats : dict
+        Likelihood max/median/min, number of pairs, excluded channels, dropped pairs, timings (s).
+
+    """
+
+    used: bool
+    reason: str = ''
+    mic_ids: list = field(default_factory=list)
+    clusters: list = field(default_factory=list)
+    stats: dict = field(default_factory=dict)
+
+    @property
+    def best(self) -> Optional[SourceCluster]:
+        """The most likely source cluster, or None."""
+        return self.clusters[0] if self.clusters else None
+
+
+class SourceLocalizer:
+    """
+    GCC-PHAT spatial likelihood + log-odds evidence grid + source extraction for a dynamic array.
+
+    Parameters
+    ----------
+    grid : GridSpec
+        World-fixed grid.
+    sample_rate : float
+        Hz.
+    speed_of_sound : float
+        m/s.
+    n_delays : int
+        Minimum delays per pair's table (paper: 2000).
+    band : (float, float) or None
+        GCC-PHAT band in Hz.
+    p_min, p_max : float
+        Inverse sensor model range.
+    forgetting : float
+        Per-update forgetting of the evidence, [0, 1).
+    fraction : float
+        Extraction keeps cells >= ``fraction`` of the maximum log-odds.
+    min_log_likelihood : float or None
+        Acceptance threshold on a cluster's ``L_c``.
+    move_tolerance : float
+        Metres before a microphone's pairs' lookups are rebuilt.
+    extract_every_packet : bool
+        Run source extraction after every used packet (else call ``sources()``).
+    likelihood_options : dict
+        Further keyword arguments of ``SpatialLikelihood``.
+
+    """
+
+    def __init__(self, grid: GridSpec, sample_rate, speed_of_sound=343.0, n_delays=DEFAULT_N_DELAYS,
+                 band=None, p_min=0.01, p_max=0.99, forgetting=0.0, fraction=0.9, min_log_likelihood=None,
+                 move_tolerance=0.005, min_separation=DEFAULT_MIN_SEPARATION, extract_every_packet=True,
+                 **likelihood_options):
+        self.grid = grid
+        self.sample_rate = float(sample_rate)
+        self.fraction = float(fraction)
+        self.min_log_likelihood = min_log_likelihood
+        self.min_separation = float(min_separation)
+        self.extract_every_packet = bool(extract_every_packet)
+        self.likelihood = SpatialLikelihood(grid, sample_rate, speed_of_sound, n_delays=n_delays, band=band,
+                                            move_tolerance=move_tolerance, min_separation=min_separation,
+                                            **likelihood_options)
+        self.evidence = EvidenceGrid(grid, p_min=p_min, p_max=p_max, forgetting=forgetting)
+        self._counters = dict.fromkeys(COUNTER_NAMES, 0)
+        self.last_stamp = None
+
+    @classmethod
+    def from_config(cls, config, **overrides):
+        """Build from an ArrayConfig-like object with ``sample_rate``, ``speed_of_sound`` and ``grid``."""
+        kwargs = {'speed_of_sound': float(config.speed_of_sound)}
+        kwargs.update(overrides)
+        return cls(config.grid, float(config.sample_rate), **kwargs)
+
+    @property
+    def counters(self):
+        """Return the diagnostics counters as a dict name -> int (with ``lookup_rebuilds``)."""
+        out = dict(self._counters)
+        out['lookup_rebuilds'] = self.likelihood.n_lookup_rebuilds
+        out['evidence_updates'] = self.evidence.n_updates
+        return out
+
+    def reset(self):
+        """Clear the evidence grid (counters and cached lookups are kept)."""
+        self.evidence.reset()
+
+    def sources(self):
+        """Ranked source clusters of the current evidence (list[SourceCluster])."""
+        return extract_sources(self.grid, self.evidence.log_odds, self.fraction, self.min_log_likelihood)
+
+    def _skip(self, counter, reason, **extra):
+        self._counters[counter] += 1
+        return PacketResult(used=False, reason=reason, **extra)
+
+    def process_packet(self, frames, channel_names, stamp, known_microphones):
+        """
+        Process one packet.
+
+        Parameters
+        ----------
+        frames : ndarray (n_ch, n_samples) float
+            Samples of every channel of the packet.
+        channel_names : list[str]
+            Name of each row.
+        stamp : float
+            Packet time in seconds (the caller's ``known_microphones`` must be valid at it).
+        known_microphones : dict[str, KnownMicrophone]
+            Microphones whose world positions are known at ``stamp``.
+
+        Returns a ``PacketResult``; never raises for bad packet content (it is counted instead).
+
+        """
+        self._counters['packets_in'] += 1
+        t0 = time.perf_counter()
+        try:
+            frames = np.asarray(frames, dtype=float)
+        except (TypeError, ValueError) as err:
+            return self._skip('bad_input', f'bad_input: frames are not numeric ({err})')
+        names = list(channel_names)
+        if frames.ndim != 2 or frames.shape[0] != len(names) or frames.shape[1] < 2:
+            return self._skip('bad_input', f'bad_input: frames of shape {frames.shape} for {len(names)} '
+                                           'channel names (need (n_ch, n_samples >= 2))')
+        if len(set(names)) != len(names):
+            return self._skip('bad_input', f'bad_input: duplicate channel names {names}')
+        try:
+            stamp = float(stamp)
+        except (TypeError, ValueError):
+            stamp = math.nan
+        if not math.isfinite(stamp):
+            return self._skip('bad_input', f'bad_input: packet stamp {stamp!r} is not finite')
+        self.last_stamp = stamp
+        finite = np.isfinite(frames).all(axis=1)
+        bad = [names[i] for i in np.flatnonzero(~finite)]
+        notes = []
+        if bad:
+            self._counters['bad_channels'] += len(bad)
+            notes.append(f'excluded non-finite channels {bad}')
+        selection = select_streams(names, known_microphones, exclude=bad)
+        if selection is None:
+            usable = [n for n in names if n in known_microphones and n not in bad]
+            return self._skip('skipped_too_few_mics',
+                              f'too few microphones with known positions ({len(usable)}: {usable})'
+                              + (f'; {notes[0]}' if notes else ''), mic_ids=usable)
+        idx, mic_ids, positions, sigmas = selection
+        pairs, dropped = microphone_pairs(mic_ids, positions, self.min_separation)
+        if dropped:
+            self._counters['dropped_pairs'] += len(dropped)
+            desc = [f'{a}-{b} ({d * 1000:.2f} mm apart)' for a, b, d in dropped]
+            notes.append('dropped degenerate pairs ' + ', '.join(desc))
+        if pairs.shape[0] == 0:
+            return self._skip('skipped_no_valid_pair', 'no valid microphone pair; ' + '; '.join(notes),
+                              mic_ids=mic_ids)
+        likelihood = self.likelihood.compute(frames[idx], mic_ids, positions, sigmas, pairs=pairs)
+        t1 = time.perf_counter()
+        informative = self.evidence.update(likelihood)
+        t2 = time.perf_counter()
+        if not informative:
+            self._counters['flat_measurements'] += 1
+            notes.append('flat likelihood (no evidence added)')
+        self._counters['packets_used'] += 1
+        clusters = self.sources() if self.extract_every_packet else []
+        t3 = time.perf_counter()
+        stats = {
+            'n_pairs': int(pairs.shape[0]),
+            'likelihood_max': float(likelihood.max()),
+            'likelihood_min': float(likelihood.min()),
+            'likelihood_median': float(np.median(likelihood[::max(1, likelihood.size // 8192)])),
+            'excluded_channels': bad,
+            'dropped_pairs': dropped,
+            'pair_weights': dict(zip(self.likelihood.last_pair_ids,
+                                     self.likelihood.last_pair_weights.tolist())),
+            'time_likelihood_s': t1 - t0,
+            'time_update_s': t2 - t1,
+            'time_extract_s': t3 - t2,
+        }
+        stats.update({'time_' + k: v for k, v in self.likelihood.last_timing.items()})
+        return PacketResult(used=True, reason='; '.join(notes), mic_ids=mic_ids, clusters=clusters,
+                            stats=stats)
