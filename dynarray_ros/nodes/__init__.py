@@ -1,0 +1,1 @@
+"""Thin rclpy nodes: each converts messages, holds state and calls the ROS-free core."""

@@ -1,0 +1,37 @@
+# Copyright 2026 dynarray_ros developers
+# Licensed under the Apache License, Version 2.0
+"""Build script of the dynarray_ros ament_python package."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = 'dynarray_ros'
+
+# executable name -> module:function; every one is a `ros2 run dynarray_ros <name>`
+EXECUTABLES = {
+    'demo': 'dynarray_ros.nodes.demo:main',
+}
+
+setup(
+    name=PACKAGE,
+    version='0.1.0',
+    packages=find_packages(exclude=['test', 'test.*']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
+        ('share/' + PACKAGE, ['package.xml']),
+        ('share/' + PACKAGE + '/config', glob('config/*')),
+        ('share/' + PACKAGE + '/launch', glob('launch/*.py')),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='dynarray_ros developers',
+    maintainer_email='dynarray-ros@example.org',
+    description='Dynamic microphone arrays: fiducial-tracked wireless microphones fused with '
+                'on-board microphones for 3D sound source localization.',
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': [f'{name} = {target}' for name, target in EXECUTABLES.items()],
+    },
+)
