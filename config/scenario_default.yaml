@@ -26,12 +26,12 @@ camera:                            # the robot's simulated camera (mounted as in
 robot:
   start: {position: [-1.0, 0.0], yaw: 0.0}
   max_linear_speed: 0.5            # m/s
-  max_angular_speed: 1.2           # rad/s
+  max_angular_speed: 1.5           # rad/s
 wireless_microphones:              # fiducial poses; the marker face looks at face_towards (kept upright)
   - {name: wireless_a, marker_position: [2.0, -0.6, 0.95], face_towards: [-0.5, 0.3, 1.0]}
   - {name: wireless_b, marker_position: [1.8, 1.2, 1.6], face_towards: [-0.5, 0.3, 1.0]}
 tour:                              # base positions, final yaw, dwell time at each stop
-  - {position: [-1.0, -1.2], yaw: 0.48, dwell: 3.0}
-  - {position: [0.0, -1.4], yaw: 0.73, dwell: 3.0}
-  - {position: [-0.5, 1.5], yaw: -0.46, dwell: 3.0}
-  - {position: [-1.4, 0.6], yaw: -0.09, dwell: 3.0}
+  - {position: [-0.2, -1.2], yaw: 0.62, dwell: 2.5}
+  - {position: [-1.1, -0.9], yaw: 0.38, dwell: 2.5}
+  - {position: [-1.3, 0.6], yaw: -0.09, dwell: 2.5}
+  - {position: [-0.5, 1.4], yaw: -0.43, dwell: 2.5}

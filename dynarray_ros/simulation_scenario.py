@@ -459,18 +459,21 @@ class TourController:
     """
     Drive a `RobotKinematics` through tour stops: turn towards, drive to, turn to the stop's yaw, dwell.
 
+    A stop behind the robot is reached backing up (as a differential-drive robot would).
+
     Call `command(t, robot)` with the simulated time t (s) before every integration step; it returns the
     (linear m/s, angular rad/s) command and advances its state. ``dwelling`` is true while the robot
     stands still at a stop; ``done`` once the last dwell is over.
     """
 
     def __init__(self, stops: Sequence[TourStop], position_tolerance=0.03, yaw_tolerance=0.02,
-                 heading_gain=2.0, distance_gain=1.0):
+                 heading_gain=4.0, distance_gain=1.5, min_speed=0.1):
         self.stops = list(stops)
         self.position_tolerance = float(position_tolerance)
         self.yaw_tolerance = float(yaw_tolerance)
         self.heading_gain = float(heading_gain)
         self.distance_gain = float(distance_gain)
+        self.min_speed = float(min_speed)
         self.index = 0
         self.phase = 'drive' if self.stops else 'done'
         self.dwell_until = None
@@ -499,10 +502,15 @@ class TourController:
                     self.phase = 'align'
                     continue
                 heading_err = float(wrap_angle(math.atan2(dy, dx) - robot.yaw))
+                direction = 1.0
+                if abs(heading_err) > math.pi / 2:  # the goal is behind: back up instead of turning round
+                    heading_err = float(wrap_angle(heading_err + math.pi))
+                    direction = -1.0
                 w = self.heading_gain * heading_err
                 # turn on the spot first when far off heading, so the path stays near the straight line
-                v = 0.0 if abs(heading_err) > 0.3 else self.distance_gain * dist * math.cos(heading_err)
-                v = min(v, robot.max_linear_speed)
+                speed = min(max(self.distance_gain * dist, self.min_speed), robot.max_linear_speed)
+                v = 0.0 if abs(heading_err) > 0.3 else speed * math.cos(heading_err)
+                v *= direction
                 return v, w
             if self.phase == 'align':
                 err = float(wrap_angle(stop.yaw - robot.yaw))
@@ -512,8 +520,8 @@ class TourController:
                     self.arrivals.append((self.index, t))
                     continue
                 w = self.heading_gain * err
-                if abs(w) < 0.1:
-                    w = math.copysign(0.1, err)
+                if abs(w) < 0.2:
+                    w = math.copysign(0.2, err)
                 return 0.0, w
             if self.phase == 'dwell':
                 if t + 1e-9 >= self.dwell_until:

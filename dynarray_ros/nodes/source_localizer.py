@@ -143,7 +143,8 @@ class SourceLocalizerNode(Node):
             self.get_logger().fatal(f'array file refused: {exc}')
             raise
         gp = self.get_parameter
-        self.localizer = SourceLocalizer(self.config)
+        self.localizer = SourceLocalizer.from_config(self.config, forgetting=float(gp('forgetting').value),
+                                                     fraction=float(gp('cluster_fraction').value))
         self.world_frame = self.config.world_frame
         self.robot_mics = [m for m in self.config.microphones if m.mount == 'robot']
         self.names = self.config.names
