@@ -37,6 +37,7 @@ from visualization_msgs.msg import MarkerArray
 
 from dynarray_ros.array_config import ArrayConfigError, default_array_file, load_array_config
 from dynarray_ros.diagnostics import Diagnostics, ERROR, WARN
+from dynarray_ros.evidence_grid import logit, sigmoid
 from dynarray_ros.geometry import PoseBuffer
 from dynarray_ros.nodes import conversions as conv
 from dynarray_ros.source_localization import SourceLocalizer
@@ -134,6 +135,10 @@ class SourceLocalizerNode(Node):
         p('audio_qos_depth', 200, _desc('Depth of the reliable `audio` subscription.', 10, 100000,
                                         integer=True))
         p('diagnostics_period', 1.0, _desc('Wall time between two /diagnostics messages (s).', 0.05, 60.0))
+        p('evidence_intensity', 'probability', _desc(
+            'What `evidence_grid` carries in its intensity field: "probability" (the occupancy probability), '
+            '"log_odds" (the raw log-odds, which keep their contrast where probabilities saturate at 1) or '
+            '"relative" (log-odds over the grid maximum, clipped to [0, 1]).'))
         p('max_sources', 10, _desc('Clusters shown in `sources`.', 1, 1000, integer=True))
 
         path = self.get_parameter('array_file').value or str(default_array_file())
@@ -354,7 +359,7 @@ class SourceLocalizerNode(Node):
             evidence = None
             period = float(self.get_parameter('evidence_period').value)
             if result.used and stamp - self._last_evidence_stamp >= period:
-                evidence = self.localizer.evidence.probability()
+                evidence = self.localizer.evidence.log_odds.copy()
                 self._last_evidence_stamp = stamp
         done = time.monotonic()
         self.diag.latency('processing', done - start)
@@ -376,10 +381,23 @@ class SourceLocalizerNode(Node):
         n_max = int(self.get_parameter('max_sources').value)
         self.pub_sources.publish(conv.sources_marker_array(clusters[:n_max], self.world_frame, header_stamp))
         if evidence is not None:
-            keep = evidence > float(self.get_parameter('evidence_threshold').value)
-            self.pub_evidence.publish(conv.evidence_cloud(self._centers[keep], evidence[keep],
-                                                          self.world_frame, header_stamp))
+            self.pub_evidence.publish(self._evidence_cloud(evidence, header_stamp))
         self.diag.latency('packet to source (wall)', time.monotonic() - arrival)
+
+    def _evidence_cloud(self, log_odds, stamp):
+        thr = float(self.get_parameter('evidence_threshold').value)
+        keep = log_odds > (logit(thr) if 0.0 < thr < 1.0 else (-np.inf if thr <= 0.0 else np.inf))
+        mode = self.get_parameter('evidence_intensity').value
+        if mode == 'log_odds':
+            value = log_odds[keep]
+        elif mode == 'relative':
+            peak = float(log_odds.max())
+            value = np.clip(log_odds[keep] / peak, 0.0, 1.0) if peak > 0 else np.zeros(int(keep.sum()))
+        else:
+            if mode != 'probability':
+                self._warn('bad parameters', f'evidence_intensity {mode!r} unknown; probability sent')
+            value = sigmoid(log_odds[keep])
+        return conv.evidence_cloud(self._centers[keep], value, self.world_frame, stamp)
 
     def _publish_diagnostics(self):
         now = time.monotonic()
