@@ -94,7 +94,7 @@ class DetectorParams:
     corner_refinement_win_size : int
         Half window, px, of ``'subpixel'``.
     corner_refinement_max_iterations : int
-        Iterations of the OpenCV refinements; ``'edge'`` uses ``min(3, this)`` line fits.
+        Iterations of the OpenCV refinements.
     corner_refinement_min_accuracy : float
         Convergence threshold, px, of the OpenCV refinements.
     upscale_small : bool
@@ -103,10 +103,14 @@ class DetectorParams:
         Upscaling factor of those crops (2..4).
     upscale_max_side_px : float
         Only candidates with a mean side below this (px) are re-decoded.
+    upscale_margin : float
+        Context kept around a re-decoded candidate, in sides (the white quiet zone must be inside).
     detect_inverted_marker : bool
         Also accept white-on-black markers.
     min_edge_contrast : float
         Minimum black/white difference, grey levels, of an edge profile used by ``'edge'``.
+    edge_passes : int
+        Line-fit passes of ``'edge'`` (each re-centres the edge profiles on the previous corners).
 
     """
 
@@ -129,8 +133,10 @@ class DetectorParams:
     upscale_small: bool = True
     upscale_factor: int = 3
     upscale_max_side_px: float = 60.0
+    upscale_margin: float = 0.6
     detect_inverted_marker: bool = False
     min_edge_contrast: float = 8.0
+    edge_passes: int = 2
 
     def validate(self):
         """Raise ``ValueError`` naming the first inconsistent setting."""
@@ -151,6 +157,8 @@ class DetectorParams:
             raise ValueError('perspective_remove_pixel_per_cell must be >= 1')
         if not 1 <= int(self.upscale_factor) <= 8:
             raise ValueError('upscale_factor must be within 1..8')
+        if int(self.edge_passes) < 1:
+            raise ValueError('edge_passes must be >= 1')
 
     def to_opencv(self, refinement=None):
         """Build OpenCV ``DetectorParameters`` with these settings (``refinement`` overrides the method)."""
@@ -230,12 +238,33 @@ class _OpenCVAruco:
         return ids, corners, rejected
 
 
+def _border_contrast(gray, quad, n_cells):
+    """Median grey level half a cell outside the quad minus half a cell inside (its black border)."""
+    n = float(n_cells)
+    src = np.array([[0, 0], [n, 0], [n, n], [0, n]], dtype=np.float32)
+    H = cv2.getPerspectiveTransform(src, np.asarray(quad, dtype=np.float32)).astype(np.float64)
+    u = np.linspace(0.25, n - 0.25, 4 * n_cells)
+    rings = []
+    for off in (0.5, -0.5):  # inside, outside
+        lo, hi = np.full_like(u, off), np.full_like(u, n - off)
+        sides = [np.stack([u, lo]), np.stack([u, hi]), np.stack([lo, u]), np.stack([hi, u])]
+        rings.append(np.concatenate(sides, axis=1))
+    P = np.vstack([np.concatenate(rings, axis=1), np.ones(2 * rings[0].shape[1])])
+    U = H @ P
+    x = (U[0] / U[2]).astype(np.float32)[None]
+    y = (U[1] / U[2]).astype(np.float32)[None]
+    v = cv2.remap(gray, x, y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float64).ravel()
+    half = rings[0].shape[1]
+    return float(np.median(v[half:]) - np.median(v[:half]))
+
+
 def _line_intersection(p1, d1, p2, d2):
-    a = np.array([d1, -d2]).T
-    if abs(np.linalg.det(a)) < 1e-9:
+    det = d2[0] * d1[1] - d1[0] * d2[1]
+    if abs(det) < 1e-9:
         return None
-    t = np.linalg.solve(a, p2 - p1)
-    return p1 + t[0] * d1
+    q = p2 - p1
+    t = (d2[0] * q[1] - q[0] * d2[1]) / det
+    return p1 + t * d1
 
 
 def refine_corners_edge(gray, corners, n_cells, iterations=2, min_contrast=8.0):
@@ -262,57 +291,75 @@ def refine_corners_edge(gray, corners, n_cells, iterations=2, min_contrast=8.0):
         degenerate lines, or a move larger than ``max(2 px, 15 % of a side)``).
 
     """
-    img = np.asarray(gray, dtype=np.float32)
     start = np.asarray(corners, dtype=np.float64).reshape(4, 2)
-    c = start.copy()
+    sides0 = np.linalg.norm(start - np.roll(start, -1, axis=0), axis=1)
+    if sides0.min() < 4.0 or not np.all(np.isfinite(start)):
+        return start
+    # work on a float crop around the quad only
+    pad = int(np.ceil(max(0.8 * sides0.max() / n_cells, 1.0))) + 4
+    h, w = np.shape(gray)[:2]
+    x0 = max(int(np.floor(start[:, 0].min())) - pad, 0)
+    y0 = max(int(np.floor(start[:, 1].min())) - pad, 0)
+    x1 = min(int(np.ceil(start[:, 0].max())) + pad + 1, w)
+    y1 = min(int(np.ceil(start[:, 1].max())) + pad + 1, h)
+    if x1 - x0 < 4 or y1 - y0 < 4:
+        return start
+    img = np.asarray(gray[y0:y1, x0:x1], dtype=np.float32)
+    origin = np.array([x0, y0], dtype=np.float64)
+    c = start - origin
+    k = max(int(sides0.max() / 1.5), 6)
+    n_s = 2 * int(np.ceil(max(0.8 * sides0.max() / n_cells, 1.0) / 0.25)) + 1
+    unit = np.linspace(-1.0, 1.0, n_s)
+    frac_t = np.linspace(0.12, 0.88, k)
     for _ in range(max(1, int(iterations))):
-        centre = c.mean(axis=0)
+        a = c
+        b = np.roll(c, -1, axis=0)
+        d = b - a
+        side = np.linalg.norm(d, axis=1)
+        if side.min() < 4.0:
+            return start
+        d = d / side[:, None]
+        n = np.stack([d[:, 1], -d[:, 0]], axis=1)
+        outward = np.einsum('ij,ij->i', 0.5 * (a + b) - c.mean(axis=0), n) < 0
+        n[outward] *= -1.0
+        # profiles stay within the black border cell and the white margin: +-0.8 cell
+        half = np.maximum(0.8 * side / n_cells, 1.0)
+        s = half[:, None] * unit[None, :]                                   # (4, n_s)
+        t = side[:, None] * frac_t[None, :]                                 # (4, k)
+        pts = (a[:, None, None, :] + t[:, :, None, None] * d[:, None, None, :]
+               + s[:, None, :, None] * n[:, None, None, :])                 # (4, k, n_s, 2)
+        prof = cv2.remap(img, pts[..., 0].reshape(4 * k, n_s).astype(np.float32),
+                         pts[..., 1].reshape(4 * k, n_s).astype(np.float32), cv2.INTER_LINEAR,
+                         borderMode=cv2.BORDER_REPLICATE).astype(np.float64).reshape(4, k, n_s)
+        inner = unit <= 0
+        lo = prof[:, :, inner].min(axis=2)
+        hi = prof[:, :, ~inner | (unit == 0)].max(axis=2)
+        mid = 0.5 * (lo + hi)
+        above = prof >= mid[..., None]
+        rising = ~above[..., :-1] & above[..., 1:]
+        centre_dist = np.abs(0.5 * (unit[:-1] + unit[1:]))
+        dist = np.where(rising, centre_dist[None, None, :], np.inf)
+        j = np.argmin(dist, axis=2)                                          # (4, k)
+        jd = np.take_along_axis(dist, j[..., None], axis=2)[..., 0]
+        ok = np.isfinite(jd) & (hi - lo >= min_contrast)
+        p0 = np.take_along_axis(prof, j[..., None], axis=2)[..., 0]
+        p1 = np.take_along_axis(prof, (j + 1)[..., None], axis=2)[..., 0]
+        f = (mid - p0) / np.maximum(p1 - p0, 1e-9)
+        s0 = np.take_along_axis(s, j, axis=1)
+        s1 = np.take_along_axis(s, j + 1, axis=1)
+        sc = s0 + f * (s1 - s0)
+        edge = a[:, None, :] + t[..., None] * d[:, None, :] + sc[..., None] * n[:, None, :]   # (4, k, 2)
         lines = []
         for i in range(4):
-            a, b = c[i], c[(i + 1) % 4]
-            d = b - a
-            side = float(np.linalg.norm(d))
-            if side < 4.0:
+            e = edge[i][ok[i]]
+            if len(e) < 3:
                 return start
-            d /= side
-            n = np.array([d[1], -d[0]])
-            if np.dot(0.5 * (a + b) - centre, n) < 0:
-                n = -n  # outward normal
-            half = max(0.8 * side / n_cells, 1.0)  # stay within the black border cell and the white margin
-            k = max(int(side / 1.5), 6)
-            t = np.linspace(0.12, 0.88, k) * side
-            s = np.arange(-half, half + 1e-9, 0.25)
-            pts = a[None, None, :] + t[:, None, None] * d + s[None, :, None] * n
-            prof = cv2.remap(img, pts[..., 0].astype(np.float32), pts[..., 1].astype(np.float32),
-                             cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
-            lo = prof[:, s <= 0].min(axis=1)
-            hi = prof[:, s >= 0].max(axis=1)
-            mid = 0.5 * (lo + hi)
-            above = prof >= mid[:, None]
-            rising = ~above[:, :-1] & above[:, 1:]
-            dist = np.where(rising, np.abs(s[None, :-1] + 0.125), np.inf)
-            j = np.argmin(dist, axis=1)
-            ok = np.isfinite(dist[np.arange(k), j]) & (hi - lo >= min_contrast)
-            if ok.sum() < 3:
-                return start
-            rows = np.nonzero(ok)[0]
-            jj = j[rows]
-            p0 = prof[rows, jj]
-            p1 = prof[rows, jj + 1]
-            frac = (mid[rows] - p0) / np.maximum(p1 - p0, 1e-9)
-            sc = s[jj] + frac * (s[jj + 1] - s[jj])
-            edge = a + t[rows, None] * d + sc[:, None] * n
-            for _ in range(2):  # total least squares line, then once more without outliers
-                m = edge.mean(axis=0)
-                _, _, vt = np.linalg.svd(edge - m)
-                resid = np.abs((edge - m) @ vt[1])
-                keep = resid <= max(3.0 * np.median(resid) * 1.4826, 0.2)
-                if keep.sum() < 3 or keep.all():
-                    break
-                edge = edge[keep]
-            m = edge.mean(axis=0)
-            _, _, vt = np.linalg.svd(edge - m)
-            lines.append((m, vt[0]))
+            m, u = _fit_line(e)
+            resid = np.abs((e - m) @ np.array([-u[1], u[0]]))
+            keep = resid <= max(3.0 * 1.4826 * float(np.median(resid)), 0.2)
+            if 3 <= keep.sum() < len(e):  # once more without the outliers (corners of clutter, bits)
+                m, u = _fit_line(e[keep])
+            lines.append((m, u))
         new = []
         for i in range(4):
             p = _line_intersection(lines[(i - 1) % 4][0], lines[(i - 1) % 4][1], lines[i][0], lines[i][1])
@@ -320,11 +367,19 @@ def refine_corners_edge(gray, corners, n_cells, iterations=2, min_contrast=8.0):
                 return start
             new.append(p)
         new = np.array(new)
-        side_mean = _perimeter(start) / 4.0
-        if np.abs(new - start).max() > max(2.0, 0.15 * side_mean):
+        if np.abs(new + origin - start).max() > max(2.0, 0.15 * float(sides0.mean())):
             return start
         c = new
-    return c
+    return c + origin
+
+
+def _fit_line(points):
+    """Total-least-squares line through points (m, 2): (centroid (2,), unit direction (2,))."""
+    m = points.mean(axis=0)
+    q = points - m
+    sxx, syy, sxy = float(q[:, 0] @ q[:, 0]), float(q[:, 1] @ q[:, 1]), float(q[:, 0] @ q[:, 1])
+    theta = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
+    return m, np.array([np.cos(theta), np.sin(theta)])
 
 
 class FiducialDetector:
@@ -358,6 +413,7 @@ class FiducialDetector:
         self._crop = _OpenCVAruco(self.dictionary, self.params.to_opencv(refinement='apriltag'),
                                   corner_offset=APRILTAG_CORNER_OFFSET)
         self.n_upscaled = 0
+        self.n_skipped_candidates = 0
 
     def detect(self, gray):
         """
@@ -388,8 +444,7 @@ class FiducialDetector:
         out = []
         for i, c, up in found:
             if self.params.corner_refinement == 'edge':
-                passes = min(3, max(1, self.params.corner_refinement_max_iterations))
-                c = refine_corners_edge(gray, c, self.n_cells, iterations=passes,
+                c = refine_corners_edge(gray, c, self.n_cells, iterations=self.params.edge_passes,
                                         min_contrast=self.params.min_edge_contrast)
             if not np.all(np.isfinite(c)):
                 warnings.warn('marker %d: non-finite corners dropped' % i)
@@ -411,7 +466,11 @@ class FiducialDetector:
                 continue
             if any(np.linalg.norm(centre - t) < 0.3 * max(side, sd) for t, sd in zip(taken, sides)):
                 continue
-            m = int(np.ceil(0.6 * side)) + 2
+            # a marker has a dark border inside the quad and a bright margin outside: skip other quads
+            if _border_contrast(gray, cand, self.n_cells) < 2.0 * self.params.min_edge_contrast:
+                self.n_skipped_candidates += 1
+                continue
+            m = int(np.ceil(self.params.upscale_margin * side)) + 2
             x0, y0 = max(int(cand[:, 0].min()) - m, 0), max(int(cand[:, 1].min()) - m, 0)
             x1, y1 = min(int(cand[:, 0].max()) + m + 1, w), min(int(cand[:, 1].max()) + m + 1, h)
             crop = cv2.resize(gray[y0:y1, x0:x1], None, fx=s, fy=s, interpolation=cv2.INTER_CUBIC)
