@@ -86,6 +86,7 @@ class EvidenceGrid:
         self.n_flat = 0
         stride = max(1, grid.n_cells // _BACKGROUND_SAMPLE)
         self._sample = slice(0, None, stride)
+        self._scratch = None
 
     def reset(self):
         """Forget all evidence (every cell back to the 0.5 prior)."""
@@ -99,22 +100,36 @@ class EvidenceGrid:
 
         ``likelihood`` (n_cells,) finite values (any scale).  Returns None for a flat measurement.
         """
-        f = self._check(likelihood)
+        x = self._centred_probability(self._check(likelihood))
+        if x is None:
+            return None
+        return x + np.float32(0.5)
+
+    def _centred_probability(self, f):
+        """``p - 0.5`` (n_cells,) float32 of the sensor model (in a scratch buffer), or None when flat."""
         f_max = float(f.max())
         f_min = float(f.min())
+        if not math.isfinite(f_max) or not math.isfinite(f_min):
+            raise ValueError('likelihood contains NaN or Inf')
         if not f_max - f_min > self.flat_tolerance:
             return None
         b = float(np.median(f[self._sample]))
         b = min(max(b, f_min), f_max)
-        p = np.empty(f.shape, dtype=np.float32)
-        up = f >= b
         hi = (self.p_max - 0.5) / (f_max - b) if f_max > b else 0.0
         lo = (0.5 - self.p_min) / (b - f_min) if b > f_min else 0.0
-        # two affine maps, selected per cell
-        np.multiply(f - b, np.where(up, np.float32(hi), np.float32(lo)), out=p)
-        p += np.float32(0.5)
-        np.clip(p, self.p_min, self.p_max, out=p)
-        return p
+        if self._scratch is None:
+            # reused between updates: fresh multi-MB arrays would page-fault on every packet
+            self._scratch = (np.empty(f.shape, np.float32), np.empty(f.shape, np.float32))
+        d, pos = self._scratch
+        np.subtract(f, np.float32(b), out=d, dtype=np.float32)
+        # two affine maps: slope lo below the background, hi above it
+        np.maximum(d, np.float32(0.0), out=pos)
+        d -= pos                                   # the negative part
+        d *= np.float32(lo)
+        pos *= np.float32(hi)
+        x = np.add(d, pos, out=d)
+        np.clip(x, np.float32(self.p_min - 0.5), np.float32(self.p_max - 0.5), out=x)
+        return x
 
     def _check(self, likelihood):
         f = np.asarray(likelihood)
@@ -122,8 +137,6 @@ class EvidenceGrid:
             raise ValueError(f'likelihood must have shape ({self.grid.n_cells},), got {f.shape}')
         if f.dtype not in (np.float32, np.float64):
             f = f.astype(np.float64)
-        if not np.isfinite(f.max()) or not np.isfinite(f.min()):
-            raise ValueError('likelihood contains NaN or Inf')
         return f
 
     def update(self, likelihood):
@@ -132,14 +145,18 @@ class EvidenceGrid:
 
         Returns True when the measurement was informative, False when flat (nothing added).
         """
-        p = self.measurement_probability(likelihood)
+        x = self._centred_probability(self._check(likelihood))
         self.n_updates += 1
         if self.forgetting > 0.0:
             self.log_odds *= 1.0 - self.forgetting
-        if p is None:
+        if x is None:
             self.n_flat += 1
             return False
-        self.log_odds += np.log(p / (np.float32(1.0) - p))
+        # log(p / (1 - p)) with p = 0.5 + x is 2 atanh(2 x): one transcendental pass
+        x *= np.float32(2.0)
+        np.arctanh(x, out=x)
+        x *= np.float32(2.0)
+        self.log_odds += x
         return True
 
     def add_probability(self, p):

@@ -119,7 +119,7 @@ def bin_omegas(bins, n_fft, sample_rate):
     return 2.0 * np.pi * float(sample_rate) * np.asarray(bins, dtype=float) / int(n_fft)
 
 
-def direct_energy(cross, omegas, delays, chunk=4096):
+def direct_energy(cross, omegas, delays, chunk=256):
     """
     Evaluate ``E(tau) = Re sum_i cross[i] exp(j omegas[i] tau)`` by the direct sum.
 

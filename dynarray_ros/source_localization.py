@@ -107,6 +107,7 @@ class SourceLocalizer:
         self.evidence = EvidenceGrid(grid, p_min=p_min, p_max=p_max, forgetting=forgetting)
         self._counters = dict.fromkeys(COUNTER_NAMES, 0)
         self.last_stamp = None
+        self._likelihood_buffer = None
 
     @classmethod
     def from_config(cls, config, **overrides):
@@ -193,7 +194,10 @@ class SourceLocalizer:
         if pairs.shape[0] == 0:
             return self._skip('skipped_no_valid_pair', 'no valid microphone pair; ' + '; '.join(notes),
                               mic_ids=mic_ids)
-        likelihood = self.likelihood.compute(frames[idx], mic_ids, positions, sigmas, pairs=pairs)
+        if self._likelihood_buffer is None:
+            self._likelihood_buffer = np.empty(self.grid.n_cells, dtype=np.float32)
+        likelihood = self.likelihood.compute(frames[idx], mic_ids, positions, sigmas, pairs=pairs,
+                                             out=self._likelihood_buffer)
         t1 = time.perf_counter()
         informative = self.evidence.update(likelihood)
         t2 = time.perf_counter()

@@ -17,9 +17,9 @@ import numpy as np
 # relative slack when checking that an extent is a whole number of cells (decimal yaml values)
 _MULTIPLE_TOLERANCE = 1e-6
 
-# bytes per cell that the localisation pipeline keeps besides the per-pair lookups:
-# float32 likelihood + float64 log-odds + float64 scratch of the evidence update + float32 scratch
-_RESIDENT_BYTES_PER_CELL = 4 + 8 + 8 + 4
+# bytes per cell that the localisation pipeline keeps besides the per-pair lookups: float32
+# likelihood + float32 gather buffer + float64 log-odds + two float32 scratch arrays of the update
+_RESIDENT_BYTES_PER_CELL = 4 + 4 + 8 + 4 + 4
 # cells processed at once while (re)building lookups; bounds the transient memory of a rebuild
 BUILD_CHUNK_CELLS = 65536
 

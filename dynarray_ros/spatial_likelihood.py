@@ -155,6 +155,7 @@ class SpatialLikelihood:
         self.last_timing = {}
         self._lookups = OrderedDict()
         self._bins_cache = {}
+        self._buf = None
 
     # geometry ------------------------------------------------------------------------------------------
 
@@ -305,7 +306,7 @@ class SpatialLikelihood:
             tables.append(_stack_levels(raw, entry.level_step, entry.n_levels))
         return tables
 
-    def compute(self, frames, mic_ids, positions, position_sigmas=None, pairs=None):
+    def compute(self, frames, mic_ids, positions, position_sigmas=None, pairs=None, out=None):
         """
         Spatial likelihood (n_cells,) float32 in [-1, 1] of one packet.
 
@@ -322,6 +323,8 @@ class SpatialLikelihood:
         pairs : ndarray (n_pairs, 2) int or None
             Row pairs to use; None = every pair farther apart than ``min_separation`` (the dropped
             degenerate pairs are in ``last_dropped_pairs``).
+        out : ndarray (n_cells,) float32 or None
+            Array to write the result into (saves an allocation per packet on large grids).
 
         Raises ``ValueError`` on malformed input or when no usable pair remains.
 
@@ -333,8 +336,16 @@ class SpatialLikelihood:
         tables = self.pair_energies(frames, oriented, entries, weights)
         t2 = time.perf_counter()
         n_cells = self.grid.n_cells
-        acc = np.empty(n_cells, dtype=np.float32)
-        buf = np.empty(n_cells, dtype=np.float32)
+        if out is None:
+            acc = np.empty(n_cells, dtype=np.float32)
+        else:
+            if out.shape != (n_cells,) or out.dtype != np.float32:
+                raise ValueError(f'out must be a float32 array of shape ({n_cells},)')
+            acc = out
+        if self._buf is None:
+            # reused between packets: a fresh multi-MB array would page-fault on every packet
+            self._buf = np.empty(n_cells, dtype=np.float32)
+        buf = self._buf
         np.take(tables[0], entries[0].index, out=acc)
         for entry, table in zip(entries[1:], tables[1:]):
             np.take(table, entry.index, out=buf)
