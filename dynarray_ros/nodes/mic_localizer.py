@@ -76,8 +76,8 @@ class MicLocalizerNode(Node):
         p('odom_wait', 1.0, _desc('Wall time an image waits for odometry covering its stamp (s).', 0.0, 30.0))
         p('corner_sigma_px', 0.3, _desc('Marker corner noise assumed for the pose covariance (px).',
                                         0.01, 20.0, read_only=True))
-        p('queue_size', 5, _desc('Images waiting for processing; beyond this the oldest is dropped and '
-                                 'counted.', 1, 1000, integer=True))
+        p('queue_size', 30, _desc('Images waiting for processing; beyond this the oldest is dropped and '
+                                  'counted.', 1, 1000, integer=True))
         p('diagnostics_period', 1.0, _desc('Wall time between two /diagnostics messages (s).', 0.05, 60.0))
 
         gp = self.get_parameter
@@ -95,6 +95,7 @@ class MicLocalizerNode(Node):
         self._camera_key = None
         self._queue = deque()
         self._cv = threading.Condition()
+        self._warned = {}  # warning key -> (last logged, suppressed since)
         self._running = True
         self._last_odom_stamp = -float('inf')
         self._published = set()  # channels with a live sphere
@@ -114,9 +115,17 @@ class MicLocalizerNode(Node):
 
     # ----------------------------------------------------------------- inputs (executor thread)
     def _warn(self, key, message):
+        """Count ``key``, raise the status to WARN and log ``message`` (at most every 5 s per key)."""
+        now = time.monotonic()
         self.diag.count(key)
-        self.diag.report(WARN, key, time.monotonic())
-        self.get_logger().warning(message, throttle_duration_sec=5.0)
+        self.diag.report(WARN, key, now)
+        last, suppressed = self._warned.get(key, (-1e9, 0))
+        if now - last >= 5.0:
+            more = f' ({suppressed} more since the last report)' if suppressed else ''
+            self.get_logger().warning(message + more)
+            self._warned[key] = (now, 0)
+        else:
+            self._warned[key] = (last, suppressed + 1)
 
     def _on_camera_info(self, msg):
         key = (msg.width, msg.height, tuple(msg.k), tuple(msg.d), msg.distortion_model)

@@ -161,6 +161,7 @@ class SourceLocalizerNode(Node):
                                 hardware_id=self.get_fully_qualified_name())
         self._queue = deque()
         self._cv = threading.Condition()
+        self._warned = {}  # warning key -> (last logged, suppressed since)
         self._running = True
         self._state_lock = threading.Lock()  # guards the localizer against reset during processing
         self._last_stamp = None
@@ -190,9 +191,17 @@ class SourceLocalizerNode(Node):
 
     # ----------------------------------------------------------------- inputs (executor thread)
     def _warn(self, key, message):
+        """Count ``key``, raise the status to WARN and log ``message`` (at most every 5 s per key)."""
+        now = time.monotonic()
         self.diag.count(key)
-        self.diag.report(WARN, message.split(':')[0], time.monotonic())
-        self.get_logger().warning(message, throttle_duration_sec=5.0)
+        self.diag.report(WARN, key, now)
+        last, suppressed = self._warned.get(key, (-1e9, 0))
+        if now - last >= 5.0:
+            more = f' ({suppressed} more since the last report)' if suppressed else ''
+            self.get_logger().warning(message + more)
+            self._warned[key] = (now, 0)
+        else:
+            self._warned[key] = (last, suppressed + 1)
 
     def _on_odom(self, msg):
         try:
