@@ -7,7 +7,8 @@ End to end over topics: the installed simulator, mic_localizer and source_locali
    within 0.25 m of ``ground_truth/source``. The test also records what the simulator published and checks
    the topic contract (stamps taken from the inputs, marker layout, evidence cloud fields, no packet lost).
 2. Replay: that recording (old stamps) is played at 5x real time into a fresh mic_localizer and
-   source_localizer in another namespace; the result must again be within 0.25 m, every packet processed.
+   source_localizer in another namespace, running on ``use_sim_time`` with the replay publishing
+   ``/clock`` from the recorded stamps; the result must again be within 0.25 m, every packet processed.
 """
 
 import time
@@ -22,6 +23,7 @@ pytest.importorskip('rclpy')
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
 from geometry_msgs.msg import PointStamped  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2  # noqa: E402
@@ -193,12 +195,14 @@ def test_replay_at_five_times_real_time(ros_process, ros_node):
     messages = _recording['messages']
     assert messages
     args = ('--ros-args', '-r', '__ns:=/replay')
-    ros_process('mic_localizer', args=args)
-    ros_process('source_localizer', params={'evidence_period': 2.0}, args=args)
+    ros_process('mic_localizer', params={'use_sim_time': True}, args=args)
+    ros_process('source_localizer', params={'evidence_period': 2.0, 'use_sim_time': True}, args=args)
     node, spin_until = ros_node('e2e_replayer')
     obs = Observer(node, prefix='/replay/')
     pubs = {name: node.create_publisher(typ, '/replay/' + name, QoSProfile(
         depth=500, reliability=ReliabilityPolicy.RELIABLE)) for name, typ in RECORDED}
+    clock = node.create_publisher(Clock, '/clock', 10)
+    clock.publish(Clock(clock=messages[0][2].header.stamp))
     _wait_for_nodes(obs, spin_until, ('mic_localizer', 'source_localizer'))
     assert spin_until(lambda: pubs['audio'].get_subscription_count() >= 2
                       and pubs['image_raw'].get_subscription_count() >= 2, 20.0)
@@ -207,9 +211,13 @@ def test_replay_at_five_times_real_time(ros_process, ros_node):
     rate = 5.0
     first = messages[0][0]
     start = time.monotonic()
+    now_ns = 0
     for arrival, name, msg in messages:
         due = start + (arrival - first) / rate
         spin_until(lambda: time.monotonic() >= due, max(0.0, due - time.monotonic()) + 0.01)
+        if _ns(msg.header.stamp) > now_ns:  # the recording's clock, as a bag player with --clock
+            now_ns = _ns(msg.header.stamp)
+            clock.publish(Clock(clock=msg.header.stamp))
         pubs[name].publish(msg)
     play_s = time.monotonic() - start
     n_audio = sum(1 for _, name, _ in messages if name == 'audio')
