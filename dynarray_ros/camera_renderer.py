@@ -62,7 +62,10 @@ class RenderOptions:
     Attributes
     ----------
     samples_per_pixel : int
-        Sub-pixel samples per pixel (N-rooks pattern), >= 1.
+        Sub-pixel samples of the first pass over every pixel a marker may cover, >= 1.
+    edge_samples_per_pixel : int
+        Samples of the second pass over pixels the first found mixed (and their neighbours): edges are
+        integrated with these (89: coverage of an edge pixel within 0.025 px, 233: 0.01 px).
     quiet_zone : float
         Width of the white border around the black square, in marker cells.
     mount_margin : float
@@ -108,7 +111,8 @@ class RenderOptions:
         Encoding gamma (output = linear ** (1 / gamma)); 1 for a linear camera.
     """
 
-    samples_per_pixel: int = 16
+    samples_per_pixel: int = 13
+    edge_samples_per_pixel: int = 89
     quiet_zone: float = 1.0
     mount_margin: float = 0.0
     black: float = 0.04
@@ -215,16 +219,22 @@ def marker_cells(dictionary_name, marker_id):
     return bits
 
 
-def _rook_offsets(n):
-    """N-rooks sub-pixel offsets in (-0.5, 0.5)^2: every x and every y coordinate occurs once."""
+@functools.lru_cache(maxsize=16)
+def _lattice_offsets(n):
+    """Sub-pixel offsets in (-0.5, 0.5)^2 of an n-point Fibonacci-type rank-1 lattice, (n, 2).
+
+    Every x and every y occurs once (an N-rooks set) and, with the golden-ratio stride, the coverage of a
+    straight edge at any angle is estimated with near-minimal error (233 points: <= 0.035 of a pixel).
+    """
     if n <= 1:
-        return np.zeros((1, 2))
-    i = np.arange(n)
-    # a stride near n / golden ratio spreads the points in 2D
-    stride = max(1, int(round(n / 1.618)))
+        return np.zeros((1, 2), dtype=np.float32)
+    stride = max(1, int(round(n / 1.6180339887)))
     while np.gcd(stride, n) != 1:
         stride += 1
-    return np.stack([(i + 0.5) / n - 0.5, ((i * stride) % n + 0.5) / n - 0.5], axis=-1)
+    i = np.arange(n)
+    out = np.stack([(i + 0.5) / n - 0.5, ((i * stride) % n + 0.5) / n - 0.5], axis=-1).astype(np.float32)
+    out.flags.writeable = False
+    return out
 
 
 @functools.lru_cache(maxsize=8)
@@ -290,6 +300,27 @@ def _illumination(camera, options):
     return np.clip(light, 0.0, None)[..., None].astype(np.float32)
 
 
+def motion_kernel(length_px, angle_deg):
+    """Normalised kernel of a uniform linear motion over ``length_px`` pixels at ``angle_deg``, 2D float32.
+
+    The segment is integrated with bilinear splats, so a motion along a pixel axis does not blur across it.
+    """
+    length = float(length_px)
+    n = int(np.ceil(length)) + 3
+    n += 1 - n % 2
+    k = np.zeros((n, n), np.float64)
+    c = (n - 1) / 2.0
+    s = (np.arange(max(16, int(length * 32))) + 0.5) / max(16, int(length * 32)) - 0.5
+    a = np.radians(angle_deg)
+    x, y = c + length * s * np.cos(a), c + length * s * np.sin(a)
+    x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)
+    fx, fy = x - x0, y - y0
+    for dx, dy, wgt in ((0, 0, (1 - fx) * (1 - fy)), (1, 0, fx * (1 - fy)), (0, 1, (1 - fx) * fy),
+                        (1, 1, fx * fy)):
+        np.add.at(k, (y0 + dy, x0 + dx), wgt)
+    return (k / k.sum()).astype(np.float32)
+
+
 def _blur(img, options):
     if options.defocus_sigma_px > 0:
         img = cv2.GaussianBlur(img, (0, 0), float(options.defocus_sigma_px), borderType=cv2.BORDER_REFLECT)
@@ -304,18 +335,8 @@ def _blur(img, options):
         k = cv2.resize(big, (n, n), interpolation=cv2.INTER_AREA)
         img = cv2.filter2D(img, -1, k / k.sum(), borderType=cv2.BORDER_REFLECT)
     if options.motion_blur_px > 0:
-        length = float(options.motion_blur_px)
-        n = int(np.ceil(length)) + 3
-        n += 1 - n % 2
-        ss = 8
-        big = np.zeros((n * ss, n * ss), np.float32)
-        c = (n * ss - 1) / 2.0
-        a = np.radians(options.motion_blur_angle_deg)
-        dx, dy = 0.5 * length * ss * np.cos(a), 0.5 * length * ss * np.sin(a)
-        cv2.line(big, (int(round((c - dx) * 16)), int(round((c - dy) * 16))),
-                 (int(round((c + dx) * 16)), int(round((c + dy) * 16))), 1.0, ss, cv2.LINE_AA, shift=4)
-        k = cv2.resize(big, (n, n), interpolation=cv2.INTER_AREA)
-        img = cv2.filter2D(img, -1, k / k.sum(), borderType=cv2.BORDER_REFLECT)
+        img = cv2.filter2D(img, -1, motion_kernel(options.motion_blur_px, options.motion_blur_angle_deg),
+                           borderType=cv2.BORDER_REFLECT)
     return img
 
 
@@ -350,6 +371,91 @@ def marker_corners_3d(size):
     return np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
 
 
+@dataclass
+class _Prepared:
+    marker: MarkerPlacement
+    R: np.ndarray
+    t: np.ndarray
+    bits: np.ndarray
+    half_sq: float
+    half_quiet: float
+    half_extent: float
+    roi: Optional[tuple]
+
+
+def _shade(rays, us, vs, offsets, prepared, opts):
+    """Trace every sub-pixel sample of the pixels (us, vs) against all markers, nearest hit first.
+
+    Returns value (m, K) float32 reflectance, owner (m, K) int16 marker index or -1 for background, and per
+    marker the flat sample indices that landed on its front black square (for visibility statistics).
+    """
+    xy_all, jac_all, ok_all = rays
+    m, n_s = us.size, offsets.shape[0]
+    zbuf = np.full(m * n_s, np.inf, dtype=np.float32)
+    value = np.zeros(m * n_s, dtype=np.float32)
+    owner = np.full(m * n_s, -1, dtype=np.int16)
+    square_samples = {}
+    ox, oy = offsets[:, 0].astype(np.float32), offsets[:, 1].astype(np.float32)
+    for k, p in enumerate(prepared):
+        if p.roi is None:
+            continue
+        x0, y0, x1, y1 = p.roi
+        sel = np.nonzero((us >= x0) & (us < x1) & (vs >= y0) & (vs < y1) & ok_all[vs, us])[0]
+        if sel.size == 0:
+            continue
+        u, v = us[sel], vs[sel]
+        c = xy_all[v, u]  # (s, 2) normalized ray of the pixel centre
+        J = jac_all[v, u]  # (s, 2, 2) d(normalized) / d(pixel)
+        R, t = p.R, p.t
+        n = R[:, 2]
+        nt = float(n @ t)
+        rt = R.T @ t
+        # With the ray d = (x, y, 1): depth = nt / (n.d) and the marker-plane point R^T (depth d - t) has
+        # coordinates (a.d) / (n.d), a = nt R[:, i] - rt[i] n. Each dot product is affine in the sub-pixel
+        # offset (d = c + J o), so per pixel three (alpha, beta) pairs suffice.
+        coeffs = []
+        for vec in (n, nt * R[:, 0] - rt[0] * n, nt * R[:, 1] - rt[1] * n):
+            alpha = vec[0] * c[:, 0] + vec[1] * c[:, 1] + vec[2]
+            beta = vec[0] * J[:, 0, :] + vec[1] * J[:, 1, :]  # (s, 2)
+            coeffs.append((alpha.astype(np.float32), beta.astype(np.float32)))
+
+        def affine(i):
+            alpha, beta = coeffs[i]
+            return alpha[:, None] + beta[:, 0:1] * ox + beta[:, 1:2] * oy
+
+        den = affine(0)
+        with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
+            inv = np.float32(1.0) / den
+            qx = affine(1) * inv
+            qy = affine(2) * inv
+        depth_sign_ok = (inv * np.float32(nt)) > 0
+        inside = depth_sign_ok & (np.abs(qx) <= p.half_extent) & (np.abs(qy) <= p.half_extent)
+        idx = np.flatnonzero(inside)
+        if idx.size == 0:
+            continue
+        qx, qy = qx.ravel()[idx], qy.ravel()[idx]
+        depth = np.float32(nt) * inv.ravel()[idx]
+        front = den.ravel()[idx] < 0
+        cells = p.bits.shape[0]
+        scale = cells / (2.0 * p.half_sq)
+        col = np.floor((qx + p.half_sq) * scale).astype(np.intp)
+        row = np.floor((p.half_sq - qy) * scale).astype(np.intp)
+        in_sq = (col >= 0) & (col < cells) & (row >= 0) & (row < cells)
+        in_quiet = (np.abs(qx) <= p.half_quiet) & (np.abs(qy) <= p.half_quiet)
+        printed = p.bits[np.clip(row, 0, cells - 1), np.clip(col, 0, cells - 1)]
+        val = np.where(in_sq, np.where(printed, np.float32(opts.white), np.float32(opts.black)),
+                       np.where(in_quiet, np.float32(opts.white), np.float32(opts.mount_albedo)))
+        val = np.where(front, val, np.float32(opts.back_albedo))
+        gi = sel[idx // n_s] * n_s + idx % n_s  # flat index into this call's (m, K) buffers
+        square_samples[k] = gi[in_sq & front]
+        nearer = depth < zbuf[gi]
+        gi = gi[nearer]
+        zbuf[gi] = depth[nearer]
+        value[gi] = val[nearer]
+        owner[gi] = k
+    return value.reshape(m, n_s), owner.reshape(m, n_s), square_samples
+
+
 def render_scene(camera, markers, dictionary_name, options=None, rng=None):
     """Render the camera image of square fiducial markers at given poses.
 
@@ -374,7 +480,8 @@ def render_scene(camera, markers, dictionary_name, options=None, rng=None):
     Notes
     -----
     The first render with a camera computes and caches the undistorted ray of every pixel (about 0.1-0.5 s
-    for 640x480); later renders cost roughly (marker area in px) x samples_per_pixel.
+    for 640x480); later renders cost roughly (marker area in px) x samples_per_pixel plus (edge pixels) x
+    edge_samples_per_pixel.
     """
     if not isinstance(camera, CameraModel):
         raise RendererError('camera must be a CameraModel, got %s' % type(camera).__name__)
@@ -395,9 +502,7 @@ def render_scene(camera, markers, dictionary_name, options=None, rng=None):
 
     h, w = camera.height, camera.width
     radiance = _background(camera, opts)
-    rays, jac, ray_ok = camera.pixel_rays()
-    offsets = _rook_offsets(int(opts.samples_per_pixel))
-    n_s = offsets.shape[0]
+    rays = camera.pixel_rays()
 
     prepared = []
     for m in placements:
@@ -406,73 +511,58 @@ def render_scene(camera, markers, dictionary_name, options=None, rng=None):
                                 % (m.id, m.size))
         R, t = _pose_matrix(m.T_cam_marker)
         bits = marker_cells(dictionary_name, m.id)
-        cells = bits.shape[0]
         half_sq = m.size / 2.0
-        half_quiet = half_sq + opts.quiet_zone * m.size / cells
+        half_quiet = half_sq + opts.quiet_zone * m.size / bits.shape[0]
         half_extent = half_quiet + max(0.0, opts.mount_margin)
         roi = _marker_roi(camera, R, t, half_extent)
-        prepared.append((m, R, t, bits, half_sq, half_quiet, half_extent, roi))
+        prepared.append(_Prepared(m, R, t, bits, half_sq, half_quiet, half_extent, roi))
 
-    rois = [p[7] for p in prepared if p[7] is not None]
     true_corners, visible_fraction, visible_ids = {}, {}, []
+    rois = [p.roi for p in prepared if p.roi is not None]
     if rois:
         ux0, uy0 = min(r[0] for r in rois), min(r[1] for r in rois)
         ux1, uy1 = max(r[2] for r in rois), max(r[3] for r in rois)
-        zbuf = np.full((uy1 - uy0, ux1 - ux0, n_s), np.inf, dtype=np.float32)
-        value = np.zeros((uy1 - uy0, ux1 - ux0, n_s), dtype=np.float32)
-        owner = np.full((uy1 - uy0, ux1 - ux0, n_s), -1, dtype=np.int16)
-        in_square_counts = {}
-        for k, (m, R, t, bits, half_sq, half_quiet, half_extent, roi) in enumerate(prepared):
-            if roi is None:
-                continue
-            x0, y0, x1, y1 = roi
-            c_xy = rays[y0:y1, x0:x1].astype(np.float32)
-            c_j = jac[y0:y1, x0:x1].astype(np.float32)
-            ok = ray_ok[y0:y1, x0:x1]
-            off = offsets.astype(np.float32)
-            # sub-pixel rays through the local Jacobian of the undistortion (exact to ~1e-4 px)
-            dx = c_xy[..., None, 0] + c_j[..., None, 0, 0] * off[:, 0] + c_j[..., None, 0, 1] * off[:, 1]
-            dy = c_xy[..., None, 1] + c_j[..., None, 1, 0] * off[:, 0] + c_j[..., None, 1, 1] * off[:, 1]
-            n = R[:, 2]
-            denom = n[0] * dx + n[1] * dy + n[2]
-            with np.errstate(divide='ignore', invalid='ignore'):
-                depth = np.float32(n @ t) / denom  # z of the hit, since the ray's z is 1
-            hit_ok = (depth > 0) & ok[..., None] & np.isfinite(depth)
-            # marker-plane coordinates: R^T (depth * d - t)
-            rt = R.T @ t
-            qx = depth * (R[0, 0] * dx + R[1, 0] * dy + R[2, 0]) - rt[0]
-            qy = depth * (R[0, 1] * dx + R[1, 1] * dy + R[2, 1]) - rt[1]
-            inside = hit_ok & (np.abs(qx) <= half_extent) & (np.abs(qy) <= half_extent)
-            front = denom < 0
-            cells = bits.shape[0]
-            col = np.floor((qx + half_sq) * (cells / (2 * half_sq)))
-            row = np.floor((half_sq - qy) * (cells / (2 * half_sq)))
-            in_sq = (col >= 0) & (col < cells) & (row >= 0) & (row < cells)
-            in_quiet = (np.abs(qx) <= half_quiet) & (np.abs(qy) <= half_quiet)
-            colc = np.clip(col, 0, cells - 1).astype(np.intp)
-            rowc = np.clip(row, 0, cells - 1).astype(np.intp)
-            val = np.where(in_sq, np.where(bits[rowc, colc], opts.white, opts.black),
-                           np.where(in_quiet, opts.white, opts.mount_albedo)).astype(np.float32)
-            val = np.where(front, val, np.float32(opts.back_albedo))
-            sl = (slice(y0 - uy0, y1 - uy0), slice(x0 - ux0, x1 - ux0))
-            zb = zbuf[sl]
-            win = inside & (depth < zb)
-            zb[win] = depth[win]
-            value[sl][win] = val[win]
-            owner[sl][win] = k
-            in_square_counts[k] = (sl, inside & in_sq & front)
+        vv, uu = np.mgrid[uy0:uy1, ux0:ux1]
+        us, vs = uu.ravel(), vv.ravel()
+        # first pass: few samples everywhere; pixels whose samples agree are exact already
+        value, owner, square_masks = _shade(rays, us, vs, _lattice_offsets(int(opts.samples_per_pixel)),
+                                            prepared, opts)
+        for k, samples in square_masks.items():
+            won = int(np.count_nonzero(owner.ravel()[samples] == k))
+            visible_fraction[prepared[k].marker.id] = won / samples.size if samples.size else 0.0
+        # refine pixels whose samples disagree, and both pixels of any pure pair that differ (an edge can run
+        # through the gap between two pixels' outermost samples), plus their 4-neighbours
+        mixed = (np.any(owner != owner[:, :1], axis=1) | np.any(value != value[:, :1], axis=1))
+        mixed = mixed.reshape(uu.shape)
+        key = (value[:, 0] + 4.0 * owner[:, 0]).reshape(uu.shape)
+        step_x = key[:, 1:] != key[:, :-1]
+        step_y = key[1:, :] != key[:-1, :]
+        mixed[:, 1:] |= step_x
+        mixed[:, :-1] |= step_x
+        mixed[1:, :] |= step_y
+        mixed[:-1, :] |= step_y
+        cross = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], np.uint8)
+        mixed = cv2.dilate(mixed.astype(np.uint8), cross).ravel() > 0
         hit = owner >= 0
-        n_hit = hit.sum(axis=-1, dtype=np.float32)
-        sum_val = np.where(hit, value, 0.0).sum(axis=-1, dtype=np.float32)
+        n_hit = hit.sum(axis=1).astype(np.float32) / owner.shape[1]
+        sum_val = np.where(hit, value, 0.0).sum(axis=1, dtype=np.float32) / owner.shape[1]
+        del value, owner, hit
+        # second pass: edge pixels integrated with many samples, in chunks to bound memory
+        edge_idx = np.nonzero(mixed)[0]
+        edge_offsets = _lattice_offsets(int(max(opts.edge_samples_per_pixel, opts.samples_per_pixel)))
+        chunk = max(1, 2_000_000 // edge_offsets.shape[0])
+        for c0 in range(0, edge_idx.size, chunk):
+            idx = edge_idx[c0:c0 + chunk]
+            v2, o2, _ = _shade(rays, us[idx], vs[idx], edge_offsets, prepared, opts)
+            hit2 = o2 >= 0
+            n_hit[idx] = hit2.sum(axis=1).astype(np.float32) / o2.shape[1]
+            sum_val[idx] = np.where(hit2, v2, 0.0).sum(axis=1, dtype=np.float32) / o2.shape[1]
         region = radiance[uy0:uy1, ux0:ux1]
-        frac_bg = (1.0 - n_hit / n_s)[..., None]
-        region[...] = region * frac_bg + (sum_val / n_s)[..., None]
-        for k, (sl, mask) in in_square_counts.items():
-            total = int(mask.sum())
-            won = int((mask & (owner[sl] == k)).sum())
-            visible_fraction[prepared[k][0].id] = won / total if total else 0.0
+        region[...] = (region * (1.0 - n_hit.reshape(uu.shape))[..., None]
+                       + sum_val.reshape(uu.shape)[..., None])
 
-    for k, (m, R, t, bits, half_sq, half_quiet, half_extent, roi) in enumerate(prepared):
+    for p in prepared:
+        m, R, t = p.marker, p.R, p.t
         corners_cam = marker_corners_3d(m.size) @ R.T + t
         facing = float(R[:, 2] @ t) < 0
         if not facing or np.any(corners_cam[:, 2] <= 0):
