@@ -22,6 +22,7 @@ from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import PointStamped, Twist  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
 from dynarray_ros.array_config import load_array_config  # noqa: E402
@@ -138,6 +139,15 @@ def test_source_localizer_survives_bad_audio(ros_process, ros_node, world):
     for phrase in ('fields not in the array file', 'audio packet refused', 'channels left out',
                    'NaN/Inf samples'):
         assert phrase in log, f'no warning mentioning {phrase!r}'
+    # ~/reset clears the evidence: the next packet starts a fresh grid (one update)
+    client = node.create_client(Trigger, 'source_localizer/reset')
+    assert client.wait_for_service(timeout_sec=10.0)
+    future = client.call_async(Trigger.Request())
+    assert spin_until(future.done, 10.0) and future.result().success
+    send(n_packets, world.render_audio(n_packets * T, cfg.packet_samples), names)
+    _publish_odom(pub_odom, world, T0 + n_packets * T + np.arange(0.0, 1.0, 0.05))
+    assert spin_until(lambda: diag.values['source_localizer'].get('evidence updates') == '1'
+                      and diag.count('source_localizer', 'resets') == 1, 20.0), diag.values.get('source_localizer')
     assert proc.running()
 
 

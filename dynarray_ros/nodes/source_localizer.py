@@ -22,7 +22,7 @@ import threading
 import time
 
 import numpy as np
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -44,6 +44,7 @@ from dynarray_ros.source_localization import SourceLocalizer
 from dynarray_ros.stream_inclusion import KnownMicrophone
 
 MICROPHONE_NS = 'microphones'
+INTENSITY_MODES = ('probability', 'log_odds', 'relative')
 
 
 def _desc(text, lo=None, hi=None, integer=False, read_only=False):
@@ -141,6 +142,11 @@ class SourceLocalizerNode(Node):
             '"relative" (log-odds over the grid maximum, clipped to [0, 1]).'))
         p('max_sources', 10, _desc('Clusters shown in `sources`.', 1, 1000, integer=True))
 
+        mode = self.get_parameter('evidence_intensity').value
+        if mode not in INTENSITY_MODES:
+            raise ValueError(f'parameter evidence_intensity: {mode!r} is not one of '
+                             f'{", ".join(INTENSITY_MODES)}')
+        self.add_on_set_parameters_callback(self._check_parameters)
         path = self.get_parameter('array_file').value or str(default_array_file())
         try:
             self.config = load_array_config(path)
@@ -188,6 +194,13 @@ class SourceLocalizerNode(Node):
         self.get_logger().info(
             f'array {path}: {len(self.names)} microphones ({", ".join(self.names)}), grid '
             f'{self.config.grid.shape} cells of {self.config.grid.resolution} m in {self.world_frame}')
+
+    def _check_parameters(self, params):
+        for prm in params:
+            if prm.name == 'evidence_intensity' and prm.value not in INTENSITY_MODES:
+                return SetParametersResult(successful=False, reason=f'evidence_intensity must be one of '
+                                           f'{", ".join(INTENSITY_MODES)}, got {prm.value!r}')
+        return SetParametersResult(successful=True)
 
     # ----------------------------------------------------------------- inputs (executor thread)
     def _warn(self, key, message):
@@ -403,8 +416,6 @@ class SourceLocalizerNode(Node):
             peak = float(log_odds.max())
             value = np.clip(log_odds[keep] / peak, 0.0, 1.0) if peak > 0 else np.zeros(int(keep.sum()))
         else:
-            if mode != 'probability':
-                self._warn('bad parameters', f'evidence_intensity {mode!r} unknown; probability sent')
             value = sigmoid(log_odds[keep])
         return conv.evidence_cloud(self._centers[keep], value, self.world_frame, stamp)
 
