@@ -146,8 +146,9 @@ def test_source_localizer_survives_bad_audio(ros_process, ros_node, world):
     assert spin_until(future.done, 10.0) and future.result().success
     send(n_packets, world.render_audio(n_packets * T, cfg.packet_samples), names)
     _publish_odom(pub_odom, world, T0 + n_packets * T + np.arange(0.0, 1.0, 0.05))
+    v = diag.values['source_localizer']
     assert spin_until(lambda: diag.values['source_localizer'].get('evidence updates') == '1'
-                      and diag.count('source_localizer', 'resets') == 1, 20.0), diag.values.get('source_localizer')
+                      and diag.count('source_localizer', 'resets') == 1, 20.0), v
     assert proc.running()
 
 
