@@ -24,7 +24,12 @@ uses the observed times to place the anchor:
   (``'causal_limit'``);
 - drift (device crystal vs. node clock): while the running median of the error stays within
   ``tolerance_s`` nothing changes; beyond it the anchor is slewed by at most ``max_slew_ppm`` of a block
-  duration per block (stamp spacing then differs from nominal by at most that);
+  duration per block (stamp spacing then differs from nominal by at most that) until the error is back
+  under a quarter of the tolerance. The dead band and the median window must cover the wander of the
+  observed times: measured through PulseAudio's ALSA plug-in (null sink monitor) the ADC times wander by
+  up to +-0.12 s for several seconds whenever a playback stream starts or stops, while the samples stay
+  perfectly continuous, hence the defaults (0.25 s, 64 blocks = 12 s at 11025 Hz / 2048). On hardware
+  with accurate ADC times a smaller tolerance keeps stamps closer to the node clock;
 - discontinuities: samples lost by the device (an input overflow, a stream restart) show up as a jump of
   the observed times. When the caller flags a discontinuity, or the running median error exceeds
   ``step_s``, the anchor is re-placed (a *step*) and the jump is reported as a gap.
@@ -70,8 +75,8 @@ class CaptureClock:
 
     """
 
-    def __init__(self, sample_rate: float, warmup: int = 8, tolerance_s: float = 0.05, step_s: float = 0.5,
-                 max_slew_ppm: float = 500.0, history: int = 5):
+    def __init__(self, sample_rate: float, warmup: int = 8, tolerance_s: float = 0.25, step_s: float = 1.0,
+                 max_slew_ppm: float = 500.0, history: int = 64):
         if not sample_rate > 0:
             raise ValueError(f'sample_rate must be positive, got {sample_rate}')
         if int(warmup) < 1:
@@ -94,6 +99,7 @@ class CaptureClock:
         self.bias_ns = 0
         self.convention = 'first_sample'
         self.causality_violations = 0
+        self._slewing = False
 
     def offset_ns(self, index: int) -> int:
         """Nanoseconds from sample 0 to sample ``index`` at the nominal rate (exact, rounded to 1 ns)."""
@@ -171,10 +177,12 @@ class CaptureClock:
         median = int(np.median(self._errors))
         if abs(median) > self.step_ns:
             self._step(index, median, f'stamps off the observed times by {median / 1e9:+.3f} s')
-        elif abs(median) > self.tolerance_ns:
+        elif self._slewing or abs(median) > self.tolerance_ns:
+            # hysteresis: once outside the dead band, slew back to a quarter of it, not just to its edge
+            self._slewing = abs(median) > self.tolerance_ns // 4
             block_ns = self.offset_ns(index + frames) - self.offset_ns(index)
             limit = max(1, int(block_ns * self.max_slew_ppm * 1e-6))
-            slew = int(np.clip(median - np.sign(median) * self.tolerance_ns, -limit, limit))
+            slew = int(np.clip(median, -limit, limit)) if self._slewing else 0
             self.anchor_ns += slew
             self.slew_total_ns += slew
             self._errors = deque((e - slew for e in self._errors), maxlen=self._errors.maxlen)
@@ -183,4 +191,5 @@ class CaptureClock:
     def _step(self, index, jump_ns, reason):
         self.anchor_ns += int(jump_ns)
         self._errors.clear()
+        self._slewing = False
         self.steps.append(ClockStep(at_index=int(index), jump_ns=int(jump_ns), reason=reason))

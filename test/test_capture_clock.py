@@ -46,7 +46,7 @@ def test_jittered_observations_give_exactly_spaced_stamps():
 def test_device_clock_drift_is_followed_by_bounded_slew():
     # the device runs 300 ppm fast relative to the node clock: observed times stretch by 1 - 300e-6
     rng = np.random.default_rng(1)
-    clock = CaptureClock(FS, warmup=8, tolerance_s=0.02, max_slew_ppm=500)
+    clock = CaptureClock(FS, warmup=8, tolerance_s=0.02, max_slew_ppm=500, history=15)
     n = 3000  # ~9 minutes of packets
     truth, stamps = _run(clock, n, lambda k, t: T0 + (t - T0) * (1 - 300e-6) + rng.normal(0, 0.01e9))
     true_obs = T0 + (truth - T0) * (1 - 300e-6)
@@ -60,15 +60,16 @@ def test_device_clock_drift_is_followed_by_bounded_slew():
 @pytest.mark.parametrize('flag', [True, False])
 def test_lost_samples_step_the_anchor(flag):
     rng = np.random.default_rng(2)
-    clock = CaptureClock(FS, warmup=8)
+    clock = CaptureClock(FS, warmup=8, step_s=0.5, history=15)
     truth, stamps = _run(clock, 60, lambda k, t: t + rng.uniform(-0.02e9, 0.02e9), lost_at=30,
                          lost_blocks=3, flag=flag)
     assert len(clock.steps) == 1
     assert clock.steps[0].jump_ns == pytest.approx(3 * BLOCK_NS, abs=0.04e9)
-    late = slice(36, None) if not flag else slice(30, None)
-    assert np.abs(stamps[late] - truth[late]).max() < 0.05e9
+    # without the device's flag the running median (15 blocks) notices the jump after 8 blocks
+    settled = 30 if flag else 38
+    assert np.abs(stamps[settled:] - truth[settled:]).max() < 0.05e9
     spacing = np.diff(stamps)
-    assert np.all(np.abs(np.delete(spacing, np.arange(29, 36)) - BLOCK_NS) <= 1.0)
+    assert np.all(np.abs(np.delete(spacing, np.arange(29, settled)) - BLOCK_NS) <= 1.0)
 
 
 def test_end_of_block_adc_times_are_recognised_after_a_startup_backlog():
@@ -98,3 +99,17 @@ def test_bad_arguments():
         CaptureClock(FS, warmup=0)
     with pytest.raises(ValueError):
         CaptureClock(FS, tolerance_s=1.0, step_s=0.5)
+
+
+def test_pulseaudio_like_wander_leaves_default_stamps_exact():
+    # measured through PulseAudio's ALSA plug-in: the ADC times sit -0.12 s off for the first blocks, then
+    # run away by up to +0.12 s over the 5 s a playback stream plays and snap back when it stops, with
+    # single-block spikes; the samples themselves are continuous
+    rng = np.random.default_rng(4)
+    clock = CaptureClock(FS)
+    wander = np.concatenate([np.full(7, -0.118), np.full(10, -0.004), np.linspace(0.02, 0.12, 27),
+                             np.full(60, -0.002)]) * 1e9
+    spikes = np.where(rng.uniform(size=len(wander)) < 0.08, rng.uniform(-0.2, 0.2, len(wander)) * 1e9, 0)
+    truth, stamps = _run(clock, len(wander), lambda k, t: t + wander[k] + spikes[k] + rng.normal(0, 3e6))
+    assert np.all(np.abs(np.diff(stamps) - BLOCK_NS) <= 1.0) and clock.slew_total_ns == 0
+    assert clock.steps == [] and np.abs(stamps - truth).max() < 0.15e9

@@ -77,9 +77,11 @@ PARAMETERS = [
     ('qos_depth', 50, 'depth of the reliable audio publisher', {'int_range': (10, 100000)}),
     ('clock_warmup_packets', 8, 'packets whose ADC times place the stamp anchor at start',
      {'int_range': (1, 1000)}),
-    ('clock_tolerance', 0.05, 's of stamp-vs-ADC error tolerated before slewing',
+    ('clock_tolerance', 0.25, 's of stamp-vs-ADC error tolerated before slewing (running median)',
      {'float_range': (0.0, 10.0)}),
-    ('clock_step', 0.5, 's of stamp-vs-ADC error beyond which the anchor is re-placed',
+    ('clock_history', 64, 'packets in the running median of the stamp-vs-ADC error',
+     {'int_range': (1, 100000)}),
+    ('clock_step', 1.0, 's of stamp-vs-ADC error beyond which the anchor is re-placed',
      {'float_range': (0.001, 100.0)}),
     ('clock_max_slew_ppm', 500.0, 'largest anchor correction per packet (ppm of its duration)',
      {'float_range': (0.0, 100000.0)}),
@@ -258,7 +260,7 @@ class AudioCapture(Node):
         p = self.params
         clock = CaptureClock(self.sample_rate, warmup=p['clock_warmup_packets'],
                              tolerance_s=p['clock_tolerance'], step_s=p['clock_step'],
-                             max_slew_ppm=p['clock_max_slew_ppm'])
+                             max_slew_ppm=p['clock_max_slew_ppm'], history=p['clock_history'])
         adc_offset, mono_offset = self._measure_offsets(stream)
         last_measure = time.monotonic()
         last_block = time.monotonic()
