@@ -56,6 +56,9 @@ class EvidenceGrid:
         Fraction in [0, 1) of the log-odds forgotten per update (0 = static source).
     flat_tolerance : float
         A measurement whose range ``max - min`` is below this is uninformative.
+    scaling : {'median', 'minmax'}
+        Inverse sensor model: background (median) at 0.5 as in the module docstring, or the
+        paper's plain linear map of [min, max] onto [p_min, p_max].
 
     Attributes
     ----------
@@ -68,7 +71,8 @@ class EvidenceGrid:
 
     """
 
-    def __init__(self, grid: GridSpec, p_min=0.01, p_max=0.99, forgetting=0.0, flat_tolerance=1e-6):
+    def __init__(self, grid: GridSpec, p_min=0.01, p_max=0.99, forgetting=0.0, flat_tolerance=1e-6,
+                 scaling='median'):
         if not isinstance(grid, GridSpec):
             raise TypeError(f'grid must be a GridSpec, got {type(grid).__name__}')
         p_min, p_max, forgetting = float(p_min), float(p_max), float(forgetting)
@@ -81,6 +85,9 @@ class EvidenceGrid:
         self.p_max = p_max
         self.forgetting = forgetting
         self.flat_tolerance = float(flat_tolerance)
+        if scaling not in ('median', 'minmax'):
+            raise ValueError(f"scaling must be 'median' or 'minmax', got {scaling!r}")
+        self.scaling = scaling
         self.log_odds = np.zeros(grid.n_cells)
         self.n_updates = 0
         self.n_flat = 0
@@ -113,8 +120,12 @@ class EvidenceGrid:
             raise ValueError('likelihood contains NaN or Inf')
         if not f_max - f_min > self.flat_tolerance:
             return None
-        b = float(np.median(f[self._sample]))
-        b = min(max(b, f_min), f_max)
+        if self.scaling == 'median':
+            b = float(np.median(f[self._sample]))
+            b = min(max(b, f_min), f_max)
+        else:
+            # the paper's linear min-max map: the 0.5 level sits where it falls
+            b = f_min + (0.5 - self.p_min) / (self.p_max - self.p_min) * (f_max - f_min)
         hi = (self.p_max - 0.5) / (f_max - b) if f_max > b else 0.0
         lo = (0.5 - self.p_min) / (b - f_min) if b > f_min else 0.0
         if self._scratch is None:
@@ -192,6 +203,7 @@ class EvidenceGrid:
             'p_min': np.float64(self.p_min),
             'p_max': np.float64(self.p_max),
             'forgetting': np.float64(self.forgetting),
+            'scaling': np.str_(self.scaling),
         }
 
     @classmethod
@@ -214,7 +226,9 @@ class EvidenceGrid:
             raise ValueError(f'evidence state grid {stored} differs from the configured grid {grid}')
         if log_odds.shape != (stored.n_cells,) or not np.all(np.isfinite(log_odds)):
             raise ValueError(f'evidence log_odds must be finite with shape ({stored.n_cells},)')
-        out = cls(stored, float(state['p_min']), float(state['p_max']), float(state['forgetting']))
+        scaling = str(state['scaling']) if 'scaling' in state else 'median'
+        out = cls(stored, float(state['p_min']), float(state['p_max']), float(state['forgetting']),
+                  scaling=scaling)
         out.log_odds[:] = log_odds
         out.n_updates = int(state['n_updates'])
         out.n_flat = int(state.get('n_flat', 0))

@@ -87,7 +87,7 @@ def channel_spectra(frames, window='hann', n_fft=None):
     return scipy.fft.rfft(x, n=n_fft, axis=1)
 
 
-def phat_cross_spectra(spectra, pairs, bins, eps=DEFAULT_EPS, n_fft_is_odd=False):
+def phat_cross_spectra(spectra, pairs, bins, eps=DEFAULT_EPS, n_fft_is_odd=False, beta=1.0):
     """
     PHAT-weighted, normalised cross-spectra (n_pairs, n_used) complex on the used ``bins``.
 
@@ -95,6 +95,8 @@ def phat_cross_spectra(spectra, pairs, bins, eps=DEFAULT_EPS, n_fft_is_odd=False
     Entry ``C[p, i]`` is ``w X_b conj(X_a) / |X_b conj(X_a)|`` at bin ``bins[i]``, divided by the sum of
     the bin weights, so that ``E(tau) = Re sum_i C[p, i] exp(j omega_i tau)`` lies in [-1, 1].
     ``n_fft_is_odd`` tells whether the last bin is a proper (doubled) bin rather than Nyquist.
+    ``beta`` < 1 is PHAT-beta: the weight is ``1 / |G|^beta`` and the normalisation is by
+    ``sum_k w_k |G_k|^(1 - beta)``, so ``E`` stays in [-1, 1] (``beta = 1``: plain PHAT).
     """
     spectra = np.asarray(spectra)
     pairs = np.asarray(pairs, dtype=np.intp).reshape(-1, 2)
@@ -111,7 +113,13 @@ def phat_cross_spectra(spectra, pairs, bins, eps=DEFAULT_EPS, n_fft_is_odd=False
     floor = eps * mag.max(axis=1, keepdims=True)
     # all-zero pair: floor 0 and g 0 -> keep 0 instead of 0 / 0
     floor[floor == 0] = 1.0
-    return g * (weights / np.maximum(mag, floor))
+    mag = np.maximum(mag, floor)
+    if beta == 1.0:
+        return g * (weights / mag)
+    c = g * (weights[None, :] / mag ** beta)
+    norm = np.sum(np.abs(c), axis=1, keepdims=True)
+    norm[norm == 0] = 1.0
+    return c / norm
 
 
 def bin_omegas(bins, n_fft, sample_rate):

@@ -86,6 +86,8 @@ class SourceLocalizer:
         Metres before a microphone's pairs' lookups are rebuilt.
     extract_every_packet : bool
         Run source extraction after every used packet (else call ``sources()``).
+    scaling : {'median', 'minmax'}
+        Inverse sensor model of ``EvidenceGrid``.
     likelihood_options : dict
         Further keyword arguments of ``SpatialLikelihood``.
 
@@ -94,7 +96,7 @@ class SourceLocalizer:
     def __init__(self, grid: GridSpec, sample_rate, speed_of_sound=343.0, n_delays=DEFAULT_N_DELAYS,
                  band=None, p_min=0.01, p_max=0.99, forgetting=0.0, fraction=0.9, min_log_likelihood=None,
                  move_tolerance=0.005, min_separation=DEFAULT_MIN_SEPARATION, extract_every_packet=True,
-                 **likelihood_options):
+                 scaling='median', **likelihood_options):
         self.grid = grid
         self.sample_rate = float(sample_rate)
         self.fraction = float(fraction)
@@ -104,7 +106,7 @@ class SourceLocalizer:
         self.likelihood = SpatialLikelihood(grid, sample_rate, speed_of_sound, n_delays=n_delays, band=band,
                                             move_tolerance=move_tolerance, min_separation=min_separation,
                                             **likelihood_options)
-        self.evidence = EvidenceGrid(grid, p_min=p_min, p_max=p_max, forgetting=forgetting)
+        self.evidence = EvidenceGrid(grid, p_min=p_min, p_max=p_max, forgetting=forgetting, scaling=scaling)
         self._counters = dict.fromkeys(COUNTER_NAMES, 0)
         self.last_stamp = None
         self._likelihood_buffer = None

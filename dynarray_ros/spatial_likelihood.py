@@ -105,13 +105,15 @@ class SpatialLikelihood:
         A cell's energy: the maximum over the delays the cell spans, or the centre delay's.
     max_levels : int
         Cap on the quantised cell-width levels per pair (``cell_response='max'``).
+    phat_beta : float
+        PHAT exponent in [0, 1] (1 = PHAT, the paper's; lower keeps some magnitude weighting).
 
     """
 
     def __init__(self, grid: GridSpec, sample_rate, speed_of_sound=343.0, n_delays=DEFAULT_N_DELAYS,
                  band=None, move_tolerance=0.005, pair_weights=None, window='hann', table_oversampling=10.0,
                  min_separation=DEFAULT_MIN_SEPARATION, max_cached_pairs=64, eps=DEFAULT_EPS,
-                 cell_response='max', max_levels=16):
+                 cell_response='max', max_levels=16, phat_beta=1.0):
         if not isinstance(grid, GridSpec):
             raise TypeError(f'grid must be a GridSpec, got {type(grid).__name__}')
         self.grid = grid
@@ -143,6 +145,9 @@ class SpatialLikelihood:
         if cell_response not in ('max', 'center'):
             raise ValueError(f"cell_response must be 'max' or 'center', got {cell_response!r}")
         self.cell_response = cell_response
+        self.phat_beta = float(phat_beta)
+        if not 0.0 <= self.phat_beta <= 1.0:
+            raise ValueError(f'phat_beta must be in [0, 1], got {phat_beta}')
         self.max_levels = int(max_levels)
         if self.max_levels < 1:
             raise ValueError(f'max_levels must be >= 1, got {max_levels}')
@@ -291,7 +296,7 @@ class SpatialLikelihood:
         n_fft = frames.shape[1]
         bins = self._bins(n_fft)
         spectra = channel_spectra(frames, self.window)
-        cross = phat_cross_spectra(spectra, oriented, bins, self.eps, n_fft % 2 == 1)
+        cross = phat_cross_spectra(spectra, oriented, bins, self.eps, n_fft % 2 == 1, self.phat_beta)
         tables = []
         for p, entry in enumerate(entries):
             key = (n_fft, entry.max_delay, entry.n_table)
@@ -369,7 +374,7 @@ class SpatialLikelihood:
         bins = self._bins(n_fft)
         omegas = bin_omegas(bins, n_fft, self.sample_rate)
         cross = phat_cross_spectra(channel_spectra(frames, self.window), oriented, bins, self.eps,
-                                   n_fft % 2 == 1)
+                                   n_fft % 2 == 1, self.phat_beta)
         cells = np.arange(self.grid.n_cells) if cells is None else np.asarray(cells, dtype=np.intp)
         centers = self.grid.centers()[cells] if cells.size > 65536 else _centers_of(self.grid, cells)
         out = np.zeros(cells.size)

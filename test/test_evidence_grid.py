@@ -115,3 +115,13 @@ def test_rejects_bad_measurements_and_parameters():
         EvidenceGrid(GRID, p_min=0.6)
     with pytest.raises(ValueError, match='forgetting'):
         EvidenceGrid(GRID, forgetting=1.0)
+
+
+def test_minmax_scaling_is_the_papers_linear_map():
+    rng = np.random.default_rng(6)
+    f = _measurement(rng)
+    p = EvidenceGrid(GRID, scaling='minmax').measurement_probability(f)
+    expected = 0.01 + 0.98 * (f - f.min()) / (f.max() - f.min())
+    np.testing.assert_allclose(p, expected, atol=1e-6)
+    with pytest.raises(ValueError, match='scaling'):
+        EvidenceGrid(GRID, scaling='rank')

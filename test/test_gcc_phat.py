@@ -107,3 +107,20 @@ def test_input_validation():
         gcc_phat_pairs(np.zeros((2, 64)), FS, [[0, 0]], [0.001])
     with pytest.raises(ValueError, match='pair indices'):
         gcc_phat_pairs(np.zeros((2, 64)), FS, [[0, 2]], [0.001])
+
+
+def test_phat_beta_keeps_peak_and_normalisation():
+    rng = np.random.default_rng(9)
+    s = rng.normal(size=N)
+    # a coloured source: PHAT-beta keeps part of the magnitude weighting
+    coloured = np.fft.irfft(np.fft.rfft(s) / (1.0 + np.fft.rfftfreq(N, 1.0 / FS) / 500.0), N)
+    frames = np.stack([coloured, _shifted(coloured, 4.4)])
+    bins = band_bins(N, FS)
+    table = delay_table(0.5 / 343.0, 2000)
+    omegas = bin_omegas(bins, N, FS)
+    for beta in (1.0, 0.8, 0.5, 0.0):
+        cross = phat_cross_spectra(channel_spectra(frames, 'boxcar'), [[0, 1]], bins, beta=beta)[0]
+        e = direct_energy(cross, omegas, table)
+        assert np.sum(np.abs(cross)) == pytest.approx(1.0)
+        assert np.all(np.abs(e) <= 1.0 + 1e-9)
+        assert abs(table[np.argmax(e)] * FS - 4.4) <= (table[1] - table[0]) * FS
