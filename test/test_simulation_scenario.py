@@ -178,3 +178,69 @@ def test_default_scenario_file_is_found_and_its_markers_face_the_camera_at_every
             # the printed face is turned at most 60 degrees away from the camera
             to_cam = (t_wc - w.marker_position) / np.linalg.norm(t_wc - w.marker_position)
             assert to_cam @ w.marker_rotation[:, 2] > 0.5
+
+
+@pytest.fixture(scope='module')
+def played():
+    from dynarray_ros.array_config import load_array_config
+    from dynarray_ros.simulation_scenario import SimulatedWorld
+    cfg = load_array_config(ROOT / 'config' / 'array.yaml')
+    sc = load_scenario(default_scenario_file(), cfg)
+    return SimulatedWorld(sc, cfg)
+
+
+def test_world_camera_sees_the_markers_where_the_frame_chain_puts_them(played):
+    w = played
+    stop = w.scenario.tour[0]
+    w.robot.x, w.robot.y, w.robot.yaw = float(stop.position[0]), float(stop.position[1]), float(stop.yaw)
+    res = w.render_image()
+    assert sorted(res.visible_ids) == [7, 8]
+    T_cw = w.camera_transform().inverse()
+    for mic in w.scenario.wireless:
+        # the marker's centre, through world -> base -> camera optical frame and the intrinsics
+        centre = w.camera.project(T_cw.apply(mic.marker_position)[None])[0]
+        assert np.allclose(res.true_corners[mic.fiducial_id].mean(axis=0), centre, atol=0.5)
+
+
+def test_world_audio_delays_match_the_geometry_in_world_coordinates(played):
+    from dynarray_ros.gcc_phat import delay_table, gcc_phat
+    w = played
+    fs, c = w.config.sample_rate, w.config.speed_of_sound
+    frames = w.render_audio(3.0, 4096)
+    assert frames.dtype == np.float32 and frames.shape == (len(w.channel_names), 4096)
+    assert 0.001 < float(np.abs(frames).max()) < 0.9  # well inside full scale
+    pos = w.microphone_positions()
+    dist = np.linalg.norm(pos - w.source_position(), axis=1)
+    a, b = w.channel_names.index('robot_left'), w.channel_names.index('wireless_a')
+    delays = delay_table(0.02, 4001)
+    cc = gcc_phat(frames[a], frames[b], fs, delays)
+    expected = (dist[b] - dist[a]) / c  # peak at the lag of b behind a
+    assert abs(delays[np.argmax(cc)] - expected) < 1.5 / fs
+    # consecutive packets continue each other (the scene is static while the robot stands still)
+    whole = w.render_audio(3.0, 4096)
+    halves = np.hstack([w.render_audio(3.0, 2048), w.render_audio(3.0 + 2048 / fs, 2048)])
+    assert np.allclose(whole, halves, atol=1e-6)
+
+
+def test_velocity_commands_override_the_tour_while_fresh(played):
+    w = played
+    w.tour = TourController([])  # no tour: the robot stands still without commands
+    w.robot.x, w.robot.y, w.robot.yaw = 0.0, 0.0, 0.0
+    w.command_velocity(0.2, 1.0, hold_s=0.5)
+    assert w.under_command
+    w.advance(1.0)
+    # drove the 0.5 s arc the command held, then stopped
+    assert w.n_commands == 1 and not w.under_command
+    assert math.isclose(w.robot.yaw, 0.5, abs_tol=1e-9)
+    assert math.isclose(w.robot.x, 0.2 * math.sin(0.5), abs_tol=1e-9)
+
+
+@pytest.mark.slow
+def test_core_only_demo_localizes_the_source_on_a_short_tour(tmp_path):
+    from dynarray_ros.nodes.demo import main
+    doc = yaml.safe_load(Path(default_scenario_file()).read_text())
+    doc['tour'] = [dict(s, dwell=1.5) for s in doc['tour'][:2]]
+    scenario = tmp_path / 'short.yaml'
+    scenario.write_text(yaml.safe_dump(doc))
+    assert main(['--core-only', '--scenario', str(scenario), '--output', str(tmp_path / 'out')]) == 0
+    assert (tmp_path / 'out' / 'evidence_grid.png').stat().st_size > 10000
