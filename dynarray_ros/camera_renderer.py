@@ -103,6 +103,10 @@ class RenderOptions:
         ``'rggb'``, ``'bggr'``, ``'gbrg'``, ``'grbg'`` to sample through a colour filter array.
     demosaic_method : str
         How the mosaic is turned back into colour (see ``image_encoding.demosaic``).
+    channel_gain : tuple of 3 floats
+        Sensor response of the (B, G, R) filters relative to the scene colour, applied before noise; a raw
+        camera without on-chip white balance has e.g. (0.7, 1.0, 0.55), so neutral edges reach the
+        demosaic as coloured patterns.
     full_well_electrons : float or None
         Shot noise: Poisson noise of a sensor with this many electrons at full scale; None for none.
     read_noise : float
@@ -134,6 +138,7 @@ class RenderOptions:
     motion_blur_angle_deg: float = 0.0
     bayer_pattern: Optional[str] = None
     demosaic_method: str = 'vng'
+    channel_gain: tuple = (1.0, 1.0, 1.0)
     full_well_electrons: Optional[float] = None
     read_noise: float = 0.0
     gamma: float = 1.0
@@ -580,6 +585,12 @@ def render_scene(camera, markers, dictionary_name, options=None, rng=None):
     radiance = np.clip(radiance * np.float32(opts.exposure), 0.0, 1.0)
     radiance = _blur(radiance, opts)
 
+    gain = np.asarray(opts.channel_gain, dtype=np.float32).reshape(-1)
+    if gain.shape != (3,) or not np.all(np.isfinite(gain)) or np.any(gain < 0):
+        raise RendererError('channel_gain must be three non-negative (B, G, R) factors, got %r'
+                            % (opts.channel_gain,))
+    if np.any(gain != 1.0):
+        radiance = radiance * gain
     if opts.bayer_pattern is not None:
         signal = mosaic_bgr(radiance, opts.bayer_pattern)
     else:

@@ -206,6 +206,17 @@ def test_bayer_output_is_the_mosaic_of_the_colour_image():
         np.testing.assert_array_equal(decoded.color_bgr, r.image_bgr)
 
 
+def test_raw_mosaic_carries_the_sensor_channel_response():
+    cam = _camera('pinhole')
+    gain = (0.7, 1.0, 0.55)  # B, G, R: a raw sensor without white balance
+    opts = RenderOptions(background='uniform', background_level=0.6, bayer_pattern='grbg', channel_gain=gain)
+    raw = render_scene(cam, [], 'DICT_4X4_50', opts).bayer.astype(float) / 255.0
+    # grbg: G at (0, 0) and (1, 1), R at (0, 1), B at (1, 0)
+    assert raw[0::2, 0::2].mean() == pytest.approx(0.6, abs=0.003)
+    assert raw[0::2, 1::2].mean() == pytest.approx(0.6 * 0.55, abs=0.003)
+    assert raw[1::2, 0::2].mean() == pytest.approx(0.6 * 0.7, abs=0.003)
+
+
 def test_sensor_noise_has_the_shot_plus_read_variance():
     cam = _camera('pinhole')
     level, fw, read = 0.35, 2000.0, 0.01
