@@ -26,6 +26,8 @@ by ``1 / (eps * max)`` instead of ``1 / |G|`` (no division by ~0), and a pair wi
 channel has zero energy at every delay (never NaN).
 """
 
+from functools import lru_cache
+
 import numpy as np
 import scipy.fft
 import scipy.signal
@@ -65,6 +67,13 @@ def band_bins(n_fft, sample_rate, band=None):
     return bins
 
 
+@lru_cache(maxsize=16)
+def _window(name, n):
+    w = scipy.signal.get_window(name, n, fftbins=True)
+    w.setflags(write=False)
+    return w
+
+
 def channel_spectra(frames, window='hann', n_fft=None):
     """
     One-sided spectra (n_mics, n_fft // 2 + 1) complex of the rows of ``frames`` (n_mics, n_samples).
@@ -83,7 +92,7 @@ def channel_spectra(frames, window='hann', n_fft=None):
     if n_fft < n:
         raise ValueError(f'n_fft ({n_fft}) must be >= n_samples ({n})')
     if window is not None and window != 'boxcar':
-        x = x * scipy.signal.get_window(window, n, fftbins=True)
+        x = x * _window(window, n)
     return scipy.fft.rfft(x, n=n_fft, axis=1)
 
 

@@ -186,26 +186,49 @@ class SpatialLikelihood:
             step, n_levels = 1, 1
         dtype = np.uint16 if n_levels * n_table <= _UINT16_ENTRIES else np.uint32
         nx, ny, nz = g.shape
-        ax, ay, az = (g.axis_centers(i) for i in range(3))
+        f32 = np.float32
+        # float32 is ample: 1e-7 relative of <= 20 m is 2 um of path, far below a table step
+        rel_a = [(g.axis_centers(i) - pos_a[i]).astype(f32) for i in range(3)]
+        rel_b = [(g.axis_centers(i) - pos_b[i]).astype(f32) for i in range(3)]
+        yz_a = rel_a[1][:, None] ** 2 + rel_a[2][None, :] ** 2
+        yz_b = rel_b[1][:, None] ** 2 + rel_b[2][None, :] ** 2
         index = np.empty(g.n_cells, dtype=dtype)
-        # slabs of x planes keep the float64 temporaries small on large grids
+        # slabs of x planes keep the temporaries small (and in cache) on large grids
         planes = max(1, 32768 // (ny * nz))
+        k_tau = f32(scale / c)
+        half_k = f32(0.5 * g.resolution * scale / c / step)
         for x0 in range(0, nx, planes):
-            xs = ax[x0:x0 + planes]
-            rel_a = [xs[:, None, None] - pos_a[0], ay[None, :, None] - pos_a[1], az[None, None, :] - pos_a[2]]
-            rel_b = [xs[:, None, None] - pos_b[0], ay[None, :, None] - pos_b[1], az[None, None, :] - pos_b[2]]
-            da = np.sqrt(rel_a[0] ** 2 + rel_a[1] ** 2 + rel_a[2] ** 2)
-            db = np.sqrt(rel_b[0] ** 2 + rel_b[1] ** 2 + rel_b[2] ** 2)
-            # tau = (db - da) / c; table entry = (tau + max_delay) * scale
-            entry = np.clip(np.rint(((db - da) / c + max_delay) * scale), 0, n_table - 1)
+            x1 = min(nx, x0 + planes)
+            xa = rel_a[0][x0:x1, None, None]
+            xb = rel_b[0][x0:x1, None, None]
+            da = np.sqrt(xa ** 2 + yz_a[None])
+            db = np.sqrt(xb ** 2 + yz_b[None])
+            # table entry = (tau + max_delay) * scale with tau = (db - da) / c
+            entry = np.subtract(db, da)
+            entry *= k_tau
+            entry += f32(max_delay * scale)
+            np.rint(entry, out=entry)
+            np.clip(entry, 0, n_table - 1, out=entry)
             if n_levels > 1:
-                np.maximum(da, 1e-9, out=da)
-                np.maximum(db, 1e-9, out=db)
-                l1 = sum(np.abs(rel_b[i] / db - rel_a[i] / da) for i in axes)
-                half = 0.5 * g.resolution * l1 / c * scale
-                level = np.clip(np.rint(half / step), 0, n_levels - 1)
-                entry += level * n_table
-            index[x0 * ny * nz:(x0 + xs.size) * ny * nz] = entry.ravel()
+                np.maximum(da, f32(1e-6), out=da)
+                np.maximum(db, f32(1e-6), out=db)
+                inv_a = np.reciprocal(da, out=da)
+                inv_b = np.reciprocal(db, out=db)
+                l1 = np.zeros_like(entry)
+                shapes = {0: (slice(x0, x1), None, None), 1: (None, slice(None), None),
+                          2: (None, None, slice(None))}
+                for i in axes:
+                    # |d tau / d x_i| * c = |u_b,i - u_a,i| with u the unit vectors from the microphones
+                    t = rel_b[i][shapes[i]] * inv_b
+                    t -= rel_a[i][shapes[i]] * inv_a
+                    np.abs(t, out=t)
+                    l1 += t
+                l1 *= half_k
+                np.rint(l1, out=l1)
+                np.clip(l1, 0, n_levels - 1, out=l1)
+                l1 *= f32(n_table)
+                entry += l1
+            index[x0 * ny * nz:x1 * ny * nz] = entry.ravel()
         self.n_lookup_rebuilds += 1
         return _PairLookup(pos_a.copy(), pos_b.copy(), max_delay, n_table, index, step, n_levels)
 
