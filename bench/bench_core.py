@@ -102,6 +102,16 @@ def run_case(label, grid, mics, n_packets, n_sample_cells, rng, target_ms, memor
     t0 = time.perf_counter()
     clusters = loc.sources()
     t_extract = time.perf_counter() - t0
+    # a driving robot: its two microphones move 5 cm per packet, so their pairs are rebuilt each time
+    moving = []
+    for k in range(1, min(6, n_packets) + 1):
+        shifted = dict(known)
+        for j in (0, 1):
+            shifted[names[j]] = KnownMicrophone(names[j], j, mics[j] + [0.05 * k, 0.0, 0.0], 0.005)
+        c0 = time.thread_time()
+        loc.process_packet(packets[k], names, (n_packets + k) * N / FS, shifted)
+        moving.append(time.thread_time() - c0)
+    rebuilt = 2 * len(mics) - 3
     rss1 = maxrss_mb()
     del loc
     # memory run: a fresh localiser, its lookup build and a few packets under tracemalloc
@@ -125,6 +135,8 @@ def run_case(label, grid, mics, n_packets, n_sample_cells, rng, target_ms, memor
           f'likelihood gather {np.median(gather) * 1e3:.2f} ms, '
           f'evidence update {np.median(update) * 1e3:.2f} ms')
     print(f'  source extraction (not part of the per-packet target): {t_extract * 1e3:.2f} ms')
+    print(f'  while the robot drives (its 2 microphones move 5 cm per packet, {rebuilt} pair lookups rebuilt '
+          f'per packet): median CPU {np.median(moving) * 1e3:.1f} ms per packet')
     print(f'  real-time factor: a packet lasts {N / FS * 1e3:.0f} ms -> {N / FS * 1e3 / med:.0f}x real time')
     mem_line = (f'memory: tracemalloc peak (numpy + Python allocations) of localiser build + 3 packets '
                 f'{peak / 1e6:.1f} MB; process ru_maxrss {rss0:.0f} -> {rss1:.0f} MB over the timing run '
