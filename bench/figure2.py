@@ -1,0 +1,237 @@
+# Copyright 2026 dynarray_ros developers
+# Licensed under the Apache License, Version 2.0
+"""Reproduce Figure 2 of the paper: inter-fiducial distance error vs separation, on rendered images.
+
+Procedure (what a user does on the robot):
+
+1. intrinsics from rendered chessboard views (``calibration.calibrate_intrinsics``; never the true camera);
+2. the paper's focal-length refinement on a separate set of rendered fiducial scenes at known separations
+   (``calibration.refine_focal_length``, fitting the focal length and the detector's edge offset);
+3. the two tests of Figure 2 with 0.12 m markers (config/array.yaml):
+   *depth*: marker A at 1.5 m, marker B 0.2 m beside it and moved away along the optical axis until the
+   centre separation is s (at s = 2 m, B is 3.49 m away); *horizontal*: both at 1.5 m, s apart.
+
+Every trial is a new still scene (poses jittered by 2 cm, tilts and roll up to 10 deg, new light, blur and
+backdrop) seen for ``--frames`` frames; a frame's error is measured - true distance, and the frame-averaged
+error uses the mean marker positions over the frames (the robot is still; the tracker fuses sightings).
+
+Usage::
+
+    python bench/figure2.py                       # the headline study, writes docs/figures/figure2.png
+    python bench/figure2.py --compare             # every corner refinement, with/without linearization
+    python bench/figure2.py --marker-size 0.2     # what a bigger tag would give
+    python bench/figure2.py --resolution 2        # what a 1280x960 camera would give
+"""
+
+import argparse
+import json
+import math
+from pathlib import Path
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from vision_scenes import (board_calibration, calibrate_system, detect_frames, facing_pose,  # noqa: E402
+                           FiducialScene, make_detector, MARKER_SIZE, TRUE_D)
+from dynarray_ros.calibration import marker_centres  # noqa: E402
+from dynarray_ros.camera_model import CameraModel  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+DEPTH_SEPARATIONS = (0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 1.75, 2.0)
+HORIZONTAL_SEPARATIONS = (0.25, 0.5, 0.75, 1.0, 1.25, 1.5)
+BASE_DEPTH = 1.5
+SIDE_OFFSET = 0.2
+
+
+def study_camera(resolution=1):
+    """The simulated 60 deg camera at 640x480 times ``resolution``."""
+    return CameraModel.from_fov(640 * resolution, 480 * resolution, 60.0, D=TRUE_D,
+                                distortion_model='plumb_bob', frame_id='camera_optical')
+
+
+def pair_scene(test, separation, rng, marker_size):
+    """A two-marker scene of the depth or the horizontal test at centre separation ``separation`` m."""
+    jitter = lambda: rng.uniform(-0.02, 0.02, 3)  # noqa: E731
+    y = rng.uniform(-0.1, 0.1)
+    if test == 'depth':
+        a = np.array([-SIDE_OFFSET / 2, y, BASE_DEPTH])
+        b = np.array([SIDE_OFFSET / 2, y, BASE_DEPTH + math.sqrt(separation ** 2 - SIDE_OFFSET ** 2)])
+    else:
+        a = np.array([-separation / 2, y, BASE_DEPTH])
+        b = np.array([separation / 2, y, BASE_DEPTH])
+    a, b = a + jitter(), b + jitter()
+    # keep the requested separation exactly: move B along A->B
+    b = a + (b - a) * separation / np.linalg.norm(b - a)
+    poses = {7: facing_pose(a, rng.uniform(-10, 10, 2), rng.uniform(-10, 10)),
+             8: facing_pose(b, rng.uniform(-10, 10, 2), rng.uniform(-10, 10))}
+    return FiducialScene(poses, marker_size)
+
+
+def measure(system, detector, camera_true, test, separation, trials, frames, rng, marker_size):
+    """Frame errors and frame-averaged errors (m) of ``trials`` scenes; missing detections counted."""
+    frame_err, avg_err, missing = [], [], 0
+    for _ in range(trials):
+        scene = pair_scene(test, separation, rng, marker_size)
+        found = detect_frames(scene, camera_true, detector, frames, rng)
+        centres = [marker_centres(f, system.camera, system.marker_size, edge_offset_px=system.edge_offset_px)
+                   for f in found]
+        centres = [c for c in centres if 7 in c and 8 in c]
+        missing += frames - len(centres)
+        if not centres:
+            continue
+        true = scene.distance(7, 8)
+        frame_err += [float(np.linalg.norm(c[7] - c[8])) - true for c in centres]
+        m7 = np.mean([c[7] for c in centres], axis=0)
+        m8 = np.mean([c[8] for c in centres], axis=0)
+        avg_err.append(float(np.linalg.norm(m7 - m8)) - true)
+    return np.array(frame_err), np.array(avg_err), missing
+
+
+def expected_mae(mean, std, k):
+    """E|X| for X ~ N(mean, std^2 / k): the MAE after averaging k independent viewpoints, same units."""
+    s = std / math.sqrt(k)
+    if s <= 0:
+        return abs(mean)
+    z = mean / s
+    return s * math.sqrt(2 / math.pi) * math.exp(-0.5 * z * z) + mean * math.erf(z / math.sqrt(2))
+
+
+def run(refinement=None, gamma=2.2, trials=10, frames=4, seed=0, marker_size=MARKER_SIZE, resolution=1,
+        calib=None, tests=('depth', 'horizontal'), depth_seps=DEPTH_SEPARATIONS,
+        horizontal_seps=HORIZONTAL_SEPARATIONS, n_board_views=15, n_ref_scenes=8, ref_frames=3,
+        log=print):
+    """Calibrate on renders, then run both tests; returns a JSON-able dict of the results (cm)."""
+    t0 = time.time()
+    rng = np.random.default_rng(seed)
+    camera_true = study_camera(resolution)
+    detector = make_detector(refinement, gamma)
+    if calib is None:
+        calib = board_calibration(rng, n_board_views, camera_true=camera_true, log=log)
+    system = calibrate_system(rng, detector, n_ref_scenes=n_ref_scenes, ref_frames=ref_frames,
+                              camera_true=camera_true, calib=calib, marker_size=marker_size, log=log)
+    for line in system.report(camera_true):
+        log('  ' + line)
+    ref = system.refinement
+    out = {'refinement': refinement or 'default', 'gamma': gamma, 'marker_size': marker_size,
+           'resolution': [camera_true.width, camera_true.height], 'trials': trials, 'frames': frames,
+           'calibration': {'board_fx': system.board_camera.fx, 'board_fy': system.board_camera.fy,
+                           'board_cx': system.board_camera.cx, 'board_cy': system.board_camera.cy,
+                           'board_rms_px': system.board_rms_px, 'true_fx': camera_true.fx,
+                           'refined_fx': system.camera.fx, 'edge_offset_px': system.edge_offset_px,
+                           'refinement_mae_before_cm': 100 * float(np.mean(np.abs(ref.errors_before))),
+                           'refinement_mae_after_cm': 100 * float(np.mean(np.abs(ref.errors_after))),
+                           'focal_scale': ref.focal_scale, 'focal_scale_std': ref.focal_scale_std},
+           'tests': {}}
+    for test in tests:
+        rows = []
+        for s in (depth_seps if test == 'depth' else horizontal_seps):
+            fe, ae, miss = measure(system, detector, camera_true, test, s, trials, frames, rng, marker_size)
+            row = {'separation': s, 'n_frames': int(fe.size), 'missing_frames': int(miss),
+                   'frame_mae_cm': 100 * float(np.mean(np.abs(fe))) if fe.size else float('nan'),
+                   'frame_mean_cm': 100 * float(np.mean(fe)) if fe.size else float('nan'),
+                   'frame_std_cm': 100 * float(np.std(fe)) if fe.size else float('nan'),
+                   'avg_mae_cm': 100 * float(np.mean(np.abs(ae))) if ae.size else float('nan'),
+                   'avg_mean_cm': 100 * float(np.mean(ae)) if ae.size else float('nan'),
+                   'avg_std_cm': 100 * float(np.std(ae, ddof=1)) if ae.size > 1 else float('nan'),
+                   'avg_errors_cm': [round(100 * float(e), 3) for e in ae]}
+            if ae.size > 1:
+                row['mae_4_viewpoints_cm'] = expected_mae(row['avg_mean_cm'], row['avg_std_cm'], 4)
+            rows.append(row)
+            log(f'  {test:10s} s={s:.2f} m: frame MAE {row["frame_mae_cm"]:.2f} cm '
+                f'(mean {row["frame_mean_cm"]:+.2f}, sd {row["frame_std_cm"]:.2f}), '
+                f'{frames}-frame avg MAE {row["avg_mae_cm"]:.2f} cm, '
+                f'missing {miss}/{trials * frames}')
+        out['tests'][test] = rows
+    out['seconds'] = time.time() - t0
+    return out
+
+
+def plot(result, path):
+    """Write the Figure 2 reproduction (two panels) as PNG."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(2, 1, figsize=(6.4, 7.2))
+    titles = {'depth': f'translation away from the camera (A at {BASE_DEPTH} m)',
+              'horizontal': f'horizontal translation at {BASE_DEPTH} m'}
+    for ax, test in zip(axes, ('depth', 'horizontal')):
+        rows = result['tests'].get(test, [])
+        if not rows:
+            continue
+        s = np.array([r['separation'] for r in rows])
+        for r in rows:
+            ax.plot(np.full(len(r['avg_errors_cm']), r['separation']), r['avg_errors_cm'], '.', color='0.7')
+        ax.errorbar(s, [r['frame_mean_cm'] for r in rows], yerr=[r['frame_std_cm'] for r in rows], fmt='o-',
+                    capsize=3, label='single frame: mean +- sd')
+        ax.plot(s, [r['avg_mae_cm'] for r in rows], 's--', label=f'{result["frames"]}-frame average: MAE')
+        ax.axhline(0.0, color='k', lw=0.5)
+        ax.axhline(0.5, color='r', lw=0.5, ls=':')
+        ax.axhline(-0.5, color='r', lw=0.5, ls=':')
+        ax.set_title(titles[test], fontsize=10)
+        ax.set_ylabel('measured - true distance (cm)')
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    axes[-1].set_xlabel('inter-fiducial distance (m)')
+    w, h = result['resolution']
+    fig.suptitle(f'Figure 2 reproduction: {w}x{h}, 60 deg, {result["marker_size"]:.2f} m tags, '
+                 f'refinement {result["refinement"]}, gamma {result["gamma"]}', fontsize=9)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv=None):
+    """Command-line entry point."""
+    p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    p.add_argument('--refinement', default=None, help='corner refinement (default: the detector default)')
+    p.add_argument('--gamma', type=float, default=2.2, help='linearize this encoding gamma before detection')
+    p.add_argument('--trials', type=int, default=10)
+    p.add_argument('--frames', type=int, default=4)
+    p.add_argument('--seed', type=int, default=0)
+    p.add_argument('--marker-size', type=float, default=MARKER_SIZE)
+    p.add_argument('--resolution', type=int, default=1, help='image size multiplier of 640x480')
+    p.add_argument('--compare', action='store_true', help='every refinement x gamma 1 / 2.2 (depth test)')
+    p.add_argument('--plot', default=str(ROOT / 'docs' / 'figures' / 'figure2.png'))
+    p.add_argument('--json', default=None, help='write the results here')
+    args = p.parse_args(argv)
+    if args.compare:
+        rng = np.random.default_rng(args.seed)
+        calib = board_calibration(rng)
+        results = []
+        for gamma in (1.0, 2.2):
+            for ref in ('none', 'subpixel', 'contour', 'apriltag', 'edge'):
+                print(f'refinement {ref}, linearize gamma {gamma}')
+                results.append(run(ref, gamma, args.trials, args.frames, args.seed + 1, args.marker_size,
+                                   args.resolution, calib, tests=('depth', 'horizontal'),
+                                   depth_seps=(0.5, 1.0, 2.0), horizontal_seps=(0.5, 1.5)))
+        print('\n| refinement | linearize gamma | refined fx (true 554.26) | edge offset px | '
+              'depth s=0.5 | s=1 | s=2 (frame MAE, cm) | s=2 frame-avg MAE | horiz. s=0.5 | s=1.5 |')
+        print('|---|---|---|---|---|---|---|---|---|---|')
+        for r in results:
+            d = {row['separation']: row for row in r['tests']['depth']}
+            hz = {row['separation']: row for row in r['tests']['horizontal']}
+            print(f'| {r["refinement"]} | {r["gamma"]} | {r["calibration"]["refined_fx"]:.2f} | '
+                  f'{r["calibration"]["edge_offset_px"]:+.3f} | {d[0.5]["frame_mae_cm"]:.2f} | '
+                  f'{d[1.0]["frame_mae_cm"]:.2f} | {d[2.0]["frame_mae_cm"]:.2f} | '
+                  f'{d[2.0]["avg_mae_cm"]:.2f} | '
+                  f'{hz[0.5]["frame_mae_cm"]:.2f} | {hz[1.5]["frame_mae_cm"]:.2f} |')
+        if args.json:
+            Path(args.json).write_text(json.dumps(results, indent=1))
+        return 0
+    result = run(args.refinement, args.gamma, args.trials, args.frames, args.seed, args.marker_size,
+                 args.resolution)
+    if args.plot:
+        plot(result, Path(args.plot))
+        print(f'wrote {args.plot}')
+    if args.json:
+        Path(args.json).write_text(json.dumps(result, indent=1))
+    print(f'{result["seconds"]:.0f} s')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
