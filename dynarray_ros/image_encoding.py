@@ -192,7 +192,8 @@ def decode_image(data, width, height, step, encoding, is_bigendian=False, demosa
     if len(buf) < step * height:
         raise ImageEncodingError('truncated image data: %d bytes, expected step * height = %d * %d = %d'
                                  % (len(buf), step, height, step * height))
-    rows = np.frombuffer(buf, dtype=np.uint8, count=step * height).reshape(height, step)[:, :row_bytes]
+    # a writable copy: callers draw on the result, and the message buffer must not change under them
+    rows = np.frombuffer(buf, dtype=np.uint8, count=step * height).reshape(height, step)[:, :row_bytes].copy()
     if depth == 2:
         dtype = np.dtype('>u2' if is_bigendian else '<u2')
         img16 = np.ascontiguousarray(rows).view(dtype).reshape(height, width).astype(np.uint16)

@@ -3,6 +3,7 @@
 """Image byte layouts of the topic contract: round trips, byte order, padding, errors, Bayer demosaicing."""
 
 import cv2
+from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
 
@@ -178,3 +179,26 @@ def test_accepts_ros_style_buffers():
     data, step = encode_image(img, 'rgb8')
     for buf in (array.array('B', data), memoryview(data), np.frombuffer(data, np.uint8), list(data)):
         np.testing.assert_array_equal(decode_image(buf, W, H, step, 'rgb8').color_bgr, img)
+
+
+def test_decoded_arrays_are_writable_copies():
+    img = _colour_image()
+    data = bytearray(encode_image(img, 'bgr8')[0])
+    out = decode_image(data, W, H, 3 * W, 'bgr8')
+    out.color_bgr[0, 0] = 1  # callers draw on it
+    data[0] = 99  # and the message buffer may be reused
+    assert out.color_bgr[1, 1].tolist() == img[1, 1].tolist() and out.color_bgr[0, 0, 0] == 1
+
+
+@settings(max_examples=150, deadline=None)
+@given(data=st.binary(max_size=600), width=st.integers(-2, 12), height=st.integers(-2, 12),
+       step=st.integers(-4, 60), encoding=st.sampled_from(sorted(ENCODINGS) + ['yuv422', '', 'BGR8']),
+       bigendian=st.booleans())
+def test_arbitrary_messages_decode_or_raise_image_encoding_error(data, width, height, step, encoding,
+                                                                 bigendian):
+    try:
+        out = decode_image(data, width, height, step, encoding, is_bigendian=bigendian)
+    except ImageEncodingError:
+        return
+    assert out.gray.shape == (height, width) and out.gray.dtype == np.uint8
+    assert out.color_bgr is None or out.color_bgr.shape == (height, width, 3)
