@@ -25,6 +25,10 @@ class RateMeter:
     """
     Event rate over a sliding time window.
 
+    The rate is the number of events in the last ``window_s`` divided by the window length (or by the time
+    since the first event, while that is shorter), so bursts (e.g. a backlog published at once) do not
+    show up as huge rates.
+
     Parameters
     ----------
     window_s : float
@@ -37,28 +41,30 @@ class RateMeter:
             raise ValueError(f'window_s must be positive, got {window_s}')
         self.window_s = float(window_s)
         self._events = deque()  # (time s, count)
+        self._first = None
         self.total = 0
 
     def tick(self, now: float, n: int = 1) -> None:
         """Record ``n`` events at time ``now`` (s)."""
+        if self._first is None:
+            self._first = float(now)
         self._events.append((float(now), int(n)))
         self.total += int(n)
         self._trim(now)
 
     def _trim(self, now):
-        while self._events and self._events[0][0] < now - self.window_s:
+        while self._events and self._events[0][0] <= now - self.window_s:
             self._events.popleft()
 
     def rate(self, now: float) -> float:
-        """Events per second (Hz) over the window ending at ``now``; 0.0 before two events."""
-        self._trim(now)
-        if len(self._events) < 2:
+        """Events per second (Hz) in the window ending at ``now``; 0.0 before any event."""
+        if self._first is None:
             return 0.0
-        span = self._events[-1][0] - self._events[0][0]
+        self._trim(now)
+        span = min(self.window_s, now - self._first)
         if span <= 0:
             return 0.0
-        # events after the first one over the time they took: unbiased for periodic events
-        return sum(n for _, n in list(self._events)[1:]) / span
+        return sum(n for _, n in self._events) / span
 
 
 class LatencyStats:

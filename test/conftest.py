@@ -221,3 +221,11 @@ def pulse_server(tmp_path_factory):
     subprocess.run(['bash', str(ROOT / 'scripts' / 'pulse.sh'), 'stop', str(base)], capture_output=True,
                    timeout=30)
     shutil.rmtree(base, ignore_errors=True)
+
+
+def pytest_unconfigure(config):
+    """Release the session's domain id claim."""
+    global _domain_lock
+    if _domain_lock is not None:
+        _domain_lock.close()
+        _domain_lock = None

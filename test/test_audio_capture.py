@@ -94,7 +94,8 @@ def _collect(ros_node):
     def on_diag(msg):
         for s in msg.status:
             if 'audio capture' in s.name:
-                diags.append((s.level, s.message, cv.diagnostic_values(s)))
+                level = s.level[0] if isinstance(s.level, (bytes, bytearray)) else int(s.level)
+                diags.append((level, s.message, cv.diagnostic_values(s)))
 
     node.create_subscription(PointCloud2, 'audio', on_audio,
                              QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
@@ -174,3 +175,45 @@ def test_pulseaudio_null_sink_to_named_channels(pulse_server, ros_process, ros_n
 
     print(f'{len(packets)} packets, clock {values["clock"]} ({values["clock convention"]}), '
           f'delivery delay median {np.median(delay) * 1e3:.1f} ms, max {delay.max() * 1e3:.1f} ms')
+
+
+def _pactl(env, *args):
+    return subprocess.run(['pactl', *args], env=env, capture_output=True, text=True, timeout=10,
+                          check=True).stdout
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+@pytest.mark.pulseaudio
+def test_device_loss_is_reported_and_capture_resumes(pulse_server, ros_process, ros_node):
+    capture = ros_process('audio_capture', env=pulse_server,
+                          params={'device': 'pulse', 'channels': 8, 'retry_initial': 0.3, 'retry_max': 1.0})
+    packets, diags, spin_until = _collect(ros_node)
+    assert spin_until(lambda: len(packets) >= 3, 30), 'no audio packets arrived'
+    # the sink (and with it the monitor the node reads) disappears
+    modules = _pactl(pulse_server, 'list', 'short', 'modules').splitlines()
+    line = next(x for x in modules if 'module-null-sink' in x)
+    module_id, _, sink_args = line.split('\t')[:3]
+    _pactl(pulse_server, 'unload-module', module_id)
+    lost_at = len(packets)
+
+    def lost():
+        return [m for level, m, v in diags if int(v.get('device lost', 0)) >= 1 and level == 2]
+
+    assert spin_until(lambda: lost(), 15), f'no device-lost diagnostics: {diags[-1:]}'
+    message = lost()[0]
+    assert 'input device lost' in message or 'cannot open input device' in message
+    outage_packets = len(packets) - lost_at
+    time.sleep(1.5)
+    _pactl(pulse_server, 'load-module', 'module-null-sink', *sink_args.split())
+    resumed_at = len(packets)
+    assert spin_until(lambda: len(packets) >= resumed_at + 3, 30), 'capture did not resume'
+    assert capture.running()
+    stamps = np.array([p[0] for p in packets], dtype=np.int64)
+    gaps = np.diff(stamps)
+    assert np.all(gaps > 0), 'stamps went backwards across the reconnection'
+    # one gap (the outage) at least 1.5 s long; every other spacing exactly one packet
+    big = np.flatnonzero(np.abs(gaps - BLOCK_NS) > 1.0)
+    assert len(big) == 1 and gaps[big[0]] > 1.5e9, (big, gaps[big])
+    print(f'outage: {outage_packets} packets delivered after unloading, gap {gaps[big[0]] / 1e9:.2f} s, '
+          f'diagnostics: {diags[-1][1]}')

@@ -11,16 +11,27 @@ from dynarray_ros.diagnostics import Diagnostics, ERROR, LatencyStats, OK, RateM
 
 
 def test_rate_of_periodic_events_over_the_window():
-    meter = RateMeter(window_s=2.0)
+    meter = RateMeter(window_s=5.0)
     period = 2048 / 11025
     t = 0.0
-    for _ in range(40):
+    for _ in range(200):
         meter.tick(t)
         t += period
-    assert meter.rate(t - period) == pytest.approx(1 / period, rel=1e-9)
-    assert meter.total == 40
+    # 26 or 27 packets fall in any 5 s window: the rate is right to one event per window
+    assert meter.rate(t) == pytest.approx(1 / period, abs=1 / 5.0)
+    assert meter.total == 200
     # no events for longer than the window: the rate falls to zero
     assert meter.rate(t + 5.0) == 0.0
+
+
+def test_a_burst_does_not_read_as_a_huge_rate():
+    meter = RateMeter(window_s=5.0)
+    for _ in range(8):  # a warm-up backlog published at once
+        meter.tick(10.0)
+    for k in range(1, 20):
+        meter.tick(10.0 + 0.2 * k)
+    assert meter.rate(14.0) == pytest.approx(27 / 4.0)
+    assert meter.rate(16.0) == pytest.approx(14 / 5.0)  # events at 11.2 .. 13.8 s
 
 
 def test_latency_median_and_p99():

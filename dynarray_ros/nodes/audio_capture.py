@@ -143,6 +143,7 @@ class AudioCapture(Node):
         self._cb_index = 0
         self._cb_queue_full = 0
         self._state = 'starting'
+        self._delivered = False
         self.diag_timer = self.create_timer(p['diagnostics_period'], self._publish_diagnostics)
         self._thread = threading.Thread(target=self._run, name='audio_capture_publisher', daemon=True)
         self._thread.start()
@@ -191,6 +192,7 @@ class AudioCapture(Node):
                 self._stop.wait(wait)
                 wait = min(2 * wait, self.params['retry_max'])
                 continue
+            self._delivered = False
             try:
                 reason = self._pump(stream)
             except Exception as exc:  # noqa: B902 - keep capturing whatever went wrong; say what it was
@@ -204,6 +206,8 @@ class AudioCapture(Node):
                 break
             with self.diag_lock:
                 self.diag.count('device lost')
+            if self._delivered:
+                wait = self.params['retry_initial']  # it worked: a new loss starts the back-off afresh
             self._set_state('device lost', ERROR, f'input device lost: {reason}')
             self.get_logger().error(f'input device lost ({reason}); re-opening in {wait:.2g} s')
             self._stop.wait(wait)
@@ -286,7 +290,7 @@ class AudioCapture(Node):
             if gen != generation:
                 continue  # left over from a previous stream
             last_block = time.monotonic()
-            got_block = True
+            got_block = self._delivered = True
             if last_block - last_measure > 1.0:
                 a, m = self._measure_offsets(stream)
                 # follow slow changes, jump on clock steps (NTP, suspend)
