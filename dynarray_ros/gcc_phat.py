@@ -227,7 +227,7 @@ def _check_pair_inputs(frames, sample_rate, pairs):
 
 
 def gcc_phat_pairs(frames, sample_rate, pairs, max_delays, n_delays=DEFAULT_N_DELAYS, band=None,
-                   window='hann', eps=DEFAULT_EPS):
+                   window='hann', eps=DEFAULT_EPS, beta=1.0):
     """
     GCC-PHAT energy of every microphone pair on its own regular delay table.
 
@@ -249,6 +249,8 @@ def gcc_phat_pairs(frames, sample_rate, pairs, max_delays, n_delays=DEFAULT_N_DE
         Analysis window (``scipy.signal.get_window`` name), default Hann.
     eps : float
         Relative magnitude floor of the PHAT weight.
+    beta : float
+        PHAT exponent (1 = PHAT; see ``phat_cross_spectra``).
 
     Returns
     -------
@@ -264,7 +266,7 @@ def gcc_phat_pairs(frames, sample_rate, pairs, max_delays, n_delays=DEFAULT_N_DE
         raise ValueError(f'{max_delays.size} max_delays for {pairs.shape[0]} pairs')
     n_fft = frames.shape[1]
     bins = band_bins(n_fft, sample_rate, band)
-    cross = phat_cross_spectra(channel_spectra(frames, window), pairs, bins, eps, n_fft % 2 == 1)
+    cross = phat_cross_spectra(channel_spectra(frames, window), pairs, bins, eps, n_fft % 2 == 1, beta)
     energies = np.empty((pairs.shape[0], int(n_delays)))
     delays = np.empty_like(energies)
     for p in range(pairs.shape[0]):
@@ -275,11 +277,12 @@ def gcc_phat_pairs(frames, sample_rate, pairs, max_delays, n_delays=DEFAULT_N_DE
     return energies, delays
 
 
-def gcc_phat(x_a, x_b, sample_rate, delays, band=None, window='hann', eps=DEFAULT_EPS):
+def gcc_phat(x_a, x_b, sample_rate, delays, band=None, window='hann', eps=DEFAULT_EPS, beta=1.0):
     """
     GCC-PHAT energy (n_delays,) of signals ``x_a``, ``x_b`` (n_samples,) at ``delays`` (n_delays,) s.
 
-    Regularly spaced ``delays`` use the exact chirp-z evaluation, any other set the direct sum.
+    Regularly spaced ``delays`` use the exact chirp-z evaluation, any other set the direct sum;
+    ``beta`` is the PHAT exponent (1 = PHAT).
     The peak lies at ``t_b - t_a`` (seconds by which ``x_b`` lags ``x_a``).
     """
     x_a = np.asarray(x_a, dtype=float).ravel()
@@ -290,7 +293,7 @@ def gcc_phat(x_a, x_b, sample_rate, delays, band=None, window='hann', eps=DEFAUL
     delays = np.asarray(delays, dtype=float).ravel()
     n_fft = frames.shape[1]
     bins = band_bins(n_fft, sample_rate, band)
-    cross = phat_cross_spectra(channel_spectra(frames, window), pairs, bins, eps, n_fft % 2 == 1)[0]
+    cross = phat_cross_spectra(channel_spectra(frames, window), pairs, bins, eps, n_fft % 2 == 1, beta)[0]
     steps = np.diff(delays)
     if delays.size >= 2 and np.allclose(steps, steps[0], rtol=1e-9, atol=1e-15) and steps[0] > 0:
         plan = DelayTablePlan(bins, n_fft, sample_rate, delays[0], steps[0], delays.size)
