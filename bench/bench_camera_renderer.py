@@ -31,12 +31,12 @@ REALISTIC = dict(gamma=2.2, light_gradient=0.4, vignetting=0.2, defocus_sigma_px
                  full_well_electrons=8000, read_noise=0.003)
 
 
-def _median_time(fn, repeats):
+def _median_time(fn, repeats, clock=time.perf_counter):
     times = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        times.append(time.perf_counter() - t0)
+        times.append(clock() - t0)
     return float(np.median(times))
 
 
@@ -49,15 +49,21 @@ def main():
     cam.pixel_rays()
     print('per-camera ray cache (once): %.3f s' % (time.perf_counter() - t0))
     rng = np.random.default_rng(0)
-    print('640x480 render, median of %d:' % args.repeats)
+    print('640x480 render, median of %d (wall clock; CPU time of this process, robust to machine load):'
+          % args.repeats)
     base = None
     for n_markers in (0, 2, 4):
         for label, extra in (('clean', {}), ('realistic', REALISTIC)):
             opts = RenderOptions(**extra)
-            t = _median_time(lambda: render_scene(cam, SCENE[:n_markers], 'DICT_4X4_50', opts, rng),
-                             args.repeats)
-            base = t if base is None else base
-            print('  %d markers, %-9s %.3f s  (x%.1f of the empty frame)' % (n_markers, label, t, t / base))
+
+            def run():
+                render_scene(cam, SCENE[:n_markers], 'DICT_4X4_50', opts, rng)
+
+            t = _median_time(run, args.repeats)
+            cpu = _median_time(run, args.repeats, time.process_time)
+            base = cpu if base is None else base
+            print('  %d markers, %-9s wall %.3f s, cpu %.3f s  (cpu x%.1f of the empty clean frame)'
+                  % (n_markers, label, t, cpu, cpu / base))
     close = [MarkerPlacement(1, _pose((0.2, 0.3, 0.1), (0.0, 0.0, 0.35)), 0.12)]
     t = _median_time(lambda: render_scene(cam, close, 'DICT_4X4_50', RenderOptions(), rng), args.repeats)
     print('  1 marker filling ~half the frame (0.35 m): %.3f s' % t)

@@ -569,7 +569,8 @@ def render_scene(camera, markers, dictionary_name, options=None, rng=None):
     for p in prepared:
         m, R, t = p.marker, p.R, p.t
         corners_cam = marker_corners_3d(m.size) @ R.T + t
-        facing = float(R[:, 2] @ t) < 0
+        # front face towards the camera centre; an edge-on marker (|cos| < 1e-6) shows no code
+        facing = -float(R[:, 2] @ t) > 1e-6 * float(np.linalg.norm(t))
         if not facing or np.any(corners_cam[:, 2] <= 0):
             continue
         px = camera.project(corners_cam)

@@ -183,6 +183,9 @@ def test_a_marker_seen_from_behind_shows_the_plate_not_the_code():
     r = render_scene(cam, [MarkerPlacement(2, T, 0.15)], 'DICT_4X4_50', opts)
     assert r.true_corners == {} and r.visible_ids == [] and _detect(r.gray, 'DICT_4X4_50') == {}
     assert abs(float(r.gray[240, 320]) - 255 * opts.back_albedo) <= 1
+    edge_on = _pose((0.0, np.pi / 2, 0.0), (0.0, 0.0, 1.0))
+    r = render_scene(cam, [MarkerPlacement(2, edge_on, 0.15)], 'DICT_4X4_50', opts)
+    assert r.true_corners == {} and r.visible_ids == []
 
 
 def test_transform_objects_and_4x4_matrices_render_the_same():
