@@ -116,7 +116,7 @@ def test_phat_beta_keeps_peak_and_normalisation():
     coloured = np.fft.irfft(np.fft.rfft(s) / (1.0 + np.fft.rfftfreq(N, 1.0 / FS) / 500.0), N)
     frames = np.stack([coloured, _shifted(coloured, 4.4)])
     bins = band_bins(N, FS)
-    table = delay_table(0.5 / 343.0, 2000)
+    table = delay_table(0.5 / 343.0, 600)
     omegas = bin_omegas(bins, N, FS)
     for beta in (1.0, 0.8, 0.5, 0.0):
         cross = phat_cross_spectra(channel_spectra(frames, 'boxcar'), [[0, 1]], bins, beta=beta)[0]
