@@ -9,7 +9,7 @@ import sys
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-# the checks ament_pep257 leaves out by default
+# ament_pep257's defaults: the pep257 convention minus these
 IGNORE = 'D100,D101,D102,D103,D104,D105,D106,D107,D203,D212,D404'
 
 
@@ -27,6 +27,6 @@ def test_pep257():
     targets = [str(ROOT / d) for d in ('dynarray_ros', 'test', 'bench', 'launch') if (ROOT / d).is_dir()]
     targets.append(str(ROOT / 'setup.py'))
     proc = subprocess.run(
-        [sys.executable, '-m', 'pydocstyle', '--ignore=' + IGNORE, *targets],
+        [sys.executable, '-m', 'pydocstyle', '--convention=pep257', '--add-ignore=' + IGNORE, *targets],
         capture_output=True, text=True)
     assert proc.returncode == 0, 'pydocstyle found problems:\n' + proc.stdout + proc.stderr
