@@ -11,7 +11,9 @@ OpenCV ``BayerBG`` (OpenCV >= 5 also has the alias ``BayerRGGB`` with the same c
 """
 
 from dataclasses import dataclass
+import functools
 from typing import Optional
+import warnings
 
 import cv2
 import numpy as np
@@ -83,8 +85,30 @@ def demosaic(mosaic, pattern, method='edge_aware'):
     if method not in _CV_SUFFIX:
         raise ImageEncodingError('unknown demosaic method %r (supported: %s)'
                                  % (method, ', '.join(DEMOSAIC_METHODS)))
+    if method == 'vng' and not vng_is_reliable():
+        method = 'edge_aware'
     code = getattr(cv2, 'COLOR_Bayer%s2BGR%s' % (_CV_BAYER_NAME[pattern], _CV_SUFFIX[method]))
     return cv2.cvtColor(np.ascontiguousarray(mosaic, dtype=np.uint8), code)
+
+
+@functools.lru_cache(maxsize=1)
+def vng_is_reliable():
+    """Check once whether this OpenCV's VNG demosaic is aligned with its input.
+
+    OpenCV before 4.12 shifts the VNG output two rows down (opencv/opencv issues 5089 and 27225), which
+    would move every detected corner. When the self-test fails, ``'vng'`` falls back to ``'edge_aware'``
+    with a warning.
+    """
+    yy, xx = np.mgrid[0:48, 0:48]
+    img = np.stack([80 + 60 * np.sin(xx / 5.0), 120 + 50 * np.cos(yy / 4.0),
+                    100 + 40 * np.sin((xx + yy) / 6.0)], axis=-1).astype(np.uint8)
+    out = cv2.cvtColor(mosaic_bgr(img, 'rggb'), getattr(cv2, 'COLOR_BayerBG2BGR_VNG'))
+    err = np.abs(out[4:-4, 4:-4].astype(float) - img[4:-4, 4:-4]).mean()
+    if err < 3.0:
+        return True
+    warnings.warn('OpenCV %s has the misaligned VNG demosaic (mean error %.1f gray levels on a test '
+                  "pattern); using the edge-aware demosaic for 'vng'" % (cv2.__version__, err))
+    return False
 
 
 def mosaic_bgr(image_bgr, pattern):

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from dynarray_ros.image_encoding import (BAYER_PATTERNS, decode_image, demosaic, DEMOSAIC_METHODS,
-                                         encode_image, ENCODINGS, ImageEncodingError, mosaic_bgr)
+                                         encode_image, ENCODINGS, ImageEncodingError, mosaic_bgr,
+                                         vng_is_reliable)
 
 H, W = 48, 64
 
@@ -129,7 +130,10 @@ def test_edge_aware_demosaic_blurs_fiducial_edges_less(pattern):
         rms[method] = np.sqrt(np.mean((out.gray.astype(float) - gray)[edges] ** 2))
     # measured: bilinear ~17, edge-aware ~12, VNG ~5 gray levels RMS at the edges
     assert rms['edge_aware'] < 0.85 * rms['bilinear']
-    assert rms['vng'] < 0.5 * rms['bilinear']
+    if vng_is_reliable():
+        assert rms['vng'] < 0.5 * rms['bilinear']
+    else:  # an OpenCV with the shifted VNG output: 'vng' must have fallen back to the edge-aware method
+        assert rms['vng'] == rms['edge_aware']
 
 
 @pytest.mark.parametrize('encoding', sorted(ENCODINGS))
