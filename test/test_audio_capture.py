@@ -26,6 +26,7 @@ CHANNEL_MAP = 'front-left,front-right,rear-left,rear-right,front-center,lfe,side
 FREQS = [310.0, 470.0, 630.0, 790.0, 950.0, 1110.0, 1270.0, 1430.0]
 NAMES = ['mic_fl', 'mic_fr', 'mic_rl', 'mic_rr', 'mic_fc', 'mic_lfe', 'mic_sl', 'mic_sr']
 BLOCK_NS = N * 10 ** 9 / FS
+SLEW_NS = BLOCK_NS * 500e-6 + 1  # audio_capture's default clock_max_slew_ppm
 
 
 def _array_file(tmp_path):
@@ -139,9 +140,12 @@ def test_pulseaudio_null_sink_to_named_channels(pulse_server, ros_process, ros_n
     for stamp, frame_id, names, decoded, _ in packets:
         assert frame_id == 'base_link' and names == file_names
         assert decoded.frames.shape == (8, N)
-    # stamps: monotonic and gap-free, exactly one packet duration apart (integer-ns rounding)
+    # stamps: monotonic and gap-free, one packet duration apart: exactly (integer-ns rounding) unless the
+    # clock slews towards the ADC times, then by at most clock_max_slew_ppm (500 ppm = 93 us, about one
+    # sample period) - the PulseAudio plug-in's ADC times wander most on a loaded machine
     spacing = np.diff(stamps)
-    assert np.all(np.abs(spacing - BLOCK_NS) <= 1.0), f'spacing (ns) {sorted(set(spacing.tolist()))}'
+    assert np.all(np.abs(spacing - BLOCK_NS) <= SLEW_NS), f'spacing (ns) {sorted(set(spacing.tolist()))}'
+    n_exact = int(np.sum(np.abs(spacing - BLOCK_NS) <= 1.0))
     # stamps are acquisition times: a packet cannot arrive before its last sample was captured (up to the
     # +-0.15 s the PulseAudio plug-in's ADC times wander, see capture_clock), and delivery is prompt
     # (the first 8 packets wait for the clock warm-up)
@@ -173,7 +177,8 @@ def test_pulseaudio_null_sink_to_named_channels(pulse_server, ros_process, ros_n
         residual = np.sqrt(np.mean((x - basis @ coef) ** 2))
         assert np.hypot(*coef) == pytest.approx(0.2, rel=0.01) and residual < 1e-3, (name, residual)
 
-    print(f'{len(packets)} packets, clock {values["clock"]} ({values["clock convention"]}), '
+    print(f'{len(packets)} packets ({n_exact} of {len(spacing)} spacings exact, slew '
+          f'{values["clock slew total (s)"]} s), clock {values["clock"]} ({values["clock convention"]}), '
           f'delivery delay median {np.median(delay) * 1e3:.1f} ms, max {delay.max() * 1e3:.1f} ms')
 
 
@@ -212,8 +217,8 @@ def test_device_loss_is_reported_and_capture_resumes(pulse_server, ros_process, 
     stamps = np.array([p[0] for p in packets], dtype=np.int64)
     gaps = np.diff(stamps)
     assert np.all(gaps > 0), 'stamps went backwards across the reconnection'
-    # one gap (the outage) at least 1.5 s long; every other spacing exactly one packet
-    big = np.flatnonzero(np.abs(gaps - BLOCK_NS) > 1.0)
+    # one gap (the outage) at least 1.5 s long; every other spacing one packet (within the slew bound)
+    big = np.flatnonzero(np.abs(gaps - BLOCK_NS) > SLEW_NS)
     assert len(big) == 1 and gaps[big[0]] > 1.5e9, (big, gaps[big])
     print(f'outage: {outage_packets} packets delivered after unloading, gap {gaps[big[0]] / 1e9:.2f} s, '
           f'diagnostics: {diags[-1][1]}')
