@@ -158,8 +158,9 @@ def test_live_tour_localizes_the_source(ros_process, ros_node):
     ros_process('source_localizer', params={'evidence_period': 2.0})
     _wait_for_nodes(obs, spin_until, ('mic_localizer', 'source_localizer'))
     t0 = time.monotonic()
+    # audio, image_raw, camera_info and odom have at least two subscribers each: this observer and a node
     sim = ros_process('simulator', params={'stop_after_tour': True, 'end_delay': 1.0,
-                                           'wait_for_subscribers': 20.0})
+                                           'wait_for_subscribers': 30.0, 'min_subscribers': 2})
     assert spin_until(lambda: not sim.running(), 150.0), 'the simulator did not finish its tour'
     tour_s = time.monotonic() - t0
     assert sim.wait(5.0) == 0, sim.log()
@@ -204,8 +205,7 @@ def test_replay_at_five_times_real_time(ros_process, ros_node):
     clock = node.create_publisher(Clock, '/clock', 10)
     clock.publish(Clock(clock=messages[0][2].header.stamp))
     _wait_for_nodes(obs, spin_until, ('mic_localizer', 'source_localizer'))
-    assert spin_until(lambda: pubs['audio'].get_subscription_count() >= 2
-                      and pubs['image_raw'].get_subscription_count() >= 2, 20.0)
+    assert spin_until(lambda: all(p.get_subscription_count() >= 2 for p in pubs.values()), 20.0)
     spin_until(lambda: False, 1.0)
     # play in the recorded order with the recorded spacing divided by 5 (stamps untouched: an old recording)
     rate = 5.0
@@ -237,4 +237,4 @@ def test_replay_at_five_times_real_time(ros_process, ros_node):
                for m in obs.sources)
     if _recording.get('estimate') is not None:
         # same inputs, same stamps: the same answer as live, whatever the speed
-        assert np.linalg.norm(est - _recording['estimate']) < 0.1
+        assert np.linalg.norm(est - _recording['estimate']) < 0.05

@@ -9,6 +9,9 @@ microphone offset, camera->base->world at the image stamp, tracking); publishes 
 (visualization_msgs/MarkerArray): per microphone seen in an image one SPHERE in the world frame, ``ns``
 "microphones", ``id`` = channel, ``text`` = name, ``header.stamp`` = the image stamp, scale = 3 sigma per
 axis from the position covariance; a DELETE once a microphone has not been seen for ``mic_timeout``.
+After every image it has finished (used or skipped) it publishes ``microphones_progress``
+(std_msgs/Header, stamp = that image's stamp) so a fusion node can wait for the microphones of a packet's
+time before using it.
 
 Images wait in a short queue for the odometry that covers their stamp; a worker thread processes them so
 the subscriptions never block.
@@ -29,6 +32,7 @@ from rclpy.qos import qos_profile_sensor_data
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import CameraInfo, Image
+from std_msgs.msg import Header
 from visualization_msgs.msg import MarkerArray
 
 from dynarray_ros.array_config import ArrayConfigError, default_array_file, load_array_config
@@ -104,6 +108,7 @@ class MicLocalizerNode(Node):
         self.create_subscription(CameraInfo, 'camera_info', self._on_camera_info, qos_profile_sensor_data)
         self.create_subscription(Odometry, 'odom', self._on_odom, 50)
         self.pub = self.create_publisher(MarkerArray, 'microphones', 10)
+        self.pub_progress = self.create_publisher(Header, 'microphones_progress', 10)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(float(gp('diagnostics_period').value), self._publish_diagnostics, clock=self._wall)
@@ -157,21 +162,24 @@ class MicLocalizerNode(Node):
         self.diag.tick('images', time.monotonic())
         with self._cv:
             camera = self._camera
+        stamp = conv.time_to_seconds(msg.header.stamp)
         if camera is None:
             self._warn('images without camera_info', 'image received before any valid camera_info: '
                        'cannot locate markers without intrinsics; image skipped')
+            self._skip(stamp)
             return
         try:
             decoded = conv.image_to_gray(msg)
         except ValueError as exc:  # ImageEncodingError is a ValueError
             self._warn('bad images', f'image refused: {exc}')
+            self._skip(stamp)
             return
         gray = decoded.gray
         if (gray.shape[1], gray.shape[0]) != (camera.width, camera.height):
             self._warn('image size mismatch', f'image is {gray.shape[1]}x{gray.shape[0]} but camera_info '
                        f'says {camera.width}x{camera.height}; image skipped')
+            self._skip(stamp)
             return
-        stamp = conv.time_to_seconds(msg.header.stamp)
         with self._cv:
             if len(self._queue) >= int(self.get_parameter('queue_size').value):
                 self._queue.popleft()
@@ -186,9 +194,10 @@ class MicLocalizerNode(Node):
                 self._cv.wait(0.2)
             if not self._running:
                 return None
-            stamp, _, _, arrival = self._queue[0]
+            stamp, gray, _, arrival = self._queue[0]
             deadline = arrival + float(self.get_parameter('odom_wait').value)
-            while self._running and self._last_odom_stamp < stamp and time.monotonic() < deadline:
+            while (self._running and gray is not None and self._last_odom_stamp < stamp
+                   and time.monotonic() < deadline):
                 self._cv.wait(min(0.05, max(1e-3, deadline - time.monotonic())))
             if not self._running:
                 return None
@@ -202,12 +211,25 @@ class MicLocalizerNode(Node):
             if item is None:
                 return
             try:
-                self._process(*item)
+                if item[1] is not None:  # None: a refused image, only its progress is announced
+                    self._process(*item)
             except Exception as exc:  # noqa: BLE001 - a bug must not kill the worker; say it loudly
                 self.diag.count('processing errors')
                 self.diag.report(ERROR, 'processing error', time.monotonic())
                 self.get_logger().error(f'image processing failed: {type(exc).__name__}: {exc}',
                                         throttle_duration_sec=5.0)
+            if self._running:
+                self._progress(item[0])
+
+    def _skip(self, stamp):
+        """Account for a refused image in order: progress is announced after the images queued before it."""
+        with self._cv:
+            self._queue.append((stamp, None, None, time.monotonic()))
+            self._cv.notify_all()
+
+    def _progress(self, stamp):
+        """Announce that every image up to ``stamp`` (s) has been dealt with."""
+        self.pub_progress.publish(Header(stamp=conv.seconds_to_time(stamp), frame_id=self.world_frame))
 
     def _process(self, stamp, gray, camera, arrival, pose):
         if pose is None:

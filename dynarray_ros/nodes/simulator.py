@@ -21,7 +21,7 @@ import threading
 import time
 
 import numpy as np
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -120,8 +120,13 @@ class SimulatorNode(Node):
         p('stop_after_tour', False, _desc('Exit once the tour is over and end_delay has passed.'))
         p('end_delay', 1.0, _desc('Simulated time after the tour before tour_done is followed by exit (s).',
                                   0.0, 3600.0))
-        p('wait_for_subscribers', 10.0, _desc('Wall time to wait for subscribers on audio and image_raw '
-                                              'before the clock starts (s); 0: start at once.', 0.0, 600.0))
+        p('wait_for_subscribers', 10.0, _desc('Wall time to wait for subscribers on audio, image_raw, '
+                                              'camera_info and odom before the clock starts (s); 0: start '
+                                              'at once.', 0.0, 600.0))
+        p('min_subscribers', 1, ParameterDescriptor(
+            description='Subscribers of each of audio, image_raw, camera_info and odom that '
+                        'wait_for_subscribers waits for.',
+            read_only=True, integer_range=[IntegerRange(from_value=0, to_value=100, step=1)]))
         p('odom_rate', 30.0, _desc('Odometry messages per simulated second (Hz).', 1.0, 1000.0))
         p('image_rate', 0.0, _desc('Camera images per simulated second (Hz); 0: the scenario\'s rate.',
                                    0.0, 100.0))
@@ -184,7 +189,9 @@ class SimulatorNode(Node):
         limit = float(self.get_parameter('wait_for_subscribers').value)
         deadline = time.monotonic() + limit
         while limit > 0 and time.monotonic() < deadline and not self._stop.is_set():
-            if self.pub_audio.get_subscription_count() > 0 and self.pub_image.get_subscription_count() > 0:
+            n = int(self.get_parameter('min_subscribers').value)
+            pubs = (self.pub_audio, self.pub_image, self.pub_info, self.pub_odom)
+            if all(pub.get_subscription_count() >= n for pub in pubs):
                 time.sleep(0.5)  # let the other endpoints of those processes match too
                 return
             time.sleep(0.05)
@@ -193,8 +200,9 @@ class SimulatorNode(Node):
         try:
             self._simulate()
         except Exception as exc:  # noqa: BLE001 - report, then let main() exit non-zero
-            self.get_logger().fatal(f'simulation failed: {type(exc).__name__}: {exc}')
-            self.failed = exc
+            if not self._stop.is_set() and self.context.ok():  # else: shut down under our feet
+                self.get_logger().fatal(f'simulation failed: {type(exc).__name__}: {exc}')
+                self.failed = exc
         self.finished = True
 
     def _simulate(self):

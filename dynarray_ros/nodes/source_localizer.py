@@ -9,10 +9,13 @@ Subscribes ``audio`` (sensor_msgs/PointCloud2, reliable), ``odom`` (nav_msgs/Odo
 intensity) and ``/diagnostics``; offers ``~/reset`` (std_srvs/Trigger).
 
 Everything works from message stamps: robot microphone positions come from the odometry interpolated at
-the packet stamp, wireless microphone positions from the ``microphones`` observation nearest to the
-packet stamp (within ``mic_timeout``). The subscription callback only decodes and queues; a worker thread
-runs the core `SourceLocalizer`, so a slow computation shows up as queue latency (and, past
-``queue_size``, counted drops) in the diagnostics instead of lost or blocked messages.
+the packet stamp, wireless microphone positions from the latest ``microphones`` observation at or before
+the packet stamp (within ``mic_timeout``; a DELETE marks the microphone lost from its stamp on). The
+subscription callback only decodes and queues; a worker thread runs the core `SourceLocalizer`, so a slow
+computation shows up as queue latency (and, past ``queue_size``, counted drops) in the diagnostics instead
+of lost or blocked messages. A packet waits until odometry covers its stamp (at most ``odom_wait`` wall
+time) and, when a mic_localizer publishes ``microphones_progress``, until the images up to its stamp have
+been processed (while that stream advances: ``mic_wait``), so replays at any speed use the same inputs.
 """
 
 from collections import deque
@@ -32,6 +35,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import PointCloud2
+from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
@@ -61,8 +65,9 @@ class WirelessMicrophoneStore:
     """
     Recent world positions of wireless microphones, as received on ``microphones``.
 
-    Thread-safe. Observations are (stamp s, position (3,) m, sigma m); `at(stamp, timeout)` returns, per
-    microphone, the observation nearest in time to ``stamp`` within ``timeout`` s.
+    Thread-safe. Entries are (stamp s, position (3,) m or None for "lost", sigma m, channel), kept in stamp
+    order; `at(stamp, timeout)` returns, per microphone, the latest entry at or before ``stamp`` if it is a
+    position seen within ``timeout`` s.
     """
 
     def __init__(self, history=64):
@@ -70,16 +75,25 @@ class WirelessMicrophoneStore:
         self._history = int(history)
         self._lock = threading.Lock()
 
+    def _insert(self, name, entry):
+        obs = self._obs.setdefault(name, deque(maxlen=self._history))
+        if obs and entry[0] < obs[-1][0]:  # out of order: keep the history sorted by stamp
+            items = sorted(list(obs) + [entry], key=lambda e: e[0])
+            obs.clear()
+            obs.extend(items[-self._history:])
+        else:
+            obs.append(entry)
+
     def add(self, name, channel, stamp, position, sigma):
         """Record one observation (stamp s, position (3,) m, isotropic sigma m)."""
         with self._lock:
-            obs = self._obs.setdefault(name, deque(maxlen=self._history))
-            obs.append((float(stamp), np.asarray(position, dtype=float), float(sigma), int(channel)))
+            self._insert(name, (float(stamp), np.asarray(position, dtype=float), float(sigma), int(channel)))
 
-    def remove(self, name):
-        """Forget a microphone (its marker was deleted: it is lost)."""
+    def remove(self, name, stamp):
+        """Mark a microphone lost from ``stamp`` (s) on (its marker was deleted)."""
         with self._lock:
-            self._obs.pop(name, None)
+            if name in self._obs:
+                self._insert(name, (float(stamp), None, 0.0, -1))
 
     def clear(self):
         """Forget every microphone."""
@@ -87,22 +101,20 @@ class WirelessMicrophoneStore:
             self._obs.clear()
 
     def names(self):
-        """Names with at least one observation."""
+        """Names whose latest entry is a position (not lost)."""
         with self._lock:
-            return sorted(self._obs)
+            return sorted(n for n, obs in self._obs.items() if obs and obs[-1][1] is not None)
 
     def at(self, stamp, timeout):
-        """Return {name: (position (3,), sigma, channel)} seen within ``timeout`` s of ``stamp`` (s)."""
+        """Return {name: (position (3,), sigma, channel)} of the latest sightings at or before ``stamp``."""
         out = {}
         with self._lock:
             for name, obs in self._obs.items():
-                best = None
-                for s, p, sig, ch in obs:
-                    dt = abs(s - stamp)
-                    if dt <= timeout and (best is None or dt < best[0]):
-                        best = (dt, p, sig, ch)
-                if best is not None:
-                    out[name] = best[1:]
+                for s, p, sig, ch in reversed(obs):
+                    if s <= stamp:
+                        if p is not None and stamp - s <= timeout:
+                            out[name] = (p, sig, ch)
+                        break
         return out
 
 
@@ -120,6 +132,9 @@ class SourceLocalizerNode(Node):
                                        'still take the nearest pose (s).', 0.0, 10.0))
         p('odom_wait', 1.0, _desc('Wall time a packet waits for odometry that covers its stamp before it is '
                                   'processed with what is there (s).', 0.0, 30.0))
+        p('mic_wait', 2.0, _desc('When `microphones_progress` has a publisher, a packet waits until the '
+                                 'images up to its stamp are processed, as long as that progress last '
+                                 'advanced less than this wall time ago (s).', 0.0, 60.0))
         p('robot_mic_sigma', 0.005, _desc('Position uncertainty of robot-mounted microphones (m).', 0.0, 1.0))
         p('min_log_likelihood', 0.0, _desc('Acceptance threshold on the best cluster\'s combined '
                                            'log-likelihood L_c before `source` is published.', -1e9, 1e12))
@@ -174,12 +189,15 @@ class SourceLocalizerNode(Node):
         self._last_end = None
         self._last_evidence_stamp = -math.inf
         self._last_odom_stamp = -math.inf
+        self._mic_progress = -math.inf
+        self._mic_progress_wall = -math.inf
 
         audio_qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                                depth=int(gp('audio_qos_depth').value))
         self.create_subscription(PointCloud2, 'audio', self._on_audio, audio_qos)
         self.create_subscription(Odometry, 'odom', self._on_odom, 50)
         self.create_subscription(MarkerArray, 'microphones', self._on_microphones, 50)
+        self.create_subscription(Header, 'microphones_progress', self._on_mic_progress, 50)
         self.pub_source = self.create_publisher(PointStamped, 'source', 10)
         self.pub_sources = self.create_publisher(MarkerArray, 'sources', 10)
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
@@ -187,6 +205,7 @@ class SourceLocalizerNode(Node):
         self.pub_evidence = self.create_publisher(PointCloud2, 'evidence_grid', latched)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_service(Trigger, '~/reset', self._on_reset)
+        self._progress_topic = self.resolve_topic_name('microphones_progress')
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(gp('diagnostics_period').value, self._publish_diagnostics, clock=self._wall)
         self._worker = threading.Thread(target=self._work, name='source_localizer_worker', daemon=True)
@@ -243,7 +262,7 @@ class SourceLocalizerNode(Node):
                     continue
                 name = m.text or self._name_of_channel(m.id)
                 if name:
-                    self.wireless.remove(name)
+                    self.wireless.remove(name, conv.time_to_seconds(m.header.stamp))
                     self.diag.count('microphones lost')
                 continue
             name = m.text or self._name_of_channel(m.id)
@@ -264,6 +283,12 @@ class SourceLocalizerNode(Node):
             sigma = float(np.sqrt(np.mean((scale / 3.0) ** 2)))  # scale is 3 sigma per axis
             self.wireless.add(name, self.channel_of[name], conv.time_to_seconds(m.header.stamp), pos, sigma)
             self.diag.count('microphone observations')
+
+    def _on_mic_progress(self, msg):
+        with self._cv:
+            self._mic_progress = max(self._mic_progress, conv.time_to_seconds(msg.stamp))
+            self._mic_progress_wall = time.monotonic()
+            self._cv.notify_all()
 
     def _name_of_channel(self, channel):
         for n, c in self.channel_of.items():
@@ -339,6 +364,15 @@ class SourceLocalizerNode(Node):
             while (self._running and self._last_odom_stamp < stamp and self.robot_mics
                    and time.monotonic() < deadline):
                 self._cv.wait(min(0.05, max(1e-3, deadline - time.monotonic())))
+            mic_wait = float(self.get_parameter('mic_wait').value)
+            if self.count_publishers(self._progress_topic) > 0:
+                # wait while the image stream is alive (progress within mic_wait): a stopped camera must
+                # not hold the audio up
+                while (self._running and self._mic_progress < stamp
+                       and time.monotonic() - self._mic_progress_wall < mic_wait):
+                    self._cv.wait(0.05)
+                if self._mic_progress < stamp:
+                    self.diag.count('packets ahead of the image stream')
             if not self._running:
                 return None
             return self._queue.popleft()
