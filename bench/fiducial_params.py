@@ -37,9 +37,12 @@ PHOTOS = Path(__file__).resolve().parents[2] / 'shared' / 'data' / 'apriltag-pho
 
 VARIANTS = [
     ('defaults', {}),
-    ('OpenCV defaults', dict(upscale_small=False, perspective_remove_pixel_per_cell=4,
+    ('OpenCV defaults', dict(model_decode=False, upscale_small=False, perspective_remove_pixel_per_cell=4,
                              corner_refinement='none')),
+    ('no model decode', dict(model_decode=False)),
     ('no upscale', dict(upscale_small=False)),
+    ('model fit up to 48 px', dict(model_decode_max_side_px=48.0)),
+    ('no second pass', dict(model_decode=False, upscale_small=False)),
     ('upscale x2', dict(upscale_factor=2)),
     ('upscale x4', dict(upscale_factor=4)),
     ('pixel/cell 4', dict(perspective_remove_pixel_per_cell=4)),

@@ -25,7 +25,9 @@ import cv2
 import numpy as np
 
 REFINEMENTS = ('none', 'subpixel', 'contour', 'apriltag', 'edge')
-_CV_REFINE = {'none': 'CORNER_REFINE_NONE', 'subpixel': 'CORNER_REFINE_SUBPIX',
+# 'subpixel' runs cv2.cornerSubPix here with a window scaled to the bit cell: OpenCV < 4.9 uses a fixed
+# window that drags corners of small markers into their bits (measured 2.1 px RMS on 4.8.1 renders)
+_CV_REFINE = {'none': 'CORNER_REFINE_NONE', 'subpixel': 'CORNER_REFINE_NONE',
               'contour': 'CORNER_REFINE_CONTOUR', 'apriltag': 'CORNER_REFINE_APRILTAG',
               'edge': 'CORNER_REFINE_NONE'}
 # OpenCV's CORNER_REFINE_APRILTAG returns corners in the AprilTag library's pixel convention, +0.5 px in x
@@ -92,17 +94,22 @@ class DetectorParams:
         One of ``REFINEMENTS``: ``'none'``, ``'subpixel'``, ``'contour'``, ``'apriltag'`` (OpenCV's) or
         ``'edge'`` (ours, unbiased, default).
     corner_refinement_win_size : int
-        Half window, px, of ``'subpixel'``.
+        Largest half window, px, of ``'subpixel'`` (which uses half a bit cell when smaller).
     corner_refinement_max_iterations : int
         Iterations of the OpenCV refinements.
     corner_refinement_min_accuracy : float
         Convergence threshold, px, of the OpenCV refinements.
+    model_decode : bool
+        Decode candidates OpenCV could not (up to ``upscale_max_side_px``) by fitting a blurred bit-cell
+        model to their pixels (:func:`decode_quad_model`); independent of the OpenCV version.
+    model_decode_max_side_px : float
+        Largest candidate (mean side, px) given to the model fit; larger ones only to the upscaled pass.
     upscale_small : bool
-        Re-decode small undecoded candidates in an upscaled crop.
+        Then re-decode the remaining small candidates in an upscaled crop with OpenCV.
     upscale_factor : int
         Upscaling factor of those crops (2..4).
     upscale_max_side_px : float
-        Only candidates with a mean side below this (px) are re-decoded.
+        Only candidates with a mean side below this (px) are re-decoded (model or upscaled).
     upscale_margin : float
         Context kept around a re-decoded candidate, in sides (the white quiet zone must be inside).
     detect_inverted_marker : bool
@@ -130,6 +137,8 @@ class DetectorParams:
     corner_refinement_win_size: int = 5
     corner_refinement_max_iterations: int = 30
     corner_refinement_min_accuracy: float = 0.1
+    model_decode: bool = True
+    model_decode_max_side_px: float = 32.0
     upscale_small: bool = True
     upscale_factor: int = 3
     upscale_max_side_px: float = 60.0
@@ -202,7 +211,8 @@ class Detection:
     perimeter_px : float
         Perimeter of the corner polygon, px.
     upscaled : bool
-        True when the marker was decoded only in an upscaled crop.
+        True when the marker was decoded only by the second pass (bit-cell model fit or upscaled crop);
+        its corners are then always edge-fitted.
 
     """
 
@@ -256,6 +266,128 @@ def _border_contrast(gray, quad, n_cells):
     v = cv2.remap(gray, x, y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float64).ravel()
     half = rings[0].shape[1]
     return float(np.median(v[half:]) - np.median(v[:half]))
+
+
+def decode_quad_model(gray, quad, dictionary, n_cells, error_correction_rate=0.6,
+                      blur_sigmas_px=(0.8, 0.5, 1.2), border_error_rate=0.35, min_contrast=16.0,
+                      supersample=4):
+    """
+    Decode a candidate square by fitting a blurred model of its bit cells to the pixels.
+
+    At 1.5-2.5 px per bit a pixel mixes several cells and sampling cell centres misreads bits.  Here the
+    intensity of every pixel around the quad is modelled as ``sum_c u_c A_c(x)``: ``A_c`` is the area
+    fraction of bit cell ``c`` (or of the one-cell white margin around the marker) inside the pixel,
+    blurred by a Gaussian of ``blur_sigmas_px``, and ``u_c`` the unknown grey level of the cell, found by
+    (slightly regularised) least squares.  The cell levels are thresholded half-way between the black
+    border and the white margin and the bits decoded with OpenCV's hard rule (same false-id rate).
+
+    Parameters
+    ----------
+    gray : ndarray, shape (h, w), uint8
+        The image.
+    quad : array_like, shape (4, 2)
+        Candidate corners, px, clockwise in the image (as OpenCV returns them).
+    dictionary : cv2.aruco.Dictionary
+        Dictionary to identify the bits in.
+    n_cells : int
+        Cells across the marker including its black border.
+    error_correction_rate : float
+        Fraction of the dictionary's correctable bits accepted.
+    blur_sigmas_px : tuple of float
+        Blur hypotheses, px; the first is tried alone, the others when it does not decode (the better
+        fitting of them is used).
+    border_error_rate : float
+        Fraction of border cells allowed to read white.
+    min_contrast : float
+        Minimum white-margin minus black-border level, grey levels.
+    supersample : int
+        Sub-samples per pixel side for the area fractions.
+
+    Returns
+    -------
+    (int, ndarray (4, 2)) or None
+        Marker id and its corners (edge-refined, rotated into OpenCV's marker order), or None.
+
+    """
+    q = refine_corners_edge(gray, quad, n_cells)
+    n = int(n_cells)
+    src = np.array([[0, 0], [n, 0], [n, n], [0, n]], dtype=np.float32)
+    try:
+        H = cv2.getPerspectiveTransform(src, q.astype(np.float32)).astype(np.float64)
+        Hi = cv2.getPerspectiveTransform(q.astype(np.float32), src).astype(np.float64)
+    except cv2.error:
+        return None
+    ring = np.array([[-1.5, -1.5, 1.0], [n + 1.5, -1.5, 1.0], [n + 1.5, n + 1.5, 1.0], [-1.5, n + 1.5, 1.0]])
+    r = H @ ring.T
+    r = (r[:2] / r[2]).T
+    h, w = gray.shape
+    x0, x1 = int(max(np.floor(r[:, 0].min()) - 1, 0)), int(min(np.ceil(r[:, 0].max()) + 2, w))
+    y0, y1 = int(max(np.floor(r[:, 1].min()) - 1, 0)), int(min(np.ceil(r[:, 1].max()) + 2, h))
+    bw, bh = x1 - x0, y1 - y0
+    if bw < 4 or bh < 4 or bw * bh > 40000:
+        return None
+    ss = int(supersample)
+    sx = x0 + (np.arange(bw * ss) + 0.5) / ss - 0.5
+    sy = y0 + (np.arange(bh * ss) + 0.5) / ss - 0.5
+    X, Y = np.meshgrid(sx, sy)
+    G = Hi @ np.stack([X.ravel(), Y.ravel(), np.ones(X.size)])
+    with np.errstate(divide='ignore', invalid='ignore'):  # beyond the horizon: NaN/inf, compares False
+        gx, gy = G[0] / G[2], G[1] / G[2]
+    inside = (gx >= 0) & (gx < n) & (gy >= 0) & (gy < n)
+    margin = (gx >= -1) & (gx < n + 1) & (gy >= -1) & (gy < n + 1) & ~inside
+    k = n * n + 2  # cells, white margin, everything further out
+    lab = np.full(X.size, n * n + 1, dtype=np.int64)
+    lab[inside] = np.floor(gy[inside]).astype(np.int64) * n + np.floor(gx[inside]).astype(np.int64)
+    lab[margin] = n * n
+    lab = lab.reshape(bh, ss, bw, ss).transpose(0, 2, 1, 3).reshape(bh * bw, ss * ss)
+    idx = np.repeat(np.arange(bh * bw), ss * ss) * k + lab.ravel()
+    frac = (np.bincount(idx, minlength=bh * bw * k) / float(ss * ss)).reshape(bh, bw, k).astype(np.float32)
+    PX, PY = np.meshgrid(np.arange(x0, x1), np.arange(y0, y1))
+    P = Hi @ np.stack([PX.ravel(), PY.ravel(), np.ones(PX.size)])
+    with np.errstate(divide='ignore', invalid='ignore'):
+        px, py = P[0] / P[2], P[1] / P[2]
+    use = (px > -1.2) & (px < n + 1.2) & (py > -1.2) & (py < n + 1.2)
+    obs = gray[y0:y1, x0:x1].astype(np.float64).ravel()[use]
+    obs32 = obs.astype(np.float32)
+    border = np.ones((n, n), dtype=bool)
+    border[1:-1, 1:-1] = False
+
+    def fit(sigma):
+        # OpenCV filters at most 512 channels at once
+        blurred = [cv2.GaussianBlur(np.ascontiguousarray(frac[..., j:j + 256]), (0, 0), sigma)
+                   .reshape(bh, bw, -1) for j in range(0, k, 256)]
+        A = np.ascontiguousarray(np.concatenate(blurred, axis=2).reshape(-1, k)[use], dtype=np.float32)
+        lam = 1e-3  # pulls cells no pixel constrains to the mean level
+        # OpenCV's gemm: numpy's threaded BLAS took 50-140 ms for this product on a busy 2-core machine
+        AtA = cv2.gemm(A, A, 1.0, None, 0.0, flags=cv2.GEMM_1_T).astype(np.float64) + lam * np.eye(k)
+        Atb = (A.T @ obs32).astype(np.float64) + lam * float(obs.mean())
+        ok, u = cv2.solve(AtA, Atb.reshape(-1, 1), flags=cv2.DECOMP_CHOLESKY)
+        if not ok:
+            return np.inf, np.full(k, np.nan)
+        u = u.ravel()
+        return float(np.mean((A @ u.astype(np.float32) - obs32) ** 2)), u
+
+    def identify(u):
+        if not np.all(np.isfinite(u)):
+            return None
+        cells = u[:n * n].reshape(n, n)
+        black, white = float(np.median(cells[border])), float(u[n * n])
+        if white - black < min_contrast:
+            return None
+        bits = (cells > 0.5 * (black + white)).astype(np.uint8)
+        if bits[border].sum() > int(border_error_rate * (4 * n - 4)):
+            return None
+        inner = np.ascontiguousarray(bits[1:-1, 1:-1])
+        ok, mid, rot = dictionary.identify(inner, float(error_correction_rate))
+        if not ok:
+            return None
+        return int(mid), np.roll(q, -((4 - int(rot)) % 4), axis=0)
+
+    sigmas = list(blur_sigmas_px)
+    found = identify(fit(sigmas[0])[1])
+    if found is None and len(sigmas) > 1:
+        found = identify(min((fit(sg) for sg in sigmas[1:]), key=lambda x: x[0])[1])
+    return found
 
 
 def _line_intersection(p1, d1, p2, d2):
@@ -414,6 +546,7 @@ class FiducialDetector:
                                   corner_offset=APRILTAG_CORNER_OFFSET)
         self.n_upscaled = 0
         self.n_skipped_candidates = 0
+        self.n_model_decoded = 0
 
     def detect(self, gray):
         """
@@ -439,10 +572,12 @@ class FiducialDetector:
             return []
         ids, corners, rejected = self._main(gray)
         found = [(i, c, False) for i, c in zip(ids, corners)]
-        if self.params.upscale_small and int(self.params.upscale_factor) > 1:
+        if self.params.model_decode or (self.params.upscale_small and int(self.params.upscale_factor) > 1):
             found.extend(self._rescue_small(gray, rejected, [c for _, c, _ in found]))
         out = []
         for i, c, up in found:
+            if self.params.corner_refinement == 'subpixel':
+                c = self._subpixel(gray, c)
             if self.params.corner_refinement == 'edge':
                 c = refine_corners_edge(gray, c, self.n_cells, iterations=self.params.edge_passes,
                                         min_contrast=self.params.min_edge_contrast)
@@ -451,6 +586,24 @@ class FiducialDetector:
                 continue
             out.append(Detection(id=int(i), corners=np.asarray(c, dtype=np.float64),
                                  perimeter_px=_perimeter(c), upscaled=up))
+        return out
+
+    def _subpixel(self, gray, corners):
+        side = _perimeter(corners) / 4.0
+        cell = side / self.n_cells
+        # half-window about half a bit cell: inside the black border, away from the data bits
+        win = int(max(1, min(int(self.params.corner_refinement_win_size), round(0.5 * cell))))
+        c = np.ascontiguousarray(corners, dtype=np.float32).reshape(-1, 1, 2)
+        crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER,
+                int(self.params.corner_refinement_max_iterations),
+                float(self.params.corner_refinement_min_accuracy))
+        try:
+            cv2.cornerSubPix(gray, c, (win, win), (-1, -1), crit)
+        except cv2.error:
+            return corners
+        out = c.reshape(4, 2).astype(np.float64)
+        if not np.all(np.isfinite(out)) or np.abs(out - corners).max() > max(1.0, cell):
+            return corners
         return out
 
     def _rescue_small(self, gray, rejected, accepted):
@@ -469,6 +622,19 @@ class FiducialDetector:
             # a marker has a dark border inside the quad and a bright margin outside: skip other quads
             if _border_contrast(gray, cand, self.n_cells) < 2.0 * self.params.min_edge_contrast:
                 self.n_skipped_candidates += 1
+                continue
+            if self.params.model_decode and side <= self.params.model_decode_max_side_px:
+                got = decode_quad_model(gray, cand, self.dictionary, self.n_cells,
+                                        self.params.error_correction_rate,
+                                        border_error_rate=self.params.max_erroneous_bits_in_border_rate,
+                                        min_contrast=2.0 * self.params.min_edge_contrast)
+                if got is not None:
+                    out.append((got[0], got[1], True))
+                    taken.append(got[1].mean(axis=0))
+                    sides.append(side)
+                    self.n_model_decoded += 1
+                    continue
+            if not self.params.upscale_small or int(self.params.upscale_factor) <= 1:
                 continue
             m = int(np.ceil(self.params.upscale_margin * side)) + 2
             x0, y0 = max(int(cand[:, 0].min()) - m, 0), max(int(cand[:, 1].min()) - m, 0)

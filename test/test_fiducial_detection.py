@@ -82,6 +82,8 @@ def test_renders_every_dictionary_and_refinement(renders, dictionary, refinement
     # every method within a pixel; the unbiased edge fit an order of magnitude better
     limit = 0.25 if refinement == 'edge' else 1.0
     assert rms < limit, '%s/%s corner RMS %.3f px' % (dictionary, refinement, rms)
+    # one pixel convention for all methods (OpenCV's APRILTAG method natively reports +0.5 px)
+    assert np.abs(errs.mean(axis=0)).max() < 0.2, errs.mean(axis=0)
     for d in found.values():
         assert d.perimeter_px == pytest.approx(
             np.linalg.norm(res.true_corners[d.id] - np.roll(res.true_corners[d.id], -1, 0), axis=1).sum(),
@@ -111,7 +113,7 @@ def test_edge_refinement_keeps_bad_starts_and_recovers_from_half_pixel_errors(re
     np.testing.assert_array_equal(refine_corners_edge(blank, shrunk, 6), shrunk)
 
 
-def test_small_tags_are_recovered_by_upscaling():
+def test_small_tags_are_recovered_by_the_second_pass():
     """
     Tags of 12-16 px side (1.5-2 px per bit) at 4.2-5.4 m: finer bit sampling and the upscaled second
     pass decode nearly all of them, OpenCV's defaults under half."""
@@ -130,11 +132,12 @@ def test_small_tags_are_recovered_by_upscaling():
     def found(**kw):
         return {d.id for d in FiducialDetector('DICT_APRILTAG_36h11', DetectorParams(**kw)).detect(res.gray)}
 
-    opencv_like = found(upscale_small=False, perspective_remove_pixel_per_cell=4)
+    opencv_like = found(model_decode=False, upscale_small=False, perspective_remove_pixel_per_cell=4)
     tuned = found()
     assert opencv_like <= ids and tuned <= ids, 'false ids'
+    # OpenCV's defaults: 10 (5.1), 4-5 (4.8, 4.10); ours: 23 (5.1), 20-22 (4.x)
     assert len(opencv_like) <= 14
-    assert len(tuned) >= 21, (len(opencv_like), len(tuned))
+    assert len(tuned) >= 20 and len(tuned) >= len(opencv_like) + 6, (len(opencv_like), len(tuned))
 
 
 def test_clutter_without_markers_gives_no_false_ids():
@@ -181,12 +184,14 @@ def _score(detector):
 @pytest.mark.skipif(not PHOTOS.is_dir(), reason='shared data (real AprilTag photos) not available')
 def test_real_photos_recall_and_corner_accuracy():
     opencv_like = FiducialDetector('DICT_APRILTAG_36h11', DetectorParams(
-        upscale_small=False, perspective_remove_pixel_per_cell=4, corner_refinement='none'))
+        model_decode=False, upscale_small=False, perspective_remove_pixel_per_cell=4,
+        corner_refinement='none'))
     base_found, total, base_wrong, base_rms = _score(opencv_like)
     found, total2, wrong, rms = _score(FiducialDetector('DICT_APRILTAG_36h11'))
     assert total == total2 == 47
-    assert base_found == 36  # OpenCV's defaults, as the data set's README says
-    assert found >= 43, 'recall %d/47' % found
+    # OpenCV's defaults: 36 on 5.x (the data set's README), 20-23 on 4.8-4.10
+    assert base_found <= 36
+    assert found >= 43 and found >= base_found + 7, 'recall %d/47 (OpenCV defaults %d)' % (found, base_found)
     assert wrong == 0 and base_wrong == 0
     # agreement with the AprilTag library's corners: the unbiased edge fit halves the disagreement
     assert rms < 0.75 and rms < 0.7 * base_rms, (rms, base_rms)
