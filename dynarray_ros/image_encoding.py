@@ -61,7 +61,7 @@ def bayer_pattern(encoding):
     return None
 
 
-def demosaic(mosaic, pattern, method='edge_aware'):
+def demosaic(mosaic, pattern, method='vng'):
     """Interpolate a full-colour image from a Bayer mosaic.
 
     Parameters
@@ -72,7 +72,9 @@ def demosaic(mosaic, pattern, method='edge_aware'):
         ``'rggb'``, ``'bggr'``, ``'gbrg'`` or ``'grbg'`` (colours of the top-left 2x2 block, row by row).
     method : str
         ``'edge_aware'`` (OpenCV's edge-aware ``_EA`` demosaic: interpolates along, not across, edges),
-        ``'vng'`` (variable number of gradients) or ``'bilinear'`` (plain bilinear interpolation).
+        ``'vng'`` (variable number of gradients; the default, smallest error at edges; falls back to
+        ``'edge_aware'`` on OpenCV versions with the misaligned VNG, see :func:`vng_is_reliable`) or
+        ``'bilinear'`` (plain bilinear interpolation).
 
     Returns
     -------
