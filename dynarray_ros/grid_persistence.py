@@ -216,7 +216,8 @@ def _read_checked(path, grid):
             log_odds = archive['log_odds']
     except _Refused:
         raise
-    except (OSError, ValueError, KeyError, TypeError, EOFError, zipfile.BadZipFile, UnicodeDecodeError) as exc:
+    except (OSError, ValueError, KeyError, TypeError, EOFError, zipfile.BadZipFile,
+            UnicodeDecodeError) as exc:
         # json.JSONDecodeError is a ValueError
         raise _Refused(CORRUPT, f'unreadable ({type(exc).__name__}: {exc})') from None
     if log_odds.dtype != np.dtype('<f8') or log_odds.shape != (grid.n_cells,):
@@ -274,5 +275,5 @@ def load_evidence(path, evidence: EvidenceGrid):
     if isinstance(saved, (int, float)):
         when = ' saved ' + datetime.datetime.fromtimestamp(saved, datetime.timezone.utc).strftime(
             '%Y-%m-%d %H:%M:%S UTC')
-    return LoadResult(LOADED, f'evidence grid restored from {path}{when}: {evidence.n_updates} updates{extra}',
-                      path, n_updates=evidence.n_updates, header=header)
+    return LoadResult(LOADED, f'evidence grid restored from {path}{when}: {evidence.n_updates} updates'
+                      f'{extra}', path, n_updates=evidence.n_updates, header=header)
