@@ -21,10 +21,10 @@ Microphone positions come either from the camera (``variant='camera'``: images r
 ``camera_renderer`` and processed by ``mic_localization.MicLocalizer``, the ``mic_localizer`` node's
 core, with odometry-exact robot poses) or are known perfectly (``variant='known'``).
 
-Acoustics (``acoustic_simulator``): shoebox room, RT60 0.35-0.45 s, the source at 65 dBA 1 m away
-(direct sound), diffuse ventilation-like ambient noise at 49 dBA at the microphones, robot ego-noise at
-51 dBA at the robot microphones (experiment B), independent sensor noise 30 dB below the ambient.
-Levels are A-weighted (``a_weighted_level``) as the paper's dBA figures are.
+Acoustics (``acoustic_simulator``): shoebox room, RT60 0.35-0.45 s, the source at 65 dBA at the
+microphones (``Levels.source_reference``), diffuse ventilation-like ambient noise at 49 dBA at the
+microphones, robot ego-noise at 51 dBA at the robot microphones (experiment B), independent sensor noise
+30 dB below the ambient. Levels are A-weighted (``a_weighted_level``) as the paper's dBA figures are.
 
 All positions are in the world frame (the room's floor centre at the origin, z up), m.
 """
@@ -84,13 +84,18 @@ class Levels:
     Attributes
     ----------
     source_dba : float
-        Direct sound of the source 1 m away.
+        The source, where ``source_reference`` says.
     ambient_dba : float
         Diffuse ambient (ventilation) noise at the microphones.
     ego_dba : float or None
         Robot ego-noise at the robot microphones (None: none).
     sensor_below_ambient_db : float
         Independent microphone noise this many dB (unweighted) below the ambient.
+    source_reference : {'microphones', '1m'}
+        'microphones' (default): ``source_dba`` is the source's level (direct + reverberant) at the
+        microphones, averaged in dB over the calibration microphones, so the A-weighted SNR there is
+        ``source_dba - ambient_dba`` (16 dB: "SNR consistent with 65 dBA source vs ~49 dBA ambient");
+        '1m': the direct sound 1 m from the source (microphones 5 m away then sit near 0 dB SNR).
 
     """
 
@@ -98,6 +103,7 @@ class Levels:
     ambient_dba: float = 49.0
     ego_dba: Optional[float] = 51.0
     sensor_below_ambient_db: float = 30.0
+    source_reference: str = 'microphones'
 
 
 def build_acoustics(room, source_room, sample_rate, signal, levels, mics_room, ego_room=None,
@@ -130,8 +136,14 @@ def build_acoustics(room, source_room, sample_rate, signal, levels, mics_room, e
     """
     ac = AcousticScene(room, source_room, sample_rate, signal, ambient_noise_db=0.0, seed=seed,
                        speed_of_sound=room.speed_of_sound)
-    src_a = float(a_weighted_level(signal[:int(4 * sample_rate)], sample_rate))   # dBA-offset of 0 dB
     n = int(2 * sample_rate)
+    if levels.source_reference == '1m':
+        src_a = float(a_weighted_level(signal[:int(4 * sample_rate)], sample_rate))   # 0 dB model level
+    elif levels.source_reference == 'microphones':
+        at_mics = ac.render_components(mics_room, 1.0, n, include=('source',))['source']
+        src_a = float(np.mean(a_weighted_level(at_mics, sample_rate)))
+    else:
+        raise ValueError(f"source_reference must be 'microphones' or '1m', got {levels.source_reference!r}")
     comps = ac.render_components(mics_room, 0.0, n, ego_noise_position=ego_room, unit=True,
                                  include=('ambient', 'ego'))
     amb_a = float(np.mean(a_weighted_level(comps['ambient'], sample_rate)))

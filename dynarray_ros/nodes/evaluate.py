@@ -36,12 +36,14 @@ TARGET_B = 0.15
 COST = {'A': 30.0, 'B': 12.0, 'F3': 1.5}
 
 _config = None
+_source_reference = 'microphones'
 
 
-def _init_worker(array_file):
-    global _config
+def _init_worker(array_file, source_reference='microphones'):
+    global _config, _source_reference
     from dynarray_ros.array_config import load_array_config
     _config = load_array_config(array_file)
+    _source_reference = source_reference
 
 
 def _run_task(task):
@@ -51,10 +53,12 @@ def _run_task(task):
     t0 = time.perf_counter()
     if kind == 'A':
         trial = evaluation.make_hand_trial(arg, _config)
-        res = evaluation.run_hand_trial(trial, _config)
+        levels = evaluation.Levels(ego_dba=None, source_reference=_source_reference)
+        res = evaluation.run_hand_trial(trial, _config, levels=levels)
     elif kind == 'B':
         trial = evaluation.make_discovery_trial(arg, _config)
-        res = evaluation.run_discovery_trial(trial, _config)
+        levels = evaluation.Levels(source_reference=_source_reference)
+        res = evaluation.run_discovery_trial(trial, _config, levels=levels)
     elif kind == 'F3':
         theta_deg, d = arg
         sim = error_analysis.simulated_max_error(math.radians(theta_deg), d,
@@ -93,19 +97,19 @@ def _describe(task, res, secs):
             f'{res["closed_form_m"] * 1000:.2f} mm ({secs:.1f} s)')
 
 
-def run_tasks(tasks, array_file, workers, log=print):
+def run_tasks(tasks, array_file, workers, log=print, source_reference='microphones'):
     """Run ``tasks`` on ``workers`` processes; log one line per finished task with elapsed time and ETA."""
     total_cost = sum(COST[k] for k, _ in tasks)
     done_cost, results = 0.0, []
     start = time.monotonic()
     if workers <= 1:
-        _init_worker(array_file)
+        _init_worker(array_file, source_reference)
         iterator = (_run_task(t) for t in tasks)
         pool = None
     else:
         methods = multiprocessing.get_all_start_methods()
         ctx = multiprocessing.get_context('fork' if 'fork' in methods else None)
-        pool = ctx.Pool(workers, initializer=_init_worker, initargs=(array_file,))
+        pool = ctx.Pool(workers, initializer=_init_worker, initargs=(array_file, source_reference))
         iterator = pool.imap_unordered(_run_task, tasks)
     try:
         for i, (task, res, secs) in enumerate(iterator, 1):
@@ -192,7 +196,7 @@ def figure_b(results, path):
     plt.close(fig)
 
 
-def write_outputs(results, out, mode, seconds, workers):
+def write_outputs(results, out, mode, seconds, workers, source_reference='microphones'):
     """Tables (markdown + CSV), figures and summary.json from the task results."""
     from dynarray_ros import error_analysis, evaluation
     out.mkdir(parents=True, exist_ok=True)
@@ -200,8 +204,10 @@ def write_outputs(results, out, mode, seconds, workers):
     b = [r for (k, _), r, _ in results if k == 'B']
     f3 = sorted([r for (k, _), r, _ in results if k == 'F3'],
                 key=lambda r: (r['baseline_m'], r['theta_deg']))
-    summary = {'mode': mode, 'seconds': seconds, 'workers': workers}
-    lines = [f'# Evaluation results ({mode} run, {seconds:.0f} s wall on {workers} worker(s))', '']
+    summary = {'mode': mode, 'seconds': seconds, 'workers': workers, 'source_reference': source_reference}
+    where = 'at the microphones' if source_reference == 'microphones' else '1 m from the source'
+    lines = [f'# Evaluation results ({mode} run, {seconds:.0f} s wall on {workers} worker(s))', '',
+             f'Source 65 dBA {where}, ambient 49 dBA, robot ego-noise 51 dBA (A-weighted).', '']
     if a:
         rows = evaluation.summarize_hand(a)
         _write_csv(out / 'table1.csv', rows)
@@ -335,6 +341,8 @@ def main(argv=None):
     parser.add_argument('--trials-b', type=int, default=None, help='override the number of B trials')
     parser.add_argument('--seed-offset', type=int, default=0, help='first trial seed')
     parser.add_argument('--array-file', default='', help='array description (default: the installed one)')
+    parser.add_argument('--source-reference', choices=('microphones', '1m'), default='microphones',
+                        help='where the source is 65 dBA: at the microphones (default) or 1 m away')
     args = parser.parse_args(argv)
     from dynarray_ros.array_config import default_array_file
     array_file = args.array_file or str(default_array_file())
@@ -348,10 +356,11 @@ def main(argv=None):
     print(f'evaluate ({mode_name}): {len(tasks)} tasks on {args.workers} worker(s), array {array_file}, '
           f'output {args.output}', flush=True)
     t0 = time.monotonic()
-    results = run_tasks(tasks, array_file, args.workers, log=lambda s: print(s, flush=True))
+    results = run_tasks(tasks, array_file, args.workers, log=lambda s: print(s, flush=True),
+                        source_reference=args.source_reference)
     seconds = time.monotonic() - t0
     out = Path(args.output)
-    write_outputs(results, out, mode_name, seconds, args.workers)
+    write_outputs(results, out, mode_name, seconds, args.workers, args.source_reference)
     print((out / 'results.md').read_text())
     print(f'evaluate: done in {_fmt_s(seconds)} ({seconds:.0f} s); wrote {out.resolve()}', flush=True)
     return 0
