@@ -221,6 +221,7 @@ def run_ros(args, config, scenario, array_file, scenario_file):
     from rclpy.node import Node
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
+    from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PointStamped
     from nav_msgs.msg import Odometry
     from sensor_msgs.msg import PointCloud2
@@ -270,6 +271,10 @@ def run_ros(args, config, scenario, array_file, scenario_file):
     def on_evidence(msg):
         state['evidence'] = msg
 
+    def on_diag(msg):
+        for st in msg.status:
+            state.setdefault('diag', {})[st.name.split(': ')[-1]] = conv.diagnostic_values(st)
+
     latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                          reliability=ReliabilityPolicy.RELIABLE)
     node.create_subscription(PointStamped, 'source', on_source, 10)
@@ -277,6 +282,7 @@ def run_ros(args, config, scenario, array_file, scenario_file):
     node.create_subscription(MarkerArray, 'microphones', on_mics, 10)
     node.create_subscription(Odometry, 'odom', on_odom, 50)
     node.create_subscription(PointCloud2, 'evidence_grid', on_evidence, latched)
+    node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 50)
 
     procs = []
     status = 1
@@ -318,6 +324,15 @@ def run_ros(args, config, scenario, array_file, scenario_file):
             print('no source estimate or no ground truth received (logs in %s)' % logs, file=sys.stderr)
             return 1
         print('%d source estimates over the tour' % state['n_source'])
+        diag = state.get('diag', {})
+        sim, fusion = diag.get('simulator', {}), diag.get('source_localizer', {})
+        if sim:
+            print('simulator: achieved rate factor %s (asked %.1f)'
+                  % (sim.get('achieved rate factor', '?'), args.rate_factor))
+        if fusion:
+            print('source_localizer: %s packets received, %s used, processing median %s s'
+                  % (fusion.get('audio packets received', '?'), fusion.get('packets used', '?'),
+                     fusion.get('processing latency median (s)', '?')))
         err = _report(state['source'], state['truth'], args.tolerance)
         if state['evidence'] is not None:
             cloud = conv.cloud_fields(state['evidence'], ('x', 'y', 'z', 'intensity'))
