@@ -280,11 +280,11 @@ class AudioCapture(Node):
                 item = self._queue.get(timeout=0.1)
             except queue.Empty:
                 if not stream.active:
-                    return 'stream stopped by PortAudio'
+                    return self._flush(clock, 'stream stopped by PortAudio')
                 timeout = self.device_timeout if got_block else max(self.device_timeout,
                                                                     p['device_start_timeout'])
                 if time.monotonic() - last_block > timeout:
-                    return f'no audio for {timeout:.2g} s'
+                    return self._flush(clock, f'no audio for {timeout:.2g} s')
                 continue
             gen, block, index, frames, adc, current, arrival_mono, overflow = item
             if gen != generation:
@@ -333,7 +333,14 @@ class AudioCapture(Node):
                 self.diag.set_value('queue full events', self._cb_queue_full)
             for data, stamp_ns in ready:
                 self._publish(data, stamp_ns)
-        return 'stopped'
+        return self._flush(clock, 'stopped')
+
+    def _flush(self, clock, reason):
+        # blocks still held for the clock warm-up are published (with the anchor they give), not dropped
+        if self.context.ok():
+            for data, stamp_ns in clock.flush():
+                self._publish(data, stamp_ns)
+        return reason
 
     def _publish(self, block, stamp_ns):
         frames = block[:, self.channel_index].T
@@ -357,8 +364,9 @@ class AudioCapture(Node):
         now = self._now_ns()
         with self.diag_lock:
             status = self.diag.status(now / NS_PER_S)
+            rate = self.diag.rate('packets', now / NS_PER_S)
         if self._state == 'running' and status.level == OK:
-            status.message = f'capturing {self.diag.rate("packets", now / NS_PER_S):.2f} packets/s'
+            status.message = f'capturing {rate:.2f} packets/s'
         self.diag_pub.publish(diagnostic_array([status], now))
 
     def destroy_node(self):
