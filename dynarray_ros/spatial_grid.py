@@ -179,3 +179,65 @@ class GridSpec:
         # a rebuild holds centres (3 float64) and two distances + a delay (float64) per chunk cell
         transient = min(cells, BUILD_CHUNK_CELLS) * 8 * 6
         return int(resident + transient)
+
+
+class GridTooLargeError(MemoryError, ValueError):
+    """A grid whose localisation would not fit in the memory budget; refused before allocating."""
+
+
+#: default share of the currently available memory (MemAvailable) a grid may use
+DEFAULT_MEMORY_FRACTION = 0.5
+
+
+def available_memory_bytes(meminfo='/proc/meminfo'):
+    """Return the kernel's ``MemAvailable`` estimate in bytes (int), or None where it cannot be read."""
+    try:
+        with open(meminfo) as f:
+            for line in f:
+                if line.startswith('MemAvailable:'):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def _gigabytes(n):
+    return f'{n / 1e9:.1f} GB' if n >= 1e8 else f'{n / 1e6:.1f} MB'
+
+
+def check_grid_memory(grid: GridSpec, n_pairs, budget_bytes=None, fraction=DEFAULT_MEMORY_FRACTION):
+    """
+    Refuse a grid whose localisation would not fit in memory, before anything is allocated.
+
+    Parameters
+    ----------
+    grid : GridSpec
+        The grid.
+    n_pairs : int
+        Microphone pairs whose lookups may be cached at once (``n (n - 1) / 2`` for ``n`` microphones).
+    budget_bytes : int or None
+        Allowed bytes; None: ``fraction`` of ``MemAvailable`` (no check when that cannot be read).
+    fraction : float
+        Share of the available memory used when ``budget_bytes`` is None, in (0, 1].
+
+    Returns the bytes needed (``GridSpec.memory_bytes``); raises ``GridTooLargeError`` naming the grid,
+    the pairs, the bytes needed and the budget.
+
+    """
+    need = grid.memory_bytes(n_pairs)
+    source = 'given'
+    if budget_bytes is None:
+        avail = available_memory_bytes()
+        if avail is None:
+            return need
+        if not 0.0 < float(fraction) <= 1.0:
+            raise ValueError(f'fraction must be in (0, 1], got {fraction}')
+        budget_bytes = int(avail * float(fraction))
+        source = f'{float(fraction):.0%} of MemAvailable {_gigabytes(avail)}'
+    if need > budget_bytes:
+        nx, ny, nz = grid.shape
+        raise GridTooLargeError(
+            f'grid {nx}x{ny}x{nz} cells ({grid.n_cells} cells of {grid.resolution:g} m) with {int(n_pairs)} '
+            f'microphone pairs needs {_gigabytes(need)} for lookups + evidence; budget '
+            f'{_gigabytes(budget_bytes)} ({source}): use a coarser resolution or a smaller box')
+    return need
