@@ -200,6 +200,15 @@ def test_mic_localizer_survives_bad_images_and_missing_camera_info(ros_process, 
     pub_img.publish(_image(world, T0 + 4.0))
     assert spin_until(lambda: seen(T0 + 4.0) == {'wireless_a', 'wireless_b'}, 20.0)
     assert not seen(T0 + 3.0) and not seen(T0 + 3.5)
+    # the camera stops: once the odometry's stamps are mic_timeout past the last image, both are deleted
+    _publish_odom(pub_odom, world, T0 + np.arange(10.0, 12.0, 0.05))
+
+    def deleted():
+        return {m.text for a in arrays for m in a.markers if m.action == Marker.DELETE
+                and conv.time_to_seconds(m.header.stamp) > T0 + 6.0}
+
+    assert spin_until(lambda: deleted() == {'wireless_a', 'wireless_b'}, 20.0), diag.values
+
     log = proc.log()
     for phrase in ('camera_info', 'image refused', '32FC7', 'camera_info refused'):
         assert phrase in log, f'no warning mentioning {phrase!r}'

@@ -102,6 +102,8 @@ class MicLocalizerNode(Node):
         self._warned = {}  # warning key -> (last logged, suppressed since)
         self._running = True
         self._last_odom_stamp = -float('inf')
+        self._last_image_stamp = float('inf')  # no image yet: nothing to expire
+        self._expiry_queued = False
         self._published = set()  # channels with a live sphere
 
         self.create_subscription(Image, 'image_raw', self._on_image, qos_profile_sensor_data)
@@ -152,14 +154,21 @@ class MicLocalizerNode(Node):
         except ValueError as exc:
             self._warn('bad odometry', f'odometry refused: {exc}')
             return
+        stamp = stamp_ns * 1e-9
         with self._cv:
-            self.poses.add(stamp_ns * 1e-9, transform)
-            self._last_odom_stamp = max(self._last_odom_stamp, stamp_ns * 1e-9)
+            self.poses.add(stamp, transform)
+            self._last_odom_stamp = max(self._last_odom_stamp, stamp)
+            # the camera went quiet: tracks must still time out (in the data's own time)
+            if (not self._expiry_queued and self.localizer.tracker.tracks
+                    and stamp - self._last_image_stamp > self.localizer.tracker.mic_timeout_s):
+                self._queue.append((stamp, None, 'expire', time.monotonic()))
+                self._expiry_queued = True
             self._cv.notify_all()
 
     def _on_image(self, msg):
         self.diag.count('images received')
         self.diag.tick('images', time.monotonic())
+        self._last_image_stamp = conv.time_to_seconds(msg.header.stamp)
         with self._cv:
             camera = self._camera
         stamp = conv.time_to_seconds(msg.header.stamp)
@@ -210,6 +219,9 @@ class MicLocalizerNode(Node):
             item = self._next_image()
             if item is None:
                 return
+            if item[2] == 'expire':
+                self._expire(item[0])
+                continue
             try:
                 if item[1] is not None:  # None: a refused image, only its progress is announced
                     self._process(*item)
@@ -255,7 +267,14 @@ class MicLocalizerNode(Node):
             out.markers.append(microphone_marker(name, track.channel, track.position, track.covariance,
                                                  self.world_frame, stamp))
             self._published.add(int(track.channel))
-        for ev in result.events:
+        self._add_events(out, result.events, stamp)
+        if out.markers:
+            self.pub.publish(out)
+        self.diag.set_value('microphones located', ', '.join(sorted(self.localizer.tracker.tracks)) or 'none')
+
+    def _add_events(self, out, events, stamp):
+        """Append a DELETE per lost microphone (stamped ``stamp`` s) to ``out``; count and log events."""
+        for ev in events:
             if ev.kind == 'lost':
                 channel = self.localizer.tracker.channels.get(ev.name)
                 if channel is None:
@@ -269,8 +288,16 @@ class MicLocalizerNode(Node):
             elif ev.kind in ('new', 'moved'):
                 self.diag.count(f'microphones {ev.kind}')
                 self.get_logger().info(f'microphone {ev.name}: {ev.kind}')
+
+    def _expire(self, stamp):
+        """No images for mic_timeout (by the odometry's stamps): lose the stale tracks, send DELETEs."""
+        self._expiry_queued = False
+        self.localizer.tracker.expire(stamp)
+        out = MarkerArray()
+        self._add_events(out, self.localizer.tracker.pop_events(), stamp)
         if out.markers:
             self.pub.publish(out)
+            self.diag.count('expired without images')
         self.diag.set_value('microphones located', ', '.join(sorted(self.localizer.tracker.tracks)) or 'none')
 
     def _publish_diagnostics(self):
