@@ -191,6 +191,7 @@ class AudioCapture(Node):
                 self.get_logger().error(f'{msg}; retrying in {wait:.2g} s')
                 self._stop.wait(wait)
                 wait = min(2 * wait, self.params['retry_max'])
+                self._rescan_devices()  # a device plugged in meanwhile is only seen after re-initialisation
                 continue
             self._delivered = False
             try:
@@ -232,7 +233,11 @@ class AudioCapture(Node):
         stream = sd.InputStream(samplerate=self.sample_rate, blocksize=self.packet_samples,
                                 device=self.device, channels=self.channels, dtype='float32',
                                 latency=self.latency, callback=self._callback)
-        stream.start()
+        try:
+            stream.start()
+        except Exception:  # noqa: B902
+            stream.close(ignore_errors=True)
+            raise
         info = sd.query_devices(stream.device)
         with self.diag_lock:
             self.diag.set_value('device name', info['name'])
