@@ -1,0 +1,102 @@
+# Copyright 2026 dynarray_ros developers
+# Licensed under the Apache License, Version 2.0
+"""
+Localization accuracy on random reverberant scenes (issue 2; the paper's section IV.B).
+
+Each scene (``dynarray_ros.scenes.random_scene(seed)``, seeds ``first .. first + n - 1``): a shoebox room
+with RT60 0.3-0.5 s, diffuse ambient noise, SNR 10 dB at the microphones, 2 robot microphones 0.3 m apart
+at 1.2 m height, 2 wireless microphones within 3 m of the robot, the robot recording 10 packets of 2048
+samples at 11025 Hz at each of 4 locations. The source estimate is the centroid of the most likely
+cluster of the evidence grid (6 x 6 x 3 m, 0.1 m cells). Printed per scene: 3D (and 2D) error with the
+wireless microphones and with the robot microphones alone; then means, medians and timings.
+
+Further conditions (``--conditions``), on the same scenes:
+  ``sigma1cm`` / ``sigma2cm``: wireless positions reported with 1 / 2 cm Gaussian error per axis;
+  ``ego``: robot ego-noise at the robot microphones 2 dB above the ambient (the paper: 51 vs 49 dBA).
+
+Usage::
+
+    python bench/accuracy.py                 # 20 scenes, all conditions (about 5 minutes on 2 cores)
+    python bench/accuracy.py --scenes 10 --conditions base
+"""
+
+import argparse
+from pathlib import Path
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from dynarray_ros import scenes  # noqa: E402
+
+CONDITIONS = ('base', 'sigma1cm', 'sigma2cm', 'ego')
+
+
+def _summary(name, wireless, robot):
+    w = np.array(wireless)
+    r = np.array(robot)
+    fmt = ('%-9s wireless: mean %.3f m  median %.3f m  max %.3f m | robot only: mean %.3f m  median %.3f m'
+           '  | robot-only / wireless mean %.1f')
+    return fmt % (name, w.mean(), np.median(w), w.max(), r.mean(), np.median(r), r.mean() / w.mean())
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[1])
+    ap.add_argument('--scenes', type=int, default=20, help='number of scenes (default 20)')
+    ap.add_argument('--first', type=int, default=0, help='first seed (default 0)')
+    ap.add_argument('--conditions', default=','.join(CONDITIONS),
+                    help='comma-separated subset of %s' % (', '.join(CONDITIONS),))
+    args = ap.parse_args(argv)
+    conditions = [c for c in args.conditions.split(',') if c]
+    bad = set(conditions) - set(CONDITIONS)
+    if bad:
+        ap.error('unknown conditions %s' % sorted(bad))
+    seeds = list(range(args.first, args.first + args.scenes))
+    results = {c: ([], [], [], []) for c in conditions}   # wireless 3D, robot 3D, wireless 2D, robot 2D
+    render_s, localize_s, packet_ms = [], [], []
+    print('seed kind    RT60  cond      | wireless 3D  2D    | robot-only 3D  2D   | render s  localize s')
+    for seed in seeds:
+        for cond in conditions:
+            if cond in ('sigma1cm', 'sigma2cm'):
+                continue
+            ego = 2.0 if cond == 'ego' else None
+            scene = scenes.random_scene(seed, ego_to_ambient_db=ego)
+            t0 = time.perf_counter()
+            rec = scenes.record_scene(scene)
+            t_render = time.perf_counter() - t0
+            variants = [(cond, scene)]
+            if cond == 'base':
+                for c, sigma in (('sigma1cm', 0.01), ('sigma2cm', 0.02)):
+                    if c in conditions:
+                        s2 = scenes.random_scene(seed, wireless_sigma=sigma)
+                        variants.append((c, s2))
+            for c, sc in variants:
+                w = scenes.localize_scene(sc, rec, use_wireless=True)
+                r = scenes.localize_scene(sc, rec, use_wireless=False)
+                for lst, v in zip(results[c], (w.error, r.error, w.error_2d, r.error_2d)):
+                    lst.append(v)
+                localize_s.append(w.seconds + r.seconds)
+                packet_ms.append(1000 * w.seconds / max(w.packets_used, 1))
+                print('%4d %-7s %.2f  %-9s | %6.3f  %6.3f   | %6.3f  %6.3f     | %6.1f  %6.2f'
+                      % (seed, sc.source_kind, sc.rt60_s, c, w.error, w.error_2d, r.error, r.error_2d,
+                         t_render, w.seconds + r.seconds), flush=True)
+            render_s.append(t_render)
+    print()
+    print('%d scenes (seeds %d..%d), 3D errors of the best cluster centroid:'
+          % (len(seeds), seeds[0], seeds[-1]))
+    for c in conditions:
+        print(_summary(c, results[c][0], results[c][1]))
+        print('%-9s 2D:       mean %.3f m  median %.3f m            | robot only 2D: mean %.3f m  '
+              'median %.3f m' % ('', np.mean(results[c][2]), np.median(results[c][2]),
+                                 np.mean(results[c][3]), np.median(results[c][3])))
+    print('paper (section IV.B): wireless 0.25 m, robot only 0.53 m; target here: wireless mean <= 0.15 m')
+    print('median render time per scene %.1f s, localization of 40 packets %.2f s (both arrays), '
+          '%.1f ms per packet with the wireless microphones'
+          % (np.median(render_s), np.median(localize_s), np.median(packet_ms)))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
