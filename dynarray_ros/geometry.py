@@ -202,10 +202,32 @@ class PoseBuffer:
     tolerance_s : float
         A query up to this many seconds outside the buffered span returns the nearest end pose
         (held, not extrapolated); further outside returns ``None``.
+    max_speed : float or None
+        m/s. A pose farther from its predecessor (in stamp order) than ``max_speed * dt +
+        position_slack`` is an implausible jump: it is refused and counted (``n_jumps``). None: no check.
+    max_angular_speed : float or None
+        rad/s, the same for the rotation angle between the two orientations (``angle_slack`` rad slack).
+    position_slack, angle_slack : float
+        m and rad allowed on top of the speed limits (odometry noise over very short ``dt``).
+    jump_persist : int
+        A jump that persists is a re-localisation, not a glitch: when this many consecutive refused
+        poses are consistent with each other (within the same limits), they are accepted, counted in
+        ``n_relocalizations``, and the buffer is not interpolated across the jump (a query between the
+        last pose before it and the first after it is answered like one outside the span).
+
+    Attributes
+    ----------
+    n_jumps : int
+        Poses refused as implausible jumps (including those later accepted as a re-localisation).
+    n_relocalizations : int
+        Jumps accepted because they persisted.
+    last_rejection : str
+        Why the latest pose was refused ('' if none yet).
 
     """
 
-    def __init__(self, max_poses=2000, max_span_s=30.0, tolerance_s=0.02):
+    def __init__(self, max_poses=2000, max_span_s=30.0, tolerance_s=0.02, max_speed=5.0,
+                 max_angular_speed=10.0, position_slack=0.1, angle_slack=0.2, jump_persist=3):
         if max_poses < 1:
             raise ValueError(f'max_poses must be >= 1, got {max_poses}')
         if not max_span_s > 0:
@@ -215,9 +237,26 @@ class PoseBuffer:
         self.max_poses = int(max_poses)
         self.max_span_s = float(max_span_s)
         self.tolerance_s = float(tolerance_s)
+        for name, value in (('max_speed', max_speed), ('max_angular_speed', max_angular_speed)):
+            if value is not None and not value > 0:
+                raise ValueError(f'{name} must be > 0 or None, got {value}')
+        if not (position_slack >= 0 and angle_slack >= 0):
+            raise ValueError('position_slack and angle_slack must be >= 0')
+        if int(jump_persist) < 1:
+            raise ValueError(f'jump_persist must be >= 1, got {jump_persist}')
+        self.max_speed = None if max_speed is None else float(max_speed)
+        self.max_angular_speed = None if max_angular_speed is None else float(max_angular_speed)
+        self.position_slack = float(position_slack)
+        self.angle_slack = float(angle_slack)
+        self.jump_persist = int(jump_persist)
+        self.n_jumps = 0
+        self.n_relocalizations = 0
+        self.last_rejection = ''
         self._stamps = []
         self._positions = []
         self._quaternions = []
+        self._breaks = set()  # stamps that start a new segment (after a re-localisation)
+        self._pending = []    # refused poses that may turn out to be a re-localisation
 
     def __len__(self):
         return len(self._stamps)
@@ -234,32 +273,90 @@ class PoseBuffer:
         self._stamps.clear()
         self._positions.clear()
         self._quaternions.clear()
+        self._breaks.clear()
+        self._pending.clear()
 
     def add(self, stamp, transform):
         """
         Insert ``transform`` (a ``Transform``) at ``stamp`` (s); a pose at an equal stamp is replaced.
 
         Out-of-order stamps are inserted in order.  Raises ``ValueError`` for a non-finite stamp.
+        Returns ``'ok'``, ``'jump'`` (refused as an implausible jump, see ``last_rejection``) or
+        ``'relocalized'`` (a persisting jump accepted).
         """
         if not isinstance(transform, Transform):
             raise TypeError(f'transform must be a Transform, got {type(transform).__name__}')
-        self._insert(stamp, transform.translation, transform.quaternion)
+        return self._insert(stamp, transform.translation, transform.quaternion)
 
     def add_pose(self, stamp, position, quaternion):
         """
         Insert a pose given as position (3,) m and quaternion (x, y, z, w) (4,) at ``stamp`` (s).
 
         Nearly-unit quaternions are renormalised; NaN or clearly non-unit ones raise ``ValueError``.
+        Returns the same status as ``add``.
         """
         p = np.asarray(position, dtype=float)
         if p.shape != (3,) or not np.all(np.isfinite(p)):
             raise ValueError(f'position must be a finite (3,) vector, got {p!r}')
-        self._insert(stamp, p, normalize_quaternion(quaternion))
+        return self._insert(stamp, p, normalize_quaternion(quaternion))
+
+    def _jump(self, t0, p0, q0, t1, p1, q1):
+        """Describe why pose 1 cannot follow pose 0 (stamps s, positions m, quaternions), or ''."""
+        dt = abs(t1 - t0)
+        if self.max_speed is not None:
+            dist = float(np.linalg.norm(np.asarray(p1) - np.asarray(p0)))
+            if dist > self.max_speed * dt + self.position_slack:
+                return (f'odometry jump: {dist:.3g} m in {dt:.3g} s (limit {self.max_speed:g} m/s + '
+                        f'{self.position_slack:g} m)')
+        if self.max_angular_speed is not None:
+            angle = 2.0 * math.acos(min(1.0, abs(float(np.dot(q0, q1)))))
+            if angle > self.max_angular_speed * dt + self.angle_slack:
+                return (f'odometry jump: {angle:.3g} rad in {dt:.3g} s (limit {self.max_angular_speed:g} '
+                        f'rad/s + {self.angle_slack:g} rad)')
+        return ''
 
     def _insert(self, stamp, position, quaternion):
         stamp = float(stamp)
         if not math.isfinite(stamp):
             raise ValueError(f'pose stamp is not finite: {stamp}')
+        if self._stamps and (self.max_speed is not None or self.max_angular_speed is not None):
+            i = bisect_left(self._stamps, stamp)
+            same = i < len(self._stamps) and self._stamps[i] == stamp
+            # the neighbour in stamp order it must be consistent with: its predecessor, else its successor
+            j = i - 1 if i > 0 else (i + 1 if same else i)
+            reason = ''
+            if j < len(self._stamps):
+                reason = self._jump(self._stamps[j], self._positions[j], self._quaternions[j], stamp,
+                                    position, quaternion)
+            if reason:
+                self.n_jumps += 1
+                self.last_rejection = reason
+                if self._pending and (stamp <= self._pending[-1][0]
+                                      or self._jump(*self._pending[-1], stamp, position, quaternion)):
+                    self._pending.clear()
+                self._pending.append((stamp, np.array(position, dtype=float),
+                                      np.array(quaternion, dtype=float)))
+                if len(self._pending) < self.jump_persist:
+                    return 'jump'
+                pending, self._pending = self._pending, []
+                self.n_relocalizations += 1
+                first = pending[0][0]
+                # forget anything at or after the re-localisation: it belongs to the old frame
+                keep = bisect_left(self._stamps, first)
+                del self._stamps[keep:]
+                del self._positions[keep:]
+                del self._quaternions[keep:]
+                self._breaks = {b for b in self._breaks if b < first}
+                if self._stamps:
+                    self._breaks.add(first)
+                for t, p, q in pending:
+                    self._store(t, p, q)
+                return 'relocalized'
+            self._pending.clear()
+        self._store(stamp, position, quaternion)
+        return 'ok'
+
+    def _store(self, stamp, position, quaternion):
         i = bisect_left(self._stamps, stamp)
         if i < len(self._stamps) and self._stamps[i] == stamp:
             self._positions[i] = np.array(position, dtype=float)
@@ -277,6 +374,8 @@ class PoseBuffer:
             del self._stamps[:drop]
             del self._positions[:drop]
             del self._quaternions[:drop]
+            if self._breaks:
+                self._breaks = {b for b in self._breaks if b > self._stamps[0]}
 
     def at(self, stamp) -> Optional[Transform]:
         """
@@ -299,6 +398,13 @@ class PoseBuffer:
             return Transform.from_pose(self._positions[-1], self._quaternions[-1])
         i = bisect_left(self._stamps, stamp)
         t0, t1 = self._stamps[i - 1], self._stamps[i]
+        if t1 in self._breaks and stamp != t1:
+            # across a re-localisation: hold the nearer side within tolerance, never interpolate
+            if stamp - t0 <= self.tolerance_s and stamp - t0 <= t1 - stamp:
+                return Transform.from_pose(self._positions[i - 1], self._quaternions[i - 1])
+            if t1 - stamp <= self.tolerance_s:
+                return Transform.from_pose(self._positions[i], self._quaternions[i])
+            return None
         f = (stamp - t0) / (t1 - t0)
         p = (1.0 - f) * self._positions[i - 1] + f * self._positions[i]
         q = slerp(self._quaternions[i - 1], self._quaternions[i], f)
