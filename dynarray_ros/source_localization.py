@@ -18,7 +18,7 @@ import numpy as np
 from .evidence_grid import EvidenceGrid
 from .gcc_phat import DEFAULT_N_DELAYS
 from .source_extraction import extract_sources, SourceCluster
-from .spatial_grid import GridSpec
+from .spatial_grid import check_grid_memory, GridSpec
 from .spatial_likelihood import SpatialLikelihood
 from .stream_inclusion import DEFAULT_MIN_SEPARATION, microphone_pairs, select_streams
 
@@ -88,6 +88,12 @@ class SourceLocalizer:
         Run source extraction after every used packet (else call ``sources()``).
     scaling : {'median', 'minmax'}
         Inverse sensor model of ``EvidenceGrid``.
+    expected_pairs : int or None
+        Microphone pairs whose lookups may be held at once, for the memory check (``from_config`` uses
+        ``n (n - 1) / 2`` of the array's ``n`` microphones; None: 1, which only refuses hopeless grids).
+    memory_budget_bytes : int or None
+        Budget of that check (None: half of ``MemAvailable``); a grid that does not fit raises
+        ``spatial_grid.GridTooLargeError`` before anything is allocated.
     likelihood_options : dict
         Further keyword arguments of ``SpatialLikelihood``.
 
@@ -96,7 +102,11 @@ class SourceLocalizer:
     def __init__(self, grid: GridSpec, sample_rate, speed_of_sound=343.0, n_delays=DEFAULT_N_DELAYS,
                  band=None, p_min=0.01, p_max=0.99, forgetting=0.0, fraction=0.9, min_log_likelihood=None,
                  move_tolerance=0.005, min_separation=DEFAULT_MIN_SEPARATION, extract_every_packet=True,
-                 scaling='median', **likelihood_options):
+                 scaling='median', expected_pairs=None, memory_budget_bytes=None, **likelihood_options):
+        if not isinstance(grid, GridSpec):
+            raise TypeError(f'grid must be a GridSpec, got {type(grid).__name__}')
+        self.memory_bytes = check_grid_memory(grid, 1 if expected_pairs is None else int(expected_pairs),
+                                              memory_budget_bytes)
         self.grid = grid
         self.sample_rate = float(sample_rate)
         self.fraction = float(fraction)
@@ -115,6 +125,9 @@ class SourceLocalizer:
     def from_config(cls, config, **overrides):
         """Build from an ArrayConfig-like object with ``sample_rate``, ``speed_of_sound`` and ``grid``."""
         kwargs = {'speed_of_sound': float(config.speed_of_sound)}
+        n_mics = len(getattr(config, 'microphones', ()))
+        if n_mics >= 2:
+            kwargs['expected_pairs'] = n_mics * (n_mics - 1) // 2
         kwargs.update(overrides)
         return cls(config.grid, float(config.sample_rate), **kwargs)
 
