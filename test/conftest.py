@@ -56,6 +56,15 @@ def ros_env():
     env = dict(os.environ)
     env.update(ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', ROS_DOMAIN_ID=str(DOMAIN_ID),
                PYTHONUNBUFFERED='1', RCUTILS_COLORIZED_OUTPUT='0')
+    # what `source install/setup.bash` would add, so a plain `pytest` after colcon build works too
+    prefix = ROOT / 'install' / 'dynarray_ros'
+    for site in sorted(prefix.glob('lib/python3*/site-packages')):
+        paths = env.get('PYTHONPATH', '').split(os.pathsep)
+        if str(site) not in paths:
+            env['PYTHONPATH'] = os.pathsep.join([str(site)] + [p for p in paths if p])
+    if prefix.is_dir() and str(prefix) not in env.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
+        env['AMENT_PREFIX_PATH'] = os.pathsep.join(
+            [str(prefix)] + [p for p in env.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p])
     return env
 
 
