@@ -19,6 +19,7 @@ Pixel convention: OpenCV's, the centre of the top-left pixel is (0, 0).
 """
 
 from dataclasses import dataclass
+import math
 import warnings
 
 import cv2
@@ -37,15 +38,51 @@ _CV_REFINE_VALUES = {'CORNER_REFINE_NONE': 0, 'CORNER_REFINE_SUBPIX': 1,
                      'CORNER_REFINE_CONTOUR': 2, 'CORNER_REFINE_APRILTAG': 3}
 
 
+def random_match_rate(dictionary, error_correction_rate=0.6):
+    """
+    Probability that a random bit pattern decodes as some marker of ``dictionary``.
+
+    Parameters
+    ----------
+    dictionary : cv2.aruco.Dictionary
+        The dictionary.
+    error_correction_rate : float
+        Fraction of the dictionary's correctable bits the decoder accepts (OpenCV's rule).
+
+    Returns
+    -------
+    float
+        ``4 n_codes V(bits, t) / 2^bits`` with ``t = floor(maxCorrectionBits * rate)`` and ``V`` the
+        Hamming-ball volume: 2.7e-4 for DICT_APRILTAG_36h11, 3.1e-3 for DICT_4X4_50, 6.1e-2 for
+        DICT_4X4_1000.
+
+    """
+    bits = int(dictionary.markerSize) ** 2
+    n_codes = int(np.asarray(dictionary.bytesList).shape[0])
+    t = int(int(getattr(dictionary, 'maxCorrectionBits', 0)) * float(error_correction_rate))
+    volume = sum(math.comb(bits, i) for i in range(t + 1))
+    return float(min(1.0, 4.0 * n_codes * volume / 2.0 ** bits))
+
+
 def dictionary_names():
     """Names of the predefined OpenCV dictionaries this OpenCV build offers, e.g. ``'DICT_4X4_50'``."""
     return sorted(n for n in dir(cv2.aruco)
                   if n.startswith('DICT_') and isinstance(getattr(cv2.aruco, n), int))
 
 
+# Correctable bits of the families whose OpenCV < 5 tables are wrong (4.8/4.10 ship 0 for the AprilTag
+# families, i.e. no error correction at all, and 12 for ARUCO_MIP_36h12); these are OpenCV 5's values,
+# floor((minimum Hamming distance - 1) / 2) of each family.
+_CORRECTION_BITS = {'DICT_APRILTAG_16h5': 2, 'DICT_APRILTAG_25h9': 4, 'DICT_APRILTAG_36h10': 4,
+                    'DICT_APRILTAG_36h11': 5, 'DICT_ARUCO_MIP_36h12': 5, 'DICT_ARUCO_ORIGINAL': 1}
+
+
 def get_dictionary(name):
     """
     Return the OpenCV predefined dictionary called ``name`` (case-insensitive).
+
+    The correctable bits of the AprilTag / ARUCO_MIP / ARUCO_ORIGINAL families are set to OpenCV 5's
+    values on every OpenCV version (4.x has 0 for AprilTag 36h11, so a single misread bit loses the tag).
 
     Raises
     ------
@@ -58,7 +95,14 @@ def get_dictionary(name):
     key = str(name).strip().upper()
     if key not in lookup:
         raise ValueError('unknown fiducial dictionary %r; valid names: %s' % (name, ', '.join(names)))
-    return cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, lookup[key]))
+    dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, lookup[key]))
+    fixed = {k.upper(): v for k, v in _CORRECTION_BITS.items()}.get(key)
+    if fixed is not None and int(getattr(dictionary, 'maxCorrectionBits', fixed)) != fixed:
+        try:
+            dictionary.maxCorrectionBits = fixed
+        except (AttributeError, TypeError):  # read-only binding: keep OpenCV's value
+            pass
+    return dictionary
 
 
 @dataclass
@@ -99,6 +143,10 @@ class DetectorParams:
         Iterations of the OpenCV refinements.
     corner_refinement_min_accuracy : float
         Convergence threshold, px, of the OpenCV refinements.
+    second_pass_max_match_rate : float
+        The second pass (model fit, upscaled crop) runs only for dictionaries in which a random bit pattern
+        decodes with probability below this (``random_match_rate``): it is off for the dense
+        DICT_4X4_250, DICT_4X4_1000 and DICT_APRILTAG_16h5, whose codes match textures too often.
     model_decode : bool
         Decode candidates OpenCV could not (up to ``upscale_max_side_px``) by fitting a blurred bit-cell
         model to their pixels (:func:`decode_quad_model`); independent of the OpenCV version.
@@ -137,6 +185,7 @@ class DetectorParams:
     corner_refinement_win_size: int = 5
     corner_refinement_max_iterations: int = 30
     corner_refinement_min_accuracy: float = 0.1
+    second_pass_max_match_rate: float = 0.01
     model_decode: bool = True
     model_decode_max_side_px: float = 32.0
     upscale_small: bool = True
@@ -276,10 +325,12 @@ def decode_quad_model(gray, quad, dictionary, n_cells, error_correction_rate=0.6
 
     At 1.5-2.5 px per bit a pixel mixes several cells and sampling cell centres misreads bits.  Here the
     intensity of every pixel around the quad is modelled as ``sum_c u_c A_c(x)``: ``A_c`` is the area
-    fraction of bit cell ``c`` (or of the one-cell white margin around the marker) inside the pixel,
-    blurred by a Gaussian of ``blur_sigmas_px``, and ``u_c`` the unknown grey level of the cell, found by
-    (slightly regularised) least squares.  The cell levels are thresholded half-way between the black
-    border and the white margin and the bits decoded with OpenCV's hard rule (same false-id rate).
+    fraction of cell ``c`` (a bit, a border cell or a cell of the one-cell margin around the marker)
+    inside the pixel, blurred by a Gaussian of ``blur_sigmas_px``, and ``u_c`` the unknown grey level of
+    the cell, found by (slightly regularised) least squares.  The cell levels are thresholded half-way
+    between the black border and the white margin; at least 75 % of the margin cells must read white
+    (rejects squares of texture inside larger patterns), and the bits are decoded with OpenCV's hard
+    rule.
 
     Parameters
     ----------
@@ -333,12 +384,12 @@ def decode_quad_model(gray, quad, dictionary, n_cells, error_correction_rate=0.6
     G = Hi @ np.stack([X.ravel(), Y.ravel(), np.ones(X.size)])
     with np.errstate(divide='ignore', invalid='ignore'):  # beyond the horizon: NaN/inf, compares False
         gx, gy = G[0] / G[2], G[1] / G[2]
-    inside = (gx >= 0) & (gx < n) & (gy >= 0) & (gy < n)
-    margin = (gx >= -1) & (gx < n + 1) & (gy >= -1) & (gy < n + 1) & ~inside
-    k = n * n + 2  # cells, white margin, everything further out
-    lab = np.full(X.size, n * n + 1, dtype=np.int64)
-    lab[inside] = np.floor(gy[inside]).astype(np.int64) * n + np.floor(gx[inside]).astype(np.int64)
-    lab[margin] = n * n
+    # unknowns: the (n + 2)^2 cells of the marker with its one-cell margin, then everything further out
+    m = n + 2
+    inside = (gx >= -1) & (gx < n + 1) & (gy >= -1) & (gy < n + 1)
+    k = m * m + 1
+    lab = np.full(X.size, m * m, dtype=np.int64)
+    lab[inside] = (np.floor(gy[inside]).astype(np.int64) + 1) * m + np.floor(gx[inside]).astype(np.int64) + 1
     lab = lab.reshape(bh, ss, bw, ss).transpose(0, 2, 1, 3).reshape(bh * bw, ss * ss)
     idx = np.repeat(np.arange(bh * bw), ss * ss) * k + lab.ravel()
     frac = (np.bincount(idx, minlength=bh * bw * k) / float(ss * ss)).reshape(bh, bw, k).astype(np.float32)
@@ -349,8 +400,12 @@ def decode_quad_model(gray, quad, dictionary, n_cells, error_correction_rate=0.6
     use = (px > -1.2) & (px < n + 1.2) & (py > -1.2) & (py < n + 1.2)
     obs = gray[y0:y1, x0:x1].astype(np.float64).ravel()[use]
     obs32 = obs.astype(np.float32)
-    border = np.ones((n, n), dtype=bool)
-    border[1:-1, 1:-1] = False
+    ring = np.zeros((m, m), dtype=bool)  # the white margin
+    ring[[0, -1], :] = True
+    ring[:, [0, -1]] = True
+    border = np.zeros((m, m), dtype=bool)  # the black border
+    border[1:-1, 1:-1] = True
+    border[2:-2, 2:-2] = False
 
     def fit(sigma):
         # OpenCV filters at most 512 channels at once
@@ -370,14 +425,17 @@ def decode_quad_model(gray, quad, dictionary, n_cells, error_correction_rate=0.6
     def identify(u):
         if not np.all(np.isfinite(u)):
             return None
-        cells = u[:n * n].reshape(n, n)
-        black, white = float(np.median(cells[border])), float(u[n * n])
+        cells = u[:m * m].reshape(m, m)
+        black, white = float(np.median(cells[border])), float(np.median(cells[ring]))
         if white - black < min_contrast:
             return None
         bits = (cells > 0.5 * (black + white)).astype(np.uint8)
         if bits[border].sum() > int(border_error_rate * (4 * n - 4)):
             return None
-        inner = np.ascontiguousarray(bits[1:-1, 1:-1])
+        # a marker sits in a white margin; a square of texture inside a bigger pattern does not
+        if bits[ring].mean() < 0.75:
+            return None
+        inner = np.ascontiguousarray(bits[2:-2, 2:-2])
         ok, mid, rot = dictionary.identify(inner, float(error_correction_rate))
         if not ok:
             return None
@@ -547,6 +605,9 @@ class FiducialDetector:
         self.n_upscaled = 0
         self.n_skipped_candidates = 0
         self.n_model_decoded = 0
+        self.random_match_rate = random_match_rate(self.dictionary, self.params.error_correction_rate)
+        # a second pass tries ~10 more quads per image; only where a random pattern rarely decodes
+        self.second_pass = self.random_match_rate <= self.params.second_pass_max_match_rate
 
     def detect(self, gray):
         """
@@ -572,7 +633,8 @@ class FiducialDetector:
             return []
         ids, corners, rejected = self._main(gray)
         found = [(i, c, False) for i, c in zip(ids, corners)]
-        if self.params.model_decode or (self.params.upscale_small and int(self.params.upscale_factor) > 1):
+        if self.second_pass and (self.params.model_decode
+                                 or (self.params.upscale_small and int(self.params.upscale_factor) > 1)):
             found.extend(self._rescue_small(gray, rejected, [c for _, c, _ in found]))
         out = []
         for i, c, up in found:
@@ -616,6 +678,9 @@ class FiducialDetector:
             side = _perimeter(cand) / 4.0
             centre = cand.mean(axis=0)
             if side > self.params.upscale_max_side_px or side < 3.0:
+                continue
+            lengths = np.linalg.norm(cand - np.roll(cand, -1, axis=0), axis=1)
+            if lengths.min() < 0.25 * lengths.max():  # a bar, not a square seen at <= 75 deg
                 continue
             if any(np.linalg.norm(centre - t) < 0.3 * max(side, sd) for t, sd in zip(taken, sides)):
                 continue

@@ -11,7 +11,7 @@ import pytest
 
 from dynarray_ros.camera_model import CameraModel
 from dynarray_ros.camera_renderer import MarkerPlacement, render_scene, RenderOptions
-from dynarray_ros.fiducial_detection import (DetectorParams, dictionary_names, FiducialDetector,
+from dynarray_ros.fiducial_detection import (Detection, DetectorParams, dictionary_names, FiducialDetector,
                                              refine_corners_edge, REFINEMENTS)
 from dynarray_ros.geometry import Transform
 
@@ -129,22 +129,30 @@ def test_small_tags_are_recovered_by_the_second_pass():
     ids = set(res.visible_ids)
     assert len(ids) == 24
 
-    def found(**kw):
-        return {d.id for d in FiducialDetector('DICT_APRILTAG_36h11', DetectorParams(**kw)).detect(res.gray)}
-
-    opencv_like = found(model_decode=False, upscale_small=False, perspective_remove_pixel_per_cell=4)
-    tuned = found()
+    opencv_like = {d.id for d in _PlainOpenCV('DICT_APRILTAG_36h11').detect(res.gray)}
+    tuned = {d.id for d in FiducialDetector('DICT_APRILTAG_36h11').detect(res.gray)}
     assert opencv_like <= ids and tuned <= ids, 'false ids'
-    # OpenCV's defaults: 10 (5.1), 4-5 (4.8, 4.10); ours: 23 (5.1), 20-22 (4.x)
+    # plain OpenCV: 11 (5.1), 5 (4.8.1, 4.10)
     assert len(opencv_like) <= 14
     assert len(tuned) >= 20 and len(tuned) >= len(opencv_like) + 6, (len(opencv_like), len(tuned))
 
 
 def test_clutter_without_markers_gives_no_false_ids():
-    opts = RenderOptions(n_clutter_shapes=200, read_noise=0.01)
-    for d in DICTIONARIES:
-        res = render_scene(CAMERA, [], d, opts, np.random.default_rng(3))
-        assert FiducialDetector(d).detect(res.gray) == []
+    for seed in range(3):
+        opts = RenderOptions(n_clutter_shapes=300, read_noise=0.01, defocus_sigma_px=0.7,
+                             background_seed=seed)
+        for d in DICTIONARIES:
+            res = render_scene(CAMERA, [], d, opts, np.random.default_rng(seed))
+            assert FiducialDetector(d).detect(res.gray) == [], (seed, d)
+
+
+def test_second_pass_only_for_dictionaries_that_rarely_match_random_patterns():
+    rates = {d: FiducialDetector(d).random_match_rate for d in
+             ('DICT_APRILTAG_36h11', 'DICT_4X4_50', 'DICT_4X4_1000', 'DICT_APRILTAG_16h5')}
+    assert rates['DICT_APRILTAG_36h11'] == pytest.approx(4 * 587 * 7807 / 2.0 ** 36)
+    assert FiducialDetector('DICT_APRILTAG_36h11').second_pass and FiducialDetector('DICT_4X4_50').second_pass
+    assert not FiducialDetector('DICT_4X4_1000').second_pass
+    assert not FiducialDetector('DICT_APRILTAG_16h5').second_pass
 
 
 # ---------------------------------------------------------------------------------- real photographs
@@ -155,6 +163,24 @@ def _reference(path):
         if len(nums) == 9:
             tags.append(np.array(nums[1:]).reshape(4, 2) - 0.5)  # AprilTag C library: +0.5 px vs OpenCV
     return tags
+
+
+class _PlainOpenCV:
+    """OpenCV's detector with its default parameters and dictionary tables, for comparison."""
+
+    def __init__(self, name):
+        d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, name))
+        if hasattr(cv2.aruco, 'ArucoDetector'):
+            det = cv2.aruco.ArucoDetector(d, cv2.aruco.DetectorParameters())
+            self._run = det.detectMarkers
+        else:
+            params = cv2.aruco.DetectorParameters_create()
+            self._run = lambda g: cv2.aruco.detectMarkers(g, d, parameters=params)
+
+    def detect(self, gray):
+        corners, ids, _ = self._run(gray)
+        ids = [] if ids is None else np.asarray(ids).ravel()
+        return [Detection(int(i), np.asarray(c, float).reshape(4, 2), 0.0) for i, c in zip(ids, corners)]
 
 
 def _score(detector):
@@ -183,13 +209,10 @@ def _score(detector):
 
 @pytest.mark.skipif(not PHOTOS.is_dir(), reason='shared data (real AprilTag photos) not available')
 def test_real_photos_recall_and_corner_accuracy():
-    opencv_like = FiducialDetector('DICT_APRILTAG_36h11', DetectorParams(
-        model_decode=False, upscale_small=False, perspective_remove_pixel_per_cell=4,
-        corner_refinement='none'))
-    base_found, total, base_wrong, base_rms = _score(opencv_like)
+    base_found, total, base_wrong, base_rms = _score(_PlainOpenCV('DICT_APRILTAG_36h11'))
     found, total2, wrong, rms = _score(FiducialDetector('DICT_APRILTAG_36h11'))
     assert total == total2 == 47
-    # OpenCV's defaults: 36 on 5.x (the data set's README), 20-23 on 4.8-4.10
+    # plain OpenCV: 36 on 5.x (the data set's README), 20 on 4.8.1, 23 on 4.10
     assert base_found <= 36
     assert found >= 43 and found >= base_found + 7, 'recall %d/47 (OpenCV defaults %d)' % (found, base_found)
     assert wrong == 0 and base_wrong == 0
