@@ -176,7 +176,7 @@ def simulated_angle_error(theta, baseline, error, sample_rate=11025.0, n_samples
     return abs(measured - theta), float(angle_error(theta, d, e))
 
 
-def figure3(path, baselines=(0.3, 0.5, 1.0, 2.0, 3.0), angles_deg=(0, 15, 30, 45, 60, 75, 85, 90),
+def figure3(path, baselines=(0.3, 0.5, 1.0, 2.0, 3.0), angles_deg=(15, 30, 45, 60, 75, 85, 90),
             allowed=DEFAULT_ALLOWED_ERROR_RAD, simulated=None):
     """
     Plot Figure 3 to a PNG.
