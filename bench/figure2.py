@@ -1,6 +1,7 @@
 # Copyright 2026 dynarray_ros developers
 # Licensed under the Apache License, Version 2.0
-"""Reproduce Figure 2 of the paper: inter-fiducial distance error vs separation, on rendered images.
+"""
+Reproduce Figure 2 of the paper: inter-fiducial distance error vs separation, on rendered images.
 
 Procedure (what a user does on the robot):
 
@@ -35,7 +36,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from vision_scenes import (board_calibration, calibrate_system, detect_frames, facing_pose,  # noqa: E402
-                           FiducialScene, make_detector, MARKER_SIZE, TRUE_D)
+                           FiducialScene, make_detector, MARKER_SIZE, realistic_options, TRUE_D)
 from dynarray_ros.calibration import marker_centres  # noqa: E402
 from dynarray_ros.camera_model import CameraModel  # noqa: E402
 
@@ -44,21 +45,23 @@ DEPTH_SEPARATIONS = (0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 1.75, 2.0)
 HORIZONTAL_SEPARATIONS = (0.25, 0.5, 0.75, 1.0, 1.25, 1.5)
 BASE_DEPTH = 1.5
 SIDE_OFFSET = 0.2
+GROSS_ERROR = 0.05  # m
 
 
 def study_camera(resolution=1):
-    """The simulated 60 deg camera at 640x480 times ``resolution``."""
+    """Return the simulated 60 deg camera at 640x480 times ``resolution``."""
     return CameraModel.from_fov(640 * resolution, 480 * resolution, 60.0, D=TRUE_D,
                                 distortion_model='plumb_bob', frame_id='camera_optical')
 
 
 def pair_scene(test, separation, rng, marker_size):
-    """A two-marker scene of the depth or the horizontal test at centre separation ``separation`` m."""
+    """Build a two-marker scene of the depth or the horizontal test at centre separation ``separation`` m."""
     jitter = lambda: rng.uniform(-0.02, 0.02, 3)  # noqa: E731
     y = rng.uniform(-0.1, 0.1)
     if test == 'depth':
-        a = np.array([-SIDE_OFFSET / 2, y, BASE_DEPTH])
-        b = np.array([SIDE_OFFSET / 2, y, BASE_DEPTH + math.sqrt(separation ** 2 - SIDE_OFFSET ** 2)])
+        side = max(SIDE_OFFSET, 1.7 * marker_size)  # bigger tags further apart, so B is not hidden
+        a = np.array([-side / 2, y, BASE_DEPTH])
+        b = np.array([side / 2, y, BASE_DEPTH + math.sqrt(max(separation ** 2 - side ** 2, 0.0))])
     else:
         a = np.array([-separation / 2, y, BASE_DEPTH])
         b = np.array([separation / 2, y, BASE_DEPTH])
@@ -102,14 +105,15 @@ def expected_mae(mean, std, k):
 def run(refinement=None, gamma=2.2, trials=10, frames=4, seed=0, marker_size=MARKER_SIZE, resolution=1,
         calib=None, tests=('depth', 'horizontal'), depth_seps=DEPTH_SEPARATIONS,
         horizontal_seps=HORIZONTAL_SEPARATIONS, n_board_views=15, n_ref_scenes=8, ref_frames=3,
-        log=print):
+        board_spp=16, log=print):
     """Calibrate on renders, then run both tests; returns a JSON-able dict of the results (cm)."""
     t0 = time.time()
     rng = np.random.default_rng(seed)
     camera_true = study_camera(resolution)
     detector = make_detector(refinement, gamma)
     if calib is None:
-        calib = board_calibration(rng, n_board_views, camera_true=camera_true, log=log)
+        calib = board_calibration(rng, n_board_views, camera_true=camera_true, samples_per_pixel=board_spp,
+                                  log=log)
     system = calibrate_system(rng, detector, n_ref_scenes=n_ref_scenes, ref_frames=ref_frames,
                               camera_true=camera_true, calib=calib, marker_size=marker_size, log=log)
     for line in system.report(camera_true):
@@ -137,15 +141,49 @@ def run(refinement=None, gamma=2.2, trials=10, frames=4, seed=0, marker_size=MAR
                    'avg_mean_cm': 100 * float(np.mean(ae)) if ae.size else float('nan'),
                    'avg_std_cm': 100 * float(np.std(ae, ddof=1)) if ae.size > 1 else float('nan'),
                    'avg_errors_cm': [round(100 * float(e), 3) for e in ae]}
+            # gross failures (> 5 cm, what the tracker's outlier gate rejects) reported separately
+            good = fe[np.abs(fe) <= GROSS_ERROR]
+            row['gross_frames'] = int(fe.size - good.size)
+            row['frame_mae_inliers_cm'] = 100 * float(np.mean(np.abs(good))) if good.size else float('nan')
+            row['frame_median_abs_cm'] = 100 * float(np.median(np.abs(fe))) if fe.size else float('nan')
             if ae.size > 1:
                 row['mae_4_viewpoints_cm'] = expected_mae(row['avg_mean_cm'], row['avg_std_cm'], 4)
             rows.append(row)
             log(f'  {test:10s} s={s:.2f} m: frame MAE {row["frame_mae_cm"]:.2f} cm '
                 f'(mean {row["frame_mean_cm"]:+.2f}, sd {row["frame_std_cm"]:.2f}), '
                 f'{frames}-frame avg MAE {row["avg_mae_cm"]:.2f} cm, '
-                f'missing {miss}/{trials * frames}')
+                f'missing {miss}/{trials * frames}, gross (> 5 cm) {row["gross_frames"]}, '
+                f'MAE without them {row["frame_mae_inliers_cm"]:.2f} cm')
         out['tests'][test] = rows
     out['seconds'] = time.time() - t0
+    return out
+
+
+def demosaic_comparison(n_scenes=30, seed=11, methods=('bilinear', 'edge_aware', 'vng'), gamma=2.2,
+                        refinement=None):
+    """
+    Inter-fiducial distance error (m) per demosaic method on the same scenes and noise (true camera).
+
+    Depth pairs 0.5-1.5 m apart, the near tag at 1.5 m; returns {method: errors (n_scenes,)} (NaN when a
+    tag was missed).
+    """
+    camera = study_camera()
+    detector = make_detector(refinement, gamma)
+    out = {}
+    for method in methods:
+        rng = np.random.default_rng(seed)
+        errors = []
+        for _ in range(n_scenes):
+            d = rng.uniform(0.5, 1.5)
+            a = np.array([-0.1, 0.0, BASE_DEPTH]) + rng.uniform(-0.02, 0.02, 3)
+            b = np.array([0.1, 0.0, BASE_DEPTH + d]) + rng.uniform(-0.02, 0.02, 3)
+            scene = FiducialScene({7: facing_pose(a, rng.uniform(-10, 10, 2), rng.uniform(-10, 10)),
+                                   8: facing_pose(b, rng.uniform(-10, 10, 2), rng.uniform(-10, 10))})
+            frames = detect_frames(scene, camera, detector, 1, rng,
+                                   options_fn=lambda r: realistic_options(r, demosaic_method=method))
+            c = marker_centres(frames[0], camera, MARKER_SIZE)
+            errors.append(np.linalg.norm(c[7] - c[8]) - scene.distance(7, 8) if 7 in c and 8 in c else np.nan)
+        out[method] = np.array(errors)
     return out
 
 
@@ -195,9 +233,19 @@ def main(argv=None):
     p.add_argument('--marker-size', type=float, default=MARKER_SIZE)
     p.add_argument('--resolution', type=int, default=1, help='image size multiplier of 640x480')
     p.add_argument('--compare', action='store_true', help='every refinement x gamma 1 / 2.2 (depth test)')
-    p.add_argument('--plot', default=str(ROOT / 'docs' / 'figures' / 'figure2.png'))
+    p.add_argument('--demosaic', action='store_true', help='distance error per Bayer demosaic method')
+    p.add_argument('--depth-seps', default=None, help='comma-separated depth separations, m')
+    p.add_argument('--horizontal-seps', default=None, help='comma-separated horizontal separations, m')
+    p.add_argument('--plot', default=str(ROOT / 'docs' / 'figures' / 'figure2.png'), help="'' for none")
     p.add_argument('--json', default=None, help='write the results here')
     args = p.parse_args(argv)
+    if args.demosaic:
+        for gamma in (1.0, 2.2):
+            res = demosaic_comparison(args.trials, args.seed + 11, gamma=gamma)
+            print(f'linearize gamma {gamma}: ' + ', '.join(
+                f'{m}: MAE {100 * np.nanmean(np.abs(e)):.2f} cm (mean {100 * np.nanmean(e):+.2f}, '
+                f'missed {int(np.sum(np.isnan(e)))})' for m, e in res.items()))
+        return 0
     if args.compare:
         rng = np.random.default_rng(args.seed)
         calib = board_calibration(rng)
@@ -207,23 +255,27 @@ def main(argv=None):
                 print(f'refinement {ref}, linearize gamma {gamma}')
                 results.append(run(ref, gamma, args.trials, args.frames, args.seed + 1, args.marker_size,
                                    args.resolution, calib, tests=('depth', 'horizontal'),
-                                   depth_seps=(0.5, 1.0, 2.0), horizontal_seps=(0.5, 1.5)))
+                                   depth_seps=(1.0, 2.0), horizontal_seps=(1.5,)))
         print('\n| refinement | linearize gamma | refined fx (true 554.26) | edge offset px | '
-              'depth s=0.5 | s=1 | s=2 (frame MAE, cm) | s=2 frame-avg MAE | horiz. s=0.5 | s=1.5 |')
-        print('|---|---|---|---|---|---|---|---|---|---|')
+              'depth 1 m: MAE (mean) cm | depth 2 m: MAE (mean) cm | horizontal 1.5 m: MAE (mean) cm | '
+              'missing frames |')
+        print('|---|---|---|---|---|---|---|---|')
         for r in results:
-            d = {row['separation']: row for row in r['tests']['depth']}
-            hz = {row['separation']: row for row in r['tests']['horizontal']}
+            rows = r['tests']['depth'] + r['tests']['horizontal']
+            cells = ' | '.join(f'{x["frame_mae_cm"]:.2f} ({x["frame_mean_cm"]:+.2f})' for x in rows)
+            miss = sum(x['missing_frames'] for x in rows)
             print(f'| {r["refinement"]} | {r["gamma"]} | {r["calibration"]["refined_fx"]:.2f} | '
-                  f'{r["calibration"]["edge_offset_px"]:+.3f} | {d[0.5]["frame_mae_cm"]:.2f} | '
-                  f'{d[1.0]["frame_mae_cm"]:.2f} | {d[2.0]["frame_mae_cm"]:.2f} | '
-                  f'{d[2.0]["avg_mae_cm"]:.2f} | '
-                  f'{hz[0.5]["frame_mae_cm"]:.2f} | {hz[1.5]["frame_mae_cm"]:.2f} |')
+                  f'{r["calibration"]["edge_offset_px"]:+.3f} | {cells} | {miss} |')
         if args.json:
             Path(args.json).write_text(json.dumps(results, indent=1))
         return 0
+    seps = {}
+    if args.depth_seps:
+        seps['depth_seps'] = tuple(float(x) for x in args.depth_seps.split(','))
+    if args.horizontal_seps:
+        seps['horizontal_seps'] = tuple(float(x) for x in args.horizontal_seps.split(','))
     result = run(args.refinement, args.gamma, args.trials, args.frames, args.seed, args.marker_size,
-                 args.resolution)
+                 args.resolution, **seps)
     if args.plot:
         plot(result, Path(args.plot))
         print(f'wrote {args.plot}')

@@ -1,6 +1,7 @@
 # Copyright 2026 dynarray_ros developers
 # Licensed under the Apache License, Version 2.0
-"""Marker pose accuracy vs distance (0.5-4 m) and viewing angle (0-70 deg), and whether 3 sigma covers it.
+"""
+Marker pose accuracy vs distance (0.5-4 m) and viewing angle (0-70 deg), and whether 3 sigma covers it.
 
 Each cell of the grid renders ``--trials`` single-marker scenes (0.12 m tag, random direction in the view,
 the tag turned by the viewing angle about a random in-plane axis, realistic render options), detects the
@@ -84,8 +85,12 @@ def collect(camera_true, detector, distances, angles, trials, rng, marker_id=7):
     return out
 
 
-def evaluate(samples, camera, edge_offset_px, sigma_fn):
-    """Errors, predicted covariances and Mahalanobis distances of the detected samples."""
+def evaluate(samples, camera, edge_offset_px, sigma_fn, extra_cov=None):
+    """
+    Errors, predicted covariances and Mahalanobis distances of the detected samples.
+
+    ``extra_cov(point_cam) -> (3, 3)`` is added to the corner-noise covariance (calibration uncertainty).
+    """
     rows = []
     for s in samples:
         if s['corners'] is None:
@@ -98,6 +103,8 @@ def evaluate(samples, camera, edge_offset_px, sigma_fn):
         for name, p in (('centre', np.zeros(3)), ('mic', MIC_OFFSET)):
             e = point_in_camera(pose, p) - (R @ p + t)
             C = point_covariance(pose, p)
+            if extra_cov is not None:
+                C = C + extra_cov(point_in_camera(pose, p))
             try:
                 d2 = float(e @ np.linalg.solve(C, e))
             except np.linalg.LinAlgError:
@@ -169,7 +176,7 @@ def plot(table, path, model_name):
 
 def run(trials=8, train_trials=4, seed=1, refinement=None, gamma=2.2, distances=DISTANCES, angles=ANGLES,
         log=print):
-    """The whole study; returns a JSON-able dict."""
+    """Run the whole study; returns a JSON-able dict."""
     t0 = time.time()
     rng = np.random.default_rng(seed)
     camera_true = true_camera()
@@ -195,14 +202,25 @@ def run(trials=8, train_trials=4, seed=1, refinement=None, gamma=2.2, distances=
     log('  training corner RMS error by tag side: ' + ', '.join(
         f'{lo:.0f}-{hi:.0f} px: {np.sqrt(np.mean(errs[(sides >= lo) & (sides < hi)] ** 2)):.3f} px'
         for lo, hi in bands))
+    # the empirical model: fitted95, inflated until 3 sigma covers 95 % of the *training* pose errors
+    train_rows = evaluate(train, camera_true, 0.0, models['fitted95'].sigma)
+    _, k_train = overall(train_rows, 'centre')
+    f95 = models['fitted95']
+    models['empirical'] = CornerNoiseModel(f95.floor_px * k_train, f95.scale_px * k_train, f95.reference_px)
+    log(f'  corner model empirical: fitted95 x {k_train:.2f} (from the training poses): floor '
+        f'{models["empirical"].floor_px:.3f} px, scale {models["empirical"].scale_px:.3f} px')
     log('  test set ...')
     test = collect(camera_true, detector, distances, angles, trials, rng)
     result = {'trials': trials, 'train_trials': train_trials, 'edge_offset_px': system.edge_offset_px,
-              'refined_fx': system.camera.fx, 'models': {}, 'seconds': None}
+              'refined_fx': system.camera.fx, 'board_fx': system.board_camera.fx,
+              'board_cx': system.board_camera.cx, 'board_cy': system.board_camera.cy,
+              'intrinsic_std': system.intrinsic_std, 'focal_scale_std': system.refinement.focal_scale_std,
+              'true_fx': camera_true.fx, 'models': {}, 'seconds': None}
+    variants = (('true', camera_true, 0.0, None), ('calibrated', system.camera, system.edge_offset_px, None),
+                ('calibrated+intrinsics', system.camera, system.edge_offset_px, system.intrinsics_covariance))
     for name, model in models.items():
-        for cam_name, cam in (('calibrated', system.camera), ('true', camera_true)):
-            offset = system.edge_offset_px if cam_name == 'calibrated' else 0.0
-            rows = evaluate(test, cam, offset, model.sigma)
+        for cam_name, cam, offset, extra in variants:
+            rows = evaluate(test, cam, offset, model.sigma, extra)
             cov_c, k_c = overall(rows, 'centre')
             cov_m, k_m = overall(rows, 'mic')
             key = f'{name}/{cam_name}'
@@ -210,7 +228,7 @@ def run(trials=8, train_trials=4, seed=1, refinement=None, gamma=2.2, distances=
                                      'coverage_centre': cov_c, 'coverage_mic': cov_m,
                                      'inflation_for_95_centre': k_c, 'inflation_for_95_mic': k_m,
                                      'table': summarize(test, rows, distances, angles)}
-            log(f'  {key:20s}: 3-sigma coverage centre {100 * cov_c:.1f} % (x{k_c:.2f} would give 95 %), '
+            log(f'  {key:32s}: 3-sigma coverage centre {100 * cov_c:.1f} % (x{k_c:.2f} would give 95 %), '
                 f'mic {100 * cov_m:.1f} % (x{k_m:.2f})')
     result['detection_rate'] = float(np.mean([s['corners'] is not None for s in test]))
     result['seconds'] = time.time() - t0
@@ -245,18 +263,27 @@ def main(argv=None):
     p.add_argument('--refinement', default=None)
     p.add_argument('--gamma', type=float, default=2.2)
     p.add_argument('--plot', default=str(ROOT / 'docs' / 'figures' / 'pose_accuracy.png'))
-    p.add_argument('--model', default='fitted95', help='corner model shown in the plot and table')
-    p.add_argument('--json', default=None)
+    p.add_argument('--model', default='const/calibrated+intrinsics',
+                   help='corner model / camera variant shown in the plot and table')
+    p.add_argument('--json', default=None, help='write the results here')
+    p.add_argument('--from-json', default=None, help='only re-print / re-plot earlier results')
     args = p.parse_args(argv)
-    result = run(args.trials, args.train_trials, args.seed, args.refinement, args.gamma)
-    key = f'{args.model}/calibrated'
+    if args.from_json:
+        result = json.loads(Path(args.from_json).read_text())
+    else:
+        result = run(args.trials, args.train_trials, args.seed, args.refinement, args.gamma)
+    for k, m in result['models'].items():
+        print(f'{k:32s}: 3-sigma coverage centre {100 * m["coverage_centre"]:.1f} % '
+              f'(x{m["inflation_for_95_centre"]:.2f} for 95 %), mic {100 * m["coverage_mic"]:.1f} % '
+              f'(x{m["inflation_for_95_mic"]:.2f})')
+    key = args.model
     print(f'\ncorner model {key}: median centre error / median predicted 3 sigma (cm), 3-sigma coverage, '
           'detected')
     print(markdown_table(result['models'][key]['table']))
     if args.plot:
         plot(result['models'][key]['table'], Path(args.plot), args.model)
         print(f'wrote {args.plot}')
-    if args.json:
+    if args.json and not args.from_json:
         Path(args.json).write_text(json.dumps(result, indent=1))
     print(f'{result["seconds"]:.0f} s, detection rate {100 * result["detection_rate"]:.1f} %')
     return 0

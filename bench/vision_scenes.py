@@ -1,6 +1,7 @@
 # Copyright 2026 dynarray_ros developers
 # Licensed under the Apache License, Version 2.0
-"""Shared scenes of the vision accuracy studies (bench/figure2.py, bench/pose_accuracy.py and their tests).
+"""
+Shared scenes of the vision accuracy studies (bench/figure2.py, bench/pose_accuracy.py and their tests).
 
 The camera is a 640x480, 60 degree horizontal field-of-view camera with mild barrel distortion; the images
 come from ``dynarray_ros.camera_renderer`` with realistic defaults (mild defocus, Bayer mosaic and
@@ -22,7 +23,8 @@ import numpy as np
 
 from dynarray_ros import camera_renderer
 from dynarray_ros.calibration import (BoardSpec, calibrate_intrinsics, detect_board, FiducialPairView,
-                                      gamma_linearization_lut, refine_focal_length)
+                                      gamma_linearization_lut, intrinsics_point_covariance,
+                                      refine_focal_length)
 from dynarray_ros.camera_model import CameraModel
 from dynarray_ros.camera_renderer import MarkerPlacement, render_scene, RenderOptions
 from dynarray_ros.fiducial_detection import DetectorParams, FiducialDetector
@@ -42,7 +44,8 @@ def true_camera():
 
 
 def realistic_options(rng, **overrides):
-    """Return render options of a real indoor camera: blur, Bayer + demosaic, noise, light, clutter.
+    """
+    Return render options of a real indoor camera: blur, Bayer + demosaic, noise, light, clutter.
 
     A new lighting direction, strength, exposure and backdrop are drawn from ``rng`` (numpy Generator).
     """
@@ -58,7 +61,8 @@ def realistic_options(rng, **overrides):
 
 
 def facing_pose(position, tilt_deg=(0.0, 0.0), roll_deg=0.0):
-    """Return a marker pose (4, 4) facing the camera at ``position`` (3,) m, tilted and rolled.
+    """
+    Return a marker pose (4, 4) facing the camera at ``position`` (3,) m, tilted and rolled.
 
     Tilts rotate the marker about its own x and y axes (degrees); 0 faces the camera's z axis.
     """
@@ -76,7 +80,8 @@ def facing_pose(position, tilt_deg=(0.0, 0.0), roll_deg=0.0):
 # ------------------------------------------------------------------------------------ calibration boards
 
 def board_cells(board):
-    """Return the print of a square board as ``(cells, cells)`` bool (True = white), row 0 at the top.
+    """
+    Return the print of a square board as ``(cells, cells)`` bool (True = white), row 0 at the top.
 
     Chessboard: one cell per square, the top-left square black.  ChArUco: OpenCV's own board image at
     ``(marker bits + 4)`` cells per square, so the markers sit on whole cells.
@@ -125,12 +130,14 @@ def render_board(camera, board, T_cam_board_centre, options, rng):
 
 
 def board_views(camera, board, n_views, rng, options_fn=realistic_options, samples_per_pixel=16):
-    """Render and detect ``n_views`` board views spread over the image, 0.45-0.9 m, tilted up to 40 deg.
+    """
+    Render and detect ``n_views`` board views spread over the image, 0.45-0.9 m, tilted up to 40 deg.
 
     Returns
     -------
     detections : list of BoardDetection
     n_rendered : int
+
     """
     dets = []
     for i in range(n_views):
@@ -172,13 +179,15 @@ class FiducialScene:
 
 def detect_frames(scene, camera_true, detector, n_frames, rng, options_fn=realistic_options,
                   return_true=False):
-    """Render ``n_frames`` frames of a still scene (same light and backdrop, new noise) and detect.
+    """
+    Render ``n_frames`` frames of a still scene (same light and backdrop, new noise) and detect.
 
     Returns
     -------
     list of dict[int, ndarray (4, 2)]
         Detected corners per frame (first detection of each id); with ``return_true`` also the true
         corners per frame.
+
     """
     opts = options_fn(rng)
     frames, truths = [], []
@@ -238,6 +247,14 @@ class CalibratedSystem:
     n_board_views: int
     refinement: object
     seconds: float
+    intrinsic_std: dict = None
+
+    def intrinsics_covariance(self, point_cam, inflation=1.0):
+        """Covariance (3, 3) m^2 the calibration uncertainty adds at ``point_cam`` (see calibration)."""
+        s = self.intrinsic_std or {}
+        f_std = inflation * self.refinement.focal_scale_std
+        return intrinsics_point_covariance(point_cam, self.camera, f_std, inflation * s.get('cx', 0.0),
+                                           inflation * s.get('cy', 0.0))
 
     def report(self, camera_true):
         """Lines describing intrinsic errors before/after the refinement."""
@@ -254,10 +271,10 @@ class CalibratedSystem:
                 f'({len(self.refinement.labels)} pairs, {self.seconds:.0f} s)']
 
 
-def board_calibration(rng, n_board_views=15, board=BOARD, camera_true=None, log=print):
+def board_calibration(rng, n_board_views=15, board=BOARD, camera_true=None, samples_per_pixel=16, log=print):
     """Step 1 of the procedure: render board views and calibrate (IntrinsicCalibration)."""
     camera_true = camera_true or true_camera()
-    dets, n = board_views(camera_true, board, n_board_views, rng)
+    dets, n = board_views(camera_true, board, n_board_views, rng, samples_per_pixel=samples_per_pixel)
     log(f'  {board.kind} found in {len(dets)}/{n} views')
     return calibrate_intrinsics(dets, (camera_true.width, camera_true.height), 'plumb_bob')
 
@@ -265,7 +282,8 @@ def board_calibration(rng, n_board_views=15, board=BOARD, camera_true=None, log=
 def calibrate_system(rng, detector, n_board_views=15, n_ref_scenes=8, ref_frames=3, board=BOARD,
                      fit_marker_size=False, fit_edge_offset=True, camera_true=None, calib=None,
                      marker_size=MARKER_SIZE, prior_inflation=2.0, log=print):
-    """Run the user's calibration procedure on renders: board intrinsics, then fiducial refinement.
+    """
+    Run the user's calibration procedure on renders: board intrinsics, then fiducial refinement.
 
     ``calib`` reuses an earlier board calibration (it does not depend on the fiducial detector).  The
     board's focal-length standard deviation, times ``prior_inflation`` (None: no prior), is the prior of
@@ -284,8 +302,7 @@ def calibrate_system(rng, detector, n_board_views=15, n_ref_scenes=8, ref_frames
                               fit_marker_size=fit_marker_size, fit_edge_offset=fit_edge_offset,
                               focal_prior_std=prior)
     return CalibratedSystem(ref.camera, ref.marker_size, ref.edge_offset_px, calib.camera, calib.rms_px,
-                            len(calib.labels), ref,
-                            time.time() - t0)
+                            len(calib.labels), ref, time.time() - t0, dict(calib.intrinsic_std))
 
 
 class GammaLinearizedDetector:

@@ -1,6 +1,7 @@
 # Copyright 2026 dynarray_ros developers
 # Licensed under the Apache License, Version 2.0
-"""Camera calibration: board intrinsics, the paper's fiducial focal-length refinement, corner noise.
+"""
+Camera calibration: board intrinsics, the paper's fiducial focal-length refinement, corner noise.
 
 Three steps, in the order a user runs them (section III.A of the paper):
 
@@ -40,7 +41,8 @@ class CalibrationError(ValueError):
 
 @dataclass
 class BoardSpec:
-    """A planar calibration target.
+    """
+    A planar calibration target.
 
     Attributes
     ----------
@@ -57,6 +59,7 @@ class BoardSpec:
         ChArUco only: OpenCV predefined dictionary name of the markers.
     legacy_pattern : bool
         ChArUco only: boards made by OpenCV < 4.6 with an even number of rows start with a white square.
+
     """
 
     kind: str
@@ -112,7 +115,8 @@ def _aruco_dictionary(name: str):
 
 @dataclass
 class BoardDetection:
-    """Board corners found in one image.
+    """
+    Board corners found in one image.
 
     Attributes
     ----------
@@ -124,6 +128,7 @@ class BoardDetection:
         Row-major inner-corner index of each point (ChArUco may see only part of the board).
     label : str
         Where the image came from (file name), for reports.
+
     """
 
     image_points: np.ndarray
@@ -146,7 +151,8 @@ def _to_gray(image: np.ndarray) -> np.ndarray:
 
 def detect_board(image: np.ndarray, board: BoardSpec, label: str = '',
                  min_corners: int = 6) -> Optional[BoardDetection]:
-    """Find the board's inner corners in one image with sub-pixel accuracy.
+    """
+    Find the board's inner corners in one image with sub-pixel accuracy.
 
     Parameters
     ----------
@@ -163,6 +169,7 @@ def detect_board(image: np.ndarray, board: BoardSpec, label: str = '',
     -------
     BoardDetection or None
         ``None`` when the board is not (completely, for a chessboard) visible.
+
     """
     gray = _to_gray(image)
     if board.kind == 'chessboard':
@@ -171,8 +178,12 @@ def detect_board(image: np.ndarray, board: BoardSpec, label: str = '',
 
 
 def _refine_saddles(gray, pts, nx, window_fraction=0.3):
-    """Sub-pixel saddle refinement with a window matched to the corner spacing (measured: a 15 px window
-    halves the error of findChessboardCornersSB's own on blurred Bayer images, 0.03 vs 0.08 px RMS)."""
+    """
+    Refine saddle corners sub-pixel with a window matched to the corner spacing.
+
+    Measured on renders: a 15 px window halves the error of findChessboardCornersSB's own refinement on
+    blurred Bayer images (0.03 vs 0.08 px RMS).
+    """
     pts = np.asarray(pts, dtype=np.float32).reshape(-1, 2)
     if len(pts) < 2:
         return pts.astype(np.float64)
@@ -232,7 +243,8 @@ def _detect_charuco(gray, board, label, min_corners):
 
 @dataclass
 class IntrinsicCalibration:
-    """Result of :func:`calibrate_intrinsics`.
+    """
+    Result of :func:`calibrate_intrinsics`.
 
     Attributes
     ----------
@@ -250,6 +262,7 @@ class IntrinsicCalibration:
         One-sigma standard deviations of ``fx, fy, cx, cy`` (px) when OpenCV provides them.
     board_poses : list of (rvec (3,), tvec (3,))
         Board pose in each used view (board -> camera), rad and m.
+
     """
 
     camera: CameraModel
@@ -266,7 +279,8 @@ def calibrate_intrinsics(detections: Sequence[BoardDetection], image_size: Tuple
                          fix_principal_point: bool = False, fix_aspect_ratio: bool = False,
                          zero_tangential: bool = False, outlier_factor: Optional[float] = 3.0,
                          min_views: int = 4) -> IntrinsicCalibration:
-    """Estimate intrinsics and distortion from board views (Zhang's method, OpenCV's implementation).
+    """
+    Estimate intrinsics and distortion from board views (Zhang's method, OpenCV's implementation).
 
     Parameters
     ----------
@@ -292,6 +306,7 @@ def calibrate_intrinsics(detections: Sequence[BoardDetection], image_size: Tuple
     Returns
     -------
     IntrinsicCalibration
+
     """
     if distortion_model not in DISTORTION_MODELS:
         raise CalibrationError(f'distortion model {distortion_model!r} unknown; '
@@ -384,7 +399,8 @@ def _calibrate_once(dets, size, model, n_radial, fix_pp, fix_aspect, zero_tangen
 
 @dataclass
 class FiducialPairView:
-    """One image of fiducials whose pairwise true distances are known.
+    """
+    One image of fiducials whose pairwise true distances are known.
 
     Attributes
     ----------
@@ -394,6 +410,7 @@ class FiducialPairView:
         Marker-centre separations, m.
     label : str
         Image name for reports.
+
     """
 
     corners: Dict[int, np.ndarray]
@@ -403,7 +420,8 @@ class FiducialPairView:
 
 @dataclass
 class FocalRefinement:
-    """Result of :func:`refine_focal_length`.
+    """
+    Result of :func:`refine_focal_length`.
 
     Attributes
     ----------
@@ -423,6 +441,7 @@ class FocalRefinement:
         ``'image:id_a-id_b'`` of each pair.
     n_missing : int
         Pairs skipped because a marker was not detected or its pose failed.
+
     """
 
     camera: CameraModel
@@ -466,7 +485,8 @@ def scaled_camera(camera: CameraModel, focal_scale: float) -> CameraModel:
 
 
 def offset_quad(corners: np.ndarray, delta_px: float) -> np.ndarray:
-    """Move every side of a quadrilateral outward by ``delta_px`` along its normal (negative: inward).
+    """
+    Move every side of a quadrilateral outward by ``delta_px`` along its normal (negative: inward).
 
     This is the correction of a segmentation boundary that sits ``-delta_px`` inside the true edge (the
     paper's threshold effect: a gamma-encoded, blurred edge crosses half-way between black and white on the
@@ -483,6 +503,7 @@ def offset_quad(corners: np.ndarray, delta_px: float) -> np.ndarray:
     -------
     ndarray, shape (4, 2)
         Intersections of the shifted sides, px.
+
     """
     c = np.asarray(corners, dtype=np.float64).reshape(4, 2)
     if delta_px == 0.0:
@@ -523,7 +544,8 @@ def _fast_centre(corners_px, camera, marker_size):
 def marker_centres(corners: Dict[int, np.ndarray], camera: CameraModel, marker_size: float,
                    ids: Optional[Sequence[int]] = None, edge_offset_px: float = 0.0,
                    fast: bool = False) -> Dict[int, np.ndarray]:
-    """Marker-centre positions in the camera optical frame, m, from detected corners.
+    """
+    Marker-centre positions in the camera optical frame, m, from detected corners.
 
     Parameters
     ----------
@@ -545,6 +567,7 @@ def marker_centres(corners: Dict[int, np.ndarray], camera: CameraModel, marker_s
     -------
     dict[int, ndarray (3,)]
         Ids whose pose estimation failed are left out.
+
     """
     from dynarray_ros.marker_pose import estimate_marker_pose
     out = {}
@@ -569,7 +592,8 @@ def marker_centres(corners: Dict[int, np.ndarray], camera: CameraModel, marker_s
 def pair_distance_errors(views: Sequence[FiducialPairView], camera: CameraModel, marker_size: float,
                          edge_offset_px: float = 0.0,
                          fast: bool = False) -> Tuple[np.ndarray, List[str], int]:
-    """Measured minus true inter-fiducial distance of every pair, m (corners corrected by ``edge_offset_px``).
+    """
+    Measured minus true inter-fiducial distance of every pair, m (corners corrected by ``edge_offset_px``).
 
     ``fast`` selects the pose solver as in :func:`marker_centres`.
 
@@ -579,6 +603,7 @@ def pair_distance_errors(views: Sequence[FiducialPairView], camera: CameraModel,
     labels : list of str
     n_missing : int
         Pairs with an undetected marker.
+
     """
     errors, labels, missing = [], [], 0
     for v in views:
@@ -593,11 +618,51 @@ def pair_distance_errors(views: Sequence[FiducialPairView], camera: CameraModel,
     return np.asarray(errors, dtype=np.float64), labels, missing
 
 
+class _FastPairErrors:
+    """Pair errors for the least-squares loop: one batched undistortion, OpenCV IPPE_SQUARE per marker."""
+
+    def __init__(self, views, labels):
+        keep = set(labels)
+        self.quads, index = [], {}
+        self.pairs = []
+        for v in views:
+            for a, b, d in v.pairs:
+                if f'{v.label}:{a}-{b}' not in keep:
+                    continue
+                for m in (int(a), int(b)):
+                    if (v.label, m) not in index:
+                        index[(v.label, m)] = len(self.quads)
+                        self.quads.append(np.asarray(v.corners[m], dtype=np.float64).reshape(4, 2))
+                self.pairs.append((index[(v.label, int(a))], index[(v.label, int(b))], float(d)))
+        self.pairs = np.array(self.pairs, dtype=np.float64).reshape(-1, 3)
+
+    def __call__(self, camera, marker_size, delta):
+        quads = np.concatenate([offset_quad(q, delta) for q in self.quads]) if delta else \
+            np.concatenate(self.quads)
+        xn = camera.undistort_points(quads).reshape(-1, 4, 2)
+        h = 0.5 * marker_size
+        obj = np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
+        centres = np.full((len(self.quads), 3), np.nan)
+        for i, q in enumerate(xn):
+            try:
+                n, _, tvecs, errs = cv2.solvePnPGeneric(obj, q.reshape(4, 1, 2), np.eye(3), None,
+                                                        flags=cv2.SOLVEPNP_IPPE_SQUARE)
+            except cv2.error:
+                continue
+            if n:
+                k = int(np.argmin(np.asarray(errs).reshape(-1))) if errs is not None and len(errs) else 0
+                centres[i] = np.asarray(tvecs[k]).reshape(3)
+        ia, ib = self.pairs[:, 0].astype(int), self.pairs[:, 1].astype(int)
+        e = np.linalg.norm(centres[ia] - centres[ib], axis=1) - self.pairs[:, 2]
+        return np.where(np.isfinite(e), e, 1.0)
+
+
 def refine_focal_length(views: Sequence[FiducialPairView], camera: CameraModel, marker_size: float,
                         fit_marker_size: bool = False, fit_edge_offset: bool = False,
                         edge_offset_px: float = 0.0, focal_prior_std: Optional[float] = None,
                         max_scale_change: float = 0.2, max_edge_offset_px: float = 2.0) -> FocalRefinement:
-    """Refine the focal length from fiducials at known separations (the paper's method, least squares).
+    """
+    Refine the focal length from fiducials at known separations (the paper's method, least squares).
 
     Minimizes the sum over pairs of (measured - true distance)^2, m^2, over a focal multiplier ``s_f``
     (``fx, fy <- s_f fx, s_f fy``) and optionally a marker-size multiplier ``s_m`` and an edge offset
@@ -638,6 +703,7 @@ def refine_focal_length(views: Sequence[FiducialPairView], camera: CameraModel, 
     Returns
     -------
     FocalRefinement
+
     """
     if not marker_size > 0:
         raise CalibrationError(f'marker_size must be > 0 m, got {marker_size}')
@@ -663,11 +729,11 @@ def refine_focal_length(views: Sequence[FiducialPairView], camera: CameraModel, 
 
     prior_weight = [0.0]
 
+    fast = _FastPairErrors(views, labels)
+
     def residuals(p):
         s_f, s_m, delta = unpack(p)
-        e, lab, _ = pair_distance_errors(views, scaled_camera(camera, s_f), marker_size * s_m, delta, True)
-        if len(lab) != len(labels):  # a pose failed at these parameters: keep the residual vector's shape
-            e = np.full(len(labels), 1.0)
+        e = fast(scaled_camera(camera, s_f), marker_size * s_m, delta)
         if focal_prior_std is not None:
             e = np.append(e, prior_weight[0] * (s_f - 1.0))
         return e
@@ -704,7 +770,8 @@ def refine_focal_length(views: Sequence[FiducialPairView], camera: CameraModel, 
 
 
 def parse_pair_file(data: dict) -> Tuple[Dict[str, List[Tuple[int, int, float]]], dict]:
-    """Parse the fiducial-pair description (YAML already loaded into a dict).
+    """
+    Parse the fiducial-pair description (YAML already loaded into a dict).
 
     Format::
 
@@ -720,6 +787,7 @@ def parse_pair_file(data: dict) -> Tuple[Dict[str, List[Tuple[int, int, float]]]
     pairs : dict[image name -> list of (id_a, id_b, distance)]
     options : dict
         The other top-level keys (``marker_size``, ``dictionary``).
+
     """
     if not isinstance(data, dict) or 'images' not in data:
         raise CalibrationError("fiducial pair file needs a top-level 'images' mapping")
@@ -750,7 +818,8 @@ def parse_pair_file(data: dict) -> Tuple[Dict[str, List[Tuple[int, int, float]]]
 # ------------------------------------------------------------------------------------- camera response
 
 def gamma_linearization_lut(gamma: float) -> np.ndarray:
-    """Lookup table, shape (256,) uint8, mapping gamma-encoded grey levels to linear light (x 255).
+    """
+    Lookup table, shape (256,) uint8, mapping gamma-encoded grey levels to linear light (x 255).
 
     Edge-based corner refinement puts the edge where the intensity is half-way between black and white;
     on a gamma-encoded image (output = linear ** (1 / gamma)) that point lies on the dark side of the
@@ -774,11 +843,44 @@ def linearize_gray(gray: np.ndarray, gamma: float) -> np.ndarray:
     return gamma_linearization_lut(gamma)[gray]
 
 
+def intrinsics_point_covariance(point_cam: np.ndarray, camera: CameraModel, focal_rel_std: float,
+                                cx_std_px: float, cy_std_px: float) -> np.ndarray:
+    """
+    Position covariance (3, 3), m^2, that uncertain intrinsics add to a marker-based point.
+
+    The corner-noise covariance of ``marker_pose`` takes the camera as exact.  For a marker seen at
+    fixed pixels, a principal-point error ``d cx`` moves the point sideways by ``-z d cx / fx`` and a
+    relative focal error ``e`` moves it in depth by ``z e`` (depth from apparent size scales with f, the
+    lateral position does not).  Add this to ``marker_pose.point_covariance`` for positions in the
+    camera frame.
+
+    Parameters
+    ----------
+    point_cam : ndarray, shape (3,)
+        The point in the camera optical frame, m.
+    camera : CameraModel
+        The calibrated camera (for fx, fy in px).
+    focal_rel_std : float
+        One-sigma relative focal-length uncertainty (e.g. ``FocalRefinement.focal_scale_std``).
+    cx_std_px, cy_std_px : float
+        One-sigma principal-point uncertainty, px (``IntrinsicCalibration.intrinsic_std``).
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+
+    """
+    z = float(np.asarray(point_cam, dtype=np.float64).reshape(3)[2])
+    J = np.diag([-z / camera.K[0, 0], -z / camera.K[1, 1], z])
+    return J @ np.diag([cx_std_px ** 2, cy_std_px ** 2, focal_rel_std ** 2]) @ J.T
+
+
 # -------------------------------------------------------------------------------- corner noise model
 
 @dataclass
 class CornerNoiseModel:
-    """Standard deviation of a detected marker corner, px, as a function of the marker's pixel size.
+    """
+    Standard deviation of a detected marker corner, px, as a function of the marker's pixel size.
 
     ``sigma(L) = sqrt(floor_px^2 + (scale_px * reference_px / L)^2)`` where ``L`` is the mean side of
     the detected quadrilateral in px: small (far or oblique) markers have fewer edge pixels to fit, so
@@ -804,7 +906,8 @@ def quad_side_px(corners: np.ndarray) -> float:
 def fit_corner_noise_model(detected: Sequence[np.ndarray], true: Sequence[np.ndarray],
                            reference_px: float = 40.0, coverage_quantile: Optional[float] = None
                            ) -> CornerNoiseModel:
-    """Fit :class:`CornerNoiseModel` to corner errors measured on images with known true corners.
+    """
+    Fit :class:`CornerNoiseModel` to corner errors measured on images with known true corners.
 
     Parameters
     ----------
@@ -820,6 +923,7 @@ def fit_corner_noise_model(detected: Sequence[np.ndarray], true: Sequence[np.nda
     Returns
     -------
     CornerNoiseModel
+
     """
     if len(detected) != len(true) or len(detected) < 4:
         raise CalibrationError('need at least 4 detected/true corner sets of equal count')

@@ -1,6 +1,7 @@
 # Copyright 2026 dynarray_ros developers
 # Licensed under the Apache License, Version 2.0
-r"""``calibrate_camera``: camera intrinsics from board images, then the paper's fiducial focal refinement.
+r"""
+``calibrate_camera``: camera intrinsics from board images, then the paper's fiducial focal refinement.
 
 A plain command-line tool (no ROS needed).  Two sub-commands::
 
@@ -122,13 +123,15 @@ def _detector(dictionary, refinement):
 
 
 def load_pair_views(pairs_path, images_dir, dictionary, refinement=None, out=sys.stdout, gamma=1.0):
-    """Detect fiducials in the images of a pair file.
+    """
+    Detect fiducials in the images of a pair file.
 
     Returns
     -------
     views : list of FiducialPairView
     options : dict
         The pair file's other keys.
+
     """
     path = Path(pairs_path)
     try:
