@@ -527,7 +527,6 @@ def run_hand_trial(trial, config, variants=VARIANTS, sizes=COMBINATION_SIZES, gr
                         cam_err.append(float(np.linalg.norm(loc.position - mics[i])))
                     img_t += dt_img
                 kp.append(rig.known(s))
-            # the rest of the recording's images (the tracker keeps fusing them; not needed for audio)
             known_per_packet['camera'] = kp
             ok = all(all(nm in kk for nm in names) for kk in kp)
             timings['camera'] += time.perf_counter() - tc
