@@ -30,13 +30,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from dynarray_ros.camera_model import CameraModel  # noqa: E402
 from dynarray_ros.camera_renderer import MarkerPlacement, render_scene, RenderOptions  # noqa: E402
-from dynarray_ros.fiducial_detection import DetectorParams, FiducialDetector  # noqa: E402
+from dynarray_ros.fiducial_detection import Detection, DetectorParams, FiducialDetector  # noqa: E402
 from dynarray_ros.geometry import Transform  # noqa: E402
 
 PHOTOS = Path(__file__).resolve().parents[2] / 'shared' / 'data' / 'apriltag-photos'
 
 VARIANTS = [
     ('defaults', {}),
+    ('plain OpenCV', None),
     ('OpenCV defaults', dict(model_decode=False, upscale_small=False, perspective_remove_pixel_per_cell=4,
                              corner_refinement='none')),
     ('no model decode', dict(model_decode=False)),
@@ -116,6 +117,27 @@ def render_images():
     return out
 
 
+class PlainOpenCV:
+    """OpenCV's own detector, default parameters and dictionary tables (no wrapper), for comparison."""
+
+    def __init__(self, name):
+        d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, name))
+        if hasattr(cv2.aruco, 'ArucoDetector'):
+            self._run = cv2.aruco.ArucoDetector(d, cv2.aruco.DetectorParameters()).detectMarkers
+        else:
+            params = cv2.aruco.DetectorParameters_create()
+            self._run = lambda g: cv2.aruco.detectMarkers(g, d, parameters=params)
+
+    def detect(self, gray):
+        corners, ids, _ = self._run(gray)
+        ids = [] if ids is None else np.asarray(ids).ravel()
+        return [Detection(int(i), np.asarray(c, float).reshape(4, 2), 0.0) for i, c in zip(ids, corners)]
+
+
+def _make(dictionary, kw):
+    return PlainOpenCV(dictionary) if kw is None else FiducialDetector(dictionary, DetectorParams(**kw))
+
+
 def _timed(detector, gray, repeats):
     out = detector.detect(gray)
     times = []
@@ -133,12 +155,13 @@ def main(argv=None):
     args = ap.parse_args(argv)
     photos = photo_images()
     renders = render_images()
-    variants = VARIANTS[:2] if args.quick else VARIANTS
+    variants = VARIANTS[:3] if args.quick else VARIANTS
+    print('OpenCV', cv2.__version__)
     print('%-20s | %-33s | %-33s' % ('', 'real photos (47 tags)', 'renders (72 markers)'))
     print('%-20s | %6s %8s %8s %8s | %6s %8s %8s %8s'
           % ('variant', 'recall', 'rms px', 'med px', 'cpu ms', 'recall', 'rms px', 'bias px', 'cpu ms'))
     for name, kw in variants:
-        det = FiducialDetector('DICT_APRILTAG_36h11', DetectorParams(**kw))
+        det = _make('DICT_APRILTAG_36h11', kw)
         found = total = 0
         errs, times = [], []
         for gray, refs in photos:
@@ -157,7 +180,7 @@ def main(argv=None):
         rfound = rtotal = 0
         rerrs, rad, rtimes = [], [], []
         for dictionary, gray, truth, visible in renders:
-            d2 = FiducialDetector(dictionary, DetectorParams(**kw))
+            d2 = _make(dictionary, kw)
             dets, dt = _timed(d2, gray, args.repeats)
             rtimes.append(dt)
             rtotal += len(visible)
