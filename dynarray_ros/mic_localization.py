@@ -267,7 +267,8 @@ class MicLocalizer:
     def diagnostics(self) -> Dict[str, int]:
         """Counters of the localizer, detector and tracker, for a diagnostics message."""
         out = dict(self.counters)
-        out['upscaled_detections'] = self.detector.n_upscaled
+        out['second_pass_detections'] = self.detector.n_upscaled + self.detector.n_model_decoded
+        out['model_decoded_detections'] = self.detector.n_model_decoded
         for k, v in self.tracker.counters.items():
             out['track_' + k] = v
         return out

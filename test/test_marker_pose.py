@@ -154,6 +154,7 @@ def test_monte_carlo_3_sigma_covers_the_true_error():
             assert np.median(m2[:, 1]) > 0.4, (distance, angle, np.median(m2, axis=0))
 
 
+@pytest.mark.slow
 def test_render_sweep_3_sigma_covers_the_true_error():
     """Rendered images (blur, noise, light gradient), detector corners, 0.5-4 m and 0-70 deg."""
     opts = RenderOptions(defocus_sigma_px=0.7, read_noise=0.01, light_gradient=0.3)
