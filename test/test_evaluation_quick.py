@@ -133,6 +133,9 @@ def test_quick_run_meets_the_targets(tmp_path):
     assert float(b['robot_only']['mean_3d']) > 2 * float(b['camera']['mean_3d'])
     for r in _rows(out / 'experiment_b_trials.csv'):
         assert sorted(r['found'].split()) == ['wireless_a', 'wireless_b']
+        # the paper's sampling: two locations with a microphone in view, two without
+        views = r['in_view'].split('|')
+        assert len(views) == 4 and sum(v != '-' for v in views) == 2, r['in_view']
     # Figure 3 check: within 15 %, or within 0.06 samples of delay (what one packet's GCC-PHAT resolves):
     # near the axis of a short pair the 5 deg tolerance is only a fifth of a sample of delay
     for r in _rows(out / 'figure3.csv'):
