@@ -122,7 +122,8 @@ class Monitor:
         ns = self._ns(msg.header.stamp)
         with self.lock:
             self.n_audio += 1
-            self.audio_wall[ns] = now
+            # keyed by microsecond: the fusion node's stamps pass through float seconds (0.2 us resolution)
+            self.audio_wall[(ns + 500) // 1000] = now
             if self.stream is None:
                 from dynarray_ros.array_config import load_array_config
                 cfg = load_array_config(os.environ.get('SOAK_ARRAY_FILE') or None)
@@ -135,7 +136,8 @@ class Monitor:
     def _on_source(self, msg):
         now = time.monotonic()
         with self.lock:
-            t = self.audio_wall.get(self._ns(msg.header.stamp))
+            us = (self._ns(msg.header.stamp) + 500) // 1000
+            t = next((self.audio_wall[k] for k in (us, us - 1, us + 1) if k in self.audio_wall), None)
             if t is None:
                 self.unmatched_sources += 1
                 return
