@@ -176,12 +176,12 @@ def test_mic_localizer_survives_bad_images_and_missing_camera_info(ros_process, 
         return {m.text for a in arrays for m in a.markers
                 if m.action == Marker.ADD and conv.time_to_ns(m.header.stamp) == ns}
 
-    # an image before any camera_info: counted, skipped
+    # an image before any camera_info: counted, held until the camera_info comes
     pub_img.publish(_image(world, T0 + 1.0))
     assert spin_until(lambda: diag.count('mic_localizer', 'images without camera_info') == 1, 20.0)
     info = camera_info_msg(T0 + 1.0, world.camera)
     pub_info.publish(info)
-    spin_until(lambda: False, 0.3)
+    assert spin_until(lambda: seen(T0 + 1.0) == {'wireless_a', 'wireless_b'}, 20.0)
     pub_img.publish(_image(world, T0 + 2.0))
     assert spin_until(lambda: seen(T0 + 2.0) == {'wireless_a', 'wireless_b'}, 20.0)
     # unknown encoding, truncated data, an all-zero camera matrix

@@ -172,6 +172,7 @@ def test_live_tour_localizes_the_source(ros_process, ros_node):
     err = float(np.linalg.norm(est - obs.truth))
     print(f'live: {n_audio} packets over {tour_s:.1f} s, {len(obs.sources)} estimates, final {est.round(3)} '
           f'truth {obs.truth} error {err:.3f} m')
+    print('live diagnostics:', obs.values('source_localizer'), obs.values('mic_localizer'))
     assert err <= TOLERANCE
     _check_contract(obs)
     v = obs.values('source_localizer')
@@ -212,12 +213,19 @@ def test_replay_at_five_times_real_time(ros_process, ros_node):
     first = messages[0][0]
     start = time.monotonic()
     now_ns = 0
+    # as a camera driver does: each image's camera_info goes out just before it (the recorded arrival
+    # order of the two topics is not guaranteed)
+    infos = {_ns(m.header.stamp): m for _, n, m in messages if n == 'camera_info'}
     for arrival, name, msg in messages:
+        if name == 'camera_info':
+            continue
         due = start + (arrival - first) / rate
         spin_until(lambda: time.monotonic() >= due, max(0.0, due - time.monotonic()) + 0.01)
         if _ns(msg.header.stamp) > now_ns:  # the recording's clock, as a bag player with --clock
             now_ns = _ns(msg.header.stamp)
             clock.publish(Clock(clock=msg.header.stamp))
+        if name == 'image_raw' and _ns(msg.header.stamp) in infos:
+            pubs['camera_info'].publish(infos[_ns(msg.header.stamp)])
         pubs[name].publish(msg)
     play_s = time.monotonic() - start
     n_audio = sum(1 for _, name, _ in messages if name == 'audio')
@@ -230,6 +238,7 @@ def test_replay_at_five_times_real_time(ros_process, ros_node):
     span = (messages[-1][0] - first)
     print(f'replay: {n_audio} packets of a {span:.1f} s recording played in {play_s:.1f} s '
           f'({span / play_s:.1f}x), final {est.round(3)} error {err:.3f} m')
+    print('replay diagnostics:', obs.values('source_localizer'), obs.values('mic_localizer'))
     assert err <= TOLERANCE
     assert span / play_s > 0.6 * rate
     # stamps come from the recording, not from the replay's clock
@@ -237,4 +246,4 @@ def test_replay_at_five_times_real_time(ros_process, ros_node):
                for m in obs.sources)
     if _recording.get('estimate') is not None:
         # same inputs, same stamps: the same answer as live, whatever the speed
-        assert np.linalg.norm(est - _recording['estimate']) < 0.05
+        assert np.linalg.norm(est - _recording['estimate']) < 0.01

@@ -27,7 +27,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data
+from rclpy.qos import HistoryPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
@@ -80,8 +80,8 @@ class MicLocalizerNode(Node):
         p('odom_wait', 1.0, _desc('Wall time an image waits for odometry covering its stamp (s).', 0.0, 30.0))
         p('corner_sigma_px', 0.3, _desc('Marker corner noise assumed for the pose covariance (px).',
                                         0.01, 20.0, read_only=True))
-        p('queue_size', 30, _desc('Images waiting for processing; beyond this the oldest is dropped and '
-                                  'counted.', 1, 1000, integer=True))
+        p('queue_size', 100, _desc('Images waiting for processing; beyond this the oldest is dropped and '
+                                   'counted.', 1, 1000, integer=True))
         p('diagnostics_period', 1.0, _desc('Wall time between two /diagnostics messages (s).', 0.05, 60.0))
 
         gp = self.get_parameter
@@ -106,8 +106,21 @@ class MicLocalizerNode(Node):
         self._expiry_queued = False
         self._published = set()  # channels with a live sphere
 
-        self.create_subscription(Image, 'image_raw', self._on_image, qos_profile_sensor_data)
-        self.create_subscription(CameraInfo, 'camera_info', self._on_camera_info, qos_profile_sensor_data)
+        # sensor-data QoS (best effort: best-effort and reliable cameras both connect), with a deeper
+        # history than its 5 so a burst of a faster-than-real-time replay is not dropped; plus a reliable
+        # twin that only reliable publishers match, so their images arrive without loss (copies that come
+        # twice are recognised by their stamp)
+        sensor = QoSProfile(reliability=qos_profile_sensor_data.reliability,
+                            durability=qos_profile_sensor_data.durability,
+                            history=HistoryPolicy.KEEP_LAST, depth=20)
+        reliable = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                              depth=20)
+        for qos in (sensor, reliable):
+            self.create_subscription(Image, 'image_raw', self._on_image, qos)
+            self.create_subscription(CameraInfo, 'camera_info', self._on_camera_info, qos)
+        self._seen_images = deque(maxlen=200)  # stamps (ns) of recent images, to drop the second copy
+        self._seen_infos = deque(maxlen=200)
+        self._held = deque(maxlen=10)  # images waiting for the first camera_info
         self.create_subscription(Odometry, 'odom', self._on_odom, 50)
         self.pub = self.create_publisher(MarkerArray, 'microphones', 10)
         self.pub_progress = self.create_publisher(Header, 'microphones_progress', 10)
@@ -135,6 +148,10 @@ class MicLocalizerNode(Node):
             self._warned[key] = (last, suppressed + 1)
 
     def _on_camera_info(self, msg):
+        seen = (conv.time_to_ns(msg.header.stamp), msg.header.frame_id)
+        if seen in self._seen_infos:
+            return  # the same message through the other subscription
+        self._seen_infos.append(seen)
         key = (msg.width, msg.height, tuple(msg.k), tuple(msg.d), msg.distortion_model)
         if key == self._camera_key:
             return
@@ -146,7 +163,11 @@ class MicLocalizerNode(Node):
         with self._cv:
             self._camera = camera
             self._camera_key = key
+            held = list(self._held)
+            self._held.clear()
         self.get_logger().info(f'camera model: {camera!r}')
+        for m in held:  # images that came before the first camera_info
+            self._accept_image(m, camera)
 
     def _on_odom(self, msg):
         try:
@@ -166,17 +187,28 @@ class MicLocalizerNode(Node):
             self._cv.notify_all()
 
     def _on_image(self, msg):
+        key = (conv.time_to_ns(msg.header.stamp), msg.header.frame_id)
+        if key in self._seen_images:
+            return  # the same image through the other subscription
+        self._seen_images.append(key)
         self.diag.count('images received')
         self.diag.tick('images', time.monotonic())
         self._last_image_stamp = conv.time_to_seconds(msg.header.stamp)
         with self._cv:
             camera = self._camera
-        stamp = conv.time_to_seconds(msg.header.stamp)
+            if camera is None:
+                if len(self._held) == self._held.maxlen:
+                    self._skip(conv.time_to_seconds(self._held[0].header.stamp))
+                self._held.append(msg)
         if camera is None:
             self._warn('images without camera_info', 'image received before any valid camera_info: '
-                       'cannot locate markers without intrinsics; image skipped')
-            self._skip(stamp)
+                       'cannot locate markers without intrinsics; held until camera_info arrives '
+                       f'(at most {self._held.maxlen} images)')
             return
+        self._accept_image(msg, camera)
+
+    def _accept_image(self, msg, camera):
+        stamp = conv.time_to_seconds(msg.header.stamp)
         try:
             decoded = conv.image_to_gray(msg)
         except ValueError as exc:  # ImageEncodingError is a ValueError
@@ -193,7 +225,7 @@ class MicLocalizerNode(Node):
             if len(self._queue) >= int(self.get_parameter('queue_size').value):
                 self._queue.popleft()
                 self._warn('image queue drops', 'image processing cannot keep up: oldest image dropped')
-            self._queue.append((stamp, gray, camera, time.monotonic()))
+            self._enqueue((stamp, gray, camera, time.monotonic()))
             self._cv.notify_all()
 
     # ----------------------------------------------------------------- worker thread
@@ -233,10 +265,17 @@ class MicLocalizerNode(Node):
             if self._running:
                 self._progress(item[0])
 
+    def _enqueue(self, item):
+        """Queue an image item in stamp order (the two subscriptions may deliver out of order)."""
+        i = len(self._queue)
+        while i > 0 and self._queue[i - 1][0] > item[0] and self._queue[i - 1][2] != 'expire':
+            i -= 1
+        self._queue.insert(i, item)
+
     def _skip(self, stamp):
         """Account for a refused image in order: progress is announced after the images queued before it."""
         with self._cv:
-            self._queue.append((stamp, None, None, time.monotonic()))
+            self._enqueue((stamp, None, None, time.monotonic()))
             self._cv.notify_all()
 
     def _progress(self, stamp):

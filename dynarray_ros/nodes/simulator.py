@@ -192,7 +192,7 @@ class SimulatorNode(Node):
             n = int(self.get_parameter('min_subscribers').value)
             pubs = (self.pub_audio, self.pub_image, self.pub_info, self.pub_odom)
             if all(pub.get_subscription_count() >= n for pub in pubs):
-                time.sleep(0.5)  # let the other endpoints of those processes match too
+                time.sleep(1.0)  # let the other endpoints of those processes match too
                 return
             time.sleep(0.05)
 

@@ -368,8 +368,11 @@ class SourceLocalizerNode(Node):
             if self.count_publishers(self._progress_topic) > 0:
                 # wait while the image stream is alive (progress within mic_wait): a stopped camera must
                 # not hold the audio up
-                while (self._running and self._mic_progress < stamp
-                       and time.monotonic() - self._mic_progress_wall < mic_wait):
+                def alive():  # before the first progress, the packet's own arrival starts the clock
+                    since = arrival if self._mic_progress_wall == -math.inf else self._mic_progress_wall
+                    return time.monotonic() - since < mic_wait
+
+                while self._running and self._mic_progress < stamp and alive():
                     self._cv.wait(0.05)
                 if self._mic_progress < stamp:
                     self.diag.count('packets ahead of the image stream')
