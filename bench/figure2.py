@@ -234,6 +234,8 @@ def main(argv=None):
     p.add_argument('--resolution', type=int, default=1, help='image size multiplier of 640x480')
     p.add_argument('--compare', action='store_true', help='every refinement x gamma 1 / 2.2 (depth test)')
     p.add_argument('--demosaic', action='store_true', help='distance error per Bayer demosaic method')
+    p.add_argument('--ref-scenes', type=int, default=8, help='fiducial refinement scenes')
+    p.add_argument('--ref-frames', type=int, default=3, help='frames per refinement scene')
     p.add_argument('--depth-seps', default=None, help='comma-separated depth separations, m')
     p.add_argument('--horizontal-seps', default=None, help='comma-separated horizontal separations, m')
     p.add_argument('--plot', default=str(ROOT / 'docs' / 'figures' / 'figure2.png'), help="'' for none")
@@ -275,7 +277,7 @@ def main(argv=None):
     if args.horizontal_seps:
         seps['horizontal_seps'] = tuple(float(x) for x in args.horizontal_seps.split(','))
     result = run(args.refinement, args.gamma, args.trials, args.frames, args.seed, args.marker_size,
-                 args.resolution, **seps)
+                 args.resolution, n_ref_scenes=args.ref_scenes, ref_frames=args.ref_frames, **seps)
     if args.plot:
         plot(result, Path(args.plot))
         print(f'wrote {args.plot}')
