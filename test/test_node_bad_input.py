@@ -12,8 +12,6 @@ import time
 import numpy as np
 import pytest
 
-from conftest import DOMAIN_ID  # noqa: F401 - importing conftest makes sure the DDS environment is set
-
 pytest.importorskip('rclpy')
 
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
