@@ -17,7 +17,7 @@ from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, GroupAction
 from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
-from launch_ros.actions import Node, PushRosNamespace
+from launch_ros.actions import Node
 from launch_ros.substitutions import FindPackageShare
 
 
@@ -43,21 +43,22 @@ def generate_launch_description():
     array_file = LaunchConfiguration('array_file')
     use_sim_time = LaunchConfiguration('use_sim_time')
     common = {'array_file': array_file, 'use_sim_time': use_sim_time}
+    ns = LaunchConfiguration('namespace')
     nodes = GroupAction([
-        PushRosNamespace(LaunchConfiguration('namespace')),
-        Node(package='dynarray_ros', executable='mic_localizer', name='mic_localizer', output='screen',
-             parameters=[common]),
-        Node(package='dynarray_ros', executable='source_localizer', name='source_localizer', output='screen',
-             parameters=[common]),
-        Node(package='dynarray_ros', executable='audio_capture', name='audio_capture', output='screen',
-             parameters=[common], condition=IfCondition(LaunchConfiguration('capture'))),
-        Node(package='dynarray_ros', executable='simulator', name='simulator', output='screen',
+        Node(namespace=ns, package='dynarray_ros', executable='mic_localizer', name='mic_localizer',
+             output='screen', parameters=[common]),
+        Node(namespace=ns, package='dynarray_ros', executable='source_localizer', name='source_localizer',
+             output='screen', parameters=[common]),
+        Node(namespace=ns, package='dynarray_ros', executable='audio_capture', name='audio_capture',
+             output='screen', parameters=[common],
+             condition=IfCondition(LaunchConfiguration('capture'))),
+        Node(namespace=ns, package='dynarray_ros', executable='simulator', name='simulator', output='screen',
              parameters=[{'array_file': array_file,
                           'scenario_file': LaunchConfiguration('scenario_file'),
                           'rate_factor': LaunchConfiguration('rate_factor'),
                           'publish_clock': use_sim_time}],
              condition=IfCondition(LaunchConfiguration('simulate'))),
-        Node(package='rviz2', executable='rviz2', name='rviz2', output='log',
+        Node(namespace=ns, package='rviz2', executable='rviz2', name='rviz2', output='log',
              arguments=['-d', PathJoinSubstitution([share, 'config', 'dynarray.rviz'])],
              parameters=[{'use_sim_time': use_sim_time}],
              condition=IfCondition(LaunchConfiguration('rviz'))),
