@@ -74,13 +74,17 @@ def pair_scene(test, separation, rng, marker_size):
 
 
 def measure(system, detector, camera_true, test, separation, trials, frames, rng, marker_size):
-    """Frame errors and frame-averaged errors (m) of ``trials`` scenes; missing detections counted."""
+    """
+    Frame errors and frame-averaged errors (m) of ``trials`` scenes; missing detections counted.
+
+    ``detector`` is the calibrated one (the fitted edge offset set in its ``DetectorParams``, as the node
+    runs it), so the corners go to the pose solver unchanged.
+    """
     frame_err, avg_err, missing = [], [], 0
     for _ in range(trials):
         scene = pair_scene(test, separation, rng, marker_size)
         found = detect_frames(scene, camera_true, detector, frames, rng)
-        centres = [marker_centres(f, system.camera, system.marker_size, edge_offset_px=system.edge_offset_px)
-                   for f in found]
+        centres = [marker_centres(f, system.camera, system.marker_size) for f in found]
         centres = [c for c in centres if 7 in c and 8 in c]
         missing += frames - len(centres)
         if not centres:
@@ -129,10 +133,12 @@ def run(refinement=None, gamma=2.2, trials=10, frames=4, seed=0, marker_size=MAR
                            'refinement_mae_after_cm': 100 * float(np.mean(np.abs(ref.errors_after))),
                            'focal_scale': ref.focal_scale, 'focal_scale_std': ref.focal_scale_std},
            'tests': {}}
+    # what the node runs after calibration: the same detector with the fitted edge offset
+    calibrated = make_detector(refinement, gamma, edge_offset_px=system.edge_offset_px)
     for test in tests:
         rows = []
         for s in (depth_seps if test == 'depth' else horizontal_seps):
-            fe, ae, miss = measure(system, detector, camera_true, test, s, trials, frames, rng, marker_size)
+            fe, ae, miss = measure(system, calibrated, camera_true, test, s, trials, frames, rng, marker_size)
             row = {'separation': s, 'n_frames': int(fe.size), 'missing_frames': int(miss),
                    'frame_mae_cm': 100 * float(np.mean(np.abs(fe))) if fe.size else float('nan'),
                    'frame_mean_cm': 100 * float(np.mean(fe)) if fe.size else float('nan'),

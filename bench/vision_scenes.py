@@ -23,7 +23,7 @@ import numpy as np
 
 from dynarray_ros import camera_renderer
 from dynarray_ros.calibration import (BoardSpec, calibrate_intrinsics, detect_board, FiducialPairView,
-                                      gamma_linearization_lut, intrinsics_point_covariance,
+                                      intrinsics_point_covariance,
                                       refine_focal_length)
 from dynarray_ros.camera_model import CameraModel
 from dynarray_ros.camera_renderer import MarkerPlacement, render_scene, RenderOptions
@@ -305,21 +305,15 @@ def calibrate_system(rng, detector, n_board_views=15, n_ref_scenes=8, ref_frames
                             len(calib.labels), ref, time.time() - t0, dict(calib.intrinsic_std))
 
 
-class GammaLinearizedDetector:
-    """A FiducialDetector fed with gamma-linearized images (``calibration.linearize_gray``)."""
+def make_detector(refinement=None, gamma=1.0, edge_offset_px=0.0, **params):
+    """
+    Make the fiducial detector the node runs: its defaults, or the given corner refinement.
 
-    def __init__(self, detector, gamma):
-        self.detector = detector
-        self.gamma = float(gamma)
-        self.lut = gamma_linearization_lut(self.gamma)
-
-    def detect(self, gray):
-        """Detect markers in the linearized ``gray`` (h, w) uint8."""
-        return self.detector.detect(self.lut[gray] if self.gamma != 1.0 else gray)
-
-
-def make_detector(refinement=None, gamma=1.0):
-    """Make the fiducial detector (its defaults, or the given corner refinement), linearizing ``gamma``."""
-    params = DetectorParams() if refinement is None else DetectorParams(corner_refinement=refinement)
-    det = FiducialDetector(DICTIONARY, params)
-    return det if gamma == 1.0 else GammaLinearizedDetector(det, gamma)
+    ``gamma`` is the camera's encoding gamma (``DetectorParams.camera_gamma``, undone by the detector) and
+    ``edge_offset_px`` the fitted side correction (``DetectorParams.edge_offset_px``); further
+    ``DetectorParams`` fields as keywords.
+    """
+    if refinement is not None:
+        params['corner_refinement'] = refinement
+    return FiducialDetector(DICTIONARY, DetectorParams(camera_gamma=float(gamma),
+                                                       edge_offset_px=float(edge_offset_px), **params))

@@ -25,6 +25,8 @@ import warnings
 import cv2
 import numpy as np
 
+from .calibration import offset_quad
+
 REFINEMENTS = ('none', 'subpixel', 'contour', 'apriltag', 'edge')
 # 'subpixel' runs cv2.cornerSubPix here with a window scaled to the bit cell: OpenCV < 4.9 uses a fixed
 # window that drags corners of small markers into their bits (measured 2.1 px RMS on 4.8.1 renders)
@@ -166,6 +168,14 @@ class DetectorParams:
         Minimum black/white difference, grey levels, of an edge profile used by ``'edge'``.
     edge_passes : int
         Line-fit passes of ``'edge'`` (each re-centres the edge profiles on the previous corners).
+    camera_gamma : float
+        Encoding gamma of the camera (output = linear ** (1 / gamma)); 1 for a linear camera, about 2.2
+        for sRGB-like output.  Values other than 1 are undone before detection (a uint8 lookup for
+        segmentation and decoding, float linear light for the corner refinement): on a gamma-encoded
+        blurred edge the half-way level lies on the dark side, ~0.3 px per side at 0.7 px blur.
+    edge_offset_px : float
+        Outward shift of every side of the refined quad, px (``calibration.offset_quad``): the edge
+        offset that ``calibration.refine_focal_length(fit_edge_offset=True)`` fitted for this detector.
 
     """
 
@@ -195,6 +205,8 @@ class DetectorParams:
     detect_inverted_marker: bool = False
     min_edge_contrast: float = 8.0
     edge_passes: int = 2
+    camera_gamma: float = 1.0
+    edge_offset_px: float = 0.0
 
     def validate(self):
         """Raise ``ValueError`` naming the first inconsistent setting."""
@@ -217,6 +229,12 @@ class DetectorParams:
             raise ValueError('upscale_factor must be within 1..8')
         if int(self.edge_passes) < 1:
             raise ValueError('edge_passes must be >= 1')
+        if not (math.isfinite(float(self.camera_gamma)) and 0.2 <= float(self.camera_gamma) <= 5.0):
+            raise ValueError('camera_gamma must be within 0.2..5 (1 = linear camera), got %r'
+                             % (self.camera_gamma,))
+        if not (math.isfinite(float(self.edge_offset_px)) and abs(float(self.edge_offset_px)) <= 3.0):
+            raise ValueError('edge_offset_px must be a finite shift within +-3 px, got %r'
+                             % (self.edge_offset_px,))
 
     def to_opencv(self, refinement=None):
         """Build OpenCV ``DetectorParameters`` with these settings (``refinement`` overrides the method)."""
@@ -608,6 +626,13 @@ class FiducialDetector:
         self.random_match_rate = random_match_rate(self.dictionary, self.params.error_correction_rate)
         # a second pass tries ~10 more quads per image; only where a random pattern rarely decodes
         self.second_pass = self.random_match_rate <= self.params.second_pass_max_match_rate
+        gamma = float(self.params.camera_gamma)
+        if gamma != 1.0:
+            linear = (np.arange(256, dtype=np.float64) / 255.0) ** gamma * 255.0
+            self._lut_u8 = np.clip(np.rint(linear), 0, 255).astype(np.uint8)
+            self._lut_f32 = linear.astype(np.float32)
+        else:
+            self._lut_u8 = self._lut_f32 = None
 
     def detect(self, gray):
         """
@@ -616,7 +641,8 @@ class FiducialDetector:
         Parameters
         ----------
         gray : ndarray, shape (h, w), uint8
-            Grey image (convert colour / Bayer first, e.g. with ``image_encoding.decode_image``).
+            Grey image as the camera encoded it (convert colour / Bayer first, e.g. with
+            ``image_encoding.decode_image``); ``params.camera_gamma`` is undone here.
 
         Returns
         -------
@@ -631,6 +657,12 @@ class FiducialDetector:
             raise ValueError('detect() needs a uint8 image, got %s' % gray.dtype)
         if gray.shape[0] < 8 or gray.shape[1] < 8:
             return []
+        fine = gray  # what the edge fit samples
+        if self._lut_u8 is not None:
+            # segmentation on a uint8 linear image; the edge fit on float linear light, so the dark
+            # levels are not quantised (gamma 2.2 maps encoded 0..50 onto 0..5)
+            fine = self._lut_f32[gray]
+            gray = self._lut_u8[gray]
         ids, corners, rejected = self._main(gray)
         found = [(i, c, False) for i, c in zip(ids, corners)]
         if self.second_pass and (self.params.model_decode
@@ -641,8 +673,10 @@ class FiducialDetector:
             if self.params.corner_refinement == 'subpixel':
                 c = self._subpixel(gray, c)
             if self.params.corner_refinement == 'edge':
-                c = refine_corners_edge(gray, c, self.n_cells, iterations=self.params.edge_passes,
+                c = refine_corners_edge(fine, c, self.n_cells, iterations=self.params.edge_passes,
                                         min_contrast=self.params.min_edge_contrast)
+            if self.params.edge_offset_px != 0.0:
+                c = offset_quad(c, float(self.params.edge_offset_px))
             if not np.all(np.isfinite(c)):
                 warnings.warn('marker %d: non-finite corners dropped' % i)
                 continue

@@ -10,16 +10,21 @@ This is the per-image pipeline of the ``mic_localizer`` node, free of ROS:
    is the microphone?) and neither is used;
 3. ``estimate_marker_pose`` gives camera <- marker with a 6x6 covariance; the microphone offset (marker
    frame) is mapped into the camera frame with its 3x3 covariance;
-4. camera -> base (array file camera mount) -> world (odometry at the image stamp) rotates the position and
+4. the uncertainty of the intrinsics (focal length, principal point) is added to the camera-frame
+   covariance (``calibration.intrinsics_point_covariance``): without it the predicted 3-sigma covered
+   44 % of the errors of a calibrated camera, with it 99 % (docs/vision_accuracy.md);
+5. camera -> base (array file camera mount) -> world (odometry at the image stamp) rotates the position and
    the covariance (odometry uncertainty is not modelled);
-5. ``MicrophoneTracker`` rejects jumps, accepts confirmed moves, fuses repeated sightings, times out.
+6. ``MicrophoneTracker`` rejects jumps, accepts confirmed moves, fuses repeated sightings, times out.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+import math
 from typing import Dict, List
 
 import numpy as np
 
+from .calibration import intrinsics_point_covariance
 from .fiducial_detection import DetectorParams, FiducialDetector
 from .geometry import Transform
 from .marker_pose import estimate_marker_pose, point_covariance, point_in_camera
@@ -132,15 +137,37 @@ class MicLocalizer:
         Corner noise used for the pose covariance, px.
     tracker : MicrophoneTracker, optional
         Track keeper (a default one with ``mic_timeout_s=2.0`` when omitted).
+    camera_gamma : float or None
+        Encoding gamma of the camera, undone before detection (``DetectorParams.camera_gamma``; 2.2 for
+        sRGB-like output, 1 for linear).  None keeps the value of ``detector_params`` (default 1).
+    edge_offset_px : float or None
+        Outward side correction of the detected quads, px (``DetectorParams.edge_offset_px``), the
+        ``edge_offset_px`` that ``calibrate_camera refine-focal --fit-edge-offset`` printed for the same
+        gamma.  None keeps the value of ``detector_params`` (default 0).
+    focal_rel_std : float
+        One-sigma relative focal-length uncertainty of the camera calibration (0.002 = 0.2 %, typical
+        after a board calibration and the fiducial refinement; ``FocalRefinement.focal_scale_std``).
+        Adds the depth uncertainty ``z focal_rel_std`` to every position; 0 treats the focal length as
+        exact.
+    principal_point_std_px : float or (float, float)
+        One-sigma principal-point uncertainty (cx, cy), px (0.5 px when unknown;
+        ``IntrinsicCalibration.intrinsic_std['cx']``, ``['cy']``).  0 treats it as exact.
 
     """
 
-    def __init__(self, config, camera=None, detector_params=None, corner_sigma_px=0.3, tracker=None):
+    def __init__(self, config, camera=None, detector_params=None, corner_sigma_px=0.3, tracker=None,
+                 camera_gamma=None, edge_offset_px=None, focal_rel_std=0.002, principal_point_std_px=0.5):
         self.config = config
-        self.detector = FiducialDetector(config.fiducials.dictionary, detector_params or DetectorParams())
+        params = detector_params if detector_params is not None else DetectorParams()
+        if camera_gamma is not None:
+            params = replace(params, camera_gamma=float(camera_gamma))
+        if edge_offset_px is not None:
+            params = replace(params, edge_offset_px=float(edge_offset_px))
+        self.detector = FiducialDetector(config.fiducials.dictionary, params)
         self.corner_sigma_px = float(corner_sigma_px)
         if not self.corner_sigma_px > 0:
             raise ValueError('corner_sigma_px must be > 0 px, got %r' % corner_sigma_px)
+        self.set_intrinsics_uncertainty(focal_rel_std, principal_point_std_px)
         self.base_from_camera = _camera_mount_transform(config)
         self.mics_by_id = {}
         for m in config.microphones:
@@ -158,6 +185,29 @@ class MicLocalizer:
     def set_camera(self, camera):
         """Use these intrinsics (a CameraModel) from now on."""
         self.camera = camera
+
+    def set_intrinsics_uncertainty(self, focal_rel_std, principal_point_std_px):
+        """
+        Set the calibration uncertainty added to every position covariance.
+
+        Parameters
+        ----------
+        focal_rel_std : float
+            One-sigma relative focal-length uncertainty (dimensionless, >= 0).
+        principal_point_std_px : float or (float, float)
+            One-sigma principal-point uncertainty of cx (and cy), px, >= 0.
+
+        """
+        f = float(focal_rel_std)
+        pp = np.broadcast_to(np.asarray(principal_point_std_px, dtype=float).ravel(), (2,)).copy() \
+            if np.size(principal_point_std_px) in (1, 2) else None
+        if not (math.isfinite(f) and 0.0 <= f < 0.5):
+            raise ValueError('focal_rel_std must be within 0..0.5 (relative), got %r' % (focal_rel_std,))
+        if pp is None or not np.all(np.isfinite(pp)) or np.any(pp < 0):
+            raise ValueError('principal_point_std_px must be one or two finite values >= 0 px, got %r'
+                             % (principal_point_std_px,))
+        self.focal_rel_std = f
+        self.principal_point_std_px = (float(pp[0]), float(pp[1]))
 
     def marker_size(self, mic):
         """Marker side of a microphone, m."""
@@ -247,6 +297,9 @@ class MicLocalizer:
         offset = np.zeros(3) if getattr(mic, 'offset', None) is None else np.asarray(mic.offset, dtype=float)
         p_cam = point_in_camera(pose, offset)
         C_cam = point_covariance(pose, offset)
+        if self.focal_rel_std > 0 or any(self.principal_point_std_px):
+            C_cam = C_cam + intrinsics_point_covariance(p_cam, self.camera, self.focal_rel_std,
+                                                        *self.principal_point_std_px)
         p_world = world_from_camera.apply(p_cam)
         C_world = Rwc @ C_cam @ Rwc.T
         C_world = 0.5 * (C_world + C_world.T)

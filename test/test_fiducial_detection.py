@@ -113,6 +113,35 @@ def test_edge_refinement_keeps_bad_starts_and_recovers_from_half_pixel_errors(re
     np.testing.assert_array_equal(refine_corners_edge(blank, shrunk, 6), shrunk)
 
 
+GAMMA_SCENE = [MarkerPlacement(3, facing(1.5, 15.0, -0.3, 0.0), 0.12),
+               MarkerPlacement(5, facing(2.5, -20.0, 0.35, 0.05), 0.12)]
+
+
+def test_camera_gamma_removes_the_gamma_shrink_and_edge_offset_moves_the_sides():
+    """A gamma-encoded blurred edge crosses half-way on its dark side; camera_gamma undoes that."""
+    opts = RenderOptions(defocus_sigma_px=0.8, read_noise=0.004, gamma=2.2)
+    res = render_scene(CAMERA, GAMMA_SCENE, 'DICT_4X4_50', opts, np.random.default_rng(4))
+
+    def bias(params):
+        found = {d.id: d for d in FiducialDetector('DICT_4X4_50', params).detect(res.gray)}
+        assert set(found) == {3, 5}
+        return np.mean([radial(corner_errors(found[i], res.true_corners[i]), res.true_corners[i]).mean()
+                        for i in found]), found
+
+    plain, _ = bias(DetectorParams())
+    linear, found = bias(DetectorParams(camera_gamma=2.2))
+    assert plain < -0.15, plain  # the square measured too small
+    assert abs(linear) < 0.08, linear
+    shifted, moved = bias(DetectorParams(camera_gamma=2.2, edge_offset_px=0.25))
+    assert abs(shifted - linear - 0.25 * np.sqrt(2)) < 0.03  # corners move along the diagonal
+    for i in found:  # each side moves 0.25 px outward: the perimeter grows by 8 x 0.25 px
+        assert abs(moved[i].perimeter_px - found[i].perimeter_px - 2.0) < 0.05
+    with pytest.raises(ValueError, match='camera_gamma'):
+        FiducialDetector('DICT_4X4_50', DetectorParams(camera_gamma=0.0))
+    with pytest.raises(ValueError, match='edge_offset_px'):
+        FiducialDetector('DICT_4X4_50', DetectorParams(edge_offset_px=float('nan')))
+
+
 def test_small_tags_are_recovered_by_the_second_pass():
     """
     Tags of 12-16 px side (1.5-2 px per bit) at 4.2-5.4 m: finer bit sampling and the upscaled second

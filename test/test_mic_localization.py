@@ -155,3 +155,49 @@ def test_distorted_camera():
     got = {m.name: m for m in out.located}
     for name, T in (('wireless_a', a), ('wireless_b', b)):
         assert np.linalg.norm(got[name].position - T.apply(OFFSET)) < 0.01
+
+
+def test_intrinsics_uncertainty_widens_the_covariance_along_the_ray():
+    """The default 0.2 % focal / 0.5 px principal-point sigma adds (z 0.002)^2 in depth; 0 turns it off."""
+    W = robot_pose(0.0, 0.0, 0.0)
+    _, _, markers = scene(W)
+    gray = image_of(W, markers).gray
+    exact = {m.name: m for m in MicLocalizer(CONFIG, CAMERA, focal_rel_std=0.0, principal_point_std_px=0.0)
+             .process_image(gray, 1.0, W).located}
+    wide = {m.name: m for m in MicLocalizer(CONFIG, CAMERA).process_image(gray, 1.0, W).located}
+    for name, m in wide.items():
+        z = m.position_camera[2]
+        added = m.covariance_camera - exact[name].covariance_camera
+        fx = CAMERA.K[0, 0]
+        assert np.allclose(np.diag(added), [(0.5 * z / fx) ** 2, (0.5 * z / fx) ** 2, (0.002 * z) ** 2],
+                           rtol=1e-6)
+        assert np.allclose(m.position, exact[name].position)
+        # the world covariance is the rotated camera covariance
+        Rwc = W.compose(CONFIG.camera.transform).rotation
+        assert np.allclose(m.covariance, Rwc @ m.covariance_camera @ Rwc.T, atol=1e-12)
+    with pytest.raises(ValueError, match='focal_rel_std'):
+        MicLocalizer(CONFIG, CAMERA, focal_rel_std=-0.1)
+    with pytest.raises(ValueError, match='principal_point_std_px'):
+        MicLocalizer(CONFIG, CAMERA, principal_point_std_px=(0.5, 0.5, 0.5))
+
+
+def test_camera_gamma_and_edge_offset_reach_the_detector_and_fix_gamma_encoded_images():
+    W = robot_pose(0.0, 0.0, 0.0)
+    a, b, markers = scene(W)
+    cam_from_world = W.compose(CONFIG.camera.transform).inverse()
+    placements = [MarkerPlacement(i, cam_from_world.compose(T), s) for i, T, s in markers]
+    opts = RenderOptions(defocus_sigma_px=0.8, read_noise=0.004, gamma=2.2)
+    gray = render_scene(CAMERA, placements, 'DICT_4X4_50', opts, np.random.default_rng(2)).gray
+    loc = MicLocalizer(CONFIG, CAMERA, camera_gamma=2.2, edge_offset_px=0.0)
+    assert loc.detector.params.camera_gamma == 2.2
+    assert MicLocalizer(CONFIG, CAMERA, edge_offset_px=0.1).detector.params.edge_offset_px == 0.1
+    truth = {'wireless_a': a.apply(OFFSET), 'wireless_b': b.apply(OFFSET)}
+
+    def depth_errors(localizer):
+        got = {m.name: m for m in localizer.process_image(gray, 1.0, W).located}
+        assert set(got) == set(truth)
+        return [np.linalg.norm(got[n].position - truth[n]) for n in truth]
+
+    plain, linear = depth_errors(MicLocalizer(CONFIG, CAMERA)), depth_errors(loc)
+    # gamma shrinks the tags (too far, by ~1 % of the range); undone, the error drops several-fold
+    assert max(linear) < 0.4 * max(plain) and max(linear) < 0.008, (plain, linear)
