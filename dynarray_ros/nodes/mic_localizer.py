@@ -121,7 +121,8 @@ class MicLocalizerNode(Node):
         self._seen_images = deque(maxlen=200)  # stamps (ns) of recent images, to drop the second copy
         self._seen_infos = deque(maxlen=200)
         self._held = deque(maxlen=10)  # images waiting for the first camera_info
-        self.create_subscription(Odometry, 'odom', self._on_odom, 50)
+        self._msg_stamps = {}  # float stamp -> header stamp of queued images
+        self.create_subscription(Odometry, 'odom', self._on_odom, 500)  # deep: bursts of fast replays
         self.pub = self.create_publisher(MarkerArray, 'microphones', 10)
         self.pub_progress = self.create_publisher(Header, 'microphones_progress', 10)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
@@ -208,7 +209,7 @@ class MicLocalizerNode(Node):
         self._accept_image(msg, camera)
 
     def _accept_image(self, msg, camera):
-        stamp = conv.time_to_seconds(msg.header.stamp)
+        stamp = self._remember_stamp(msg.header.stamp)
         try:
             decoded = conv.image_to_gray(msg)
         except ValueError as exc:  # ImageEncodingError is a ValueError
@@ -272,6 +273,20 @@ class MicLocalizerNode(Node):
             i -= 1
         self._queue.insert(i, item)
 
+    def _remember_stamp(self, msg_stamp):
+        """Float seconds of a header stamp, remembered so outputs carry the exact original stamp."""
+        stamp = conv.time_to_seconds(msg_stamp)
+        with self._cv:
+            self._msg_stamps[stamp] = msg_stamp
+            while len(self._msg_stamps) > 1000:
+                self._msg_stamps.pop(next(iter(self._msg_stamps)))
+        return stamp
+
+    def _original_stamp(self, stamp):
+        """Return the header stamp an image of float ``stamp`` (s) arrived with (Time), else the float."""
+        with self._cv:
+            return self._msg_stamps.get(stamp, stamp)
+
     def _skip(self, stamp):
         """Account for a refused image in order: progress is announced after the images queued before it."""
         with self._cv:
@@ -280,7 +295,11 @@ class MicLocalizerNode(Node):
 
     def _progress(self, stamp):
         """Announce that every image up to ``stamp`` (s) has been dealt with."""
-        self.pub_progress.publish(Header(stamp=conv.seconds_to_time(stamp), frame_id=self.world_frame))
+        with self._cv:
+            msg_stamp = self._msg_stamps.pop(stamp, None)
+        if msg_stamp is None:
+            msg_stamp = conv.seconds_to_time(stamp)
+        self.pub_progress.publish(Header(stamp=msg_stamp, frame_id=self.world_frame))
 
     def _process(self, stamp, gray, camera, arrival, pose):
         if pose is None:
@@ -304,7 +323,7 @@ class MicLocalizerNode(Node):
             if loc is None or track is None:
                 continue
             out.markers.append(microphone_marker(name, track.channel, track.position, track.covariance,
-                                                 self.world_frame, stamp))
+                                                 self.world_frame, self._original_stamp(stamp)))
             self._published.add(int(track.channel))
         self._add_events(out, result.events, stamp)
         if out.markers:
@@ -318,7 +337,7 @@ class MicLocalizerNode(Node):
                 channel = self.localizer.tracker.channels.get(ev.name)
                 if channel is None:
                     continue
-                m = conv.delete_marker(MICROPHONE_NS, channel, self.world_frame, stamp)
+                m = conv.delete_marker(MICROPHONE_NS, channel, self.world_frame, self._original_stamp(stamp))
                 m.text = ev.name
                 out.markers.append(m)
                 self._published.discard(int(channel))

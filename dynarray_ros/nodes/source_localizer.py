@@ -195,7 +195,7 @@ class SourceLocalizerNode(Node):
         audio_qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                                depth=int(gp('audio_qos_depth').value))
         self.create_subscription(PointCloud2, 'audio', self._on_audio, audio_qos)
-        self.create_subscription(Odometry, 'odom', self._on_odom, 50)
+        self.create_subscription(Odometry, 'odom', self._on_odom, 500)  # deep: bursts of fast replays
         self.create_subscription(MarkerArray, 'microphones', self._on_microphones, 50)
         self.create_subscription(Header, 'microphones_progress', self._on_mic_progress, 50)
         self.pub_source = self.create_publisher(PointStamped, 'source', 10)
@@ -324,7 +324,7 @@ class SourceLocalizerNode(Node):
             if len(self._queue) >= int(self.get_parameter('queue_size').value):
                 self._queue.popleft()
                 self._warn('queue drops', 'processing cannot keep up: oldest queued packet dropped')
-            self._queue.append((stamp, frames, names, arrival))
+            self._queue.append((stamp, frames, names, arrival, msg.header.stamp))
             self._cv.notify_all()
 
     def _check_timing(self, stamp, n_samples):
@@ -358,7 +358,7 @@ class SourceLocalizerNode(Node):
                 self._cv.wait(0.2)
             if not self._running:
                 return None
-            stamp, _, _, arrival = self._queue[0]
+            stamp, _, _, arrival, _ = self._queue[0]
             wait = float(self.get_parameter('odom_wait').value)
             deadline = arrival + wait
             while (self._running and self._last_odom_stamp < stamp and self.robot_mics
@@ -406,7 +406,7 @@ class SourceLocalizerNode(Node):
                 self.get_logger().error(f'packet processing failed: {type(exc).__name__}: {exc}',
                                         throttle_duration_sec=5.0)
 
-    def _process(self, stamp, frames, names, arrival):
+    def _process(self, stamp, frames, names, arrival, msg_stamp):
         start = time.monotonic()
         self.diag.latency('queue wait', start - arrival)
         known, have_pose = self._known_microphones(stamp)
@@ -429,7 +429,7 @@ class SourceLocalizerNode(Node):
             return
         self.diag.count('packets used')
         self.diag.set_value('microphones in use', ', '.join(result.mic_ids))
-        header_stamp = conv.seconds_to_time(stamp)
+        header_stamp = msg_stamp  # exactly the packet's stamp (no float round trip)
         threshold = float(self.get_parameter('min_log_likelihood').value)
         if clusters and clusters[0].log_likelihood >= threshold:
             best = clusters[0]
