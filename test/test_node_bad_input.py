@@ -142,11 +142,16 @@ def test_source_localizer_survives_bad_audio(ros_process, ros_node, world):
     assert client.wait_for_service(timeout_sec=10.0)
     future = client.call_async(Trigger.Request())
     assert spin_until(future.done, 10.0) and future.result().success
-    send(n_packets, world.render_audio(n_packets * T, cfg.packet_samples), names)
+    # a stamp that float seconds cannot hold exactly: the estimate must carry it to the nanosecond
+    odd = conv.ns_to_time(int(round((T0 + n_packets * T) * 1e9)) + 37)
+    pub_audio.publish(conv.audio_to_pointcloud2(world.render_audio(n_packets * T, cfg.packet_samples), names,
+                                                odd, cfg.base_frame))
     _publish_odom(pub_odom, world, T0 + n_packets * T + np.arange(0.0, 1.0, 0.05))
     v = diag.values['source_localizer']
     assert spin_until(lambda: diag.values['source_localizer'].get('evidence updates') == '1'
                       and diag.count('source_localizer', 'resets') == 1, 20.0), v
+    assert spin_until(lambda: conv.time_to_ns(odd) in {conv.time_to_ns(m.header.stamp) for m in estimates},
+                      10.0)
     assert proc.running()
 
 
