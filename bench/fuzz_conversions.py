@@ -14,7 +14,8 @@ Targets (each gets an equal share of the time, round robin in rounds of ``--exam
 - ``array_config.parse_array_config`` on mutations of the default array description;
 - seeded random mutations of valid audio, image, camera_info and odometry messages (``mutated_*``);
 - ``nodes.conversions``: ``odometry_to_transform`` (``nav_msgs/Odometry``), ``marker_array_to_microphones``
-  (``visualization_msgs/MarkerArray``), ``cloud_fields`` (``PointCloud2``), ``seconds_to_time`` /
+  (``visualization_msgs/MarkerArray``), ``cloud_fields`` (audio clouds and mutated ``evidence_grid``
+  clouds), ``seconds_to_time`` /
   ``ns_to_time``.
 
 Allowed: ``AudioPacketError``, ``ImageEncodingError``, ``CameraModelError``, ``ArrayConfigError``,
@@ -195,6 +196,34 @@ def t_pointcloud2_to_audio(data):
     # the field names come from the calling code (x, y, z[, intensity]), not from the message
     call('cloud_fields', conv.cloud_fields, msg, data.draw(st.sampled_from([('x', 'y', 'z'),
                                                                             ('x', 'y', 'z', 'intensity')])))
+
+
+def t_cloud_fields(data):
+    """Read back an ``evidence_grid``-style cloud (x, y, z, intensity) after one mutation."""
+    n = data.draw(st.integers(0, 20))
+    rng = np.random.default_rng(data.draw(st.integers(0, 2 ** 32 - 1)))
+    msg = conv.evidence_cloud(rng.normal(size=(n, 3)), rng.random(n), 'odom', 0)
+    what = data.draw(st.sampled_from(['none', 'width', 'height', 'point_step', 'truncate', 'datatype',
+                                      'offset', 'drop', 'bigendian']))
+    if what in ('width', 'height', 'point_step'):
+        setattr(msg, what, data.draw(u32))
+    elif what == 'truncate':
+        msg.data = bytes(msg.data)[:data.draw(st.integers(0, max(0, len(msg.data))))]
+    elif what in ('datatype', 'offset', 'drop') and msg.fields:
+        fields = list(msg.fields)
+        i = data.draw(st.integers(0, len(fields) - 1))
+        if what == 'drop':
+            del fields[i]
+        elif what == 'datatype':
+            fields[i].datatype = data.draw(st.integers(0, 9))
+        else:
+            fields[i].offset = data.draw(st.integers(0, 40))
+        msg.fields = fields
+    elif what == 'bigendian':
+        msg.is_bigendian = True
+    out = call('cloud_fields', conv.cloud_fields, msg, ('x', 'y', 'z', 'intensity'))
+    if out is not None:
+        assert out.shape == (msg.width * msg.height, 4)
 
 
 ENC = list(ENCODINGS) + ['BGR8', 'mono12', '16UC1', '', 'yuv422', 'bayer_rggb16', '32FC1']
@@ -451,10 +480,11 @@ def _mutation_target(name, fn):
     return target
 
 
-TARGETS = [t_decode_packet_raw, t_decode_packet_mutated, t_pointcloud2_to_audio, t_decode_image,
-           t_image_to_gray, t_camera_info_dict, t_camera_info_msg, t_array_config, t_odometry, t_markers,
-           t_times] + [_mutation_target('mutated_' + fn.__name__.replace('fuzz_', ''), fn)
-                       for fn in (fuzz_audio, fuzz_image, fuzz_camera_info, fuzz_odometry)]
+TARGETS = [t_decode_packet_raw, t_decode_packet_mutated, t_pointcloud2_to_audio, t_cloud_fields,
+           t_decode_image, t_image_to_gray, t_camera_info_dict, t_camera_info_msg, t_array_config, t_odometry,
+           t_markers, t_times]
+TARGETS += [_mutation_target('mutated_' + fn.__name__.replace('fuzz_', ''), fn)
+            for fn in (fuzz_audio, fuzz_image, fuzz_camera_info, fuzz_odometry)]
 
 
 def run_round(target, examples, seed):

@@ -306,6 +306,7 @@ def main(argv=None):
         'not_used_reasons': {k: v for k, v in sl.items() if k.startswith('not used:')},
         'mic_localizer': {k: v for k, v in ml.items() if 'images' in k or 'latency' in k},
         'rss_kib': rss,
+        'rss_samples_kib': samples,
     }
     print(json.dumps(figures, indent=2, default=str))
     counts_equal = (n_pub == n_mon == n_recv == n_used + n_not and dropped == 0 and bad == 0 and errors == 0
@@ -328,6 +329,15 @@ def main(argv=None):
             print(f'RSS {name}: start {rss["start"].get(name, 0) / 1024:.1f} MiB, '
                   f'{"after warm-up" if "warm" in rss else "start"} {a / 1024:.1f} MiB, '
                   f'end {b / 1024:.1f} MiB ({g:+.1%})')
+    for name in NODES:
+        pts = [(t, r[name]) for t, r in samples if r.get(name) and (not monitor.first_source or t >= 30.0)]
+        if len(pts) >= 3:
+            n = len(pts)
+            mt = sum(t for t, _ in pts) / n
+            mr = sum(r for _, r in pts) / n
+            slope = (sum((t - mt) * (r - mr) for t, r in pts) / max(sum((t - mt) ** 2 for t, _ in pts), 1e-9))
+            print(f'RSS trend {name} (least squares over {n} samples after 30 s): '
+                  f'{slope * 60 / 1024:+.2f} MiB/min')
     print(f'simulated {sim_time:.1f} s in {wall_audio:.1f} s wall (achieved rate factor '
           f'{sim_final.get("achieved rate factor")}); drain after stop {drain_s:.1f} s')
     if args.json:
