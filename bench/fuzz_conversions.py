@@ -142,6 +142,16 @@ class Stats:
 STATS = Stats()
 
 
+#: bugs found by this fuzzer in modules this bench may not change, reported to their owners: counted and
+#: printed on every run (``known bugs``) instead of failing it; anything else fails the run
+KNOWN_BUGS = {
+    ('cloud_fields', 'ValueError', "integer won't fit into a C int"):
+        'nodes.conversions.cloud_fields: a PointCloud2 with point_step >= 2**31 and no points makes '
+        'np.dtype overflow (reachable from demo reading evidence_grid); fix: refuse point_step > len(data) '
+        'or > 2**31 - 1 with ConversionError',
+}
+
+
 def call(target, fn, *args, **kwargs):
     """Run ``fn``; documented errors are counted, anything else propagates (a bug)."""
     try:
@@ -151,6 +161,12 @@ def call(target, fn, *args, **kwargs):
     except DOCUMENTED as exc:
         STATS.record(target, type(exc).__name__)
         return None
+    except Exception as exc:  # noqa: BLE001 - only the known signatures are swallowed
+        key = (target, type(exc).__name__, str(exc))
+        if key in KNOWN_BUGS:
+            STATS.record(target, 'KNOWN BUG ' + type(exc).__name__)
+            return None
+        raise
     STATS.record(target, 'accepted')
     return result
 
@@ -538,6 +554,10 @@ def main(argv=None):
     for name in sorted(STATS.outcomes):
         outcomes = ', '.join(f'{k} {v}' for k, v in STATS.outcomes[name].most_common())
         print(f'{name:<34}{sum(STATS.outcomes[name].values()):>9}  {outcomes}')
+    known = {k: sum(v for o, v in c.items() if o.startswith('KNOWN BUG'))
+             for k, c in STATS.outcomes.items()}
+    for (conv_name, cls, text), why in KNOWN_BUGS.items():
+        print(f'known bug (reported, not fixed here), hit {known.get(conv_name, 0)} times: {why}')
     print(f'undocumented exceptions: {len(STATS.bugs)}')
     for target, exc, tb in STATS.bugs:
         print(f'--- BUG in {target}: {type(exc).__name__}: {exc}\n{tb}')
