@@ -28,6 +28,17 @@ the stacked levels, so the per-packet cost stays one gather per pair and cell.  
 a cell then scores every pair's peak in that cell.  ``cell_response='center'`` samples the centre
 delay only (the paper's formulation).
 
+Span bias (``level_background=True``, default): the maximum of a noisy correlation over a wide delay
+span is larger than over a narrow one, so without a correction cells whose span is wide for every
+pair -- those inside the array, between and near the microphones, where ``||grad tau||`` is large --
+score every pair "near its peak" although no pair has a peak there.  Measured on 160 random
+reverberant scenes (``scenes.random_scene``, seeds 1000-1159): the median of a level's table rose from
+0.01-0.04 (level 0) to 0.06-0.08 (levels 4-12) and such cells 0.4-0.7 m from the robot microphones
+won three scenes by 4.5-5.3 m.  So each level's table has its own background, the median over its
+delays (on a stride of the oversampled table), brought to level 0's: a cell scores its pair's energy
+above what a span of its width picks up from reverberation and noise alone, and a cell of narrow
+span keeps its plain GCC-PHAT energy.
+
 A microphone that moves more than ``move_tolerance`` metres from where a pair's lookup was built
 invalidates the lookups of the pairs it belongs to, and only those.
 
@@ -107,13 +118,17 @@ class SpatialLikelihood:
         Cap on the quantised cell-width levels per pair (``cell_response='max'``).
     phat_beta : float
         PHAT exponent in [0, 1] (1 = PHAT, the paper's; lower keeps some magnitude weighting).
+    level_background : bool
+        Shift every cell-width level of a pair's table so that its median over delays equals the
+        plain energy's (removes the span bias of ``cell_response='max'``, module docstring; no effect
+        with ``cell_response='center'``).
 
     """
 
     def __init__(self, grid: GridSpec, sample_rate, speed_of_sound=343.0, n_delays=DEFAULT_N_DELAYS,
                  band=None, move_tolerance=0.005, pair_weights=None, window='hann', table_oversampling=10.0,
                  min_separation=DEFAULT_MIN_SEPARATION, max_cached_pairs=64, eps=DEFAULT_EPS,
-                 cell_response='max', max_levels=16, phat_beta=1.0):
+                 cell_response='max', max_levels=16, phat_beta=1.0, level_background=True):
         if not isinstance(grid, GridSpec):
             raise TypeError(f'grid must be a GridSpec, got {type(grid).__name__}')
         self.grid = grid
@@ -148,6 +163,7 @@ class SpatialLikelihood:
         self.phat_beta = float(phat_beta)
         if not 0.0 <= self.phat_beta <= 1.0:
             raise ValueError(f'phat_beta must be in [0, 1], got {phat_beta}')
+        self.level_background = bool(level_background)
         self.max_levels = int(max_levels)
         if self.max_levels < 1:
             raise ValueError(f'max_levels must be >= 1, got {max_levels}')
@@ -313,7 +329,8 @@ class SpatialLikelihood:
 
         ``frames`` (n_mics, n_samples); ``oriented`` (n_pairs, 2) int; returns a list of
         (n_levels_p * n_table_p,) float64 arrays: level ``j`` is the table max-filtered over
-        ``+-j * level_step`` entries (level 0 is the energy itself).  With ``weights`` (n_pairs,) the
+        ``+-j * level_step`` entries (level 0 is the energy itself), shifted to level 0's median with
+        ``level_background``.  With ``weights`` (n_pairs,) the
         tables are scaled by them and returned as float32.
         """
         n_fft = frames.shape[1]
@@ -331,7 +348,10 @@ class SpatialLikelihood:
             raw = entry.plan.evaluate(cross[p])
             if weights is not None:
                 raw = (raw * weights[p]).astype(np.float32)
-            tables.append(_stack_levels(raw, entry.level_step, entry.n_levels))
+            stacked = _stack_levels(raw, entry.level_step, entry.n_levels)
+            if self.level_background:
+                _subtract_level_background(stacked, entry.n_levels, entry.n_table)
+            tables.append(stacked)
         return tables
 
     def compute(self, frames, mic_ids, positions, position_sigmas=None, pairs=None, out=None):
@@ -429,6 +449,24 @@ def _stack_levels(raw, step, n_levels):
         np.maximum(prev[step:s2], prev[0], out=cur[:step])
         np.maximum(prev[n - s2:n - step], prev[n - 1], out=cur[n - step:])
     return out.ravel()
+
+
+def _subtract_level_background(stacked, n_levels, n_table, max_sample=256):
+    """
+    Shift each level >= 1 of ``stacked`` ((n_levels * n_table,), changed in place) to level 0's background.
+
+    A level's background is its median over delays; level 0 (the plain energy) is left as it is, so a
+    cell of zero span keeps its GCC-PHAT energy and the levels' wider maxima lose only their bias.
+    """
+    if n_levels < 2:
+        return stacked
+    out = stacked.reshape(n_levels, n_table)
+    # a strided sample: the table is oversampled >= 10 entries per sample period, so 256 entries still
+    # see every correlation lobe while the median costs O(n_levels * 256), not O(n_levels * n_table)
+    stride = max(1, n_table // max_sample)
+    med = np.median(out[:, ::stride], axis=1)
+    out[1:] -= (med[1:] - med[0]).astype(out.dtype)[:, None]
+    return stacked
 
 
 def _centers_of(grid, cells):

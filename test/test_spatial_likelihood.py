@@ -71,10 +71,36 @@ def test_center_response_matches_direct_per_cell_sum():
 def test_cell_max_response_bounds_the_centre_response():
     rng = np.random.default_rng(12)
     frames = free_field(np.array([0.1, 0.2, 0.9]), MICS, rng)
-    lmax = SpatialLikelihood(GRID, FS, C).compute(frames, IDS, MICS)
+    lmax = SpatialLikelihood(GRID, FS, C, level_background=False).compute(frames, IDS, MICS)
     lcen = SpatialLikelihood(GRID, FS, C, cell_response='center').compute(frames, IDS, MICS)
     # the maximum over a cell's delay span is never below its centre value
     assert np.all(lmax >= lcen - 1e-5)
+
+
+def test_level_background_removes_the_span_bias_of_cells_inside_the_array():
+    # no source: independent noise at every microphone.  Cells inside the array span wide delay
+    # ranges for every pair, so the plain maximum over the span favours them; with the per-level
+    # background the wide and narrow cells score alike.
+    rng = np.random.default_rng(15)
+    mics = MICS[:4]
+    spans = None
+    biased, unbiased = [], []
+    for _ in range(4):
+        frames = rng.normal(size=(4, N))
+        plain = SpatialLikelihood(GRID, FS, C, level_background=False)
+        lp = plain.compute(frames, IDS[:4], mics)
+        lb = SpatialLikelihood(GRID, FS, C).compute(frames, IDS[:4], mics)
+        if spans is None:
+            # a cell's mean level over the pairs (the level index is its span's quantised width)
+            spans = np.mean([e.index // e.n_table for e in plain._lookups.values()], axis=0)
+            wide = spans >= np.percentile(spans, 90)
+            narrow = spans <= np.percentile(spans, 10)
+        biased.append(lp[wide].mean() - lp[narrow].mean())
+        unbiased.append(lb[wide].mean() - lb[narrow].mean())
+    # measured: the plain response favours the wide cells by 0.003-0.006 in every packet (reverberation
+    # raises that to ~0.05 per pair, see the module docstring); corrected, the mean offset is ~0
+    assert min(biased) > 0
+    assert abs(np.mean(unbiased)) < 0.3 * np.mean(biased)
 
 
 def test_lookup_rebuilds_only_for_the_moved_microphone():
