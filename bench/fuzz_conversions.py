@@ -144,12 +144,7 @@ STATS = Stats()
 
 #: bugs found by this fuzzer in modules this bench may not change, reported to their owners: counted and
 #: printed on every run (``known bugs``) instead of failing it; anything else fails the run
-KNOWN_BUGS = {
-    ('cloud_fields', 'ValueError', "integer won't fit into a C int"):
-        'nodes.conversions.cloud_fields: a PointCloud2 with point_step >= 2**31 and no points makes '
-        'np.dtype overflow (reachable from demo reading evidence_grid); fix: refuse point_step > len(data) '
-        'or > 2**31 - 1 with ConversionError',
-}
+KNOWN_BUGS = {}  # every escape found so far is fixed
 
 
 def call(target, fn, *args, **kwargs):

@@ -316,6 +316,10 @@ def evidence_cloud(points, intensity, frame_id: str, stamp) -> PointCloud2:
     return msg
 
 
+# numpy structured dtypes hold their itemsize in a C int
+_MAX_POINT_STEP = 2**31 - 1
+
+
 def cloud_fields(msg: PointCloud2, names: Sequence[str]) -> np.ndarray:
     """
     Read FLOAT32 fields ``names`` of a one-row (or unordered) PointCloud2 as an (n_points, len(names)) array.
@@ -332,6 +336,9 @@ def cloud_fields(msg: PointCloud2, names: Sequence[str]) -> np.ndarray:
             raise ConversionError(f'point cloud field {n!r} is not a FLOAT32 inside point_step')
         offsets.append(f.offset)
     count = int(msg.width) * int(msg.height)
+    if msg.point_step > _MAX_POINT_STEP:
+        raise ConversionError(f'point cloud point_step {msg.point_step} bytes is implausibly large '
+                              f'(limit {_MAX_POINT_STEP})')
     if msg.point_step <= 0 or len(msg.data) < count * msg.point_step:
         raise ConversionError(f'point cloud data truncated: {len(msg.data)} bytes for {count} points')
     fmt = ('>' if msg.is_bigendian else '<') + 'f4'
