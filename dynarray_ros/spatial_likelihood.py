@@ -35,7 +35,7 @@ score every pair "near its peak" although no pair has a peak there.  Measured on
 reverberant scenes (``scenes.random_scene``, seeds 1000-1159): the median of a level's table rose from
 0.01-0.04 (level 0) to 0.06-0.08 (levels 4-12) and such cells 0.4-0.7 m from the robot microphones
 won three scenes by 4.5-5.3 m.  So each level's table has its own background, the median over its
-delays (on a stride of the oversampled table), brought to level 0's: a cell scores its pair's energy
+delays (on a strided sample of ~128 delays), brought to level 0's: a cell scores its pair's energy
 above what a span of its width picks up from reverberation and noise alone, and a cell of narrow
 span keeps its plain GCC-PHAT energy.
 
@@ -451,7 +451,7 @@ def _stack_levels(raw, step, n_levels):
     return out.ravel()
 
 
-def _subtract_level_background(stacked, n_levels, n_table, max_sample=256):
+def _subtract_level_background(stacked, n_levels, n_table, max_sample=128):
     """
     Shift each level >= 1 of ``stacked`` ((n_levels * n_table,), changed in place) to level 0's background.
 
@@ -461,11 +461,13 @@ def _subtract_level_background(stacked, n_levels, n_table, max_sample=256):
     if n_levels < 2:
         return stacked
     out = stacked.reshape(n_levels, n_table)
-    # a strided sample: the table is oversampled >= 10 entries per sample period, so 256 entries still
-    # see every correlation lobe while the median costs O(n_levels * 256), not O(n_levels * n_table)
+    # a strided sample of ~max_sample delays spread over the whole table (the median of a few hundred
+    # entries is as good a background as all of them, at a fraction of the per-packet cost)
     stride = max(1, n_table // max_sample)
-    med = np.median(out[:, ::stride], axis=1)
-    out[1:] -= (med[1:] - med[0]).astype(out.dtype)[:, None]
+    sample = out[:, ::stride]
+    mid = sample.shape[1] // 2
+    med = np.partition(sample, mid, axis=1)[:, mid]
+    out[1:] -= (med[1:] - med[0])[:, None]
     return stacked
 
 
