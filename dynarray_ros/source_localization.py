@@ -16,6 +16,7 @@ from typing import Optional
 import numpy as np
 
 from .evidence_grid import EvidenceGrid
+from .floor_reflection import FloorReflection
 from .gcc_phat import DEFAULT_N_DELAYS
 from .source_extraction import extract_sources, SourceCluster
 from .spatial_grid import check_grid_memory, GridSpec
@@ -94,6 +95,11 @@ class SourceLocalizer:
     memory_budget_bytes : int or None
         Budget of that check (None: half of ``MemAvailable``); a grid that does not fit raises
         ``spatial_grid.GridTooLargeError`` before anything is allocated.
+    floor_height : float or None
+        World z of the floor, m: near-tied clusters (mirror images across a flat array) are ordered by
+        their floor-reflection evidence (``floor_reflection``); None disables that.
+    mirror_tie : float
+        Clusters whose peak log-odds is within this fraction of the best peak count as tied.
     likelihood_options : dict
         Further keyword arguments of ``SpatialLikelihood``.
 
@@ -102,7 +108,8 @@ class SourceLocalizer:
     def __init__(self, grid: GridSpec, sample_rate, speed_of_sound=343.0, n_delays=DEFAULT_N_DELAYS,
                  band=None, p_min=0.01, p_max=0.99, forgetting=0.0, fraction=0.9, min_log_likelihood=None,
                  move_tolerance=0.005, min_separation=DEFAULT_MIN_SEPARATION, extract_every_packet=True,
-                 scaling='median', expected_pairs=None, memory_budget_bytes=None, **likelihood_options):
+                 scaling='median', expected_pairs=None, memory_budget_bytes=None, floor_height=0.0,
+                 mirror_tie=0.02, **likelihood_options):
         if not isinstance(grid, GridSpec):
             raise TypeError(f'grid must be a GridSpec, got {type(grid).__name__}')
         self.memory_bytes = check_grid_memory(grid, 1 if expected_pairs is None else int(expected_pairs),
@@ -117,6 +124,9 @@ class SourceLocalizer:
                                             move_tolerance=move_tolerance, min_separation=min_separation,
                                             **likelihood_options)
         self.evidence = EvidenceGrid(grid, p_min=p_min, p_max=p_max, forgetting=forgetting, scaling=scaling)
+        self.floor = None if floor_height is None else FloorReflection(floor_height, speed_of_sound)
+        self.mirror_tie = float(mirror_tie)
+        self.last_mirror_check = None
         self._counters = dict.fromkeys(COUNTER_NAMES, 0)
         self.last_stamp = None
         self._likelihood_buffer = None
@@ -142,10 +152,36 @@ class SourceLocalizer:
     def reset(self):
         """Clear the evidence grid (counters and cached lookups are kept)."""
         self.evidence.reset()
+        if self.floor is not None:
+            self.floor.reset()
 
     def sources(self):
-        """Ranked source clusters of the current evidence (list[SourceCluster])."""
-        return extract_sources(self.grid, self.evidence.log_odds, self.fraction, self.min_log_likelihood)
+        """
+        Ranked source clusters of the current evidence (list[SourceCluster]).
+
+        By ``L_c``, except that the clusters whose peak log-odds equal the first one's within the fraction
+        ``mirror_tie`` (e.g. a source and its mirror image across a flat array) are put first, in the
+        order of their floor-reflection evidence; ``last_mirror_check`` records that decision.
+        """
+        clusters = extract_sources(self.grid, self.evidence.log_odds, self.fraction, self.min_log_likelihood)
+        self.last_mirror_check = None
+        if self.floor is None or len(clusters) < 2 or self.floor.n_geometries == 0:
+            return clusters
+        lo = self.evidence.log_odds
+        peaks = np.array([lo[c.cell_indices].max() for c in clusters])
+        # tied with the first (highest L_c) cluster: equal peak evidence within mirror_tie
+        tol = self.mirror_tie * abs(peaks[0])
+        tied = [i for i in range(len(clusters)) if abs(peaks[i] - peaks[0]) <= tol]
+        if len(tied) < 2:
+            return clusters
+        scores = {i: self.floor.score(clusters[i].centroid) for i in tied}
+        order = sorted(tied, key=lambda i: -scores[i])
+        self.last_mirror_check = {'tied': [clusters[i].centroid for i in tied],
+                                  'peak_log_odds': [float(peaks[i]) for i in tied],
+                                  'floor_scores': [scores[i] for i in tied]}
+        rest = [i for i in range(len(clusters)) if i not in scores]
+        # the tied clusters take the leading places in floor-evidence order, the others follow by L_c
+        return [clusters[i] for i in order] + [clusters[i] for i in rest]
 
     def _skip(self, counter, reason, **extra):
         self._counters[counter] += 1
@@ -215,6 +251,8 @@ class SourceLocalizer:
                                              out=self._likelihood_buffer)
         t1 = time.perf_counter()
         informative = self.evidence.update(likelihood)
+        if self.floor is not None and informative:
+            self.floor.add(self.likelihood.last_pair_tables)
         t2 = time.perf_counter()
         if not informative:
             self._counters['flat_measurements'] += 1

@@ -174,6 +174,7 @@ class SpatialLikelihood:
         self.last_pair_ids = []
         self.last_pair_weights = np.zeros(0)
         self.last_timing = {}
+        self.last_pair_tables = []
         self._lookups = OrderedDict()
         self._bins_cache = {}
         self._buf = None
@@ -394,6 +395,9 @@ class SpatialLikelihood:
             # reused between packets: a fresh multi-MB array would page-fault on every packet
             self._buf = np.empty(n_cells, dtype=np.float32)
         buf = self._buf
+        # level 0 of each pair (its weighted GCC-PHAT energy on the table), for callers that evaluate
+        # further delays of the same packet (``SourceLocalizer``'s floor-reflection check)
+        self.last_pair_tables = [(e, t[:e.n_table]) for e, t in zip(entries, tables)]
         np.take(tables[0], entries[0].index, out=acc)
         for entry, table in zip(entries[1:], tables[1:]):
             np.take(table, entry.index, out=buf)

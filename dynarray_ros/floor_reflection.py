@@ -1,0 +1,129 @@
+# Copyright 2026 dynarray_ros developers
+# Licensed under the Apache License, Version 2.0
+"""
+Floor-reflection evidence: tells a source from its mirror image across a (nearly) flat microphone array.
+
+Direct-path TDOAs cannot tell a source from its mirror image across the plane of the microphones: with
+all microphones at 1.0-1.2 m height (robot microphones at 1.2 m, wireless ones on tables) the evidence
+grid holds two clusters of equal peak log-odds, one above and one below that plane, and which of them
+ranks first is a matter of discretisation.  The floor breaks the symmetry: a source at ``s`` has a floor
+image at ``s* = (x, y, 2 f - z)`` (``f`` the floor height), which every microphone pair hears as a second,
+weaker source, so each pair's GCC-PHAT has a peak at the image's TDOA ``(|s* - b| - |s* - a|) / c``.
+The mirror hypothesis ``s'`` has the same direct TDOAs but a different floor image, hence other image
+TDOAs.  Measured on random scenes (``scenes.random_scene``, dev seeds 1056, 1092, 1000): the image-TDOA
+energy summed over 40 packets and 6 pairs is 8.9-11.3 at the true source, 3.1-5.6 at its mirror and
+2.6-3.2 +- 1.0-1.7 at random points.
+
+``FloorReflection`` keeps, per microphone geometry (consecutive packets whose pair lookups did not
+change, e.g. the packets at one robot stop), the sum of each pair's GCC-PHAT table, and scores a point by
+that summed energy at the point's floor-image TDOAs.  The image peak is about a sample (3 cm of path)
+wide and a cluster centroid only cell-accurate, so the point is first refined to the position of largest
+direct-path energy within a few centimetres (which a source and its mirror share), and the image energy
+is read there.
+"""
+
+from collections import deque
+
+import numpy as np
+
+
+class FloorReflection:
+    """
+    Summed GCC-PHAT tables per microphone geometry, scored at floor-image TDOAs.
+
+    Parameters
+    ----------
+    floor_height : float
+        World z of the floor, m (the odometry frame's ground plane: 0).
+    speed_of_sound : float
+        m/s.
+    max_geometries : int
+        Geometries kept (oldest dropped): bounds memory to about ``max_geometries * n_pairs * n_table``
+        float32 values.
+    neighbourhood : float
+        Half width (m) of the cube around a scored point searched for the best direct-path energy.
+    step : float
+        Spacing (m) of the search points inside that cube.
+
+    """
+
+    def __init__(self, floor_height=0.0, speed_of_sound=343.0, max_geometries=64, neighbourhood=0.06,
+                 step=0.02):
+        self.floor_height = float(floor_height)
+        self.speed_of_sound = float(speed_of_sound)
+        if not np.isfinite(self.floor_height):
+            raise ValueError(f'floor_height must be finite, got {floor_height}')
+        if not self.speed_of_sound > 0:
+            raise ValueError(f'speed_of_sound must be positive, got {speed_of_sound}')
+        self.max_geometries = int(max_geometries)
+        if self.max_geometries < 1:
+            raise ValueError(f'max_geometries must be >= 1, got {max_geometries}')
+        r = np.arange(-float(neighbourhood), float(neighbourhood) + 1e-9, float(step))
+        self._offsets = np.stack(np.meshgrid(r, r, r, indexing='ij'), axis=-1).reshape(-1, 3)
+        self._groups = deque(maxlen=self.max_geometries)
+        self.n_packets = 0
+
+    def reset(self):
+        """Forget every stored table."""
+        self._groups.clear()
+        self.n_packets = 0
+
+    @property
+    def n_geometries(self):
+        """Geometries currently stored."""
+        return len(self._groups)
+
+    def add(self, pair_tables):
+        """
+        Add one packet's tables: list of ``(lookup, table (n_table,))`` from ``SpatialLikelihood``.
+
+        ``lookup`` carries ``pos_a``, ``pos_b`` (3,) m, ``max_delay`` s and ``n_table``; the table samples
+        ``[-max_delay, max_delay]`` regularly.  Packets whose lookups are the same objects as the last
+        geometry's (microphones within the move tolerance) are summed into it.
+        """
+        if not pair_tables:
+            return
+        lookups = [lk for lk, _ in pair_tables]
+        last = self._groups[-1] if self._groups else None
+        same = (last is not None and len(last[0]) == len(lookups)
+                and all(a is b for a, b in zip(last[0], lookups)))
+        if same:
+            for acc, (_, t) in zip(last[1], pair_tables):
+                acc += t
+        else:
+            self._groups.append((lookups, [np.array(t, dtype=np.float64) for _, t in pair_tables]))
+        self.n_packets += 1
+
+    def _energy(self, pts):
+        total = np.zeros(len(pts))
+        c = self.speed_of_sound
+        for lookups, tables in self._groups:
+            for lk, t in zip(lookups, tables):
+                tau = (np.linalg.norm(pts - lk.pos_b, axis=1) - np.linalg.norm(pts - lk.pos_a, axis=1)) / c
+                i = np.rint((tau + lk.max_delay) * ((lk.n_table - 1) / (2.0 * lk.max_delay))).astype(np.intp)
+                total += t[np.clip(i, 0, lk.n_table - 1)]
+        return total
+
+    def refine(self, point):
+        """
+        Sub-cell position (3,) m near ``point`` (3,) m: the search point of largest direct-path energy.
+
+        Returns ``(position, direct energy, floor-image energy at that position)``.
+        """
+        pts = np.asarray(point, dtype=float).reshape(1, 3) + self._offsets
+        if not self._groups:
+            return pts[len(pts) // 2], 0.0, 0.0
+        direct = self._energy(pts)
+        best = int(np.argmax(direct))
+        img = pts[best].copy()
+        img[2] = 2.0 * self.floor_height - img[2]
+        return pts[best], float(direct[best]), float(self._energy(img[None])[0])
+
+    def score(self, point):
+        """
+        Floor-image evidence of a source near ``point`` (3,) m: summed GCC-PHAT energy at the image TDOAs.
+
+        The point is first refined on the direct-path energy (``refine``), which a source and its mirror
+        share; the image energy is then read at that one position, so no search over noise inflates it.
+        """
+        return self.refine(point)[2]

@@ -1,0 +1,82 @@
+# Copyright 2026 dynarray_ros developers
+# Licensed under the Apache License, Version 2.0
+"""Floor-reflection evidence tells a source from its mirror image across a flat (coplanar) array."""
+
+import numpy as np
+import pytest
+
+from dynarray_ros.acoustic_simulator import AcousticScene, ShoeboxRoom, source_signal
+from dynarray_ros.floor_reflection import FloorReflection
+from dynarray_ros.source_localization import SourceLocalizer
+from dynarray_ros.spatial_grid import GridSpec
+from dynarray_ros.spatial_likelihood import SpatialLikelihood
+from dynarray_ros.stream_inclusion import KnownMicrophone
+
+FS = 11025.0
+C = 343.0
+N = 2048
+
+
+def room_packets(source, mics, n_packets, seed, rt60=0.35):
+    """Packets (n_packets, k, N) of a speech-like source in a 6 x 6 x 3 m shoebox room (floor at z = 0)."""
+    rng = np.random.default_rng(seed)
+    room = ShoeboxRoom(np.array([6.0, 6.0, 3.0]), rt60, speed_of_sound=C, seed=seed)
+    sig = source_signal('speech', (n_packets + 2) * N / FS, FS, rng)
+    scene = AcousticScene(room, source, FS, sig, ambient_noise_db=-20.0, speed_of_sound=C, seed=seed)
+    frames = scene.render(mics, 0.0, n_packets * N)
+    return frames.reshape(len(mics), n_packets, N).transpose(1, 0, 2)
+
+
+# room coordinates: four microphones in the horizontal plane z = 1.2 m, so direct TDOAs cannot tell a
+# source at height z from its mirror at 2.4 - z
+MICS = np.array([[2.0, 2.2, 1.2], [4.1, 2.1, 1.2], [3.9, 4.0, 1.2], [2.2, 4.1, 1.2]])
+IDS = [f'mic{i}' for i in range(4)]
+GRID = GridSpec([0.5, 0.5, 0.0], [5.5, 5.5, 3.0], 0.1)
+
+
+def mirror_of(p):
+    return np.array([p[0], p[1], 2 * 1.2 - p[2]])
+
+
+@pytest.mark.parametrize('source', [(3.4, 3.3, 1.75), (1.6, 4.5, 0.7)])
+def test_floor_image_energy_is_larger_at_the_source_than_at_its_mirror(source):
+    source = np.array(source)
+    sl = SpatialLikelihood(GRID, FS, C)
+    floor = FloorReflection(0.0, C)
+    for frames in room_packets(source, MICS, 8, seed=31):
+        sl.compute(frames, IDS, MICS)
+        floor.add(sl.last_pair_tables)
+    assert floor.n_geometries == 1 and floor.n_packets == 8       # one geometry: the tables are summed
+    pos, direct_s, image_s = floor.refine(source + [0.03, -0.02, 0.02])
+    _, direct_m, image_m = floor.refine(mirror_of(source) + [0.03, -0.02, 0.02])
+    # the direct path is symmetric across the microphones' plane, the floor image is not
+    assert abs(direct_s - direct_m) < 0.1 * direct_s
+    # measured over 4 positions x 3 seeds: 0.14-0.28 higher at the source (ratios 1.4-2.4)
+    assert image_s > image_m + 0.1
+    assert np.linalg.norm(pos[:2] - source[:2]) <= 0.05
+
+
+def test_localizer_orders_tied_mirror_clusters_by_floor_evidence():
+    source = np.array([3.4, 3.3, 1.75])
+    mirror = mirror_of(source)
+    known = {n: KnownMicrophone(n, i, MICS[i], 0.0) for i, n in enumerate(IDS)}
+    packets = room_packets(source, MICS, 8, seed=32)
+    firsts = {}
+    for floor in (0.0, None):
+        loc = SourceLocalizer(GRID, FS, C, extract_every_packet=False, floor_height=floor)
+        for k, frames in enumerate(packets):
+            loc.process_packet(frames, IDS, k * N / FS, known)
+        # the direct-path evidence of a flat array: two equal blobs, the mirror's one cell larger so
+        # that it leads by L_c
+        lo = np.zeros(GRID.n_cells)
+        for centre, extra in ((source, 0), (mirror, 1)):
+            i = GRID.index_of(centre[None])[0]
+            lo[i] = 10.0
+            lo[i + 1:i + 2 + extra] = 9.5
+        loc.evidence.log_odds[:] = lo
+        clusters = loc.sources()
+        firsts[floor] = clusters[0].centroid
+        if floor is not None:
+            assert len(loc.last_mirror_check['tied']) == 2
+    assert firsts[None][2] < 1.2          # by L_c the mirror leads
+    assert np.linalg.norm(firsts[0.0] - source) < 0.1
