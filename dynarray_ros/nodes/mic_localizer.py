@@ -26,6 +26,7 @@ import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 import rclpy
 from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 
@@ -76,13 +77,28 @@ class MicLocalizerNode(Node):
         p('mic_timeout', 2.0, _desc('A microphone not seen for this long is lost and deleted (s).',
                                     0.01, 3600.0, read_only=True))
         p('odom_tolerance', 0.1, _desc('An image stamp may lie this far outside the buffered odometry and '
-                                       'still take the nearest pose (s).', 0.0, 10.0))
+                                       'still take the nearest pose (s).', 0.0, 10.0, read_only=True))
         p('odom_wait', 1.0, _desc('Wall time an image waits for odometry covering its stamp (s).', 0.0, 30.0))
         p('corner_sigma_px', 0.3, _desc('Marker corner noise assumed for the pose covariance (px).',
                                         0.01, 20.0, read_only=True))
         p('queue_size', 100, _desc('Images waiting for processing; beyond this the oldest is dropped and '
                                    'counted.', 1, 1000, integer=True))
-        p('diagnostics_period', 1.0, _desc('Wall time between two /diagnostics messages (s).', 0.05, 60.0))
+        p('diagnostics_period', 1.0, _desc('Wall time between two /diagnostics messages (s).', 0.05, 60.0,
+                                           read_only=True))
+        p('warning_period', 5.0, _desc('A warning of one kind is logged at most this often (wall s); the '
+                                       'number suppressed in between is given with the next one.', 0.0,
+                                       3600.0))
+        p('camera_gamma', 1.0, _desc('Encoding gamma of the camera, undone before the edge fit (1: linear, '
+                                     '2.2: sRGB-like).', 0.2, 5.0, read_only=True))
+        p('edge_offset_px', 0.0, _desc('Outward correction of the detected marker sides (px), as printed by '
+                                       '`calibrate_camera refine-focal --fit-edge-offset`.', -3.0, 3.0,
+                                       read_only=True))
+        p('focal_rel_std', 0.002, _desc('One-sigma relative focal-length uncertainty of the calibration '
+                                        '(0.002 = 0.2 %), added to the position covariance.', 0.0, 0.5,
+                                        read_only=True))
+        p('principal_point_std_px', 0.5, _desc('One-sigma principal-point uncertainty of the calibration '
+                                               '(px), added to the position covariance.', 0.0, 200.0,
+                                               read_only=True))
 
         gp = self.get_parameter
         path = gp('array_file').value or str(default_array_file())
@@ -91,7 +107,10 @@ class MicLocalizerNode(Node):
         channels = {m.name: m.channel for m in self.config.microphones if m.mount == 'fiducial'}
         tracker = MicrophoneTracker(mic_timeout_s=float(gp('mic_timeout').value), channels=channels)
         self.localizer = MicLocalizer(self.config, corner_sigma_px=float(gp('corner_sigma_px').value),
-                                      tracker=tracker)
+                                      tracker=tracker, camera_gamma=float(gp('camera_gamma').value),
+                                      edge_offset_px=float(gp('edge_offset_px').value),
+                                      focal_rel_std=float(gp('focal_rel_std').value),
+                                      principal_point_std_px=float(gp('principal_point_std_px').value))
         self.poses = PoseBuffer(tolerance_s=float(gp('odom_tolerance').value))
         self.diag = Diagnostics(f'dynarray_ros: {self.get_name()}',
                                 hardware_id=self.get_fully_qualified_name())
@@ -136,12 +155,12 @@ class MicLocalizerNode(Node):
 
     # ----------------------------------------------------------------- inputs (executor thread)
     def _warn(self, key, message):
-        """Count ``key``, raise the status to WARN and log ``message`` (at most every 5 s per key)."""
+        """Count ``key``, raise the status to WARN and log ``message`` (at most every ``warning_period``)."""
         now = time.monotonic()
         self.diag.count(key)
         self.diag.report(WARN, key, now)
         last, suppressed = self._warned.get(key, (-1e9, 0))
-        if now - last >= 5.0:
+        if now - last >= float(self.get_parameter('warning_period').value):
             more = f' ({suppressed} more since the last report)' if suppressed else ''
             self.get_logger().warning(message + more)
             self._warned[key] = (now, 0)
@@ -317,6 +336,9 @@ class MicLocalizerNode(Node):
         if result.unknown_ids:
             self._warn('unknown marker ids', 'markers not in the array file (ignored): '
                        + ', '.join(str(i) for i in result.unknown_ids))
+        if result.duplicate_ids:
+            self._warn('duplicate marker ids', 'marker ids seen more than once in one image (ambiguous, not '
+                       'used): ' + ', '.join(str(i) for i in result.duplicate_ids))
         out = MarkerArray()
         for name, track in result.tracks.items():
             loc = next((x for x in result.located if x.name == name), None)
@@ -380,8 +402,8 @@ def main(args=None):
     rclpy.init(args=args)
     try:
         node = MicLocalizerNode()
-    except (ArrayConfigError, ValueError) as exc:
-        print(f'mic_localizer: {exc}', file=sys.stderr)
+    except (ArrayConfigError, ValueError, ParameterException) as exc:
+        print(f'mic_localizer: refused at start-up: {type(exc).__name__}: {exc}', file=sys.stderr)
         rclpy.try_shutdown()
         return 2
     try:

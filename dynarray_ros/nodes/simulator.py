@@ -24,6 +24,7 @@ import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 import rclpy
 from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
@@ -311,7 +312,7 @@ def main(args=None):
     rclpy.init(args=args)
     try:
         node = SimulatorNode()
-    except (ArrayConfigError, ScenarioError, ValueError) as exc:
+    except (ArrayConfigError, ScenarioError, ValueError, ParameterException) as exc:
         print(f'simulator: {exc}', file=sys.stderr)
         rclpy.try_shutdown()
         return 2

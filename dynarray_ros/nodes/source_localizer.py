@@ -28,6 +28,7 @@ import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 import rclpy
 from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy, DurabilityPolicy
 
@@ -39,16 +40,28 @@ from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
+from dynarray_ros import grid_persistence
 from dynarray_ros.array_config import ArrayConfigError, default_array_file, load_array_config
+from dynarray_ros.array_geometry import analyze_geometry
 from dynarray_ros.diagnostics import Diagnostics, ERROR, WARN
 from dynarray_ros.evidence_grid import logit, sigmoid
 from dynarray_ros.geometry import PoseBuffer
 from dynarray_ros.nodes import conversions as conv
 from dynarray_ros.source_localization import SourceLocalizer
+from dynarray_ros.spatial_grid import GridTooLargeError
+from dynarray_ros.stream_health import AudioStreamMonitor
 from dynarray_ros.stream_inclusion import KnownMicrophone
 
 MICROPHONE_NS = 'microphones'
 INTENSITY_MODES = ('probability', 'log_odds', 'relative')
+#: widths (samples) beyond which a refused packet's stamp is not trusted for the stream check either
+MAX_PACKET_SAMPLES = 1 << 20
+#: metres a microphone in use may move before its geometry is analysed again
+GEOMETRY_MOVE = 0.1
+#: stream_health event kind -> (diagnostics counter, refused)
+STREAM_COUNTERS = {'gap': 'audio gaps', 'overlap': 'overlapping packets', 'duplicate': 'duplicate stamps',
+                   'backwards': 'stamps backwards', 'resync': 'stream resyncs',
+                   'rate_mismatch': 'sample rate mismatches'}
 
 
 def _desc(text, lo=None, hi=None, integer=False, read_only=False):
@@ -129,7 +142,7 @@ class SourceLocalizerNode(Node):
         p('mic_timeout', 2.0, _desc('A wireless microphone position is used for a packet when it was seen '
                                     'within this many seconds of the packet stamp (s).', 0.0, 3600.0))
         p('odom_tolerance', 0.1, _desc('A packet stamp may lie this far outside the buffered odometry and '
-                                       'still take the nearest pose (s).', 0.0, 10.0))
+                                       'still take the nearest pose (s).', 0.0, 10.0, read_only=True))
         p('odom_wait', 1.0, _desc('Wall time a packet waits for odometry that covers its stamp before it is '
                                   'processed with what is there (s).', 0.0, 30.0))
         p('mic_wait', 2.0, _desc('When `microphones_progress` has a publisher, a packet waits until the '
@@ -139,9 +152,9 @@ class SourceLocalizerNode(Node):
         p('min_log_likelihood', 0.0, _desc('Acceptance threshold on the best cluster\'s combined '
                                            'log-likelihood L_c before `source` is published.', -1e9, 1e12))
         p('cluster_fraction', 0.9, _desc('Cells below this fraction of the maximum are discarded before '
-                                         'clustering.', 0.0, 1.0))
+                                         'clustering.', 0.0, 1.0, read_only=True))
         p('forgetting', 0.0, _desc('Per-update decay of the log-odds towards 0 (0: keep everything; for '
-                                   'moving sources).', 0.0, 1.0))
+                                   'moving sources).', 0.0, 0.999, read_only=True))
         p('evidence_period', 1.0, _desc('Minimum stamp time between two `evidence_grid` clouds (s).',
                                         0.0, 3600.0))
         p('evidence_threshold', 0.6, _desc('Cells with a probability above this go into `evidence_grid`.',
@@ -149,8 +162,20 @@ class SourceLocalizerNode(Node):
         p('queue_size', 2000, _desc('Packets buffered between the subscription and the worker; beyond this '
                                     'the oldest are dropped and counted.', 1, 1000000, integer=True))
         p('audio_qos_depth', 200, _desc('Depth of the reliable `audio` subscription.', 10, 100000,
-                                        integer=True))
-        p('diagnostics_period', 1.0, _desc('Wall time between two /diagnostics messages (s).', 0.05, 60.0))
+                                        integer=True, read_only=True))
+        p('diagnostics_period', 1.0, _desc('Wall time between two /diagnostics messages (s).', 0.05, 60.0,
+                                           read_only=True))
+        p('warning_period', 5.0, _desc('A warning of one kind is logged at most this often (wall s); the '
+                                       'number suppressed in between is given with the next one.', 0.0,
+                                       3600.0))
+        p('persist_path', '', _desc('File the evidence grid is saved to (atomically, every `persist_period` '
+                                    'and at shutdown) and restored from at start; empty: no persistence.',
+                                    read_only=True))
+        p('persist_period', 30.0, _desc('Wall time between two saves of the evidence grid (s).',
+                                        0.1, 86400.0))
+        p('rate_window', 10.0, _desc('Gap-free stream time over which the sample rate implied by the audio '
+                                     'stamps is compared with the array file\'s (s).', 0.5, 3600.0,
+                                     read_only=True))
         p('evidence_intensity', 'probability', _desc(
             'What `evidence_grid` carries in its intensity field: "probability" (the occupancy probability), '
             '"log_odds" (the raw log-odds, which keep their contrast where probabilities saturate at 1) or '
@@ -169,8 +194,13 @@ class SourceLocalizerNode(Node):
             self.get_logger().fatal(f'array file refused: {exc}')
             raise
         gp = self.get_parameter
-        self.localizer = SourceLocalizer.from_config(self.config, forgetting=float(gp('forgetting').value),
-                                                     fraction=float(gp('cluster_fraction').value))
+        try:
+            self.localizer = SourceLocalizer.from_config(self.config,
+                                                         forgetting=float(gp('forgetting').value),
+                                                         fraction=float(gp('cluster_fraction').value))
+        except GridTooLargeError as exc:
+            self.get_logger().fatal(f'grid refused: {exc}')
+            raise
         self.world_frame = self.config.world_frame
         self.robot_mics = [m for m in self.config.microphones if m.mount == 'robot']
         self.names = self.config.names
@@ -180,13 +210,20 @@ class SourceLocalizerNode(Node):
         self.wireless = WirelessMicrophoneStore()
         self.diag = Diagnostics(f'dynarray_ros: {self.get_name()}',
                                 hardware_id=self.get_fully_qualified_name())
+        self.stream = AudioStreamMonitor(self.config.sample_rate, self.config.packet_samples,
+                                         rate_window_s=float(gp('rate_window').value))
+        self._geometry_set = None  # (names, positions (n, 3)) of the last analysis
+        self._geometry_verdict = None
+        self._persist_path = gp('persist_path').value
+        self._saved_updates = None
+        self._last_save = time.monotonic()
+        if self._persist_path:
+            self._load_evidence()
         self._queue = deque()
         self._cv = threading.Condition()
         self._warned = {}  # warning key -> (last logged, suppressed since)
         self._running = True
         self._state_lock = threading.Lock()  # guards the localizer against reset during processing
-        self._last_stamp = None
-        self._last_end = None
         self._last_evidence_stamp = -math.inf
         self._last_odom_stamp = -math.inf
         self._mic_progress = -math.inf
@@ -214,6 +251,40 @@ class SourceLocalizerNode(Node):
             f'array {path}: {len(self.names)} microphones ({", ".join(self.names)}), grid '
             f'{self.config.grid.shape} cells of {self.config.grid.resolution} m in {self.world_frame}')
 
+    def _load_evidence(self):
+        """Restore the evidence grid from ``persist_path`` (a refused file is set aside, never used)."""
+        result = grid_persistence.load_evidence(self._persist_path, self.localizer.evidence)
+        self.diag.set_value('persistence', result.status)
+        self.diag.set_value('persistence message', result.message)
+        if result.status in (grid_persistence.CORRUPT, grid_persistence.MISMATCHED):
+            self.diag.count('saved grid refused')
+            self.diag.report(WARN, f'saved evidence grid {result.status}', time.monotonic())
+            self.get_logger().warning(result.message)
+        else:
+            self.get_logger().info(result.message)
+        self._saved_updates = int(self.localizer.evidence.n_updates) if result.loaded else None
+
+    def _save_evidence(self, final=False):
+        """Save the evidence grid to ``persist_path`` when it changed since the last save."""
+        if not self._persist_path:
+            return
+        with self._state_lock:
+            updates = int(self.localizer.evidence.n_updates)
+            if updates == self._saved_updates:
+                return
+            try:
+                grid_persistence.save_evidence(self._persist_path, self.localizer.evidence)
+            except (OSError, TypeError) as exc:  # PersistError is an OSError
+                self.diag.count('evidence save failures')
+                self.diag.report(ERROR, 'evidence grid not saved', time.monotonic())
+                self.get_logger().error(f'evidence grid not saved: {exc}', throttle_duration_sec=30.0)
+                return
+        self._saved_updates = updates
+        self.diag.count('evidence saves')
+        self.diag.set_value('saved evidence updates', updates)
+        if final:
+            self.get_logger().info(f'evidence grid saved to {self._persist_path} ({updates} updates)')
+
     def _check_parameters(self, params):
         for prm in params:
             if prm.name == 'evidence_intensity' and prm.value not in INTENSITY_MODES:
@@ -223,12 +294,12 @@ class SourceLocalizerNode(Node):
 
     # ----------------------------------------------------------------- inputs (executor thread)
     def _warn(self, key, message):
-        """Count ``key``, raise the status to WARN and log ``message`` (at most every 5 s per key)."""
+        """Count ``key``, raise the status to WARN and log ``message`` (at most every ``warning_period``)."""
         now = time.monotonic()
         self.diag.count(key)
         self.diag.report(WARN, key, now)
         last, suppressed = self._warned.get(key, (-1e9, 0))
-        if now - last >= 5.0:
+        if now - last >= float(self.get_parameter('warning_period').value):
             more = f' ({suppressed} more since the last report)' if suppressed else ''
             self.get_logger().warning(message + more)
             self._warned[key] = (now, 0)
@@ -247,9 +318,17 @@ class SourceLocalizerNode(Node):
                        'used as if it were')
         stamp = stamp_ns * 1e-9
         with self._cv:
-            self.poses.add(stamp, transform)
-            self._last_odom_stamp = max(self._last_odom_stamp, stamp)
+            outcome = self.poses.add(stamp, transform)
+            rejection = self.poses.last_rejection
+            if outcome != 'jump':
+                self._last_odom_stamp = max(self._last_odom_stamp, stamp)
             self._cv.notify_all()
+        if outcome == 'jump':
+            self._warn('odometry jumps', f'odometry refused: {rejection} at stamp {stamp:.6f} s')
+            return
+        if outcome == 'relocalized':
+            self._warn('odometry relocalizations', f'odometry re-localised: the jump persisted '
+                       f'({rejection}); accepted, no pose is interpolated across it')
         self.diag.count('odometry messages')
 
     def _on_microphones(self, msg):
@@ -300,12 +379,17 @@ class SourceLocalizerNode(Node):
         arrival = time.monotonic()
         self.diag.tick('audio packets', arrival)
         self.diag.count('audio packets received')
+        stamp = conv.time_to_seconds(msg.header.stamp)
         try:
             packet = conv.pointcloud2_to_audio(msg, expected_names=self.names)
         except ValueError as exc:  # AudioPacketError is a ValueError
             self._warn('bad audio packets', f'audio packet refused: {exc}')
+            if 0 < msg.width <= MAX_PACKET_SAMPLES:
+                # its stamp still tells where the stream is (so the next packet is no false gap)
+                self.stream.check(stamp, msg.width)
             return
-        stamp = conv.time_to_seconds(msg.header.stamp)
+        if not self._check_timing(stamp, packet.frames.shape[1]):
+            return
         problems = packet.problems()
         if packet.ignored_fields:
             self._warn('unknown channel names', 'audio packet: fields not in the array file: '
@@ -319,7 +403,6 @@ class SourceLocalizerNode(Node):
         keep = np.flatnonzero(packet.usable)
         frames = packet.frames[keep]
         names = [packet.names[i] for i in keep]
-        self._check_timing(stamp, packet.frames.shape[1])
         with self._cv:
             if len(self._queue) >= int(self.get_parameter('queue_size').value):
                 self._queue.popleft()
@@ -328,17 +411,16 @@ class SourceLocalizerNode(Node):
             self._cv.notify_all()
 
     def _check_timing(self, stamp, n_samples):
-        duration = n_samples / self.config.sample_rate
-        if self._last_stamp is not None:
-            if stamp < self._last_stamp:
-                self._warn('stamps backwards', f'audio stamp {stamp:.6f} s is before the previous one '
-                           f'{self._last_stamp:.6f} s')
-            elif stamp > self._last_end + 0.5 * duration:
-                self.diag.count('audio gaps')
-                self.diag.count('packets missed (estimated)',
-                                int(round((stamp - self._last_end) / duration)))
-        self._last_stamp = stamp
-        self._last_end = stamp + duration
+        """Check the packet's stamp against the stream (stream_health); False: refuse the packet."""
+        event = self.stream.check(stamp, n_samples)
+        if event.measured_rate is not None:
+            self.diag.set_value('sample rate from stamps (Hz)', float(event.measured_rate))
+        if event.kind == 'ok':
+            return True
+        self._warn(STREAM_COUNTERS[event.kind], event.message)
+        if event.dropped:
+            self.diag.count('packets missed (estimated)', event.dropped)
+        return event.use
 
     def _on_reset(self, request, response):
         with self._state_lock:
@@ -400,6 +482,10 @@ class SourceLocalizerNode(Node):
                 return
             try:
                 self._process(*item)
+                if (self._persist_path and time.monotonic() - self._last_save
+                        >= float(self.get_parameter('persist_period').value)):
+                    self._last_save = time.monotonic()
+                    self._save_evidence()
             except Exception as exc:  # noqa: BLE001 - a bug must not kill the worker; say it loudly
                 self.diag.count('processing errors')
                 self.diag.report(ERROR, 'processing error', time.monotonic())
@@ -412,6 +498,7 @@ class SourceLocalizerNode(Node):
         known, have_pose = self._known_microphones(stamp)
         if not have_pose and self.robot_mics:
             self.diag.count('packets without odometry')
+        self._check_geometry(names, known)
         with self._state_lock:
             result = self.localizer.process_packet(frames, names, stamp, known)
             clusters = list(result.clusters) if result.used else []
@@ -443,6 +530,57 @@ class SourceLocalizerNode(Node):
             self.pub_evidence.publish(self._evidence_cloud(evidence, header_stamp))
         self.diag.latency('packet to source (wall)', time.monotonic() - arrival)
 
+    def _check_geometry(self, names, known):
+        """
+        Report what the microphones in use can resolve (array_geometry).
+
+        Analysed when the set of microphones with known positions changes or one of them moved more than
+        `GEOMETRY_MOVE` m since the last analysis; logged when the set or the verdict (rank, coincident
+        pairs, microphones outside the grid) changes.
+        """
+        in_use = tuple(sorted(n for n in names if n in known))
+        positions = np.array([known[n].position for n in in_use], dtype=float).reshape(-1, 3)
+        last = self._geometry_set
+        if (last is not None and last[0] == in_use
+                and np.all(np.linalg.norm(positions - last[1], axis=1) <= GEOMETRY_MOVE)):
+            return
+        if len(in_use) < 2:
+            verdict = (in_use,)
+            text = (f'{len(in_use)} microphone{"" if len(in_use) == 1 else "s"} with known positions '
+                    f'({", ".join(in_use) or "none"}): nothing is resolvable, packets are not used')
+            warn = True
+        else:
+            try:
+                report = analyze_geometry(positions, in_use, grid=self.config.grid,
+                                          min_separation=self.localizer.min_separation)
+            except ValueError as exc:
+                self.get_logger().warning(f'microphone geometry not analysed: {exc}',
+                                          throttle_duration_sec=5.0)
+                return
+            verdict = (in_use, report.rank, tuple(report.degenerate_pairs and
+                                                  [(a, b) for a, b, _ in report.degenerate_pairs]),
+                       tuple(report.outside_grid))
+            text = report.summary()
+            warn = bool(report.warnings)
+            self.diag.set_value('geometry rank', report.rank)
+        self._geometry_set = (in_use, positions)
+        self.diag.set_value('geometry', text)
+        if verdict == self._geometry_verdict:
+            return
+        self._geometry_verdict = verdict
+        self.diag.count('geometry reports')
+        if len(in_use) >= 2:
+            if report.outside_grid:
+                self.diag.count('microphones outside the grid', len(report.outside_grid))
+            if report.degenerate_pairs:
+                self.diag.count('coincident microphone pairs', len(report.degenerate_pairs))
+        line = f'microphones in use: {", ".join(in_use) or "none"}: {text}'
+        if warn:
+            self.diag.count('geometry warnings')
+            self.get_logger().warning(line)
+        else:
+            self.get_logger().info(line)
+
     def _evidence_cloud(self, log_odds, stamp):
         thr = float(self.get_parameter('evidence_threshold').value)
         keep = log_odds > (logit(thr) if 0.0 < thr < 1.0 else (-np.inf if thr <= 0.0 else np.inf))
@@ -471,6 +609,7 @@ class SourceLocalizerNode(Node):
             self._running = False
             self._cv.notify_all()
         self._worker.join(timeout=5.0)
+        self._save_evidence(final=True)
         return super().destroy_node()
 
 
@@ -479,8 +618,8 @@ def main(args=None):
     rclpy.init(args=args)
     try:
         node = SourceLocalizerNode()
-    except (ArrayConfigError, ValueError) as exc:
-        print(f'source_localizer: {exc}', file=sys.stderr)
+    except (ArrayConfigError, ValueError, ParameterException) as exc:  # GridTooLargeError is a ValueError
+        print(f'source_localizer: refused at start-up: {type(exc).__name__}: {exc}', file=sys.stderr)
         rclpy.try_shutdown()
         return 2
     try:
