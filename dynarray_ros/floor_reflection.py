@@ -27,6 +27,19 @@ from collections import deque
 import numpy as np
 
 
+class _PairGeometry:
+    """A pair's positions (3,) m, table half range (s) and table length, as its lookup was built."""
+
+    __slots__ = ('pos_a', 'pos_b', 'max_delay', 'n_table')
+
+    def __init__(self, pos_a, pos_b, max_delay, n_table):
+        self.pos_a, self.pos_b, self.max_delay, self.n_table = pos_a, pos_b, max_delay, n_table
+
+    def same_as(self, other):
+        return (self.n_table == other.n_table and self.max_delay == other.max_delay
+                and np.array_equal(self.pos_a, other.pos_a) and np.array_equal(self.pos_b, other.pos_b))
+
+
 class FloorReflection:
     """
     Summed GCC-PHAT tables per microphone geometry, scored at floor-image TDOAs.
@@ -78,20 +91,23 @@ class FloorReflection:
         Add one packet's tables: list of ``(lookup, table (n_table,))`` from ``SpatialLikelihood``.
 
         ``lookup`` carries ``pos_a``, ``pos_b`` (3,) m, ``max_delay`` s and ``n_table``; the table samples
-        ``[-max_delay, max_delay]`` regularly.  Packets whose lookups are the same objects as the last
-        geometry's (microphones within the move tolerance) are summed into it.
+        ``[-max_delay, max_delay]`` regularly.  A packet whose pairs were built for the same positions as
+        the last geometry's (lookups not rebuilt: microphones within the move tolerance) is summed into it.
         """
         if not pair_tables:
             return
-        lookups = [lk for lk, _ in pair_tables]
+        # only the geometry is kept, not the lookup objects: holding those would keep their (n_cells,)
+        # index arrays alive after the likelihood's cache has let them go
+        geometry = [_PairGeometry(lk.pos_a.copy(), lk.pos_b.copy(), float(lk.max_delay), int(lk.n_table))
+                    for lk, _ in pair_tables]
         last = self._groups[-1] if self._groups else None
-        same = (last is not None and len(last[0]) == len(lookups)
-                and all(a is b for a, b in zip(last[0], lookups)))
+        same = (last is not None and len(last[0]) == len(geometry)
+                and all(g.same_as(h) for g, h in zip(last[0], geometry)))
         if same:
             for acc, (_, t) in zip(last[1], pair_tables):
                 acc += t
         else:
-            self._groups.append((lookups, [np.array(t, dtype=np.float64) for _, t in pair_tables]))
+            self._groups.append((geometry, [np.array(t, dtype=np.float64) for _, t in pair_tables]))
         self.n_packets += 1
 
     def _energy(self, pts):

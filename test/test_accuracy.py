@@ -33,21 +33,18 @@ def errors():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason=(
-    'measured: mean 0.31 m over scenes 0..9 (median 0.04 m, 8 of 10 within 0.06 m); scene 5 takes the '
-    'mirror image of the source about the nearly horizontal microphone plane (all microphones at 1.0-1.2 m), '
-    'scene 7 has a source 4-5 m from the wireless microphones whose weak direct sound loses against ghosts '
-    'near the robot microphones. Issue 2 target 0.15 m not met yet; strict, so it fails once it is met.'))
 def test_mean_error_with_wireless_microphones_is_within_15_cm(errors):
     wireless, _ = errors
     assert np.all(np.isfinite(wireless)), 'a scene produced no source estimate'
+    # measured: 0.128 m (scene 7, a source 4-5 m from all microphones at RT60 0.48 s, still 0.9 m off);
+    # before the span-bias correction of spatial_likelihood 0.31 m
     assert wireless.mean() <= 0.15
 
 
 @pytest.mark.slow
 def test_most_scenes_are_localized_within_15_cm(errors):
     wireless, _ = errors
-    # the typical accuracy, beside the mean target above that two gross failures spoil
+    # the typical accuracy, beside the mean target above that a gross failure can spoil
     assert np.median(wireless) <= 0.15
     assert np.sum(wireless <= 0.15) >= 8
 
