@@ -182,7 +182,7 @@ class Rig:
 
     def set_params(self, node_name, **values):
         client = self.node.create_client(SetParameters, f'{node_name}/set_parameters')
-        assert client.wait_for_service(timeout_sec=10.0)
+        assert client.wait_for_service(timeout_sec=30.0)
         req = SetParameters.Request()
         req.parameters = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
         future = client.call_async(req)
@@ -613,20 +613,31 @@ SET_CASES = [
     (SL, {'odom_tolerance': 0.5}, False), (SL, {'persist_path': '/tmp/elsewhere.npz'}, False),
     (SL, {'mic_timeout': 'two'}, False), (SL, {'mic_timeout': 2.5}, True),
     (ML, {'queue_size': 0}, False), (ML, {'camera_gamma': 2.2}, False), (ML, {'odom_wait': -1.0}, False),
-    (ML, {'odom_wait': 1.5}, True),
+    (ML, {'odom_wait': 1.5}, True), (ML, {'warning_period': -1.0}, False),
+    ('simulator', {'end_delay': -1.0}, False), ('simulator', {'cmd_vel_timeout': 0.0}, False),
+    ('simulator', {'rate_factor': 2.0}, False), ('simulator', {'end_delay': 2.0}, True),
+    ('audio_capture', {'queue_size': 10}, False), ('audio_capture', {'sample_rate': -1.0}, False),
 ]
+NAMESPACE = {SL: '', ML: '/cam', 'simulator': '/simx', 'audio_capture': '/capx'}
 
 
 def test_parameter_sets(rig):
-    for node_name, values, ok in SET_CASES:
-        target = node_name if node_name == SL else f'/cam/{node_name}'
-        results = rig.set_params(target, **values)
-        assert len(results) == 1
-        assert results[0].successful == ok, (node_name, values, results[0].reason)
-        if not ok:
-            assert results[0].reason, (node_name, values)
+    others = [rig.start('simulator', {'run_tour': False, 'wait_for_subscribers': 0.0, 'image_rate': 0.2},
+                        ns='/simx'),
+              rig.start('audio_capture', {'device': 'no_such_device'}, ns='/capx')]
+    try:
+        for node_name, values, ok in SET_CASES:
+            results = rig.set_params(f'{NAMESPACE[node_name]}/{node_name}'.lstrip('/'), **values)
+            assert len(results) == 1
+            assert results[0].successful == ok, (node_name, values, results[0].reason)
+            if not ok:
+                assert results[0].reason, (node_name, values)
+        assert all(p.running() for p in others)
+    finally:
+        for p in others:
+            p.stop()
     rig.set_params(SL, mic_timeout=2.0)
-    rig.set_params('/cam/' + ML, odom_wait=1.0)
+    rig.set_params('cam/' + ML, odom_wait=1.0)
 
 
 def test_slow_consumer_reports_queue_drops(rig):

@@ -112,7 +112,7 @@ class SimulatorNode(Node):
         p('scenario_file', '', _desc('Scenario YAML; empty: the installed config/scenario_default.yaml.',
                                      read_only=True))
         p('rate_factor', 1.0, _desc('Simulated seconds per wall second (1: real time, 5: five times '
-                                    'faster).', 0.01, 100.0))
+                                    'faster).', 0.01, 100.0, read_only=True))
         p('publish_clock', False, _desc('Publish the simulated time on /clock (for use_sim_time).',
                                         read_only=True))
         p('start_time', -1.0, _desc('Stamp of simulated t = 0 (s since the epoch); negative: the wall '
@@ -123,17 +123,20 @@ class SimulatorNode(Node):
                                   0.0, 3600.0))
         p('wait_for_subscribers', 10.0, _desc('Wall time to wait for subscribers on audio, image_raw, '
                                               'camera_info and odom before the clock starts (s); 0: start '
-                                              'at once.', 0.0, 600.0))
+                                              'at once.', 0.0, 600.0, read_only=True))
         p('min_subscribers', 1, ParameterDescriptor(
             description='Subscribers of each of audio, image_raw, camera_info and odom that '
                         'wait_for_subscribers waits for.',
             read_only=True, integer_range=[IntegerRange(from_value=0, to_value=100, step=1)]))
-        p('odom_rate', 30.0, _desc('Odometry messages per simulated second (Hz).', 1.0, 1000.0))
+        p('odom_rate', 30.0, _desc('Odometry messages per simulated second (Hz).', 1.0, 1000.0,
+                                   read_only=True))
         p('image_rate', 0.0, _desc('Camera images per simulated second (Hz); 0: the scenario\'s rate.',
-                                   0.0, 100.0))
-        p('ground_truth_rate', 1.0, _desc('ground_truth/* messages per simulated second (Hz).', 0.01, 100.0))
+                                   0.0, 100.0, read_only=True))
+        p('ground_truth_rate', 1.0, _desc('ground_truth/* messages per simulated second (Hz).', 0.01, 100.0,
+                                          read_only=True))
         p('cmd_vel_timeout', 0.5, _desc('A cmd_vel command holds for this long (simulated s).', 0.01, 10.0))
-        p('max_duration', 0.0, _desc('Stop after this much simulated time (s); 0: no limit.', 0.0, 1e7))
+        p('max_duration', 0.0, _desc('Stop after this much simulated time (s); 0: no limit.', 0.0, 1e7,
+                                     read_only=True))
 
         gp = self.get_parameter
         self.config = load_array_config(gp('array_file').value or str(default_array_file()))

@@ -205,7 +205,6 @@ class SourceLocalizerNode(Node):
         self.robot_mics = [m for m in self.config.microphones if m.mount == 'robot']
         self.names = self.config.names
         self.channel_of = {m.name: m.channel for m in self.config.microphones}
-        self._centers = self.config.grid.centers()
         self.poses = PoseBuffer(tolerance_s=gp('odom_tolerance').value)
         self.wireless = WirelessMicrophoneStore()
         self.diag = Diagnostics(f'dynarray_ros: {self.get_name()}',
@@ -270,8 +269,8 @@ class SourceLocalizerNode(Node):
             return
         with self._state_lock:
             updates = int(self.localizer.evidence.n_updates)
-            if updates == self._saved_updates:
-                return
+            if updates == self._saved_updates or (updates == 0 and self._saved_updates is None):
+                return  # unchanged, or nothing learnt yet (no empty file written over a missing one)
             try:
                 grid_persistence.save_evidence(self._persist_path, self.localizer.evidence)
             except (OSError, TypeError) as exc:  # PersistError is an OSError
@@ -592,7 +591,14 @@ class SourceLocalizerNode(Node):
             value = np.clip(log_odds[keep] / peak, 0.0, 1.0) if peak > 0 else np.zeros(int(keep.sum()))
         else:
             value = sigmoid(log_odds[keep])
-        return conv.evidence_cloud(self._centers[keep], value, self.world_frame, stamp)
+        return conv.evidence_cloud(self._cell_centers(np.flatnonzero(keep)), value, self.world_frame, stamp)
+
+    def _cell_centers(self, flat):
+        """Centres (n, 3) m of the cells with flat indices ``flat`` (n,): only those, not the whole grid."""
+        grid = self.config.grid
+        ix, iy, iz = np.unravel_index(flat, grid.shape)
+        return np.stack([grid.axis_centers(0)[ix], grid.axis_centers(1)[iy], grid.axis_centers(2)[iz]],
+                        axis=1)
 
     def _publish_diagnostics(self):
         now = time.monotonic()
