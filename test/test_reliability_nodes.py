@@ -407,7 +407,8 @@ def test_no_odometry_and_too_few_microphones(rig):
     rig.send(rig.packet(late))
     assert rig.spin_until(lambda: rig.count(SL, 'packets not used') == not_used + 1 and rig.idle(), 20.0)
     assert not rig.used(late)
-    assert any(key.startswith('not used: too few') for key in rig.diag[SL]), rig.diag[SL]
+    assert rig.count(SL, 'not used: too few microphones with known positions') >= 1, rig.diag[SL]
+    assert 'too few microphones' in rig.value(SL, 'last reason not used')
     assert 'nothing is resolvable' in rig.value(SL, 'geometry')
     # a fresh sighting, then the microphones' DELETE: lost from the DELETE's stamp on
     rig.microphones(rig.stamp(late + 1) - 0.05)

@@ -20,6 +20,7 @@ been processed (while that stream advances: ``mic_wait``), so replays at any spe
 
 from collections import deque
 import math
+import re
 import sys
 import threading
 import time
@@ -511,7 +512,9 @@ class SourceLocalizerNode(Node):
         self.diag.tick('processed packets', done)
         if not result.used:
             self.diag.count('packets not used')
-            self.diag.count(f'not used: {result.reason}')
+            # one counter per kind of reason (the details, e.g. which microphones, vary per packet)
+            self.diag.count('not used: ' + re.split(r'[(:;]', result.reason, maxsplit=1)[0].strip())
+            self.diag.set_value('last reason not used', result.reason)
             return
         self.diag.count('packets used')
         self.diag.set_value('microphones in use', ', '.join(result.mic_ids))
