@@ -9,8 +9,9 @@ Procedure (what a user does on the robot):
 2. the paper's focal-length refinement on a separate set of rendered fiducial scenes at known separations
    (``calibration.refine_focal_length``, fitting the focal length and the detector's edge offset);
 3. the two tests of Figure 2 with 0.12 m markers (config/array.yaml):
-   *depth*: marker A at 1.5 m, marker B 0.2 m beside it and moved away along the optical axis until the
-   centre separation is s (at s = 2 m, B is 3.49 m away); *horizontal*: both at 1.5 m, s apart.
+   *depth*: marker A at 1.5 m, marker B 0.28 m beside it (their prints must not overlap) and moved away
+   along the optical axis until the centre separation is s (at s = 2 m, B is 3.48 m away); *horizontal*:
+   both at 1.5 m, s apart.
 
 Every trial is a new still scene (poses jittered by 2 cm, tilts and roll up to 10 deg, new light, blur and
 backdrop) seen for ``--frames`` frames; a frame's error is measured - true distance, and the frame-averaged
@@ -44,7 +45,7 @@ ROOT = Path(__file__).resolve().parents[1]
 DEPTH_SEPARATIONS = (0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 1.75, 2.0)
 HORIZONTAL_SEPARATIONS = (0.25, 0.5, 0.75, 1.0, 1.25, 1.5)
 BASE_DEPTH = 1.5
-SIDE_OFFSET = 0.2
+MOUNT_MARGIN = 0.02  # m of mount plate around the quiet zone (vision_scenes.realistic_options)
 GROSS_ERROR = 0.05  # m
 
 
@@ -54,12 +55,24 @@ def study_camera(resolution=1):
                                 distortion_model='plumb_bob', frame_id='camera_optical')
 
 
-def pair_scene(test, separation, rng, marker_size):
+def default_side_offset(marker_size):
+    """
+    Sideways centre distance of the depth test's tags, m: their prints must not overlap in the image.
+
+    Each print is the tag, a one-cell quiet zone (marker_size / 6 for 4x4 tags) and the mount plate; two
+    prints a print-width apart just touch in the image whatever their depths, so 8 cm more leave room for
+    the 2 cm jitter and 10 deg tilts: 0.28 m for 0.12 m tags.  (0.2 m, used before, hid part of the far
+    tag's quiet zone behind the near tag's mount in about half of the trials.)
+    """
+    return 2.0 * (marker_size / 2.0 + marker_size / 6.0 + MOUNT_MARGIN) + 0.08
+
+
+def pair_scene(test, separation, rng, marker_size, side_offset=None):
     """Build a two-marker scene of the depth or the horizontal test at centre separation ``separation`` m."""
     jitter = lambda: rng.uniform(-0.02, 0.02, 3)  # noqa: E731
     y = rng.uniform(-0.1, 0.1)
     if test == 'depth':
-        side = max(SIDE_OFFSET, 1.7 * marker_size)  # bigger tags further apart, so B is not hidden
+        side = default_side_offset(marker_size) if side_offset is None else float(side_offset)
         a = np.array([-side / 2, y, BASE_DEPTH])
         b = np.array([side / 2, y, BASE_DEPTH + math.sqrt(max(separation ** 2 - side ** 2, 0.0))])
     else:
@@ -73,7 +86,8 @@ def pair_scene(test, separation, rng, marker_size):
     return FiducialScene(poses, marker_size)
 
 
-def measure(system, detector, camera_true, test, separation, trials, frames, rng, marker_size):
+def measure(system, detector, camera_true, test, separation, trials, frames, rng, marker_size,
+            side_offset=None):
     """
     Frame errors and frame-averaged errors (m) of ``trials`` scenes; missing detections counted.
 
@@ -82,7 +96,7 @@ def measure(system, detector, camera_true, test, separation, trials, frames, rng
     """
     frame_err, avg_err, missing = [], [], 0
     for _ in range(trials):
-        scene = pair_scene(test, separation, rng, marker_size)
+        scene = pair_scene(test, separation, rng, marker_size, side_offset)
         found = detect_frames(scene, camera_true, detector, frames, rng)
         centres = [marker_centres(f, system.camera, system.marker_size) for f in found]
         centres = [c for c in centres if 7 in c and 8 in c]
@@ -109,12 +123,13 @@ def expected_mae(mean, std, k):
 def run(refinement=None, gamma=2.2, trials=10, frames=4, seed=0, marker_size=MARKER_SIZE, resolution=1,
         calib=None, tests=('depth', 'horizontal'), depth_seps=DEPTH_SEPARATIONS,
         horizontal_seps=HORIZONTAL_SEPARATIONS, n_board_views=15, n_ref_scenes=8, ref_frames=3,
-        board_spp=16, log=print):
+        board_spp=16, side_offset=None, pattern_fit=True, log=print):
     """Calibrate on renders, then run both tests; returns a JSON-able dict of the results (cm)."""
     t0 = time.time()
     rng = np.random.default_rng(seed)
     camera_true = study_camera(resolution)
-    detector = make_detector(refinement, gamma)
+    extra = {} if pattern_fit else {'model_refine_max_side_px': 0.0}
+    detector = make_detector(refinement, gamma, **extra)
     if calib is None:
         calib = board_calibration(rng, n_board_views, camera_true=camera_true, samples_per_pixel=board_spp,
                                   log=log)
@@ -124,6 +139,8 @@ def run(refinement=None, gamma=2.2, trials=10, frames=4, seed=0, marker_size=MAR
         log('  ' + line)
     ref = system.refinement
     out = {'refinement': refinement or 'default', 'gamma': gamma, 'marker_size': marker_size,
+           'pattern_fit': pattern_fit,
+           'side_offset': default_side_offset(marker_size) if side_offset is None else side_offset,
            'resolution': [camera_true.width, camera_true.height], 'trials': trials, 'frames': frames,
            'calibration': {'board_fx': system.board_camera.fx, 'board_fy': system.board_camera.fy,
                            'board_cx': system.board_camera.cx, 'board_cy': system.board_camera.cy,
@@ -134,11 +151,12 @@ def run(refinement=None, gamma=2.2, trials=10, frames=4, seed=0, marker_size=MAR
                            'focal_scale': ref.focal_scale, 'focal_scale_std': ref.focal_scale_std},
            'tests': {}}
     # what the node runs after calibration: the same detector with the fitted edge offset
-    calibrated = make_detector(refinement, gamma, edge_offset_px=system.edge_offset_px)
+    calibrated = make_detector(refinement, gamma, edge_offset_px=system.edge_offset_px, **extra)
     for test in tests:
         rows = []
         for s in (depth_seps if test == 'depth' else horizontal_seps):
-            fe, ae, miss = measure(system, calibrated, camera_true, test, s, trials, frames, rng, marker_size)
+            fe, ae, miss = measure(system, calibrated, camera_true, test, s, trials, frames, rng, marker_size,
+                                   side_offset)
             row = {'separation': s, 'n_frames': int(fe.size), 'missing_frames': int(miss),
                    'frame_mae_cm': 100 * float(np.mean(np.abs(fe))) if fe.size else float('nan'),
                    'frame_mean_cm': 100 * float(np.mean(fe)) if fe.size else float('nan'),
@@ -166,15 +184,15 @@ def run(refinement=None, gamma=2.2, trials=10, frames=4, seed=0, marker_size=MAR
 
 
 def demosaic_comparison(n_scenes=30, seed=11, methods=('bilinear', 'edge_aware', 'vng'), gamma=2.2,
-                        refinement=None):
+                        refinement=None, pattern_fit=True):
     """
     Inter-fiducial distance error (m) per demosaic method on the same scenes and noise (true camera).
 
     Depth pairs 0.5-1.5 m apart, the near tag at 1.5 m; returns {method: errors (n_scenes,)} (NaN when a
-    tag was missed).
+    tag was missed).  ``pattern_fit=False``: the edge fit alone.
     """
     camera = study_camera()
-    detector = make_detector(refinement, gamma)
+    detector = make_detector(refinement, gamma, **({} if pattern_fit else {'model_refine_max_side_px': 0.0}))
     out = {}
     for method in methods:
         rng = np.random.default_rng(seed)
@@ -244,6 +262,10 @@ def main(argv=None):
     p.add_argument('--ref-frames', type=int, default=3, help='frames per refinement scene')
     p.add_argument('--depth-seps', default=None, help='comma-separated depth separations, m')
     p.add_argument('--horizontal-seps', default=None, help='comma-separated horizontal separations, m')
+    p.add_argument('--side-offset', type=float, default=None,
+                   help='sideways distance of the depth test tags, m (default: prints do not overlap)')
+    p.add_argument('--no-pattern-fit', action='store_true',
+                   help="edge fit only (DetectorParams.model_refine_max_side_px = 0)")
     p.add_argument('--plot', default=str(ROOT / 'docs' / 'figures' / 'figure2.png'), help="'' for none")
     p.add_argument('--json', default=None, help='write the results here')
     args = p.parse_args(argv)
@@ -283,7 +305,8 @@ def main(argv=None):
     if args.horizontal_seps:
         seps['horizontal_seps'] = tuple(float(x) for x in args.horizontal_seps.split(','))
     result = run(args.refinement, args.gamma, args.trials, args.frames, args.seed, args.marker_size,
-                 args.resolution, n_ref_scenes=args.ref_scenes, ref_frames=args.ref_frames, **seps)
+                 args.resolution, n_ref_scenes=args.ref_scenes, ref_frames=args.ref_frames,
+                 side_offset=args.side_offset, pattern_fit=not args.no_pattern_fit, **seps)
     if args.plot:
         plot(result, Path(args.plot))
         print(f'wrote {args.plot}')

@@ -202,21 +202,50 @@ def detect_frames(scene, camera_true, detector, n_frames, rng, options_fn=realis
     return (frames, truths) if return_true else frames
 
 
-def refinement_scenes(rng, n_scenes=8, marker_size=MARKER_SIZE):
-    """Scenes for the focal refinement: four markers spread in depth (1-3.5 m) or sideways (1.2-2.5 m)."""
+def prints_overlap(positions, marker_size, mount_margin=0.02, margin=0.02):
+    """
+    Whether any two marker prints at ``positions`` (n, 3) m overlap in the image (bounding circles).
+
+    A print is the tag, its one-cell quiet zone (4x4 tags: ``marker_size / 6``) and the mount plate; its
+    circle has radius ``(half-diagonal + margin) / z`` in normalized image coordinates.
+    """
+    p = np.asarray(positions, dtype=float)
+    half = marker_size / 2.0 + marker_size / 6.0 + mount_margin
+    r = (math.sqrt(2.0) * half + margin) / p[:, 2]
+    uv = p[:, :2] / p[:, 2:3]
+    for i in range(len(p)):
+        for j in range(i + 1, len(p)):
+            if np.linalg.norm(uv[i] - uv[j]) < r[i] + r[j]:
+                return True
+    return False
+
+
+def refinement_scenes(rng, n_scenes=8, marker_size=MARKER_SIZE, max_draws=200):
+    """
+    Scenes for the focal refinement: four markers spread in depth (1-3.5 m) or sideways (1.2-2.5 m).
+
+    Layouts whose prints would overlap in the image are drawn again (a user lays the tags out so that
+    none hides part of another's quiet zone or mount; a hidden quiet zone biases the far tag's corners
+    and, through the refinement, the focal length).
+    """
     scenes = []
     for k in range(n_scenes):
+        for _ in range(max_draws):
+            if k % 2 == 0:  # a row receding from the camera
+                zs = np.sort(rng.uniform(1.0, 3.5, 4))
+                xs = np.array([-0.35, -0.12, 0.12, 0.35])[rng.permutation(4)] * (1.0 + 0.3 * rng.random())
+                ys = rng.uniform(-0.15, 0.15, 4)
+            else:  # a row across the view
+                z0 = rng.uniform(1.2, 2.5)
+                half = 0.75 * z0 * math.tan(math.radians(27.0))
+                xs = np.linspace(-half, half, 4) + rng.uniform(-0.03, 0.03, 4)
+                zs = z0 + rng.uniform(-0.05, 0.05, 4)
+                ys = rng.uniform(-0.2, 0.2, 4)
+            if not prints_overlap(np.stack([xs, ys, zs], axis=1), marker_size):
+                break
+        else:
+            raise RuntimeError(f'no refinement layout without overlapping prints in {max_draws} draws')
         poses = {}
-        if k % 2 == 0:  # a row receding from the camera
-            zs = np.sort(rng.uniform(1.0, 3.5, 4))
-            xs = np.array([-0.35, -0.12, 0.12, 0.35])[rng.permutation(4)] * (1.0 + 0.3 * rng.random())
-            ys = rng.uniform(-0.15, 0.15, 4)
-        else:  # a row across the view
-            z0 = rng.uniform(1.2, 2.5)
-            half = 0.75 * z0 * math.tan(math.radians(27.0))
-            xs = np.linspace(-half, half, 4) + rng.uniform(-0.03, 0.03, 4)
-            zs = z0 + rng.uniform(-0.05, 0.05, 4)
-            ys = rng.uniform(-0.2, 0.2, 4)
         for j, mid in enumerate((10, 11, 12, 13)):
             poses[mid] = facing_pose(np.array([xs[j], ys[j], zs[j]]), tilt_deg=rng.uniform(-15, 15, 2),
                                      roll_deg=rng.uniform(-10, 10))

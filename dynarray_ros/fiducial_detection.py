@@ -168,6 +168,13 @@ class DetectorParams:
         Minimum black/white difference, grey levels, of an edge profile used by ``'edge'``.
     edge_passes : int
         Line-fit passes of ``'edge'`` (each re-centres the edge profiles on the previous corners).
+    model_refine_max_side_px : float
+        With ``'edge'``: markers whose mean side is at most this (px) get their corners from a fit of
+        the blurred printed pattern (:func:`refine_corners_model`; CPU per marker 15 ms at 19 px, 30 ms
+        at 33 px, 100 ms at 66 px): about half the per-scene corner error of the edge fit.  0 turns it
+        off.
+    model_refine_margin_cells : float
+        White quiet zone the pattern fit uses, bit cells (the print must have at least this much).
     camera_gamma : float
         Encoding gamma of the camera (output = linear ** (1 / gamma)); 1 for a linear camera, about 2.2
         for sRGB-like output.  Values other than 1 are undone before detection (a uint8 lookup for
@@ -205,6 +212,8 @@ class DetectorParams:
     detect_inverted_marker: bool = False
     min_edge_contrast: float = 8.0
     edge_passes: int = 2
+    model_refine_max_side_px: float = 80.0
+    model_refine_margin_cells: float = 0.5
     camera_gamma: float = 1.0
     edge_offset_px: float = 0.0
 
@@ -229,6 +238,8 @@ class DetectorParams:
             raise ValueError('upscale_factor must be within 1..8')
         if int(self.edge_passes) < 1:
             raise ValueError('edge_passes must be >= 1')
+        if not 0.0 <= float(self.model_refine_margin_cells) <= 2.0:
+            raise ValueError('model_refine_margin_cells must be within 0..2 cells')
         if not (math.isfinite(float(self.camera_gamma)) and 0.2 <= float(self.camera_gamma) <= 5.0):
             raise ValueError('camera_gamma must be within 0.2..5 (1 = linear camera), got %r'
                              % (self.camera_gamma,))
@@ -581,6 +592,210 @@ def refine_corners_edge(gray, corners, n_cells, iterations=2, min_contrast=8.0):
     return c + origin
 
 
+def marker_black_cells(dictionary, marker_id, n_cells):
+    """
+    Return the printed pattern of one marker: ``(n_cells, n_cells)`` bool, True = black, row 0 at the top.
+
+    ``n_cells`` counts the black border (one cell each side); corner 0 of a ``Detection`` is the top-left
+    of this grid.
+    """
+    if hasattr(cv2.aruco, 'generateImageMarker'):
+        img = cv2.aruco.generateImageMarker(dictionary, int(marker_id), int(n_cells), borderBits=1)
+    else:  # OpenCV < 4.7
+        img = cv2.aruco.drawMarker(dictionary, int(marker_id), int(n_cells), borderBits=1)
+    return np.asarray(img) < 128
+
+
+def _homography4(a, b):
+    """Exact float64 homography (3, 3) mapping the 4 points ``a`` (4, 2) onto ``b`` (4, 2)."""
+    A = np.zeros((8, 8))
+    r = np.zeros(8)
+    for i in range(4):
+        x, y = a[i]
+        u, v = b[i]
+        A[2 * i] = [x, y, 1.0, 0.0, 0.0, 0.0, -u * x, -u * y]
+        A[2 * i + 1] = [0.0, 0.0, 0.0, x, y, 1.0, -v * x, -v * y]
+        r[2 * i], r[2 * i + 1] = u, v
+    return np.append(np.linalg.solve(A, r), 1.0).reshape(3, 3)
+
+
+def refine_corners_model(image, corners, black_cells, margin_cells=0.5, sigma0_px=0.8, max_move_px=1.0,
+                         min_contrast=8.0, return_info=False):
+    """
+    Corners of a decoded marker from a least-squares fit of its blurred printed pattern to the pixels.
+
+    On small tags (below ~40 px side, ~3 px per bit) the half-level edge fit has few pixels per side and
+    the bits next to the border pull its black level: measured 0.036 px per-side scatter at 19 px, fixed
+    per scene.  Here every pixel of the marker and of ``margin_cells`` of its white quiet zone is
+    modelled as ``W(x) (1 - M(x)) + B(x) M(x)``, with ``M`` the black-cell coverage of the known pattern
+    through the homography of the four corners, blurred by a Gaussian of ``sigma`` (defocus, demosaic
+    and pixel area together; separable along the marker axes, its local scale from the homography), and
+    ``W``, ``B`` white and black levels that vary linearly across the marker (lighting gradient).  The
+    levels are solved linearly inside a Gauss-Newton fit of the 8 corner coordinates and ``sigma``; a
+    second fit leaves out gross outliers and every third of a side's quiet zone that came out darker
+    than the white of the bits (a neighbour's mount covering it: up to 0.5 px on that side otherwise).
+    Measured at 19 px (realistic renders, gamma-linearized): per-side scatter 0.016 px, and the
+    per-scene depth scatter at 3.5 m 0.41 cm against 1.16 cm for ``'edge'``.
+
+    Parameters
+    ----------
+    image : ndarray, shape (h, w), float or uint8
+        Linear-light grey image (undo the camera gamma first).
+    corners : array_like, shape (4, 2)
+        Start corners, px (from ``refine_corners_edge``), in ``Detection`` order.
+    black_cells : ndarray, shape (n, n), bool
+        The printed pattern, border included (:func:`marker_black_cells`).
+    margin_cells : float
+        Width of the quiet zone used, in bit cells (the print must be white that far out).
+    sigma0_px : float
+        Start blur, px.
+    max_move_px : float
+        Largest corner move accepted, px.
+    min_contrast : float
+        Smallest fitted white - black difference accepted, grey levels.
+    return_info : bool
+        Also return a dict with ``sigma`` (px), ``rms`` (grey levels), ``contrast``, ``outliers``
+        (pixels left out of the second fit), ``accepted``.
+
+    Returns
+    -------
+    ndarray, shape (4, 2)
+        The fitted corners, px; the start corners when the fit is not trusted (a corner at the move
+        bound, too little contrast, an inverted print, residuals above a third of the contrast).
+
+    """
+    from scipy.optimize import least_squares
+    from scipy.special import ndtr
+    img = np.asarray(image)
+    c0 = np.asarray(corners, dtype=np.float64).reshape(4, 2)
+    cells = np.asarray(black_cells, dtype=np.float64)
+    n = cells.shape[0]
+    info = {'sigma': float('nan'), 'rms': float('nan'), 'contrast': float('nan'), 'outliers': 0,
+            'accepted': False}
+    done = (lambda q: (q, info)) if return_info else (lambda q: q)
+    side = float(np.mean(np.linalg.norm(c0 - np.roll(c0, -1, axis=0), axis=1)))
+    if not np.all(np.isfinite(c0)) or side < 4.0:
+        return done(c0)
+    pad = int(math.ceil(margin_cells * side / n + 2.0 * max_move_px)) + 2
+    h, w = img.shape[:2]
+    x0, y0 = max(int(np.floor(c0[:, 0].min())) - pad, 0), max(int(np.floor(c0[:, 1].min())) - pad, 0)
+    x1 = min(int(np.ceil(c0[:, 0].max())) + pad + 1, w)
+    y1 = min(int(np.ceil(c0[:, 1].max())) + pad + 1, h)
+    centre = c0.mean(axis=0)
+    ys, xs = np.mgrid[y0:y1, x0:x1]
+    P = np.stack([xs.ravel(), ys.ravel()], axis=1).astype(np.float64) - centre
+    obs = np.asarray(img[y0:y1, x0:x1], dtype=np.float64).ravel()
+    grid = np.array([[0.0, 0.0], [n, 0.0], [n, n], [0.0, n]])
+    try:
+        H0 = _homography4(c0 - centre, grid)
+    except np.linalg.LinAlgError:
+        return done(c0)
+    uv0 = (P @ H0[:2, :2].T + H0[:2, 2]) / (P @ H0[2, :2] + H0[2, 2])[:, None]
+    keep = np.all((uv0 >= -margin_cells) & (uv0 <= n + margin_cells), axis=1)
+    P, obs = P[keep], obs[keep]
+    if len(obs) < 4 * n * n:  # the marker is cut by the image border
+        return done(c0)
+    X = P / side
+    X1 = np.c_[np.ones(len(X)), X]
+    edges = np.arange(n + 1, dtype=np.float64)
+    # the quiet zone beyond each side (a neighbour's mount or a shadow may darken one of them)
+    outside = np.any((uv0[keep] < 0) | (uv0[keep] > n), axis=1)
+    du, dv = uv0[keep, 0] - 0.5 * n, uv0[keep, 1] - 0.5 * n
+    sector = np.where(np.abs(du) >= np.abs(dv), np.where(du < 0, 0, 1), np.where(dv < 0, 2, 3))
+    along = np.where(sector < 2, uv0[keep, 1], uv0[keep, 0]) * (3.0 / n)   # thirds of each side
+    bands = [outside & (sector == k) & (np.clip(along.astype(int), 0, 2) == j)
+             for k in range(4) for j in range(3)]
+    A = np.empty((len(obs), 6))
+
+    def geometry(q):
+        Hi = _homography4(q.reshape(4, 2) - centre, grid)
+        wq = P @ Hi[2, :2] + Hi[2, 2]
+        return (P @ Hi[:2, :2].T + Hi[:2, 2]) / wq[:, None], Hi, wq
+
+    def model(p, jacobian=False):
+        q = c0.ravel() + p[:8]
+        sigma = math.exp(p[8])
+        uv, Hi, wq = geometry(q)
+        # blur scale in cells along each marker axis: sigma times |d(u or v)/d(pixel)|
+        su = sigma * np.hypot(*(Hi[0, :2][None, :] - uv[:, :1] * Hi[2, :2][None, :]).T) / np.abs(wq)
+        sv = sigma * np.hypot(*(Hi[1, :2][None, :] - uv[:, 1:] * Hi[2, :2][None, :]).T) / np.abs(wq)
+        au = (uv[:, :1] - edges[None, :]) / su[:, None]
+        av = (uv[:, 1:] - edges[None, :]) / sv[:, None]
+        Fu, Fv = ndtr(au), ndtr(av)
+        wu, wv = Fu[:, :-1] - Fu[:, 1:], Fv[:, :-1] - Fv[:, 1:]   # cell weights along u, v
+        cv_ = wv @ cells                                           # (m, n): rows summed with v weights
+        Mb = (cv_ * wu).sum(axis=1)                                # black coverage
+        Mw = 1.0 - Mb                                              # white bits and quiet zone
+        A[:, 0], A[:, 1], A[:, 2] = Mw, X[:, 0] * Mw, X[:, 1] * Mw
+        A[:, 3], A[:, 4], A[:, 5] = Mb, X[:, 0] * Mb, X[:, 1] * Mb
+        Aw = A * wts[:, None]
+        coef = np.linalg.solve(Aw.T @ A + 1e-9 * np.eye(6), Aw.T @ obs)
+        r = (A @ coef - obs) * wts
+        if not jacobian:
+            return r, coef
+        # d r / d p with the levels held (variable projection, Kaufman's approximation)
+        gu = np.exp(-0.5 * au * au) / math.sqrt(2.0 * math.pi)
+        gv = np.exp(-0.5 * av * av) / math.sqrt(2.0 * math.pi)
+        dwu = (gu[:, :-1] - gu[:, 1:]) / su[:, None]              # d wu / d u
+        dwv = (gv[:, :-1] - gv[:, 1:]) / sv[:, None]
+        cu_ = wu @ cells.T                                         # (m, n): columns summed with u weights
+        dM_du = (cv_ * dwu).sum(axis=1)
+        dM_dv = (cu_ * dwv).sum(axis=1)
+        # d/d log sigma: a = (u - e) / s  ->  d w / d log s = -(g(a_lo) a_lo - g(a_hi) a_hi)
+        swu = -(gu[:, :-1] * au[:, :-1] - gu[:, 1:] * au[:, 1:])
+        swv = -(gv[:, :-1] * av[:, :-1] - gv[:, 1:] * av[:, 1:])
+        dM_ds = (cv_ * swu).sum(axis=1) + (cu_ * swv).sum(axis=1)
+        level = X1 @ (coef[3:] - coef[:3])                         # black - white
+        J = np.empty((len(obs), 9))
+        eps = 1e-5
+        for k in range(8):  # the geometry alone (no erf): cheap finite differences of uv
+            dq = q.copy()
+            dq[k] += eps
+            duv = (geometry(dq)[0] - uv) / eps
+            J[:, k] = level * (dM_du * duv[:, 0] + dM_dv * duv[:, 1])
+        J[:, 8] = level * dM_ds
+        return r, coef, J * wts[:, None]
+
+    def residuals(p):
+        return model(p)[0]
+
+    def jac(p):
+        return model(p, jacobian=True)[2]
+
+    p0 = np.zeros(9)
+    p0[8] = math.log(sigma0_px)
+    lo = np.r_[np.full(8, -max_move_px), math.log(0.2)]
+    hi = np.r_[np.full(8, max_move_px), math.log(4.0)]
+    wts = np.ones(len(obs))
+    try:
+        sol = least_squares(residuals, p0, jac=jac, bounds=(lo, hi), x_scale=np.r_[np.full(8, 0.05), 0.1],
+                            xtol=1e-3, ftol=1e-6, max_nfev=30)
+        _, coef = model(sol.x)
+        # once more without gross outliers: a neighbour or its mount covering part of the quiet zone,
+        # specular spots; they pull the sides by up to 0.5 px otherwise (measured at 19 px)
+        mad = 1.4826 * float(np.median(np.abs(sol.fun)))
+        contrast = abs(float(coef[0] - coef[3]))
+        bad = np.abs(sol.fun) > max(5.0 * mad, 0.12 * contrast)
+        # and without any third of a side's quiet zone that is darker than the white of the bits
+        for band in bands:
+            if band.sum() >= 3 and float(np.median(sol.fun[band])) > 0.04 * contrast:
+                bad |= band
+        if 0 < bad.sum() <= 0.35 * len(obs):
+            wts = (~bad).astype(np.float64)
+            sol = least_squares(residuals, sol.x, jac=jac, bounds=(lo, hi),
+                                x_scale=np.r_[np.full(8, 0.05), 0.1], xtol=1e-3, ftol=1e-6, max_nfev=30)
+            _, coef = model(sol.x)
+    except (np.linalg.LinAlgError, ValueError):
+        return done(c0)
+    info.update(sigma=math.exp(sol.x[8]), rms=float(np.sqrt(np.sum(sol.fun ** 2) / max(wts.sum(), 1.0))),
+                contrast=float(coef[0] - coef[3]), outliers=int(len(obs) - wts.sum()))
+    if (np.abs(sol.x[:8]).max() > 0.95 * max_move_px or not info['contrast'] >= min_contrast
+            or info['rms'] > info['contrast'] / 3.0 or not np.all(np.isfinite(sol.x))):
+        return done(c0)
+    info['accepted'] = True
+    return done((c0.ravel() + sol.x[:8]).reshape(4, 2))
+
+
 def _fit_line(points):
     """Total-least-squares line through points (m, 2): (centroid (2,), unit direction (2,))."""
     m = points.mean(axis=0)
@@ -623,6 +838,8 @@ class FiducialDetector:
         self.n_upscaled = 0
         self.n_skipped_candidates = 0
         self.n_model_decoded = 0
+        self.n_model_refined = 0
+        self._cells = {}
         self.random_match_rate = random_match_rate(self.dictionary, self.params.error_correction_rate)
         # a second pass tries ~10 more quads per image; only where a random pattern rarely decodes
         self.second_pass = self.random_match_rate <= self.params.second_pass_max_match_rate
@@ -675,6 +892,8 @@ class FiducialDetector:
             if self.params.corner_refinement == 'edge':
                 c = refine_corners_edge(fine, c, self.n_cells, iterations=self.params.edge_passes,
                                         min_contrast=self.params.min_edge_contrast)
+                if 0 < _perimeter(c) / 4.0 <= float(self.params.model_refine_max_side_px):
+                    c = self._model_refine(fine, c, int(i))
             if self.params.edge_offset_px != 0.0:
                 c = offset_quad(c, float(self.params.edge_offset_px))
             if not np.all(np.isfinite(c)):
@@ -683,6 +902,15 @@ class FiducialDetector:
             out.append(Detection(id=int(i), corners=np.asarray(c, dtype=np.float64),
                                  perimeter_px=_perimeter(c), upscaled=up))
         return out
+
+    def _model_refine(self, image, corners, marker_id):
+        cells = self._cells.get(marker_id)
+        if cells is None:
+            cells = self._cells[marker_id] = marker_black_cells(self.dictionary, marker_id, self.n_cells)
+        q, info = refine_corners_model(image, corners, cells, self.params.model_refine_margin_cells,
+                                       min_contrast=self.params.min_edge_contrast, return_info=True)
+        self.n_model_refined += int(info['accepted'])
+        return q
 
     def _subpixel(self, gray, corners):
         side = _perimeter(corners) / 4.0

@@ -130,7 +130,7 @@ def test_camera_gamma_removes_the_gamma_shrink_and_edge_offset_moves_the_sides()
 
     plain, _ = bias(DetectorParams())
     linear, found = bias(DetectorParams(camera_gamma=2.2))
-    assert plain < -0.15, plain  # the square measured too small
+    assert plain < -0.1, plain  # the square measured too small (edge fit alone: -0.5 px)
     assert abs(linear) < 0.08, linear
     shifted, moved = bias(DetectorParams(camera_gamma=2.2, edge_offset_px=0.25))
     assert abs(shifted - linear - 0.25 * np.sqrt(2)) < 0.03  # corners move along the diagonal
@@ -140,6 +140,42 @@ def test_camera_gamma_removes_the_gamma_shrink_and_edge_offset_moves_the_sides()
         FiducialDetector('DICT_4X4_50', DetectorParams(camera_gamma=0.0))
     with pytest.raises(ValueError, match='edge_offset_px'):
         FiducialDetector('DICT_4X4_50', DetectorParams(edge_offset_px=float('nan')))
+
+
+def _side_offsets(corners, truth):
+    """Mean outward offset (4,) px of each detected side from the true side line."""
+    centre = truth.mean(axis=0)
+    out = []
+    for i in range(4):
+        p, q = truth[i], truth[(i + 1) % 4]
+        d = (q - p) / np.linalg.norm(q - p)
+        n = np.array([d[1], -d[0]])
+        n = n if n @ (p - centre) > 0 else -n
+        out.append(0.5 * ((corners[i] - p) @ n + (corners[(i + 1) % 4] - p) @ n))
+    return np.array(out)
+
+
+def test_pattern_fit_beats_the_edge_fit_on_small_tags():
+    """19 px tags (3.5 m), Bayer + gamma + blur + noise: the blurred-pattern fit beats the edge fit."""
+    rng = np.random.default_rng(8)
+    plain = FiducialDetector('DICT_4X4_50', DetectorParams(camera_gamma=2.2, model_refine_max_side_px=0))
+    model = FiducialDetector('DICT_4X4_50', DetectorParams(camera_gamma=2.2))
+    err = {'edge': [], 'model': []}
+    for k in range(8):
+        pose = facing(3.5 + rng.uniform(-0.1, 0.1), rng.uniform(-10, 10), rng.uniform(-0.3, 0.3),
+                      rng.uniform(-0.2, 0.2), rng.uniform(-10, 10))
+        opts = RenderOptions(defocus_sigma_px=rng.uniform(0.5, 0.8), read_noise=0.004, gamma=2.2,
+                             full_well_electrons=8000.0, bayer_pattern='rggb', demosaic_method='edge_aware',
+                             light_gradient=0.4, light_angle_deg=rng.uniform(0, 360), background_seed=k)
+        res = render_scene(CAMERA, [MarkerPlacement(7 + k, pose, 0.12)], 'DICT_4X4_50', opts, rng)
+        for name, det in (('edge', plain), ('model', model)):
+            found = {d.id: d for d in det.detect(res.gray)}
+            assert 7 + k in found, (name, k)
+            err[name].append(_side_offsets(found[7 + k].corners, res.true_corners[7 + k]))
+    assert model.n_model_refined == 8 and plain.n_model_refined == 0
+    rms = {name: float(np.sqrt(np.mean(np.square(e)))) for name, e in err.items()}
+    # measured: edge 0.063 px, model 0.035 px (0.016 without the Bayer mosaic)
+    assert rms['model'] < 0.045 and rms['model'] < 0.7 * rms['edge'], rms
 
 
 def test_small_tags_are_recovered_by_the_second_pass():

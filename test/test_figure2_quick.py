@@ -45,19 +45,26 @@ def test_horizontal_separation_meets_the_half_centimetre_target(quick_study):
 
 @pytest.mark.slow
 def test_depth_separation_errors(quick_study):
-    # 1 m in depth (far tag 2.5 m away, 27 px): 0.2-0.6 cm over calibration draws (docs/vision_accuracy.md)
-    assert _row(quick_study, 'depth', 1.0)['frame_mae_cm'] < 0.75
-    # 2 m in depth (far tag 3.5 m away, 19 px): the paper's < 1 cm class, not 0.5 cm (see the docs)
+    # 1 m in depth (far tag 2.5 m away, 27 px): 0.13-0.29 cm over five calibration draws
+    assert _row(quick_study, 'depth', 1.0)['frame_mae_cm'] < 0.5
+    # 2 m in depth (far tag 3.48 m away, 19 px): 0.37-0.70 cm over five calibration draws of the full
+    # procedure (docs/vision_accuracy.md), 0.28 cm in this draw; the per-scene scatter is below 0.5 cm,
+    # what is left above the 0.5 cm target is the bias of a calibration draw
     far = _row(quick_study, 'depth', 2.0)
-    assert far['n_frames'] >= 6 and far['gross_frames'] == 0
-    assert far['frame_mae_cm'] < 2.0
+    assert far['n_frames'] >= 8 and far['gross_frames'] == 0
+    assert far['frame_mae_cm'] < 0.75
+    assert far['frame_std_cm'] < 0.5
 
 
 @pytest.mark.slow
 def test_edge_aware_demosaic_beats_bilinear_on_distance_error():
     """Same scenes, same noise: the edge-aware demosaic blurs the tag border less, so distances err less."""
-    errors = figure2.demosaic_comparison(n_scenes=10, seed=11, methods=('bilinear', 'edge_aware'))
-    for method, e in errors.items():
-        assert not np.any(np.isnan(e)), f'{method}: a tag was missed'
-    mae = {m: float(np.mean(np.abs(e))) for m, e in errors.items()}
-    assert mae['edge_aware'] < 0.8 * mae['bilinear'], mae
+    for pattern_fit, factor in ((False, 0.8), (True, 1.0)):
+        errors = figure2.demosaic_comparison(n_scenes=10, seed=11, methods=('bilinear', 'edge_aware'),
+                                             pattern_fit=pattern_fit)
+        for method, e in errors.items():
+            assert not np.any(np.isnan(e)), f'{method}: a tag was missed'
+        mae = {m: float(np.mean(np.abs(e))) for m, e in errors.items()}
+        # edge fit alone: the demosaic's border blur moves its edges (measured 0.68 vs 0.93 cm); the
+        # pattern fit models the blur and gains less from the sharper demosaic (0.21 vs 0.24 cm)
+        assert mae['edge_aware'] < factor * mae['bilinear'], (pattern_fit, mae)
