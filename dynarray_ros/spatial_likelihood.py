@@ -37,7 +37,11 @@ reverberant scenes (``scenes.random_scene``, seeds 1000-1159): the median of a l
 won three scenes by 4.5-5.3 m.  So each level's table has its own background, the median over its
 delays (on a strided sample of ~128 delays), brought to level 0's: a cell scores its pair's energy
 above what a span of its width picks up from reverberation and noise alone, and a cell of narrow
-span keeps its plain GCC-PHAT energy.
+span keeps its plain GCC-PHAT energy.  The shift applies only when two or more pairs are summed: the
+ghosts come from adding pair maxima taken at different points of a cell, while a single pair's maximum
+over a cell is exact (and its own peak, spread over a wide level, would inflate that level's median:
+with one pair per packet -- the paper's two-wireless-microphone experiment in ``evaluation`` -- the
+shift moved the 4-position mean error from 0.04 to 0.47 m).
 
 A microphone that moves more than ``move_tolerance`` metres from where a pair's lookup was built
 invalidates the lookups of the pairs it belongs to, and only those.
@@ -350,7 +354,7 @@ class SpatialLikelihood:
             if weights is not None:
                 raw = (raw * weights[p]).astype(np.float32)
             stacked = _stack_levels(raw, entry.level_step, entry.n_levels)
-            if self.level_background:
+            if self.level_background and len(entries) > 1:
                 _subtract_level_background(stacked, entry.n_levels, entry.n_table)
             tables.append(stacked)
         return tables
