@@ -84,8 +84,10 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     p.add_argument('--scenes', type=int, default=24)
     p.add_argument('--variants', default='realistic', help="'all' or a comma-separated list of names")
+    p.add_argument('--depth', type=float, default=3.49, help='tag distance, m (3.49: 19 px; 1.5: 44 px)')
     args = p.parse_args(argv)
     names = list(VARIANTS) if args.variants == 'all' else args.variants.split(',')
+    print(f'tag at {args.depth} m')
     print('| corners | renders | scenes | mean side offset (px) | sd over scenes (px) | single side sd (px) '
           '| depth error mean (cm) | sd (cm) | sd a scale error predicts (cm) |')
     print('|---|---|---|---|---|---|---|---|---|')
@@ -94,7 +96,7 @@ def main(argv=None):
             over = VARIANTS[name]
             det = make_detector(None, 1.0 if over.get('gamma') == 1.0 else 2.2,
                                 model_refine_max_side_px=max_side)
-            o, dz, pred = study(det, over, args.scenes)
+            o, dz, pred = study(det, over, args.scenes, depth=args.depth)
             print(f'| {refine} | {name} | {len(dz)} | {o.mean():+.4f} | {o.mean(axis=1).std():.4f} | '
                   f'{o.std():.4f} | {100 * dz.mean():+.2f} | {100 * dz.std():.2f} | {100 * pred.std():.2f} |',
                   flush=True)
