@@ -123,7 +123,7 @@ def expected_mae(mean, std, k):
 def run(refinement=None, gamma=2.2, trials=10, frames=4, seed=0, marker_size=MARKER_SIZE, resolution=1,
         calib=None, tests=('depth', 'horizontal'), depth_seps=DEPTH_SEPARATIONS,
         horizontal_seps=HORIZONTAL_SEPARATIONS, n_board_views=15, n_ref_scenes=8, ref_frames=3,
-        board_spp=16, side_offset=None, pattern_fit=True, log=print):
+        board_spp=16, side_offset=None, pattern_fit=True, prior_inflation=2.0, log=print):
     """Calibrate on renders, then run both tests; returns a JSON-able dict of the results (cm)."""
     t0 = time.time()
     rng = np.random.default_rng(seed)
@@ -134,7 +134,8 @@ def run(refinement=None, gamma=2.2, trials=10, frames=4, seed=0, marker_size=MAR
         calib = board_calibration(rng, n_board_views, camera_true=camera_true, samples_per_pixel=board_spp,
                                   log=log)
     system = calibrate_system(rng, detector, n_ref_scenes=n_ref_scenes, ref_frames=ref_frames,
-                              camera_true=camera_true, calib=calib, marker_size=marker_size, log=log)
+                              camera_true=camera_true, calib=calib, marker_size=marker_size,
+                              prior_inflation=prior_inflation, log=log)
     for line in system.report(camera_true):
         log('  ' + line)
     ref = system.refinement
@@ -264,6 +265,8 @@ def main(argv=None):
     p.add_argument('--horizontal-seps', default=None, help='comma-separated horizontal separations, m')
     p.add_argument('--side-offset', type=float, default=None,
                    help='sideways distance of the depth test tags, m (default: prints do not overlap)')
+    p.add_argument('--prior-inflation', type=float, default=2.0,
+                   help='focal prior of the refinement: board sigma(fx) times this (small: keep board fx)')
     p.add_argument('--no-pattern-fit', action='store_true',
                    help="edge fit only (DetectorParams.model_refine_max_side_px = 0)")
     p.add_argument('--plot', default=str(ROOT / 'docs' / 'figures' / 'figure2.png'), help="'' for none")
@@ -306,7 +309,8 @@ def main(argv=None):
         seps['horizontal_seps'] = tuple(float(x) for x in args.horizontal_seps.split(','))
     result = run(args.refinement, args.gamma, args.trials, args.frames, args.seed, args.marker_size,
                  args.resolution, n_ref_scenes=args.ref_scenes, ref_frames=args.ref_frames,
-                 side_offset=args.side_offset, pattern_fit=not args.no_pattern_fit, **seps)
+                 side_offset=args.side_offset, pattern_fit=not args.no_pattern_fit,
+                 prior_inflation=args.prior_inflation, **seps)
     if args.plot:
         plot(result, Path(args.plot))
         print(f'wrote {args.plot}')
