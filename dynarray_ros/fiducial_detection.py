@@ -399,6 +399,8 @@ def decode_quad_model(gray, quad, dictionary, n_cells, error_correction_rate=0.6
         return None
     ring = np.array([[-1.5, -1.5, 1.0], [n + 1.5, -1.5, 1.0], [n + 1.5, n + 1.5, 1.0], [-1.5, n + 1.5, 1.0]])
     r = H @ ring.T
+    if not np.all(r[2] * np.sign(r[2, 0]) > 1e-9):  # the margin crosses the horizon: a degenerate quad
+        return None
     r = (r[:2] / r[2]).T
     h, w = gray.shape
     x0, x1 = int(max(np.floor(r[:, 0].min()) - 1, 0)), int(min(np.ceil(r[:, 0].max()) + 2, w))
