@@ -12,4 +12,4 @@ fi
 # shellcheck disable=SC1091
 source .venv/bin/activate
 set +u; source install/setup.bash; set -u
-exec python -m pytest -q -p no:cacheprovider test "$@"
+exec python -m pytest -q -rs -p no:cacheprovider test "$@"
