@@ -607,6 +607,69 @@ def test_camera_stops_microphones_leave(rig):
                           20.0), (rig.diag.get(ML), deleted())
 
 
+def test_camera_stops_fusion_counts_packets_with_too_few_microphones(rig):
+    """mic_localizer -> a second fusion node without odometry (only the wireless pair); the camera stops."""
+    fusion = rig.start(SL, {'odom_wait': 0.0, 'mic_wait': 5.0, 'diagnostics_period': 0.2,
+                            'warning_period': 0.0, 'evidence_period': 100.0}, ns='/cam',
+                       args=['-r', '__node:=fusion_cam', '-r', 'odom:=/cam/no_odom'])
+    try:
+        pub_audio = rig.node.create_publisher(PointCloud2, '/cam/audio', RELIABLE)
+        estimates = set()
+        rig.node.create_subscription(PointStamped, '/cam/source', lambda m: estimates.add(
+            conv.time_to_ns(m.header.stamp)), RELIABLE)
+        assert rig.spin_until(lambda: 'fusion_cam' in rig.diag and pub_audio.get_subscription_count() > 0,
+                              40.0), fusion.log()
+        rig.spin(0.3)
+        t = rig.image_t
+        rig.image_t += 20.0
+        rig.odom(t - 0.5, t + 1.2, pub=rig.pub_cam_odom)
+        _ensure_camera_info(rig)
+        all_mics = {w.name for w in rig.world.scenario.wireless}
+        for j in range(4):  # images at 3 Hz for 1 s, audio over the same second
+            rig.pub_img.publish(_image(rig, t + j / 3.0))
+        assert rig.spin_until(lambda: _seen(rig, t + 1.0) == all_mics, 30.0)
+        # the fusion node has taken in the sightings of all four images before the audio comes
+        assert rig.spin_until(lambda: rig.count('fusion_cam', 'microphone observations') >= 4 * len(all_mics),
+                              30.0), sorted(rig.diag['fusion_cam'].items())
+        n_live = int(1.0 / rig.T)
+        n_total = int(5.0 / rig.T)
+
+        def send(j):
+            pub_audio.publish(rig.packet(j, stamp=t + j * rig.T))
+
+        for j in range(n_live):
+            send(j)
+        live = {conv.time_to_ns(conv.seconds_to_time(t + j * rig.T)) for j in range(n_live)}
+        assert rig.spin_until(lambda: live <= estimates, 30.0), fusion.log()
+        # the camera stops; odometry and audio go on for 4 s more
+        rig.odom(t + 1.2, t + 6.0, pub=rig.pub_cam_odom)
+        for j in range(n_live, n_total):
+            send(j)
+
+        def deleted():
+            return {m.text for a in rig.cam_arrays for m in a.markers if m.action == Marker.DELETE
+                    and conv.time_to_seconds(m.header.stamp) > t}
+
+        key = 'not used: too few microphones with known positions'
+
+        def count(k):
+            return rig.count('fusion_cam', k)
+
+        assert rig.spin_until(lambda: deleted() == all_mics and count('microphones lost') == 2
+                              and rig.value('fusion_cam', 'queue length') == '0'
+                              and count('packets used') + count('packets not used') == n_total, 40.0), \
+            (sorted(rig.diag['fusion_cam'].items()), deleted(), fusion.log())
+        # robot microphones unknown (no odometry) and the wireless ones stale (last image at t + 1 s,
+        # mic_timeout 2 s) or deleted: counted, not used
+        late = sum(1 for j in range(n_total) if j * rig.T > 3.0)
+        assert late >= 5 and count(key) == late, rig.diag['fusion_cam']
+        assert rig.count('fusion_cam', 'packets not used') == rig.count('fusion_cam', key)
+        assert rig.count('fusion_cam', 'packets without odometry') == n_total
+        assert fusion.running()
+    finally:
+        fusion.stop()
+
+
 # ------------------------------------------------------------------------------------------ parameters
 SET_CASES = [
     (SL, {'mic_timeout': -1.0}, False), (SL, {'mic_timeout': float('nan')}, False),
