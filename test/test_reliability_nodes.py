@@ -619,7 +619,11 @@ def test_camera_stops_fusion_counts_packets_with_too_few_microphones(rig):
             conv.time_to_ns(m.header.stamp)), RELIABLE)
         assert rig.spin_until(lambda: 'fusion_cam' in rig.diag and pub_audio.get_subscription_count() > 0,
                               40.0), fusion.log()
-        rig.spin(0.3)
+        # the fusion node must be subscribed to the mic_localizer's sightings before the images go out
+        # (the rig's own subscription is the other one), or the first image's sightings never reach it
+        assert rig.spin_until(lambda: rig.node.count_subscribers('/cam/microphones') >= 2
+                              and rig.node.count_subscribers('/cam/microphones_progress') >= 1, 40.0)
+        rig.spin(1.0)
         t = rig.image_t
         rig.image_t += 20.0
         rig.odom(t - 0.5, t + 1.2, pub=rig.pub_cam_odom)

@@ -21,19 +21,17 @@ import time
 
 import numpy as np
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
-import rclpy
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import PointCloud2
 
-from ..array_config import ArrayConfigError, load_array_config
+from ..array_config import load_array_config
 from ..capture_clock import CaptureClock
 from ..diagnostics import Diagnostics, ERROR, OK, WARN
 from .conversions import audio_to_pointcloud2, diagnostic_array
+from .node_runner import run_node
 
 NS_PER_S = 1_000_000_000
 
@@ -413,21 +411,7 @@ def _parse_latency(text):
 
 def main(args=None):
     """Run the node (``ros2 run dynarray_ros audio_capture``)."""
-    rclpy.init(args=args)
-    try:
-        node = AudioCapture()
-    except (ArrayConfigError, ParameterError, ParameterException) as exc:
-        print(f'audio_capture: refused to start: {exc}', file=sys.stderr)
-        rclpy.try_shutdown()
-        return 2
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node('audio_capture', AudioCapture, args, refusals=(ParameterError,))
 
 
 if __name__ == '__main__':

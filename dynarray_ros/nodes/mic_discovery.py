@@ -20,7 +20,6 @@ import sys
 import time
 
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
-import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -31,10 +30,11 @@ from nav_msgs.msg import Odometry
 from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 
-from dynarray_ros.array_config import ArrayConfigError, default_array_file, load_array_config
+from dynarray_ros.array_config import default_array_file, load_array_config
 from dynarray_ros.diagnostics import Diagnostics, ERROR, WARN
 from dynarray_ros.discovery import DiscoveryController
 from dynarray_ros.nodes import conversions as conv
+from dynarray_ros.nodes.node_runner import run_node
 
 
 def _desc(text, lo=None, hi=None, read_only=False):
@@ -202,25 +202,13 @@ class MicDiscoveryNode(Node):
         self.pub_diag.publish(conv.diagnostic_array([self.diag.status(now)], self.get_clock().now().to_msg()))
 
 
+def _stop_robot(node):
+    node.pub_cmd.publish(Twist())  # never leave the robot turning
+
+
 def main(args=None):
     """Run the node (``ros2 run dynarray_ros mic_discovery``; ROS arguments in ``args``/argv)."""
-    rclpy.init(args=args)
-    try:
-        node = MicDiscoveryNode()
-    except (ArrayConfigError, ValueError) as exc:
-        print(f'mic_discovery: {exc}', file=sys.stderr)
-        rclpy.try_shutdown()
-        return 2
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        if rclpy.ok():
-            node.pub_cmd.publish(Twist())  # never leave the robot turning
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node('mic_discovery', MicDiscoveryNode, args, on_exit=_stop_robot)
 
 
 if __name__ == '__main__':

@@ -24,9 +24,7 @@ import time
 
 import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 
@@ -36,12 +34,13 @@ from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Header
 from visualization_msgs.msg import MarkerArray
 
-from dynarray_ros.array_config import ArrayConfigError, default_array_file, load_array_config
+from dynarray_ros.array_config import default_array_file, load_array_config
 from dynarray_ros.camera_model import CameraModel
 from dynarray_ros.diagnostics import Diagnostics, ERROR, WARN
 from dynarray_ros.geometry import PoseBuffer
 from dynarray_ros.mic_localization import MicLocalizer
 from dynarray_ros.mic_tracking import MicrophoneTracker
+from dynarray_ros.nodes.node_runner import run_node
 from dynarray_ros.nodes import conversions as conv
 
 MICROPHONE_NS = 'microphones'
@@ -399,21 +398,7 @@ class MicLocalizerNode(Node):
 
 def main(args=None):
     """Run the node (``ros2 run dynarray_ros mic_localizer``; ROS arguments in ``args``/argv)."""
-    rclpy.init(args=args)
-    try:
-        node = MicLocalizerNode()
-    except (ArrayConfigError, ValueError, ParameterException) as exc:
-        print(f'mic_localizer: refused at start-up: {type(exc).__name__}: {exc}', file=sys.stderr)
-        rclpy.try_shutdown()
-        return 2
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node('mic_localizer', MicLocalizerNode, args)
 
 
 if __name__ == '__main__':

@@ -27,9 +27,7 @@ import time
 
 import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
-import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy, DurabilityPolicy
 
@@ -47,6 +45,7 @@ from dynarray_ros.array_geometry import analyze_geometry
 from dynarray_ros.diagnostics import Diagnostics, ERROR, WARN
 from dynarray_ros.evidence_grid import logit, sigmoid
 from dynarray_ros.geometry import PoseBuffer
+from dynarray_ros.nodes.node_runner import run_node
 from dynarray_ros.nodes import conversions as conv
 from dynarray_ros.source_localization import SourceLocalizer
 from dynarray_ros.spatial_grid import GridTooLargeError
@@ -624,21 +623,7 @@ class SourceLocalizerNode(Node):
 
 def main(args=None):
     """Run the node (``ros2 run dynarray_ros source_localizer``; ROS arguments in ``args``/argv)."""
-    rclpy.init(args=args)
-    try:
-        node = SourceLocalizerNode()
-    except (ArrayConfigError, ValueError, ParameterException) as exc:  # GridTooLargeError is a ValueError
-        print(f'source_localizer: refused at start-up: {type(exc).__name__}: {exc}', file=sys.stderr)
-        rclpy.try_shutdown()
-        return 2
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node('source_localizer', SourceLocalizerNode, args)
 
 
 if __name__ == '__main__':
