@@ -110,6 +110,27 @@ class StatusReport:
     values: List[Tuple[str, str]] = field(default_factory=list)
 
 
+class WarningThrottle:
+    """
+    At most one log line per kind of warning every ``period_s`` seconds, counting what it held back.
+
+    ``admit(key, now_s, period_s)`` returns ``None`` when the warning should not be logged now, else the
+    number of warnings of that kind suppressed since the last one logged (0 for the first). ``now_s`` is
+    any monotonic time in seconds.
+    """
+
+    def __init__(self):
+        self._state: Dict[str, Tuple[float, int]] = {}  # key -> (last logged, suppressed since)
+
+    def admit(self, key: str, now_s: float, period_s: float) -> Optional[int]:
+        last, suppressed = self._state.get(key, (-math.inf, 0))
+        if now_s - last >= period_s:
+            self._state[key] = (now_s, 0)
+            return suppressed
+        self._state[key] = (last, suppressed + 1)
+        return None
+
+
 class Diagnostics:
     """
     Aggregates a node's counters, rates, latencies, conditions and values.

@@ -64,3 +64,14 @@ def test_levels_hold_then_expire_and_values_are_listed():
     assert d.status(12.5).level == OK
     with pytest.raises(ValueError):
         d.report(7, 'bad level', now=0.0)
+
+
+def test_warning_throttle_logs_once_per_period_and_counts_what_it_held_back():
+    from dynarray_ros.diagnostics import WarningThrottle
+    w = WarningThrottle()
+    assert w.admit('nan', 0.0, 5.0) == 0          # first warning of a kind: logged
+    assert w.admit('nan', 1.0, 5.0) is None       # within the period: held back
+    assert w.admit('nan', 4.9, 5.0) is None
+    assert w.admit('gap', 2.0, 5.0) == 0          # kinds are independent
+    assert w.admit('nan', 5.0, 5.0) == 2          # logged again, with the two suppressed
+    assert w.admit('nan', 5.1, 0.0) == 0          # period 0: every warning is logged

@@ -36,7 +36,7 @@ from visualization_msgs.msg import MarkerArray
 
 from dynarray_ros.array_config import default_array_file, load_array_config
 from dynarray_ros.camera_model import CameraModel
-from dynarray_ros.diagnostics import Diagnostics, ERROR, WARN
+from dynarray_ros.diagnostics import Diagnostics, ERROR, WARN, WarningThrottle
 from dynarray_ros.geometry import PoseBuffer
 from dynarray_ros.mic_localization import MicLocalizer
 from dynarray_ros.mic_tracking import MicrophoneTracker
@@ -117,7 +117,7 @@ class MicLocalizerNode(Node):
         self._camera_key = None
         self._queue = deque()
         self._cv = threading.Condition()
-        self._warned = {}  # warning key -> (last logged, suppressed since)
+        self._warnings = WarningThrottle()
         self._running = True
         self._last_odom_stamp = -float('inf')
         self._last_image_stamp = float('inf')  # no image yet: nothing to expire
@@ -158,13 +158,10 @@ class MicLocalizerNode(Node):
         now = time.monotonic()
         self.diag.count(key)
         self.diag.report(WARN, key, now)
-        last, suppressed = self._warned.get(key, (-1e9, 0))
-        if now - last >= float(self.get_parameter('warning_period').value):
+        suppressed = self._warnings.admit(key, now, float(self.get_parameter('warning_period').value))
+        if suppressed is not None:
             more = f' ({suppressed} more since the last report)' if suppressed else ''
             self.get_logger().warning(message + more)
-            self._warned[key] = (now, 0)
-        else:
-            self._warned[key] = (last, suppressed + 1)
 
     def _on_camera_info(self, msg):
         seen = (conv.time_to_ns(msg.header.stamp), msg.header.frame_id)

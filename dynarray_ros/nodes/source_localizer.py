@@ -42,7 +42,7 @@ from visualization_msgs.msg import MarkerArray
 from dynarray_ros import grid_persistence
 from dynarray_ros.array_config import ArrayConfigError, default_array_file, load_array_config
 from dynarray_ros.array_geometry import analyze_geometry
-from dynarray_ros.diagnostics import Diagnostics, ERROR, WARN
+from dynarray_ros.diagnostics import Diagnostics, ERROR, WARN, WarningThrottle
 from dynarray_ros.evidence_grid import logit, sigmoid
 from dynarray_ros.geometry import PoseBuffer
 from dynarray_ros.nodes.node_runner import run_node
@@ -220,7 +220,7 @@ class SourceLocalizerNode(Node):
             self._load_evidence()
         self._queue = deque()
         self._cv = threading.Condition()
-        self._warned = {}  # warning key -> (last logged, suppressed since)
+        self._warnings = WarningThrottle()
         self._running = True
         self._state_lock = threading.Lock()  # guards the localizer against reset during processing
         self._last_evidence_stamp = -math.inf
@@ -297,13 +297,10 @@ class SourceLocalizerNode(Node):
         now = time.monotonic()
         self.diag.count(key)
         self.diag.report(WARN, key, now)
-        last, suppressed = self._warned.get(key, (-1e9, 0))
-        if now - last >= float(self.get_parameter('warning_period').value):
+        suppressed = self._warnings.admit(key, now, float(self.get_parameter('warning_period').value))
+        if suppressed is not None:
             more = f' ({suppressed} more since the last report)' if suppressed else ''
             self.get_logger().warning(message + more)
-            self._warned[key] = (now, 0)
-        else:
-            self._warned[key] = (last, suppressed + 1)
 
     def _on_odom(self, msg):
         try:
