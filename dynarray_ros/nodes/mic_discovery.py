@@ -19,7 +19,6 @@ import math
 import sys
 import time
 
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -34,14 +33,7 @@ from dynarray_ros.array_config import default_array_file, load_array_config
 from dynarray_ros.diagnostics import Diagnostics, ERROR, WARN
 from dynarray_ros.discovery import DiscoveryController
 from dynarray_ros.nodes import conversions as conv
-from dynarray_ros.nodes.node_runner import run_node
-
-
-def _desc(text, lo=None, hi=None, read_only=False):
-    d = ParameterDescriptor(description=text, read_only=read_only)
-    if lo is not None:
-        d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi))]
-    return d
+from dynarray_ros.nodes.node_runner import describe as _desc, run_node
 
 
 def yaw_of(transform):

@@ -23,7 +23,6 @@ import threading
 import time
 
 import numpy as np
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
@@ -40,20 +39,10 @@ from dynarray_ros.diagnostics import Diagnostics, ERROR, WARN, WarningThrottle
 from dynarray_ros.geometry import PoseBuffer
 from dynarray_ros.mic_localization import MicLocalizer
 from dynarray_ros.mic_tracking import MicrophoneTracker
-from dynarray_ros.nodes.node_runner import run_node
+from dynarray_ros.nodes.node_runner import describe as _desc, run_node
 from dynarray_ros.nodes import conversions as conv
 
 MICROPHONE_NS = 'microphones'
-
-
-def _desc(text, lo=None, hi=None, integer=False, read_only=False):
-    d = ParameterDescriptor(description=text, read_only=read_only)
-    if lo is not None:
-        if integer:
-            d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
-        else:
-            d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi))]
-    return d
 
 
 def microphone_marker(name, channel, position, covariance, frame_id, stamp):

@@ -1,16 +1,29 @@
 # Copyright 2026 dynarray_ros developers
 # Licensed under the Apache License, Version 2.0
-"""The ``main`` shared by the long-running nodes: start-up refusals exit 2, Ctrl-C and shutdown exit 0."""
+"""What the long-running nodes share: parameter descriptors and ``main`` (refusal 2, shutdown 0)."""
 
 import sys
 from typing import Callable, Optional, Tuple, Type
 
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from dynarray_ros.array_config import ArrayConfigError
+
+
+def describe(text: str, lo=None, hi=None, integer: bool = False,
+             read_only: bool = False) -> ParameterDescriptor:
+    """Descriptor with ``text``, an optional [lo, hi] range (integer or floating point), read-only flag."""
+    d = ParameterDescriptor(description=text, read_only=read_only)
+    if lo is not None:
+        if integer:
+            d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
+        else:
+            d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi))]
+    return d
 
 
 def run_node(name: str, factory: Callable[[], Node], args=None,

@@ -21,7 +21,7 @@ import threading
 import time
 
 import numpy as np
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
@@ -39,17 +39,11 @@ from visualization_msgs.msg import MarkerArray
 from dynarray_ros.array_config import ArrayConfigError, default_array_file, load_array_config
 from dynarray_ros.diagnostics import Diagnostics
 from dynarray_ros.nodes import conversions as conv
+from dynarray_ros.nodes.node_runner import describe as _desc
 from dynarray_ros.simulation_scenario import (
     default_scenario_file, load_scenario, ScenarioError, SimulatedWorld)
 
 ENCODINGS = ('mono8', 'bgr8', 'rgb8')
-
-
-def _desc(text, lo=None, hi=None, read_only=False):
-    d = ParameterDescriptor(description=text, read_only=read_only)
-    if lo is not None:
-        d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi))]
-    return d
 
 
 def odometry_msg(stamp, world_frame, base_frame, transform, linear, angular):

@@ -26,7 +26,7 @@ import threading
 import time
 
 import numpy as np
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy, DurabilityPolicy
@@ -45,7 +45,7 @@ from dynarray_ros.array_geometry import analyze_geometry
 from dynarray_ros.diagnostics import Diagnostics, ERROR, WARN, WarningThrottle
 from dynarray_ros.evidence_grid import logit, sigmoid
 from dynarray_ros.geometry import PoseBuffer
-from dynarray_ros.nodes.node_runner import run_node
+from dynarray_ros.nodes.node_runner import describe as _desc, run_node
 from dynarray_ros.nodes import conversions as conv
 from dynarray_ros.source_localization import SourceLocalizer
 from dynarray_ros.spatial_grid import GridTooLargeError
@@ -62,16 +62,6 @@ GEOMETRY_MOVE = 0.1
 STREAM_COUNTERS = {'gap': 'audio gaps', 'overlap': 'overlapping packets', 'duplicate': 'duplicate stamps',
                    'backwards': 'stamps backwards', 'resync': 'stream resyncs',
                    'rate_mismatch': 'sample rate mismatches'}
-
-
-def _desc(text, lo=None, hi=None, integer=False, read_only=False):
-    d = ParameterDescriptor(description=text, read_only=read_only)
-    if lo is not None:
-        if integer:
-            d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
-        else:
-            d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi))]
-    return d
 
 
 class WirelessMicrophoneStore:
