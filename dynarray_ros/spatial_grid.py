@@ -16,6 +16,8 @@ import numpy as np
 
 # relative slack when checking that an extent is a whole number of cells (decimal yaml values)
 _MULTIPLE_TOLERANCE = 1e-6
+#: beyond this a cell count is not a grid but an overflow; check_grid_memory reports sizes below it
+_MAX_CELLS_PER_AXIS = 1e12
 
 # bytes per cell that the localisation pipeline keeps besides the per-pair lookups: float32
 # likelihood + float32 gather buffer + float64 log-odds + two float32 scratch arrays of the update
@@ -61,13 +63,20 @@ class GridSpec:
             raise ValueError(f'grid resolution must be a positive number of metres, got {self.resolution!r}')
         shape = []
         for axis, name in enumerate('xyz'):
-            extent = hi[axis] - lo[axis]
+            with np.errstate(over='ignore'):
+                extent = hi[axis] - lo[axis]
+            if not np.isfinite(extent):
+                raise ValueError(f'grid extent along {name} overflows ({lo[axis]:g} m to {hi[axis]:g} m)')
             if extent < 0:
                 raise ValueError(f'grid max {name} ({hi[axis]:g} m) is below min {name} ({lo[axis]:g} m)')
             if extent == 0:
                 shape.append(1)
                 continue
-            cells = extent / res
+            with np.errstate(over='ignore'):
+                cells = extent / res
+            if not np.isfinite(cells) or cells > _MAX_CELLS_PER_AXIS:
+                raise ValueError(f'grid extent along {name} ({extent:g} m) at resolution {res:g} m would be '
+                                 f'{cells:.3g} cells, more than any grid can hold ({_MAX_CELLS_PER_AXIS:g})')
             n = int(round(cells))
             if n < 1 or abs(cells - n) > _MULTIPLE_TOLERANCE * max(1.0, cells):
                 raise ValueError(f'grid extent along {name} ({extent:g} m) is not a whole number of '

@@ -43,6 +43,10 @@ def test_two_d_grid_is_one_layer():
     ([0, 0, 0], [1, 0.95, 1], 0.1, 'whole number'),
     ([0, 0], [1, 1], 0.1, '3-vectors'),
     ([0, 0, np.nan], [1, 1, 1], 0.1, 'finite'),
+    # found by bench/fuzz_conversions.py: these used to escape as OverflowError
+    ([0, 0, 0], [1.797693134862316e+307, 1, 1], 1.0, 'more than any grid can hold'),
+    ([-1.7e308, 0, 0], [1.7e308, 1, 1], 1.0, 'overflows'),
+    ([0, 0, 0], [1, 1, 1], 1e-300, 'more than any grid can hold'),
 ])
 def test_validation_errors(lo, hi, res, msg):
     with pytest.raises(ValueError, match=msg):
