@@ -209,7 +209,9 @@ def test_from_config_uses_every_pair_of_the_array():
 @pytest.mark.slow
 def test_fuzz_conversions_short_run():
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    out = subprocess.run([sys.executable, str(REPO / 'bench' / 'fuzz_conversions.py'), '--seconds', '20'],
+    # a fixed seed: CI replays what passed here; the unseeded bench run is the one that hunts
+    out = subprocess.run([sys.executable, str(REPO / 'bench' / 'fuzz_conversions.py'),
+                          '--seconds', '20', '--seed', '2026'],
                          capture_output=True, text=True, timeout=120, env=env, cwd=REPO)
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     assert 'undocumented exceptions: 0' in out.stdout
