@@ -632,9 +632,8 @@ def test_camera_stops_fusion_counts_packets_with_too_few_microphones(rig):
         for j in range(4):  # images at 3 Hz for 1 s, audio over the same second
             rig.pub_img.publish(_image(rig, t + j / 3.0))
         assert rig.spin_until(lambda: _seen(rig, t + 1.0) == all_mics, 30.0)
-        # the fusion node has taken in the sightings of all four images before the audio comes
-        assert rig.spin_until(lambda: rig.count('fusion_cam', 'microphone observations') >= 4 * len(all_mics),
-                              30.0), sorted(rig.diag['fusion_cam'].items())
+        # the audio follows at once: the fusion node holds each packet until the progress of the images
+        # before it and the microphones that progress promises have arrived (test_source_localizer_progress)
         n_live = int(1.0 / rig.T)
         n_total = int(5.0 / rig.T)
 

@@ -11,7 +11,8 @@ microphone offset, camera->base->world at the image stamp, tracking); publishes 
 axis from the position covariance; a DELETE once a microphone has not been seen for ``mic_timeout``.
 After every image it has finished (used or skipped) it publishes ``microphones_progress``
 (std_msgs/Header, stamp = that image's stamp) so a fusion node can wait for the microphones of a packet's
-time before using it.
+time before using it; its ``frame_id`` is the world frame, with ``#microphones`` appended when that
+image's ``microphones`` MarkerArray was published before it (see `nodes.progress`).
 
 Images wait in a short queue for the odometry that covers their stamp; a worker thread processes them so
 the subscriptions never block.
@@ -41,6 +42,7 @@ from dynarray_ros.mic_localization import MicLocalizer
 from dynarray_ros.mic_tracking import MicrophoneTracker
 from dynarray_ros.nodes.node_runner import describe as _desc, run_node
 from dynarray_ros.nodes import conversions as conv
+from dynarray_ros.nodes.progress import progress_header
 
 MICROPHONE_NS = 'microphones'
 
@@ -132,6 +134,7 @@ class MicLocalizerNode(Node):
         self.create_subscription(Odometry, 'odom', self._on_odom, 500)  # deep: bursts of fast replays
         self.pub = self.create_publisher(MarkerArray, 'microphones', 10)
         self.pub_progress = self.create_publisher(Header, 'microphones_progress', 10)
+        self._promised = None  # stamp of the image whose microphones were just published
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(float(gp('diagnostics_period').value), self._publish_diagnostics, clock=self._wall)
@@ -303,7 +306,8 @@ class MicLocalizerNode(Node):
             msg_stamp = self._msg_stamps.pop(stamp, None)
         if msg_stamp is None:
             msg_stamp = conv.seconds_to_time(stamp)
-        self.pub_progress.publish(Header(stamp=msg_stamp, frame_id=self.world_frame))
+        promised, self._promised = self._promised == stamp, None
+        self.pub_progress.publish(progress_header(msg_stamp, self.world_frame, promised))
 
     def _process(self, stamp, gray, camera, arrival, pose):
         if pose is None:
@@ -335,6 +339,7 @@ class MicLocalizerNode(Node):
         self._add_events(out, result.events, stamp)
         if out.markers:
             self.pub.publish(out)
+            self._promised = stamp  # the progress of this image promises these markers
         self.diag.set_value('microphones located', ', '.join(sorted(self.localizer.tracker.tracks)) or 'none')
 
     def _add_events(self, out, events, stamp):

@@ -16,8 +16,12 @@ computation shows up as queue latency (and, past ``queue_size``, counted drops) 
 of lost or blocked messages. A packet waits until odometry covers its stamp (at most ``odom_wait`` wall
 time) and, when a mic_localizer publishes ``microphones_progress``, until the images up to its stamp have
 been processed (while that stream advances: ``mic_wait``), so replays at any speed use the same inputs.
+A progress that promises the ``microphones`` of its image (`nodes.progress`) counts only once those have
+arrived too (they travel on another topic and may come later), or ``mic_wait`` after it, counted as
+``promised microphones missing``.
 """
 
+from dynarray_ros.nodes import blas_threads  # noqa: F401,I100 - before numpy: one BLAS thread
 from collections import deque
 import math
 import re
@@ -47,6 +51,7 @@ from dynarray_ros.evidence_grid import logit, sigmoid
 from dynarray_ros.geometry import PoseBuffer
 from dynarray_ros.nodes.node_runner import describe as _desc, run_node
 from dynarray_ros.nodes import conversions as conv
+from dynarray_ros.nodes.progress import promises_microphones
 from dynarray_ros.source_localization import SourceLocalizer
 from dynarray_ros.spatial_grid import GridTooLargeError
 from dynarray_ros.stream_health import AudioStreamMonitor
@@ -217,6 +222,9 @@ class SourceLocalizerNode(Node):
         self._last_odom_stamp = -math.inf
         self._mic_progress = -math.inf
         self._mic_progress_wall = -math.inf
+        # progress messages not yet applied: (stamp s, stamp ns, promises microphones, wall arrival)
+        self._progress_pending = deque()
+        self._mic_stamps_seen = deque(maxlen=256)  # header stamps (ns) of recent `microphones` markers
 
         audio_qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                                depth=int(gp('audio_qos_depth').value))
@@ -318,6 +326,14 @@ class SourceLocalizerNode(Node):
         self.diag.count('odometry messages')
 
     def _on_microphones(self, msg):
+        self._take_microphones(msg)
+        stamps = {conv.time_to_ns(m.header.stamp) for m in msg.markers if m.ns == MICROPHONE_NS}
+        with self._cv:
+            self._mic_stamps_seen.extend(stamps)
+            self._apply_progress(time.monotonic())
+            self._cv.notify_all()
+
+    def _take_microphones(self, msg):
         for m in msg.markers:
             if m.ns != MICROPHONE_NS:
                 continue
@@ -350,10 +366,33 @@ class SourceLocalizerNode(Node):
             self.diag.count('microphone observations')
 
     def _on_mic_progress(self, msg):
+        now = time.monotonic()
         with self._cv:
-            self._mic_progress = max(self._mic_progress, conv.time_to_seconds(msg.stamp))
-            self._mic_progress_wall = time.monotonic()
+            self._progress_pending.append((conv.time_to_seconds(msg.stamp), conv.time_to_ns(msg.stamp),
+                                           promises_microphones(msg), now))
+            self._mic_progress_wall = now
+            self._apply_progress(now)
             self._cv.notify_all()
+
+    def _apply_progress(self, now):
+        """
+        Advance the image progress over the pending progress messages whose promise is kept (under _cv).
+
+        A progress that promises a ``microphones`` MarkerArray of its stamp (`nodes.progress`) may arrive
+        before that array: it is held, with everything after it, until the array is here, or for at most
+        ``mic_wait`` wall seconds (then counted as ``promised microphones missing`` and applied anyway).
+        """
+        limit = float(self.get_parameter('mic_wait').value)
+        while self._progress_pending:
+            stamp, ns, promised, arrival = self._progress_pending[0]
+            if promised and ns not in self._mic_stamps_seen:
+                if now - arrival < limit:
+                    return
+                self._warn('promised microphones missing',
+                           f'microphones_progress at {stamp:.6f} s promised microphones that did not arrive '
+                           f'within mic_wait ({limit} s); going on without them')
+            self._progress_pending.popleft()
+            self._mic_progress = max(self._mic_progress, stamp)
 
     def _name_of_channel(self, channel):
         for n, c in self.channel_of.items():
@@ -436,11 +475,15 @@ class SourceLocalizerNode(Node):
             if self.count_publishers(self._progress_topic) > 0:
                 # wait while the image stream is alive (progress within mic_wait): a stopped camera must
                 # not hold the audio up
-                def alive():  # before the first progress, the packet's own arrival starts the clock
+                def alive(now):  # before the first progress, the packet's own arrival starts the clock
                     since = arrival if self._mic_progress_wall == -math.inf else self._mic_progress_wall
-                    return time.monotonic() - since < mic_wait
+                    return now - since < mic_wait
 
-                while self._running and self._mic_progress < stamp and alive():
+                while self._running:
+                    now = time.monotonic()
+                    self._apply_progress(now)  # a held promise may have timed out (then it is released)
+                    if self._mic_progress >= stamp or not alive(now):
+                        break
                     self._cv.wait(0.05)
                 if self._mic_progress < stamp:
                     self.diag.count('packets ahead of the image stream')
