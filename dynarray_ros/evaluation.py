@@ -39,10 +39,11 @@ import numpy as np
 
 from .acoustic_simulator import AcousticScene, ShoeboxRoom, source_signal
 from .discovery import DiscoveryController
+from .floor_reflection import FloorReflection
 from .geometry import Transform
 from .scenes import DEFAULT_GRID, EvaluationScene, location_packets, random_scene
 from .source_extraction import extract_sources
-from .source_localization import SourceLocalizer
+from .source_localization import refine_sources, SourceLocalizer
 from .spatial_grid import GridSpec
 from .stream_inclusion import KnownMicrophone
 
@@ -412,6 +413,23 @@ def make_hand_trial(seed, config, rig=None, min_positions=5, max_positions=9, rt
                      packets_per_position=int(math.ceil(seconds_per_position * sample_rate / packet_samples)))
 
 
+def _copy_floor(floor):
+    out = FloorReflection(floor.floor_height, floor.speed_of_sound, max_geometries=floor.max_geometries,
+                          image_separation=floor.image_separation)
+    out.extend(floor)
+    return out
+
+
+def _merge_floors(floors):
+    """One store of all the positions' tables (one geometry per position: nothing is dropped)."""
+    out = FloorReflection(floors[0].floor_height, floors[0].speed_of_sound,
+                          max_geometries=max(1, sum(f.n_geometries for f in floors)),
+                          image_separation=floors[0].image_separation)
+    for f in floors:
+        out.extend(f)
+    return out
+
+
 def _markers_overlap(rig, T, markers, pad_px=12.0):
     from .camera_renderer import marker_corners_3d
     T_cw = T.compose(rig.base_from_camera).inverse()
@@ -429,7 +447,11 @@ class CombinationResult:
     """
     One combined evidence grid of experiment A: which positions, the best cluster, its errors (m).
 
-    ``error_3d`` / ``error_2d``: 3D and horizontal distance of the 3D grid's best cluster from the source;
+    ``estimate``: the best cluster's position after ``source_localization.refine_sources`` (the node's
+    ``SourceLocalizer.sources()``); ``log_likelihood``: its cluster's ``L_c``; ``margin``: its score
+    minus the best distinct competitor's (``SourceCluster.margin``); ``error_3d`` / ``error_2d``: 3D and
+    horizontal distance of the estimate from the source; ``error_3d_centroid``: the same for the
+    paper's estimate (the weighted centroid of the cluster with the largest ``L_c``, no refinement);
     ``error_plane`` / ``log_likelihood_plane``: the same combination localized in 2D, on a one-layer grid
     at the source's height (the paper's 2D localization), horizontal error and ``L_c``.
     """
@@ -447,6 +469,9 @@ class CombinationResult:
     n_clusters: int = 0
     error_plane: float = math.inf
     log_likelihood_plane: float = -math.inf
+    margin: float = math.nan
+    error_3d_centroid: float = math.inf
+    error_2d_centroid: float = math.inf
 
 
 @dataclass
@@ -503,6 +528,8 @@ def run_hand_trial(trial, config, variants=VARIANTS, sizes=COMBINATION_SIZES, gr
     plane_locs = {v: SourceLocalizer(plane, fs, speed_of_sound=c, extract_every_packet=False)
                   for v in variants}
     per_position_plane = {v: [] for v in variants}
+    floors = {v: [] for v in variants}
+    floors_plane = {v: [] for v in variants}
     dt_img = 1.0 / 3.0
     for k, (mics, markers) in enumerate(zip(trial.positions, trial.markers)):
         t0 = 10.0 + k * trial.position_period_s
@@ -544,6 +571,8 @@ def run_hand_trial(trial, config, variants=VARIANTS, sizes=COMBINATION_SIZES, gr
                 counters[v]['packets_used' if r.used else 'packets_skipped'] += 1
             per_position[v].append(loc.evidence.log_odds.copy())
             per_position_plane[v].append(ploc.evidence.log_odds.copy())
+            floors[v].append(_copy_floor(loc.floor))
+            floors_plane[v].append(_copy_floor(ploc.floor))
         timings['localize'] += time.perf_counter() - tl
     out = HandTrialResult(seed=trial.seed, n_positions=len(trial.positions), recorded_positions=recorded,
                           counters=counters, camera_errors=cam_err)
@@ -553,9 +582,11 @@ def run_hand_trial(trial, config, variants=VARIANTS, sizes=COMBINATION_SIZES, gr
         for r in sizes:
             for combo in itertools.combinations(range(len(grids)), r):
                 lo = np.sum([grids[i] for i in combo], axis=0)
-                clusters = extract_sources(grid, lo, locs[v].fraction)
-                pclusters = extract_sources(plane, np.sum([per_position_plane[v][i] for i in combo], axis=0),
-                                            locs[v].fraction)
+                raw = extract_sources(grid, lo, locs[v].fraction)
+                clusters = refine_sources(grid, lo, raw, _merge_floors([floors[v][i] for i in combo]))
+                plo = np.sum([per_position_plane[v][i] for i in combo], axis=0)
+                pclusters = refine_sources(plane, plo, extract_sources(plane, plo, locs[v].fraction),
+                                           _merge_floors([floors_plane[v][i] for i in combo]))
                 if pclusters:
                     ep = float(np.linalg.norm(pclusters[0].centroid[:2] - trial.source_position[:2]))
                     Lp = float(pclusters[0].log_likelihood)
@@ -563,15 +594,20 @@ def run_hand_trial(trial, config, variants=VARIANTS, sizes=COMBINATION_SIZES, gr
                     ep, Lp = math.inf, -math.inf
                 if not clusters:
                     est, L, e3, e2, nc, peak = None, -math.inf, math.inf, math.inf, 0, math.nan
+                    margin, e3c, e2c = math.nan, math.inf, math.inf
                 else:
                     best = clusters[0]
                     est = np.asarray(best.centroid, float)
                     L = float(best.log_likelihood)
+                    margin = float(best.margin)
                     d = est - trial.source_position
                     e3, e2 = float(np.linalg.norm(d)), float(np.linalg.norm(d[:2]))
                     nc, peak = int(best.n_cells), float(lo[best.cell_indices].max())
+                    dc = raw[0].centroid - trial.source_position
+                    e3c, e2c = float(np.linalg.norm(dc)), float(np.linalg.norm(dc[:2]))
                 out.combinations.append(CombinationResult(trial.seed, v, r, tuple(recorded[i] for i in combo),
-                                                          est, L, e3, e2, nc, peak, len(clusters), ep, Lp))
+                                                          est, L, e3, e2, nc, peak, len(clusters), ep, Lp,
+                                                          margin, e3c, e2c))
     timings['combine'] = time.perf_counter() - tcmb
     timings['total'] = time.perf_counter() - t_start
     if rig is not None:
@@ -900,7 +936,10 @@ def summarize_hand(results, variants=VARIANTS, sizes=COMBINATION_SIZES, fraction
     mean_3d / mean_2d (m, 3D grid, 3D and horizontal error at that threshold), mean_plane (m, the 2D
     grid at the source height, at its own 80 % threshold ``threshold_plane``), mean_3d_all / mean_2d_all
     / mean_plane_all (m, every estimate), median_3d_all, within_0.2 (fraction of all 3D estimates within
-    0.2 m).
+    0.2 m); with the ambiguity margin (``CombinationResult.margin``) as the acceptance statistic
+    instead of ``L_c``: threshold_margin, mean_3d_margin, mean_2d_margin (m); the paper's estimate (the
+    unrefined weighted centroid, ranked by ``L_c``) at the same ``L_c`` threshold: mean_3d_centroid,
+    mean_2d_centroid (m).
     """
     rows = []
     combos = [c for r in results for c in r.combinations]
@@ -914,6 +953,11 @@ def summarize_hand(results, variants=VARIANTS, sizes=COMBINATION_SIZES, fraction
             e2 = np.array([c.error_2d for c in cs])
             thr = acceptance_threshold(L, fraction)
             acc = L >= thr
+            M = np.array([c.margin if math.isfinite(c.margin) else -math.inf for c in cs])
+            thr_m = acceptance_threshold(M, fraction)
+            acc_m = M >= thr_m
+            e3c = np.array([c.error_3d_centroid for c in cs])
+            e2c = np.array([c.error_2d_centroid for c in cs])
             Lp = np.array([c.log_likelihood_plane for c in cs])
             ep = np.array([c.error_plane for c in cs])
             thr_p = acceptance_threshold(Lp, fraction)
@@ -924,7 +968,11 @@ def summarize_hand(results, variants=VARIANTS, sizes=COMBINATION_SIZES, fraction
                          'threshold_plane': thr_p, 'mean_plane_all': float(ep.mean()),
                          'mean_3d_all': float(e3.mean()),
                          'mean_2d_all': float(e2.mean()), 'median_3d_all': float(np.median(e3)),
-                         'within_0.2': float(np.mean(e3 <= POSITIVE_RADIUS))})
+                         'within_0.2': float(np.mean(e3 <= POSITIVE_RADIUS)),
+                         'threshold_margin': thr_m, 'mean_3d_margin': float(e3[acc_m].mean()),
+                         'mean_2d_margin': float(e2[acc_m].mean()),
+                         'mean_3d_centroid': float(e3c[acc].mean()),
+                         'mean_2d_centroid': float(e2c[acc].mean())})
     return rows
 
 

@@ -40,6 +40,60 @@ class _PairGeometry:
                 and np.array_equal(self.pos_a, other.pos_a) and np.array_equal(self.pos_b, other.pos_b))
 
 
+class _Group:
+    """
+    One microphone geometry: its pairs and their summed tables, laid out for one gather per point.
+
+    ``mics`` (m, 3) are the distinct microphone positions, ``ia`` / ``ib`` (p,) index them per pair;
+    ``flat`` holds the p tables end to end from ``offset`` (p,) on.
+    """
+
+    __slots__ = ('geometry', 'mics', 'ia', 'ib', 'max_delay', 'scale', 'last', 'offset', 'flat')
+
+    def __init__(self, geometry, tables):
+        self.geometry = geometry
+        pos = []
+
+        def index_of(p):
+            for i, q in enumerate(pos):
+                if np.array_equal(p, q):
+                    return i
+            pos.append(p)
+            return len(pos) - 1
+
+        self.ia = np.array([index_of(g.pos_a) for g in geometry], dtype=np.intp)
+        self.ib = np.array([index_of(g.pos_b) for g in geometry], dtype=np.intp)
+        self.mics = np.array(pos, dtype=float).reshape(-1, 3)
+        self.max_delay = np.array([g.max_delay for g in geometry])
+        n_table = np.array([g.n_table for g in geometry], dtype=np.intp)
+        self.scale = (n_table - 1) / (2.0 * self.max_delay)
+        self.last = n_table - 1
+        self.offset = np.concatenate([[0], np.cumsum(n_table)[:-1]]).astype(np.intp)
+        self.flat = np.concatenate([np.asarray(t, dtype=np.float64) for t in tables])
+
+    def add(self, tables):
+        self.flat += np.concatenate([np.asarray(t, dtype=np.float64) for t in tables])
+
+    def _delays(self, pts, speed_of_sound):
+        dist = np.sqrt(((pts[:, None, :] - self.mics[None, :, :]) ** 2).sum(axis=2))      # (n, m)
+        return (dist[:, self.ib] - dist[:, self.ia]) / speed_of_sound                       # (n, p)
+
+    def energy(self, pts, speed_of_sound, images=None, min_separation=0.0):
+        """
+        Summed table energy (n,) at the TDOAs of ``pts`` (n, 3), or of their ``images`` (n, 3).
+
+        With ``images``, a pair whose image TDOA is within ``min_separation`` s of the direct TDOA adds
+        nothing: its table cannot tell the reflection from the direct sound there.
+        """
+        tau = self._delays(pts if images is None else images, speed_of_sound)
+        i = np.rint((tau + self.max_delay) * self.scale).astype(np.intp)
+        np.clip(i, 0, self.last, out=i)
+        e = self.flat[i + self.offset]
+        if images is not None and min_separation > 0.0:
+            e[np.abs(tau - self._delays(pts, speed_of_sound)) < min_separation] = 0.0
+        return e.sum(axis=1)
+
+
 class FloorReflection:
     """
     Summed GCC-PHAT tables per microphone geometry, scored at floor-image TDOAs.
@@ -57,17 +111,23 @@ class FloorReflection:
         Half width (m) of the cube around a scored point searched for the best direct-path energy.
     step : float
         Spacing (m) of the search points inside that cube.
+    image_separation : float
+        m of path: a pair's floor-image TDOA closer than this to its direct TDOA is not counted as image
+        evidence (``energy``); 0.06 m is two samples at 11025 Hz, about the GCC-PHAT main lobe.
 
     """
 
     def __init__(self, floor_height=0.0, speed_of_sound=343.0, max_geometries=64, neighbourhood=0.06,
-                 step=0.02):
+                 step=0.02, image_separation=0.06):
         self.floor_height = float(floor_height)
         self.speed_of_sound = float(speed_of_sound)
         if not np.isfinite(self.floor_height):
             raise ValueError(f'floor_height must be finite, got {floor_height}')
         if not self.speed_of_sound > 0:
             raise ValueError(f'speed_of_sound must be positive, got {speed_of_sound}')
+        self.image_separation = float(image_separation)
+        if not self.image_separation >= 0:
+            raise ValueError(f'image_separation must be >= 0 m, got {image_separation}')
         self.max_geometries = int(max_geometries)
         if self.max_geometries < 1:
             raise ValueError(f'max_geometries must be >= 1, got {max_geometries}')
@@ -100,24 +160,54 @@ class FloorReflection:
         # index arrays alive after the likelihood's cache has let them go
         geometry = [_PairGeometry(lk.pos_a.copy(), lk.pos_b.copy(), float(lk.max_delay), int(lk.n_table))
                     for lk, _ in pair_tables]
+        for g, (_, t) in zip(geometry, pair_tables):
+            if len(t) != g.n_table:
+                raise ValueError(f'a pair table has {len(t)} entries, its lookup says {g.n_table}')
         last = self._groups[-1] if self._groups else None
-        same = (last is not None and len(last[0]) == len(geometry)
-                and all(g.same_as(h) for g, h in zip(last[0], geometry)))
+        same = (last is not None and len(last.geometry) == len(geometry)
+                and all(g.same_as(h) for g, h in zip(last.geometry, geometry)))
         if same:
-            for acc, (_, t) in zip(last[1], pair_tables):
-                acc += t
+            last.add([t for _, t in pair_tables])
         else:
-            self._groups.append((geometry, [np.array(t, dtype=np.float64) for _, t in pair_tables]))
+            self._groups.append(_Group(geometry, [t for _, t in pair_tables]))
         self.n_packets += 1
 
-    def _energy(self, pts):
+    def extend(self, other):
+        """
+        Add every geometry stored in ``other`` (a ``FloorReflection``) to this one.
+
+        The evidence of independent packets adds, so stores filled separately (e.g. one per recording
+        position) can be combined; the tables are copied, ``other`` is left unchanged.
+        """
+        if not isinstance(other, FloorReflection):
+            raise TypeError(f'can only extend with a FloorReflection, got {type(other).__name__}')
+        for g in other._groups:
+            copy = _Group.__new__(_Group)
+            for name in _Group.__slots__:
+                setattr(copy, name, getattr(g, name))
+            copy.flat = g.flat.copy()
+            self._groups.append(copy)
+        self.n_packets += other.n_packets
+
+    def energy(self, points, image=False):
+        """
+        Summed GCC-PHAT energy (n,) over every stored packet and pair at the TDOAs of ``points`` (n, 3) m.
+
+        ``image=False``: the direct-path TDOAs of the points; ``image=True``: the TDOAs of their floor
+        images ``(x, y, 2 f - z)``, where a pair whose image TDOA lies within ``image_separation`` m of path
+        (``image_separation / c`` s) of its direct TDOA adds nothing (near the floor, or when the pair is
+        symmetric about the point, the reflection falls into the direct peak: counting it would count the
+        direct sound twice).  Zeros when nothing is stored.
+        """
+        pts = np.array(points, dtype=float).reshape(-1, 3)
+        images = None
+        if image:
+            images = pts.copy()
+            images[:, 2] = 2.0 * self.floor_height - pts[:, 2]
         total = np.zeros(len(pts))
-        c = self.speed_of_sound
-        for lookups, tables in self._groups:
-            for lk, t in zip(lookups, tables):
-                tau = (np.linalg.norm(pts - lk.pos_b, axis=1) - np.linalg.norm(pts - lk.pos_a, axis=1)) / c
-                i = np.rint((tau + lk.max_delay) * ((lk.n_table - 1) / (2.0 * lk.max_delay))).astype(np.intp)
-                total += t[np.clip(i, 0, lk.n_table - 1)]
+        sep = self.image_separation / self.speed_of_sound
+        for g in self._groups:
+            total += g.energy(pts, self.speed_of_sound, images, sep)
         return total
 
     def refine(self, point):
@@ -129,11 +219,9 @@ class FloorReflection:
         pts = np.asarray(point, dtype=float).reshape(1, 3) + self._offsets
         if not self._groups:
             return pts[len(pts) // 2], 0.0, 0.0
-        direct = self._energy(pts)
+        direct = self.energy(pts)
         best = int(np.argmax(direct))
-        img = pts[best].copy()
-        img[2] = 2.0 * self.floor_height - img[2]
-        return pts[best], float(direct[best]), float(self._energy(img[None])[0])
+        return pts[best], float(direct[best]), float(self.energy(pts[best][None], image=True)[0])
 
     def score(self, point):
         """

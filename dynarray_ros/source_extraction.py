@@ -15,6 +15,8 @@ cluster of "least unlikely" cells.
 """
 
 from dataclasses import dataclass
+import math
+from typing import Optional
 
 import numpy as np
 from scipy import ndimage
@@ -32,7 +34,9 @@ class SourceCluster:
     Attributes
     ----------
     centroid : ndarray (3,)
-        Log-odds-weighted centroid in metres (world frame).
+        The cluster's position estimate in metres (world frame): its log-odds-weighted centroid, or,
+        after ``source_localization.refine_sources``, the sub-cell point of the cluster with the largest
+        direct + floor-image GCC-PHAT energy.
     log_likelihood : float
         ``L_c``, sum of the cluster's log-odds.
     n_cells : int
@@ -41,6 +45,16 @@ class SourceCluster:
         Largest occupancy probability in the cluster.
     cell_indices : ndarray (n_cells,) int
         Flat grid indices of the cluster's cells.
+    weighted_centroid : ndarray (3,) or None
+        The log-odds-weighted centroid when ``centroid`` was refined (None: ``centroid`` is it).
+    score : float
+        Refinement only (else NaN): direct + floor-image GCC-PHAT energy at ``centroid``, summed over
+        the packets and pairs (each packet's pair weights sum to 1).
+    margin : float
+        Refinement only (else NaN): ``score`` minus the best score of any candidate point farther than
+        the refinement's ``separation`` from ``centroid`` (another cluster, or a second intersection
+        inside this one); the first cluster's is >= 0, a log-likelihood ratio (see
+        ``source_localization.refine_sources``).
 
     """
 
@@ -49,6 +63,9 @@ class SourceCluster:
     n_cells: int
     peak_probability: float
     cell_indices: np.ndarray
+    weighted_centroid: Optional[np.ndarray] = None
+    score: float = math.nan
+    margin: float = math.nan
 
 
 def extract_sources(grid: GridSpec, log_odds, fraction=0.9, min_log_likelihood=None):

@@ -8,7 +8,7 @@ skipped with a reason, and counted; nothing is guessed.  Channels with NaN/Inf s
 out of that packet (the packet is still used when two or more good known channels remain).
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import math
 import time
 from typing import Optional
@@ -18,13 +18,127 @@ import numpy as np
 from .evidence_grid import EvidenceGrid
 from .floor_reflection import FloorReflection
 from .gcc_phat import DEFAULT_N_DELAYS
-from .source_extraction import extract_sources, SourceCluster
+from .source_extraction import _centers_of, extract_sources, SourceCluster
 from .spatial_grid import check_grid_memory, GridSpec
 from .spatial_likelihood import SpatialLikelihood
 from .stream_inclusion import DEFAULT_MIN_SEPARATION, microphone_pairs, select_streams
 
 COUNTER_NAMES = ('packets_in', 'packets_used', 'skipped_too_few_mics', 'skipped_no_valid_pair', 'bad_input',
                  'bad_channels', 'dropped_pairs', 'flat_measurements')
+
+
+def _offsets(grid, n, step):
+    """Offsets (k, 3) m: ``n`` points per axis ``step`` m apart, centred; none along single-layer axes."""
+    axes = []
+    for i in range(3):
+        if grid.shape[i] > 1:
+            axes.append((np.arange(n) - (n - 1) / 2.0) * step)
+        else:
+            axes.append(np.zeros(1))
+    return np.stack(np.meshgrid(*axes, indexing='ij'), axis=-1).reshape(-1, 3)
+
+
+def refine_sources(grid: GridSpec, log_odds, clusters, floor: FloorReflection, subdivisions=3, separation=0.2,
+                   per_cluster=4, max_clusters=8, max_cells=256, search_radius=0.02, search_step=0.01,
+                   image_weight=0.5):
+    """
+    Locate each cluster's source to sub-cell precision and rank the clusters by direct + floor-image energy.
+
+    Why: a cell's likelihood is the largest energy over the delays its volume spans
+    (``SpatialLikelihood``'s ``cell_response='max'``), so a pair's shell is a cell or two thick and
+    shells that cross at a grazing angle leave a long cluster of cells at full evidence whose centroid
+    can be far from where the delays actually meet; and a geometry with as many unknowns as TDOAs (two
+    microphones moved to three places in 3D: three shells) meets in two or more points whose direct
+    evidence is equal.  The summed GCC-PHAT tables of ``floor`` give the exact energy at any point: at
+    its direct-path TDOAs and at its floor image's (every pair also hears the floor reflection, which
+    a ghost intersection does not reproduce).  Its sum is the score of a source model with one floor
+    reflection: each packet's GCC-PHAT energy at a delay taken as a log-likelihood, the score is the
+    log-likelihood of a source at the point, summed over packets.
+
+    For every cluster (the first ``max_clusters`` by ``L_c``; of each, its ``max_cells`` highest
+    cells) the energy ``E = E_direct + image_weight * E_image`` is evaluated on ``subdivisions`` ** 3
+    points per cell; up to ``per_cluster`` maxima at least ``separation`` apart are taken and each is
+    refined on a cube of +-``search_radius`` at ``search_step``.  Each cluster is then placed at its best
+    point (``centroid``; the weighted centroid is kept in ``weighted_centroid``), scored with ``E``
+    (``score``) and given ``margin``: ``E`` minus the best ``E`` of every candidate point farther than
+    ``separation`` from it (the score itself when there is none), the log-likelihood ratio of the
+    hypothesis against its strongest distinct competitor.
+
+    Parameters
+    ----------
+    grid : GridSpec
+    log_odds : ndarray (n_cells,)
+        The evidence the clusters were extracted from.
+    clusters : list[SourceCluster]
+        From ``extract_sources``.
+    floor : FloorReflection
+        The summed per-geometry GCC-PHAT tables of the packets behind ``log_odds``.
+    subdivisions : int
+        Points per cell edge (3: 3.3 cm apart on a 0.1 m grid, about a GCC-PHAT main lobe of path).
+    separation : float
+        m: candidate points closer than this count as one hypothesis.
+    per_cluster, max_clusters, max_cells : int
+        Work bounds.
+    search_radius, search_step : float
+        m, the final local search around each candidate.
+    image_weight : float
+        Weight of the floor-image energy against the direct path's (0: direct path only).  0.5: the
+        reflected sound reaches the microphones weaker than the direct sound (longer path, floor
+        absorption), so a hypothesis's image peak is expected lower than its direct peak; at the true
+        sources of the evaluation's scenes the image energy was 0.3-0.5 of the direct one.
+
+    Returns
+    -------
+    list[SourceCluster]
+        The refined clusters by ``score`` descending, then the unrefined rest by ``L_c``; ``clusters``
+        unchanged when ``floor`` holds nothing.
+
+    """
+    clusters = list(clusters)
+    if not clusters or floor.n_geometries == 0:
+        return clusters
+    lo = np.asarray(log_odds, dtype=float)
+    sub = _offsets(grid, int(subdivisions), grid.resolution / int(subdivisions))
+    n_fine = int(round(2 * search_radius / search_step)) + 1
+    fine = _offsets(grid, n_fine, search_step)
+    w = float(image_weight)
+
+    def energy(pts):
+        e = floor.energy(pts)
+        if w != 0.0:
+            e += w * floor.energy(pts, image=True)
+        return e
+
+    head, tail = clusters[:max_clusters], clusters[max_clusters:]
+    candidates = []      # (score, point (3,), cluster index)
+    for k, c in enumerate(head):
+        cells = c.cell_indices
+        if cells.size > max_cells:
+            cells = cells[np.argsort(-lo[cells], kind='stable')[:max_cells]]
+        pts = (_centers_of(grid, cells)[:, None, :] + sub[None, :, :]).reshape(-1, 3)
+        e = energy(pts)
+        for _ in range(int(per_cluster)):
+            b = int(np.argmax(e))
+            if not np.isfinite(e[b]):
+                break
+            q = pts[b] + fine
+            eq = energy(q)
+            j = int(np.argmax(eq))
+            candidates.append((float(eq[j]), q[j], k))
+            e[np.linalg.norm(pts - pts[b], axis=1) < separation] = -np.inf
+    scores = np.array([x[0] for x in candidates])
+    points = np.array([x[1] for x in candidates])
+    owner = np.array([x[2] for x in candidates])
+    out = []
+    for k, c in enumerate(head):
+        mine = np.flatnonzero(owner == k)
+        best = mine[np.argmax(scores[mine])]
+        far = np.linalg.norm(points - points[best], axis=1) > separation
+        rival = float(scores[far].max()) if far.any() else 0.0
+        out.append(replace(c, centroid=points[best].copy(), weighted_centroid=c.centroid,
+                           score=float(scores[best]), margin=float(scores[best]) - rival))
+    out.sort(key=lambda x: -x.score)
+    return out + tail
 
 
 @dataclass
@@ -99,7 +213,14 @@ class SourceLocalizer:
         World z of the floor, m: near-tied clusters (mirror images across a flat array) are ordered by
         their floor-reflection evidence (``floor_reflection``); None disables that.
     mirror_tie : float
-        Clusters whose peak log-odds is within this fraction of the best peak count as tied.
+        With ``refine=False``: clusters whose peak log-odds is within this fraction of the best peak count
+        as tied.
+    refine : bool
+        ``sources()`` places and ranks the clusters with ``refine_sources`` (sub-cell position, direct +
+        floor-image GCC-PHAT score, ``margin``) when ``floor_height`` is set; False: the weighted
+        centroids by ``L_c`` with the ``mirror_tie`` rule.
+    refine_options : dict or None
+        Keyword arguments of ``refine_sources``.
     likelihood_options : dict
         Further keyword arguments of ``SpatialLikelihood``.
 
@@ -109,7 +230,7 @@ class SourceLocalizer:
                  band=None, p_min=0.01, p_max=0.99, forgetting=0.0, fraction=0.9, min_log_likelihood=None,
                  move_tolerance=0.005, min_separation=DEFAULT_MIN_SEPARATION, extract_every_packet=True,
                  scaling='median', expected_pairs=None, memory_budget_bytes=None, floor_height=0.0,
-                 mirror_tie=0.02, **likelihood_options):
+                 mirror_tie=0.02, refine=True, refine_options=None, **likelihood_options):
         if not isinstance(grid, GridSpec):
             raise TypeError(f'grid must be a GridSpec, got {type(grid).__name__}')
         self.memory_bytes = check_grid_memory(grid, 1 if expected_pairs is None else int(expected_pairs),
@@ -126,6 +247,8 @@ class SourceLocalizer:
         self.evidence = EvidenceGrid(grid, p_min=p_min, p_max=p_max, forgetting=forgetting, scaling=scaling)
         self.floor = None if floor_height is None else FloorReflection(floor_height, speed_of_sound)
         self.mirror_tie = float(mirror_tie)
+        self.refine = bool(refine)
+        self.refine_options = dict(refine_options or {})
         self.last_mirror_check = None
         self._counters = dict.fromkeys(COUNTER_NAMES, 0)
         self.last_stamp = None
@@ -159,15 +282,21 @@ class SourceLocalizer:
         """
         Ranked source clusters of the current evidence (list[SourceCluster]).
 
-        By ``L_c``, except that the clusters whose peak log-odds equal the first one's within the fraction
+        With ``refine`` (default) and a floor: ``refine_sources`` (sub-cell positions, ranked by direct +
+        floor-image energy, with ``score`` and ``margin``).  Otherwise by ``L_c``, except that the clusters
+        whose peak log-odds equal the first one's within the fraction
         ``mirror_tie`` (e.g. a source and its mirror image across a flat array) are put first, in the
         order of their floor-reflection evidence; ``last_mirror_check`` records that decision.
         """
         clusters = extract_sources(self.grid, self.evidence.log_odds, self.fraction, self.min_log_likelihood)
         self.last_mirror_check = None
-        if self.floor is None or len(clusters) < 2 or self.floor.n_geometries == 0:
+        if self.floor is None or not clusters or self.floor.n_geometries == 0:
             return clusters
         lo = self.evidence.log_odds
+        if self.refine:
+            return refine_sources(self.grid, lo, clusters, self.floor, **self.refine_options)
+        if len(clusters) < 2:
+            return clusters
         peaks = np.array([lo[c.cell_indices].max() for c in clusters])
         # tied with the first (highest L_c) cluster: equal peak evidence within mirror_tie
         tol = self.mirror_tie * abs(peaks[0])

@@ -62,8 +62,9 @@ def test_localizer_orders_tied_mirror_clusters_by_floor_evidence():
     known = {n: KnownMicrophone(n, i, MICS[i], 0.0) for i, n in enumerate(IDS)}
     packets = room_packets(source, MICS, 8, seed=32)
     firsts = {}
-    for floor in (0.0, None):
-        loc = SourceLocalizer(GRID, FS, C, extract_every_packet=False, floor_height=floor)
+    # (floor, refine): the mirror-tie rule, the refinement (which scores the floor image too), neither
+    for floor, refine in ((0.0, False), (0.0, True), (None, False)):
+        loc = SourceLocalizer(GRID, FS, C, extract_every_packet=False, floor_height=floor, refine=refine)
         for k, frames in enumerate(packets):
             loc.process_packet(frames, IDS, k * N / FS, known)
         # the direct-path evidence of a flat array: two equal blobs, the mirror's one cell larger so
@@ -75,8 +76,42 @@ def test_localizer_orders_tied_mirror_clusters_by_floor_evidence():
             lo[i + 1:i + 2 + extra] = 9.5
         loc.evidence.log_odds[:] = lo
         clusters = loc.sources()
-        firsts[floor] = clusters[0].centroid
-        if floor is not None:
+        firsts[floor, refine] = clusters[0].centroid
+        if floor is not None and not refine:
             assert len(loc.last_mirror_check['tied']) == 2
-    assert firsts[None][2] < 1.2          # by L_c the mirror leads
-    assert np.linalg.norm(firsts[0.0] - source) < 0.1
+        if refine:
+            assert len(clusters) == 2 and clusters[0].score > clusters[1].score
+            assert clusters[0].margin > 0
+    assert firsts[None, False][2] < 1.2          # by L_c the mirror leads
+    assert np.linalg.norm(firsts[0.0, False] - source) < 0.1
+    # the refined estimate is the point of largest energy in the source's cells: within a few cm
+    assert np.linalg.norm(firsts[0.0, True] - source) < 0.06
+
+
+def test_extend_combines_stores_as_one_store_of_all_packets():
+    """Per-position stores combined by ``extend`` score like one store fed every packet (energies add)."""
+    source = np.array([3.4, 3.3, 1.75])
+    sl = SpatialLikelihood(GRID, FS, C)
+    whole, parts = FloorReflection(0.0, C), []
+    for k, shift in enumerate((0.0, 0.4)):
+        mics = MICS + [shift, 0.0, 0.0]
+        part = FloorReflection(0.0, C)
+        for frames in room_packets(source, mics, 3, seed=40 + k):
+            sl.compute(frames, IDS, mics)
+            whole.add(sl.last_pair_tables)
+            part.add(sl.last_pair_tables)
+        parts.append(part)
+    combined = FloorReflection(0.0, C)
+    for part in parts:
+        combined.extend(part)
+    pts = source + np.random.default_rng(1).uniform(-0.3, 0.3, (50, 3))
+    assert combined.n_geometries == whole.n_geometries == 2 and combined.n_packets == 6
+    np.testing.assert_allclose(combined.energy(pts), whole.energy(pts), rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(combined.energy(pts, image=True), whole.energy(pts, image=True), atol=1e-9)
+    # the direct energy peaks at the source, above every point up to 0.3 m off it
+    assert whole.energy(source[None])[0] > whole.energy(pts).max() > 0
+    before = parts[0].energy(pts).copy()
+    combined.energy(pts)
+    np.testing.assert_array_equal(parts[0].energy(pts), before)
+    with pytest.raises(TypeError, match='FloorReflection'):
+        combined.extend(object())

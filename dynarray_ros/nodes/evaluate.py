@@ -242,6 +242,16 @@ def write_outputs(results, out, mode, seconds, workers, source_reference='microp
                          f'{g(c, "mean_2d")} | {g(k, "mean_2d")} | {PAPER_TABLE1[n][0]:.2f} | '
                          f'<= {TARGET_TABLE1[n][0]:.2f} | {g(c, "mean_3d")} | {g(k, "mean_3d")} | '
                          f'{PAPER_TABLE1[n][1]:.2f} | <= {TARGET_TABLE1[n][1]:.2f} |')
+        lines += ['', 'Other readings at 80 % acceptance (m): the estimate accepted by its ambiguity margin '
+                  '(score minus the best distinct competitor\'s, a log-likelihood ratio) instead of L_c, and '
+                  'the paper\'s estimate (weighted centroid of the cluster of largest L_c, no sub-cell '
+                  'refinement) at the L_c threshold:', '',
+                  '| variant | positions | 3D by margin | 2D of 3D by margin | 3D centroid (paper\'s) | '
+                  '2D of 3D centroid |', '|---|---|---|---|---|---|']
+        for r in rows:
+            lines.append(f'| {r["variant"]} | {r["positions"]} | {r["mean_3d_margin"]:.3f} | '
+                         f'{r["mean_2d_margin"]:.3f} | {r["mean_3d_centroid"]:.3f} | '
+                         f'{r["mean_2d_centroid"]:.3f} |')
         lines += ['', 'Every estimate (no threshold), m:', '',
                   '| variant | positions | L_c threshold (80 %) | mean 3D all | median 3D all | '
                   'mean 2D of 3D all | mean 2D grid all | 3D within 0.2 m |',
