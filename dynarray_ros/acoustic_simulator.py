@@ -20,10 +20,12 @@ also when microphones move between packets, which a frequency-domain coherence m
 """
 
 from dataclasses import dataclass
+import functools
 import hashlib
 import math
 
 import numpy as np
+from scipy import fft as sp_fft
 from scipy import signal as sps
 
 SIGNAL_KINDS = ('speech', 'music', 'radio', 'noise', 'white', 'pink')
@@ -81,6 +83,97 @@ def fractional_delay_taps(fractions):
     arg = np.clip(1.0 - (x / w) ** 2, 0.0, None)
     window = np.i0(_KAISER_BETA * np.sqrt(arg)) / np.i0(_KAISER_BETA)
     return np.sinc(x) * window
+
+
+def _kaiser_series(v, derivative=False, n_terms=40):
+    """I0(beta sqrt(v)) (or its derivative in v) as its power series, valid (analytic) for any real v."""
+    q = (_KAISER_BETA ** 2 / 4.0) * np.asarray(v, float)
+    if derivative:
+        c = [k / math.factorial(k) ** 2 for k in range(1, n_terms)]
+    else:
+        c = [1.0 / math.factorial(k) ** 2 for k in range(n_terms)]
+    acc = np.full_like(q, c[-1])
+    for ck in c[-2::-1]:
+        acc = acc * q + ck
+    return acc * (_KAISER_BETA ** 2 / 4.0) if derivative else acc
+
+
+class _TapTable:
+    """
+    Fast `fractional_delay_taps`: cubic Hermite interpolation in the fraction of tabulated taps and slopes.
+
+    The taps are analytic in the fraction, so with ``n`` = 1024 table steps the interpolation error is
+    below 1e-13 (checked against the direct formula in test/test_acoustic_fast_path.py); evaluating it
+    costs about an eighth of the direct Bessel-function formula.
+    """
+
+    def __init__(self, n=1024):
+        w = SINC_HALF_WIDTH
+        self.n = int(n)
+        f = np.arange(self.n + 1) / self.n
+        x = np.arange(-w + 1, w + 1, dtype=float)[None, :] - f[:, None]
+        v = 1.0 - (x / w) ** 2
+        i0b = float(np.i0(_KAISER_BETA))
+        sx = np.sinc(x)
+        g = _kaiser_series(v)
+        with np.errstate(invalid='ignore', divide='ignore'):
+            dsinc = np.where(np.abs(x) < 1e-12, 0.0, (np.cos(np.pi * x) - sx) / x)
+        d_dx = (dsinc * g + sx * _kaiser_series(v, derivative=True) * (-2.0 * x / w ** 2)) / i0b
+        self.taps = sx * g / i0b
+        self.slopes = -d_dx / self.n   # d taps / d (table step) = -d taps / dx / n
+
+    def __call__(self, fractions):
+        s = np.asarray(fractions, float).reshape(-1) * self.n
+        i = np.clip(s.astype(np.int64), 0, self.n - 1)
+        t = (s - i)[:, None]
+        t2 = t * t
+        t3 = t2 * t
+        return ((2 * t3 - 3 * t2 + 1) * self.taps[i] + (t3 - 2 * t2 + t) * self.slopes[i]
+                + (3 * t2 - 2 * t3) * self.taps[i + 1] + (t3 - t2) * self.slopes[i + 1])
+
+
+_TAP_TABLE = None
+
+
+def _fast_taps(fractions):
+    """`fractional_delay_taps` through the shared `_TapTable` (built on first use, about 10 ms)."""
+    global _TAP_TABLE
+    if _TAP_TABLE is None:
+        _TAP_TABLE = _TapTable()
+    return _TAP_TABLE(fractions)
+
+
+def _delay_and_sum(signals, starts, taps, n):
+    """
+    Sum of fractionally delayed rows, ``sum_k convolve(signals[k, s_k:s_k + n + 2w - 1], taps[k], 'valid')``.
+
+    Parameters
+    ----------
+    signals : ndarray, shape (k, m)
+    starts : ndarray of int, shape (k,)
+        First sample ``s_k`` of each row's segment.
+    taps : ndarray, shape (k, 2 * SINC_HALF_WIDTH)
+    n : int
+        Output samples.
+
+    Returns
+    -------
+    out : ndarray, shape (n,)
+        Computed as one matrix product ``P = taps[:, ::-1].T @ seg`` of the gathered segments, then
+        ``out[t] = sum_i P[i, t + i]`` (the same sum, reordered; equal to rounding).
+
+    """
+    n_taps = taps.shape[1]
+    m = n + n_taps - 1
+    seg = np.empty((len(starts), m))
+    for k, s in enumerate(np.asarray(starts, np.int64)):
+        seg[k] = signals[k, s:s + m]
+    prod = np.ascontiguousarray(taps[:, ::-1].T) @ seg           # (n_taps, m), C order
+    # element (i, t + i) sits at flat index m * i + t + i
+    diag = np.lib.stride_tricks.as_strided(prod, shape=(n, n_taps),
+                                           strides=(prod.strides[1], prod.strides[0] + prod.strides[1]),
+                                           writeable=False)
+    return diag.sum(axis=1)
 
 
 def _fir_from_gains(freqs_hz, gains, sample_rate, n_taps=1025):
@@ -407,12 +500,12 @@ class ImpulseResponse:
     sample_rate: float
 
 
-def _paths_response(delays_s, gains, sample_rate, length):
+def _paths_response(delays_s, gains, sample_rate, length, fast=True):
     """Sum windowed-sinc impulses: delays (k,) s, gains (k,) -> taps (length,), lead SINC_HALF_WIDTH."""
     w = SINC_HALF_WIDTH
     tau = np.asarray(delays_s, float) * sample_rate
     n0 = np.floor(tau)
-    taps = fractional_delay_taps(tau - n0) * np.asarray(gains, float)[:, None]
+    taps = (_fast_taps if fast else fractional_delay_taps)(tau - n0) * np.asarray(gains, float)[:, None]
     idx = (n0.astype(np.int64)[:, None] + np.arange(-w + 1, w + 1)[None, :]) + w
     keep = (idx >= 0) & (idx < length)
     return np.bincount(idx[keep], weights=taps[keep], minlength=length)[:length]
@@ -557,6 +650,7 @@ class ShoeboxRoom:
         self._tail_dirs = _fibonacci_sphere(int(n_tail_directions))
         self._image_cache = {}
         self._rir_cache = {}
+        self._tail_noise_cache = {}
         if alpha is None:
             alpha = self._fit_absorption(1.0 - math.exp(-k))
         self.absorption = alpha
@@ -637,21 +731,44 @@ class ShoeboxRoom:
             order = np.abs(mm - qq) + np.abs(mm)
             axes_pos.append(pos.ravel())
             axes_ord.append(order.ravel())
-        px, py, pz = np.meshgrid(*axes_pos, indexing='ij')
-        ox, oy, oz = np.meshgrid(*axes_ord, indexing='ij')
-        pos = np.stack([px.ravel(), py.ravel(), pz.ravel()], axis=1)
-        order = (ox + oy + oz).ravel()
+        # the lattice is the outer product of the three axes: test distances per axis, then gather the kept
         centre = self.dimensions / 2.0
-        keep = np.linalg.norm(pos - centre, axis=1) <= reach
+        d2 = [(axes_pos[ax] - centre[ax]) ** 2 for ax in range(3)]
+        inside = d2[0][:, None, None] + d2[1][None, :, None] + d2[2][None, None, :] <= reach * reach
         if self.max_order is not None:
-            keep &= order <= self.max_order
-        got = (pos[keep], order[keep])
+            inside &= (axes_ord[0][:, None, None] + axes_ord[1][None, :, None]
+                       + axes_ord[2][None, None, :]) <= self.max_order
+        ix, iy, iz = np.nonzero(inside)
+        got = (np.stack([axes_pos[0][ix], axes_pos[1][iy], axes_pos[2][iz]], axis=1),
+               axes_ord[0][ix] + axes_ord[1][iy] + axes_ord[2][iz])
         if len(self._image_cache) > 64:
             self._image_cache.pop(next(iter(self._image_cache)))
         self._image_cache[key] = got
         return got
 
+    def _reference_image_sources(self, source):
+        """Compute `image_sources` the direct way (full meshgrid), to test the fast form against."""
+        src = np.asarray(source, float).reshape(3)
+        reach = self.ism_time_s * self.speed_of_sound + float(np.linalg.norm(self.dimensions))
+        axes_pos, axes_ord = [], []
+        for ax in range(3):
+            L = self.dimensions[ax]
+            m = np.arange(-int(math.ceil(reach / (2 * L))) - 1, int(math.ceil(reach / (2 * L))) + 2)
+            q = np.array([0, 1])
+            mm, qq = np.meshgrid(m, q, indexing='ij')
+            axes_pos.append(((1 - 2 * qq) * src[ax] + 2 * mm * L).ravel())
+            axes_ord.append((np.abs(mm - qq) + np.abs(mm)).ravel())
+        px, py, pz = np.meshgrid(*axes_pos, indexing='ij')
+        ox, oy, oz = np.meshgrid(*axes_ord, indexing='ij')
+        pos = np.stack([px.ravel(), py.ravel(), pz.ravel()], axis=1)
+        order = (ox + oy + oz).ravel()
+        keep = np.linalg.norm(pos - self.dimensions / 2.0, axis=1) <= reach
+        if self.max_order is not None:
+            keep &= order <= self.max_order
+        return pos[keep], order[keep]
+
     @staticmethod
+    @functools.lru_cache(maxsize=8)
     def _highpass(sample_rate):
         return sps.butter(2, HIGHPASS_HZ / (sample_rate / 2.0), btype='high', output='sos')
 
@@ -677,47 +794,70 @@ class ShoeboxRoom:
         got = self._rir_cache.get(key)
         if got is not None:
             return got
-        fs = float(sample_rate)
+        ir = self._compute_response(src, mic, float(sample_rate), fast=True)
+        if len(self._rir_cache) > 256:
+            self._rir_cache.pop(next(iter(self._rir_cache)))
+        self._rir_cache[key] = ir
+        return ir
+
+    def _reference_impulse_response(self, source, mic, sample_rate):
+        """`impulse_response` by the direct formulas (no table, no cache), to test the fast path against."""
+        return self._compute_response(np.asarray(source, float).reshape(3), np.asarray(mic, float).reshape(3),
+                                      float(sample_rate), fast=False)
+
+    def _compute_response(self, src, mic, fs, fast):
         c = self.speed_of_sound
         length = self.rir_length(fs)
-        pos, order = self.image_sources(src)
+        pos, order = self.image_sources(src) if fast else self._reference_image_sources(src)
         dist = np.maximum(np.linalg.norm(pos - mic, axis=1), _MIN_DISTANCE)
         t_cross = self.ism_time_s
         keep = dist / c <= t_cross
         gains = self.reflection ** order[keep] / dist[keep]
-        taps = _paths_response(dist[keep] / c, gains, fs, length)
+        taps = _paths_response(dist[keep] / c, gains, fs, length, fast=fast)
         # frequency-independent positive reflections pile up a large DC/infrasonic component (Allen and
         # Berkley's remark); the same causal high-pass on every response keeps all relative delays exact
         taps = sps.sosfilt(self._highpass(fs), taps)
         lead = SINC_HALF_WIDTH
         i_cross = int(t_cross * fs) + lead
         if self.late_tail and i_cross < length - 1:
-            taps += self._tail(src, mic, taps, i_cross, fs, length)
-        ir = ImpulseResponse(taps, lead, fs)
-        if len(self._rir_cache) > 256:
-            self._rir_cache.pop(next(iter(self._rir_cache)))
-        self._rir_cache[key] = ir
-        return ir
+            taps += self._tail(src, mic, taps, i_cross, fs, length, fast=fast)
+        return ImpulseResponse(taps, lead, fs)
 
-    def _tail(self, src, mic, taps, i_cross, fs, length):
+    def _tail_noise(self, src, n_rows, n_cols):
+        """Return the tail's plane-wave signals of a source, (n_rows, n_cols); shared by its microphones."""
+        key = (tuple(np.round(src, 6)), n_rows, n_cols)
+        got = self._tail_noise_cache.get(key)
+        if got is None:
+            rng = np.random.default_rng(_seed_from(self.seed, 'tail', np.round(src, 6)))
+            got = rng.standard_normal((n_rows, n_cols))
+            if len(self._tail_noise_cache) >= 8:
+                self._tail_noise_cache.pop(next(iter(self._tail_noise_cache)))
+            self._tail_noise_cache[key] = got
+        return got
+
+    def _tail(self, src, mic, taps, i_cross, fs, length, fast=True):
         w = SINC_HALF_WIDTH
         win = max(int(0.02 * fs), 8)
         e0 = float(np.mean(taps[max(i_cross - win, 0):i_cross - w] ** 2))  # away from the cut's sinc skirts
         t_ref = (i_cross - w - win / 2.0) / fs
         n_t = length - i_cross
         dirs = self._tail_dirs
-        rng = np.random.default_rng(_seed_from(self.seed, 'tail', np.round(src, 6)))
         pad = int(math.ceil(float(np.linalg.norm(self.dimensions)) / self.speed_of_sound * fs)) + 2 * w
-        noise = rng.standard_normal((len(dirs), n_t + 2 * pad))
         tau = -(dirs @ mic) / self.speed_of_sound * fs   # plane-wave delays in samples
         n0 = np.floor(tau).astype(int)
-        ftaps = fractional_delay_taps(tau - n0)
-        field = np.zeros(n_t)
-        for k in range(len(dirs)):
-            # field[t] = sum_j ftaps[k, j] * noise_k[t - n0 - (j - w + 1)]
-            start = pad - n0[k] - w
-            seg = noise[k, start:start + n_t + 2 * w - 1]
-            field += np.convolve(seg, ftaps[k], mode='valid')
+        if fast:
+            noise = self._tail_noise(src, len(dirs), n_t + 2 * pad)
+            field = _delay_and_sum(noise, pad - n0 - w, _fast_taps(tau - n0), n_t)
+        else:
+            rng = np.random.default_rng(_seed_from(self.seed, 'tail', np.round(src, 6)))
+            noise = rng.standard_normal((len(dirs), n_t + 2 * pad))
+            ftaps = fractional_delay_taps(tau - n0)
+            field = np.zeros(n_t)
+            for k in range(len(dirs)):
+                # field[t] = sum_j ftaps[k, j] * noise_k[t - n0 - (j - w + 1)]
+                start = pad - n0[k] - w
+                seg = noise[k, start:start + n_t + 2 * w - 1]
+                field += np.convolve(seg, ftaps[k], mode='valid')
         field /= math.sqrt(len(dirs))
         t = (i_cross + np.arange(n_t)) / fs
         env = np.sqrt(e0) * np.exp(-3.0 * math.log(10.0) * (t - t_ref) / self.rt60_s)
@@ -831,6 +971,10 @@ class AcousticScene:
         self._ego = _ShapedNoise(_seed_from(seed, 'ego'), spectrum_filter('ego', self.sample_rate),
                                  self.sample_rate, tones)
         self._sensor_seed = _seed_from(seed, 'sensor')
+        self._sensor_noise = {}
+        self._spectra = {}
+        # False: the direct formulas everywhere (reference for tests; the same signals within 1e-9)
+        self.fast = True
 
     # -- signals of the point sources at arbitrary sample ranges
     def _source_segment(self, start, n):
@@ -845,15 +989,42 @@ class AcousticScene:
     def _response(self, src, mic):
         if self.room is None:
             return free_field_response(src, mic, self.sample_rate, self.speed_of_sound)
-        return self.room.impulse_response(src, mic, self.sample_rate)
+        if self.fast:
+            return self.room.impulse_response(src, mic, self.sample_rate)
+        return self.room._reference_impulse_response(src, mic, self.sample_rate)
+
+    def _spectrum(self, taps, n_fft):
+        """Return the rfft of a filter at ``n_fft`` points, cached per filter object while it is in use."""
+        key = (id(taps), n_fft)
+        got = self._spectra.get(key)
+        if got is None or got[0] is not taps:
+            got = (taps, np.fft.rfft(taps, n_fft))
+            if len(self._spectra) >= 64:
+                self._spectra.pop(next(iter(self._spectra)))
+            self._spectra[key] = got
+        return got[1]
 
     def _render_point(self, segment_fn, src, mics, a, n):
         out = np.zeros((len(mics), n))
+        if not self.fast:
+            for m, p in enumerate(mics):
+                ir = self._response(src, p)
+                L = len(ir.taps)
+                seg = segment_fn(a - L + 1 + ir.lead, n + L - 1)
+                out[m] = sps.fftconvolve(seg, ir.taps, mode='valid')
+            return out
+        # microphones whose responses have the same length and lead share one input segment and its FFT;
+        # the circular convolution of n_fft >= segment length is exact on the 'valid' part
+        groups = {}
         for m, p in enumerate(mics):
             ir = self._response(src, p)
-            L = len(ir.taps)
-            seg = segment_fn(a - L + 1 + ir.lead, n + L - 1)
-            out[m] = sps.fftconvolve(seg, ir.taps, mode='valid')
+            groups.setdefault((len(ir.taps), ir.lead), []).append((m, ir))
+        for (L, lead), members in groups.items():
+            seg = segment_fn(a - L + 1 + lead, n + L - 1)
+            n_fft = sp_fft.next_fast_len(n + L - 1, real=True)
+            spec = np.fft.rfft(seg, n_fft)
+            for m, ir in members:
+                out[m] = np.fft.irfft(spec * self._spectrum(ir.taps, n_fft), n_fft)[L - 1:L - 1 + n]
         return out
 
     def _render_diffuse(self, mics, a, n):
@@ -866,18 +1037,32 @@ class AcousticScene:
         hi = a_ext + n_ext - int(n0.min()) + w
         white = self._ambient_white.segment(lo, hi - lo)
         out = np.zeros((len(mics), n))
+        n_fft = sp_fft.next_fast_len(n_ext, real=True)
         for m in range(len(mics)):
-            ftaps = fractional_delay_taps(tau[m] - n0[m])
-            field = np.zeros(n_ext)
-            for k in range(len(self._dirs)):
-                s = a_ext - n0[m, k] - w - lo
-                field += np.convolve(white[k, s:s + n_ext + 2 * w - 1], ftaps[k], mode='valid')
+            starts = a_ext - n0[m] - w - lo
+            if self.fast:
+                field = _delay_and_sum(white, starts, _fast_taps(tau[m] - n0[m]), n_ext)
+            else:
+                ftaps = fractional_delay_taps(tau[m] - n0[m])
+                field = np.zeros(n_ext)
+                for k in range(len(self._dirs)):
+                    s = starts[k]
+                    field += np.convolve(white[k, s:s + n_ext + 2 * w - 1], ftaps[k], mode='valid')
             field /= math.sqrt(len(self._dirs))
-            out[m] = sps.fftconvolve(field, self._ambient_taps, mode='valid') if lf > 1 else field
+            if lf == 1:
+                out[m] = field
+            elif self.fast:
+                spec = np.fft.rfft(field, n_fft) * self._spectrum(self._ambient_taps, n_fft)
+                out[m] = np.fft.irfft(spec, n_fft)[lf - 1:lf - 1 + n]
+            else:
+                out[m] = sps.fftconvolve(field, self._ambient_taps, mode='valid')
         return out
 
     def _render_sensor(self, n_mics, a, n):
-        return _BlockNoise(self._sensor_seed, n_mics).segment(a, n)
+        gen = self._sensor_noise.get(n_mics)
+        if gen is None:
+            gen = self._sensor_noise[n_mics] = _BlockNoise(self._sensor_seed, n_mics)
+        return gen.segment(a, n)
 
     def render_components(self, mic_positions, start_s, n_samples, ego_noise_position=None, unit=False,
                           include=COMPONENTS):
