@@ -1,7 +1,7 @@
 # Copyright 2026 dynarray_ros developers
 # Licensed under the Apache License, Version 2.0
 """
-The acoustic simulator's fast path equals its direct formulas; the ego-noise it renders has the right statistics.
+The acoustic simulator's fast path equals its direct formulas; its ego-noise has the right statistics.
 
 Tolerances: fractional-delay taps within 1e-12 (the Hermite table's interpolation error is about 5e-14),
 impulse responses within 1e-12 of their peak, rendered signals within 1e-9 of their peak (sums of a few
@@ -26,8 +26,8 @@ def test_tabulated_taps_equal_the_direct_formula():
     np.testing.assert_allclose(fast.sum(axis=1), 1.0, atol=2e-3)
 
 
-@pytest.mark.parametrize('dims, rt60, max_order', [([8.0, 8.0, 3.0], 0.25, None), ([5.0, 4.0, 2.7], 0.5, None),
-                                                   ([6.0, 5.0, 3.0], 0.3, 4)])
+@pytest.mark.parametrize('dims, rt60, max_order', [([8.0, 8.0, 3.0], 0.25, None),
+                                                   ([5.0, 4.0, 2.7], 0.5, None), ([6.0, 5.0, 3.0], 0.3, 4)])
 def test_fast_impulse_response_equals_the_reference(dims, rt60, max_order):
     room = sim.ShoeboxRoom(dims, rt60, max_images=1500, max_order=max_order, seed=3)
     rng = np.random.default_rng(int(rt60 * 100))
@@ -77,7 +77,7 @@ def test_free_field_rendering_equals_the_reference():
 
 
 def test_ego_noise_has_its_spectrum_and_is_coherent_between_microphones():
-    """A point source: its free-field signals at two microphones are one signal delayed, of the ego spectrum."""
+    """A point source: its free-field signals at two microphones are one delayed signal, ego-shaped."""
     scene = sim.AcousticScene(None, [0.0, 0.0, 1.0], FS, np.ones(10), ego_noise_db=0.0, seed=11)
     ego = np.array([0.0, 0.0, 0.4])
     mics = ego + np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.3]])
