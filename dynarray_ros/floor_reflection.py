@@ -80,7 +80,7 @@ class _Group:
 
     def energy(self, pts, speed_of_sound, images=None, min_separation=0.0):
         """
-        Summed table energy (n,) at the TDOAs of ``pts`` (n, 3), or of their ``images`` (n, 3).
+        Return the tables' summed values, shape (n,), at the TDOAs of ``pts`` (n, 3) or of ``images``.
 
         With ``images``, a pair whose image TDOA is within ``min_separation`` s of the direct TDOA adds
         nothing: its table cannot tell the reflection from the direct sound there.
@@ -191,12 +191,13 @@ class FloorReflection:
 
     def energy(self, points, image=False):
         """
-        Summed GCC-PHAT energy (n,) over every stored packet and pair at the TDOAs of ``points`` (n, 3) m.
+        Return the GCC-PHAT energies, shape (n,), summed over the stored packets and pairs at ``points``.
 
-        ``image=False``: the direct-path TDOAs of the points; ``image=True``: the TDOAs of their floor
-        images ``(x, y, 2 f - z)``, where a pair whose image TDOA lies within ``image_separation`` m of path
-        (``image_separation / c`` s) of its direct TDOA adds nothing (near the floor, or when the pair is
-        symmetric about the point, the reflection falls into the direct peak: counting it would count the
+        ``points`` (n, 3) m.  ``image=False``: at their direct-path TDOAs; ``image=True``: at the TDOAs of
+        their floor images ``(x, y, 2 f - z)``, where a pair whose image TDOA lies within
+        ``image_separation`` m of path (``image_separation / c`` s) of its direct TDOA adds nothing (near
+        the floor, or when the pair is symmetric about the point, the reflection falls into the direct
+        peak: counting it would count the
         direct sound twice).  Zeros when nothing is stored.
         """
         pts = np.array(points, dtype=float).reshape(-1, 3)
