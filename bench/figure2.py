@@ -40,6 +40,7 @@ from vision_scenes import (board_calibration, calibrate_system, detect_frames, f
                            FiducialScene, make_detector, MARKER_SIZE, realistic_options, TRUE_D)
 from dynarray_ros.calibration import marker_centres  # noqa: E402
 from dynarray_ros.camera_model import CameraModel  # noqa: E402
+import vision_scenes  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 DEPTH_SEPARATIONS = (0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 1.75, 2.0)
@@ -204,8 +205,10 @@ def demosaic_comparison(n_scenes=30, seed=11, methods=('bilinear', 'edge_aware',
             b = np.array([0.1, 0.0, BASE_DEPTH + d]) + rng.uniform(-0.02, 0.02, 3)
             scene = FiducialScene({7: facing_pose(a, rng.uniform(-10, 10, 2), rng.uniform(-10, 10)),
                                    8: facing_pose(b, rng.uniform(-10, 10, 2), rng.uniform(-10, 10))})
+            # the demosaic under test is the camera's: the detector sees only its grey image
             frames = detect_frames(scene, camera, detector, 1, rng,
-                                   options_fn=lambda r: realistic_options(r, demosaic_method=method))
+                                   options_fn=lambda r: realistic_options(r, demosaic_method=method),
+                                   use_mosaic=False)
             c = marker_centres(frames[0], camera, MARKER_SIZE)
             errors.append(np.linalg.norm(c[7] - c[8]) - scene.distance(7, 8) if 7 in c and 8 in c else np.nan)
         out[method] = np.array(errors)
@@ -269,9 +272,13 @@ def main(argv=None):
                    help='focal prior of the refinement: board sigma(fx) times this (small: keep board fx)')
     p.add_argument('--no-pattern-fit', action='store_true',
                    help="edge fit only (DetectorParams.model_refine_max_side_px = 0)")
+    p.add_argument('--camera-demosaic', action='store_true',
+                   help='detect on the camera\'s demosaiced grey image only, without the raw Bayer mosaic')
     p.add_argument('--plot', default=str(ROOT / 'docs' / 'figures' / 'figure2.png'), help="'' for none")
     p.add_argument('--json', default=None, help='write the results here')
     args = p.parse_args(argv)
+    if args.camera_demosaic:
+        vision_scenes.USE_MOSAIC = False
     if args.demosaic:
         for gamma in (1.0, 2.2):
             res = demosaic_comparison(args.trials, args.seed + 11, gamma=gamma)

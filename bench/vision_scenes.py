@@ -177,10 +177,17 @@ class FiducialScene:
         return float(np.linalg.norm(self.centre(a) - self.centre(b)))
 
 
+# The camera publishes its raw mosaic (bayer_rggb8) and the detector refines corners on the raw samples,
+# as mic_localizer does; False: the detector sees only the camera's demosaiced grey image.
+USE_MOSAIC = True
+
+
 def detect_frames(scene, camera_true, detector, n_frames, rng, options_fn=realistic_options,
-                  return_true=False):
+                  return_true=False, use_mosaic=None):
     """
     Render ``n_frames`` frames of a still scene (same light and backdrop, new noise) and detect.
+
+    ``use_mosaic`` (default :data:`USE_MOSAIC`) hands the detector the raw Bayer mosaic too.
 
     Returns
     -------
@@ -194,7 +201,10 @@ def detect_frames(scene, camera_true, detector, n_frames, rng, options_fn=realis
     for _ in range(n_frames):
         res = render_scene(camera_true, scene.placements(), DICTIONARY, opts, rng)
         found = {}
-        for d in detector.detect(res.gray):
+        mosaic = USE_MOSAIC if use_mosaic is None else use_mosaic
+        dets = (detector.detect(res.gray, res.bayer, opts.bayer_pattern) if mosaic and res.bayer is not None
+                else detector.detect(res.gray))
+        for d in dets:
             if d.id in scene.poses and d.id not in found:
                 found[d.id] = d.corners
         frames.append(found)

@@ -26,6 +26,7 @@ import cv2
 import numpy as np
 
 from .calibration import offset_quad
+from .image_encoding import BAYER_PATTERNS, bayer_channel_index, demosaic_linear
 
 REFINEMENTS = ('none', 'subpixel', 'contour', 'apriltag', 'edge')
 # 'subpixel' runs cv2.cornerSubPix here with a window scaled to the bit cell: OpenCV < 4.9 uses a fixed
@@ -622,7 +623,7 @@ def _homography4(a, b):
 
 
 def refine_corners_model(image, corners, black_cells, margin_cells=0.5, sigma0_px=0.8, max_move_px=1.0,
-                         min_contrast=8.0, return_info=False):
+                         min_contrast=8.0, return_info=False, channels=None):
     """
     Corners of a decoded marker from a least-squares fit of its blurred printed pattern to the pixels.
 
@@ -639,10 +640,18 @@ def refine_corners_model(image, corners, black_cells, margin_cells=0.5, sigma0_p
     Measured at 19 px (realistic renders, gamma-linearized): per-side scatter 0.016 px, and the
     per-scene depth scatter at 3.5 m 0.41 cm against 1.16 cm for ``'edge'``.
 
+    Given the raw samples of a Bayer sensor (``image`` the linearized mosaic, ``channels`` its filter
+    sites), every site gets its own white and black levels, so the fit needs no demosaic and no white
+    balance.  A demosaic's interpolation is not a Gaussian blur and depends on the edge's phase against
+    the 2-px colour grid; fitting its output left a size-dependent side bias (measured -0.015 px at
+    19 px, -0.005 px at 44 px, after linearizing) that the raw fit removes (-0.003, +0.002 px), and the
+    per-side scatter at 19 px drops from 0.017 to 0.008 px.
+
     Parameters
     ----------
     image : ndarray, shape (h, w), float or uint8
-        Linear-light grey image (undo the camera gamma first).
+        Linear-light grey image (undo the camera gamma first), or a linearized raw Bayer mosaic with
+        ``channels``.
     corners : array_like, shape (4, 2)
         Start corners, px (from ``refine_corners_edge``), in ``Detection`` order.
     black_cells : ndarray, shape (n, n), bool
@@ -658,6 +667,9 @@ def refine_corners_model(image, corners, black_cells, margin_cells=0.5, sigma0_p
     return_info : bool
         Also return a dict with ``sigma`` (px), ``rms`` (grey levels), ``contrast``, ``outliers``
         (pixels left out of the second fit), ``accepted``.
+    channels : ndarray of int, shape (h, w), optional
+        Colour filter site of every pixel of ``image`` (``image_encoding.bayer_channel_index``): one pair
+        of white/black level planes per site.  ``contrast`` is then the pixel-weighted mean over sites.
 
     Returns
     -------
@@ -687,6 +699,13 @@ def refine_corners_model(image, corners, black_cells, margin_cells=0.5, sigma0_p
     ys, xs = np.mgrid[y0:y1, x0:x1]
     P = np.stack([xs.ravel(), ys.ravel()], axis=1).astype(np.float64) - centre
     obs = np.asarray(img[y0:y1, x0:x1], dtype=np.float64).ravel()
+    if channels is not None:
+        chan = np.asarray(channels)
+        if chan.shape[:2] != img.shape[:2]:
+            raise ValueError('channels has shape %s but the image %s' % (chan.shape, img.shape))
+        site = chan[y0:y1, x0:x1].ravel()
+    else:
+        site = np.zeros(len(obs), dtype=np.int64)
     grid = np.array([[0.0, 0.0], [n, 0.0], [n, n], [0.0, n]])
     try:
         H0 = _homography4(c0 - centre, grid)
@@ -697,6 +716,10 @@ def refine_corners_model(image, corners, black_cells, margin_cells=0.5, sigma0_p
     P, obs = P[keep], obs[keep]
     if len(obs) < 4 * n * n:  # the marker is cut by the image border
         return done(c0)
+    sites, site = np.unique(site[keep], return_inverse=True)
+    n_sites = len(sites)
+    onehot = (site[:, None] == np.arange(n_sites)[None, :]).astype(np.float64)   # (m, n_sites)
+    n_par = 6 * n_sites
     X = P / side
     X1 = np.c_[np.ones(len(X)), X]
     edges = np.arange(n + 1, dtype=np.float64)
@@ -707,7 +730,7 @@ def refine_corners_model(image, corners, black_cells, margin_cells=0.5, sigma0_p
     along = np.where(sector < 2, uv0[keep, 1], uv0[keep, 0]) * (3.0 / n)   # thirds of each side
     bands = [outside & (sector == k) & (np.clip(along.astype(int), 0, 2) == j)
              for k in range(4) for j in range(3)]
-    A = np.empty((len(obs), 6))
+    A6 = np.empty((len(obs), 6))
 
     def geometry(q):
         Hi = _homography4(q.reshape(4, 2) - centre, grid)
@@ -728,10 +751,12 @@ def refine_corners_model(image, corners, black_cells, margin_cells=0.5, sigma0_p
         cv_ = wv @ cells                                           # (m, n): rows summed with v weights
         Mb = (cv_ * wu).sum(axis=1)                                # black coverage
         Mw = 1.0 - Mb                                              # white bits and quiet zone
-        A[:, 0], A[:, 1], A[:, 2] = Mw, X[:, 0] * Mw, X[:, 1] * Mw
-        A[:, 3], A[:, 4], A[:, 5] = Mb, X[:, 0] * Mb, X[:, 1] * Mb
+        A6[:, 0], A6[:, 1], A6[:, 2] = Mw, X[:, 0] * Mw, X[:, 1] * Mw
+        A6[:, 3], A6[:, 4], A6[:, 5] = Mb, X[:, 0] * Mb, X[:, 1] * Mb
+        # one set of level planes per colour filter site (a single set for a grey image)
+        A = A6 if n_sites == 1 else (onehot[:, :, None] * A6[:, None, :]).reshape(len(obs), n_par)
         Aw = A * wts[:, None]
-        coef = np.linalg.solve(Aw.T @ A + 1e-9 * np.eye(6), Aw.T @ obs)
+        coef = np.linalg.solve(Aw.T @ A + 1e-9 * np.eye(n_par), Aw.T @ obs)
         r = (A @ coef - obs) * wts
         if not jacobian:
             return r, coef
@@ -747,7 +772,8 @@ def refine_corners_model(image, corners, black_cells, margin_cells=0.5, sigma0_p
         swu = -(gu[:, :-1] * au[:, :-1] - gu[:, 1:] * au[:, 1:])
         swv = -(gv[:, :-1] * av[:, :-1] - gv[:, 1:] * av[:, 1:])
         dM_ds = (cv_ * swu).sum(axis=1) + (cu_ * swv).sum(axis=1)
-        level = X1 @ (coef[3:] - coef[:3])                         # black - white
+        cs = coef.reshape(n_sites, 6)
+        level = np.sum(X1 * (cs[site, 3:] - cs[site, :3]), axis=1)  # black - white
         J = np.empty((len(obs), 9))
         eps = 1e-5
         for k in range(8):  # the geometry alone (no erf): cheap finite differences of uv
@@ -776,11 +802,13 @@ def refine_corners_model(image, corners, black_cells, margin_cells=0.5, sigma0_p
         # once more without gross outliers: a neighbour or its mount covering part of the quiet zone,
         # specular spots; they pull the sides by up to 0.5 px otherwise (measured at 19 px)
         mad = 1.4826 * float(np.median(np.abs(sol.fun)))
-        contrast = abs(float(coef[0] - coef[3]))
-        bad = np.abs(sol.fun) > max(5.0 * mad, 0.12 * contrast)
+        site_contrast = np.abs(coef.reshape(n_sites, 6)[:, 0] - coef.reshape(n_sites, 6)[:, 3])
+        contrast_px = np.maximum(site_contrast[site], 1e-9)
+        bad = np.abs(sol.fun) > np.maximum(5.0 * mad, 0.12 * contrast_px)
         # and without any third of a side's quiet zone that is darker than the white of the bits
+        rel = sol.fun / contrast_px
         for band in bands:
-            if band.sum() >= 3 and float(np.median(sol.fun[band])) > 0.04 * contrast:
+            if band.sum() >= 3 and float(np.median(rel[band])) > 0.04:
                 bad |= band
         if 0 < bad.sum() <= 0.35 * len(obs):
             wts = (~bad).astype(np.float64)
@@ -789,8 +817,10 @@ def refine_corners_model(image, corners, black_cells, margin_cells=0.5, sigma0_p
             _, coef = model(sol.x)
     except (np.linalg.LinAlgError, ValueError):
         return done(c0)
+    cs = coef.reshape(n_sites, 6)
     info.update(sigma=math.exp(sol.x[8]), rms=float(np.sqrt(np.sum(sol.fun ** 2) / max(wts.sum(), 1.0))),
-                contrast=float(coef[0] - coef[3]), outliers=int(len(obs) - wts.sum()))
+                contrast=float(np.sum((cs[:, 0] - cs[:, 3]) * onehot.sum(axis=0)) / len(obs)),
+                outliers=int(len(obs) - wts.sum()))
     if (np.abs(sol.x[:8]).max() > 0.95 * max_move_px or not info['contrast'] >= min_contrast
             or info['rms'] > info['contrast'] / 3.0 or not np.all(np.isfinite(sol.x))):
         return done(c0)
@@ -853,7 +883,7 @@ class FiducialDetector:
         else:
             self._lut_u8 = self._lut_f32 = None
 
-    def detect(self, gray):
+    def detect(self, gray, mosaic=None, bayer_pattern=None):
         """
         Find markers.
 
@@ -862,6 +892,15 @@ class FiducialDetector:
         gray : ndarray, shape (h, w), uint8
             Grey image as the camera encoded it (convert colour / Bayer first, e.g. with
             ``image_encoding.decode_image``); ``params.camera_gamma`` is undone here.
+        mosaic : ndarray, shape (h, w), uint8, optional
+            The raw Bayer samples ``gray`` was demosaiced from (``DecodedImage.mosaic``).  Segmentation
+            and decoding still use ``gray``; the corners are then refined without the camera's demosaic:
+            the edge fit on a demosaic of the linearized mosaic (:func:`image_encoding.demosaic_linear`),
+            the pattern fit on the linearized raw samples with levels per colour filter site.  On renders
+            this removes most of the size-dependent side bias of small tags (see
+            :func:`refine_corners_model`).
+        bayer_pattern : str, optional
+            ``'rggb'``, ``'bggr'``, ``'gbrg'`` or ``'grbg'``; required with ``mosaic``.
 
         Returns
         -------
@@ -877,10 +916,15 @@ class FiducialDetector:
         if gray.shape[0] < 8 or gray.shape[1] < 8:
             return []
         fine = gray  # what the edge fit samples
-        if self._lut_u8 is not None:
-            # segmentation on a uint8 linear image; the edge fit on float linear light, so the dark
-            # levels are not quantised (gamma 2.2 maps encoded 0..50 onto 0..5)
+        raw = sites = None  # what the pattern fit samples, when not ``fine``
+        if mosaic is not None:
+            raw, sites, fine = self._linear_mosaic(mosaic, bayer_pattern, gray.shape)
+        elif self._lut_u8 is not None:
+            # the edge fit on float linear light, so the dark levels are not quantised (gamma 2.2 maps
+            # encoded 0..50 onto 0..5)
             fine = self._lut_f32[gray]
+        if self._lut_u8 is not None:
+            # segmentation on a uint8 linear image
             gray = self._lut_u8[gray]
         ids, corners, rejected = self._main(gray)
         found = [(i, c, False) for i, c in zip(ids, corners)]
@@ -895,7 +939,7 @@ class FiducialDetector:
                 c = refine_corners_edge(fine, c, self.n_cells, iterations=self.params.edge_passes,
                                         min_contrast=self.params.min_edge_contrast)
                 if 0 < _perimeter(c) / 4.0 <= float(self.params.model_refine_max_side_px):
-                    c = self._model_refine(fine, c, int(i))
+                    c = self._model_refine(fine if raw is None else raw, c, int(i), sites)
             if self.params.edge_offset_px != 0.0:
                 c = offset_quad(c, float(self.params.edge_offset_px))
             if not np.all(np.isfinite(c)):
@@ -905,12 +949,27 @@ class FiducialDetector:
                                  perimeter_px=_perimeter(c), upscaled=up))
         return out
 
-    def _model_refine(self, image, corners, marker_id):
+    def _linear_mosaic(self, mosaic, pattern, shape):
+        """Linearized raw samples (h, w) float32, their filter sites (h, w) and a linear demosaic (h, w)."""
+        raw = np.asarray(mosaic)
+        if raw.dtype != np.uint8 or raw.shape != tuple(shape):
+            raise ValueError('mosaic must be uint8 of the grey image\'s shape %s, got %s %s'
+                             % (tuple(shape), raw.dtype, raw.shape))
+        if pattern not in BAYER_PATTERNS:
+            raise ValueError('bayer_pattern must be one of %s with a mosaic, got %r'
+                             % (', '.join(BAYER_PATTERNS), pattern))
+        gamma = float(self.params.camera_gamma)
+        linear = self._lut_f32[raw] if self._lut_f32 is not None else raw.astype(np.float32)
+        colour = demosaic_linear(raw, pattern, gamma, 'edge_aware')
+        return linear, bayer_channel_index(raw.shape, pattern), cv2.cvtColor(colour, cv2.COLOR_BGR2GRAY)
+
+    def _model_refine(self, image, corners, marker_id, sites=None):
         cells = self._cells.get(marker_id)
         if cells is None:
             cells = self._cells[marker_id] = marker_black_cells(self.dictionary, marker_id, self.n_cells)
         q, info = refine_corners_model(image, corners, cells, self.params.model_refine_margin_cells,
-                                       min_contrast=self.params.min_edge_contrast, return_info=True)
+                                       min_contrast=self.params.min_edge_contrast, return_info=True,
+                                       channels=sites)
         self.n_model_refined += int(info['accepted'])
         return q
 

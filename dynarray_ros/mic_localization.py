@@ -215,7 +215,7 @@ class MicLocalizer:
             return float(self.config.marker_size(mic))
         return float(mic.size if getattr(mic, 'size', None) is not None else self.config.fiducials.size)
 
-    def process_image(self, gray, stamp, world_from_base):
+    def process_image(self, gray, stamp, world_from_base, mosaic=None, bayer_pattern=None):
         """
         Detect, locate and track the microphones in one image.
 
@@ -227,6 +227,11 @@ class MicLocalizer:
             Image stamp, s.
         world_from_base : Transform
             Robot pose (world <- base) at the image stamp, from odometry.
+        mosaic : ndarray, shape (h, w) uint8, optional
+            The raw Bayer samples of a ``bayer_*8`` image (``DecodedImage.mosaic``): the corners are then
+            refined on the raw samples in linear light (``FiducialDetector.detect``).
+        bayer_pattern : str, optional
+            Its pattern (``DecodedImage.bayer_pattern``); required with ``mosaic``.
 
         Returns
         -------
@@ -256,7 +261,10 @@ class MicLocalizer:
         world_from_camera = world_from_base.compose(self.base_from_camera)
         Rwc = world_from_camera.rotation
         result = ImageResult(stamp=stamp)
-        dets = self.detector.detect(img)
+        if mosaic is not None:
+            dets = self.detector.detect(img, mosaic, bayer_pattern)
+        else:
+            dets = self.detector.detect(img)
         result.detections = dets
         self.counters['detections'] += len(dets)
         by_id = {}

@@ -136,6 +136,41 @@ def test_edge_aware_demosaic_blurs_fiducial_edges_less(pattern):
         assert rms['vng'] == rms['edge_aware']
 
 
+@pytest.mark.parametrize('method', ('edge_aware', 'bilinear'))
+def test_camera_gamma_demosaics_in_linear_light(method):
+    """
+    Thin black bars on white seen through a gamma-2.2 Bayer camera with unequal filter gains: demosaicing
+    the encoded values darkens the edges (the dark print grows, small tags come out large); linearizing
+    the mosaic first gives the luminance of the linear light."""
+    from scipy.special import ndtr
+    gamma = 2.2
+    to_linear = (np.arange(256) / 255.0) ** gamma
+    rng = np.random.default_rng(0)
+    errors = {1.0: [], gamma: []}
+    for _ in range(6):
+        yy, xx = np.mgrid[0:96, 0:96].astype(float)
+        angle = rng.uniform(0, np.pi)
+        d = (xx - 48) * np.cos(angle) + (yy - 48) * np.sin(angle) + rng.uniform(-1, 1)
+        light = 0.9 - 0.86 * ndtr(d / 0.7) * (1 - ndtr((d - 3.0) / 0.7))   # a 3 px bar, blurred
+        bgr = light[..., None] * np.array([0.7, 1.0, 0.55])
+        ideal = cv2.cvtColor(bgr.astype(np.float32), cv2.COLOR_BGR2GRAY)
+        data, step = encode_image(np.rint(bgr ** (1 / gamma) * 255).astype(np.uint8), 'bayer_rggb8')
+        near_edges = ((np.abs(d) < 2) | (np.abs(d - 3) < 2))[8:-8, 8:-8]
+        for camera_gamma in errors:
+            out = decode_image(data, 96, 96, step, 'bayer_rggb8', demosaic_method=method,
+                               camera_gamma=camera_gamma)
+            assert out.bayer_pattern == 'rggb' and out.mosaic.shape == (96, 96)
+            err = to_linear[out.gray] - ideal
+            errors[camera_gamma].append(err[8:-8, 8:-8][near_edges])
+    bias = {g: float(np.mean(np.concatenate(e))) for g, e in errors.items()}
+    # measured (edge-aware): -0.017 encoded, +0.001 linearized (linear light, white = 0.9)
+    assert bias[1.0] < -0.01 and abs(bias[gamma]) < 0.004, bias
+    with pytest.raises(ImageEncodingError, match='camera_gamma'):
+        decode_image(data, 96, 96, step, 'bayer_rggb8', camera_gamma=0.0)
+    mono, mono_step = encode_image(np.zeros((4, 4), np.uint8), 'mono8')
+    assert decode_image(mono, 4, 4, mono_step, 'mono8').mosaic is None
+
+
 @pytest.mark.parametrize('encoding', sorted(ENCODINGS))
 def test_every_encoding_round_trips_through_bytes(encoding):
     img = _smooth_colour_image(seed=7, h=60, w=80)

@@ -78,8 +78,10 @@ class MicLocalizerNode(Node):
         p('warning_period', 5.0, _desc('A warning of one kind is logged at most this often (wall s); the '
                                        'number suppressed in between is given with the next one.', 0.0,
                                        3600.0))
-        p('camera_gamma', 1.0, _desc('Encoding gamma of the camera, undone before the edge fit (1: linear, '
-                                     '2.2: sRGB-like).', 0.2, 5.0, read_only=True))
+        p('camera_gamma', 1.0, _desc('Encoding gamma of the camera, undone before the corner fits; a Bayer '
+                                     'image\'s raw samples are linearized with it (1: linear, 2.2: '
+                                     'sRGB-like).',
+                                     0.2, 5.0, read_only=True))
         p('edge_offset_px', 0.0, _desc('Outward correction of the detected marker sides (px), as printed by '
                                        '`calibrate_camera refine-focal --fit-edge-offset`.', -3.0, 3.0,
                                        read_only=True))
@@ -233,7 +235,8 @@ class MicLocalizerNode(Node):
             if len(self._queue) >= int(self.get_parameter('queue_size').value):
                 self._queue.popleft()
                 self._warn('image queue drops', 'image processing cannot keep up: oldest image dropped')
-            self._enqueue((stamp, gray, camera, time.monotonic()))
+            # the decoded image: a Bayer image keeps its raw mosaic for the corner refinement
+            self._enqueue((stamp, decoded, camera, time.monotonic()))
             self._cv.notify_all()
 
     # ----------------------------------------------------------------- worker thread
@@ -309,7 +312,7 @@ class MicLocalizerNode(Node):
         promised, self._promised = self._promised == stamp, None
         self.pub_progress.publish(progress_header(msg_stamp, self.world_frame, promised))
 
-    def _process(self, stamp, gray, camera, arrival, pose):
+    def _process(self, stamp, decoded, camera, arrival, pose):
         if pose is None:
             self._warn('images without odometry', f'no odometry at image stamp {stamp:.3f} s: the robot pose '
                        'is unknown, image skipped')
@@ -317,7 +320,8 @@ class MicLocalizerNode(Node):
         start = time.monotonic()
         if self.localizer.camera is not camera:
             self.localizer.set_camera(camera)
-        result = self.localizer.process_image(gray, stamp, pose)
+        result = self.localizer.process_image(decoded.gray, stamp, pose, mosaic=decoded.mosaic,
+                                              bayer_pattern=decoded.bayer_pattern)
         self.diag.latency('processing', time.monotonic() - start)
         self.diag.latency('image to microphones (wall)', time.monotonic() - arrival)
         for w in result.warnings:
