@@ -26,7 +26,11 @@ process, and reports:
   ``source`` + ``--warmup`` s, when the lookups are built) and at the end; growth beyond 10 % from warm-up
   to the end fails the run.
 
-Usage: ``python bench/soak.py [--minutes 10] [--rate-factor 5] [--install install] [--domain-id 19]``.
+- CPU time (user + system, ``/proc/<pid>/stat``) each node used per audio packet, from 5 s after the
+  simulator's start to the end (the simulator's own rendering, the camera pipeline and the fusion).
+
+Usage: ``python bench/soak.py [--minutes 10] [--rate-factor 5] [--install install] [--domain-id 19]
+[--blas-threads 1]``.
 Exit status 0 when the counts agree and memory growth is within 10 %, 1 otherwise.
 """
 
@@ -58,6 +62,16 @@ def rss_kib(pid):
     except OSError:
         return None
     return None
+
+
+def cpu_seconds(pid):
+    """Return the user + system CPU time (s) a process has used so far, or None when it is gone."""
+    try:
+        with open(f'/proc/{pid}/stat') as f:
+            fields = f.read().rsplit(')', 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')  # utime, stime in ticks
 
 
 def percentile(values, q):
@@ -185,7 +199,13 @@ def main(argv=None):
     ap.add_argument('--drain-timeout', type=float, default=120.0)
     ap.add_argument('--logs', type=Path, default=REPO / 'out' / 'soak', help='node logs go here')
     ap.add_argument('--json', type=Path, default=None, help='also write the figures as JSON')
+    ap.add_argument('--blas-threads', type=int, default=1,
+                    help='OPENBLAS/OMP/MKL_NUM_THREADS of the nodes (0: leave the environment as it is); '
+                         'three nodes on few cores run faster with one each')
     args = ap.parse_args(argv)
+    if args.blas_threads > 0:
+        for var in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS'):
+            os.environ[var] = str(args.blas_threads)
 
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     os.environ['ROS_DOMAIN_ID'] = str(args.domain_id)
@@ -230,6 +250,8 @@ def main(argv=None):
         wall_start = time.monotonic()
         time.sleep(5.0)
         rss['start'] = {n: rss_kib(p.pid) for n, (p, _) in procs.items()}
+        cpu_start = {n: cpu_seconds(p.pid) for n, (p, _) in procs.items()}
+        n_audio_start = monitor.n_audio
         samples = []
         end = wall_start + 60.0 * args.minutes
         while time.monotonic() < end:
@@ -245,6 +267,8 @@ def main(argv=None):
                 break
         sim_vals = monitor.values('simulator')
         rss['end'] = {n: rss_kib(p.pid) for n, (p, _) in procs.items()}
+        cpu_end = {n: cpu_seconds(p.pid) for n, (p, _) in procs.items()}
+        n_audio_cpu = monitor.n_audio - n_audio_start
         wall_audio = time.monotonic() - wall_start
         # stop the source of audio, then let the fusion node drain its queue
         sim = procs['simulator'][0]
@@ -305,6 +329,9 @@ def main(argv=None):
         'node_latency_values': {k: v for k, v in sl.items() if 'latency' in k},
         'not_used_reasons': {k: v for k, v in sl.items() if k.startswith('not used:')},
         'mic_localizer': {k: v for k, v in ml.items() if 'images' in k or 'latency' in k},
+        'cpu_ms_per_packet': {n: round((cpu_end[n] - cpu_start[n]) * 1e3 / max(n_audio_cpu, 1), 2)
+                              for n in NODES if cpu_end.get(n) is not None and cpu_start.get(n) is not None},
+        'blas_threads': args.blas_threads or 'environment',
         'rss_kib': rss,
         'rss_samples_kib': samples,
     }
@@ -338,6 +365,11 @@ def main(argv=None):
             slope = (sum((t - mt) * (r - mr) for t, r in pts) / max(sum((t - mt) ** 2 for t, _ in pts), 1e-9))
             print(f'RSS trend {name} (least squares over {n} samples after 30 s): '
                   f'{slope * 60 / 1024:+.2f} MiB/min')
+    cpu = figures['cpu_ms_per_packet']
+    print(f'CPU per packet over {n_audio_cpu} packets (5 s after start to the end): '
+          + ', '.join(f'{n} {v:.1f} ms' for n, v in cpu.items())
+          + f' = {sum(cpu.values()):.1f} ms per {monitor.packet_s / args.rate_factor * 1e3:.1f} ms of wall '
+          f'at {args.rate_factor:g}x' if monitor.packet_s else '')
     print(f'simulated {sim_time:.1f} s in {wall_audio:.1f} s wall (achieved rate factor '
           f'{sim_final.get("achieved rate factor")}); drain after stop {drain_s:.1f} s')
     if args.json:

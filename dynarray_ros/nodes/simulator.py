@@ -15,6 +15,7 @@ wall clock (if rendering cannot keep up, the simulated clock slows down instead 
 consistent and the achieved rate is reported in /diagnostics).
 """
 
+from dynarray_ros.nodes import blas_threads  # noqa: F401,I100 - before numpy: one BLAS thread
 import math
 import sys
 import threading
