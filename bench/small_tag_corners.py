@@ -16,6 +16,7 @@ Usage::
 
     python bench/small_tag_corners.py                       # edge vs pattern fit, realistic renders
     python bench/small_tag_corners.py --variants all        # also each degradation switched off
+    python bench/small_tag_corners.py --camera-demosaic     # corners from the camera's demosaic only
 """
 
 import argparse
@@ -56,8 +57,13 @@ def side_offsets(detected, true):
     return np.array(out)
 
 
-def study(detector, overrides, n_scenes=24, depth=3.49, size=0.12, seed=5):
-    """Per-scene side offsets (n, 4) px, depth errors (n,) m and scale-predicted depth errors (n,) m."""
+def study(detector, overrides, n_scenes=24, depth=3.49, size=0.12, seed=5, use_mosaic=True):
+    """
+    Per-scene side offsets (n, 4) px, depth errors (n,) m and scale-predicted depth errors (n,) m.
+
+    ``use_mosaic``: the detector also gets the raw Bayer mosaic (as ``mic_localizer`` does for a
+    ``bayer_*8`` camera); False: only the camera's demosaiced grey image.
+    """
     rng = np.random.default_rng(seed)
     cam = true_camera()
     offsets, dz, pred = [], [], []
@@ -66,7 +72,9 @@ def study(detector, overrides, n_scenes=24, depth=3.49, size=0.12, seed=5):
         T = facing_pose(pos, rng.uniform(-10, 10, 2), rng.uniform(-10, 10))
         opts = replace(realistic_options(rng), **overrides)
         res = render_scene(cam, [MarkerPlacement(8, T, size)], DICTIONARY, opts, rng)
-        found = {d.id: d for d in detector.detect(res.gray)}
+        raw = use_mosaic and res.bayer is not None
+        dets = detector.detect(res.gray, res.bayer, opts.bayer_pattern) if raw else detector.detect(res.gray)
+        found = {d.id: d for d in dets}
         if 8 not in found:
             continue
         true = res.true_corners[8]
@@ -85,6 +93,8 @@ def main(argv=None):
     p.add_argument('--scenes', type=int, default=24)
     p.add_argument('--variants', default='realistic', help="'all' or a comma-separated list of names")
     p.add_argument('--depth', type=float, default=3.49, help='tag distance, m (3.49: 19 px; 1.5: 44 px)')
+    p.add_argument('--camera-demosaic', action='store_true',
+                   help="detect on the camera's demosaiced grey image only (no raw mosaic)")
     args = p.parse_args(argv)
     names = list(VARIANTS) if args.variants == 'all' else args.variants.split(',')
     print(f'tag at {args.depth} m')
@@ -96,7 +106,7 @@ def main(argv=None):
             over = VARIANTS[name]
             det = make_detector(None, 1.0 if over.get('gamma') == 1.0 else 2.2,
                                 model_refine_max_side_px=max_side)
-            o, dz, pred = study(det, over, args.scenes, depth=args.depth)
+            o, dz, pred = study(det, over, args.scenes, depth=args.depth, use_mosaic=not args.camera_demosaic)
             print(f'| {refine} | {name} | {len(dz)} | {o.mean():+.4f} | {o.mean(axis=1).std():.4f} | '
                   f'{o.std():.4f} | {100 * dz.mean():+.2f} | {100 * dz.std():.2f} | {100 * pred.std():.2f} |',
                   flush=True)
