@@ -13,7 +13,7 @@ Also here: the ROS-free robot kinematics (a unicycle integrating ``cmd_vel``-sty
 scripted tour controller that drives it from stop to stop and dwells at each.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import math
 from pathlib import Path
 from typing import List, Optional, Sequence, Tuple
@@ -602,6 +602,11 @@ class SimulatedWorld:
         self.render_options = render_options or RenderOptions(
             samples_per_pixel=4, read_noise=cam.pixel_noise / 255.0, background_seed=sc.seed)
         self._image_rng = np.random.default_rng(sc.seed + 1)
+        # an unchanged view (robot standing, markers fixed) re-uses its noise-free render and only draws
+        # new sensor noise (about a tenth of a full render); False renders every frame in full
+        self.reuse_static_render = True
+        self._last_image_key = None
+        self._clean_render = None
 
     # ------------------------------------------------------------------ motion
     def command_velocity(self, linear, angular, hold_s=0.5):
@@ -678,5 +683,41 @@ class SimulatedWorld:
                 continue
             T_wm = Transform(w.marker_rotation, w.marker_position)
             markers.append(MarkerPlacement(w.fiducial_id, T_cw.compose(T_wm), w.marker_size))
-        return render_scene(self.camera, markers, self.config.fiducials.dictionary, self.render_options,
-                            self._image_rng)
+        opts = self.render_options
+        key = (np.round(T_cw.as_matrix(), 9).tobytes(), id(opts))
+        if not (self.reuse_static_render and _noise_is_read_noise_only(opts)):
+            return render_scene(self.camera, markers, self.config.fiducials.dictionary, opts, self._image_rng)
+        if key != self._last_image_key:
+            # the view changed: render it in full (scene and sensor noise)
+            self._last_image_key, self._clean_render = key, None
+            return render_scene(self.camera, markers, self.config.fiducials.dictionary, opts, self._image_rng)
+        if self._clean_render is None:  # the second frame of an unchanged view: its noise-free render
+            self._clean_render = render_scene(self.camera, markers, self.config.fiducials.dictionary,
+                                              replace(opts, read_noise=0.0), self._image_rng)
+        return _with_read_noise(self._clean_render, opts.read_noise, self._image_rng)
+
+
+def _noise_is_read_noise_only(opts):
+    """Tell whether the renderer's sensor stage is only Gaussian read noise on a linear, non-Bayer image."""
+    return opts.full_well_electrons is None and opts.bayer_pattern is None and opts.gamma == 1.0
+
+
+def _with_read_noise(clean, read_noise, rng):
+    """
+    Draw a new frame of an unchanged view: its noise-free render plus fresh read noise.
+
+    The renderer adds N(0, read_noise) to the linear signal s and rounds 255 (s + n); here s is the
+    noise-free frame's 8-bit value, so a pixel's mean can be off by the rounding of 255 s (at most 0.5 grey
+    level; 0.002 levels on average over the default scenario's view, measured with the same noise draws)
+    while the noise is the same (test/test_simulation_scenario_static_view.py).
+    """
+    import cv2
+    from dynarray_ros.camera_renderer import RenderResult
+    bgr = clean.image_bgr
+    if read_noise > 0:
+        out = bgr.astype(np.float32) * np.float32(1.0 / 255.0)
+        out += rng.standard_normal(out.shape, dtype=np.float32) * np.float32(read_noise)
+        bgr = np.clip(np.rint(np.clip(out, 0.0, 1.0) * 255.0), 0, 255).astype(np.uint8)
+    return RenderResult(image_bgr=bgr, gray=cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY), bayer=None,
+                        true_corners=clean.true_corners, visible_ids=list(clean.visible_ids),
+                        visible_fraction=dict(clean.visible_fraction))
