@@ -4,12 +4,12 @@
 The evaluation: its building blocks, and ``evaluate --quick`` against the issue's targets.
 
 ``--quick`` runs 2 experiment-A trials (all 3/4/5-position combinations of 17 pair positions), 3
-experiment-B trials and 4 Figure 3 points. Tolerance: with so few trials the means are noisy, so each
-target is asserted with 25 % slack (``TOL``); the full run (docs/evaluation.md) is the reference.
-One target is NOT met and is asserted differently, on purpose: the 3D error of 3-position grids at 80 %
-acceptance (target 0.25 m) is guarded against the paper's 0.36 m instead. Three hyperboloid shells
-intersect in more than one point, and the ghost intersections have the larger clusters and so the larger
-``L_c`` (docs/evaluation.md gives the numbers), so the acceptance threshold cannot remove them.
+experiment-B trials and 4 Figure 3 points. Every target is asserted as it stands in the issue (no slack):
+the quick run measured (camera positions, m) A 3D 0.145 / 0.041 / 0.026, 2D of 3D 0.115 / 0.035 / 0.022
+for 3 / 4 / 5 positions, B 0.027, so each sits at 60 % or less of its target; the full run
+(docs/evaluation.md) is the reference. The 3-position target was missed until the sub-cell refinement
+with floor-image scoring (``source_localization.refine_sources``): the weighted centroid of the
+largest-``L_c`` cluster gave 0.35 m in the full run.
 """
 
 import csv
@@ -29,10 +29,8 @@ from dynarray_ros.spatial_grid import GridSpec
 from dynarray_ros.stream_inclusion import KnownMicrophone
 
 ROOT = Path(__file__).resolve().parents[1]
-TOL = 1.25
-TARGET_3D = {4: 0.18, 5: 0.15}
+TARGET_3D = {3: 0.25, 4: 0.18, 5: 0.15}
 TARGET_2D = {3: 0.18, 4: 0.14, 5: 0.12}
-PAPER_3D_3 = 0.36
 TARGET_B = 0.15
 
 
@@ -113,22 +111,27 @@ def test_quick_run_meets_the_targets(tmp_path):
         assert (out / name).is_file(), name
     table = {(r['variant'], int(r['positions'])): r for r in _rows(out / 'table1.csv')}
     for variant in ('camera', 'known'):
-        for n in (4, 5):
+        for n in (3, 4, 5):
             r = table[(variant, n)]
             assert float(r['accepted']) >= 0.8
-            assert float(r['mean_3d']) <= TOL * TARGET_3D[n], (variant, n, r)
-            assert float(r['mean_2d']) <= TOL * TARGET_2D[n], (variant, n, r)
-        for n in (3, 4, 5):
-            assert float(table[(variant, n)]['mean_plane']) <= TOL * TARGET_2D[n], (variant, n)
-        # the known miss (see the module docstring): guarded against the paper's value
-        assert float(table[(variant, 3)]['mean_3d']) <= TOL * PAPER_3D_3
+            assert float(r['mean_3d']) <= TARGET_3D[n], (variant, n, r)
+            assert float(r['mean_2d']) <= TARGET_2D[n], (variant, n, r)
+            assert float(r['mean_plane']) <= TARGET_2D[n], (variant, n)
+            assert float(r['mean_3d_margin']) <= TARGET_3D[n], (variant, n, r)
+        # where the geometry is ambiguous (3 positions) accepting by the ambiguity margin rejects the
+        # ghosts that L_c accepts: measured 0.060 vs 0.145 m (camera), 0.020 vs 0.074 m (known)
+        r3 = table[(variant, 3)]
+        assert float(r3['mean_3d_margin']) < 0.7 * float(r3['mean_3d']), (variant, r3)
+        # the refinement is what meets the 3-position target: the paper's centroid estimate of the
+        # same grids is far worse (measured 0.26 m, camera and known)
+        assert float(r3['mean_3d_centroid']) > 1.5 * float(r3['mean_3d']), (variant, r3)
     # the camera variant really used camera positions: errors of millimetres to centimetres, not zero
     text = (out / 'results.md').read_text()
     median_mm = float(re.search(r'microphone error per image: median ([0-9.]+) mm', text).group(1))
     assert 1.0 < median_mm < 30.0
     b = {r['configuration']: r for r in _rows(out / 'experiment_b.csv')}
     for variant in ('camera', 'known'):
-        assert float(b[variant]['mean_3d']) <= TOL * TARGET_B, b[variant]
+        assert float(b[variant]['mean_3d']) <= TARGET_B, b[variant]
     # the wireless microphones are what makes 3D localization work
     assert float(b['robot_only']['mean_3d']) > 2 * float(b['camera']['mean_3d'])
     for r in _rows(out / 'experiment_b_trials.csv'):
