@@ -10,7 +10,9 @@ times, in this one process and on the same inputs:
 - ``audio (baseline)``: the same packet rendered by another revision's acoustic_simulator
   (``--baseline-rev``, default the commit before the fast path) with the same scene, room, signal and
   seeds; the largest difference between the two renderings is printed too;
-- ``image``: `SimulatedWorld.render_image` at the scenario's camera rate (per image and per packet);
+- ``image``: `SimulatedWorld.render_image` at the scenario's camera rate (per image and per packet; an
+  unchanged view re-uses its noise-free render), and ``image (full render)`` the same frames each
+  rendered in full;
 - ``mic_localizer core``: `MicLocalizer.process_image` on those images;
 - ``fusion core``: `SourceLocalizer.process_packet` on the packets, with the true microphone positions.
 
@@ -87,6 +89,8 @@ def main(argv=None):
     T = n / fs
     img_dt = 1.0 / sc.camera.rate_hz
     old = baseline_scene(load_baseline(args.baseline_rev), world) if args.baseline_rev else None
+    full = SimulatedWorld(sc, cfg, run_tour=False)  # renders every frame in full, at the same poses
+    full.reuse_static_render = False
     mic_loc = fusion = None
     if not args.no_vision:
         from dynarray_ros.mic_localization import MicLocalizer
@@ -99,6 +103,7 @@ def main(argv=None):
 
     times = {k: {'moving': [], 'standing': []} for k in ('audio', 'audio (baseline)', 'fusion core')}
     t_img, t_vis = [], []
+    t_img_full = []
     max_diff, peak = 0.0, 0.0
     next_img = 0.5 * img_dt
     n_packets = int(args.seconds / T)
@@ -133,6 +138,9 @@ def main(argv=None):
             t0 = time.perf_counter()
             res = world.render_image(pose_i)
             t_img.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            full.render_image(pose_i)
+            t_img_full.append(time.perf_counter() - t0)
             if mic_loc is not None:
                 t0 = time.perf_counter()
                 mic_loc.process_image(res.gray, next_img, pose_i)
@@ -151,6 +159,7 @@ def main(argv=None):
         print(f'  audio speed-up while moving (median baseline / median fast): {ratio:.1f}x; largest '
               f'sample difference {max_diff:.2e} (peak {peak:.3f} of full scale)')
     print(f'  image              per image: {stats(t_img)}; {per_packet_images:.2f} images per packet')
+    print(f'  image (full render) per image: {stats(t_img_full)} (every frame rendered in full)')
     if t_vis:
         print(f'  mic_localizer core per image: {stats(t_vis)}')
     med = {name: np.median(d['moving'] + d['standing'])

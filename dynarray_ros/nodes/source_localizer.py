@@ -201,7 +201,10 @@ class SourceLocalizerNode(Node):
         self.names = self.config.names
         self.channel_of = {m.name: m.channel for m in self.config.microphones}
         self.poses = PoseBuffer(tolerance_s=gp('odom_tolerance').value)
-        self.wireless = WirelessMicrophoneStore()
+        # sightings for the packets still queued: 1024 per microphone is 34 s of stamps at 30 images/s (at
+        # least the odometry buffer's 30 s), 341 s at 3/s; 64 (21 s at 3/s) is less than a lagging node falls
+        # behind (measured in bench/soak.py on a loaded machine)
+        self.wireless = WirelessMicrophoneStore(history=1024)
         self.diag = Diagnostics(f'dynarray_ros: {self.get_name()}',
                                 hardware_id=self.get_fully_qualified_name())
         self.stream = AudioStreamMonitor(self.config.sample_rate, self.config.packet_samples,
