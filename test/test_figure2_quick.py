@@ -45,15 +45,14 @@ def test_horizontal_separation_meets_the_half_centimetre_target(quick_study):
 
 @pytest.mark.slow
 def test_depth_separation_errors(quick_study):
-    # 1 m in depth (far tag 2.5 m away, 27 px): 0.13-0.29 cm over five calibration draws
+    # 1 m in depth (far tag 2.5 m away, 27 px): 0.07-0.16 cm over five calibration draws
     assert _row(quick_study, 'depth', 1.0)['frame_mae_cm'] < 0.5
-    # 2 m in depth (far tag 3.48 m away, 19 px): 0.37-0.70 cm over five calibration draws of the full
-    # procedure (docs/vision_accuracy.md), 0.28 cm in this draw; the per-scene scatter is below 0.5 cm,
-    # what is left above the 0.5 cm target is the bias of a calibration draw
+    # 2 m in depth (far tag 3.48 m away, 19 px): 0.12-0.38 cm over five calibration draws of the full
+    # procedure with the raw-mosaic corner fit (docs/vision_accuracy.md), 0.11 cm (sd 0.12) in this draw
     far = _row(quick_study, 'depth', 2.0)
     assert far['n_frames'] >= 8 and far['gross_frames'] == 0
-    assert far['frame_mae_cm'] < 0.75
-    assert far['frame_std_cm'] < 0.5
+    assert far['frame_mae_cm'] < 0.5
+    assert far['frame_std_cm'] < 0.3
 
 
 @pytest.mark.slow
