@@ -150,7 +150,7 @@ def test_secured_pair_talks_and_an_unauthenticated_listener_hears_nothing(ros_en
         assert probe.returncode != 0 and 'received' not in out and 'nothing' not in out, out
         line = next(ln for ln in out.splitlines() if NO_SECURITY in ln)
         pytest.skip(f'the middleware has no DDS security plugins; with ROS_SECURITY_STRATEGY=Enforce and a '
-                    f'complete keystore rclpy.init fails: {line.strip()}')
+                    f'complete keystore creating a node fails: {line.strip()}')
     assert probe.returncode == 0, out
     plain = {k: v for k, v in ros_env.items() if not k.startswith('ROS_SECURITY')}
     talker = _start(script, 'talker', 25.0, secure, ENCLAVES[0])
