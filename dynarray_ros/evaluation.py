@@ -9,7 +9,9 @@ FM-radio-like source are recorded at each position. An evidence grid is built fr
 3, 4 and 5 positions and the most likely source extracted. Because the log-odds evidence of independent
 packets adds (``EvidenceGrid`` with no forgetting), each position's packets are fed through a
 ``SourceLocalizer`` once and its accumulated log-odds kept; a combination's grid is the sum of its
-positions' grids, exactly what feeding all of its packets in sequence would give.
+positions' grids, exactly what feeding all of its packets in sequence would give. The positions' summed
+GCC-PHAT tables (``FloorReflection``) combine the same way, and the estimate is what
+``SourceLocalizer.sources()`` returns for that evidence (``source_localization.refine_sources``).
 
 Experiment B (two robot microphones plus two discovered wireless microphones): the wireless microphones
 stand at arbitrary places within 3 m of the robot; the robot turns in place until it has seen both
