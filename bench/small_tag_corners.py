@@ -17,12 +17,14 @@ Usage::
     python bench/small_tag_corners.py                       # edge vs pattern fit, realistic renders
     python bench/small_tag_corners.py --variants all        # also each degradation switched off
     python bench/small_tag_corners.py --camera-demosaic     # corners from the camera's demosaic only
+    python bench/small_tag_corners.py --timing              # CPU time of detect() with / without mosaic
 """
 
 import argparse
 from dataclasses import replace
 from pathlib import Path
 import sys
+import time
 
 import numpy as np
 
@@ -87,6 +89,27 @@ def study(detector, overrides, n_scenes=24, depth=3.49, size=0.12, seed=5, use_m
     return np.array(offsets), np.array(dz), np.array(pred)
 
 
+def timing(depth=3.49, n_scenes=8, repeats=5, seed=5):
+    """Median CPU time (s) of one ``detect`` per scene: camera's demosaic only vs with the raw mosaic."""
+    rng = np.random.default_rng(seed)
+    cam = true_camera()
+    det = make_detector(None, 2.2)
+    out = {'demosaiced': [], 'raw mosaic': []}
+    for _ in range(n_scenes):
+        pos = np.array([0.1, 0.0, depth]) + rng.uniform(-0.02, 0.02, 3)
+        T = facing_pose(pos, rng.uniform(-10, 10, 2), rng.uniform(-10, 10))
+        res = render_scene(cam, [MarkerPlacement(8, T, 0.12)], DICTIONARY, realistic_options(rng), rng)
+        for name, call in (('demosaiced', lambda: det.detect(res.gray)),
+                           ('raw mosaic', lambda: det.detect(res.gray, res.bayer, 'rggb'))):
+            times = []
+            for _ in range(repeats):
+                t0 = time.process_time()
+                call()
+                times.append(time.process_time() - t0)
+            out[name].append(float(np.median(times)))
+    return {k: float(np.median(v)) for k, v in out.items()}
+
+
 def main(argv=None):
     """Command-line entry point."""
     p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
@@ -95,7 +118,14 @@ def main(argv=None):
     p.add_argument('--depth', type=float, default=3.49, help='tag distance, m (3.49: 19 px; 1.5: 44 px)')
     p.add_argument('--camera-demosaic', action='store_true',
                    help="detect on the camera's demosaiced grey image only (no raw mosaic)")
+    p.add_argument('--timing', action='store_true', help='CPU time of detect() with and without the mosaic')
     args = p.parse_args(argv)
+    if args.timing:
+        t = timing(args.depth)
+        print(f'tag at {args.depth} m, one 640x480 image, median CPU time per detect(): '
+              f'demosaiced {1000 * t["demosaiced"]:.1f} ms, raw mosaic {1000 * t["raw mosaic"]:.1f} ms '
+              f'(ratio {t["raw mosaic"] / t["demosaiced"]:.2f})')
+        return 0
     names = list(VARIANTS) if args.variants == 'all' else args.variants.split(',')
     print(f'tag at {args.depth} m')
     print('| corners | renders | scenes | mean side offset (px) | sd over scenes (px) | single side sd (px) '

@@ -718,7 +718,8 @@ def refine_corners_model(image, corners, black_cells, margin_cells=0.5, sigma0_p
         return done(c0)
     sites, site = np.unique(site[keep], return_inverse=True)
     n_sites = len(sites)
-    onehot = (site[:, None] == np.arange(n_sites)[None, :]).astype(np.float64)   # (m, n_sites)
+    members = [np.flatnonzero(site == j) for j in range(n_sites)] if n_sites > 1 else [slice(None)]
+    site_count = np.bincount(site, minlength=n_sites).astype(np.float64)
     n_par = 6 * n_sites
     X = P / side
     X1 = np.c_[np.ones(len(X)), X]
@@ -753,11 +754,14 @@ def refine_corners_model(image, corners, black_cells, margin_cells=0.5, sigma0_p
         Mw = 1.0 - Mb                                              # white bits and quiet zone
         A6[:, 0], A6[:, 1], A6[:, 2] = Mw, X[:, 0] * Mw, X[:, 1] * Mw
         A6[:, 3], A6[:, 4], A6[:, 5] = Mb, X[:, 0] * Mb, X[:, 1] * Mb
-        # one set of level planes per colour filter site (a single set for a grey image)
-        A = A6 if n_sites == 1 else (onehot[:, :, None] * A6[:, None, :]).reshape(len(obs), n_par)
-        Aw = A * wts[:, None]
-        coef = np.linalg.solve(Aw.T @ A + 1e-9 * np.eye(n_par), Aw.T @ obs)
-        r = (A @ coef - obs) * wts
+        # one set of level planes per colour filter site (a single set for a grey image); the sites do
+        # not share pixels, so the normal equations are block diagonal: one 6x6 solve per site
+        Aw = A6 * wts[:, None]
+        coef = np.empty(n_par)
+        for j, idx in enumerate(members):
+            coef[6 * j:6 * j + 6] = np.linalg.solve(Aw[idx].T @ A6[idx] + 1e-9 * np.eye(6),
+                                                    Aw[idx].T @ obs[idx])
+        r = (np.sum(A6 * coef.reshape(n_sites, 6)[site], axis=1) - obs) * wts
         if not jacobian:
             return r, coef
         # d r / d p with the levels held (variable projection, Kaufman's approximation)
@@ -819,7 +823,7 @@ def refine_corners_model(image, corners, black_cells, margin_cells=0.5, sigma0_p
         return done(c0)
     cs = coef.reshape(n_sites, 6)
     info.update(sigma=math.exp(sol.x[8]), rms=float(np.sqrt(np.sum(sol.fun ** 2) / max(wts.sum(), 1.0))),
-                contrast=float(np.sum((cs[:, 0] - cs[:, 3]) * onehot.sum(axis=0)) / len(obs)),
+                contrast=float(np.sum((cs[:, 0] - cs[:, 3]) * site_count) / len(obs)),
                 outliers=int(len(obs) - wts.sum()))
     if (np.abs(sol.x[:8]).max() > 0.95 * max_move_px or not info['contrast'] >= min_contrast
             or info['rms'] > info['contrast'] / 3.0 or not np.all(np.isfinite(sol.x))):
