@@ -201,3 +201,29 @@ def test_camera_gamma_and_edge_offset_reach_the_detector_and_fix_gamma_encoded_i
     plain, linear = depth_errors(MicLocalizer(CONFIG, CAMERA)), depth_errors(loc)
     # gamma shrinks the tags (too far, by ~1 % of the range); undone, the error drops several-fold
     assert max(linear) < 0.4 * max(plain) and max(linear) < 0.008, (plain, linear)
+
+
+def test_raw_bayer_mosaic_reaches_the_detector():
+    """A gamma-encoded Bayer camera: the raw mosaic is passed on and its corners refined; bad ones refused."""
+    from dynarray_ros.image_encoding import decode_image
+    W = robot_pose(0.0, 0.0, 0.0)
+    a, b, markers = scene(W)
+    cam_from_world = W.compose(CONFIG.camera.transform).inverse()
+    placements = [MarkerPlacement(i, cam_from_world.compose(T), s) for i, T, s in markers]
+    opts = RenderOptions(defocus_sigma_px=0.7, read_noise=0.004, full_well_electrons=8000.0, gamma=2.2,
+                         bayer_pattern='grbg', demosaic_method='edge_aware', channel_gain=(0.7, 1.0, 0.55))
+    res = render_scene(CAMERA, placements, 'DICT_4X4_50', opts, np.random.default_rng(4))
+    decoded = decode_image(np.ascontiguousarray(res.bayer).tobytes(), 640, 480, 640, 'bayer_grbg8')
+    assert decoded.bayer_pattern == 'grbg' and np.array_equal(decoded.mosaic, res.bayer)
+    truth = {'wireless_a': a.apply(OFFSET), 'wireless_b': b.apply(OFFSET)}
+    loc = MicLocalizer(CONFIG, CAMERA, camera_gamma=2.2)
+    before = loc.detector.n_model_refined
+    out = loc.process_image(decoded.gray, 1.0, W, mosaic=decoded.mosaic, bayer_pattern=decoded.bayer_pattern)
+    got = {m.name: m for m in out.located}
+    assert set(got) == set(truth)
+    # every tag (all <= 80 px, the stray id 3 included) fitted on the raw samples
+    assert len(out.detections) == 3 and loc.detector.n_model_refined - before == 3
+    for name in truth:
+        assert np.linalg.norm(got[name].position - truth[name]) < 0.006, name
+    with pytest.raises(ValueError, match='bayer_pattern'):
+        loc.process_image(decoded.gray, 2.0, W, mosaic=decoded.mosaic, bayer_pattern='xyz')
