@@ -201,14 +201,28 @@ class FloorReflection:
         direct sound twice).  Zeros when nothing is stored.
         """
         pts = np.array(points, dtype=float).reshape(-1, 3)
+        return self._sum(self._groups, pts, 0.0 if image else None)
+
+    def _sum(self, groups, pts, image_weight):
+        """
+        Energies (n,) of ``pts`` (n, 3) m summed over ``groups``.
+
+        ``image_weight`` None: direct path only; 0.0: floor image only; w > 0: direct + w * image.
+        """
+        total = np.zeros(len(pts))
+        if not len(groups) or not len(pts):
+            return total
         images = None
-        if image:
+        if image_weight is not None:
             images = pts.copy()
             images[:, 2] = 2.0 * self.floor_height - pts[:, 2]
-        total = np.zeros(len(pts))
         sep = self.image_separation / self.speed_of_sound
-        for g in self._groups:
-            total += g.energy(pts, self.speed_of_sound, images, sep)
+        for g in groups:
+            if image_weight is None or image_weight > 0.0:
+                total += g.energy(pts, self.speed_of_sound)
+            if image_weight is not None:
+                e = g.energy(pts, self.speed_of_sound, images, sep)
+                total += e if image_weight == 0.0 else image_weight * e
         return total
 
     def refine(self, point):
@@ -232,3 +246,115 @@ class FloorReflection:
         share; the image energy is then read at that one position, so no search over noise inflates it.
         """
         return self.refine(point)[2]
+
+
+class EnergyCache:
+    """
+    Direct + weighted floor-image energies of point sets that are asked for again and again.
+
+    Why: the fusion scores the same cluster cells packet after packet, and between two packets only the
+    newest geometry of its ``FloorReflection`` changes (packets are summed into it) while one geometry
+    may be added and, once ``max_geometries`` are stored, the oldest dropped.  Re-reading every stored
+    geometry at every point on every packet took 80 % of the fusion node's time on a driving robot.  An
+    entry keeps its points' energy summed over the frozen geometries (all but the newest); ``start`` adds
+    the geometries frozen since and subtracts those dropped, and ``energy`` reads only the newest one
+    fresh, so a packet costs about three geometries' worth instead of ``max_geometries``.  The sums match
+    a fresh ``FloorReflection`` read to rounding (float64; added and subtracted in another order).
+
+    Entries not asked for during a round (from one ``start`` to the next) are forgotten, which bounds
+    memory to the points of one round.
+
+    Parameters
+    ----------
+    image_weight : float
+        Weight of the floor-image energy, as ``FloorReflection._sum``: the energy is
+        ``direct + image_weight * image`` (> 0), or the direct path alone (None).
+
+    """
+
+    def __init__(self, image_weight=0.5):
+        self.image_weight = None if image_weight is None else float(image_weight)
+        if self.image_weight is not None and not self.image_weight > 0.0:
+            raise ValueError(f'image_weight must be > 0 or None, got {image_weight}')
+        self._floor = None
+        self._frozen = []       # the geometries (group objects) the entries' sums hold
+        self._entries = {}      # key -> [points (k, 3), frozen energy (k,), used in this round]
+        self._live = None
+        self.hits = 0
+        self.misses = 0
+
+    def start(self, floor):
+        """
+        Begin a round over ``floor`` (a ``FloorReflection``): bring the kept entries up to date.
+
+        Entries not used in the previous round are forgotten first.  When more geometries changed than
+        remain, the entries are recomputed rather than patched.
+        """
+        if not isinstance(floor, FloorReflection):
+            raise TypeError(f'expected a FloorReflection, got {type(floor).__name__}')
+        groups = list(floor._groups)
+        frozen = groups[:-1]
+        self._live = groups[-1] if groups else None
+        self._entries = {k: v for k, v in self._entries.items() if v[2]}
+        for v in self._entries.values():
+            v[2] = False
+        if floor is not self._floor:
+            self._floor, self._frozen, self._entries = floor, [], {}
+        # identities are safe: ``_frozen`` holds its groups alive, so no new group can reuse their ids
+        held = {id(g) for g in self._frozen}
+        now = {id(g) for g in frozen}
+        added = [g for g in frozen if id(g) not in held]
+        removed = [g for g in self._frozen if id(g) not in now]
+        if self._entries and (added or removed):
+            keys = list(self._entries)
+            pts = np.concatenate([self._entries[k][0] for k in keys])
+            if len(added) + len(removed) > len(frozen):
+                delta = floor._sum(frozen, pts, self.image_weight)
+                base = 0.0
+            else:
+                delta = (floor._sum(added, pts, self.image_weight)
+                         - floor._sum(removed, pts, self.image_weight))
+                base = 1.0
+            start = 0
+            for k in keys:
+                entry = self._entries[k]
+                n = len(entry[0])
+                entry[1] = base * entry[1] + delta[start:start + n]
+                start += n
+        self._frozen = frozen
+
+    def energy(self, keys, make_points):
+        """
+        Energies of the point sets named by ``keys`` in the current round.
+
+        ``keys``: hashables, each naming one fixed point set; ``make_points(missing)`` returns, for the
+        list of keys not kept, their point sets: a list of (k, 3) arrays, m.  Returns
+        ``(points, energy)``: the point sets stacked (n, 3) m in the order of ``keys`` and their
+        energies (n,).
+        """
+        if self._floor is None:
+            raise RuntimeError('EnergyCache.energy called before start(floor)')
+        floor = self._floor
+        missing = [k for k in keys if k not in self._entries]
+        self.hits += len(keys) - len(missing)
+        self.misses += len(missing)
+        if missing:
+            new_pts = [np.asarray(p, dtype=float).reshape(-1, 3) for p in make_points(missing)]
+            if len(new_pts) != len(missing):
+                raise ValueError(f'make_points returned {len(new_pts)} point sets for {len(missing)} keys')
+            stacked = np.concatenate(new_pts)
+            e = floor._sum(self._frozen, stacked, self.image_weight)
+            start = 0
+            for k, p in zip(missing, new_pts):
+                self._entries[k] = [p, e[start:start + len(p)].copy(), True]
+                start += len(p)
+        entries = [self._entries[k] for k in keys]
+        for v in entries:
+            v[2] = True
+        if not entries:
+            return np.zeros((0, 3)), np.zeros(0)
+        pts = np.concatenate([v[0] for v in entries])
+        e = np.concatenate([v[1] for v in entries])
+        if self._live is not None:
+            e = e + floor._sum([self._live], pts, self.image_weight)
+        return pts, e

@@ -16,7 +16,7 @@ from typing import Optional
 import numpy as np
 
 from .evidence_grid import EvidenceGrid
-from .floor_reflection import FloorReflection
+from .floor_reflection import EnergyCache, FloorReflection
 from .gcc_phat import DEFAULT_N_DELAYS
 from .source_extraction import _centers_of, extract_sources, SourceCluster
 from .spatial_grid import check_grid_memory, GridSpec
@@ -25,6 +25,9 @@ from .stream_inclusion import DEFAULT_MIN_SEPARATION, microphone_pairs, select_s
 
 COUNTER_NAMES = ('packets_in', 'packets_used', 'skipped_too_few_mics', 'skipped_no_valid_pair', 'bad_input',
                  'bad_channels', 'dropped_pairs', 'flat_measurements')
+
+#: weight of a hypothesis's floor-image energy against its direct-path energy (``refine_sources``)
+DEFAULT_IMAGE_WEIGHT = 0.5
 
 
 def _offsets(grid, n, step):
@@ -40,7 +43,7 @@ def _offsets(grid, n, step):
 
 def refine_sources(grid: GridSpec, log_odds, clusters, floor: FloorReflection, subdivisions=3, separation=0.2,
                    per_cluster=4, max_clusters=8, max_cells=256, search_radius=0.02, search_step=0.01,
-                   image_weight=0.5):
+                   image_weight=DEFAULT_IMAGE_WEIGHT, cache: Optional[EnergyCache] = None):
     """
     Locate each cluster's source to sub-cell precision and rank the clusters by direct + floor-image energy.
 
@@ -86,6 +89,10 @@ def refine_sources(grid: GridSpec, log_odds, clusters, floor: FloorReflection, s
         reflected sound reaches the microphones weaker than the direct sound (longer path, floor
         absorption), so a hypothesis's image peak is expected lower than its direct peak; at the true
         sources of the evaluation's scenes the image energy was 0.3-0.5 of the direct one.
+    cache : EnergyCache or None
+        Keeps the energies of the points scored in the last call, so that a call after one more packet
+        reads only the geometries that changed (the fusion node's case); same results to rounding.  Its
+        ``image_weight`` must equal ``image_weight`` (None for 0), and it must serve one grid only.
 
     Returns
     -------
@@ -102,12 +109,22 @@ def refine_sources(grid: GridSpec, log_odds, clusters, floor: FloorReflection, s
     n_fine = int(round(2 * search_radius / search_step)) + 1
     fine = _offsets(grid, n_fine, search_step)
     w = float(image_weight)
+    if cache is None:
+        cache = EnergyCache(w if w != 0.0 else None)
+    elif cache.image_weight != (w if w != 0.0 else None):
+        raise ValueError(f'the cache holds energies for image_weight {cache.image_weight}, '
+                         f'refine_sources was asked for {w}')
+    cache.start(floor)
+    n_sub = len(sub)
+    cell_key = ('cell', int(subdivisions))
+    fine_key = ('fine', int(subdivisions), n_fine, float(search_step))
 
-    def energy(pts):
-        e = floor.energy(pts)
-        if w != 0.0:
-            e += w * floor.energy(pts, image=True)
-        return e
+    def cell_points(keys):
+        centres = _centers_of(grid, np.array([key[1] for key in keys], dtype=np.intp))
+        return list(centres[:, None, :] + sub[None, :, :])
+
+    def fine_points(keys):
+        return [cell_points([(None, key[1])])[0][key[2]] + fine for key in keys]
 
     head, tail = clusters[:max_clusters], clusters[max_clusters:]
     candidates = []      # (score, point (3,), cluster index)
@@ -115,14 +132,12 @@ def refine_sources(grid: GridSpec, log_odds, clusters, floor: FloorReflection, s
         cells = c.cell_indices
         if cells.size > max_cells:
             cells = cells[np.argsort(-lo[cells], kind='stable')[:max_cells]]
-        pts = (_centers_of(grid, cells)[:, None, :] + sub[None, :, :]).reshape(-1, 3)
-        e = energy(pts)
+        pts, e = cache.energy([(cell_key, int(i)) for i in cells], cell_points)
         for _ in range(int(per_cluster)):
             b = int(np.argmax(e))
             if not np.isfinite(e[b]):
                 break
-            q = pts[b] + fine
-            eq = energy(q)
+            q, eq = cache.energy([(fine_key, int(cells[b // n_sub]), b % n_sub)], fine_points)
             j = int(np.argmax(eq))
             candidates.append((float(eq[j]), q[j], k))
             e[np.linalg.norm(pts - pts[b], axis=1) < separation] = -np.inf
@@ -249,6 +264,9 @@ class SourceLocalizer:
         self.mirror_tie = float(mirror_tie)
         self.refine = bool(refine)
         self.refine_options = dict(refine_options or {})
+        # the node asks for sources after every packet: keep the scored points' energies between calls
+        w = float(self.refine_options.get('image_weight', DEFAULT_IMAGE_WEIGHT))
+        self._energy_cache = EnergyCache(w if w != 0.0 else None)
         self.last_mirror_check = None
         self._counters = dict.fromkeys(COUNTER_NAMES, 0)
         self.last_stamp = None
@@ -294,7 +312,8 @@ class SourceLocalizer:
             return clusters
         lo = self.evidence.log_odds
         if self.refine:
-            return refine_sources(self.grid, lo, clusters, self.floor, **self.refine_options)
+            return refine_sources(self.grid, lo, clusters, self.floor, cache=self._energy_cache,
+                                  **self.refine_options)
         if len(clusters) < 2:
             return clusters
         peaks = np.array([lo[c.cell_indices].max() for c in clusters])

@@ -2,11 +2,13 @@
 # Licensed under the Apache License, Version 2.0
 """Floor-reflection evidence tells a source from its mirror image across a flat (coplanar) array."""
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
 from dynarray_ros.acoustic_simulator import AcousticScene, ShoeboxRoom, source_signal
-from dynarray_ros.floor_reflection import FloorReflection
+from dynarray_ros.floor_reflection import EnergyCache, FloorReflection
 from dynarray_ros.source_localization import SourceLocalizer
 from dynarray_ros.spatial_grid import GridSpec
 from dynarray_ros.spatial_likelihood import SpatialLikelihood
@@ -115,3 +117,53 @@ def test_extend_combines_stores_as_one_store_of_all_packets():
     np.testing.assert_array_equal(parts[0].energy(pts), before)
     with pytest.raises(TypeError, match='FloorReflection'):
         combined.extend(object())
+
+
+def _random_store_packets(rng, n_geometries, packets_per_geometry=3, n_table=201):
+    """Per-packet ``pair_tables`` lists: a robot's 3 microphones moved to ``n_geometries`` places."""
+    out = []
+    for _ in range(n_geometries):
+        mics = rng.uniform([1, 1, 0.5], [4, 4, 1.5], size=(3, 3))
+        lks = []
+        for a, b in ((0, 1), (0, 2), (1, 2)):
+            lks.append(SimpleNamespace(pos_a=mics[a].copy(), pos_b=mics[b].copy(),
+                                       max_delay=np.linalg.norm(mics[b] - mics[a]) / C, n_table=n_table))
+        for _ in range(packets_per_geometry):
+            out.append([(lk, rng.random(n_table)) for lk in lks])
+    return out
+
+
+@pytest.mark.parametrize('image_weight', [0.5, None])
+def test_energy_cache_matches_a_fresh_read_as_geometries_come_and_go(image_weight):
+    """The cache patches frozen sums (added, dropped geometries) and reads the newest one fresh."""
+    rng = np.random.default_rng(3)
+    floor = FloorReflection(0.0, C, max_geometries=4)     # small: geometries get dropped
+    cache = EnergyCache(image_weight)
+    sets = {k: rng.uniform([0, 0, 0], [5, 5, 2.5], size=(27, 3)) for k in range(40)}
+    for step, tables in enumerate(_random_store_packets(rng, 9)):
+        floor.add(tables)
+        cache.start(floor)
+        keys = list(rng.choice(40, size=12, replace=False))   # some kept, some new, some forgotten
+        pts, e = cache.energy(keys, lambda missing: [sets[k] for k in missing])
+        np.testing.assert_array_equal(pts, np.concatenate([sets[k] for k in keys]))
+        direct = floor.energy(pts)
+        fresh = direct if image_weight is None else direct + image_weight * floor.energy(pts, image=True)
+        np.testing.assert_allclose(e, fresh, rtol=1e-9, atol=1e-9, err_msg=f'packet {step}')
+    assert cache.hits > 0 and cache.misses > 0
+    floor.reset()
+    cache.start(floor)
+    _, e = cache.energy(keys, lambda missing: [sets[k] for k in missing])
+    assert np.all(e == 0.0)
+
+
+def test_energy_cache_refuses_misuse():
+    with pytest.raises(ValueError, match='image_weight'):
+        EnergyCache(0.0)
+    with pytest.raises(RuntimeError, match='before start'):
+        EnergyCache().energy([1], lambda missing: [np.zeros((1, 3))])
+    with pytest.raises(TypeError, match='FloorReflection'):
+        EnergyCache().start(object())
+    cache = EnergyCache()
+    cache.start(FloorReflection())
+    with pytest.raises(ValueError, match='point sets for'):
+        cache.energy([1, 2], lambda missing: [np.zeros((1, 3))])

@@ -100,3 +100,35 @@ def test_from_config_object():
     loc = SourceLocalizer.from_config(cfg, forgetting=0.05)
     assert loc.likelihood.speed_of_sound == 340.0 and loc.evidence.forgetting == 0.05
     assert loc.grid == GRID and loc.sample_rate == FS
+
+
+@pytest.mark.slow
+def test_sources_after_every_packet_match_a_fresh_refinement():
+    """The node's case: ``sources()`` after each packet (cached energies) equals a from-scratch refinement."""
+    from dynarray_ros import scenes
+    from dynarray_ros.floor_reflection import FloorReflection
+    from dynarray_ros.source_extraction import extract_sources
+    from dynarray_ros.source_localization import refine_sources
+    scene = scenes.random_scene(4)
+    rec = scenes.record_scene(scene)
+    loc = SourceLocalizer(scene.grid, scene.sample_rate, speed_of_sound=scene.speed_of_sound,
+                          extract_every_packet=False)
+    # fewer geometries kept than the scene's 4 locations: geometries are dropped too
+    loc.floor = FloorReflection(0.0, scene.speed_of_sound, max_geometries=3)
+    checked = 0
+    for k, stamps, packets in rec:
+        known = scene.known_microphones(k, True)
+        for stamp, frames in zip(stamps, packets):
+            loc.process_packet(frames, scene.channel_names, stamp, known)
+            cached = loc.sources()
+            fresh = refine_sources(loc.grid, loc.evidence.log_odds,
+                                   extract_sources(loc.grid, loc.evidence.log_odds, loc.fraction,
+                                                   loc.min_log_likelihood), loc.floor)
+            assert len(cached) == len(fresh)
+            for a, b in zip(cached, fresh):
+                np.testing.assert_allclose(a.centroid, b.centroid, atol=1e-9)
+                assert a.score == pytest.approx(b.score, rel=1e-9)
+                assert a.margin == pytest.approx(b.margin, rel=1e-9, abs=1e-9)
+            checked += bool(cached)
+    assert checked >= 30
+    assert loc._energy_cache.hits > loc._energy_cache.misses
