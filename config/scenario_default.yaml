@@ -22,7 +22,7 @@ camera:                            # the robot's simulated camera (mounted as in
   fy: 520.0
   rate_hz: 3.0                     # images per simulated second
   pixel_noise: 2.0                 # grey-level noise (std, 0..255)
-  encoding: mono8
+  encoding: mono8                  # or bgr8, rgb8, bayer_rggb8 (bggr, gbrg, grbg): the raw mosaic
 robot:
   start: {position: [-1.0, 0.0], yaw: 0.0}
   max_linear_speed: 0.5            # m/s

@@ -78,6 +78,17 @@ class NoiseSpec:
     full_scale_db: float = 94.0
 
 
+#: what the simulated camera can publish: grey, colour, or its raw Bayer mosaic (``bayer_<pattern>8``)
+CAMERA_ENCODINGS = ('mono8', 'bgr8', 'rgb8', 'bayer_rggb8', 'bayer_bggr8', 'bayer_gbrg8', 'bayer_grbg8')
+
+
+def bayer_pattern_of(encoding):
+    """Return the Bayer pattern ('rggb', ...) of a ``bayer_*8`` encoding, None for any other."""
+    if encoding.startswith('bayer_') and encoding.endswith('8'):
+        return encoding[len('bayer_'):-1]
+    return None
+
+
 @dataclass
 class SimCameraSpec:
     """The simulated camera: pinhole intrinsics (pixels), image rate (Hz of simulated time), noise."""
@@ -319,6 +330,8 @@ def parse_scenario(data, array_config=None):
     if 'cy' not in cam_d:
         cam.cy = (cam.height - 1) / 2.0
     cam.encoding = str(cam_d.get('encoding', cam.encoding))
+    if cam.encoding not in CAMERA_ENCODINGS:
+        raise ScenarioError(f'camera.encoding: {cam.encoding!r} is not one of {", ".join(CAMERA_ENCODINGS)}')
 
     robot_d = _section(data, 'robot', 'robot', required=False)
     start_d = _section(robot_d, 'start', 'robot.start', required=False)
@@ -600,7 +613,8 @@ class SimulatedWorld:
         self.camera = CameraModel(cam.width, cam.height, cam.matrix(), np.zeros(5), 'plumb_bob',
                                   frame_id=array_config.camera.frame)
         self.render_options = render_options or RenderOptions(
-            samples_per_pixel=4, read_noise=cam.pixel_noise / 255.0, background_seed=sc.seed)
+            samples_per_pixel=4, read_noise=cam.pixel_noise / 255.0, background_seed=sc.seed,
+            bayer_pattern=bayer_pattern_of(cam.encoding))
         self._image_rng = np.random.default_rng(sc.seed + 1)
         # an unchanged view (robot standing, markers fixed) re-uses its noise-free render and only draws
         # new sensor noise (about a tenth of a full render); False renders every frame in full

@@ -70,6 +70,8 @@ def test_marker_rotation_facing_is_a_proper_rotation_for_any_direction():
     (lambda d: d['tour'][1].update(dwell=-1.0), 'tour[1].dwell'),
     (lambda d: d['tour'][0].update(position=[0.0, float('nan')]), 'tour[0].position'),
     (lambda d: d.pop('room'), 'room'),
+    (lambda d: d.update(camera={'encoding': 'bayer_xyzw8'}), 'camera.encoding'),
+    (lambda d: d.update(camera={'encoding': 'mono16'}), 'camera.encoding'),
 ])
 def test_malformed_scenario_is_refused_naming_the_key(mutate, key):
     d = _scenario_dict()
@@ -244,3 +246,32 @@ def test_core_only_demo_localizes_the_source_on_a_short_tour(tmp_path):
     scenario.write_text(yaml.safe_dump(doc))
     assert main(['--core-only', '--scenario', str(scenario), '--output', str(tmp_path / 'out')]) == 0
     assert (tmp_path / 'out' / 'evidence_grid.png').stat().st_size > 10000
+
+
+@pytest.mark.parametrize('encoding', ['bayer_rggb8', 'bayer_grbg8'])
+def test_bayer_camera_publishes_its_raw_mosaic_and_the_localizer_uses_it(encoding):
+    """A ``bayer_*8`` scenario camera sends the raw mosaic, which mic_localizer refines corners on."""
+    from dynarray_ros.array_config import load_array_config
+    from dynarray_ros.mic_localization import MicLocalizer
+    from dynarray_ros.nodes.conversions import image_to_gray
+    from dynarray_ros.nodes.simulator import image_msg
+    from dynarray_ros.simulation_scenario import SimulatedWorld
+    cfg = load_array_config(ROOT / 'config' / 'array.yaml')
+    data = yaml.safe_load(Path(default_scenario_file()).read_text())
+    data['camera']['encoding'] = encoding
+    w = SimulatedWorld(parse_scenario(data, cfg), cfg)
+    stop = w.scenario.tour[0]
+    w.robot.x, w.robot.y, w.robot.yaw = float(stop.position[0]), float(stop.position[1]), float(stop.yaw)
+    res = w.render_image()
+    assert res.bayer is not None and res.bayer.shape == (w.camera.height, w.camera.width)
+    decoded = image_to_gray(image_msg(0.0, cfg.camera.frame, res.bayer, encoding))
+    assert decoded.bayer_pattern == encoding[len('bayer_'):-1]
+    np.testing.assert_array_equal(decoded.mosaic, res.bayer)
+    loc = MicLocalizer(cfg, w.camera)
+    out = loc.process_image(decoded.gray, 1.0, w.base_transform(), mosaic=decoded.mosaic,
+                            bayer_pattern=decoded.bayer_pattern)
+    truth = dict(zip(w.channel_names, w.microphone_positions()))
+    got = {m.name: m.position for m in out.located}
+    assert set(got) == {'wireless_a', 'wireless_b'}
+    for name, p in got.items():
+        assert np.linalg.norm(p - truth[name]) < 0.02, name

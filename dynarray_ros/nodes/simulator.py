@@ -44,8 +44,6 @@ from dynarray_ros.nodes.node_runner import describe as _desc
 from dynarray_ros.simulation_scenario import (
     default_scenario_file, load_scenario, ScenarioError, SimulatedWorld)
 
-ENCODINGS = ('mono8', 'bgr8', 'rgb8')
-
 
 def odometry_msg(stamp, world_frame, base_frame, transform, linear, angular):
     """Build a nav_msgs/Odometry of ``transform`` (world<-base) and body-frame velocity (m/s, rad/s)."""
@@ -66,7 +64,7 @@ def odometry_msg(stamp, world_frame, base_frame, transform, linear, angular):
 
 
 def image_msg(stamp, frame_id, pixels, encoding):
-    """Build a sensor_msgs/Image from (h, w) uint8 (mono8) or (h, w, 3) uint8 BGR pixels."""
+    """Build a sensor_msgs/Image from (h, w) uint8 (mono8, bayer_*8) or (h, w, 3) uint8 BGR pixels."""
     img = np.ascontiguousarray(pixels, dtype=np.uint8)
     if encoding == 'rgb8':
         img = np.ascontiguousarray(img[:, :, ::-1])
@@ -139,8 +137,6 @@ class SimulatorNode(Node):
         self.scenario = load_scenario(scenario_path, self.config)
         self.world = SimulatedWorld(self.scenario, self.config, run_tour=bool(gp('run_tour').value))
         self.encoding = self.scenario.camera.encoding
-        if self.encoding not in ENCODINGS:
-            raise ScenarioError(f'camera.encoding: {self.encoding!r} is not one of {", ".join(ENCODINGS)}')
         self.world_lock = threading.Lock()
         self.diag = Diagnostics(f'dynarray_ros: {self.get_name()}',
                                 hardware_id=self.get_fully_qualified_name())
@@ -253,7 +249,12 @@ class SimulatorNode(Node):
                     self.diag.count('audio packets')
                 elif kind == 'image':
                     res = self.world.render_image(pose)
-                    pixels = res.gray if self.encoding == 'mono8' else res.image_bgr
+                    if self.encoding == 'mono8':
+                        pixels = res.gray
+                    elif res.bayer is not None:   # bayer_*8: the raw mosaic, as a camera driver sends it
+                        pixels = res.bayer
+                    else:
+                        pixels = res.image_bgr
                     out.append((self.pub_info, camera_info_msg(t0 + t, self.world.camera)))
                     out.append((self.pub_image, image_msg(t0 + t, cfg.camera.frame, pixels, self.encoding)))
                     nxt['image'] += img_dt
