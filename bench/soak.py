@@ -199,6 +199,8 @@ def main(argv=None):
     ap.add_argument('--drain-timeout', type=float, default=120.0)
     ap.add_argument('--logs', type=Path, default=REPO / 'out' / 'soak', help='node logs go here')
     ap.add_argument('--json', type=Path, default=None, help='also write the figures as JSON')
+    ap.add_argument('--max-image-lag', type=float, default=0.0,
+                    help="mic_localizer's max_image_lag (wall s; 0: process every image however late)")
     ap.add_argument('--blas-threads', type=int, default=1,
                     help='OPENBLAS/OMP/MKL_NUM_THREADS of the nodes (0: leave the environment as it is); '
                          'three nodes on few cores run faster with one each')
@@ -219,7 +221,7 @@ def main(argv=None):
     monitor = Monitor()
     params = {
         'source_localizer': ['-p', 'queue_size:=100000', '-p', 'audio_qos_depth:=1000'],
-        'mic_localizer': [],
+        'mic_localizer': ['-p', f'max_image_lag:={args.max_image_lag}'],
         'simulator': ['-p', f'rate_factor:={args.rate_factor}', '-p', 'wait_for_subscribers:=60.0',
                       '-p', 'min_subscribers:=1'],
     }

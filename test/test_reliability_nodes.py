@@ -587,6 +587,36 @@ def test_bad_images(rig, case):
     assert rig.ml.running()
 
 
+def test_images_that_waited_longer_than_max_image_lag_are_skipped_and_counted(rig):
+    """A camera faster than the processing: with max_image_lag the lag stays bounded, the newest is used."""
+    t = rig.image_t
+    rig.image_t += 10.0
+    rig.odom(t - 0.5, t + 5.0, pub=rig.pub_cam_odom)
+    _ensure_camera_info(rig)
+    assert rig.set_params('/cam/' + ML, max_image_lag=0.3)[0].successful
+    try:
+        before = rig.count(ML, 'images skipped (stale)')
+        gray = rig.world.render_image().gray
+        n = 40   # about 2 s of corner fitting arrives in 0.4 s
+        for i in range(n):
+            rig.pub_img.publish(_image(rig, t + 0.1 * i, gray))
+            rig.spin(0.01)
+        all_mics = {w.name for w in rig.world.scenario.wireless}
+        last = t + 0.1 * (n - 1)
+        ok = rig.spin_until(lambda: _seen(rig, last) == all_mics
+                            and rig.count(ML, 'images skipped (stale)') > before, 30.0)
+        assert ok, (sorted(rig.diag[ML].items()), rig.logs())
+        processed = sum(bool(_seen(rig, t + 0.1 * i)) for i in range(n))
+        skipped = rig.count(ML, 'images skipped (stale)') - before
+        # every image is either processed or counted as skipped; the first and the newest are processed
+        assert processed + skipped == n, (processed, skipped)
+        assert skipped > 0 and _seen(rig, t) == all_mics
+        assert 'max_image_lag' in rig.ml.log()
+        assert rig.ml.running()
+    finally:
+        assert rig.set_params('/cam/' + ML, max_image_lag=0.0)[0].successful
+
+
 def test_camera_stops_microphones_leave(rig):
     t = rig.image_t
     rig.image_t += 10.0

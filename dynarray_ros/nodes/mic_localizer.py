@@ -73,6 +73,11 @@ class MicLocalizerNode(Node):
                                         0.01, 20.0, read_only=True))
         p('queue_size', 100, _desc('Images waiting for processing; beyond this the oldest is dropped and '
                                    'counted.', 1, 1000, integer=True))
+        p('max_image_lag', 0.0, _desc('An image that waited longer than this for the worker (wall s) is '
+                                      'skipped, counted, while a newer one waits: bounds the lag when '
+                                      'processing cannot keep up with the camera (a live robot: e.g. 1.0). '
+                                      '0: never (every image is processed, as a replay needs for '
+                                      'reproducible results).', 0.0, 3600.0))
         p('diagnostics_period', 1.0, _desc('Wall time between two /diagnostics messages (s).', 0.05, 60.0,
                                            read_only=True))
         p('warning_period', 5.0, _desc('A warning of one kind is logged at most this often (wall s); the '
@@ -246,6 +251,7 @@ class MicLocalizerNode(Node):
                 self._cv.wait(0.2)
             if not self._running:
                 return None
+            stale = self._drop_stale()
             stamp, gray, _, arrival = self._queue[0]
             deadline = arrival + float(self.get_parameter('odom_wait').value)
             while (self._running and gray is not None and self._last_odom_stamp < stamp
@@ -255,7 +261,28 @@ class MicLocalizerNode(Node):
                 return None
             item = self._queue.popleft()
             pose = self.poses.at(item[0])
-            return item + (pose,)
+        if stale:
+            self.diag.count('images skipped (stale)', stale - 1)
+            self._warn('images skipped (stale)', f'image processing cannot keep up with the camera: {stale} '
+                       f'image(s) waited more than max_image_lag and were skipped (a newer one waits)')
+        return item + (pose,)
+
+    def _drop_stale(self):
+        """Turn queued images older than ``max_image_lag`` into progress-only items; return how many."""
+        lag = float(self.get_parameter('max_image_lag').value)
+        if lag <= 0.0:
+            return 0
+        now = time.monotonic()
+        # only while a newer image waits: the newest is always processed
+        images = [i for i, it in enumerate(self._queue) if it[1] is not None and it[2] != 'expire']
+        n = 0
+        for i in images[:-1]:
+            stamp, _, _, arrival = self._queue[i]
+            if now - arrival <= lag:
+                break
+            self._queue[i] = (stamp, None, None, arrival)   # its progress is still announced in order
+            n += 1
+        return n
 
     def _work(self):
         while self._running:
