@@ -720,17 +720,7 @@ class ShoeboxRoom:
         got = self._image_cache.get(key)
         if got is not None:
             return got
-        reach = self.ism_time_s * self.speed_of_sound + float(np.linalg.norm(self.dimensions))
-        axes_pos, axes_ord = [], []
-        for ax in range(3):
-            L = self.dimensions[ax]
-            m = np.arange(-int(math.ceil(reach / (2 * L))) - 1, int(math.ceil(reach / (2 * L))) + 2)
-            q = np.array([0, 1])
-            mm, qq = np.meshgrid(m, q, indexing='ij')
-            pos = (1 - 2 * qq) * src[ax] + 2 * mm * L
-            order = np.abs(mm - qq) + np.abs(mm)
-            axes_pos.append(pos.ravel())
-            axes_ord.append(order.ravel())
+        reach, axes_pos, axes_ord = self._image_axes(src)
         # the lattice is the outer product of the three axes: test distances per axis, then gather the kept
         centre = self.dimensions / 2.0
         d2 = [(axes_pos[ax] - centre[ax]) ** 2 for ax in range(3)]
@@ -746,18 +736,28 @@ class ShoeboxRoom:
         self._image_cache[key] = got
         return got
 
-    def _reference_image_sources(self, source):
-        """Compute `image_sources` the direct way (full meshgrid), to test the fast form against."""
-        src = np.asarray(source, float).reshape(3)
+    def _image_axes(self, src):
+        """
+        Per-axis image coordinates of source ``src`` (3,) m: ``(reach m, positions, orders)``.
+
+        Along each axis the images of a shoebox sit at ``(1 - 2 q) s + 2 m L`` (``q`` in {0, 1}, ``m``
+        integer) with reflection order ``|m - q| + |m|``; ``positions`` and ``orders`` hold one (k,) array
+        per axis, covering every image within ``reach`` of the room centre.
+        """
         reach = self.ism_time_s * self.speed_of_sound + float(np.linalg.norm(self.dimensions))
         axes_pos, axes_ord = [], []
         for ax in range(3):
             L = self.dimensions[ax]
             m = np.arange(-int(math.ceil(reach / (2 * L))) - 1, int(math.ceil(reach / (2 * L))) + 2)
-            q = np.array([0, 1])
-            mm, qq = np.meshgrid(m, q, indexing='ij')
+            mm, qq = np.meshgrid(m, np.array([0, 1]), indexing='ij')
             axes_pos.append(((1 - 2 * qq) * src[ax] + 2 * mm * L).ravel())
             axes_ord.append((np.abs(mm - qq) + np.abs(mm)).ravel())
+        return reach, axes_pos, axes_ord
+
+    def _reference_image_sources(self, source):
+        """Compute `image_sources` the direct way (full meshgrid), to test the fast form against."""
+        src = np.asarray(source, float).reshape(3)
+        reach, axes_pos, axes_ord = self._image_axes(src)
         px, py, pz = np.meshgrid(*axes_pos, indexing='ij')
         ox, oy, oz = np.meshgrid(*axes_ord, indexing='ij')
         pos = np.stack([px.ravel(), py.ravel(), pz.ravel()], axis=1)

@@ -135,12 +135,7 @@ def demosaic_linear(mosaic, pattern, gamma=1.0, method='edge_aware'):
     ndarray of float32, shape (height, width, 3)
         BGR linear light scaled to 0..255.
     """
-    if pattern not in _CV_BAYER_NAME:
-        raise ImageEncodingError('unknown Bayer pattern %r (supported: %s)'
-                                 % (pattern, ', '.join(BAYER_PATTERNS)))
-    if method not in _CV_SUFFIX:
-        raise ImageEncodingError('unknown demosaic method %r (supported: %s)'
-                                 % (method, ', '.join(DEMOSAIC_METHODS)))
+    _check_bayer(pattern, method)
     raw = np.asarray(mosaic)
     if raw.ndim != 2 or raw.dtype != np.uint8:
         raise ImageEncodingError('a Bayer mosaic must be (h, w) uint8, got %s %s' % (raw.dtype, raw.shape))
@@ -150,6 +145,16 @@ def demosaic_linear(mosaic, pattern, gamma=1.0, method='edge_aware'):
     out = cv2.cvtColor(np.ascontiguousarray(lin16), code).astype(np.float32)
     out *= np.float32(255.0 / 65535.0)
     return out
+
+
+def _check_bayer(pattern, method):
+    """Raise ``ImageEncodingError`` for an unknown Bayer pattern or demosaic method."""
+    if pattern not in _CV_BAYER_NAME:
+        raise ImageEncodingError('unknown Bayer pattern %r (supported: %s)'
+                                 % (pattern, ', '.join(BAYER_PATTERNS)))
+    if method not in _CV_SUFFIX:
+        raise ImageEncodingError('unknown demosaic method %r (supported: %s)'
+                                 % (method, ', '.join(DEMOSAIC_METHODS)))
 
 
 def encode_gamma(linear, gamma):
@@ -185,12 +190,7 @@ def demosaic(mosaic, pattern, method='vng', gamma=1.0):
     """
     if _check_gamma(gamma) != 1.0:
         return encode_gamma(demosaic_linear(mosaic, pattern, gamma, method), float(gamma))
-    if pattern not in _CV_BAYER_NAME:
-        raise ImageEncodingError('unknown Bayer pattern %r (supported: %s)'
-                                 % (pattern, ', '.join(BAYER_PATTERNS)))
-    if method not in _CV_SUFFIX:
-        raise ImageEncodingError('unknown demosaic method %r (supported: %s)'
-                                 % (method, ', '.join(DEMOSAIC_METHODS)))
+    _check_bayer(pattern, method)
     if method == 'vng' and not vng_is_reliable():
         method = 'edge_aware'
     code = getattr(cv2, 'COLOR_Bayer%s2BGR%s' % (_CV_BAYER_NAME[pattern], _CV_SUFFIX[method]))
