@@ -37,6 +37,9 @@ def generate_launch_description():
         DeclareLaunchArgument('simulate', default_value='false', description='start the simulated robot'),
         DeclareLaunchArgument('rate_factor', default_value='1.0', description='simulator speed-up'),
         DeclareLaunchArgument('capture', default_value='false', description='start audio_capture'),
+        DeclareLaunchArgument('max_image_lag', default_value='0.0',
+                              description='mic_localizer: skip images that waited longer than this (s; '
+                                          '0 processes every image, as replays need; a live robot: 1.0)'),
         DeclareLaunchArgument('rviz', default_value='false',
                               description='start rviz2 with config/dynarray.rviz'),
     ]
@@ -46,7 +49,7 @@ def generate_launch_description():
     ns = LaunchConfiguration('namespace')
     nodes = GroupAction([
         Node(namespace=ns, package='dynarray_ros', executable='mic_localizer', name='mic_localizer',
-             output='screen', parameters=[common]),
+             output='screen', parameters=[common, {'max_image_lag': LaunchConfiguration('max_image_lag')}]),
         Node(namespace=ns, package='dynarray_ros', executable='source_localizer', name='source_localizer',
              output='screen', parameters=[common]),
         Node(namespace=ns, package='dynarray_ros', executable='audio_capture', name='audio_capture',
