@@ -609,17 +609,32 @@ def marker_black_cells(dictionary, marker_id, n_cells):
     return np.asarray(img) < 128
 
 
+def _homographies4(a, b):
+    """
+    Exact float64 homographies (k, 3, 3) mapping each set of 4 points ``a`` (k, 4, 2) onto ``b`` (4, 2).
+
+    One batched 8x8 solve for all k (the fit's finite differences need 8 at a time).
+    """
+    x, y = a[..., 0], a[..., 1]
+    u, v = b[:, 0], b[:, 1]
+    A = np.zeros(a.shape[:-2] + (4, 2, 8))
+    A[..., 0, 0], A[..., 0, 1], A[..., 0, 2] = x, y, 1.0
+    A[..., 1, 3], A[..., 1, 4], A[..., 1, 5] = x, y, 1.0
+    A[..., 0, 6], A[..., 0, 7] = -u * x, -u * y
+    A[..., 1, 6], A[..., 1, 7] = -v * x, -v * y
+    r = np.broadcast_to(b.reshape(8, 1), a.shape[:-2] + (8, 1))
+    h = np.linalg.solve(A.reshape(a.shape[:-2] + (8, 8)), r)[..., 0]
+    return np.concatenate([h, np.ones(h.shape[:-1] + (1,))], axis=-1).reshape(a.shape[:-2] + (3, 3))
+
+
 def _homography4(a, b):
     """Exact float64 homography (3, 3) mapping the 4 points ``a`` (4, 2) onto ``b`` (4, 2)."""
-    A = np.zeros((8, 8))
-    r = np.zeros(8)
-    for i in range(4):
-        x, y = a[i]
-        u, v = b[i]
-        A[2 * i] = [x, y, 1.0, 0.0, 0.0, 0.0, -u * x, -u * y]
-        A[2 * i + 1] = [0.0, 0.0, 0.0, x, y, 1.0, -v * x, -v * y]
-        r[2 * i], r[2 * i + 1] = u, v
-    return np.append(np.linalg.solve(A, r), 1.0).reshape(3, 3)
+    rows = []  # from Python floats: 11 us a call against 19 us filling an 8x8 array row by row
+    for (x, y), (u, v) in zip(np.asarray(a, dtype=np.float64).tolist(),
+                              np.asarray(b, dtype=np.float64).tolist()):
+        rows.append([x, y, 1.0, 0.0, 0.0, 0.0, -u * x, -u * y])
+        rows.append([0.0, 0.0, 0.0, x, y, 1.0, -v * x, -v * y])
+    return np.append(np.linalg.solve(np.array(rows), np.ravel(b).astype(np.float64)), 1.0).reshape(3, 3)
 
 
 def refine_corners_model(image, corners, black_cells, margin_cells=0.5, sigma0_px=0.8, max_move_px=1.0,
@@ -732,13 +747,23 @@ def refine_corners_model(image, corners, black_cells, margin_cells=0.5, sigma0_p
     bands = [outside & (sector == k) & (np.clip(along.astype(int), 0, 2) == j)
              for k in range(4) for j in range(3)]
     A6 = np.empty((len(obs), 6))
+    P1 = np.c_[P, np.ones(len(P))]
+    eps = 1e-5
+    steps = eps * np.eye(8)
+    one_site = n_sites == 1
+    # least_squares asks for the Jacobian at the point whose residuals it has just evaluated: keep that
+    # forward pass instead of recomputing it (keyed on the parameters and the weights in use)
+    last = {}
 
     def geometry(q):
         Hi = _homography4(q.reshape(4, 2) - centre, grid)
         wq = P @ Hi[2, :2] + Hi[2, 2]
         return (P @ Hi[:2, :2].T + Hi[:2, 2]) / wq[:, None], Hi, wq
 
-    def model(p, jacobian=False):
+    def forward(p):
+        key = p.tobytes()
+        if last.get('key') == key and last['wts'] is wts:
+            return last
         q = c0.ravel() + p[:8]
         sigma = math.exp(p[8])
         uv, Hi, wq = geometry(q)
@@ -761,10 +786,20 @@ def refine_corners_model(image, corners, black_cells, margin_cells=0.5, sigma0_p
         for j, idx in enumerate(members):
             coef[6 * j:6 * j + 6] = np.linalg.solve(Aw[idx].T @ A6[idx] + 1e-9 * np.eye(6),
                                                     Aw[idx].T @ obs[idx])
-        r = (np.sum(A6 * coef.reshape(n_sites, 6)[site], axis=1) - obs) * wts
-        if not jacobian:
-            return r, coef
-        # d r / d p with the levels held (variable projection, Kaufman's approximation)
+        cs = coef.reshape(n_sites, 6)
+        r = (np.sum(A6 * (cs if one_site else cs[site]), axis=1) - obs) * wts
+        last.clear()
+        last.update(key=key, wts=wts, q=q, uv=uv, su=su, sv=sv, au=au, av=av, wu=wu, cv_=cv_, coef=coef, r=r)
+        return last
+
+    def model(p):
+        f = forward(p)
+        return f['r'], f['coef']
+
+    def jac(p):
+        """D r / d p with the levels held (variable projection, Kaufman's approximation)."""
+        f = forward(p)
+        q, uv, su, sv, au, av, wu, cv_ = (f[k] for k in ('q', 'uv', 'su', 'sv', 'au', 'av', 'wu', 'cv_'))
         gu = np.exp(-0.5 * au * au) / math.sqrt(2.0 * math.pi)
         gv = np.exp(-0.5 * av * av) / math.sqrt(2.0 * math.pi)
         dwu = (gu[:, :-1] - gu[:, 1:]) / su[:, None]              # d wu / d u
@@ -776,23 +811,20 @@ def refine_corners_model(image, corners, black_cells, margin_cells=0.5, sigma0_p
         swu = -(gu[:, :-1] * au[:, :-1] - gu[:, 1:] * au[:, 1:])
         swv = -(gv[:, :-1] * av[:, :-1] - gv[:, 1:] * av[:, 1:])
         dM_ds = (cv_ * swu).sum(axis=1) + (cu_ * swv).sum(axis=1)
-        cs = coef.reshape(n_sites, 6)
-        level = np.sum(X1 * (cs[site, 3:] - cs[site, :3]), axis=1)  # black - white
+        cs = f['coef'].reshape(n_sites, 6)
+        dl = cs[:, 3:] - cs[:, :3]
+        level = np.sum(X1 * (dl if one_site else dl[site]), axis=1)  # black - white
         J = np.empty((len(obs), 9))
-        eps = 1e-5
-        for k in range(8):  # the geometry alone (no erf): cheap finite differences of uv
-            dq = q.copy()
-            dq[k] += eps
-            duv = (geometry(dq)[0] - uv) / eps
-            J[:, k] = level * (dM_du * duv[:, 0] + dM_dv * duv[:, 1])
+        # the geometry alone (no erf): cheap finite differences of uv, all 8 homographies in one solve
+        Hk = _homographies4((q[None, :] + steps).reshape(8, 4, 2) - centre, grid)
+        nk = (P1 @ Hk.transpose(2, 1, 0).reshape(3, 24)).reshape(len(P), 3, 8)
+        duv = (nk[:, :2] / nk[:, 2:] - uv[:, :, None]) / eps       # (m, 2, 8)
+        J[:, :8] = level[:, None] * (dM_du[:, None] * duv[:, 0] + dM_dv[:, None] * duv[:, 1])
         J[:, 8] = level * dM_ds
-        return r, coef, J * wts[:, None]
+        return J * wts[:, None]
 
     def residuals(p):
-        return model(p)[0]
-
-    def jac(p):
-        return model(p, jacobian=True)[2]
+        return forward(p)['r']
 
     p0 = np.zeros(9)
     p0[8] = math.log(sigma0_px)
