@@ -49,6 +49,22 @@ def _log_so3(R):
     return cv2.Rodrigues(np.asarray(R, dtype=np.float64))[0].ravel()
 
 
+def _rotation_steps(h):
+    # exp(skew(d)) for d = +-h along x, y, z: (6,) list of (3, 3), in the Jacobian's column order
+    out = []
+    for k in range(3):
+        for sgn in (1.0, -1.0):
+            d = np.zeros(3)
+            d[k] = sgn * h
+            out.append(_exp_so3(d))
+    return out
+
+
+# rotation step of the central-difference Jacobian, rad, and its 6 rotations (the same for every pose)
+_ROTATION_STEP = 1e-6
+_ROTATION_STEPS = _rotation_steps(_ROTATION_STEP)
+
+
 @dataclass
 class PoseSolution:
     """
@@ -156,17 +172,17 @@ class _Problem:
 
     def jacobian(self, R, t):
         """Jacobian d residual / d [delta, t], shape (8, 6), central differences."""
-        hr = 1e-6
         ht = 1e-6 * max(1.0, float(np.linalg.norm(t)))
-        Rs, ts = [], []
-        for k in range(6):
+        # the rotation steps are the same every call; a translation step leaves R as it is
+        Rs = [E @ R for E in _ROTATION_STEPS] + [R] * 6
+        ts = [t] * 6
+        for k in range(3):
             for sgn in (1.0, -1.0):
-                d = np.zeros(6)
-                d[k] = sgn * (hr if k < 3 else ht)
-                Rs.append(_exp_so3(d[:3]) @ R)
-                ts.append(t + d[3:])
+                d = np.zeros(3)
+                d[k] = sgn * ht
+                ts.append(t + d)
         p = self.project_many(np.array(Rs), np.array(ts)).reshape(6, 2, 8)
-        J = (p[:, 0] - p[:, 1]) / np.array([hr] * 3 + [ht] * 3)[:, None] / 2.0
+        J = (p[:, 0] - p[:, 1]) / np.array([_ROTATION_STEP] * 3 + [ht] * 3)[:, None] / 2.0
         return J.T
 
     def refine(self, R, t, iterations=15):
