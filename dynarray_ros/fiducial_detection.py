@@ -760,6 +760,13 @@ def refine_corners_model(image, corners, black_cells, margin_cells=0.5, sigma0_p
         wq = P @ Hi[2, :2] + Hi[2, 2]
         return (P @ Hi[:2, :2].T + Hi[:2, 2]) / wq[:, None], Hi, wq
 
+    def cdf(a):
+        # the normal cdf where it is not saturated: beyond 8.5 sd it is 1 to float64 precision, or < 1e-17
+        near = np.abs(a) < 8.5
+        F = (a > 0).astype(np.float64)
+        F[near] = ndtr(a[near])
+        return F
+
     def forward(p):
         key = p.tobytes()
         if last.get('key') == key and last['wts'] is wts:
@@ -767,15 +774,14 @@ def refine_corners_model(image, corners, black_cells, margin_cells=0.5, sigma0_p
         q = c0.ravel() + p[:8]
         sigma = math.exp(p[8])
         uv, Hi, wq = geometry(q)
-        # blur scale in cells along each marker axis: sigma times |d(u or v)/d(pixel)|
-        su = sigma * np.hypot(*(Hi[0, :2][None, :] - uv[:, :1] * Hi[2, :2][None, :]).T) / np.abs(wq)
-        sv = sigma * np.hypot(*(Hi[1, :2][None, :] - uv[:, 1:] * Hi[2, :2][None, :]).T) / np.abs(wq)
-        au = (uv[:, :1] - edges[None, :]) / su[:, None]
-        av = (uv[:, 1:] - edges[None, :]) / sv[:, None]
-        Fu, Fv = ndtr(au), ndtr(av)
-        wu, wv = Fu[:, :-1] - Fu[:, 1:], Fv[:, :-1] - Fv[:, 1:]   # cell weights along u, v
-        cv_ = wv @ cells                                           # (m, n): rows summed with v weights
-        Mb = (cv_ * wu).sum(axis=1)                                # black coverage
+        # blur scale in cells along each marker axis (m, 2): sigma times |d(u or v)/d(pixel)|
+        s_ = sigma * np.hypot(Hi[:2, 0] - uv * Hi[2, 0], Hi[:2, 1] - uv * Hi[2, 1]) / np.abs(wq)[:, None]
+        a_ = (uv[:, :, None] - edges) / s_[:, :, None]             # (m, 2, n + 1): u and v to every edge
+        F = cdf(a_)
+        w_ = F[..., :-1] - F[..., 1:]                              # cell weights along u, v (m, 2, n)
+        wu = w_[:, 0]
+        cv_ = w_[:, 1] @ cells                                     # (m, n): rows summed with v weights
+        Mb = np.einsum('ij,ij->i', cv_, wu)                        # black coverage
         Mw = 1.0 - Mb                                              # white bits and quiet zone
         A6[:, 0], A6[:, 1], A6[:, 2] = Mw, X[:, 0] * Mw, X[:, 1] * Mw
         A6[:, 3], A6[:, 4], A6[:, 5] = Mb, X[:, 0] * Mb, X[:, 1] * Mb
@@ -786,10 +792,10 @@ def refine_corners_model(image, corners, black_cells, margin_cells=0.5, sigma0_p
         for j, idx in enumerate(members):
             coef[6 * j:6 * j + 6] = np.linalg.solve(Aw[idx].T @ A6[idx] + 1e-9 * np.eye(6),
                                                     Aw[idx].T @ obs[idx])
-        cs = coef.reshape(n_sites, 6)
-        r = (np.sum(A6 * (cs if one_site else cs[site]), axis=1) - obs) * wts
+        fitted = A6 @ coef if one_site else np.einsum('ij,ij->i', A6, coef.reshape(n_sites, 6)[site])
+        r = (fitted - obs) * wts
         last.clear()
-        last.update(key=key, wts=wts, q=q, uv=uv, su=su, sv=sv, au=au, av=av, wu=wu, cv_=cv_, coef=coef, r=r)
+        last.update(key=key, wts=wts, q=q, uv=uv, s_=s_, a_=a_, wu=wu, cv_=cv_, coef=coef, r=r)
         return last
 
     def model(p):
@@ -799,29 +805,28 @@ def refine_corners_model(image, corners, black_cells, margin_cells=0.5, sigma0_p
     def jac(p):
         """D r / d p with the levels held (variable projection, Kaufman's approximation)."""
         f = forward(p)
-        q, uv, su, sv, au, av, wu, cv_ = (f[k] for k in ('q', 'uv', 'su', 'sv', 'au', 'av', 'wu', 'cv_'))
-        gu = np.exp(-0.5 * au * au) / math.sqrt(2.0 * math.pi)
-        gv = np.exp(-0.5 * av * av) / math.sqrt(2.0 * math.pi)
-        dwu = (gu[:, :-1] - gu[:, 1:]) / su[:, None]              # d wu / d u
-        dwv = (gv[:, :-1] - gv[:, 1:]) / sv[:, None]
-        cu_ = wu @ cells.T                                         # (m, n): columns summed with u weights
-        dM_du = (cv_ * dwu).sum(axis=1)
-        dM_dv = (cu_ * dwv).sum(axis=1)
+        q, uv, s_, a_, wu, cv_ = (f[k] for k in ('q', 'uv', 's_', 'a_', 'wu', 'cv_'))
+        g = np.exp(-0.5 * a_ * a_) / math.sqrt(2.0 * math.pi)
+        gd = g[..., :-1] - g[..., 1:]                              # s * d w / d (u, v)
         # d/d log sigma: a = (u - e) / s  ->  d w / d log s = -(g(a_lo) a_lo - g(a_hi) a_hi)
-        swu = -(gu[:, :-1] * au[:, :-1] - gu[:, 1:] * au[:, 1:])
-        swv = -(gv[:, :-1] * av[:, :-1] - gv[:, 1:] * av[:, 1:])
-        dM_ds = (cv_ * swu).sum(axis=1) + (cu_ * swv).sum(axis=1)
+        ga = g * a_
+        sw = ga[..., 1:] - ga[..., :-1]
+        cu_ = wu @ cells.T                                         # (m, n): columns summed with u weights
         cs = f['coef'].reshape(n_sites, 6)
         dl = cs[:, 3:] - cs[:, :3]
-        level = np.sum(X1 * (dl if one_site else dl[site]), axis=1)  # black - white
+        level = X1 @ dl[0] if one_site else np.einsum('ij,ij->i', X1, dl[site])  # black - white
+        dM_du = np.einsum('ij,ij->i', cv_, gd[:, 0]) / s_[:, 0]
+        dM_dv = np.einsum('ij,ij->i', cu_, gd[:, 1]) / s_[:, 1]
+        dM_ds = np.einsum('ij,ij->i', cv_, sw[:, 0]) + np.einsum('ij,ij->i', cu_, sw[:, 1])
         J = np.empty((len(obs), 9))
         # the geometry alone (no erf): cheap finite differences of uv, all 8 homographies in one solve
         Hk = _homographies4((q[None, :] + steps).reshape(8, 4, 2) - centre, grid)
-        nk = (P1 @ Hk.transpose(2, 1, 0).reshape(3, 24)).reshape(len(P), 3, 8)
-        duv = (nk[:, :2] / nk[:, 2:] - uv[:, :, None]) / eps       # (m, 2, 8)
-        J[:, :8] = level[:, None] * (dM_du[:, None] * duv[:, 0] + dM_dv[:, None] * duv[:, 1])
-        J[:, 8] = level * dM_ds
-        return J * wts[:, None]
+        nk = P1 @ Hk.transpose(2, 1, 0).reshape(3, 24)             # (m, 24): u, v, w numerators of each
+        lw = level * wts
+        J[:, :8] = ((nk[:, :8] / nk[:, 16:] - uv[:, :1]) * ((lw * dM_du / eps)[:, None])
+                    + (nk[:, 8:16] / nk[:, 16:] - uv[:, 1:]) * ((lw * dM_dv / eps)[:, None]))
+        J[:, 8] = lw * dM_ds
+        return J
 
     def residuals(p):
         return forward(p)['r']
