@@ -222,8 +222,11 @@ def main(argv=None):
     params = {
         'source_localizer': ['-p', 'queue_size:=100000', '-p', 'audio_qos_depth:=1000'],
         'mic_localizer': ['-p', f'max_image_lag:={args.max_image_lag}'],
+        # 2 subscribers of each topic: audio has the fusion node and this monitor (with 1 the simulator
+        # once started before it had matched the monitor, which then missed the first 12 packets), odom
+        # both nodes, image_raw and camera_info the mic_localizer's best-effort and reliable subscriptions
         'simulator': ['-p', f'rate_factor:={args.rate_factor}', '-p', 'wait_for_subscribers:=60.0',
-                      '-p', 'min_subscribers:=1'],
+                      '-p', 'min_subscribers:=2'],
     }
     procs = {}
     rss = {}
