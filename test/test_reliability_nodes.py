@@ -606,9 +606,15 @@ def test_images_that_waited_longer_than_max_image_lag_are_skipped_and_counted(ri
         ok = rig.spin_until(lambda: _seen(rig, last) == all_mics
                             and rig.count(ML, 'images skipped (stale)') > before, 30.0)
         assert ok, (sorted(rig.diag[ML].items()), rig.logs())
-        processed = sum(bool(_seen(rig, t + 0.1 * i)) for i in range(n))
-        skipped = rig.count(ML, 'images skipped (stale)') - before
-        # every image is either processed or counted as skipped; the first and the newest are processed
+
+        def tally():
+            return (sum(bool(_seen(rig, t + 0.1 * i)) for i in range(n)),
+                    rig.count(ML, 'images skipped (stale)') - before)
+
+        # every image is either processed or counted as skipped (the counter comes with the next
+        # /diagnostics, which may follow the newest image's microphones); the first and newest are processed
+        rig.spin_until(lambda: sum(tally()) == n, 5.0)
+        processed, skipped = tally()
         assert processed + skipped == n, (processed, skipped)
         assert skipped > 0 and _seen(rig, t) == all_mics
         assert 'max_image_lag' in rig.ml.log()
