@@ -32,6 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from vision_scenes import DICTIONARY, facing_pose, make_detector, realistic_options, true_camera  # noqa: E402
 from dynarray_ros.camera_renderer import MarkerPlacement, render_scene  # noqa: E402
+from dynarray_ros.fiducial_detection import side_offsets  # noqa: E402
 from dynarray_ros.marker_pose import estimate_marker_pose  # noqa: E402
 
 VARIANTS = {
@@ -44,19 +45,6 @@ VARIANTS = {
     'all of these off': dict(bayer_pattern=None, full_well_electrons=None, read_noise=0.0, gamma=1.0,
                              background='uniform', light_gradient=0.0, vignetting=0.0),
 }
-
-
-def side_offsets(detected, true):
-    """Mean outward offset (4,) px of each detected side (4, 2) from the true side line (4, 2)."""
-    centre = true.mean(axis=0)
-    out = []
-    for i in range(4):
-        p, q = true[i], true[(i + 1) % 4]
-        d = (q - p) / np.linalg.norm(q - p)
-        n = np.array([d[1], -d[0]])
-        n = n if n @ (p - centre) > 0 else -n
-        out.append(0.5 * ((detected[i] - p) @ n + (detected[(i + 1) % 4] - p) @ n))
-    return np.array(out)
 
 
 def study(detector, overrides, n_scenes=24, depth=3.49, size=0.12, seed=5, use_mosaic=True):

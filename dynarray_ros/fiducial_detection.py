@@ -869,6 +869,26 @@ def refine_corners_model(image, corners, black_cells, margin_cells=0.5, sigma0_p
     return done((c0.ravel() + sol.x[:8]).reshape(4, 2))
 
 
+def side_offsets(corners, true_corners):
+    """
+    Mean outward offset (4,) px of each side of ``corners`` (4, 2) px from the true side line.
+
+    Side ``i`` joins corner ``i`` and ``i + 1`` of ``true_corners`` (4, 2) px; positive: the detected side
+    lies outside the true square (the marker measured too large).  For bias studies on renders.
+    """
+    det = np.asarray(corners, dtype=np.float64).reshape(4, 2)
+    true = np.asarray(true_corners, dtype=np.float64).reshape(4, 2)
+    centre = true.mean(axis=0)
+    out = []
+    for i in range(4):
+        p, q = true[i], true[(i + 1) % 4]
+        d = (q - p) / np.linalg.norm(q - p)
+        n = np.array([d[1], -d[0]])
+        n = n if n @ (p - centre) > 0 else -n
+        out.append(0.5 * ((det[i] - p) @ n + (det[(i + 1) % 4] - p) @ n))
+    return np.array(out)
+
+
 def _fit_line(points):
     """Total-least-squares line through points (m, 2): (centroid (2,), unit direction (2,))."""
     m = points.mean(axis=0)

@@ -12,7 +12,7 @@ import pytest
 from dynarray_ros.camera_model import CameraModel
 from dynarray_ros.camera_renderer import MarkerPlacement, render_scene, RenderOptions
 from dynarray_ros.fiducial_detection import (Detection, DetectorParams, dictionary_names, FiducialDetector,
-                                             refine_corners_edge, REFINEMENTS)
+                                             refine_corners_edge, REFINEMENTS, side_offsets)
 from dynarray_ros.geometry import Transform
 
 PHOTOS = Path(__file__).resolve().parents[2] / 'shared' / 'data' / 'apriltag-photos'
@@ -142,19 +142,6 @@ def test_camera_gamma_removes_the_gamma_shrink_and_edge_offset_moves_the_sides()
         FiducialDetector('DICT_4X4_50', DetectorParams(edge_offset_px=float('nan')))
 
 
-def _side_offsets(corners, truth):
-    """Mean outward offset (4,) px of each detected side from the true side line."""
-    centre = truth.mean(axis=0)
-    out = []
-    for i in range(4):
-        p, q = truth[i], truth[(i + 1) % 4]
-        d = (q - p) / np.linalg.norm(q - p)
-        n = np.array([d[1], -d[0]])
-        n = n if n @ (p - centre) > 0 else -n
-        out.append(0.5 * ((corners[i] - p) @ n + (corners[(i + 1) % 4] - p) @ n))
-    return np.array(out)
-
-
 def test_pattern_fit_beats_the_edge_fit_on_small_tags():
     """19 px tags (3.5 m), Bayer + gamma + blur + noise: the blurred-pattern fit beats the edge fit."""
     rng = np.random.default_rng(8)
@@ -171,7 +158,7 @@ def test_pattern_fit_beats_the_edge_fit_on_small_tags():
         for name, det in (('edge', plain), ('model', model)):
             found = {d.id: d for d in det.detect(res.gray)}
             assert 7 + k in found, (name, k)
-            err[name].append(_side_offsets(found[7 + k].corners, res.true_corners[7 + k]))
+            err[name].append(side_offsets(found[7 + k].corners, res.true_corners[7 + k]))
     assert model.n_model_refined == 8 and plain.n_model_refined == 0
     rms = {name: float(np.sqrt(np.mean(np.square(e)))) for name, e in err.items()}
     # measured: edge 0.063 px, model 0.035 px (0.016 without the Bayer mosaic)
@@ -199,7 +186,7 @@ def test_raw_mosaic_fit_removes_the_size_dependent_demosaic_bias():
         for mode, found in (('demosaiced', det.detect(res.gray)),
                             ('raw', det.detect(res.gray, res.bayer, 'rggb'))):
             (d,) = found
-            offsets[mode, dist].append(_side_offsets(d.corners, res.true_corners[7]))
+            offsets[mode, dist].append(side_offsets(d.corners, res.true_corners[7]))
     bias = {m: np.mean(offsets[m, 1.5]) - np.mean(offsets[m, 3.5]) for m in ('demosaiced', 'raw')}
     scatter = {m: float(np.std(offsets[m, 3.5])) for m in ('demosaiced', 'raw')}
     # measured: 44 px minus 19 px side bias +0.027 px demosaiced, -0.001 px raw; 19 px side sd 0.027, 0.014 px
