@@ -717,6 +717,7 @@ SET_CASES = [
     (SL, {'mic_timeout': 'two'}, False), (SL, {'mic_timeout': 2.5}, True),
     (ML, {'queue_size': 0}, False), (ML, {'camera_gamma': 2.2}, False), (ML, {'odom_wait': -1.0}, False),
     (ML, {'odom_wait': 1.5}, True), (ML, {'warning_period': -1.0}, False),
+    (ML, {'max_image_lag': -0.5}, False), (ML, {'max_image_lag': float('nan')}, False),
     ('simulator', {'end_delay': -1.0}, False), ('simulator', {'cmd_vel_timeout': 0.0}, False),
     ('simulator', {'rate_factor': 2.0}, False), ('simulator', {'end_delay': 2.0}, True),
     ('audio_capture', {'queue_size': 10}, False), ('audio_capture', {'sample_rate': -1.0}, False),
