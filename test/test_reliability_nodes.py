@@ -648,6 +648,10 @@ def test_camera_stops_fusion_counts_packets_with_too_few_microphones(rig):
     fusion = rig.start(SL, {'odom_wait': 0.0, 'mic_wait': 5.0, 'diagnostics_period': 0.2,
                             'warning_period': 0.0, 'evidence_period': 100.0}, ns='/cam',
                        args=['-r', '__node:=fusion_cam', '-r', 'odom:=/cam/no_odom'])
+
+    def count_of(k):
+        return rig.count('fusion_cam', k)
+
     try:
         pub_audio = rig.node.create_publisher(PointCloud2, '/cam/audio', RELIABLE)
         estimates = set()
@@ -659,12 +663,22 @@ def test_camera_stops_fusion_counts_packets_with_too_few_microphones(rig):
         # (the rig's own subscription is the other one), or the first image's sightings never reach it
         assert rig.spin_until(lambda: rig.node.count_subscribers('/cam/microphones') >= 2
                               and rig.node.count_subscribers('/cam/microphones_progress') >= 1, 40.0)
-        rig.spin(1.0)
         t = rig.image_t
         rig.image_t += 20.0
-        rig.odom(t - 0.5, t + 1.2, pub=rig.pub_cam_odom)
+        rig.odom(t - 1.5, t + 1.2, pub=rig.pub_cam_odom)
         _ensure_camera_info(rig)
         all_mics = {w.name for w in rig.world.scenario.wireless}
+        # the rig's view of the graph is not the fusion node's, and a matched graph is not a matched
+        # reader (CI once lost all four images' sightings this way): warm-up images before t, until
+        # their sightings have reached the fusion node and it sees the progress publisher
+        warm = 0
+        while not (count_of('microphone observations') > 0
+                   and count_of('image progress publishers') >= 1):
+            assert warm < 8, (sorted(rig.diag['fusion_cam'].items()), fusion.log())
+            rig.pub_img.publish(_image(rig, t - 0.9 + 0.1 * warm))
+            warm += 1
+            rig.spin_until(lambda: count_of('microphone observations') > 0
+                           and count_of('image progress publishers') >= 1, 5.0)
         for j in range(4):  # images at 3 Hz for 1 s, audio over the same second
             rig.pub_img.publish(_image(rig, t + j / 3.0))
         assert rig.spin_until(lambda: _seen(rig, t + 1.0) == all_mics, 30.0)
@@ -691,17 +705,14 @@ def test_camera_stops_fusion_counts_packets_with_too_few_microphones(rig):
 
         key = 'not used: too few microphones with known positions'
 
-        def count(k):
-            return rig.count('fusion_cam', k)
-
-        assert rig.spin_until(lambda: deleted() == all_mics and count('microphones lost') == 2
+        assert rig.spin_until(lambda: deleted() == all_mics and count_of('microphones lost') == 2
                               and rig.value('fusion_cam', 'queue length') == '0'
-                              and count('packets used') + count('packets not used') == n_total, 40.0), \
+                              and count_of('packets used') + count_of('packets not used') == n_total, 40.0), \
             (sorted(rig.diag['fusion_cam'].items()), deleted(), fusion.log())
         # robot microphones unknown (no odometry) and the wireless ones stale (last image at t + 1 s,
         # mic_timeout 2 s) or deleted: counted, not used
         late = sum(1 for j in range(n_total) if j * rig.T > 3.0)
-        assert late >= 5 and count(key) == late, rig.diag['fusion_cam']
+        assert late >= 5 and count_of(key) == late, rig.diag['fusion_cam']
         assert rig.count('fusion_cam', 'packets not used') == rig.count('fusion_cam', key)
         assert rig.count('fusion_cam', 'packets without odometry') == n_total
         assert fusion.running()

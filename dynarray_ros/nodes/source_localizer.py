@@ -641,6 +641,9 @@ class SourceLocalizerNode(Node):
             self.diag.set_value('queue length', len(self._queue))
         self.diag.set_value('wireless microphones seen', ', '.join(self.wireless.names()) or 'none')
         self.diag.set_value('evidence updates', int(self.localizer.evidence.n_updates))
+        # whether packets are held for the image stream: this node's own view of the graph, which may
+        # lag another node's after a start-up
+        self.diag.set_value('image progress publishers', self.count_publishers(self._progress_topic))
         status = self.diag.status(now)
         self.pub_diag.publish(conv.diagnostic_array([status], self.get_clock().now().to_msg()))
 
