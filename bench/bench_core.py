@@ -112,6 +112,21 @@ def run_case(label, grid, mics, n_packets, n_sample_cells, rng, target_ms, memor
         loc.process_packet(packets[k], names, (n_packets + k) * N / FS, shifted)
         moving.append(time.thread_time() - c0)
     rebuilt = 2 * len(mics) - 3
+    # the rebuild itself: the moved pairs' lookups in one shared pass (what process_packet does) against
+    # one pass per pair, the same indices either way (test_spatial_likelihood)
+    sl = loc.likelihood
+    shift = [[0.3, 0.0, 0.0] if j < 2 else [0.0, 0.0, 0.0] for j in range(len(mics))]
+    moved = [(mics[a] + shift[a], mics[b] + shift[b])
+             for a in range(len(mics)) for b in range(a + 1, len(mics)) if a < 2]
+    together, alone = [], []
+    for _ in range(3):
+        c0 = time.thread_time()
+        sl._build_lookups(moved)
+        together.append(time.thread_time() - c0)
+        c0 = time.thread_time()
+        for req in moved:
+            sl._build_lookups([req])
+        alone.append(time.thread_time() - c0)
     rss1 = maxrss_mb()
     del loc
     # memory run: a fresh localiser, its lookup build and a few packets under tracemalloc
@@ -137,6 +152,9 @@ def run_case(label, grid, mics, n_packets, n_sample_cells, rng, target_ms, memor
     print(f'  source extraction (not part of the per-packet target): {t_extract * 1e3:.2f} ms')
     print(f'  while the robot drives (its 2 microphones move 5 cm per packet, {rebuilt} pair lookups rebuilt '
           f'per packet): median CPU {np.median(moving) * 1e3:.1f} ms per packet')
+    print(f'    of which the {len(moved)} lookups themselves: median CPU {np.median(together) * 1e3:.1f} ms '
+          f'built together, {np.median(alone) * 1e3:.1f} ms one pair at a time '
+          f'({np.median(alone) / np.median(together):.2f}x)')
     print(f'  real-time factor: a packet lasts {N / FS * 1e3:.0f} ms -> {N / FS * 1e3 / med:.0f}x real time')
     mem_line = (f'memory: tracemalloc peak (numpy + Python allocations) of localiser build + 3 packets '
                 f'{peak / 1e6:.1f} MB; process ru_maxrss {rss0:.0f} -> {rss1:.0f} MB over the timing run '

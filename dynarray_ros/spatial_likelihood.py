@@ -189,79 +189,124 @@ class SpatialLikelihood:
         span_samples = 2.0 * max_delay * self.sample_rate
         return max(self.n_delays, int(np.ceil(span_samples * self.table_oversampling)) + 1)
 
-    def _build_lookup(self, pos_a, pos_b):
-        """Index (n_cells,) of every cell into the pair's stacked (level, delay) table."""
+    def _pair_layout(self, pos_a, pos_b):
+        """Return a pair's table layout: (max_delay s, n_table, scale entries/s, level step, n_levels)."""
         c = self.speed_of_sound
         max_delay = float(np.linalg.norm(pos_b - pos_a)) / c
         n_table = self._table_length(max_delay)
         g = self.grid
         scale = (n_table - 1) / (2.0 * max_delay)        # table entries per second of delay
-        axes = [i for i in range(3) if g.shape[i] > 1 or g.max[i] > g.min[i]]
         if self.cell_response == 'max':
             # ||grad tau||_1 <= 2 sqrt(k) / c for k cell axes
-            h_max = 0.5 * g.resolution * 2.0 * np.sqrt(len(axes)) / c * scale
+            h_max = 0.5 * g.resolution * 2.0 * np.sqrt(len(self._cell_axes())) / c * scale
             cap = max(1, min(self.max_levels, _UINT16_ENTRIES // n_table))
             step = max(1, int(np.ceil(h_max / max(cap - 1, 1))))
             n_levels = min(cap, int(np.ceil(h_max / step)) + 1)
         else:
             step, n_levels = 1, 1
-        dtype = np.uint16 if n_levels * n_table <= _UINT16_ENTRIES else np.uint32
-        nx, ny, nz = g.shape
+        return max_delay, n_table, scale, step, n_levels
+
+    def _cell_axes(self):
+        g = self.grid
+        return [i for i in range(3) if g.shape[i] > 1 or g.max[i] > g.min[i]]
+
+    def _build_lookups(self, requests):
+        """
+        Build the lookups of several pairs in one pass over the grid.
+
+        ``requests``: list of (pos_a, pos_b), each (3,) m.  Returns one `_PairLookup` per request, whose
+        ``index`` (n_cells,) points every cell into the pair's stacked (level, delay) table.
+
+        A microphone usually belongs to several pairs (all of a moving robot microphone's pairs are
+        rebuilt together), so its distances and unit vectors to the cells are computed once per slab of
+        x planes and shared by its pairs; the slabs keep those temporaries small and in cache.
+        """
+        g = self.grid
+        c = self.speed_of_sound
         f32 = np.float32
+        nx, ny, nz = g.shape
+        axes = self._cell_axes()
+        centers = [g.axis_centers(i) for i in range(3)]
+        mics = {}        # position bytes -> (slot, position, needs unit vectors)
+        layouts = []
+        for pos_a, pos_b in requests:
+            layout = self._pair_layout(pos_a, pos_b)
+            spans = layout[4] > 1
+            slots = []
+            for pos in (pos_a, pos_b):
+                key = np.asarray(pos, dtype=float).tobytes()
+                slot, _, needs = mics.get(key, (len(mics), pos, False))
+                mics[key] = (slot, pos, needs or spans)
+                slots.append(slot)
+            layouts.append((layout, slots))
         # float32 is ample: 1e-7 relative of <= 20 m is 2 um of path, far below a table step
-        rel_a = [(g.axis_centers(i) - pos_a[i]).astype(f32) for i in range(3)]
-        rel_b = [(g.axis_centers(i) - pos_b[i]).astype(f32) for i in range(3)]
-        yz_a = rel_a[1][:, None] ** 2 + rel_a[2][None, :] ** 2
-        yz_b = rel_b[1][:, None] ** 2 + rel_b[2][None, :] ** 2
-        index = np.empty(g.n_cells, dtype=dtype)
-        # slabs of x planes keep the temporaries small (and in cache) on large grids
+        rel = {}
+        for slot, pos, needs in mics.values():
+            r = [(centers[i] - pos[i]).astype(f32) for i in range(3)]
+            rel[slot] = (r, r[1][:, None] ** 2 + r[2][None, :] ** 2, needs)
+        indices = []
+        for (max_delay, n_table, scale, step, n_levels), _ in layouts:
+            dtype = np.uint16 if n_levels * n_table <= _UINT16_ENTRIES else np.uint32
+            indices.append(np.empty(g.n_cells, dtype=dtype))
         planes = max(1, 32768 // (ny * nz))
-        k_tau = f32(scale / c)
-        half_k = f32(0.5 * g.resolution * scale / c / step)
+        entry = l1 = t = None
+        shapes = {0: None, 1: (None, slice(None), None), 2: (None, None, slice(None))}
         for x0 in range(0, nx, planes):
             x1 = min(nx, x0 + planes)
-            xa = rel_a[0][x0:x1, None, None]
-            xb = rel_b[0][x0:x1, None, None]
-            da = np.sqrt(xa ** 2 + yz_a[None])
-            db = np.sqrt(xb ** 2 + yz_b[None])
-            # table entry = (tau + max_delay) * scale with tau = (db - da) / c
-            entry = np.subtract(db, da)
-            entry *= k_tau
-            entry += f32(max_delay * scale)
-            np.rint(entry, out=entry)
-            np.clip(entry, 0, n_table - 1, out=entry)
-            if n_levels > 1:
-                np.maximum(da, f32(1e-6), out=da)
-                np.maximum(db, f32(1e-6), out=db)
-                inv_a = np.reciprocal(da, out=da)
-                inv_b = np.reciprocal(db, out=db)
-                l1 = np.zeros_like(entry)
-                shapes = {0: (slice(x0, x1), None, None), 1: (None, slice(None), None),
-                          2: (None, None, slice(None))}
-                for i in axes:
-                    # |d tau / d x_i| * c = |u_b,i - u_a,i| with u the unit vectors from the microphones
-                    t = rel_b[i][shapes[i]] * inv_b
-                    t -= rel_a[i][shapes[i]] * inv_a
-                    np.abs(t, out=t)
-                    l1 += t
-                l1 *= half_k
-                np.rint(l1, out=l1)
-                np.clip(l1, 0, n_levels - 1, out=l1)
-                l1 *= f32(n_table)
-                entry += l1
-            index[x0 * ny * nz:x1 * ny * nz] = entry.ravel()
-        self.n_lookup_rebuilds += 1
-        return _PairLookup(pos_a.copy(), pos_b.copy(), max_delay, n_table, index, step, n_levels)
+            shapes[0] = (slice(x0, x1), None, None)
+            dist, unit = {}, {}
+            for slot, (r, yz, needs) in rel.items():
+                d = np.sqrt(r[0][x0:x1, None, None] ** 2 + yz[None])
+                dist[slot] = d
+                if needs:
+                    inv = np.reciprocal(np.maximum(d, f32(1e-6)))
+                    # u_i: component i of the unit vector from the microphone to the cell
+                    unit[slot] = [r[i][shapes[i]] * inv for i in axes]
+            shape = (x1 - x0, ny, nz)
+            if entry is None or entry.shape != shape:
+                entry, l1, t = (np.empty(shape, dtype=f32) for _ in range(3))
+            for p, ((max_delay, n_table, scale, step, n_levels), (sa, sb)) in enumerate(layouts):
+                # table entry = (tau + max_delay) * scale with tau = (db - da) / c
+                np.subtract(dist[sb], dist[sa], out=entry)
+                entry *= f32(scale / c)
+                entry += f32(max_delay * scale)
+                np.rint(entry, out=entry)
+                np.clip(entry, 0, n_table - 1, out=entry)
+                if n_levels > 1:
+                    # |d tau / d x_i| * c = |u_b,i - u_a,i|
+                    for k, (ua, ub) in enumerate(zip(unit[sa], unit[sb])):
+                        np.subtract(ub, ua, out=t if k else l1)
+                        if k:
+                            np.abs(t, out=t)
+                            l1 += t
+                        else:
+                            np.abs(l1, out=l1)
+                    l1 *= f32(0.5 * g.resolution * scale / c / step)
+                    np.rint(l1, out=l1)
+                    np.clip(l1, 0, n_levels - 1, out=l1)
+                    l1 *= f32(n_table)
+                    entry += l1
+                indices[p][x0 * ny * nz:x1 * ny * nz] = entry.ravel()
+        self.n_lookup_rebuilds += len(requests)
+        return [_PairLookup(np.array(pos_a, dtype=float), np.array(pos_b, dtype=float), layout[0], layout[1],
+                            index, layout[3], layout[4])
+                for (pos_a, pos_b), (layout, _), index in zip(requests, layouts, indices)]
 
-    def _lookup(self, key, pos_a, pos_b):
+    def _stale(self, key, pos_a, pos_b):
         entry = self._lookups.get(key)
         tol = self.move_tolerance
-        if (entry is None or np.linalg.norm(entry.pos_a - pos_a) > tol
-                or np.linalg.norm(entry.pos_b - pos_b) > tol):
-            entry = self._build_lookup(pos_a, pos_b)
-            self._lookups[key] = entry
-        self._lookups.move_to_end(key)
-        return entry
+        return (entry is None or np.linalg.norm(entry.pos_a - pos_a) > tol
+                or np.linalg.norm(entry.pos_b - pos_b) > tol)
+
+    def _lookups_for(self, keys, pos_pairs):
+        """Return the lookups of ``keys`` (id pairs) at ``pos_pairs`` (m), rebuilding the stale ones."""
+        stale = [p for p, (k, (a, b)) in enumerate(zip(keys, pos_pairs)) if self._stale(k, a, b)]
+        if stale:
+            for p, entry in zip(stale, self._build_lookups([pos_pairs[p] for p in stale])):
+                self._lookups[keys[p]] = entry
+        for k in keys:
+            self._lookups.move_to_end(k)
+        return [self._lookups[k] for k in keys]
 
     def _evict(self, keep):
         while len(self._lookups) > max(self.max_cached_pairs, keep):
@@ -322,7 +367,7 @@ class SpatialLikelihood:
         weights *= np.array([self.pair_weights.get(k, 1.0) for k in keys])
         if not weights.sum() > 0:
             raise ValueError('all pair weights are zero')
-        entries = [self._lookup(k, positions[a], positions[b]) for k, (a, b) in zip(keys, oriented)]
+        entries = self._lookups_for(keys, [(positions[a], positions[b]) for a, b in oriented])
         self._evict(len(entries))
         self.last_pair_ids = keys
         self.last_pair_weights = weights

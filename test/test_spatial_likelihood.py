@@ -128,6 +128,30 @@ def test_lookup_rebuilds_only_for_the_moved_microphone():
     np.testing.assert_allclose(again, sl.compute(frames, ids, moved), atol=1e-6)
 
 
+@pytest.mark.parametrize('cell_response', ['max', 'center'])
+def test_pairs_built_together_equal_pairs_built_alone(cell_response):
+    """The batched build shares each microphone's distances between its pairs: same indices as one by one."""
+    rng = np.random.default_rng(5)
+    mics = rng.uniform(GRID.min, GRID.max, (5, 3))
+    mics[4] = mics[1]   # two microphones at one place share a slot
+    sl = SpatialLikelihood(GRID, FS, C, cell_response=cell_response)
+    requests = [(mics[a], mics[b]) for a in range(5) for b in range(a + 1, 5) if a != 1 or b != 4]
+    together = sl._build_lookups(requests)
+    for (pa, pb), lookup in zip(requests, together):
+        alone = sl._build_lookups([(pa, pb)])[0]
+        assert lookup.index.dtype == alone.index.dtype
+        np.testing.assert_array_equal(lookup.index, alone.index)
+        layout = (alone.n_table, alone.n_levels, alone.level_step)
+        assert (lookup.n_table, lookup.n_levels, lookup.level_step) == layout
+        # and each entry is the nearest table entry of the cell centre's delay (level 0 with 'center')
+        if cell_response == 'center':
+            centres = GRID.centers()
+            tau = (np.linalg.norm(centres - pb, axis=1) - np.linalg.norm(centres - pa, axis=1)) / C
+            expect = np.rint((tau + lookup.max_delay) * (lookup.n_table - 1) / (2 * lookup.max_delay))
+            assert np.max(np.abs(lookup.index - expect)) <= 1
+    assert sl.n_lookup_rebuilds == 2 * len(requests)
+
+
 def test_position_sigma_weights():
     rng = np.random.default_rng(14)
     frames = free_field(np.array([0.0, 0.0, 1.0]), MICS[:3], rng)
