@@ -7,6 +7,7 @@ room:
   dimensions: [8.0, 8.0, 3.0]      # shoebox, m
   origin: [-4.0, -4.0, 0.0]        # world position of the room's minimum corner
   rt60: 0.25                       # reverberation time, s
+  # floor_reflection: 0.5          # floor pressure reflection coefficient (a carpet); default: as the walls
 source:
   position: [1.2, 0.7, 1.0]        # world frame
   signal: noise                    # a kind understood by acoustic_simulator.source_signal

@@ -611,11 +611,18 @@ class ShoeboxRoom:
         m/s.
     seed : int
         Seed of the late tails (each source/microphone pair has its own, reproducible tail).
+    floor_reflection : float or None
+        Pressure reflection coefficient of the floor (the z = 0 wall) in [0, 1], frequency-independent
+        (e.g. about 0.5 for a carpet's mid-band); None = the walls' ``reflection``. An image reflected
+        ``f`` of its ``order`` times by the floor has the gain
+        ``reflection ** (order - f) * floor_reflection ** f``.
+        RT60 still sets the walls' absorption: a more absorbing floor shortens the actual reverberation.
 
     """
 
     def __init__(self, dimensions, rt60_s, absorption_model='fitted', max_images=6000, max_order=None,
-                 late_tail=True, max_rir_s=1.0, speed_of_sound=343.0, seed=0, n_tail_directions=64):
+                 late_tail=True, max_rir_s=1.0, speed_of_sound=343.0, seed=0, n_tail_directions=64,
+                 floor_reflection=None):
         dims = np.asarray(dimensions, dtype=float).reshape(-1)
         if dims.shape != (3,) or not np.all(np.isfinite(dims)) or np.any(dims <= 0):
             raise ValueError('room dimensions must be three positive lengths in m, got %r' % (dimensions,))
@@ -655,6 +662,11 @@ class ShoeboxRoom:
             alpha = self._fit_absorption(1.0 - math.exp(-k))
         self.absorption = alpha
         self.reflection = math.sqrt(1.0 - alpha)
+        if floor_reflection is not None:
+            floor_reflection = float(floor_reflection)
+            if not 0.0 <= floor_reflection <= 1.0:
+                raise ValueError(f'floor_reflection must be in [0, 1], got {floor_reflection}')
+        self.floor_reflection = floor_reflection
 
     def _fit_absorption(self, alpha_eyring):
         """Alpha at which the Schroeder T20 of a typical response (energies of the images, tail) is rt60_s."""
@@ -712,6 +724,10 @@ class ShoeboxRoom:
             Number of wall reflections of each image.
 
         """
+        return self._images(source)[:2]
+
+    def _images(self, source):
+        """`image_sources` plus the number of floor reflections (k,) of each image."""
         src = np.asarray(source, float).reshape(3)
         if not self.contains(src[None])[0]:
             raise ValueError('source %s m lies outside the room %s m'
@@ -720,7 +736,7 @@ class ShoeboxRoom:
         got = self._image_cache.get(key)
         if got is not None:
             return got
-        reach, axes_pos, axes_ord = self._image_axes(src)
+        reach, axes_pos, axes_ord, floor_ord = self._image_axes(src)
         # the lattice is the outer product of the three axes: test distances per axis, then gather the kept
         centre = self.dimensions / 2.0
         d2 = [(axes_pos[ax] - centre[ax]) ** 2 for ax in range(3)]
@@ -730,7 +746,7 @@ class ShoeboxRoom:
                        + axes_ord[2][None, None, :]) <= self.max_order
         ix, iy, iz = np.nonzero(inside)
         got = (np.stack([axes_pos[0][ix], axes_pos[1][iy], axes_pos[2][iz]], axis=1),
-               axes_ord[0][ix] + axes_ord[1][iy] + axes_ord[2][iz])
+               axes_ord[0][ix] + axes_ord[1][iy] + axes_ord[2][iz], floor_ord[iz])
         if len(self._image_cache) > 64:
             self._image_cache.pop(next(iter(self._image_cache)))
         self._image_cache[key] = got
@@ -738,11 +754,12 @@ class ShoeboxRoom:
 
     def _image_axes(self, src):
         """
-        Per-axis image coordinates of source ``src`` (3,) m: ``(reach m, positions, orders)``.
+        Per-axis image coordinates of source ``src`` (3,) m: ``(reach m, positions, orders, floor)``.
 
         Along each axis the images of a shoebox sit at ``(1 - 2 q) s + 2 m L`` (``q`` in {0, 1}, ``m``
-        integer) with reflection order ``|m - q| + |m|``; ``positions`` and ``orders`` hold one (k,) array
-        per axis, covering every image within ``reach`` of the room centre.
+        integer) with reflection order ``|m - q| + |m|``: ``|m - q|`` reflections by the wall at 0 and
+        ``|m|`` by the wall at ``L``. ``positions`` and ``orders`` hold one (k,) array per axis, covering
+        every image within ``reach`` of the room centre; ``floor`` (k,) the z axis's reflections at 0.
         """
         reach = self.ism_time_s * self.speed_of_sound + float(np.linalg.norm(self.dimensions))
         axes_pos, axes_ord = [], []
@@ -752,20 +769,24 @@ class ShoeboxRoom:
             mm, qq = np.meshgrid(m, np.array([0, 1]), indexing='ij')
             axes_pos.append(((1 - 2 * qq) * src[ax] + 2 * mm * L).ravel())
             axes_ord.append((np.abs(mm - qq) + np.abs(mm)).ravel())
-        return reach, axes_pos, axes_ord
+        return reach, axes_pos, axes_ord, np.abs(mm - qq).ravel()
 
     def _reference_image_sources(self, source):
         """Compute `image_sources` the direct way (full meshgrid), to test the fast form against."""
+        return self._reference_images(source)[:2]
+
+    def _reference_images(self, source):
         src = np.asarray(source, float).reshape(3)
-        reach, axes_pos, axes_ord = self._image_axes(src)
+        reach, axes_pos, axes_ord, floor_ord = self._image_axes(src)
         px, py, pz = np.meshgrid(*axes_pos, indexing='ij')
         ox, oy, oz = np.meshgrid(*axes_ord, indexing='ij')
+        floor = np.meshgrid(axes_ord[0], axes_ord[1], floor_ord, indexing='ij')[2].ravel()
         pos = np.stack([px.ravel(), py.ravel(), pz.ravel()], axis=1)
         order = (ox + oy + oz).ravel()
         keep = np.linalg.norm(pos - self.dimensions / 2.0, axis=1) <= reach
         if self.max_order is not None:
             keep &= order <= self.max_order
-        return pos[keep], order[keep]
+        return pos[keep], order[keep], floor[keep]
 
     @staticmethod
     @functools.lru_cache(maxsize=8)
@@ -808,11 +829,15 @@ class ShoeboxRoom:
     def _compute_response(self, src, mic, fs, fast):
         c = self.speed_of_sound
         length = self.rir_length(fs)
-        pos, order = self.image_sources(src) if fast else self._reference_image_sources(src)
+        pos, order, floor = self._images(src) if fast else self._reference_images(src)
         dist = np.maximum(np.linalg.norm(pos - mic, axis=1), _MIN_DISTANCE)
         t_cross = self.ism_time_s
         keep = dist / c <= t_cross
-        gains = self.reflection ** order[keep] / dist[keep]
+        if self.floor_reflection is None:
+            gains = self.reflection ** order[keep] / dist[keep]
+        else:
+            f = floor[keep]
+            gains = self.reflection ** (order[keep] - f) * self.floor_reflection ** f / dist[keep]
         taps = _paths_response(dist[keep] / c, gains, fs, length, fast=fast)
         # frequency-independent positive reflections pile up a large DC/infrasonic component (Allen and
         # Berkley's remark); the same causal high-pass on every response keeps all relative delays exact

@@ -490,7 +490,7 @@ class HandTrialResult:
 
 
 def run_hand_trial(trial, config, variants=VARIANTS, sizes=COMBINATION_SIZES, grid=DEFAULT_GRID,
-                   levels=None):
+                   levels=None, floor_reflection=None):
     """
     Record one experiment-A trial and localize from every combination of ``sizes`` positions.
 
@@ -498,7 +498,8 @@ def run_hand_trial(trial, config, variants=VARIANTS, sizes=COMBINATION_SIZES, gr
     while the person moves them and finds them again at the next position from 3 images per second
     starting 1 s before the recording. A position where the camera did not know both microphones for
     every packet is not recorded (the paper: "when one microphone was poorly visible to the camera, audio
-    was not recorded") and is left out of both variants.
+    was not recorded") and is left out of both variants. ``floor_reflection``: the floor's pressure
+    reflection coefficient (`ShoeboxRoom`; None = the walls', an ideal mirror of the room's absorption).
 
     Returns
     -------
@@ -510,7 +511,8 @@ def run_hand_trial(trial, config, variants=VARIANTS, sizes=COMBINATION_SIZES, gr
     fs = float(config.sample_rate)
     n = int(config.packet_samples)
     c = float(config.speed_of_sound)
-    room = ShoeboxRoom(trial.room_dimensions, trial.rt60_s, speed_of_sound=c, seed=trial.seed)
+    room = ShoeboxRoom(trial.room_dimensions, trial.rt60_s, speed_of_sound=c, seed=trial.seed,
+                       floor_reflection=floor_reflection)
     rng = np.random.default_rng([trial.seed, 0x516])
     sig = source_signal('radio', 30.0, fs, rng)
     o = trial.origin
@@ -793,7 +795,8 @@ def discover(rig, trial, angular_speed=0.5, image_rate=3.0, timeout_s=60.0):
     return ctl.report().to_dict(), t, yaw
 
 
-def run_discovery_trial(trial, config, variants=VARIANTS, grid=DEFAULT_GRID, levels=None, robot_only=True):
+def run_discovery_trial(trial, config, variants=VARIANTS, grid=DEFAULT_GRID, levels=None, robot_only=True,
+                        floor_reflection=None):
     """
     Record one experiment-B trial and localize its source with and without the wireless microphones.
 
@@ -802,6 +805,7 @@ def run_discovery_trial(trial, config, variants=VARIANTS, grid=DEFAULT_GRID, lev
     microphone is known), refined by the sightings at the locations where a marker is in view (the
     tracker's timeout is longer than the trial); ``'robot_only'``: the two robot microphones alone.
     Robot microphone positions come from the (exact) robot pose with ``scene.robot_sigma``.
+    ``floor_reflection``: the floor's pressure reflection coefficient (`ShoeboxRoom`; None = the walls').
 
     Returns
     -------
@@ -813,7 +817,7 @@ def run_discovery_trial(trial, config, variants=VARIANTS, grid=DEFAULT_GRID, lev
     scene = trial.scene
     fs = float(scene.sample_rate)
     room = ShoeboxRoom(scene.room_dimensions, scene.rt60_s, speed_of_sound=scene.speed_of_sound,
-                       seed=scene.seed)
+                       seed=scene.seed, floor_reflection=floor_reflection)
     rng = np.random.default_rng([scene.seed, 0x519])
     duration = scene.n_locations * scene.location_period_s + 2.0
     sig = source_signal(scene.source_kind, duration, fs, rng)

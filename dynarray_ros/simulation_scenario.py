@@ -35,12 +35,17 @@ class ScenarioError(ValueError):
 
 @dataclass
 class RoomSpec:
-    """A shoebox room: ``dimensions`` (3,) m, ``origin`` (3,) world position of its minimum corner, m."""
+    """
+    A shoebox room: ``dimensions`` (3,) m, ``origin`` (3,) world position of its minimum corner, m.
+
+    ``floor_reflection``: pressure reflection coefficient of the floor in [0, 1] (None = the walls').
+    """
 
     dimensions: np.ndarray
     origin: np.ndarray
     rt60_s: float = 0.3
     max_images: int = 1500
+    floor_reflection: Optional[float] = None
 
     def to_room(self, points_world):
         """Convert world points (n, 3) m to room coordinates (n, 3) m (minimum corner at 0)."""
@@ -297,7 +302,10 @@ def parse_scenario(data, array_config=None):
         raise ScenarioError(f'room.dimensions: must be positive, got {dims.tolist()}')
     room = RoomSpec(dims, _vector(room_d.get('origin', [0.0, 0.0, 0.0]), 'room.origin', 3),
                     _number(room_d.get('rt60', 0.3), 'room.rt60', 0.0, strict=True),
-                    int(_number(room_d.get('max_images', 1500), 'room.max_images', 1)))
+                    int(_number(room_d.get('max_images', 1500), 'room.max_images', 1)),
+                    _optional_number(room_d, 'floor_reflection', 'room.floor_reflection', 0.0))
+    if room.floor_reflection is not None and room.floor_reflection > 1.0:
+        raise ScenarioError(f'room.floor_reflection: must be <= 1, got {room.floor_reflection}')
 
     src_d = _section(data, 'source', 'source')
     source = SourceSpec(_vector(src_d.get('position'), 'source.position', 3),
@@ -586,7 +594,7 @@ class SimulatedWorld:
         fs = float(array_config.sample_rate)
         c = float(array_config.speed_of_sound)
         room = ShoeboxRoom(sc.room.dimensions, sc.room.rt60_s, max_images=sc.room.max_images,
-                           speed_of_sound=c, seed=sc.seed)
+                           speed_of_sound=c, seed=sc.seed, floor_reflection=sc.room.floor_reflection)
         rng = np.random.default_rng(sc.seed)
         signal = source_signal(sc.source.kind, 20.0, fs, rng)
         ref = sc.source.level_db  # the acoustic model's levels are relative to the source 1 m away

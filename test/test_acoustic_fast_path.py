@@ -26,10 +26,11 @@ def test_tabulated_taps_equal_the_direct_formula():
     np.testing.assert_allclose(fast.sum(axis=1), 1.0, atol=2e-3)
 
 
-@pytest.mark.parametrize('dims, rt60, max_order', [([8.0, 8.0, 3.0], 0.25, None),
-                                                   ([5.0, 4.0, 2.7], 0.5, None), ([6.0, 5.0, 3.0], 0.3, 4)])
-def test_fast_impulse_response_equals_the_reference(dims, rt60, max_order):
-    room = sim.ShoeboxRoom(dims, rt60, max_images=1500, max_order=max_order, seed=3)
+@pytest.mark.parametrize('dims, rt60, max_order, floor', [([8.0, 8.0, 3.0], 0.25, None, None),
+                                                          ([5.0, 4.0, 2.7], 0.5, None, 0.4),
+                                                          ([6.0, 5.0, 3.0], 0.3, 4, None)])
+def test_fast_impulse_response_equals_the_reference(dims, rt60, max_order, floor):
+    room = sim.ShoeboxRoom(dims, rt60, max_images=1500, max_order=max_order, seed=3, floor_reflection=floor)
     rng = np.random.default_rng(int(rt60 * 100))
     for _ in range(3):
         src = rng.uniform(0.3, np.array(dims) - 0.3)
@@ -38,6 +39,7 @@ def test_fast_impulse_response_equals_the_reference(dims, rt60, max_order):
         pos_ref, ord_ref = room._reference_image_sources(src)
         np.testing.assert_array_equal(pos_fast, pos_ref)
         np.testing.assert_array_equal(ord_fast, ord_ref)
+        np.testing.assert_array_equal(room._images(src)[2], room._reference_images(src)[2])
         fast = room.impulse_response(src, mic, FS)
         ref = room._reference_impulse_response(src, mic, FS)
         assert fast.lead == ref.lead and fast.taps.shape == ref.taps.shape

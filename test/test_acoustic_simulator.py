@@ -73,6 +73,37 @@ def test_image_sources_mirror_the_source_in_each_wall():
     assert np.max(np.abs(window)) == pytest.approx(room.reflection / r_floor, rel=0.35)
 
 
+@pytest.mark.parametrize('floor', [0.0, 0.5])
+def test_floor_reflection_coefficient_scales_only_the_floor_images(floor):
+    src, mic = np.array([1.0, 1.5, 1.2]), np.array([3.0, 2.0, 1.0])
+    walls = sim.ShoeboxRoom([5.0, 4.0, 3.0], 0.4, late_tail=False)
+    room = sim.ShoeboxRoom([5.0, 4.0, 3.0], 0.4, late_tail=False, floor_reflection=floor)
+    assert room.reflection == walls.reflection          # RT60 still sets the walls
+    ir = room.impulse_response(src, mic, FS)
+
+    def peak(image):
+        r = np.linalg.norm(mic - image)
+        k = int(round(r / C * FS)) + ir.lead
+        return np.max(np.abs(ir.taps[k - 2:k + 3])), r
+
+    a_floor, r_floor = peak([1.0, 1.5, -1.2])           # once off the floor
+    a_ceil, r_ceil = peak([1.0, 1.5, 4.8])              # once off the ceiling
+    assert a_ceil == pytest.approx(room.reflection / r_ceil, rel=0.35)
+    if floor == 0.0:
+        assert a_floor < 0.2 * room.reflection / r_floor  # only other paths' sinc skirts remain
+    else:
+        assert a_floor == pytest.approx(floor / r_floor, rel=0.35)
+    _, order, n_floor = room._images(src)
+    # floor counts: once for z = -s, none for the ceiling's 2 L - s, once for floor-then-ceiling s + 2 L
+    pos = room.image_sources(src)[0]
+    np.testing.assert_array_equal(n_floor[np.all(np.isclose(pos, [1.0, 1.5, -1.2]), axis=1)], [1])
+    np.testing.assert_array_equal(n_floor[np.all(np.isclose(pos, [1.0, 1.5, 4.8]), axis=1)], [0])
+    np.testing.assert_array_equal(n_floor[np.all(np.isclose(pos, [1.0, 1.5, 7.2]), axis=1)], [1])
+    assert np.all(n_floor <= order)
+    with pytest.raises(ValueError, match='floor_reflection'):
+        sim.ShoeboxRoom([5.0, 4.0, 3.0], 0.4, floor_reflection=1.5)
+
+
 @pytest.mark.parametrize('rt60', [0.3, 0.4, 0.5])
 def test_measured_rt60_matches_parameter(rt60):
     rng = np.random.default_rng(int(rt60 * 100))

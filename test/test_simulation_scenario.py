@@ -65,6 +65,9 @@ def test_marker_rotation_facing_is_a_proper_rotation_for_any_direction():
     (lambda d: d['source'].update(position=[9.0, 0.0, 1.0]), 'source.position'),
     (lambda d: d['room'].update(dimensions=[6.0, -1.0, 3.0]), 'room.dimensions'),
     (lambda d: d['room'].update(dimensions=[6.0, 3.0]), 'room.dimensions'),
+    (lambda d: d['room'].update(floor_reflection=1.5), 'room.floor_reflection'),
+    (lambda d: d['room'].update(floor_reflection=-0.1), 'room.floor_reflection'),
+    (lambda d: d['room'].update(floor_reflection='carpet'), 'room.floor_reflection'),
     (lambda d: d['wireless_microphones'][0].update(name='robot_left'), 'wireless_microphones[0].name'),
     (lambda d: d['wireless_microphones'][0].pop('face_towards'), 'wireless_microphones[0]'),
     (lambda d: d['tour'][1].update(dwell=-1.0), 'tour[1].dwell'),
@@ -79,6 +82,21 @@ def test_malformed_scenario_is_refused_naming_the_key(mutate, key):
     with pytest.raises(ScenarioError) as info:
         parse_scenario(d, _array())
     assert str(info.value).startswith(key)
+
+
+def test_floor_reflection_reaches_the_simulated_room():
+    d = _scenario_dict()
+    assert parse_scenario(d, _array()).room.floor_reflection is None
+    d['room']['floor_reflection'] = 0.4
+    sc = parse_scenario(d, _array())
+    assert sc.room.floor_reflection == 0.4
+    import dataclasses
+    from dynarray_ros.array_config import load_array_config
+    from dynarray_ros.simulation_scenario import SimulatedWorld
+    cfg = load_array_config(ROOT / 'config' / 'array.yaml')
+    sc = load_scenario(default_scenario_file(), cfg)
+    sc = dataclasses.replace(sc, room=dataclasses.replace(sc.room, floor_reflection=0.4))
+    assert SimulatedWorld(sc, cfg, run_tour=False).scene.room.floor_reflection == 0.4
 
 
 def test_load_scenario_names_the_file(tmp_path):

@@ -37,13 +37,15 @@ COST = {'A': 30.0, 'B': 12.0, 'F3': 1.5}
 
 _config = None
 _source_reference = 'microphones'
+_floor_reflection = None
 
 
-def _init_worker(array_file, source_reference='microphones'):
-    global _config, _source_reference
+def _init_worker(array_file, source_reference='microphones', floor_reflection=None):
+    global _config, _source_reference, _floor_reflection
     from dynarray_ros.array_config import load_array_config
     _config = load_array_config(array_file)
     _source_reference = source_reference
+    _floor_reflection = floor_reflection
 
 
 def _run_task(task):
@@ -54,11 +56,12 @@ def _run_task(task):
     if kind == 'A':
         trial = evaluation.make_hand_trial(arg, _config)
         levels = evaluation.Levels(ego_dba=None, source_reference=_source_reference)
-        res = evaluation.run_hand_trial(trial, _config, levels=levels)
+        res = evaluation.run_hand_trial(trial, _config, levels=levels, floor_reflection=_floor_reflection)
     elif kind == 'B':
         trial = evaluation.make_discovery_trial(arg, _config)
         levels = evaluation.Levels(source_reference=_source_reference)
-        res = evaluation.run_discovery_trial(trial, _config, levels=levels)
+        res = evaluation.run_discovery_trial(trial, _config, levels=levels,
+                                             floor_reflection=_floor_reflection)
     elif kind == 'F3':
         theta_deg, d = arg
         sim = error_analysis.simulated_max_error(math.radians(theta_deg), d,
@@ -97,19 +100,20 @@ def _describe(task, res, secs):
             f'{res["closed_form_m"] * 1000:.2f} mm ({secs:.1f} s)')
 
 
-def run_tasks(tasks, array_file, workers, log=print, source_reference='microphones'):
+def run_tasks(tasks, array_file, workers, log=print, source_reference='microphones', floor_reflection=None):
     """Run ``tasks`` on ``workers`` processes; log one line per finished task with elapsed time and ETA."""
     total_cost = sum(COST[k] for k, _ in tasks)
     done_cost, results = 0.0, []
     start = time.monotonic()
     if workers <= 1:
-        _init_worker(array_file, source_reference)
+        _init_worker(array_file, source_reference, floor_reflection)
         iterator = (_run_task(t) for t in tasks)
         pool = None
     else:
         methods = multiprocessing.get_all_start_methods()
         ctx = multiprocessing.get_context('fork' if 'fork' in methods else None)
-        pool = ctx.Pool(workers, initializer=_init_worker, initargs=(array_file, source_reference))
+        pool = ctx.Pool(workers, initializer=_init_worker,
+                        initargs=(array_file, source_reference, floor_reflection))
         iterator = pool.imap_unordered(_run_task, tasks)
     try:
         for i, (task, res, secs) in enumerate(iterator, 1):
@@ -196,7 +200,8 @@ def figure_b(results, path):
     plt.close(fig)
 
 
-def write_outputs(results, out, mode, seconds, workers, source_reference='microphones'):
+def write_outputs(results, out, mode, seconds, workers, source_reference='microphones',
+                  floor_reflection=None):
     """Tables (markdown + CSV), figures and summary.json from the task results."""
     from dynarray_ros import error_analysis, evaluation
     out.mkdir(parents=True, exist_ok=True)
@@ -204,10 +209,13 @@ def write_outputs(results, out, mode, seconds, workers, source_reference='microp
     b = [r for (k, _), r, _ in results if k == 'B']
     f3 = sorted([r for (k, _), r, _ in results if k == 'F3'],
                 key=lambda r: (r['baseline_m'], r['theta_deg']))
-    summary = {'mode': mode, 'seconds': seconds, 'workers': workers, 'source_reference': source_reference}
+    summary = {'mode': mode, 'seconds': seconds, 'workers': workers, 'source_reference': source_reference,
+               'floor_reflection': floor_reflection}
     where = 'at the microphones' if source_reference == 'microphones' else '1 m from the source'
+    floor = ('the floor reflects like the walls' if floor_reflection is None else
+             f'floor pressure reflection coefficient {floor_reflection:g} (the walls\' from RT60)')
     lines = [f'# Evaluation results ({mode} run, {seconds:.0f} s wall on {workers} worker(s))', '',
-             f'Source 65 dBA {where}, ambient 49 dBA, robot ego-noise 51 dBA (A-weighted).', '']
+             f'Source 65 dBA {where}, ambient 49 dBA, robot ego-noise 51 dBA (A-weighted); {floor}.', '']
     if a:
         rows = evaluation.summarize_hand(a)
         _write_csv(out / 'table1.csv', rows)
@@ -353,6 +361,9 @@ def main(argv=None):
     parser.add_argument('--array-file', default='', help='array description (default: the installed one)')
     parser.add_argument('--source-reference', choices=('microphones', '1m'), default='microphones',
                         help='where the source is 65 dBA: at the microphones (default) or 1 m away')
+    parser.add_argument('--floor-reflection', type=float, default=None,
+                        help='pressure reflection coefficient of the floor in [0, 1] (e.g. 0.5 for a '
+                             'carpet); default: the same as the walls')
     args = parser.parse_args(argv)
     from dynarray_ros.array_config import default_array_file
     array_file = args.array_file or str(default_array_file())
@@ -361,16 +372,19 @@ def main(argv=None):
         parser.error(f'unknown experiments {sorted(bad)}; choose from A, B, fig3')
     if args.workers < 1:
         parser.error('--workers must be >= 1')
+    if args.floor_reflection is not None and not 0.0 <= args.floor_reflection <= 1.0:
+        parser.error(f'--floor-reflection must be in [0, 1], got {args.floor_reflection}')
     tasks = build_tasks(args)
     mode_name = 'quick' if args.quick else 'full'
     print(f'evaluate ({mode_name}): {len(tasks)} tasks on {args.workers} worker(s), array {array_file}, '
           f'output {args.output}', flush=True)
     t0 = time.monotonic()
     results = run_tasks(tasks, array_file, args.workers, log=lambda s: print(s, flush=True),
-                        source_reference=args.source_reference)
+                        source_reference=args.source_reference, floor_reflection=args.floor_reflection)
     seconds = time.monotonic() - t0
     out = Path(args.output)
-    write_outputs(results, out, mode_name, seconds, args.workers, args.source_reference)
+    write_outputs(results, out, mode_name, seconds, args.workers, args.source_reference,
+                  args.floor_reflection)
     print((out / 'results.md').read_text())
     print(f'evaluate: done in {_fmt_s(seconds)} ({seconds:.0f} s); wrote {out.resolve()}', flush=True)
     return 0
