@@ -747,10 +747,11 @@ def refine_corners_model(image, corners, black_cells, margin_cells=0.5, sigma0_p
     bands = [outside & (sector == k) & (np.clip(along.astype(int), 0, 2) == j)
              for k in range(4) for j in range(3)]
     A6 = np.empty((len(obs), 6))
-    P1 = np.c_[P, np.ones(len(P))]
+    P1T = np.ascontiguousarray(np.c_[P, np.ones(len(P))].T)
     eps = 1e-5
     steps = eps * np.eye(8)
     one_site = n_sites == 1
+    eye6 = 1e-9 * np.eye(6)
     # least_squares asks for the Jacobian at the point whose residuals it has just evaluated: keep that
     # forward pass instead of recomputing it (keyed on the parameters and the weights in use)
     last = {}
@@ -774,28 +775,37 @@ def refine_corners_model(image, corners, black_cells, margin_cells=0.5, sigma0_p
         q = c0.ravel() + p[:8]
         sigma = math.exp(p[8])
         uv, Hi, wq = geometry(q)
-        # blur scale in cells along each marker axis (m, 2): sigma times |d(u or v)/d(pixel)|
-        s_ = sigma * np.hypot(Hi[:2, 0] - uv * Hi[2, 0], Hi[:2, 1] - uv * Hi[2, 1]) / np.abs(wq)[:, None]
-        a_ = (uv[:, :, None] - edges) / s_[:, :, None]             # (m, 2, n + 1): u and v to every edge
+        # the per-edge arrays are laid out (axis, edge or cell, pixel): the long pixel axis innermost
+        # keeps the slices along the edges contiguous
+        U = np.ascontiguousarray(uv.T)                             # (2, m)
+        # blur scale in cells along each marker axis (2, m): sigma times |d(u or v)/d(pixel)|
+        s_ = np.hypot(Hi[:2, :1] - U * Hi[2, 0], Hi[:2, 1:2] - U * Hi[2, 1])
+        s_ *= sigma
+        s_ /= np.abs(wq)
+        a_ = U[:, None, :] - edges[None, :, None]
+        a_ /= s_[:, None, :]                                       # (2, n + 1, m): u and v to every edge
         F = cdf(a_)
-        w_ = F[..., :-1] - F[..., 1:]                              # cell weights along u, v (m, 2, n)
-        wu = w_[:, 0]
-        cv_ = w_[:, 1] @ cells                                     # (m, n): rows summed with v weights
-        Mb = np.einsum('ij,ij->i', cv_, wu)                        # black coverage
-        Mw = 1.0 - Mb                                              # white bits and quiet zone
-        A6[:, 0], A6[:, 1], A6[:, 2] = Mw, X[:, 0] * Mw, X[:, 1] * Mw
-        A6[:, 3], A6[:, 4], A6[:, 5] = Mb, X[:, 0] * Mb, X[:, 1] * Mb
+        w_ = F[:, :-1] - F[:, 1:]                                  # cell weights along u, v (2, n, m)
+        wu = w_[0]
+        cv_ = cells.T @ w_[1]                                      # (n, m): rows summed with v weights
+        Mb = np.einsum('ji,ji->i', cv_, wu)                        # black coverage
+        A6[:, 0] = 1.0 - Mb                                        # white bits and quiet zone
+        A6[:, 3] = Mb
+        np.multiply(X, A6[:, :1], out=A6[:, 1:3])
+        np.multiply(X, A6[:, 3:4], out=A6[:, 4:6])
         # one set of level planes per colour filter site (a single set for a grey image); the sites do
         # not share pixels, so the normal equations are block diagonal: one 6x6 solve per site
         Aw = A6 * wts[:, None]
         coef = np.empty(n_par)
         for j, idx in enumerate(members):
-            coef[6 * j:6 * j + 6] = np.linalg.solve(Aw[idx].T @ A6[idx] + 1e-9 * np.eye(6),
+            coef[6 * j:6 * j + 6] = np.linalg.solve(Aw[idx].T @ A6[idx] + eye6,
                                                     Aw[idx].T @ obs[idx])
         fitted = A6 @ coef if one_site else np.einsum('ij,ij->i', A6, coef.reshape(n_sites, 6)[site])
-        r = (fitted - obs) * wts
+        r = fitted
+        r -= obs
+        r *= wts
         last.clear()
-        last.update(key=key, wts=wts, q=q, uv=uv, s_=s_, a_=a_, wu=wu, cv_=cv_, coef=coef, r=r)
+        last.update(key=key, wts=wts, q=q, U=U, s_=s_, a_=a_, wu=wu, cv_=cv_, coef=coef, r=r)
         return last
 
     def model(p):
@@ -805,26 +815,35 @@ def refine_corners_model(image, corners, black_cells, margin_cells=0.5, sigma0_p
     def jac(p):
         """D r / d p with the levels held (variable projection, Kaufman's approximation)."""
         f = forward(p)
-        q, uv, s_, a_, wu, cv_ = (f[k] for k in ('q', 'uv', 's_', 'a_', 'wu', 'cv_'))
-        g = np.exp(-0.5 * a_ * a_) / math.sqrt(2.0 * math.pi)
-        gd = g[..., :-1] - g[..., 1:]                              # s * d w / d (u, v)
+        q, U, s_, a_, wu, cv_ = (f[k] for k in ('q', 'U', 's_', 'a_', 'wu', 'cv_'))
+        g = a_ * -0.5
+        g *= a_
+        np.exp(g, out=g)
+        g /= math.sqrt(2.0 * math.pi)                              # the normal pdf at a_
+        gd = g[:, :-1] - g[:, 1:]                                  # s * d w / d (u, v)
         # d/d log sigma: a = (u - e) / s  ->  d w / d log s = -(g(a_lo) a_lo - g(a_hi) a_hi)
         ga = g * a_
-        sw = ga[..., 1:] - ga[..., :-1]
-        cu_ = wu @ cells.T                                         # (m, n): columns summed with u weights
+        sw = ga[:, 1:] - ga[:, :-1]
+        cu_ = cells @ wu                                           # (n, m): columns summed with u weights
         cs = f['coef'].reshape(n_sites, 6)
         dl = cs[:, 3:] - cs[:, :3]
         level = X1 @ dl[0] if one_site else np.einsum('ij,ij->i', X1, dl[site])  # black - white
-        dM_du = np.einsum('ij,ij->i', cv_, gd[:, 0]) / s_[:, 0]
-        dM_dv = np.einsum('ij,ij->i', cu_, gd[:, 1]) / s_[:, 1]
-        dM_ds = np.einsum('ij,ij->i', cv_, sw[:, 0]) + np.einsum('ij,ij->i', cu_, sw[:, 1])
+        dM_du = np.einsum('ji,ji->i', cv_, gd[0]) / s_[0]
+        dM_dv = np.einsum('ji,ji->i', cu_, gd[1]) / s_[1]
+        dM_ds = np.einsum('ji,ji->i', cv_, sw[0]) + np.einsum('ji,ji->i', cu_, sw[1])
         J = np.empty((len(obs), 9))
         # the geometry alone (no erf): cheap finite differences of uv, all 8 homographies in one solve
         Hk = _homographies4((q[None, :] + steps).reshape(8, 4, 2) - centre, grid)
-        nk = P1 @ Hk.transpose(2, 1, 0).reshape(3, 24)             # (m, 24): u, v, w numerators of each
+        nk = Hk.transpose(1, 0, 2).reshape(24, 3) @ P1T           # (24, m): u, v, w numerators of each
         lw = level * wts
-        J[:, :8] = ((nk[:, :8] / nk[:, 16:] - uv[:, :1]) * ((lw * dM_du / eps)[:, None])
-                    + (nk[:, 8:16] / nk[:, 16:] - uv[:, 1:]) * ((lw * dM_dv / eps)[:, None]))
+        du_ = nk[:8] / nk[16:]
+        du_ -= U[:1]
+        du_ *= lw * dM_du / eps
+        dv_ = nk[8:16] / nk[16:]
+        dv_ -= U[1:]
+        dv_ *= lw * dM_dv / eps
+        du_ += dv_
+        J[:, :8] = du_.T
         J[:, 8] = lw * dM_ds
         return J
 

@@ -44,6 +44,7 @@ T0 = 2_000_000.0  # s: an old recording's stamps
 RELIABLE = QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE)
 SL = 'source_localizer'
 ML = 'mic_localizer'
+ML_ODOM_WAIT = 10.0  # s
 
 
 class Rig:
@@ -87,7 +88,10 @@ class Rig:
         self.sl = self.start(SL, {'persist_path': str(self.persist), 'persist_period': 0.5,
                                   'diagnostics_period': 0.2, 'evidence_period': 100.0, 'rate_window': 1.0,
                                   'warning_period': 0.0})
-        self.ml = self.start(ML, {'diagnostics_period': 0.2, 'warning_period': 0.0}, ns='/cam')
+        # odom_wait: the odometry is published before the images, but on a loaded machine its callbacks
+        # can trail the worker by more than the default 1 s (CI once skipped an image for that)
+        self.ml = self.start(ML, {'diagnostics_period': 0.2, 'warning_period': 0.0,
+                                  'odom_wait': ML_ODOM_WAIT}, ns='/cam')
         assert self.spin_until(lambda: SL in self.diag and ML in self.diag
                                and self.pub_audio.get_subscription_count() > 0
                                and self.pub_mics.get_subscription_count() > 0
@@ -752,7 +756,7 @@ def test_parameter_sets(rig):
         for p in others:
             p.stop()
     rig.set_params(SL, mic_timeout=2.0)
-    rig.set_params('cam/' + ML, odom_wait=1.0)
+    rig.set_params('cam/' + ML, odom_wait=ML_ODOM_WAIT)
 
 
 def test_slow_consumer_reports_queue_drops(rig):

@@ -1,0 +1,242 @@
+# Copyright 2026 dynarray_ros developers
+# Licensed under the Apache License, Version 2.0
+"""
+CPU per image of `MicLocalizer.process_image` on the default scenario's tour, with a reference check.
+
+Renders ``--images`` camera images along the default scenario's tour (the soak's images: 640x480 mono8,
+two wireless-microphone markers) and, with ``--bayer`` images, the same poses rendered as a raw
+``bayer_rggb8`` mosaic and decoded as the mic_localizer node does (``image_encoding.decode_image``, the
+grey demosaic plus the raw mosaic for the corner refinement).  Each sequence is fed ``--repeat`` times to
+a fresh `MicLocalizer` (the tracker and the previous-pose prior see the tour in order); a pass's time per
+image is measured with ``time.perf_counter`` and an image's time is its median over the passes.  Printed:
+median and 90th percentile ms per image for each path.
+
+Reference check: ``--save-reference PATH`` stores the images and every image's outputs (corners of every
+detection, located microphone positions and covariances, world and camera frame) in an .npz;
+``--reference PATH`` processes the stored images (so a renderer change cannot hide a detector change)
+and prints the largest absolute differences against it, and whether the detection sets match.
+
+Run: ``OPENBLAS_NUM_THREADS=1 python bench/bench_mic_localizer.py [--images 24] [--bayer 8] [--repeat 3]
+[--profile] [--save-reference PATH | --reference PATH]``
+(one BLAS thread, as the nodes use by default, see `dynarray_ros.nodes.blas_threads`).
+"""
+
+import argparse
+import cProfile
+import io
+import os
+from pathlib import Path
+import pstats
+import sys
+import time
+
+os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+os.environ.setdefault('OMP_NUM_THREADS', '1')
+
+import numpy as np  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from dynarray_ros.array_config import load_array_config  # noqa: E402
+from dynarray_ros.image_encoding import decode_image  # noqa: E402
+from dynarray_ros.mic_localization import MicLocalizer  # noqa: E402
+from dynarray_ros.simulation_scenario import (  # noqa: E402
+    default_scenario_file, load_scenario, SimulatedWorld)
+
+BAYER_ENCODING = 'bayer_rggb8'
+
+
+def render_tour(n_images, n_bayer):
+    """Render the tour: config, camera, [(gray, stamp, pose (4, 4))], [(gray, mosaic, stamp, pose)]."""
+    cfg = load_array_config(str(REPO / 'config' / 'array.yaml'))
+    sc = load_scenario(default_scenario_file(), cfg)
+    world = SimulatedWorld(sc, cfg)
+    img_dt = 1.0 / sc.camera.rate_hz
+    # spread the images over the whole tour (drive and dwell): every ``stride``-th camera frame
+    tour_s = 40.0  # bench_simulator's default: the drives and the dwells of the default tour
+    stride = max(1, int(tour_s / img_dt / max(n_images, 1)))
+    sc_bayer = load_scenario(default_scenario_file(), cfg)
+    sc_bayer.camera.encoding = BAYER_ENCODING
+    bayer_world = SimulatedWorld(sc_bayer, cfg, run_tour=False)
+    mono, bayer = [], []
+    t = 0.5 * img_dt
+    k = 0
+    while len(mono) < n_images:
+        world.advance(t - world.t)
+        if k % stride == 0:
+            pose = world.base_transform()
+            res = world.render_image(pose)
+            mono.append((res.gray.copy(), t, pose.as_matrix()))
+            if len(bayer) < n_bayer and len(mono) % max(1, n_images // max(n_bayer, 1)) == 0:
+                rb = bayer_world.render_image(pose)
+                h, w = rb.bayer.shape
+                dec = decode_image(rb.bayer.tobytes(), w, h, w, BAYER_ENCODING)
+                bayer.append((dec.gray.copy(), dec.mosaic.copy(), t, pose.as_matrix()))
+        t += img_dt
+        k += 1
+    return cfg, world.camera, mono, bayer
+
+
+def _transform(M):
+    from dynarray_ros.geometry import Transform
+    return Transform(M[:3, :3], M[:3, 3])
+
+
+def run_sequence(cfg, camera, frames, bayer, profiler=None):
+    """Feed the frames to a fresh MicLocalizer: (per-image (wall, CPU) seconds (n, 2), outputs)."""
+    loc = MicLocalizer(cfg)
+    loc.set_camera(camera)
+    times, outs = [], []
+    for fr in frames:
+        if bayer:
+            gray, mosaic, stamp, M = fr
+            kw = dict(mosaic=mosaic, bayer_pattern=BAYER_ENCODING[len('bayer_'):-1])
+        else:
+            gray, stamp, M = fr
+            kw = {}
+        pose = _transform(M)
+        if profiler is not None:
+            profiler.enable()
+        t0, c0 = time.perf_counter(), time.process_time()
+        res = loc.process_image(gray, stamp, pose, **kw)
+        times.append((time.perf_counter() - t0, time.process_time() - c0))
+        if profiler is not None:
+            profiler.disable()
+        outs.append(res)
+    return np.array(times), outs
+
+
+def flatten(outs):
+    """Per-image outputs as arrays: detection ids, corners, located names, positions, covariances."""
+    det_ids, corners, loc_keys, pos, cov, pos_c, cov_c, status = [], [], [], [], [], [], [], []
+    for i, r in enumerate(outs):
+        for d in r.detections:
+            det_ids.append((i, d.id))
+            corners.append(d.corners)
+        for m in r.located:
+            loc_keys.append((i, m.marker_id))
+            pos.append(m.position)
+            cov.append(m.covariance)
+            pos_c.append(m.position_camera)
+            cov_c.append(m.covariance_camera)
+            status.append('%d:%s:%s' % (i, m.name, m.status))
+    return {'det_ids': np.array(det_ids, dtype=np.int64).reshape(-1, 2),
+            'corners': np.array(corners, dtype=np.float64).reshape(-1, 4, 2),
+            'loc_keys': np.array(loc_keys, dtype=np.int64).reshape(-1, 2),
+            'position': np.array(pos, dtype=np.float64).reshape(-1, 3),
+            'covariance': np.array(cov, dtype=np.float64).reshape(-1, 3, 3),
+            'position_camera': np.array(pos_c, dtype=np.float64).reshape(-1, 3),
+            'covariance_camera': np.array(cov_c, dtype=np.float64).reshape(-1, 3, 3),
+            'status': np.array(status, dtype=str)}
+
+
+def compare(name, now, ref):
+    """Print the largest differences of one path's outputs against the reference; return True if within."""
+    ok = True
+    for key in ('det_ids', 'loc_keys', 'status'):
+        same = now[key].shape == ref[key].shape and np.array_equal(now[key], ref[key])
+        ok &= same
+        print(f'  {name:6s} {key:18s}: {"identical" if same else "DIFFERENT"} '
+              f'({len(now[key])} vs {len(ref[key])})')
+    # absolute + relative (to each vector's / matrix's largest element); the pose covariance comes from a
+    # central-difference Jacobian (1e-6 steps) whose round-off alone is ~1e-8 relative, so a last-bit
+    # change of the corners moves the covariances by that much
+    limits = {'corners': (1e-6, 0.0), 'position': (1e-9, 1e-9), 'position_camera': (1e-9, 1e-9),
+              'covariance': (1e-9, 1e-9), 'covariance_camera': (1e-9, 1e-9)}
+    for key, (atol, rtol) in limits.items():
+        a, b = now[key], ref[key]
+        if a.shape != b.shape:
+            print(f'  {name:6s} {key:18s}: shape {a.shape} vs {b.shape}')
+            ok = False
+            continue
+        diff = float(np.max(np.abs(a - b))) if a.size else 0.0
+        # relative to each vector's / matrix's largest element (covariances are 1e-6..1e-3 m^2)
+        scale = np.max(np.abs(b).reshape(len(b), -1), axis=1).reshape((-1,) + (1,) * (b.ndim - 1)) \
+            if b.size else b
+        rel = float(np.max(np.abs(a - b) / np.maximum(scale, 1e-300))) if a.size else 0.0
+        within = bool(np.all(np.abs(a - b) <= atol + rtol * scale))
+        ok &= within
+        unit = 'px' if key == 'corners' else ('m^2' if 'cov' in key else 'm')
+        print(f'  {name:6s} {key:18s}: max abs diff {diff:.3e} {unit}, max rel {rel:.3e} '
+              f'({"ok" if within else "EXCEEDS"} {atol:g} {unit} + {rtol:g} relative)')
+    return ok
+
+
+def stats_ms(t):
+    v = np.asarray(t) * 1e3
+    return f'median {np.median(v):6.2f} ms, p90 {np.percentile(v, 90):6.2f} ms, mean {np.mean(v):6.2f} ms'
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    ap.add_argument('--images', type=int, default=24, help='mono8 images along the tour')
+    ap.add_argument('--bayer', type=int, default=8, help='of those poses, how many also as a Bayer mosaic')
+    ap.add_argument('--repeat', type=int, default=3, help='passes over each sequence (per-image median)')
+    ap.add_argument('--profile', action='store_true', help='print a cProfile top-15 by tottime')
+    ap.add_argument('--save-reference', metavar='PATH', help='store images and outputs here (.npz)')
+    ap.add_argument('--reference', metavar='PATH', help='process the stored images, compare the outputs')
+    args = ap.parse_args(argv)
+
+    cfg = load_array_config(str(REPO / 'config' / 'array.yaml'))
+    if args.reference:
+        ref = np.load(args.reference)
+        mono = [(g, float(s), M) for g, s, M in zip(ref['mono_gray'], ref['mono_stamp'], ref['mono_pose'])]
+        bayer = [(g, m, float(s), M) for g, m, s, M in
+                 zip(ref['bayer_gray'], ref['bayer_mosaic'], ref['bayer_stamp'], ref['bayer_pose'])]
+        _, camera, _, _ = render_tour(1, 0)
+        print(f'{len(mono)} mono8 + {len(bayer)} {BAYER_ENCODING} images from {args.reference}')
+    else:
+        t0 = time.perf_counter()
+        cfg, camera, mono, bayer = render_tour(args.images, args.bayer)
+        print(f'rendered {len(mono)} mono8 + {len(bayer)} {BAYER_ENCODING} images of the default tour '
+              f'in {time.perf_counter() - t0:.1f} s')
+    prof = cProfile.Profile() if args.profile else None
+    results = {}
+    for name, frames, is_bayer in (('mono', mono, False), ('bayer', bayer, True)):
+        if not frames:
+            continue
+        passes = []
+        outs = None
+        for k in range(max(1, args.repeat)):
+            t, o = run_sequence(cfg, camera, frames, is_bayer, prof)
+            passes.append(t)
+            outs = outs or o
+        per_image = np.median(np.array(passes), axis=0)   # (n, 2): wall, CPU
+        n_det = sum(len(r.detections) for r in outs)
+        n_loc = sum(len(r.located) for r in outs)
+        print(f'  {name:6s} process_image per image: wall {stats_ms(per_image[:, 0])} (n={len(frames)}, '
+              f'{args.repeat} passes; {n_det} detections, {n_loc} sightings)')
+        print(f'  {name:6s} process_image per image: CPU  {stats_ms(per_image[:, 1])}')
+        results[name] = flatten(outs)
+    try:
+        load = os.getloadavg()[0]
+        print(f'  load average (1 min) at the end: {load:.2f}')
+    except OSError:
+        pass
+    if prof is not None:
+        s = io.StringIO()
+        pstats.Stats(prof, stream=s).sort_stats('tottime').print_stats(15)
+        print(s.getvalue())
+    if args.save_reference:
+        data = {'mono_gray': np.array([f[0] for f in mono]), 'mono_stamp': np.array([f[1] for f in mono]),
+                'mono_pose': np.array([f[2] for f in mono]),
+                'bayer_gray': np.array([f[0] for f in bayer]).reshape(-1, *mono[0][0].shape),
+                'bayer_mosaic': np.array([f[1] for f in bayer]).reshape(-1, *mono[0][0].shape),
+                'bayer_stamp': np.array([f[2] for f in bayer]),
+                'bayer_pose': np.array([f[3] for f in bayer]).reshape(-1, 4, 4)}
+        for name, flat in results.items():
+            data.update({f'{name}_{k}': v for k, v in flat.items()})
+        np.savez_compressed(args.save_reference, **data)
+        print(f'reference saved to {args.save_reference}')
+    if args.reference:
+        ok = True
+        for name, flat in results.items():
+            ok &= compare(name, flat, {k: ref[f'{name}_{k}'] for k in flat})
+        print('reference check: ' + ('all outputs within tolerance' if ok else 'OUTPUTS DIFFER'))
+        return 0 if ok else 1
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
