@@ -347,6 +347,30 @@ def _border_contrast(gray, quad, n_cells):
     return float(np.median(v[half:]) - np.median(v[:half]))
 
 
+def _cell_fractions(Hi, x0, y0, bw, bh, ss, n, k):
+    """
+    Area fraction (bh, bw, k) float32 of every pixel of the box inside each cell of the marker grid.
+
+    ``Hi`` (3, 3) maps image px to grid cells; the cells are the (n + 2)^2 of the marker with its one-cell
+    margin (row-major), then one label for everything further out.  ``ss`` x ``ss`` samples per pixel.
+    """
+    m = n + 2
+    # the samples laid out (pixel row, pixel column, sub-row, sub-column): no transpose to group them
+    sub = (np.arange(ss) + 0.5) / ss - 0.5
+    sx = (x0 + np.arange(bw))[None, :, None, None] + sub[None, None, None, :]
+    sy = (y0 + np.arange(bh))[:, None, None, None] + sub[None, None, :, None]
+    with np.errstate(divide='ignore', invalid='ignore', over='ignore'):  # beyond the horizon: NaN/inf
+        wg = Hi[2, 0] * sx + Hi[2, 1] * sy + Hi[2, 2]
+        gx = (Hi[0, 0] * sx + Hi[0, 1] * sy + Hi[0, 2]) / wg
+        gy = (Hi[1, 0] * sx + Hi[1, 1] * sy + Hi[1, 2]) / wg
+        inside = (gx >= -1) & (gx < n + 1) & (gy >= -1) & (gy < n + 1)
+        lab = np.where(inside, (np.floor(gy) + 1.0) * m + np.floor(gx) + 1.0, float(m * m)).astype(np.int64)
+    lab += (np.arange(bh * bw, dtype=np.int64) * k).reshape(bh, bw, 1, 1)
+    # counts of ss^2 samples: exact in float32, and so is the division by a power of two or not
+    counts = np.bincount(lab.ravel(), minlength=bh * bw * k).astype(np.float32)
+    return (counts / np.float32(ss * ss)).reshape(bh, bw, k)
+
+
 def decode_quad_model(gray, quad, dictionary, n_cells, error_correction_rate=0.6,
                       blur_sigmas_px=(0.8, 0.5, 1.2), border_error_rate=0.35, min_contrast=16.0,
                       supersample=4):
@@ -410,21 +434,9 @@ def decode_quad_model(gray, quad, dictionary, n_cells, error_correction_rate=0.6
     if bw < 4 or bh < 4 or bw * bh > 40000:
         return None
     ss = int(supersample)
-    sx = x0 + (np.arange(bw * ss) + 0.5) / ss - 0.5
-    sy = y0 + (np.arange(bh * ss) + 0.5) / ss - 0.5
-    X, Y = np.meshgrid(sx, sy)
-    G = Hi @ np.stack([X.ravel(), Y.ravel(), np.ones(X.size)])
-    with np.errstate(divide='ignore', invalid='ignore'):  # beyond the horizon: NaN/inf, compares False
-        gx, gy = G[0] / G[2], G[1] / G[2]
-    # unknowns: the (n + 2)^2 cells of the marker with its one-cell margin, then everything further out
     m = n + 2
-    inside = (gx >= -1) & (gx < n + 1) & (gy >= -1) & (gy < n + 1)
     k = m * m + 1
-    lab = np.full(X.size, m * m, dtype=np.int64)
-    lab[inside] = (np.floor(gy[inside]).astype(np.int64) + 1) * m + np.floor(gx[inside]).astype(np.int64) + 1
-    lab = lab.reshape(bh, ss, bw, ss).transpose(0, 2, 1, 3).reshape(bh * bw, ss * ss)
-    idx = np.repeat(np.arange(bh * bw), ss * ss) * k + lab.ravel()
-    frac = (np.bincount(idx, minlength=bh * bw * k) / float(ss * ss)).reshape(bh, bw, k).astype(np.float32)
+    frac = _cell_fractions(Hi, x0, y0, bw, bh, ss, n, k)
     PX, PY = np.meshgrid(np.arange(x0, x1), np.arange(y0, y1))
     P = Hi @ np.stack([PX.ravel(), PY.ravel(), np.ones(PX.size)])
     with np.errstate(divide='ignore', invalid='ignore'):
@@ -478,15 +490,6 @@ def decode_quad_model(gray, quad, dictionary, n_cells, error_correction_rate=0.6
     if found is None and len(sigmas) > 1:
         found = identify(min((fit(sg) for sg in sigmas[1:]), key=lambda x: x[0])[1])
     return found
-
-
-def _line_intersection(p1, d1, p2, d2):
-    det = d2[0] * d1[1] - d1[0] * d2[1]
-    if abs(det) < 1e-9:
-        return None
-    q = p2 - p1
-    t = (d2[0] * q[1] - q[0] * d2[1]) / det
-    return p1 + t * d1
 
 
 def refine_corners_edge(gray, corners, n_cells, iterations=2, min_contrast=8.0):
@@ -571,24 +574,26 @@ def refine_corners_edge(gray, corners, n_cells, iterations=2, min_contrast=8.0):
         s1 = np.take_along_axis(s, j + 1, axis=1)
         sc = s0 + f * (s1 - s0)
         edge = a[:, None, :] + t[..., None] * d[:, None, :] + sc[..., None] * n[:, None, :]   # (4, k, 2)
-        lines = []
-        for i in range(4):
-            e = edge[i][ok[i]]
-            if len(e) < 3:
-                return start
-            m, u = _fit_line(e)
-            resid = np.abs((e - m) @ np.array([-u[1], u[0]]))
-            keep = resid <= max(3.0 * 1.4826 * float(np.median(resid)), 0.2)
-            if 3 <= keep.sum() < len(e):  # once more without the outliers (corners of clutter, bits)
-                m, u = _fit_line(e[keep])
-            lines.append((m, u))
-        new = []
-        for i in range(4):
-            p = _line_intersection(lines[(i - 1) % 4][0], lines[(i - 1) % 4][1], lines[i][0], lines[i][1])
-            if p is None:
-                return start
-            new.append(p)
-        new = np.array(new)
+        count = ok.sum(axis=1)
+        if count.min() < 3:
+            return start
+        # the four sides at once: a line fit, then once more without the outliers (corners of clutter,
+        # bits) where at least 3 points remain
+        m, u = _fit_lines(edge, ok)
+        resid = np.abs((edge[..., 0] - m[:, :1]) * -u[:, 1:] + (edge[..., 1] - m[:, 1:]) * u[:, :1])
+        keep = ok & (resid <= np.maximum(3.0 * 1.4826 * _masked_median(resid, ok, count), 0.2)[:, None])
+        n_keep = keep.sum(axis=1)
+        again = (n_keep >= 3) & (n_keep < count)
+        if np.any(again):
+            m2, u2 = _fit_lines(edge, keep)
+            m[again], u[again] = m2[again], u2[again]
+        # corner i: where side i - 1 meets side i
+        p1, d1, p2, d2 = np.roll(m, 1, axis=0), np.roll(u, 1, axis=0), m, u
+        det = d2[:, 0] * d1[:, 1] - d1[:, 0] * d2[:, 1]
+        if np.abs(det).min() < 1e-9:
+            return start
+        dq = p2 - p1
+        new = p1 + ((d2[:, 0] * dq[:, 1] - dq[:, 0] * d2[:, 1]) / det)[:, None] * d1
         if np.abs(new + origin - start).max() > max(2.0, 0.15 * float(sides0.mean())):
             return start
         c = new
@@ -908,13 +913,31 @@ def side_offsets(corners, true_corners):
     return np.array(out)
 
 
-def _fit_line(points):
-    """Total-least-squares line through points (m, 2): (centroid (2,), unit direction (2,))."""
-    m = points.mean(axis=0)
-    q = points - m
-    sxx, syy, sxy = float(q[:, 0] @ q[:, 0]), float(q[:, 1] @ q[:, 1]), float(q[:, 0] @ q[:, 1])
+def _fit_lines(points, mask):
+    """
+    Total-least-squares lines through the masked points of each row.
+
+    ``points`` (r, k, 2), ``mask`` (r, k) bool (>= 2 per row): centroids (r, 2) and unit directions (r, 2).
+    """
+    w = mask.astype(np.float64)
+    cnt = w.sum(axis=1)
+    pts = np.where(mask[..., None], points, 0.0)
+    m = pts.sum(axis=1) / cnt[:, None]
+    q = (pts - m[:, None, :]) * w[..., None]
+    sxx = np.einsum('ij,ij->i', q[..., 0], q[..., 0])
+    syy = np.einsum('ij,ij->i', q[..., 1], q[..., 1])
+    sxy = np.einsum('ij,ij->i', q[..., 0], q[..., 1])
     theta = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
-    return m, np.array([np.cos(theta), np.sin(theta)])
+    return m, np.stack([np.cos(theta), np.sin(theta)], axis=1)
+
+
+def _masked_median(values, mask, count):
+    """Median (r,) of the masked entries of each row of ``values`` (r, k); ``count`` (r,) >= 1 of them."""
+    v = np.sort(np.where(mask, values, np.inf), axis=1)
+    rows = np.arange(len(v))
+    lo = v[rows, (count - 1) // 2]
+    hi = v[rows, count // 2]
+    return 0.5 * (lo + hi)
 
 
 class FiducialDetector:
