@@ -975,6 +975,7 @@ class FiducialDetector:
         self.n_model_decoded = 0
         self.n_model_refined = 0
         self._cells = {}
+        self._sites = {}
         self.random_match_rate = random_match_rate(self.dictionary, self.params.error_correction_rate)
         # a second pass tries ~10 more quads per image; only where a random pattern rarely decodes
         self.second_pass = self.random_match_rate <= self.params.second_pass_max_match_rate
@@ -1018,14 +1019,10 @@ class FiducialDetector:
             raise ValueError('detect() needs a uint8 image, got %s' % gray.dtype)
         if gray.shape[0] < 8 or gray.shape[1] < 8:
             return []
-        fine = gray  # what the edge fit samples
-        raw = sites = None  # what the pattern fit samples, when not ``fine``
         if mosaic is not None:
-            raw, sites, fine = self._linear_mosaic(mosaic, bayer_pattern, gray.shape)
-        elif self._lut_u8 is not None:
-            # the edge fit on float linear light, so the dark levels are not quantised (gamma 2.2 maps
-            # encoded 0..50 onto 0..5)
-            fine = self._lut_f32[gray]
+            self._check_mosaic(mosaic, bayer_pattern, gray.shape)
+        fine = encoded = gray  # what the edge fit samples
+        raw = sites = None  # what the pattern fit samples, when not ``fine``
         if self._lut_u8 is not None:
             # segmentation on a uint8 linear image
             gray = self._lut_u8[gray]
@@ -1034,6 +1031,14 @@ class FiducialDetector:
         if self.second_pass and (self.params.model_decode
                                  or (self.params.upscale_small and int(self.params.upscale_factor) > 1)):
             found.extend(self._rescue_small(gray, rejected, [c for _, c, _ in found]))
+        # the full-frame images of the corner refinement only when there is a marker to refine
+        if found and self.params.corner_refinement == 'edge':
+            if mosaic is not None:
+                raw, sites, fine = self._linear_mosaic(mosaic, bayer_pattern, gray.shape)
+            elif self._lut_f32 is not None:
+                # the edge fit on float linear light, so the dark levels are not quantised (gamma 2.2
+                # maps encoded 0..50 onto 0..5)
+                fine = self._lut_f32[encoded]
         out = []
         for i, c, up in found:
             if self.params.corner_refinement == 'subpixel':
@@ -1052,8 +1057,8 @@ class FiducialDetector:
                                  perimeter_px=_perimeter(c), upscaled=up))
         return out
 
-    def _linear_mosaic(self, mosaic, pattern, shape):
-        """Linearized raw samples (h, w) float32, their filter sites (h, w) and a linear demosaic (h, w)."""
+    @staticmethod
+    def _check_mosaic(mosaic, pattern, shape):
         raw = np.asarray(mosaic)
         if raw.dtype != np.uint8 or raw.shape != tuple(shape):
             raise ValueError('mosaic must be uint8 of the grey image\'s shape %s, got %s %s'
@@ -1061,10 +1066,21 @@ class FiducialDetector:
         if pattern not in BAYER_PATTERNS:
             raise ValueError('bayer_pattern must be one of %s with a mosaic, got %r'
                              % (', '.join(BAYER_PATTERNS), pattern))
+
+    def _linear_mosaic(self, mosaic, pattern, shape):
+        """Linearized raw samples (h, w) float32, their filter sites (h, w) and a linear demosaic (h, w)."""
+        self._check_mosaic(mosaic, pattern, shape)
+        raw = np.asarray(mosaic)
         gamma = float(self.params.camera_gamma)
         linear = self._lut_f32[raw] if self._lut_f32 is not None else raw.astype(np.float32)
         colour = demosaic_linear(raw, pattern, gamma, 'edge_aware')
-        return linear, bayer_channel_index(raw.shape, pattern), cv2.cvtColor(colour, cv2.COLOR_BGR2GRAY)
+        key = (raw.shape, pattern)
+        sites = self._sites.get(key)
+        if sites is None:  # the same for every image of a camera
+            sites = bayer_channel_index(raw.shape, pattern)
+            sites.flags.writeable = False
+            self._sites = {key: sites}
+        return linear, sites, cv2.cvtColor(colour, cv2.COLOR_BGR2GRAY)
 
     def _model_refine(self, image, corners, marker_id, sites=None):
         cells = self._cells.get(marker_id)

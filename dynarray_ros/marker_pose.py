@@ -62,7 +62,9 @@ def _rotation_steps(h):
 
 # rotation step of the central-difference Jacobian, rad, and its 6 rotations (the same for every pose)
 _ROTATION_STEP = 1e-6
-_ROTATION_STEPS = _rotation_steps(_ROTATION_STEP)
+_ROTATION_STEPS = np.array(_rotation_steps(_ROTATION_STEP))            # (6, 3, 3)
+# unit translation steps +-x, +-y, +-z in the Jacobian's column order (6, 3)
+_TRANSLATION_SIGNS = np.repeat(np.eye(3), 2, axis=0) * np.tile([1.0, -1.0], 3)[:, None]
 
 
 @dataclass
@@ -174,41 +176,44 @@ class _Problem:
         """Jacobian d residual / d [delta, t], shape (8, 6), central differences."""
         ht = 1e-6 * max(1.0, float(np.linalg.norm(t)))
         # the rotation steps are the same every call; a translation step leaves R as it is
-        Rs = [E @ R for E in _ROTATION_STEPS] + [R] * 6
-        ts = [t] * 6
-        for k in range(3):
-            for sgn in (1.0, -1.0):
-                d = np.zeros(3)
-                d[k] = sgn * ht
-                ts.append(t + d)
-        p = self.project_many(np.array(Rs), np.array(ts)).reshape(6, 2, 8)
+        Rs = np.empty((12, 3, 3))
+        Rs[:6] = _ROTATION_STEPS @ R
+        Rs[6:] = R
+        ts = np.empty((12, 3))
+        ts[:6] = t
+        ts[6:] = t + _TRANSLATION_SIGNS * ht
+        p = self.project_many(Rs, ts).reshape(6, 2, 8)
         J = (p[:, 0] - p[:, 1]) / np.array([_ROTATION_STEP] * 3 + [ht] * 3)[:, None] / 2.0
         return J.T
 
     def refine(self, R, t, iterations=15):
         """Levenberg-Marquardt on the pixel reprojection error; returns (R, t, residual)."""
         r = self.residual(R, t)
-        if not np.all(np.isfinite(r)):
+        if not np.isfinite(r).all():
             return R, t, r
         cost = float(r @ r)
         lam = 1e-3
         for _ in range(iterations):
             J = self.jacobian(R, t)
-            if not np.all(np.isfinite(J)):
+            if not np.isfinite(J).all():
                 break
             A = J.T @ J
             g = J.T @ r
+            dA = A.diagonal() + 1e-12
             improved = False
             for _ in range(8):
+                # A + lam diag(diag(A) + 1e-12), adding to the diagonal only
+                M = A.copy()
+                M.flat[::7] += lam * dA
                 try:
-                    step = -np.linalg.solve(A + lam * np.diag(np.diag(A) + 1e-12), g)
+                    step = -np.linalg.solve(M, g)
                 except np.linalg.LinAlgError:
                     lam *= 10.0
                     continue
                 R2 = _exp_so3(step[:3]) @ R
                 t2 = t + step[3:]
                 r2 = self.residual(R2, t2)
-                c2 = float(r2 @ r2) if np.all(np.isfinite(r2)) else np.inf
+                c2 = float(r2 @ r2) if np.isfinite(r2).all() else np.inf
                 if c2 < cost:
                     R, t, r, improved = R2, t2, r2, True
                     lam = max(lam / 10.0, 1e-9)
