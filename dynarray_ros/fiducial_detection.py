@@ -327,23 +327,37 @@ class _OpenCVAruco:
         return ids, corners, rejected
 
 
+_BORDER_RINGS = {}
+
+
+def _border_rings(n_cells):
+    """Sample points (3, 2 r) in grid cells half a cell inside, then half a cell outside the quad's sides."""
+    P = _BORDER_RINGS.get(n_cells)
+    if P is None:
+        n = float(n_cells)
+        u = np.linspace(0.25, n - 0.25, 4 * n_cells)
+        rings = []
+        for off in (0.5, -0.5):  # inside, outside
+            lo, hi = np.full_like(u, off), np.full_like(u, n - off)
+            sides = [np.stack([u, lo]), np.stack([u, hi]), np.stack([lo, u]), np.stack([hi, u])]
+            rings.append(np.concatenate(sides, axis=1))
+        P = np.vstack([np.concatenate(rings, axis=1), np.ones(2 * rings[0].shape[1])])
+        P.flags.writeable = False
+        _BORDER_RINGS[n_cells] = P
+    return P
+
+
 def _border_contrast(gray, quad, n_cells):
     """Median grey level half a cell outside the quad minus half a cell inside (its black border)."""
     n = float(n_cells)
     src = np.array([[0, 0], [n, 0], [n, n], [0, n]], dtype=np.float32)
     H = cv2.getPerspectiveTransform(src, np.asarray(quad, dtype=np.float32)).astype(np.float64)
-    u = np.linspace(0.25, n - 0.25, 4 * n_cells)
-    rings = []
-    for off in (0.5, -0.5):  # inside, outside
-        lo, hi = np.full_like(u, off), np.full_like(u, n - off)
-        sides = [np.stack([u, lo]), np.stack([u, hi]), np.stack([lo, u]), np.stack([hi, u])]
-        rings.append(np.concatenate(sides, axis=1))
-    P = np.vstack([np.concatenate(rings, axis=1), np.ones(2 * rings[0].shape[1])])
+    P = _border_rings(int(n_cells))
     U = H @ P
     x = (U[0] / U[2]).astype(np.float32)[None]
     y = (U[1] / U[2]).astype(np.float32)[None]
     v = cv2.remap(gray, x, y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float64).ravel()
-    half = rings[0].shape[1]
+    half = P.shape[1] // 2
     return float(np.median(v[half:]) - np.median(v[:half]))
 
 
@@ -455,7 +469,8 @@ def decode_quad_model(gray, quad, dictionary, n_cells, error_correction_rate=0.6
         # OpenCV filters at most 512 channels at once
         blurred = [cv2.GaussianBlur(np.ascontiguousarray(frac[..., j:j + 256]), (0, 0), sigma)
                    .reshape(bh, bw, -1) for j in range(0, k, 256)]
-        A = np.ascontiguousarray(np.concatenate(blurred, axis=2).reshape(-1, k)[use], dtype=np.float32)
+        blurred = blurred[0] if len(blurred) == 1 else np.concatenate(blurred, axis=2)
+        A = np.ascontiguousarray(blurred.reshape(-1, k)[use], dtype=np.float32)
         lam = 1e-3  # pulls cells no pixel constrains to the mean level
         # OpenCV's gemm: numpy's threaded BLAS took 50-140 ms for this product on a busy 2-core machine
         AtA = cv2.gemm(A, A, 1.0, None, 0.0, flags=cv2.GEMM_1_T).astype(np.float64) + lam * np.eye(k)
@@ -733,29 +748,33 @@ def refine_corners_model(image, corners, black_cells, margin_cells=0.5, sigma0_p
         return done(c0)
     uv0 = (P @ H0[:2, :2].T + H0[:2, 2]) / (P @ H0[2, :2] + H0[2, 2])[:, None]
     keep = np.all((uv0 >= -margin_cells) & (uv0 <= n + margin_cells), axis=1)
-    P, obs = P[keep], obs[keep]
+    P, obs, uv0 = P[keep], obs[keep], uv0[keep]
     if len(obs) < 4 * n * n:  # the marker is cut by the image border
         return done(c0)
     sites, site = np.unique(site[keep], return_inverse=True)
     n_sites = len(sites)
-    members = [np.flatnonzero(site == j) for j in range(n_sites)] if n_sites > 1 else [slice(None)]
     site_count = np.bincount(site, minlength=n_sites).astype(np.float64)
+    if n_sites > 1:
+        # the pixels grouped by site, so that each site's rows are one contiguous slice
+        order = np.argsort(site, kind='stable')
+        P, obs, uv0, site = P[order], obs[order], uv0[order], site[order]
+    bounds = np.r_[0, np.cumsum(site_count).astype(np.int64)]
+    members = [slice(int(bounds[j]), int(bounds[j + 1])) for j in range(n_sites)]
     n_par = 6 * n_sites
     X = P / side
     X1 = np.c_[np.ones(len(X)), X]
     edges = np.arange(n + 1, dtype=np.float64)
     # the quiet zone beyond each side (a neighbour's mount or a shadow may darken one of them)
-    outside = np.any((uv0[keep] < 0) | (uv0[keep] > n), axis=1)
-    du, dv = uv0[keep, 0] - 0.5 * n, uv0[keep, 1] - 0.5 * n
+    outside = np.any((uv0 < 0) | (uv0 > n), axis=1)
+    du, dv = uv0[:, 0] - 0.5 * n, uv0[:, 1] - 0.5 * n
     sector = np.where(np.abs(du) >= np.abs(dv), np.where(du < 0, 0, 1), np.where(dv < 0, 2, 3))
-    along = np.where(sector < 2, uv0[keep, 1], uv0[keep, 0]) * (3.0 / n)   # thirds of each side
+    along = np.where(sector < 2, uv0[:, 1], uv0[:, 0]) * (3.0 / n)   # thirds of each side
     bands = [outside & (sector == k) & (np.clip(along.astype(int), 0, 2) == j)
              for k in range(4) for j in range(3)]
     A6 = np.empty((len(obs), 6))
     P1T = np.ascontiguousarray(np.c_[P, np.ones(len(P))].T)
     eps = 1e-5
     steps = eps * np.eye(8)
-    one_site = n_sites == 1
     eye6 = 1e-9 * np.eye(6)
     # least_squares asks for the Jacobian at the point whose residuals it has just evaluated: keep that
     # forward pass instead of recomputing it (keyed on the parameters and the weights in use)
@@ -802,10 +821,11 @@ def refine_corners_model(image, corners, black_cells, margin_cells=0.5, sigma0_p
         # not share pixels, so the normal equations are block diagonal: one 6x6 solve per site
         Aw = A6 * wts[:, None]
         coef = np.empty(n_par)
-        for j, idx in enumerate(members):
-            coef[6 * j:6 * j + 6] = np.linalg.solve(Aw[idx].T @ A6[idx] + eye6,
-                                                    Aw[idx].T @ obs[idx])
-        fitted = A6 @ coef if one_site else np.einsum('ij,ij->i', A6, coef.reshape(n_sites, 6)[site])
+        fitted = np.empty(len(obs))
+        for j, sl in enumerate(members):
+            cj = np.linalg.solve(Aw[sl].T @ A6[sl] + eye6, Aw[sl].T @ obs[sl])
+            coef[6 * j:6 * j + 6] = cj
+            fitted[sl] = A6[sl] @ cj
         r = fitted
         r -= obs
         r *= wts
@@ -832,7 +852,9 @@ def refine_corners_model(image, corners, black_cells, margin_cells=0.5, sigma0_p
         cu_ = cells @ wu                                           # (n, m): columns summed with u weights
         cs = f['coef'].reshape(n_sites, 6)
         dl = cs[:, 3:] - cs[:, :3]
-        level = X1 @ dl[0] if one_site else np.einsum('ij,ij->i', X1, dl[site])  # black - white
+        level = np.empty(len(obs))                                 # black - white
+        for j, sl in enumerate(members):
+            level[sl] = X1[sl] @ dl[j]
         dM_du = np.einsum('ji,ji->i', cv_, gd[0]) / s_[0]
         dM_dv = np.einsum('ji,ji->i', cu_, gd[1]) / s_[1]
         dM_ds = np.einsum('ji,ji->i', cv_, sw[0]) + np.einsum('ji,ji->i', cu_, sw[1])

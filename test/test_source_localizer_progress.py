@@ -72,7 +72,9 @@ class Driver:
         assert self.spin_until(lambda: SL in self.diag and all(
             p.get_subscription_count() > 0 for p in (self.pub_audio, self.pub_mics, self.pub_progress))
             and self.node.count_publishers('microphones_progress') >= 1, 40.0), self.fusion.log()
-        self.spin_until(lambda: False, 1.0)  # the fusion node sees the progress publisher too
+        # the fusion node's own graph view must show the progress publisher too (it lags the driver's on
+        # a loaded machine, and until then packets are not held for the image stream)
+        assert self.spin_until(lambda: self.count('image progress publishers') >= 1, 40.0), self.diag.get(SL)
 
     def _on_diag(self, msg):
         for s in msg.status:
