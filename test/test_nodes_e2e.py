@@ -205,6 +205,10 @@ def test_replay_at_five_times_real_time(ros_process, ros_node):
     clock.publish(Clock(clock=messages[0][2].header.stamp))
     _wait_for_nodes(obs, spin_until, ('mic_localizer', 'source_localizer'))
     assert spin_until(lambda: all(p.get_subscription_count() >= 2 for p in pubs.values()), 20.0)
+    # the fusion node holds packets for the image stream once its own graph view shows the progress
+    # publisher (which may lag the player's view on a loaded machine)
+    assert spin_until(lambda: int(float(obs.values('source_localizer').get('image progress publishers', 0)))
+                      >= 1, 20.0), obs.values('source_localizer')
     spin_until(lambda: False, 1.0)
     # play in the recorded order with the recorded spacing divided by 5 (stamps untouched: an old recording)
     rate = 5.0
