@@ -301,8 +301,13 @@ class Detection:
     upscaled: bool = False
 
 
+# the next and the previous corner of each corner of a quad (np.roll by -1 and +1 along axis 0)
+_NEXT = np.array([1, 2, 3, 0])
+_PREV = np.array([3, 0, 1, 2])
+
+
 def _perimeter(c):
-    return float(np.linalg.norm(c - np.roll(c, -1, axis=0), axis=1).sum())
+    return float(np.linalg.norm(c - np.asarray(c)[_NEXT], axis=1).sum())
 
 
 class _OpenCVAruco:
@@ -532,7 +537,7 @@ def refine_corners_edge(gray, corners, n_cells, iterations=2, min_contrast=8.0):
 
     """
     start = np.asarray(corners, dtype=np.float64).reshape(4, 2)
-    sides0 = np.linalg.norm(start - np.roll(start, -1, axis=0), axis=1)
+    sides0 = np.linalg.norm(start - start[_NEXT], axis=1)
     if sides0.min() < 4.0 or not np.all(np.isfinite(start)):
         return start
     # work on a float crop around the quad only
@@ -553,7 +558,7 @@ def refine_corners_edge(gray, corners, n_cells, iterations=2, min_contrast=8.0):
     frac_t = np.linspace(0.12, 0.88, k)
     for _ in range(max(1, int(iterations))):
         a = c
-        b = np.roll(c, -1, axis=0)
+        b = c[_NEXT]
         d = b - a
         side = np.linalg.norm(d, axis=1)
         if side.min() < 4.0:
@@ -603,7 +608,7 @@ def refine_corners_edge(gray, corners, n_cells, iterations=2, min_contrast=8.0):
             m2, u2 = _fit_lines(edge, keep)
             m[again], u[again] = m2[again], u2[again]
         # corner i: where side i - 1 meets side i
-        p1, d1, p2, d2 = np.roll(m, 1, axis=0), np.roll(u, 1, axis=0), m, u
+        p1, d1, p2, d2 = m[_PREV], u[_PREV], m, u
         det = d2[:, 0] * d1[:, 1] - d1[:, 0] * d2[:, 1]
         if np.abs(det).min() < 1e-9:
             return start
@@ -722,7 +727,7 @@ def refine_corners_model(image, corners, black_cells, margin_cells=0.5, sigma0_p
     info = {'sigma': float('nan'), 'rms': float('nan'), 'contrast': float('nan'), 'outliers': 0,
             'accepted': False}
     done = (lambda q: (q, info)) if return_info else (lambda q: q)
-    side = float(np.mean(np.linalg.norm(c0 - np.roll(c0, -1, axis=0), axis=1)))
+    side = float(np.mean(np.linalg.norm(c0 - c0[_NEXT], axis=1)))
     if not np.all(np.isfinite(c0)) or side < 4.0:
         return done(c0)
     pad = int(math.ceil(margin_cells * side / n + 2.0 * max_move_px)) + 2
@@ -1143,7 +1148,7 @@ class FiducialDetector:
             centre = cand.mean(axis=0)
             if side > self.params.upscale_max_side_px or side < 3.0:
                 continue
-            lengths = np.linalg.norm(cand - np.roll(cand, -1, axis=0), axis=1)
+            lengths = np.linalg.norm(cand - cand[_NEXT], axis=1)
             if lengths.min() < 0.25 * lengths.max():  # a bar, not a square seen at <= 75 deg
                 continue
             if any(np.linalg.norm(centre - t) < 0.3 * max(side, sd) for t, sd in zip(taken, sides)):
