@@ -1052,7 +1052,7 @@ class FiducialDetector:
         raw = sites = None  # what the pattern fit samples, when not ``fine``
         if self._lut_u8 is not None:
             # segmentation on a uint8 linear image
-            gray = self._lut_u8[gray]
+            gray = cv2.LUT(gray, self._lut_u8)
         ids, corners, rejected = self._main(gray)
         found = [(i, c, False) for i, c in zip(ids, corners)]
         if self.second_pass and (self.params.model_decode
@@ -1065,7 +1065,7 @@ class FiducialDetector:
             elif self._lut_f32 is not None:
                 # the edge fit on float linear light, so the dark levels are not quantised (gamma 2.2
                 # maps encoded 0..50 onto 0..5)
-                fine = self._lut_f32[encoded]
+                fine = cv2.LUT(encoded, self._lut_f32)
         out = []
         for i, c, up in found:
             if self.params.corner_refinement == 'subpixel':
@@ -1099,7 +1099,7 @@ class FiducialDetector:
         self._check_mosaic(mosaic, pattern, shape)
         raw = np.asarray(mosaic)
         gamma = float(self.params.camera_gamma)
-        linear = self._lut_f32[raw] if self._lut_f32 is not None else raw.astype(np.float32)
+        linear = cv2.LUT(raw, self._lut_f32) if self._lut_f32 is not None else raw.astype(np.float32)
         colour = demosaic_linear(raw, pattern, gamma, 'edge_aware')
         key = (raw.shape, pattern)
         sites = self._sites.get(key)
