@@ -16,18 +16,26 @@ detection, located microphone positions and covariances, world and camera frame)
 ``--reference PATH`` processes the stored images (so a renderer change cannot hide a detector change)
 and prints the largest absolute differences against it, and whether the detection sets match.
 
+Before / after in one run: ``--baseline-rev REV`` extracts ``dynarray_ros/`` of git revision REV and runs
+this bench on it and on the working tree alternately (``--rounds`` times each, separate processes, the same
+stored images), printing each round and the medians over the rounds with their ratio; the working tree's
+outputs are checked against the reference every round.
+
 Run: ``OPENBLAS_NUM_THREADS=1 python bench/bench_mic_localizer.py [--images 24] [--bayer 8] [--repeat 3]
-[--profile] [--save-reference PATH | --reference PATH]``
+[--profile] [--save-reference PATH | --reference PATH] [--baseline-rev REV [--rounds 3]]``
 (one BLAS thread, as the nodes use by default, see `dynarray_ros.nodes.blas_threads`).
 """
 
 import argparse
 import cProfile
 import io
+import json
 import os
 from pathlib import Path
 import pstats
+import subprocess
 import sys
+import tempfile
 import time
 
 os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
@@ -36,7 +44,9 @@ os.environ.setdefault('OMP_NUM_THREADS', '1')
 import numpy as np  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
+# ``--repo DIR`` imports dynarray_ros from another tree (the baseline of --baseline-rev); inputs stay REPO's
+CODE = Path(sys.argv[sys.argv.index('--repo') + 1]) if '--repo' in sys.argv[:-1] else REPO
+sys.path.insert(0, str(CODE))
 
 from dynarray_ros.array_config import load_array_config  # noqa: E402
 from dynarray_ros.image_encoding import decode_image  # noqa: E402
@@ -176,7 +186,14 @@ def main(argv=None):
     ap.add_argument('--profile', action='store_true', help='print a cProfile top-15 by tottime')
     ap.add_argument('--save-reference', metavar='PATH', help='store images and outputs here (.npz)')
     ap.add_argument('--reference', metavar='PATH', help='process the stored images, compare the outputs')
+    ap.add_argument('--baseline-rev', metavar='REV', help='also time git revision REV, alternating with this '
+                    'tree (before / after in one run)')
+    ap.add_argument('--rounds', type=int, default=3, help='alternating rounds of --baseline-rev')
+    ap.add_argument('--repo', metavar='DIR', help=argparse.SUPPRESS)
+    ap.add_argument('--json', metavar='PATH', help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.baseline_rev:
+        return before_after(args)
 
     cfg = load_array_config(str(REPO / 'config' / 'array.yaml'))
     if args.reference:
@@ -192,7 +209,7 @@ def main(argv=None):
         print(f'rendered {len(mono)} mono8 + {len(bayer)} {BAYER_ENCODING} images of the default tour '
               f'in {time.perf_counter() - t0:.1f} s')
     prof = cProfile.Profile() if args.profile else None
-    results = {}
+    results, summary = {}, {}
     for name, frames, is_bayer in (('mono', mono, False), ('bayer', bayer, True)):
         if not frames:
             continue
@@ -207,8 +224,15 @@ def main(argv=None):
         n_loc = sum(len(r.located) for r in outs)
         print(f'  {name:6s} process_image per image: wall {stats_ms(per_image[:, 0])} (n={len(frames)}, '
               f'{args.repeat} passes; {n_det} detections, {n_loc} sightings)')
-        print(f'  {name:6s} process_image per image: CPU  {stats_ms(per_image[:, 1])}')
+        print(f'  {name:6s} process_image per image: CPU  {stats_ms(per_image[:, 1])}; mean of each '
+              f'image\'s fastest pass {np.mean(np.min(np.array(passes)[..., 1], axis=0)) * 1e3:6.2f} ms')
         results[name] = flatten(outs)
+        summary[name] = {'wall_median': float(np.median(per_image[:, 0])),
+                         'wall_mean': float(np.mean(per_image[:, 0])),
+                         'cpu_median': float(np.median(per_image[:, 1])),
+                         'cpu_mean': float(np.mean(per_image[:, 1])),
+                         # each image's fastest pass: the least disturbed by other load
+                         'cpu_best_mean': float(np.mean(np.min(np.array(passes)[..., 1], axis=0)))}
     try:
         load = os.getloadavg()[0]
         print(f'  load average (1 min) at the end: {load:.2f}')
@@ -229,13 +253,62 @@ def main(argv=None):
             data.update({f'{name}_{k}': v for k, v in flat.items()})
         np.savez_compressed(args.save_reference, **data)
         print(f'reference saved to {args.save_reference}')
+    ok = True
     if args.reference:
-        ok = True
         for name, flat in results.items():
             ok &= compare(name, flat, {k: ref[f'{name}_{k}'] for k in flat})
         print('reference check: ' + ('all outputs within tolerance' if ok else 'OUTPUTS DIFFER'))
-        return 0 if ok else 1
-    return 0
+    if args.json:
+        summary['within_reference'] = bool(ok)
+        Path(args.json).write_text(json.dumps(summary))
+    return 0 if ok else 1
+
+
+def before_after(args):
+    """Time ``--baseline-rev`` and this tree alternately in subprocesses; print rounds, medians, ratios."""
+    tmp = Path(tempfile.mkdtemp(prefix='bench_mic_localizer_'))
+    archive = subprocess.run(['git', '-C', str(REPO), 'archive', args.baseline_rev, 'dynarray_ros',
+                              'config'],
+                             check=True, capture_output=True).stdout
+    subprocess.run(['tar', '-x', '-C', str(tmp)], input=archive, check=True)
+    ref = args.reference
+    if not ref:
+        ref = str(tmp / 'reference.npz')
+        subprocess.run([sys.executable, __file__, '--images', str(args.images), '--bayer', str(args.bayer),
+                        '--repeat', '1', '--save-reference', ref], check=True, capture_output=True)
+        print(f'reference (this tree\'s outputs) saved to {ref}')
+    rows = {'before': [], 'after': []}
+    for k in range(max(1, args.rounds)):
+        for label, code in (('before', tmp), ('after', REPO)):
+            out = tmp / f'{label}_{k}.json'
+            cmd = [sys.executable, __file__, '--repo', str(code), '--reference', ref, '--repeat',
+                   str(args.repeat), '--json', str(out)]
+            run = subprocess.run(cmd, capture_output=True, text=True)
+            if not out.exists():
+                print(f'{label} run failed:\n{run.stdout}\n{run.stderr}')
+                return 1
+            res = json.loads(out.read_text())
+            rows[label].append(res)
+            load = os.getloadavg()[0]
+            tree = args.baseline_rev if label == 'before' else 'working tree'
+            print(f'round {k + 1} {label:6s} ({tree}):'
+                  + ''.join(f' {p} wall median {res[p]["wall_median"] * 1e3:6.2f} ms, CPU median '
+                            f'{res[p]["cpu_median"] * 1e3:6.2f}, mean {res[p]["cpu_mean"] * 1e3:6.2f} ms;'
+                            for p in ('mono', 'bayer') if p in res)
+                  + f' within reference: {res["within_reference"]}; load {load:.2f}')
+    print(f'medians over {args.rounds} rounds (each round: per-image medians of {args.repeat} passes; '
+          f'cpu_best_mean: the mean over the images of each image\'s fastest pass):')
+    for p in ('mono', 'bayer'):
+        if p not in rows['after'][0]:
+            continue
+        for stat in ('wall_median', 'cpu_median', 'cpu_mean', 'cpu_best_mean'):
+            b = float(np.median([r[p][stat] for r in rows['before']]))
+            a = float(np.median([r[p][stat] for r in rows['after']]))
+            print(f'  {p:6s} {stat:12s}: before {b * 1e3:6.2f} ms, after {a * 1e3:6.2f} ms, '
+                  f'before / after {b / a:.2f}x')
+    ok = all(r['within_reference'] for r in rows['after'])
+    print('working tree outputs within the reference tolerance in every round: %s' % ok)
+    return 0 if ok else 1
 
 
 if __name__ == '__main__':
