@@ -93,9 +93,9 @@ def _transform(M):
     return Transform(M[:3, :3], M[:3, 3])
 
 
-def run_sequence(cfg, camera, frames, bayer, profiler=None):
+def run_sequence(cfg, camera, frames, bayer, profiler=None, camera_gamma=None):
     """Feed the frames to a fresh MicLocalizer: (per-image (wall, CPU) seconds (n, 2), outputs)."""
-    loc = MicLocalizer(cfg)
+    loc = MicLocalizer(cfg, camera_gamma=camera_gamma)
     loc.set_camera(camera)
     times, outs = [], []
     for fr in frames:
@@ -186,6 +186,8 @@ def main(argv=None):
     ap.add_argument('--profile', action='store_true', help='print a cProfile top-15 by tottime')
     ap.add_argument('--save-reference', metavar='PATH', help='store images and outputs here (.npz)')
     ap.add_argument('--reference', metavar='PATH', help='process the stored images, compare the outputs')
+    ap.add_argument('--camera-gamma', type=float, default=None,
+                    help='MicLocalizer camera_gamma (default: the detector default, 1)')
     ap.add_argument('--baseline-rev', metavar='REV', help='also time git revision REV, alternating with this '
                     'tree (before / after in one run)')
     ap.add_argument('--rounds', type=int, default=3, help='alternating rounds of --baseline-rev')
@@ -216,7 +218,7 @@ def main(argv=None):
         passes = []
         outs = None
         for k in range(max(1, args.repeat)):
-            t, o = run_sequence(cfg, camera, frames, is_bayer, prof)
+            t, o = run_sequence(cfg, camera, frames, is_bayer, prof, args.camera_gamma)
             passes.append(t)
             outs = outs or o
         per_image = np.median(np.array(passes), axis=0)   # (n, 2): wall, CPU
@@ -274,8 +276,11 @@ def before_after(args):
     ref = args.reference
     if not ref:
         ref = str(tmp / 'reference.npz')
-        subprocess.run([sys.executable, __file__, '--images', str(args.images), '--bayer', str(args.bayer),
-                        '--repeat', '1', '--save-reference', ref], check=True, capture_output=True)
+        cmd = [sys.executable, __file__, '--images', str(args.images), '--bayer', str(args.bayer),
+               '--repeat', '1', '--save-reference', ref]
+        if args.camera_gamma is not None:
+            cmd += ['--camera-gamma', str(args.camera_gamma)]
+        subprocess.run(cmd, check=True, capture_output=True)
         print(f'reference (this tree\'s outputs) saved to {ref}')
     rows = {'before': [], 'after': []}
     for k in range(max(1, args.rounds)):
@@ -283,6 +288,8 @@ def before_after(args):
             out = tmp / f'{label}_{k}.json'
             cmd = [sys.executable, __file__, '--repo', str(code), '--reference', ref, '--repeat',
                    str(args.repeat), '--json', str(out)]
+            if args.camera_gamma is not None:
+                cmd += ['--camera-gamma', str(args.camera_gamma)]
             run = subprocess.run(cmd, capture_output=True, text=True)
             if not out.exists():
                 print(f'{label} run failed:\n{run.stdout}\n{run.stderr}')
