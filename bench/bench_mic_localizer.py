@@ -188,12 +188,17 @@ def main(argv=None):
     ap.add_argument('--reference', metavar='PATH', help='process the stored images, compare the outputs')
     ap.add_argument('--camera-gamma', type=float, default=None,
                     help='MicLocalizer camera_gamma (default: the detector default, 1)')
+    ap.add_argument('--cv-threads', type=int, default=None,
+                    help='cv2.setNumThreads for the run (default: OpenCV\'s, one per core)')
     ap.add_argument('--baseline-rev', metavar='REV', help='also time git revision REV, alternating with this '
                     'tree (before / after in one run)')
     ap.add_argument('--rounds', type=int, default=3, help='alternating rounds of --baseline-rev')
     ap.add_argument('--repo', metavar='DIR', help=argparse.SUPPRESS)
     ap.add_argument('--json', metavar='PATH', help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.cv_threads is not None:
+        import cv2
+        cv2.setNumThreads(int(args.cv_threads))
     if args.baseline_rev:
         return before_after(args)
 
@@ -290,6 +295,8 @@ def before_after(args):
                    str(args.repeat), '--json', str(out)]
             if args.camera_gamma is not None:
                 cmd += ['--camera-gamma', str(args.camera_gamma)]
+            if args.cv_threads is not None:
+                cmd += ['--cv-threads', str(args.cv_threads)]
             run = subprocess.run(cmd, capture_output=True, text=True)
             if not out.exists():
                 print(f'{label} run failed:\n{run.stdout}\n{run.stderr}')
