@@ -792,9 +792,9 @@ def refine_corners_model(image, corners, black_cells, margin_cells=0.5, sigma0_p
 
     def cdf(a):
         # the normal cdf where it is not saturated: beyond 8.5 sd it is 1 to float64 precision, or < 1e-17
-        near = np.abs(a) < 8.5
         F = (a > 0).astype(np.float64)
-        F[near] = ndtr(a[near])
+        near = np.flatnonzero(np.abs(a) < 8.5)   # flat take / put: a quarter faster than a boolean mask
+        F.reshape(-1).put(near, ndtr(a.reshape(-1).take(near)))
         return F
 
     def forward(p):
