@@ -171,9 +171,9 @@ class DetectorParams:
         Line-fit passes of ``'edge'`` (each re-centres the edge profiles on the previous corners).
     model_refine_max_side_px : float
         With ``'edge'``: markers whose mean side is at most this (px) get their corners from a fit of
-        the blurred printed pattern (:func:`refine_corners_model`; CPU per marker about 15 ms at 19 px,
-        20 ms at 33 px, 50 ms at 66 px): about half the per-scene corner error of the edge fit.  0 turns it
-        off.
+        the blurred printed pattern (:func:`refine_corners_model`; CPU per marker about 8 ms at 21 px on
+        a 2-core machine, ``bench/bench_mic_localizer.py``, growing with its pixel count): about half the
+        per-scene corner error of the edge fit.  0 turns it off.
     model_refine_margin_cells : float
         White quiet zone the pattern fit uses, bit cells (the print must have at least this much).
     camera_gamma : float
