@@ -165,6 +165,22 @@ def ros_process(ros_env, tmp_path, request):
         print(f'----- {p.name} (exit {code}): {" ".join(p.argv)}\n{p.log()}')
 
 
+def call_service(client, request, spin_until, timeout=10.0, attempts=3):
+    """
+    Call an idempotent service and return its response, re-sending when no response comes in ``timeout`` s.
+
+    A service listed by the graph (``wait_for_service``) may not yet have matched the client's response
+    reader, and a request sent then is answered into the void; CI saw a parameter set hang so.
+    """
+    assert client.wait_for_service(timeout_sec=30.0), f'service {client.srv_name} never appeared'
+    for _ in range(attempts):
+        future = client.call_async(request)
+        if spin_until(future.done, timeout):
+            return future.result()
+        client.remove_pending_request(future)
+    raise AssertionError(f'service {client.srv_name}: no response to {attempts} requests of {timeout} s each')
+
+
 @pytest.fixture
 def ros_node(request):
     """

@@ -14,6 +14,7 @@ import pytest
 
 pytest.importorskip('rclpy')
 
+from conftest import call_service  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
@@ -139,9 +140,7 @@ def test_source_localizer_survives_bad_audio(ros_process, ros_node, world):
         assert phrase in log, f'no warning mentioning {phrase!r}'
     # ~/reset clears the evidence: the next packet starts a fresh grid (one update)
     client = node.create_client(Trigger, 'source_localizer/reset')
-    assert client.wait_for_service(timeout_sec=10.0)
-    future = client.call_async(Trigger.Request())
-    assert spin_until(future.done, 10.0) and future.result().success
+    assert call_service(client, Trigger.Request(), spin_until).success
     # a stamp that float seconds cannot hold exactly: the estimate must carry it to the nanosecond
     odd = conv.ns_to_time(int(round((T0 + n_packets * T) * 1e9)) + 37)
     pub_audio.publish(conv.audio_to_pointcloud2(world.render_audio(n_packets * T, cfg.packet_samples), names,

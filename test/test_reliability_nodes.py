@@ -30,7 +30,7 @@ from nav_msgs.msg import Odometry  # noqa: E402
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2  # noqa: E402
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
-from conftest import DOMAIN_ID, format_param, installed_exe, NodeProcess  # noqa: E402
+from conftest import call_service, DOMAIN_ID, format_param, installed_exe, NodeProcess  # noqa: E402
 from dynarray_ros.array_config import load_array_config  # noqa: E402
 from dynarray_ros.nodes import conversions as conv  # noqa: E402
 from dynarray_ros.nodes.simulator import camera_info_msg, image_msg, odometry_msg  # noqa: E402
@@ -186,13 +186,11 @@ class Rig:
 
     def set_params(self, node_name, **values):
         client = self.node.create_client(SetParameters, f'{node_name}/set_parameters')
-        assert client.wait_for_service(timeout_sec=30.0)
         req = SetParameters.Request()
         req.parameters = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
-        future = client.call_async(req)
-        assert self.spin_until(future.done, 10.0)
+        response = call_service(client, req, self.spin_until)
         self.node.destroy_client(client)
-        return future.result().results
+        return response.results
 
 
 @pytest.fixture(scope='module')
