@@ -272,15 +272,12 @@ class SpatialLikelihood:
                 entry += f32(max_delay * scale)
                 np.rint(entry, out=entry)
                 np.clip(entry, 0, n_table - 1, out=entry)
-                if n_levels > 1:
-                    # |d tau / d x_i| * c = |u_b,i - u_a,i|
-                    for k, (ua, ub) in enumerate(zip(unit[sa], unit[sb])):
-                        np.subtract(ub, ua, out=t if k else l1)
-                        if k:
-                            np.abs(t, out=t)
-                            l1 += t
-                        else:
-                            np.abs(l1, out=l1)
+                if n_levels > 1:  # then the grid has at least one cell axis
+                    # ||grad tau||_1 * c = sum_i |u_b,i - u_a,i|
+                    ua, ub = unit[sa], unit[sb]
+                    np.abs(np.subtract(ub[0], ua[0], out=l1), out=l1)
+                    for i in range(1, len(ua)):
+                        l1 += np.abs(np.subtract(ub[i], ua[i], out=t), out=t)
                     l1 *= f32(0.5 * g.resolution * scale / c / step)
                     np.rint(l1, out=l1)
                     np.clip(l1, 0, n_levels - 1, out=l1)
