@@ -24,6 +24,7 @@ DISTORTION_MODELS = ('plumb_bob', 'rational_polynomial', 'equidistant')
 _ALLOWED_D_LENGTHS = {'plumb_bob': (0, 4, 5), 'rational_polynomial': (0, 8), 'equidistant': (0, 4)}
 _FULL_D_LENGTH = {'plumb_bob': 5, 'rational_polynomial': 8, 'equidistant': 4}
 # spellings other drivers use for the same models
+_ZERO3 = np.zeros(3)  # the zero rotation / translation of a projection in the camera frame
 _MODEL_ALIASES = {'fisheye': 'equidistant', 'kannala_brandt': 'equidistant', 'radtan': 'plumb_bob'}
 
 
@@ -381,18 +382,22 @@ class CameraModel:
             Pixel coordinates (OpenCV convention); NaN for points with z <= 0 (behind the camera).
         """
         pts = np.asarray(points_cam, dtype=float).reshape(-1, 3)
-        out = np.full((pts.shape[0], 2), np.nan)
         front = pts[:, 2] > 1e-12
-        if not np.any(front):
-            return out
-        p = np.ascontiguousarray(pts[front])
-        zero = np.zeros(3)
-        if self.distortion_model == 'equidistant':
-            proj, _ = cv2.fisheye.projectPoints(p.reshape(-1, 1, 3), zero, zero, self.K, self.D.reshape(4, 1))
-        else:
-            proj, _ = cv2.projectPoints(p, zero, zero, self.K, self.D)
-        out[front] = proj.reshape(-1, 2)
+        if front.all():  # the usual case (the pose solver projects thousands of times per image)
+            return self._project_front(np.ascontiguousarray(pts))
+        out = np.full((pts.shape[0], 2), np.nan)
+        if front.any():
+            out[front] = self._project_front(np.ascontiguousarray(pts[front]))
         return out
+
+    def _project_front(self, p):
+        """Project contiguous points (n, 3) m with z > 0 to pixels (n, 2)."""
+        if self.distortion_model == 'equidistant':
+            proj, _ = cv2.fisheye.projectPoints(p.reshape(-1, 1, 3), _ZERO3, _ZERO3, self.K,
+                                                self.D.reshape(4, 1))
+        else:
+            proj, _ = cv2.projectPoints(p, _ZERO3, _ZERO3, self.K, self.D)
+        return proj.reshape(-1, 2)
 
     def undistort_points(self, px):
         """Map distorted pixel coordinates to ideal normalized coordinates X/Z, Y/Z.

@@ -63,7 +63,6 @@ def _rotation_steps(h):
 # rotation step of the central-difference Jacobian, rad, and its 6 rotations (the same for every pose)
 _ROTATION_STEP = 1e-6
 _ROTATION_STEPS = np.array(_rotation_steps(_ROTATION_STEP))            # (6, 3, 3)
-_ZERO3 = np.zeros(3)
 # unit translation steps +-x, +-y, +-z in the Jacobian's column order (6, 3)
 _TRANSLATION_SIGNS = np.repeat(np.eye(3), 2, axis=0) * np.tile([1.0, -1.0], 3)[:, None]
 
@@ -164,20 +163,10 @@ class _Problem:
         self.camera = camera
         self.X = object_points
         self.uv = corners_px
-        from .camera_model import CameraModel
-        # CameraModel.project of these models is cv2.projectPoints with zero extrinsics, K and D: called
-        # here directly it skips the per-call wrapper (a third of the pose's CPU); points behind the camera
-        # still go through camera.project (NaN for them)
-        direct = (type(camera) is CameraModel
-                  and camera.distortion_model in ('plumb_bob', 'rational_polynomial'))
-        self._cv_model = (camera.K, camera.D) if direct else None
 
     def project_many(self, rotations, translations):
         # (m, 3, 3), (m, 3) -> (m, 4, 2), one camera call for all perturbations
         pts = (np.einsum('mij,nj->mni', rotations, self.X) + translations[:, None, :]).reshape(-1, 3)
-        if self._cv_model is not None and (pts[:, 2] > 1e-12).all():
-            proj, _ = cv2.projectPoints(pts, _ZERO3, _ZERO3, *self._cv_model)
-            return proj.reshape(len(rotations), 4, 2)
         return self.camera.project(pts).reshape(len(rotations), 4, 2)
 
     def residual(self, R, t):
