@@ -145,3 +145,12 @@ def test_quick_run_meets_the_targets(tmp_path):
         sim, closed = float(r['simulated_max_error_m']), float(r['closed_form_m'])
         delay_samples = abs(sim - closed) * math.sin(math.radians(float(r['theta_deg']))) / 343.0 * 11025.0
         assert abs(sim / closed - 1) <= 0.15 or delay_samples <= 0.06, r
+
+
+@pytest.mark.parametrize('value', ['1.5', '-0.2', 'carpet'])
+def test_evaluate_refuses_a_bad_floor_reflection(value, capsys):
+    from dynarray_ros.nodes.evaluate import main
+    with pytest.raises(SystemExit) as info:
+        main(['--experiments', 'fig3', '--floor-reflection', value])
+    assert info.value.code == 2
+    assert 'floor-reflection' in capsys.readouterr().err
