@@ -84,7 +84,6 @@ def _check_gamma(gamma):
 
 
 @functools.lru_cache(maxsize=8)
-@functools.lru_cache(maxsize=8)
 def _linear_lut16(gamma):
     lut = np.rint((np.arange(256, dtype=np.float64) / 255.0) ** gamma * 65535.0).astype(np.uint16)
     lut.flags.writeable = False  # shared by every call with this gamma
