@@ -10,14 +10,14 @@ PACKAGE = 'dynarray_ros'
 
 # executable name -> module:function; every one is a `ros2 run dynarray_ros <name>`
 EXECUTABLES = {
-    'audio_capture': 'dynarray_ros.nodes.audio_capture:main',
-    'mic_localizer': 'dynarray_ros.nodes.mic_localizer:main',
-    'source_localizer': 'dynarray_ros.nodes.source_localizer:main',
-    'simulator': 'dynarray_ros.nodes.simulator:main',
-    'demo': 'dynarray_ros.nodes.demo:main',
-    'mic_discovery': 'dynarray_ros.nodes.mic_discovery:main',
-    'calibrate_camera': 'dynarray_ros.nodes.calibrate_camera:main',
-    'evaluate': 'dynarray_ros.nodes.evaluate:main',
+    'audio_capture': 'dynarray_ros.ros.audio_capture:main',
+    'mic_localizer': 'dynarray_ros.ros.mic_localizer:main',
+    'source_localizer': 'dynarray_ros.ros.source_localizer:main',
+    'simulator': 'dynarray_ros.ros.simulator:main',
+    'demo': 'dynarray_ros.ros.demo:main',
+    'mic_discovery': 'dynarray_ros.ros.mic_discovery:main',
+    'calibrate_camera': 'dynarray_ros.cli.calibrate_camera:main',
+    'evaluate': 'dynarray_ros.cli.evaluate:main',
 }
 
 setup(

@@ -3,12 +3,13 @@
 """
 Localization accuracy on random reverberant scenes (issue 2; the paper's section IV.B).
 
-Each scene (``dynarray_ros.scenes.random_scene(seed)``, seeds ``first .. first + n - 1``): a shoebox room
-with RT60 0.3-0.5 s, diffuse ambient noise, SNR 10 dB at the microphones, 2 robot microphones 0.3 m apart
-at 1.2 m height, 2 wireless microphones within 3 m of the robot, the robot recording 10 packets of 2048
-samples at 11025 Hz at each of 4 locations. The source estimate is the centroid of the most likely
-cluster of the evidence grid (6 x 6 x 3 m, 0.1 m cells). Printed per scene: 3D (and 2D) error with the
-wireless microphones and with the robot microphones alone; then means, medians and timings.
+Each scene (``dynarray_ros.evaluation.scenes.random_scene(seed)``, seeds ``first .. first + n - 1``): a
+shoebox room with RT60 0.3-0.5 s, diffuse ambient noise, SNR 10 dB at the microphones, 2 robot microphones
+0.3 m apart at 1.2 m height, 2 wireless microphones within 3 m of the robot, the robot recording 10
+packets of 2048 samples at 11025 Hz at each of 4 locations. The source estimate is
+``SourceLocalizer``'s best source on the evidence grid (6 x 6 x 3 m, 0.1 m cells). Printed per scene: 3D
+(and 2D) error with the wireless microphones and with the robot microphones alone; then means, medians and
+timings.
 
 Further conditions (``--conditions``), on the same scenes:
   ``sigma1cm`` / ``sigma2cm``: wireless positions reported with 1 / 2 cm Gaussian error per axis;
@@ -29,7 +30,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from dynarray_ros import scenes  # noqa: E402
+from dynarray_ros.evaluation import scenes  # noqa: E402
 
 CONDITIONS = ('base', 'sigma1cm', 'sigma2cm', 'ego')
 

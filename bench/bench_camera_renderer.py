@@ -11,9 +11,9 @@ import time
 import cv2
 import numpy as np
 
-from dynarray_ros.camera_model import CameraModel
-from dynarray_ros.camera_renderer import MarkerPlacement, render_scene, RenderOptions
-from dynarray_ros.image_encoding import decode_image, DEMOSAIC_METHODS, encode_image
+from dynarray_ros.simulation.camera_renderer import MarkerPlacement, render_scene, RenderOptions
+from dynarray_ros.vision.camera_model import CameraModel
+from dynarray_ros.vision.image_encoding import decode_image, DEMOSAIC_METHODS, encode_image
 
 
 def _pose(rotvec, t):

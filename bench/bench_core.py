@@ -40,12 +40,12 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from dynarray_ros.gcc_phat import (band_bins, bin_omegas, channel_spectra, delay_table,  # noqa: E402
-                                   direct_energy, gcc_phat_pairs, phat_cross_spectra)
-from dynarray_ros.source_localization import SourceLocalizer  # noqa: E402
-from dynarray_ros.spatial_grid import GridSpec  # noqa: E402
-from dynarray_ros.spatial_likelihood import SpatialLikelihood  # noqa: E402
-from dynarray_ros.stream_inclusion import KnownMicrophone  # noqa: E402
+from dynarray_ros.acoustics.gcc_phat import (band_bins, bin_omegas, channel_spectra,  # noqa: E402
+                                             delay_table, direct_energy, gcc_phat_pairs, phat_cross_spectra)
+from dynarray_ros.acoustics.source_localization import SourceLocalizer  # noqa: E402
+from dynarray_ros.acoustics.spatial_likelihood import SpatialLikelihood  # noqa: E402
+from dynarray_ros.core.microphone import KnownMicrophone  # noqa: E402
+from dynarray_ros.core.spatial_grid import GridSpec  # noqa: E402
 
 FS = 11025.0
 C = 343.0

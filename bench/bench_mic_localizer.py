@@ -23,7 +23,7 @@ outputs are checked against the reference every round.
 
 Run: ``OPENBLAS_NUM_THREADS=1 python bench/bench_mic_localizer.py [--images 24] [--bayer 8] [--repeat 3]
 [--profile] [--save-reference PATH | --reference PATH] [--baseline-rev REV [--rounds 3]]``
-(one BLAS thread, as the nodes use by default, see `dynarray_ros.nodes.blas_threads`).
+(one BLAS thread, as the nodes use by default, see `dynarray_ros.core.blas_threads`).
 """
 
 import argparse
@@ -48,11 +48,11 @@ REPO = Path(__file__).resolve().parents[1]
 CODE = Path(sys.argv[sys.argv.index('--repo') + 1]) if '--repo' in sys.argv[:-1] else REPO
 sys.path.insert(0, str(CODE))
 
-from dynarray_ros.array_config import load_array_config  # noqa: E402
-from dynarray_ros.image_encoding import decode_image  # noqa: E402
-from dynarray_ros.mic_localization import MicLocalizer  # noqa: E402
-from dynarray_ros.simulation_scenario import (  # noqa: E402
-    default_scenario_file, load_scenario, SimulatedWorld)
+from dynarray_ros.core.array_config import load_array_config  # noqa: E402
+from dynarray_ros.simulation.simulation_scenario import (default_scenario_file, load_scenario,  # noqa: E402
+                                                         SimulatedWorld)
+from dynarray_ros.vision.image_encoding import decode_image  # noqa: E402
+from dynarray_ros.vision.mic_localization import MicLocalizer  # noqa: E402
 
 BAYER_ENCODING = 'bayer_rggb8'
 
@@ -89,7 +89,7 @@ def render_tour(n_images, n_bayer):
 
 
 def _transform(M):
-    from dynarray_ros.geometry import Transform
+    from dynarray_ros.core.geometry import Transform
     return Transform(M[:3, :3], M[:3, 3])
 
 

@@ -20,7 +20,7 @@ Medians and 90th percentiles, split into packets while the robot moves and while
 with the per-packet budget at ``--rate-factor`` (186 ms / rate factor of wall time per packet).
 
 Run: ``OPENBLAS_NUM_THREADS=1 python bench/bench_simulator.py [--seconds 40] [--rate-factor 5]``
-(one BLAS thread, as the nodes use by default, see `dynarray_ros.nodes.blas_threads`).
+(one BLAS thread, as the nodes use by default, see `dynarray_ros.core.blas_threads`).
 """
 
 import argparse
@@ -36,9 +36,9 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from dynarray_ros.array_config import default_array_file, load_array_config  # noqa: E402
-from dynarray_ros.simulation_scenario import (  # noqa: E402
-    default_scenario_file, load_scenario, SimulatedWorld)
+from dynarray_ros.core.array_config import default_array_file, load_array_config  # noqa: E402
+from dynarray_ros.simulation.simulation_scenario import (default_scenario_file, load_scenario,  # noqa: E402
+                                                         SimulatedWorld)
 
 DEFAULT_BASELINE = '2d9e7f8'  # the last commit before the acoustic fast path
 
@@ -93,12 +93,12 @@ def main(argv=None):
     full.reuse_static_render = False
     mic_loc = fusion = None
     if not args.no_vision:
-        from dynarray_ros.mic_localization import MicLocalizer
+        from dynarray_ros.vision.mic_localization import MicLocalizer
         mic_loc = MicLocalizer(cfg)
         mic_loc.set_camera(world.camera)
     if not args.no_fusion:
-        from dynarray_ros.source_localization import SourceLocalizer
-        from dynarray_ros.stream_inclusion import KnownMicrophone
+        from dynarray_ros.acoustics.source_localization import SourceLocalizer
+        from dynarray_ros.core.microphone import KnownMicrophone
         fusion = SourceLocalizer.from_config(cfg)
 
     times = {k: {'moving': [], 'standing': []} for k in ('audio', 'audio (baseline)', 'fusion core')}

@@ -28,10 +28,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from dynarray_ros.camera_model import CameraModel  # noqa: E402
-from dynarray_ros.camera_renderer import MarkerPlacement, render_scene, RenderOptions  # noqa: E402
-from dynarray_ros.fiducial_detection import Detection, DetectorParams, FiducialDetector  # noqa: E402
-from dynarray_ros.geometry import Transform  # noqa: E402
+from dynarray_ros.core.geometry import Transform  # noqa: E402
+from dynarray_ros.simulation.camera_renderer import MarkerPlacement, render_scene, RenderOptions  # noqa: E402
+from dynarray_ros.vision.camera_model import CameraModel  # noqa: E402
+from dynarray_ros.vision.fiducial_detection import Detection, DetectorParams, FiducialDetector  # noqa: E402
 
 PHOTOS = Path(__file__).resolve().parents[2] / 'shared' / 'data' / 'apriltag-photos'
 

@@ -38,8 +38,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from vision_scenes import (board_calibration, calibrate_system, detect_frames, facing_pose,  # noqa: E402
                            FiducialScene, make_detector, MARKER_SIZE, realistic_options, TRUE_D)
-from dynarray_ros.calibration import marker_centres  # noqa: E402
-from dynarray_ros.camera_model import CameraModel  # noqa: E402
+from dynarray_ros.calibration.focal_refinement import marker_centres  # noqa: E402
+from dynarray_ros.vision.camera_model import CameraModel  # noqa: E402
 import vision_scenes  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -6,14 +6,14 @@ Fuzz the message -> array conversions with hypothesis: only the documented error
 Targets (each gets an equal share of the time, round robin in rounds of ``--examples`` examples):
 
 - ``audio_packet.decode_packet`` on arbitrary field lists, byte strings and sizes, and on valid packets
-  with one mutation; ``nodes.conversions.pointcloud2_to_audio`` on real ``sensor_msgs/PointCloud2``;
+  with one mutation; ``ros.conversions.pointcloud2_to_audio`` on real ``sensor_msgs/PointCloud2``;
 - ``image_encoding.decode_image`` on arbitrary sizes/steps/encodings/bytes and
-  ``nodes.conversions.image_to_gray`` on real ``sensor_msgs/Image``;
+  ``ros.conversions.image_to_gray`` on real ``sensor_msgs/Image``;
 - ``camera_model.CameraModel.from_camera_info`` on dicts and, through ``camera_info_to_dict``, on real
   ``sensor_msgs/CameraInfo``;
 - ``array_config.parse_array_config`` on mutations of the default array description;
 - seeded random mutations of valid audio, image, camera_info and odometry messages (``mutated_*``);
-- ``nodes.conversions``: ``odometry_to_transform`` (``nav_msgs/Odometry``), ``marker_array_to_microphones``
+- ``ros.conversions``: ``odometry_to_transform`` (``nav_msgs/Odometry``), ``marker_array_to_microphones``
   (``visualization_msgs/MarkerArray``), ``cloud_fields`` (audio clouds and mutated ``evidence_grid``
   clouds), ``seconds_to_time`` /
   ``ns_to_time``.
@@ -47,13 +47,15 @@ from nav_msgs.msg import Odometry  # noqa: E402
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2, PointField  # noqa: E402
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
-from dynarray_ros import array_config  # noqa: E402
-from dynarray_ros.array_config import ArrayConfigError, ArrayConfigWarning, parse_array_config  # noqa: E402
-from dynarray_ros.audio_packet import AudioPacketError, decode_packet, FieldSpec, pack_packet  # noqa: E402
-from dynarray_ros.camera_model import CameraModel, CameraModelError  # noqa: E402
-from dynarray_ros.image_encoding import (decode_image, encode_image, ENCODINGS,  # noqa: E402
-                                         ImageEncodingError)
-from dynarray_ros.nodes import conversions as conv  # noqa: E402
+from dynarray_ros.audio.audio_packet import (AudioPacketError, decode_packet, FieldSpec,  # noqa: E402
+                                             pack_packet)
+from dynarray_ros.core import array_config  # noqa: E402
+from dynarray_ros.core.array_config import (ArrayConfigError, ArrayConfigWarning,  # noqa: E402
+                                            parse_array_config)
+from dynarray_ros.ros import conversions as conv  # noqa: E402
+from dynarray_ros.vision.camera_model import CameraModel, CameraModelError  # noqa: E402
+from dynarray_ros.vision.image_encoding import (decode_image, encode_image, ENCODINGS,  # noqa: E402
+                                                ImageEncodingError)
 
 DOCUMENTED = (AudioPacketError, ImageEncodingError, CameraModelError, ArrayConfigError, conv.ConversionError)
 NAMES = ['robot_left', 'robot_right', 'wireless_a', 'wireless_b', 'x', '', 'intensity']

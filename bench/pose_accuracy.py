@@ -38,9 +38,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(ROOT))
 from vision_scenes import (board_calibration, calibrate_system, detect_frames, FiducialScene,  # noqa: E402
                            make_detector, MARKER_SIZE, true_camera)
-from dynarray_ros.calibration import (CornerNoiseModel, fit_corner_noise_model, offset_quad,  # noqa: E402
-                                      quad_side_px)
-from dynarray_ros.marker_pose import estimate_marker_pose, point_covariance, point_in_camera  # noqa: E402
+from dynarray_ros.calibration.corner_noise import fit_corner_noise_model  # noqa: E402
+from dynarray_ros.vision.marker_pose import (estimate_marker_pose, point_covariance,  # noqa: E402
+                                             point_in_camera)
+from dynarray_ros.vision.marker_quad import offset_quad, quad_side_px  # noqa: E402
+from dynarray_ros.vision.uncertainty import CornerNoiseModel  # noqa: E402
 
 DISTANCES = (0.5, 1.0, 1.5, 2.0, 3.0, 4.0)
 ANGLES = (0, 15, 30, 45, 60, 70)

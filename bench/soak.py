@@ -48,7 +48,7 @@ import time
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from dynarray_ros.stream_health import AudioStreamMonitor  # noqa: E402
+from dynarray_ros.audio.stream_health import AudioStreamMonitor  # noqa: E402
 NODES = ('source_localizer', 'mic_localizer', 'simulator')
 
 
@@ -139,7 +139,7 @@ class Monitor:
             # keyed by microsecond: the fusion node's stamps pass through float seconds (0.2 us resolution)
             self.audio_wall[(ns + 500) // 1000] = now
             if self.stream is None:
-                from dynarray_ros.array_config import load_array_config
+                from dynarray_ros.core.array_config import load_array_config
                 cfg = load_array_config(os.environ.get('SOAK_ARRAY_FILE') or None)
                 self.stream = AudioStreamMonitor(cfg.sample_rate, cfg.packet_samples)
                 self.packet_s = cfg.packet_samples / cfg.sample_rate

@@ -4,7 +4,7 @@
 Shared scenes of the vision accuracy studies (bench/figure2.py, bench/pose_accuracy.py and their tests).
 
 The camera is a 640x480, 60 degree horizontal field-of-view camera with mild barrel distortion; the images
-come from ``dynarray_ros.camera_renderer`` with realistic defaults (mild defocus, Bayer mosaic and
+come from ``dynarray_ros.simulation.camera_renderer`` with realistic defaults (mild defocus, Bayer mosaic and
 edge-aware demosaic, shot and read noise, gamma, a lighting gradient with vignetting, a cluttered
 backdrop).  The calibration pipeline is the one a user runs: board images -> ``calibrate_intrinsics``;
 fiducial images at known separations -> ``refine_focal_length``; then measurement with the refined camera.
@@ -21,13 +21,14 @@ import time
 import cv2
 import numpy as np
 
-from dynarray_ros import camera_renderer
-from dynarray_ros.calibration import (BoardSpec, calibrate_intrinsics, detect_board, FiducialPairView,
-                                      intrinsics_point_covariance,
-                                      refine_focal_length)
-from dynarray_ros.camera_model import CameraModel
-from dynarray_ros.camera_renderer import MarkerPlacement, render_scene, RenderOptions
-from dynarray_ros.fiducial_detection import DetectorParams, FiducialDetector
+from dynarray_ros.calibration.board import BoardSpec, detect_board
+from dynarray_ros.calibration.focal_refinement import FiducialPairView, refine_focal_length
+from dynarray_ros.calibration.intrinsics import calibrate_intrinsics
+from dynarray_ros.simulation import camera_renderer
+from dynarray_ros.simulation.camera_renderer import MarkerPlacement, render_scene, RenderOptions
+from dynarray_ros.vision.camera_model import CameraModel
+from dynarray_ros.vision.fiducial_detection import DetectorParams, FiducialDetector
+from dynarray_ros.vision.uncertainty import intrinsics_point_covariance
 
 DICTIONARY = 'DICT_4X4_50'
 MARKER_SIZE = 0.12  # m, as in config/array.yaml

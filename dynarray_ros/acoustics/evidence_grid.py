@@ -1,0 +1,235 @@
+# Copyright 2026 dynarray_ros developers
+# Licensed under the Apache License, Version 2.0
+"""
+Auditory evidence grid: a world-fixed log-odds grid fusing spatial likelihoods over time and poses.
+
+Inverse sensor model.  Each measurement (a spatial likelihood, one value per cell) is mapped to a
+probability ``p`` in ``[p_min, p_max]`` (the paper's [0.01, 0.99]) relative to the measurement's own
+statistics: the background level ``b`` is the median of the likelihood (over a fixed, regular
+sample of at most 8192 cells, so it costs O(1) per packet), and
+
+    p = 0.5 + (p_max - 0.5) * (F - b) / (F_max - b)    for F >= b,
+    p = 0.5 - (0.5 - p_min) * (b - F) / (b - F_min)    for F <  b.
+
+So the best cell of a measurement gets ``p_max``, the worst ``p_min`` and the typical (background)
+cell 0.5, which adds nothing: a flat measurement (``F_max - F_min`` below ``flat_tolerance``)
+changes no cell and is counted in ``n_flat``.  Each cell's log-odds ``log(p / (1 - p))`` is added to
+the grid (prior 0.5, log-odds 0), so measurements multiply as independent evidence.
+
+Forgetting (for moving sources): before each update the log-odds are multiplied by
+``1 - forgetting``, so old evidence halves after ``log(0.5) / log(1 - forgetting)`` updates.
+"""
+
+import math
+
+import numpy as np
+
+from dynarray_ros.core.spatial_grid import GridSpec
+
+STATE_VERSION = 1
+_BACKGROUND_SAMPLE = 8192
+
+
+def logit(p):
+    """Log-odds ``log(p / (1 - p))`` of probabilities ``p`` (any shape)."""
+    p = np.asarray(p)
+    return np.log(p / (1.0 - p))
+
+
+def sigmoid(log_odds):
+    """Probability ``1 / (1 + exp(-l))`` of log-odds ``l`` (any shape), overflow-safe."""
+    lo = np.asarray(log_odds, dtype=float)
+    return 0.5 * (1.0 + np.tanh(0.5 * lo))
+
+
+class EvidenceGrid:
+    """
+    Log-odds evidence that a sound source occupies each cell of a world-fixed ``GridSpec``.
+
+    Parameters
+    ----------
+    grid : GridSpec
+        The cells.
+    p_min, p_max : float
+        Range of the inverse sensor model, 0 < p_min < 0.5 < p_max < 1.
+    forgetting : float
+        Fraction in [0, 1) of the log-odds forgotten per update (0 = static source).
+    flat_tolerance : float
+        A measurement whose range ``max - min`` is below this is uninformative.
+    scaling : {'median', 'minmax'}
+        Inverse sensor model: background (median) at 0.5 as in the module docstring, or the
+        paper's plain linear map of [min, max] onto [p_min, p_max].
+
+    Attributes
+    ----------
+    log_odds : ndarray (n_cells,) float64
+        Accumulated evidence (0 = prior 0.5).
+    n_updates : int
+        Measurements applied (flat ones included).
+    n_flat : int
+        Flat measurements, which changed nothing.
+
+    """
+
+    def __init__(self, grid: GridSpec, p_min=0.01, p_max=0.99, forgetting=0.0, flat_tolerance=1e-6,
+                 scaling='median'):
+        if not isinstance(grid, GridSpec):
+            raise TypeError(f'grid must be a GridSpec, got {type(grid).__name__}')
+        p_min, p_max, forgetting = float(p_min), float(p_max), float(forgetting)
+        if not 0.0 < p_min < 0.5 < p_max < 1.0:
+            raise ValueError(f'need 0 < p_min < 0.5 < p_max < 1, got p_min={p_min}, p_max={p_max}')
+        if not 0.0 <= forgetting < 1.0:
+            raise ValueError(f'forgetting must be in [0, 1), got {forgetting}')
+        self.grid = grid
+        self.p_min = p_min
+        self.p_max = p_max
+        self.forgetting = forgetting
+        self.flat_tolerance = float(flat_tolerance)
+        if scaling not in ('median', 'minmax'):
+            raise ValueError(f"scaling must be 'median' or 'minmax', got {scaling!r}")
+        self.scaling = scaling
+        self.log_odds = np.zeros(grid.n_cells)
+        self.n_updates = 0
+        self.n_flat = 0
+        stride = max(1, grid.n_cells // _BACKGROUND_SAMPLE)
+        self._sample = slice(0, None, stride)
+        self._scratch = None
+
+    def reset(self):
+        """Forget all evidence (every cell back to the 0.5 prior)."""
+        self.log_odds[:] = 0.0
+        self.n_updates = 0
+        self.n_flat = 0
+
+    def measurement_probability(self, likelihood):
+        """
+        Inverse sensor model: probability (n_cells,) float32 in [p_min, p_max] of one measurement.
+
+        ``likelihood`` (n_cells,) finite values (any scale).  Returns None for a flat measurement.
+        """
+        x = self._centred_probability(self._check(likelihood))
+        if x is None:
+            return None
+        return x + np.float32(0.5)
+
+    def _centred_probability(self, f):
+        """``p - 0.5`` (n_cells,) float32 of the sensor model (in a scratch buffer), or None when flat."""
+        f_max = float(f.max())
+        f_min = float(f.min())
+        if not math.isfinite(f_max) or not math.isfinite(f_min):
+            raise ValueError('likelihood contains NaN or Inf')
+        if not f_max - f_min > self.flat_tolerance:
+            return None
+        if self.scaling == 'median':
+            b = float(np.median(f[self._sample]))
+            b = min(max(b, f_min), f_max)
+        else:
+            # the paper's linear min-max map: the 0.5 level sits where it falls
+            b = f_min + (0.5 - self.p_min) / (self.p_max - self.p_min) * (f_max - f_min)
+        hi = (self.p_max - 0.5) / (f_max - b) if f_max > b else 0.0
+        lo = (0.5 - self.p_min) / (b - f_min) if b > f_min else 0.0
+        if self._scratch is None:
+            # reused between updates: fresh multi-MB arrays would page-fault on every packet
+            self._scratch = (np.empty(f.shape, np.float32), np.empty(f.shape, np.float32))
+        d, pos = self._scratch
+        np.subtract(f, np.float32(b), out=d, dtype=np.float32)
+        # two affine maps: slope lo below the background, hi above it
+        np.maximum(d, np.float32(0.0), out=pos)
+        d -= pos                                   # the negative part
+        d *= np.float32(lo)
+        pos *= np.float32(hi)
+        x = np.add(d, pos, out=d)
+        np.clip(x, np.float32(self.p_min - 0.5), np.float32(self.p_max - 0.5), out=x)
+        return x
+
+    def _check(self, likelihood):
+        f = np.asarray(likelihood)
+        if f.shape != (self.grid.n_cells,):
+            raise ValueError(f'likelihood must have shape ({self.grid.n_cells},), got {f.shape}')
+        if f.dtype not in (np.float32, np.float64):
+            f = f.astype(np.float64)
+        return f
+
+    def update(self, likelihood):
+        """
+        Fuse one measurement (n_cells,): forget, then add its inverse-sensor-model log-odds.
+
+        Returns True when the measurement was informative, False when flat (nothing added).
+        """
+        x = self._centred_probability(self._check(likelihood))
+        self.n_updates += 1
+        if self.forgetting > 0.0:
+            self.log_odds *= 1.0 - self.forgetting
+        if x is None:
+            self.n_flat += 1
+            return False
+        # log(p / (1 - p)) with p = 0.5 + x is 2 atanh(2 x): one transcendental pass
+        x *= np.float32(2.0)
+        np.arctanh(x, out=x)
+        x *= np.float32(2.0)
+        self.log_odds += x
+        return True
+
+    def add_probability(self, p):
+        """Fuse a ready inverse-sensor-model probability map (n_cells,) in (0, 1) (forgetting applies)."""
+        p = np.asarray(p, dtype=float)
+        if p.shape != (self.grid.n_cells,) or not np.all((p > 0) & (p < 1)):
+            raise ValueError(f'p must have shape ({self.grid.n_cells},) with values in (0, 1)')
+        self.n_updates += 1
+        if self.forgetting > 0.0:
+            self.log_odds *= 1.0 - self.forgetting
+        self.log_odds += logit(np.clip(p, self.p_min, self.p_max))
+
+    def probability(self):
+        """Return each cell's occupancy probability, shape (n_cells,)."""
+        return sigmoid(self.log_odds)
+
+    def half_life_updates(self):
+        """Return the number of updates after which old evidence halves (inf without forgetting)."""
+        if self.forgetting == 0.0:
+            return math.inf
+        return math.log(0.5) / math.log(1.0 - self.forgetting)
+
+    def to_state(self):
+        """Return the persistable state: dict of numpy arrays and scalars (e.g. for ``numpy.savez``)."""
+        return {
+            'version': np.int64(STATE_VERSION),
+            'log_odds': self.log_odds.copy(),
+            'n_updates': np.int64(self.n_updates),
+            'n_flat': np.int64(self.n_flat),
+            'grid_min': np.array(self.grid.min),
+            'grid_max': np.array(self.grid.max),
+            'grid_resolution': np.float64(self.grid.resolution),
+            'p_min': np.float64(self.p_min),
+            'p_max': np.float64(self.p_max),
+            'forgetting': np.float64(self.forgetting),
+            'scaling': np.str_(self.scaling),
+        }
+
+    @classmethod
+    def from_state(cls, state, grid=None):
+        """
+        Rebuild a grid from ``to_state()`` output (a dict or a loaded ``.npz``).
+
+        When ``grid`` is given it must equal the stored one, else ``ValueError`` names the mismatch.
+        """
+        try:
+            version = int(state['version'])
+            stored = GridSpec(np.asarray(state['grid_min']), np.asarray(state['grid_max']),
+                              float(state['grid_resolution']))
+            log_odds = np.asarray(state['log_odds'], dtype=float)
+        except KeyError as err:
+            raise ValueError(f'evidence state lacks key {err}') from None
+        if version != STATE_VERSION:
+            raise ValueError(f'evidence state version {version} is not supported (expected {STATE_VERSION})')
+        if grid is not None and grid != stored:
+            raise ValueError(f'evidence state grid {stored} differs from the configured grid {grid}')
+        if log_odds.shape != (stored.n_cells,) or not np.all(np.isfinite(log_odds)):
+            raise ValueError(f'evidence log_odds must be finite with shape ({stored.n_cells},)')
+        scaling = str(state['scaling']) if 'scaling' in state else 'median'
+        out = cls(stored, float(state['p_min']), float(state['p_max']), float(state['forgetting']),
+                  scaling=scaling)
+        out.log_odds[:] = log_odds
+        out.n_updates = int(state['n_updates'])
+        out.n_flat = int(state.get('n_flat', 0))
+        return out

@@ -1,0 +1,120 @@
+# Copyright 2026 dynarray_ros developers
+# Licensed under the Apache License, Version 2.0
+"""
+Source extraction: clusters of high evidence in a log-odds grid, ranked as source hypotheses.
+
+Cells whose log-odds are below ``fraction`` (0.9) of the grid's maximum are discarded; the rest are
+grouped into connected components (26-connectivity in 3D, 8 in a single z layer).  Each cluster
+``c`` gets its combined log-likelihood ``L_c`` (the sum of its cells' log-odds) and its centroid
+``mu_c`` weighted by the log-odds.  Clusters are returned by decreasing ``L_c``: the first is the
+most likely source, the others candidate further sources.
+
+When the maximum log-odds is <= 0 no cell holds more evidence for a source than the 0.5 prior (an
+empty grid, or only negative evidence): nothing is extracted, so ``[]`` is returned rather than a
+cluster of "least unlikely" cells.
+"""
+
+from dataclasses import dataclass
+import math
+from typing import Optional
+
+import numpy as np
+from scipy import ndimage
+
+from dynarray_ros.core.spatial_grid import GridSpec
+
+_STRUCTURE_26 = np.ones((3, 3, 3), dtype=bool)
+
+
+@dataclass(frozen=True, eq=False)
+class SourceCluster:
+    """
+    One source hypothesis.
+
+    Attributes
+    ----------
+    centroid : ndarray (3,)
+        The cluster's position estimate in metres (world frame): its log-odds-weighted centroid, or,
+        after ``source_localization.refine_sources``, the sub-cell point of the cluster with the largest
+        direct + floor-image GCC-PHAT energy.
+    log_likelihood : float
+        ``L_c``, sum of the cluster's log-odds.
+    n_cells : int
+        Cells in the cluster.
+    peak_probability : float
+        Largest occupancy probability in the cluster.
+    cell_indices : ndarray (n_cells,) int
+        Flat grid indices of the cluster's cells.
+    weighted_centroid : ndarray (3,) or None
+        The log-odds-weighted centroid when ``centroid`` was refined (None: ``centroid`` is it).
+    score : float
+        Refinement only (else NaN): direct + floor-image GCC-PHAT energy at ``centroid``, summed over
+        the packets and pairs (each packet's pair weights sum to 1).
+    margin : float
+        Refinement only (else NaN): ``score`` minus the best score of any candidate point farther than
+        the refinement's ``separation`` from ``centroid`` (another cluster, or a second intersection
+        inside this one); the first cluster's is >= 0, a log-likelihood ratio (see
+        ``source_localization.refine_sources``).
+
+    """
+
+    centroid: np.ndarray
+    log_likelihood: float
+    n_cells: int
+    peak_probability: float
+    cell_indices: np.ndarray
+    weighted_centroid: Optional[np.ndarray] = None
+    score: float = math.nan
+    margin: float = math.nan
+
+
+def extract_sources(grid: GridSpec, log_odds, fraction=0.9, min_log_likelihood=None):
+    """
+    Ranked clusters (list[SourceCluster], ``log_likelihood`` descending) of a log-odds grid.
+
+    Parameters
+    ----------
+    grid : GridSpec
+        The grid of ``log_odds``.
+    log_odds : ndarray (n_cells,)
+        Evidence per cell.
+    fraction : float
+        In (0, 1]: cells below ``fraction * max`` are discarded.
+    min_log_likelihood : float or None
+        Acceptance threshold: clusters with ``L_c`` below it are left out (None keeps all).
+
+    """
+    lo = np.asarray(log_odds, dtype=float)
+    if lo.shape != (grid.n_cells,):
+        raise ValueError(f'log_odds must have shape ({grid.n_cells},), got {lo.shape}')
+    if not np.all(np.isfinite(lo)):
+        raise ValueError('log_odds contains NaN or Inf')
+    fraction = float(fraction)
+    if not 0.0 < fraction <= 1.0:
+        raise ValueError(f'fraction must be in (0, 1], got {fraction}')
+    peak = float(lo.max())
+    if peak <= 0.0:
+        return []
+    keep = lo >= fraction * peak
+    labels, n = ndimage.label(keep.reshape(grid.shape), structure=_STRUCTURE_26)
+    labels = labels.ravel()
+    cells = np.flatnonzero(labels)
+    lab = labels[cells] - 1
+    w = lo[cells]
+    centers = grid.centers_of(cells)
+    total = np.bincount(lab, weights=w, minlength=n)
+    counts = np.bincount(lab, minlength=n)
+    centroid = np.stack([np.bincount(lab, weights=w * centers[:, i], minlength=n) for i in range(3)], axis=1)
+    centroid /= total[:, None]
+    peak_lo = np.full(n, -np.inf)
+    np.maximum.at(peak_lo, lab, w)
+    order = np.argsort(lab, kind='stable')
+    split = np.split(cells[order], np.cumsum(counts)[:-1])
+    out = []
+    for c in np.argsort(-total, kind='stable'):
+        if min_log_likelihood is not None and total[c] < min_log_likelihood:
+            continue
+        out.append(SourceCluster(centroid=centroid[c], log_likelihood=float(total[c]), n_cells=int(counts[c]),
+                                 peak_probability=float(0.5 * (1.0 + np.tanh(0.5 * peak_lo[c]))),
+                                 cell_indices=split[c]))
+    return out

@@ -1,0 +1,522 @@
+# Copyright 2026 dynarray_ros developers
+# Licensed under the Apache License, Version 2.0
+"""
+Spatial likelihood: the GCC-PHAT energy of every microphone pair mapped onto a grid of cells.
+
+For a cell at ``l`` and a pair (a, b) the predicted time difference of arrival is
+``tau(l) = (|l - b| - |l - a|) / c``; the likelihood of the cell is the weighted mean over pairs of
+the pair's GCC-PHAT energy at that delay (``gcc_phat``: energies in [-1, 1], so the likelihood is
+in [-1, 1] too, whatever the number of pairs).
+
+Speed (the paper's interpolation idea, section III.B.3): ``tau(l)`` depends only on geometry, so
+for every pair the index of the nearest entry of a regular delay table over ``[-d/c, d/c]`` is
+computed once per cell and cached (uint16, keyed by the pair's microphone ids).  Per packet the
+pair's energy is evaluated exactly on that table (chirp-z transform, two FFTs) and the likelihood is
+one gather per pair.  The table has ``max(n_delays, table_oversampling * samples spanned + 1)``
+entries, so nearest-entry lookup is off by at most ``1 / (2 * table_oversampling)`` samples (0.05
+samples by default): at that point nearest and interpolated values coincide to well below the
+GCC-PHAT noise (``bench/bench_core.py`` prints the measured difference from the exact per-cell sum).
+
+Cells are volumes, not points: the GCC-PHAT peak is about one sample wide (3 cm of path at
+11025 Hz) while the delay inside a 0.1 m cell varies by up to 0.5 ms, so sampling only the cell
+centre misses the peak for sources off the centre.  With ``cell_response='max'`` (default) a cell
+takes the largest energy over the delays its volume spans: to first order the delay in a cell of
+edge ``r`` varies by ``+-(r / 2) * ||grad tau||_1`` with ``grad tau = (u_b - u_a) / c`` (``u`` the
+unit vectors from the microphones to the cell).  That half width is quantised to a few levels per
+pair; each level is the delay table max-filtered over that width, and the cached index points into
+the stacked levels, so the per-packet cost stays one gather per pair and cell.  A source anywhere in
+a cell then scores every pair's peak in that cell.  ``cell_response='center'`` samples the centre
+delay only (the paper's formulation).
+
+Span bias (``level_background=True``, default): the maximum of a noisy correlation over a wide delay
+span is larger than over a narrow one, so without a correction cells whose span is wide for every
+pair -- those inside the array, between and near the microphones, where ``||grad tau||`` is large --
+score every pair "near its peak" although no pair has a peak there.  Measured on 160 random
+reverberant scenes (``scenes.random_scene``, seeds 1000-1159): the median of a level's table rose from
+0.01-0.04 (level 0) to 0.06-0.08 (levels 4-12) and such cells 0.4-0.7 m from the robot microphones
+won three scenes by 4.5-5.3 m.  So each level's table has its own background, the median over its
+delays (on a strided sample of ~128 delays), brought to level 0's: a cell scores its pair's energy
+above what a span of its width picks up from reverberation and noise alone, and a cell of narrow
+span keeps its plain GCC-PHAT energy.  The shift applies only when two or more pairs are summed: the
+ghosts come from adding pair maxima taken at different points of a cell, while a single pair's maximum
+over a cell is exact (and its own peak, spread over a wide level, would inflate that level's median:
+with one pair per packet -- the paper's two-wireless-microphone experiment in ``evaluation`` -- the
+shift moved the 4-position mean error from 0.04 to 0.47 m).
+
+A microphone that moves more than ``move_tolerance`` metres from where a pair's lookup was built
+invalidates the lookups of the pairs it belongs to, and only those.
+
+Pair weights (optional): a microphone position error ``sigma`` (m) shifts the predicted delay by up
+to ``sigma / c``; for a pair the delay error is ``sigma_tau = sqrt(sa^2 + sb^2) / c``.  This is
+compared with the half width of the GCC-PHAT main lobe, ``tau_res = 1 / (2 f_high)`` (``f_high`` the
+upper band edge, Nyquist by default): ``w = 1 / (1 + (sigma_tau / tau_res)^2)``.  A pair whose delay
+error is small against its resolution keeps weight ~1, one whose error spans the main lobe gets
+~1/2, and one with a much larger error contributes little.  User weights ``pair_weights`` (a
+mapping ``(id_a, id_b) -> factor``) multiply these.
+"""
+
+from collections import OrderedDict
+import time
+
+import numpy as np
+from scipy.ndimage import maximum_filter1d
+
+from dynarray_ros.acoustics.gcc_phat import (band_bins, bin_omegas, channel_spectra, DEFAULT_EPS,
+                                             DEFAULT_N_DELAYS, DelayTablePlan, direct_energy,
+                                             phat_cross_spectra)
+from dynarray_ros.acoustics.stream_inclusion import DEFAULT_MIN_SEPARATION, microphone_pairs
+from dynarray_ros.core.spatial_grid import GridSpec
+
+# uint16 indices address tables up to this length
+_UINT16_ENTRIES = 65535
+
+
+class _PairLookup:
+    """Cached geometry of one pair: the positions it was built for, its table and cell indices."""
+
+    __slots__ = ('pos_a', 'pos_b', 'max_delay', 'n_table', 'index', 'level_step', 'n_levels', 'plan',
+                 'plan_key')
+
+    def __init__(self, pos_a, pos_b, max_delay, n_table, index, level_step, n_levels):
+        self.pos_a = pos_a
+        self.pos_b = pos_b
+        self.max_delay = max_delay
+        self.n_table = n_table
+        self.index = index
+        self.level_step = level_step
+        self.n_levels = n_levels
+        self.plan = None
+        self.plan_key = None
+
+
+class SpatialLikelihood:
+    """
+    GCC-PHAT spatial likelihood over a ``GridSpec``, with cached per-pair cell -> delay lookups.
+
+    Parameters
+    ----------
+    grid : GridSpec
+        World-fixed cells.
+    sample_rate : float
+        Hz.
+    speed_of_sound : float
+        m/s.
+    n_delays : int
+        Minimum delay-table length per pair (the paper's 2000).
+    band : (float, float) or None
+        GCC-PHAT frequency band in Hz.
+    move_tolerance : float
+        Metres a microphone may drift before its pairs' lookups are rebuilt.
+    pair_weights : mapping or None
+        ``{(id_a, id_b): factor}`` multiplying the pair's weight (either id order).
+    window : str or None
+        Analysis window, default Hann.
+    table_oversampling : float
+        Minimum table entries per sample period of delay.
+    min_separation : float
+        Pairs closer than this (m) are dropped as degenerate.
+    max_cached_pairs : int
+        Least recently used pair lookups beyond this many are freed.
+    cell_response : {'max', 'center'}
+        A cell's energy: the maximum over the delays the cell spans, or the centre delay's.
+    max_levels : int
+        Cap on the quantised cell-width levels per pair (``cell_response='max'``).
+    phat_beta : float
+        PHAT exponent in [0, 1] (1 = PHAT, the paper's; lower keeps some magnitude weighting).
+    level_background : bool
+        Shift every cell-width level of a pair's table so that its median over delays equals the
+        plain energy's (removes the span bias of ``cell_response='max'``, module docstring; no effect
+        with ``cell_response='center'``).
+
+    """
+
+    def __init__(self, grid: GridSpec, sample_rate, speed_of_sound=343.0, n_delays=DEFAULT_N_DELAYS,
+                 band=None, move_tolerance=0.005, pair_weights=None, window='hann', table_oversampling=10.0,
+                 min_separation=DEFAULT_MIN_SEPARATION, max_cached_pairs=64, eps=DEFAULT_EPS,
+                 cell_response='max', max_levels=16, phat_beta=1.0, level_background=True):
+        if not isinstance(grid, GridSpec):
+            raise TypeError(f'grid must be a GridSpec, got {type(grid).__name__}')
+        self.grid = grid
+        self.sample_rate = float(sample_rate)
+        if not np.isfinite(self.sample_rate) or self.sample_rate <= 0:
+            raise ValueError(f'sample_rate must be positive, got {sample_rate}')
+        self.speed_of_sound = float(speed_of_sound)
+        if not np.isfinite(self.speed_of_sound) or self.speed_of_sound <= 0:
+            raise ValueError(f'speed_of_sound must be positive, got {speed_of_sound}')
+        self.n_delays = int(n_delays)
+        if self.n_delays < 2:
+            raise ValueError(f'n_delays must be >= 2, got {n_delays}')
+        self.band = None if band is None else (float(band[0]), float(band[1]))
+        self.move_tolerance = float(move_tolerance)
+        if not self.move_tolerance >= 0:
+            raise ValueError(f'move_tolerance must be >= 0 m, got {move_tolerance}')
+        self.pair_weights = {}
+        for (ia, ib), w in dict(pair_weights or {}).items():
+            if not (np.isfinite(w) and w >= 0):
+                raise ValueError(f'pair weight of ({ia}, {ib}) must be finite and >= 0, got {w}')
+            self.pair_weights[tuple(sorted((ia, ib)))] = float(w)
+        self.window = window
+        self.table_oversampling = float(table_oversampling)
+        if not self.table_oversampling > 0:
+            raise ValueError(f'table_oversampling must be > 0, got {table_oversampling}')
+        self.min_separation = float(min_separation)
+        self.max_cached_pairs = int(max_cached_pairs)
+        self.eps = float(eps)
+        if cell_response not in ('max', 'center'):
+            raise ValueError(f"cell_response must be 'max' or 'center', got {cell_response!r}")
+        self.cell_response = cell_response
+        self.phat_beta = float(phat_beta)
+        if not 0.0 <= self.phat_beta <= 1.0:
+            raise ValueError(f'phat_beta must be in [0, 1], got {phat_beta}')
+        self.level_background = bool(level_background)
+        self.max_levels = int(max_levels)
+        if self.max_levels < 1:
+            raise ValueError(f'max_levels must be >= 1, got {max_levels}')
+        f_high = self.sample_rate / 2 if self.band is None else min(self.band[1], self.sample_rate / 2)
+        self.tau_resolution = 1.0 / (2.0 * f_high)
+        self.n_lookup_rebuilds = 0
+        self.last_dropped_pairs = []
+        self.last_pair_ids = []
+        self.last_pair_weights = np.zeros(0)
+        self.last_timing = {}
+        self.last_pair_tables = []
+        self._lookups = OrderedDict()
+        self._bins_cache = {}
+        self._buf = None
+
+    # geometry ------------------------------------------------------------------------------------------
+
+    def _table_length(self, max_delay):
+        span_samples = 2.0 * max_delay * self.sample_rate
+        return max(self.n_delays, int(np.ceil(span_samples * self.table_oversampling)) + 1)
+
+    def _pair_layout(self, pos_a, pos_b):
+        """Return a pair's table layout: (max_delay s, n_table, scale entries/s, level step, n_levels)."""
+        c = self.speed_of_sound
+        max_delay = float(np.linalg.norm(pos_b - pos_a)) / c
+        n_table = self._table_length(max_delay)
+        g = self.grid
+        scale = (n_table - 1) / (2.0 * max_delay)        # table entries per second of delay
+        if self.cell_response == 'max':
+            # ||grad tau||_1 <= 2 sqrt(k) / c for k cell axes
+            h_max = 0.5 * g.resolution * 2.0 * np.sqrt(len(self._cell_axes())) / c * scale
+            cap = max(1, min(self.max_levels, _UINT16_ENTRIES // n_table))
+            step = max(1, int(np.ceil(h_max / max(cap - 1, 1))))
+            n_levels = min(cap, int(np.ceil(h_max / step)) + 1)
+        else:
+            step, n_levels = 1, 1
+        return max_delay, n_table, scale, step, n_levels
+
+    def _cell_axes(self):
+        g = self.grid
+        return [i for i in range(3) if g.shape[i] > 1 or g.max[i] > g.min[i]]
+
+    def _build_lookups(self, requests):
+        """
+        Build the lookups of several pairs in one pass over the grid.
+
+        ``requests``: list of (pos_a, pos_b), each (3,) m.  Returns one `_PairLookup` per request, whose
+        ``index`` (n_cells,) points every cell into the pair's stacked (level, delay) table.
+
+        A microphone usually belongs to several pairs (all of a moving robot microphone's pairs are
+        rebuilt together), so its distances and unit vectors to the cells are computed once per slab of
+        x planes and shared by its pairs; the slabs keep those temporaries small and in cache.
+        """
+        g = self.grid
+        c = self.speed_of_sound
+        f32 = np.float32
+        nx, ny, nz = g.shape
+        axes = self._cell_axes()
+        centers = [g.axis_centers(i) for i in range(3)]
+        mics = {}        # position bytes -> (slot, position, needs unit vectors)
+        layouts = []
+        for pos_a, pos_b in requests:
+            layout = self._pair_layout(pos_a, pos_b)
+            spans = layout[4] > 1
+            slots = []
+            for pos in (pos_a, pos_b):
+                key = np.asarray(pos, dtype=float).tobytes()
+                slot, _, needs = mics.get(key, (len(mics), pos, False))
+                mics[key] = (slot, pos, needs or spans)
+                slots.append(slot)
+            layouts.append((layout, slots))
+        # float32 is ample: 1e-7 relative of <= 20 m is 2 um of path, far below a table step
+        rel = {}
+        for slot, pos, needs in mics.values():
+            r = [(centers[i] - pos[i]).astype(f32) for i in range(3)]
+            rel[slot] = (r, r[1][:, None] ** 2 + r[2][None, :] ** 2, needs)
+        indices = []
+        for (max_delay, n_table, scale, step, n_levels), _ in layouts:
+            dtype = np.uint16 if n_levels * n_table <= _UINT16_ENTRIES else np.uint32
+            indices.append(np.empty(g.n_cells, dtype=dtype))
+        planes = max(1, 32768 // (ny * nz))
+        entry = l1 = t = None
+        shapes = {0: None, 1: (None, slice(None), None), 2: (None, None, slice(None))}
+        for x0 in range(0, nx, planes):
+            x1 = min(nx, x0 + planes)
+            shapes[0] = (slice(x0, x1), None, None)
+            dist, unit = {}, {}
+            for slot, (r, yz, needs) in rel.items():
+                d = np.sqrt(r[0][x0:x1, None, None] ** 2 + yz[None])
+                dist[slot] = d
+                if needs:
+                    inv = np.reciprocal(np.maximum(d, f32(1e-6)))
+                    # u_i: component i of the unit vector from the microphone to the cell
+                    unit[slot] = [r[i][shapes[i]] * inv for i in axes]
+            shape = (x1 - x0, ny, nz)
+            if entry is None or entry.shape != shape:
+                entry, l1, t = (np.empty(shape, dtype=f32) for _ in range(3))
+            for p, ((max_delay, n_table, scale, step, n_levels), (sa, sb)) in enumerate(layouts):
+                # table entry = (tau + max_delay) * scale with tau = (db - da) / c
+                np.subtract(dist[sb], dist[sa], out=entry)
+                entry *= f32(scale / c)
+                entry += f32(max_delay * scale)
+                np.rint(entry, out=entry)
+                np.clip(entry, 0, n_table - 1, out=entry)
+                if n_levels > 1:  # then the grid has at least one cell axis
+                    # ||grad tau||_1 * c = sum_i |u_b,i - u_a,i|
+                    ua, ub = unit[sa], unit[sb]
+                    np.abs(np.subtract(ub[0], ua[0], out=l1), out=l1)
+                    for i in range(1, len(ua)):
+                        l1 += np.abs(np.subtract(ub[i], ua[i], out=t), out=t)
+                    l1 *= f32(0.5 * g.resolution * scale / c / step)
+                    np.rint(l1, out=l1)
+                    np.clip(l1, 0, n_levels - 1, out=l1)
+                    l1 *= f32(n_table)
+                    entry += l1
+                indices[p][x0 * ny * nz:x1 * ny * nz] = entry.ravel()
+        self.n_lookup_rebuilds += len(requests)
+        return [_PairLookup(np.array(pos_a, dtype=float), np.array(pos_b, dtype=float), layout[0], layout[1],
+                            index, layout[3], layout[4])
+                for (pos_a, pos_b), (layout, _), index in zip(requests, layouts, indices)]
+
+    def _stale(self, key, pos_a, pos_b):
+        entry = self._lookups.get(key)
+        tol = self.move_tolerance
+        return (entry is None or np.linalg.norm(entry.pos_a - pos_a) > tol
+                or np.linalg.norm(entry.pos_b - pos_b) > tol)
+
+    def _lookups_for(self, keys, pos_pairs):
+        """Return the lookups of ``keys`` (id pairs) at ``pos_pairs`` (m), rebuilding the stale ones."""
+        stale = [p for p, (k, (a, b)) in enumerate(zip(keys, pos_pairs)) if self._stale(k, a, b)]
+        if stale:
+            for p, entry in zip(stale, self._build_lookups([pos_pairs[p] for p in stale])):
+                self._lookups[keys[p]] = entry
+        for k in keys:
+            self._lookups.move_to_end(k)
+        return [self._lookups[k] for k in keys]
+
+    def _evict(self, keep):
+        while len(self._lookups) > max(self.max_cached_pairs, keep):
+            self._lookups.popitem(last=False)
+
+    def clear_cache(self):
+        """Drop every cached pair lookup (they are rebuilt on demand)."""
+        self._lookups.clear()
+
+    @property
+    def cached_pairs(self):
+        """Ids ``(id_a, id_b)`` of the pairs whose lookups are cached, least recently used first."""
+        return list(self._lookups.keys())
+
+    def cache_bytes(self):
+        """Bytes held by the cached lookups."""
+        return int(sum(e.index.nbytes for e in self._lookups.values()))
+
+    # per-packet ----------------------------------------------------------------------------------------
+
+    def _bins(self, n_fft):
+        bins = self._bins_cache.get(n_fft)
+        if bins is None:
+            bins = band_bins(n_fft, self.sample_rate, self.band)
+            self._bins_cache[n_fft] = bins
+        return bins
+
+    def _prepare(self, frames, mic_ids, positions, position_sigmas, pairs):
+        frames = np.asarray(frames, dtype=float)
+        if frames.ndim != 2:
+            raise ValueError(f'frames must have shape (n_mics, n_samples), got {frames.shape}')
+        mic_ids = [str(m) for m in mic_ids]
+        n = frames.shape[0]
+        if len(mic_ids) != n or len(set(mic_ids)) != n:
+            raise ValueError(f'need {n} unique microphone ids, got {mic_ids}')
+        positions = np.asarray(positions, dtype=float)
+        if positions.shape != (n, 3) or not np.all(np.isfinite(positions)):
+            raise ValueError(f'positions must be finite with shape ({n}, 3), got shape {positions.shape}')
+        if position_sigmas is None:
+            sigmas = np.zeros(n)
+        else:
+            sigmas = np.asarray(position_sigmas, dtype=float).reshape(-1)
+            if sigmas.shape != (n,) or not np.all(np.isfinite(sigmas)) or np.any(sigmas < 0):
+                raise ValueError(f'position_sigmas must be ({n},) finite values >= 0 m')
+        if pairs is None:
+            pairs, dropped = microphone_pairs(mic_ids, positions, self.min_separation)
+        else:
+            pairs = np.asarray(pairs, dtype=np.intp).reshape(-1, 2)
+            dropped = []
+        self.last_dropped_pairs = dropped
+        if pairs.shape[0] == 0:
+            raise ValueError(f'no usable microphone pair among {mic_ids} (degenerate pairs: {dropped})')
+        # orient every pair by id so the cache key and the delay sign do not depend on channel order
+        oriented = np.array([(a, b) if mic_ids[a] < mic_ids[b] else (b, a) for a, b in pairs], dtype=np.intp)
+        keys = [(mic_ids[a], mic_ids[b]) for a, b in oriented]
+        sig_tau = np.sqrt(sigmas[oriented[:, 0]] ** 2 + sigmas[oriented[:, 1]] ** 2) / self.speed_of_sound
+        weights = 1.0 / (1.0 + (sig_tau / self.tau_resolution) ** 2)
+        weights *= np.array([self.pair_weights.get(k, 1.0) for k in keys])
+        if not weights.sum() > 0:
+            raise ValueError('all pair weights are zero')
+        entries = self._lookups_for(keys, [(positions[a], positions[b]) for a, b in oriented])
+        self._evict(len(entries))
+        self.last_pair_ids = keys
+        self.last_pair_weights = weights
+        return frames, oriented, keys, weights / weights.sum(), entries
+
+    def pair_energies(self, frames, oriented, entries, weights=None):
+        """
+        GCC-PHAT energy tables of each pair on its cached delay table.
+
+        ``frames`` (n_mics, n_samples); ``oriented`` (n_pairs, 2) int; returns a list of
+        (n_levels_p * n_table_p,) float64 arrays: level ``j`` is the table max-filtered over
+        ``+-j * level_step`` entries (level 0 is the energy itself), shifted to level 0's median with
+        ``level_background``.  With ``weights`` (n_pairs,) the
+        tables are scaled by them and returned as float32.
+        """
+        n_fft = frames.shape[1]
+        bins = self._bins(n_fft)
+        spectra = channel_spectra(frames, self.window)
+        cross = phat_cross_spectra(spectra, oriented, bins, self.eps, n_fft % 2 == 1, self.phat_beta)
+        tables = []
+        for p, entry in enumerate(entries):
+            key = (n_fft, entry.max_delay, entry.n_table)
+            if entry.plan_key != key:
+                dt = 2.0 * entry.max_delay / (entry.n_table - 1)
+                entry.plan = DelayTablePlan(bins, n_fft, self.sample_rate, -entry.max_delay, dt,
+                                            entry.n_table)
+                entry.plan_key = key
+            raw = entry.plan.evaluate(cross[p])
+            if weights is not None:
+                raw = (raw * weights[p]).astype(np.float32)
+            stacked = _stack_levels(raw, entry.level_step, entry.n_levels)
+            if self.level_background and len(entries) > 1:
+                _subtract_level_background(stacked, entry.n_levels, entry.n_table)
+            tables.append(stacked)
+        return tables
+
+    def compute(self, frames, mic_ids, positions, position_sigmas=None, pairs=None, out=None):
+        """
+        Spatial likelihood (n_cells,) float32 in [-1, 1] of one packet.
+
+        Parameters
+        ----------
+        frames : ndarray (n_mics, n_samples)
+            The packet's samples of the microphones used.
+        mic_ids : list[str]
+            Unique id of each row (the lookup cache key).
+        positions : ndarray (n_mics, 3)
+            World-frame microphone positions, metres.
+        position_sigmas : ndarray (n_mics,) or None
+            1-sigma position uncertainty, metres (pair weights; None = all exact).
+        pairs : ndarray (n_pairs, 2) int or None
+            Row pairs to use; None = every pair farther apart than ``min_separation`` (the dropped
+            degenerate pairs are in ``last_dropped_pairs``).
+        out : ndarray (n_cells,) float32 or None
+            Array to write the result into (saves an allocation per packet on large grids).
+
+        Raises ``ValueError`` on malformed input or when no usable pair remains.
+
+        """
+        t0 = time.perf_counter()
+        frames, oriented, keys, weights, entries = self._prepare(frames, mic_ids, positions, position_sigmas,
+                                                                 pairs)
+        t1 = time.perf_counter()
+        tables = self.pair_energies(frames, oriented, entries, weights)
+        t2 = time.perf_counter()
+        n_cells = self.grid.n_cells
+        if out is None:
+            acc = np.empty(n_cells, dtype=np.float32)
+        else:
+            if out.shape != (n_cells,) or out.dtype != np.float32:
+                raise ValueError(f'out must be a float32 array of shape ({n_cells},)')
+            acc = out
+        if self._buf is None:
+            # reused between packets: a fresh multi-MB array would page-fault on every packet
+            self._buf = np.empty(n_cells, dtype=np.float32)
+        buf = self._buf
+        # level 0 of each pair (its weighted GCC-PHAT energy on the table), for callers that evaluate
+        # further delays of the same packet (``SourceLocalizer``'s floor-reflection check)
+        self.last_pair_tables = [(e, t[:e.n_table]) for e, t in zip(entries, tables)]
+        np.take(tables[0], entries[0].index, out=acc)
+        for entry, table in zip(entries[1:], tables[1:]):
+            np.take(table, entry.index, out=buf)
+            acc += buf
+        t3 = time.perf_counter()
+        self.last_timing = {'lookup_s': t1 - t0, 'gcc_s': t2 - t1, 'gather_s': t3 - t2}
+        return acc
+
+    def compute_direct(self, frames, mic_ids, positions, position_sigmas=None, pairs=None, cells=None):
+        """
+        Compute the reference likelihood (n,) float64 of ``cells`` by the direct per-cell sum.
+
+        For each cell and pair, ``E`` is summed over the frequency bins at the cell's exact delay —
+        the paper's baseline (no table; the lookup cache is refreshed as in ``compute``).  Same
+        weights and arguments as ``compute``; ``cells`` (n,) flat indices (None = all: slow).
+        """
+        frames, oriented, keys, weights, entries = self._prepare(frames, mic_ids, positions, position_sigmas,
+                                                                 pairs)
+        positions = np.asarray(positions, dtype=float)
+        n_fft = frames.shape[1]
+        bins = self._bins(n_fft)
+        omegas = bin_omegas(bins, n_fft, self.sample_rate)
+        cross = phat_cross_spectra(channel_spectra(frames, self.window), oriented, bins, self.eps,
+                                   n_fft % 2 == 1, self.phat_beta)
+        cells = np.arange(self.grid.n_cells) if cells is None else np.asarray(cells, dtype=np.intp)
+        centers = self.grid.centers()[cells] if cells.size > 65536 else self.grid.centers_of(cells)
+        out = np.zeros(cells.size)
+        for p, (a, b) in enumerate(oriented):
+            tau = (np.linalg.norm(centers - positions[b], axis=1)
+                   - np.linalg.norm(centers - positions[a], axis=1)) / self.speed_of_sound
+            out += weights[p] * direct_energy(cross[p], omegas, tau)
+        return out
+
+
+def _stack_levels(raw, step, n_levels):
+    """Flat (n_levels * n,) stack of ``raw`` (n,) max-filtered over +-j*step entries, j = 0..n_levels-1."""
+    n = raw.size
+    if n_levels == 1:
+        return raw
+    out = np.empty((n_levels, n), dtype=raw.dtype)
+    out[0] = raw
+    maximum_filter1d(raw, 2 * step + 1, output=out[1], mode='nearest')
+    if n < 2 * step:
+        for j in range(2, n_levels):
+            maximum_filter1d(raw, 2 * j * step + 1, output=out[j], mode='nearest')
+        return out.ravel()
+    s2 = 2 * step
+    for j in range(2, n_levels):
+        # widening +-(j-1)*step by +-step: the two shifted windows overlap, so two maxima suffice;
+        # at the ends the window is clamped to the table, like mode='nearest'
+        prev, cur = out[j - 1], out[j]
+        np.maximum(prev[:n - s2], prev[s2:], out=cur[step:n - step])
+        np.maximum(prev[step:s2], prev[0], out=cur[:step])
+        np.maximum(prev[n - s2:n - step], prev[n - 1], out=cur[n - step:])
+    return out.ravel()
+
+
+def _subtract_level_background(stacked, n_levels, n_table, max_sample=128):
+    """
+    Shift each level >= 1 of ``stacked`` ((n_levels * n_table,), changed in place) to level 0's background.
+
+    A level's background is its median over delays; level 0 (the plain energy) is left as it is, so a
+    cell of zero span keeps its GCC-PHAT energy and the levels' wider maxima lose only their bias.
+    """
+    if n_levels < 2:
+        return stacked
+    out = stacked.reshape(n_levels, n_table)
+    # a strided sample of ~max_sample delays spread over the whole table (the median of a few hundred
+    # entries is as good a background as all of them, at a fraction of the per-packet cost)
+    stride = max(1, n_table // max_sample)
+    sample = out[:, ::stride]
+    mid = sample.shape[1] // 2
+    med = np.partition(sample, mid, axis=1)[:, mid]
+    out[1:] -= (med[1:] - med[0])[:, None]
+    return stacked

@@ -1,0 +1,9 @@
+# Copyright 2026 dynarray_ros developers
+# Licensed under the Apache License, Version 2.0
+"""
+The camera path, from images to wireless microphone positions.
+
+Image encodings, the camera model, fiducial detection, marker pose and its uncertainty, microphone
+tracking, :class:`~dynarray_ros.vision.mic_localization.MicLocalizer` (the whole pipeline) and microphone
+discovery.  Imports core; never acoustics or calibration.
+"""

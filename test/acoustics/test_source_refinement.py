@@ -1,0 +1,102 @@
+# Copyright 2026 dynarray_ros developers
+# Licensed under the Apache License, Version 2.0
+"""
+Sub-cell source refinement (``source_localization.refine_sources``) on the paper's hardest geometry.
+
+Two microphones moved to three places give three TDOA shells in 3D.  On the 0.1 m grid every shell is a
+cell or two thick, so shells crossing at a grazing angle leave a long cluster at full evidence whose
+weighted centroid is far from where the delays meet, and the shells meet in more than one point.  The
+refinement reads the exact GCC-PHAT energy at sub-cell points (direct path + floor image) and must find
+the source where the centroid does not.
+"""
+
+from dataclasses import replace
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from dynarray_ros.acoustics.floor_reflection import FloorReflection
+from dynarray_ros.acoustics.source_extraction import extract_sources
+from dynarray_ros.acoustics.source_localization import refine_sources
+from dynarray_ros.core.array_config import load_array_config
+from dynarray_ros.core.spatial_grid import GridSpec
+from dynarray_ros.evaluation import experiments as ev
+
+CONFIG = Path(__file__).resolve().parents[2] / 'config' / 'array.yaml'
+
+
+@pytest.fixture(scope='module')
+def three_position_grids():
+    """Experiment-A trial 0 reduced to four pair positions: its four 3-position grids, known positions."""
+    config = load_array_config(str(CONFIG))
+    trial = ev.make_hand_trial(0, config)
+    keep = [1, 3, 4, 7]
+    trial = replace(trial, positions=[trial.positions[i] for i in keep],
+                    markers=[trial.markers[i] for i in keep])
+    return ev.run_hand_trial(trial, config, variants=('known',), sizes=(3,), levels=ev.Levels(ego_dba=None))
+
+
+def test_refined_estimates_find_the_source_where_the_weighted_centroid_misses(three_position_grids):
+    combos = three_position_grids.combinations
+    assert len(combos) == 4
+    refined = np.array([c.error_3d for c in combos])
+    centroid = np.array([c.error_3d_centroid for c in combos])
+    # measured: 0.007-0.010 m refined; the paper's centroid of the largest-L_c cluster 0.03-1.05 m
+    assert np.all(refined < 0.05)
+    assert np.sum(centroid > 0.2) >= 3
+    assert np.all(np.array([c.margin for c in combos]) > 0)
+
+
+def _pair_store(pos_a, pos_b, peaks, c=343.0, n_table=801, width=1e-4):
+    """
+    A store of one pair whose table has a Gaussian peak (std ``width`` s, about a GCC-PHAT main lobe)
+    at the direct delay of each ``(point (3,), height)`` of ``peaks`` and one of ``height * image`` at
+    its floor image's delay (``peaks``: list of (point, height, image)).
+    """
+    floor = FloorReflection(0.0, c)
+    lk = SimpleNamespace(pos_a=pos_a, pos_b=pos_b, max_delay=np.linalg.norm(pos_b - pos_a) / c,
+                         n_table=n_table)
+    delays = np.linspace(-lk.max_delay, lk.max_delay, n_table)
+    table = np.zeros(n_table)
+    for point, height, image in peaks:
+        for q, h in ((point, height), (point * [1, 1, -1], height * image)):
+            tau = (np.linalg.norm(q - pos_b) - np.linalg.norm(q - pos_a)) / c
+            table += h * np.exp(-0.5 * ((delays - tau) / width) ** 2)
+    floor.add([(lk, table)])
+    return floor
+
+
+def test_floor_image_breaks_the_tie_between_two_exact_intersections():
+    """Two clusters whose direct delays fit every pair: the one whose floor image is heard wins."""
+    grid = GridSpec([-2.0, -2.0, 0.0], [2.0, 2.0, 2.0], 0.1)
+    source = np.array([0.52, -0.33, 1.23])
+    ghost = np.array([-0.7, 0.9, 0.45])
+    rng = np.random.default_rng(3)
+    store = FloorReflection(0.0, 343.0)
+    for _ in range(3):
+        a, b = rng.uniform([-1.8, -1.8, 0.3], [1.8, 1.8, 1.8], (2, 3))
+        # the pair hears the source with its floor reflection; the ghost fits its direct delay too
+        store.extend(_pair_store(a, b, [(source, 1.0, 0.4), (ghost, 1.0, 0.0)]))
+    lo = np.zeros(grid.n_cells)
+    for p, extra in ((source, 0), (ghost, 2)):
+        i = grid.index_of(p[None])[0]
+        lo[i:i + 2 + extra] = 10.0          # the ghost's cluster is the larger: it leads by L_c
+    clusters = extract_sources(grid, lo, 0.9)
+    assert np.linalg.norm(clusters[0].centroid - ghost) < 0.2
+    out = refine_sources(grid, lo, clusters, store)
+    assert np.linalg.norm(out[0].centroid - source) < 0.05
+    assert out[0].margin > 0 and out[1].margin < 0
+    assert out[0].weighted_centroid is not None
+    # direct path only: the two intersections fit equally well, the margin is about zero
+    flat = refine_sources(grid, lo, clusters, store, image_weight=0.0)
+    assert abs(flat[0].margin) < 0.1 * flat[0].score
+
+
+def test_refinement_without_stored_tables_returns_the_clusters_unchanged():
+    grid = GridSpec([-1.0, -1.0, 0.0], [1.0, 1.0, 1.0], 0.1)
+    lo = np.zeros(grid.n_cells)
+    lo[grid.index_of(np.array([[0.2, 0.1, 0.5]]))[0]] = 5.0
+    clusters = extract_sources(grid, lo)
+    assert refine_sources(grid, lo, clusters, FloorReflection()) == clusters
