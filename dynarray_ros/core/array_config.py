@@ -128,7 +128,7 @@ class ArrayConfig:
 
     def settings(self, cls):
         """
-        The settings dataclass ``cls`` (``cls.SECTION`` names its section) with the file's ``tuning``.
+        Return the settings dataclass ``cls`` (``cls.SECTION`` names its section) with the file's ``tuning``.
 
         Raises :class:`ArrayConfigError` naming ``tuning.<section>.<key>`` for an unknown key or bad value.
         """

@@ -55,10 +55,12 @@ def _fmt(v):
 def tunable(default, doc: str, unit: str = '', lo=None, hi=None, choices: Optional[Sequence[str]] = None,
             start_only: bool = True):
     """
-    Declare a settings field: ``x: float = tunable(0.5, 'what it does', 'm', lo=0, hi=10)``.
+    Declare one field of a settings dataclass, with its meaning, unit and range.
 
     ``start_only`` fields are read once when the stage is built (a node declares them read-only).
-    A tuple default fixes the length of the tuple the field accepts.
+    A tuple default fixes the length of the tuple the field accepts.  Example::
+
+        band_hz: Tuple[float, float] = tunable((300.0, 3000.0), 'frequency band', 'Hz', lo=0, hi=1e5)
     """
     length = len(default) if isinstance(default, tuple) else None
     meta = Tunable(doc=doc, unit=unit, lo=None if lo is None else float(lo),
@@ -115,7 +117,7 @@ def _number(key, value, meta, kind):
 
 def settings_with(settings, values: Mapping[str, Any], section: str = ''):
     """
-    A copy of ``settings`` (a settings dataclass instance) with ``values`` applied, each one checked.
+    Return a copy of ``settings`` (a settings dataclass instance) with ``values`` applied and checked.
 
     Raises :class:`TunableError` naming ``<section>.<key>`` for an unknown key or a bad value; the
     dataclass's own ``__post_init__`` checks (relations between fields) run on the result.
@@ -144,7 +146,7 @@ def settings_from_mapping(cls, values: Optional[Mapping[str, Any]], section: str
 
 
 def settings_to_mapping(settings) -> dict:
-    """The tunable fields of a settings instance as a plain dict (tuples as lists), e.g. for YAML."""
+    """Return the tunable fields of a settings instance as a plain dict (tuples as lists), e.g. for YAML."""
     out = {}
     for name, _, _ in tunables_of(settings):
         value = getattr(settings, name)
