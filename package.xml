@@ -11,24 +11,37 @@
   <maintainer email="dynarray-ros@example.org">dynarray_ros developers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- Every dependency is a rosdep key checked against ros/rosdistro for Jazzy on Ubuntu 24.04:
+       test/lint/rosdep_keys.yaml says where each was found, test/lint/test_package_xml.py checks this
+       list against the imports of dynarray_ros/, launch/ and test/. -->
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
-  <exec_depend>std_srvs</exec_depend>
-  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
+  <!-- launch/dynarray.launch.py: `ros2 launch` (ros2launch) runs it; it can start rviz2 -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
+  <exec_depend>ros2launch</exec_depend>
+  <exec_depend>rviz2</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <exec_depend>python3-sounddevice</exec_depend>
+  <!-- demo and evaluate draw their figures at run time -->
   <exec_depend>python3-matplotlib</exec_depend>
+  <!-- sounddevice has no apt key, only this pip one; it loads the PortAudio library (libportaudio2),
+       which rosdep installs through portaudio19-dev (the only PortAudio key that resolves on noble) -->
+  <exec_depend>python3-sounddevice-pip</exec_depend>
+  <exec_depend>portaudio19-dev</exec_depend>
 
-  <test_depend>ament_copyright</test_depend>
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>
   <test_depend>python3-pytest</test_depend>
