@@ -6,8 +6,8 @@ dynarray_ros: dynamic microphone arrays for ROS 2.
 Sub-packages by role; imports run one way only (``docs/architecture.md``, checked by
 ``test/lint/test_import_direction.py``)::
 
-    ros, cli  ->  evaluation  ->  simulation  ->  calibration  ->  vision  ->  audio  ->  core
-                                             ->  acoustics  ->  audio  ->  core
+    ros, cli  ->  evaluation  ->  simulation  ->  calibration  ->  vision  ->  core
+                                             ->  acoustics    ->  audio   ->  core
 
 Only :mod:`dynarray_ros.ros` imports rclpy or message packages.
 """
