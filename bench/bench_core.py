@@ -42,8 +42,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from dynarray_ros.acoustics.gcc_phat import (band_bins, bin_omegas, channel_spectra,  # noqa: E402
                                              delay_table, direct_energy, gcc_phat_pairs, phat_cross_spectra)
+from dynarray_ros.acoustics.source_extraction import ExtractionSettings  # noqa: E402
 from dynarray_ros.acoustics.source_localization import SourceLocalizer  # noqa: E402
-from dynarray_ros.acoustics.spatial_likelihood import SpatialLikelihood  # noqa: E402
+from dynarray_ros.acoustics.spatial_likelihood import LikelihoodSettings, SpatialLikelihood  # noqa: E402
 from dynarray_ros.core.microphone import KnownMicrophone  # noqa: E402
 from dynarray_ros.core.spatial_grid import GridSpec  # noqa: E402
 
@@ -85,7 +86,7 @@ def run_case(label, grid, mics, n_packets, n_sample_cells, rng, target_ms, memor
     # timing run (no tracemalloc: it slows every allocation)
     rss0 = maxrss_mb()
     t0 = time.perf_counter()
-    loc = SourceLocalizer(grid, FS, C, extract_every_packet=False)
+    loc = SourceLocalizer(grid, FS, C, extraction=ExtractionSettings(every_packet=False))
     first = loc.process_packet(packets[0], names, 0.0, known)
     t_first = time.perf_counter() - t0
     assert first.used, first.reason
@@ -131,7 +132,7 @@ def run_case(label, grid, mics, n_packets, n_sample_cells, rng, target_ms, memor
     del loc
     # memory run: a fresh localiser, its lookup build and a few packets under tracemalloc
     tracemalloc.start()
-    loc_m = SourceLocalizer(grid, FS, C, extract_every_packet=False)
+    loc_m = SourceLocalizer(grid, FS, C, extraction=ExtractionSettings(every_packet=False))
     for k in range(3):
         loc_m.process_packet(packets[k], names, k * N / FS, known)
     _, peak = tracemalloc.get_traced_memory()
@@ -171,7 +172,7 @@ def run_case(label, grid, mics, n_packets, n_sample_cells, rng, target_ms, memor
     sample = rng.choice(grid.n_cells, n_sample_cells, replace=False)
     sigmas = np.full(len(mics), 0.005)
     frames = packets[-1]
-    centre = SpatialLikelihood(grid, FS, C, cell_response='center')
+    centre = SpatialLikelihood(grid, FS, C, LikelihoodSettings(cell_response='center'))
     centre.compute(frames, names, mics, sigmas)
     t_centre = []
     for _ in range(max(3, n_packets // 3)):

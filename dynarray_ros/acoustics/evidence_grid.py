@@ -20,14 +20,43 @@ Forgetting (for moving sources): before each update the log-odds are multiplied 
 ``1 - forgetting``, so old evidence halves after ``log(0.5) / log(1 - forgetting)`` updates.
 """
 
+from dataclasses import dataclass
 import math
+from typing import ClassVar
 
 import numpy as np
 
+from dynarray_ros.acoustics.tunable_checks import check_fields
 from dynarray_ros.core.spatial_grid import GridSpec
+from dynarray_ros.core.tunables import tunable
 
 STATE_VERSION = 1
+# cells sampled for a measurement's background median: O(1) per packet, ample for a median
 _BACKGROUND_SAMPLE = 8192
+SCALINGS = ('median', 'minmax')
+
+
+@dataclass(frozen=True)
+class EvidenceSettings:
+    """Tunables of the log-odds evidence grid (array file section ``tuning.evidence``)."""
+
+    SECTION: ClassVar[str] = 'evidence'
+    p_min: float = tunable(0.01, 'probability the inverse sensor model gives the worst cell (the paper: '
+                                 '0.01)', lo=1e-6, hi=0.5)
+    p_max: float = tunable(0.99, 'probability the inverse sensor model gives the best cell (the paper: '
+                                 '0.99)', lo=0.5, hi=1 - 1e-6)
+    forgetting: float = tunable(0.0, 'fraction of the log-odds forgotten per update (0: static source)',
+                                lo=0, hi=0.999)
+    scaling: str = tunable('median', 'inverse sensor model: background (median) at 0.5, or the paper\'s '
+                                     'linear min-max map', choices=SCALINGS)
+    flat_tolerance: float = tunable(1e-6, 'a measurement whose max - min is below this adds nothing',
+                                    lo=0, hi=1)
+
+    def __post_init__(self):
+        """Check every field's range and that 0 < p_min < 0.5 < p_max < 1."""
+        check_fields(self)
+        if not 0.0 < self.p_min < 0.5 < self.p_max < 1.0:
+            raise ValueError(f'need 0 < p_min < 0.5 < p_max < 1, got p_min={self.p_min}, p_max={self.p_max}')
 
 
 def logit(p):
@@ -85,7 +114,7 @@ class EvidenceGrid:
         self.p_max = p_max
         self.forgetting = forgetting
         self.flat_tolerance = float(flat_tolerance)
-        if scaling not in ('median', 'minmax'):
+        if scaling not in SCALINGS:
             raise ValueError(f"scaling must be 'median' or 'minmax', got {scaling!r}")
         self.scaling = scaling
         self.log_odds = np.zeros(grid.n_cells)
@@ -94,6 +123,12 @@ class EvidenceGrid:
         stride = max(1, grid.n_cells // _BACKGROUND_SAMPLE)
         self._sample = slice(0, None, stride)
         self._scratch = None
+
+    @classmethod
+    def from_settings(cls, grid: GridSpec, settings: EvidenceSettings):
+        """An empty grid with the sensor model and forgetting of ``settings``."""
+        return cls(grid, p_min=settings.p_min, p_max=settings.p_max, forgetting=settings.forgetting,
+                   flat_tolerance=settings.flat_tolerance, scaling=settings.scaling)
 
     def reset(self):
         """Forget all evidence (every cell back to the 0.5 prior)."""

@@ -16,14 +16,33 @@ cluster of "least unlikely" cells.
 
 from dataclasses import dataclass
 import math
-from typing import Optional
+from typing import ClassVar, Optional
 
 import numpy as np
 from scipy import ndimage
 
+from dynarray_ros.acoustics.tunable_checks import check_fields
 from dynarray_ros.core.spatial_grid import GridSpec
+from dynarray_ros.core.tunables import tunable
 
 _STRUCTURE_26 = np.ones((3, 3, 3), dtype=bool)
+
+
+@dataclass(frozen=True)
+class ExtractionSettings:
+    """Tunables of source extraction (array file section ``tuning.extraction``)."""
+
+    SECTION: ClassVar[str] = 'extraction'
+    cluster_fraction: float = tunable(0.9, 'cells below this fraction of the maximum log-odds are discarded '
+                                           'before clustering', lo=1e-6, hi=1)
+    min_log_likelihood: float = tunable(0.0, "clusters whose L_c is below this are left out (0 keeps "
+                                             "every cluster: a cluster's L_c is always positive)",
+                                        lo=0, hi=1e12)
+    every_packet: bool = tunable(True, 'extract the sources after every used packet (else on request)')
+
+    def __post_init__(self):
+        """Check every field's range."""
+        check_fields(self)
 
 
 @dataclass(frozen=True, eq=False)
@@ -35,7 +54,7 @@ class SourceCluster:
     ----------
     centroid : ndarray (3,)
         The cluster's position estimate in metres (world frame): its log-odds-weighted centroid, or,
-        after ``source_localization.refine_sources``, the sub-cell point of the cluster with the largest
+        after ``source_refinement.refine_sources``, the sub-cell point of the cluster with the largest
         direct + floor-image GCC-PHAT energy.
     log_likelihood : float
         ``L_c``, sum of the cluster's log-odds.
@@ -54,7 +73,7 @@ class SourceCluster:
         Refinement only (else NaN): ``score`` minus the best score of any candidate point farther than
         the refinement's ``separation`` from ``centroid`` (another cluster, or a second intersection
         inside this one); the first cluster's is >= 0, a log-likelihood ratio (see
-        ``source_localization.refine_sources``).
+        ``source_refinement.refine_sources``).
 
     """
 

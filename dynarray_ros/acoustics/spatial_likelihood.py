@@ -56,7 +56,9 @@ mapping ``(id_a, id_b) -> factor``) multiply these.
 """
 
 from collections import OrderedDict
+from dataclasses import dataclass
 import time
+from typing import ClassVar, Optional, Tuple
 
 import numpy as np
 from scipy.ndimage import maximum_filter1d
@@ -65,10 +67,64 @@ from dynarray_ros.acoustics.gcc_phat import (band_bins, bin_omegas, channel_spec
                                              DEFAULT_N_DELAYS, DelayTablePlan, direct_energy,
                                              phat_cross_spectra)
 from dynarray_ros.acoustics.stream_inclusion import DEFAULT_MIN_SEPARATION, microphone_pairs
+from dynarray_ros.acoustics.tunable_checks import check_fields
 from dynarray_ros.core.spatial_grid import GridSpec
+from dynarray_ros.core.tunables import tunable
 
 # uint16 indices address tables up to this length
 _UINT16_ENTRIES = 65535
+# cells per slab of x planes in a lookup build: the slab's float32 temporaries stay in cache (128 kB each)
+_SLAB_CELLS = 32768
+# distances below this (m) are clamped when forming unit vectors (a microphone at a cell centre)
+_MIN_UNIT_DISTANCE = 1e-6
+WINDOWS = ('hann', 'hamming', 'blackman', 'boxcar')
+
+
+@dataclass(frozen=True)
+class LikelihoodSettings:
+    """Tunables of the GCC-PHAT spatial likelihood (array file section ``tuning.likelihood``)."""
+
+    SECTION: ClassVar[str] = 'likelihood'
+    n_delays: int = tunable(DEFAULT_N_DELAYS, 'minimum delay-table length per pair (the paper: 2000)',
+                            'entries', lo=2, hi=_UINT16_ENTRIES)
+    band_low_hz: float = tunable(0.0, 'lower edge of the GCC-PHAT band (0: from the first bin above DC)',
+                                 'Hz', lo=0, hi=1e6)
+    band_high_hz: float = tunable(0.0, 'upper edge of the GCC-PHAT band (0: up to Nyquist)', 'Hz',
+                                  lo=0, hi=1e6)
+    window: str = tunable('hann', 'analysis window of each packet', choices=WINDOWS)
+    phat_beta: float = tunable(1.0, 'PHAT exponent (1: PHAT, the paper; lower keeps some magnitude '
+                                    'weighting)', lo=0, hi=1)
+    eps: float = tunable(DEFAULT_EPS, 'relative magnitude floor of the PHAT weight', lo=0, hi=1)
+    table_oversampling: float = tunable(10.0, 'minimum table entries per sample period of delay', 'entries',
+                                        lo=0.1, hi=1000)
+    cell_response: str = tunable('max', "a cell's energy: the maximum over the delays its volume spans, "
+                                        'or the centre delay\'s', choices=('max', 'center'))
+    max_levels: int = tunable(16, "cap on the quantised cell-width levels per pair (cell_response 'max')",
+                              lo=1, hi=1024)
+    level_background: bool = tunable(True, "shift each cell-width level to the plain energy's median "
+                                           '(removes the span bias of the maximum)')
+    move_tolerance: float = tunable(0.005, "microphone motion before its pairs' lookups are rebuilt", 'm',
+                                    lo=0, hi=1)
+    min_separation: float = tunable(DEFAULT_MIN_SEPARATION, 'pairs closer than this are dropped as '
+                                                            'degenerate', 'm', lo=0, hi=1)
+    max_cached_pairs: int = tunable(64, 'least recently used pair lookups beyond this many are freed',
+                                    'pairs', lo=1, hi=100000)
+
+    def __post_init__(self):
+        """Check every field's range and the relations between fields (the band's edges)."""
+        check_fields(self)
+        if self.band_high_hz > 0 and not self.band_high_hz > self.band_low_hz:
+            raise ValueError(f'band_high_hz {self.band_high_hz:g} must be above band_low_hz '
+                             f'{self.band_low_hz:g} (or 0 for Nyquist)')
+        if not self.table_oversampling > 0:
+            raise ValueError(f'table_oversampling must be > 0, got {self.table_oversampling}')
+
+    def band(self, sample_rate) -> Optional[Tuple[float, float]]:
+        """The GCC-PHAT band (low, high) Hz at ``sample_rate`` Hz, or None for every bin above DC."""
+        if self.band_low_hz == 0.0 and self.band_high_hz == 0.0:
+            return None
+        high = self.band_high_hz if self.band_high_hz > 0 else float(sample_rate) / 2.0
+        return (float(self.band_low_hz), float(high))
 
 
 class _PairLookup:
@@ -101,77 +157,33 @@ class SpatialLikelihood:
         Hz.
     speed_of_sound : float
         m/s.
-    n_delays : int
-        Minimum delay-table length per pair (the paper's 2000).
-    band : (float, float) or None
-        GCC-PHAT frequency band in Hz.
-    move_tolerance : float
-        Metres a microphone may drift before its pairs' lookups are rebuilt.
+    settings : LikelihoodSettings
+        Band, delay table, window, PHAT exponent, cell response, lookup cache (see its fields).
     pair_weights : mapping or None
         ``{(id_a, id_b): factor}`` multiplying the pair's weight (either id order).
-    window : str or None
-        Analysis window, default Hann.
-    table_oversampling : float
-        Minimum table entries per sample period of delay.
-    min_separation : float
-        Pairs closer than this (m) are dropped as degenerate.
-    max_cached_pairs : int
-        Least recently used pair lookups beyond this many are freed.
-    cell_response : {'max', 'center'}
-        A cell's energy: the maximum over the delays the cell spans, or the centre delay's.
-    max_levels : int
-        Cap on the quantised cell-width levels per pair (``cell_response='max'``).
-    phat_beta : float
-        PHAT exponent in [0, 1] (1 = PHAT, the paper's; lower keeps some magnitude weighting).
-    level_background : bool
-        Shift every cell-width level of a pair's table so that its median over delays equals the
-        plain energy's (removes the span bias of ``cell_response='max'``, module docstring; no effect
-        with ``cell_response='center'``).
 
     """
 
-    def __init__(self, grid: GridSpec, sample_rate, speed_of_sound=343.0, n_delays=DEFAULT_N_DELAYS,
-                 band=None, move_tolerance=0.005, pair_weights=None, window='hann', table_oversampling=10.0,
-                 min_separation=DEFAULT_MIN_SEPARATION, max_cached_pairs=64, eps=DEFAULT_EPS,
-                 cell_response='max', max_levels=16, phat_beta=1.0, level_background=True):
+    def __init__(self, grid: GridSpec, sample_rate, speed_of_sound=343.0,
+                 settings: LikelihoodSettings = LikelihoodSettings(), pair_weights=None):
         if not isinstance(grid, GridSpec):
             raise TypeError(f'grid must be a GridSpec, got {type(grid).__name__}')
+        if not isinstance(settings, LikelihoodSettings):
+            raise TypeError(f'settings must be LikelihoodSettings, got {type(settings).__name__}')
         self.grid = grid
+        self.settings = settings
         self.sample_rate = float(sample_rate)
         if not np.isfinite(self.sample_rate) or self.sample_rate <= 0:
             raise ValueError(f'sample_rate must be positive, got {sample_rate}')
         self.speed_of_sound = float(speed_of_sound)
         if not np.isfinite(self.speed_of_sound) or self.speed_of_sound <= 0:
             raise ValueError(f'speed_of_sound must be positive, got {speed_of_sound}')
-        self.n_delays = int(n_delays)
-        if self.n_delays < 2:
-            raise ValueError(f'n_delays must be >= 2, got {n_delays}')
-        self.band = None if band is None else (float(band[0]), float(band[1]))
-        self.move_tolerance = float(move_tolerance)
-        if not self.move_tolerance >= 0:
-            raise ValueError(f'move_tolerance must be >= 0 m, got {move_tolerance}')
+        self.band = settings.band(self.sample_rate)
         self.pair_weights = {}
         for (ia, ib), w in dict(pair_weights or {}).items():
             if not (np.isfinite(w) and w >= 0):
                 raise ValueError(f'pair weight of ({ia}, {ib}) must be finite and >= 0, got {w}')
             self.pair_weights[tuple(sorted((ia, ib)))] = float(w)
-        self.window = window
-        self.table_oversampling = float(table_oversampling)
-        if not self.table_oversampling > 0:
-            raise ValueError(f'table_oversampling must be > 0, got {table_oversampling}')
-        self.min_separation = float(min_separation)
-        self.max_cached_pairs = int(max_cached_pairs)
-        self.eps = float(eps)
-        if cell_response not in ('max', 'center'):
-            raise ValueError(f"cell_response must be 'max' or 'center', got {cell_response!r}")
-        self.cell_response = cell_response
-        self.phat_beta = float(phat_beta)
-        if not 0.0 <= self.phat_beta <= 1.0:
-            raise ValueError(f'phat_beta must be in [0, 1], got {phat_beta}')
-        self.level_background = bool(level_background)
-        self.max_levels = int(max_levels)
-        if self.max_levels < 1:
-            raise ValueError(f'max_levels must be >= 1, got {max_levels}')
         f_high = self.sample_rate / 2 if self.band is None else min(self.band[1], self.sample_rate / 2)
         self.tau_resolution = 1.0 / (2.0 * f_high)
         self.n_lookup_rebuilds = 0
@@ -188,7 +200,7 @@ class SpatialLikelihood:
 
     def _table_length(self, max_delay):
         span_samples = 2.0 * max_delay * self.sample_rate
-        return max(self.n_delays, int(np.ceil(span_samples * self.table_oversampling)) + 1)
+        return max(self.settings.n_delays, int(np.ceil(span_samples * self.settings.table_oversampling)) + 1)
 
     def _pair_layout(self, pos_a, pos_b):
         """Return a pair's table layout: (max_delay s, n_table, scale entries/s, level step, n_levels)."""
@@ -197,10 +209,10 @@ class SpatialLikelihood:
         n_table = self._table_length(max_delay)
         g = self.grid
         scale = (n_table - 1) / (2.0 * max_delay)        # table entries per second of delay
-        if self.cell_response == 'max':
+        if self.settings.cell_response == 'max':
             # ||grad tau||_1 <= 2 sqrt(k) / c for k cell axes
             h_max = 0.5 * g.resolution * 2.0 * np.sqrt(len(self._cell_axes())) / c * scale
-            cap = max(1, min(self.max_levels, _UINT16_ENTRIES // n_table))
+            cap = max(1, min(self.settings.max_levels, _UINT16_ENTRIES // n_table))
             step = max(1, int(np.ceil(h_max / max(cap - 1, 1))))
             n_levels = min(cap, int(np.ceil(h_max / step)) + 1)
         else:
@@ -223,11 +235,37 @@ class SpatialLikelihood:
         x planes and shared by its pairs; the slabs keep those temporaries small and in cache.
         """
         g = self.grid
-        c = self.speed_of_sound
-        f32 = np.float32
         nx, ny, nz = g.shape
-        axes = self._cell_axes()
-        centers = [g.axis_centers(i) for i in range(3)]
+        layouts, rel = self._pair_slots(requests)
+        indices = []
+        for (max_delay, n_table, scale, step, n_levels), _ in layouts:
+            dtype = np.uint16 if n_levels * n_table <= _UINT16_ENTRIES else np.uint32
+            indices.append(np.empty(g.n_cells, dtype=dtype))
+        planes = max(1, _SLAB_CELLS // (ny * nz))
+        scratch = None
+        for x0 in range(0, nx, planes):
+            x1 = min(nx, x0 + planes)
+            dist, unit = self._slab_geometry(rel, x0, x1)
+            shape = (x1 - x0, ny, nz)
+            if scratch is None or scratch[0].shape != shape:
+                scratch = tuple(np.empty(shape, dtype=np.float32) for _ in range(3))
+            for p, (layout, (sa, sb)) in enumerate(layouts):
+                entry = self._slab_entries(layout, dist[sa], dist[sb], unit.get(sa), unit.get(sb), scratch)
+                indices[p][x0 * ny * nz:x1 * ny * nz] = entry.ravel()
+        self.n_lookup_rebuilds += len(requests)
+        return [_PairLookup(np.array(pos_a, dtype=float), np.array(pos_b, dtype=float), layout[0], layout[1],
+                            index, layout[3], layout[4])
+                for (pos_a, pos_b), (layout, _), index in zip(requests, layouts, indices)]
+
+    def _pair_slots(self, requests):
+        """
+        Layouts of the requested pairs and the grid-relative coordinates of their distinct microphones.
+
+        Returns ``(layouts, rel)``: ``layouts`` one ``(layout, (slot_a, slot_b))`` per request; ``rel`` slot
+        -> (per-axis offsets of the cell centres from the microphone (float32, m), squared y-z distances,
+        whether unit vectors are needed: some pair of the microphone spans several levels).
+        """
+        centers = [self.grid.axis_centers(i) for i in range(3)]
         mics = {}        # position bytes -> (slot, position, needs unit vectors)
         layouts = []
         for pos_a, pos_b in requests:
@@ -243,56 +281,52 @@ class SpatialLikelihood:
         # float32 is ample: 1e-7 relative of <= 20 m is 2 um of path, far below a table step
         rel = {}
         for slot, pos, needs in mics.values():
-            r = [(centers[i] - pos[i]).astype(f32) for i in range(3)]
+            r = [(centers[i] - pos[i]).astype(np.float32) for i in range(3)]
             rel[slot] = (r, r[1][:, None] ** 2 + r[2][None, :] ** 2, needs)
-        indices = []
-        for (max_delay, n_table, scale, step, n_levels), _ in layouts:
-            dtype = np.uint16 if n_levels * n_table <= _UINT16_ENTRIES else np.uint32
-            indices.append(np.empty(g.n_cells, dtype=dtype))
-        planes = max(1, 32768 // (ny * nz))
-        entry = l1 = t = None
-        shapes = {0: None, 1: (None, slice(None), None), 2: (None, None, slice(None))}
-        for x0 in range(0, nx, planes):
-            x1 = min(nx, x0 + planes)
-            shapes[0] = (slice(x0, x1), None, None)
-            dist, unit = {}, {}
-            for slot, (r, yz, needs) in rel.items():
-                d = np.sqrt(r[0][x0:x1, None, None] ** 2 + yz[None])
-                dist[slot] = d
-                if needs:
-                    inv = np.reciprocal(np.maximum(d, f32(1e-6)))
-                    # u_i: component i of the unit vector from the microphone to the cell
-                    unit[slot] = [r[i][shapes[i]] * inv for i in axes]
-            shape = (x1 - x0, ny, nz)
-            if entry is None or entry.shape != shape:
-                entry, l1, t = (np.empty(shape, dtype=f32) for _ in range(3))
-            for p, ((max_delay, n_table, scale, step, n_levels), (sa, sb)) in enumerate(layouts):
-                # table entry = (tau + max_delay) * scale with tau = (db - da) / c
-                np.subtract(dist[sb], dist[sa], out=entry)
-                entry *= f32(scale / c)
-                entry += f32(max_delay * scale)
-                np.rint(entry, out=entry)
-                np.clip(entry, 0, n_table - 1, out=entry)
-                if n_levels > 1:  # then the grid has at least one cell axis
-                    # ||grad tau||_1 * c = sum_i |u_b,i - u_a,i|
-                    ua, ub = unit[sa], unit[sb]
-                    np.abs(np.subtract(ub[0], ua[0], out=l1), out=l1)
-                    for i in range(1, len(ua)):
-                        l1 += np.abs(np.subtract(ub[i], ua[i], out=t), out=t)
-                    l1 *= f32(0.5 * g.resolution * scale / c / step)
-                    np.rint(l1, out=l1)
-                    np.clip(l1, 0, n_levels - 1, out=l1)
-                    l1 *= f32(n_table)
-                    entry += l1
-                indices[p][x0 * ny * nz:x1 * ny * nz] = entry.ravel()
-        self.n_lookup_rebuilds += len(requests)
-        return [_PairLookup(np.array(pos_a, dtype=float), np.array(pos_b, dtype=float), layout[0], layout[1],
-                            index, layout[3], layout[4])
-                for (pos_a, pos_b), (layout, _), index in zip(requests, layouts, indices)]
+        return layouts, rel
+
+    def _slab_geometry(self, rel, x0, x1):
+        """Distances (slab shape, float32) and unit-vector components of each microphone slot's cells."""
+        f32 = np.float32
+        axes = self._cell_axes()
+        shapes = {0: (slice(x0, x1), None, None), 1: (None, slice(None), None), 2: (None, None, slice(None))}
+        dist, unit = {}, {}
+        for slot, (r, yz, needs) in rel.items():
+            d = np.sqrt(r[0][x0:x1, None, None] ** 2 + yz[None])
+            dist[slot] = d
+            if needs:
+                inv = np.reciprocal(np.maximum(d, f32(_MIN_UNIT_DISTANCE)))
+                # u_i: component i of the unit vector from the microphone to the cell
+                unit[slot] = [r[i][shapes[i]] * inv for i in axes]
+        return dist, unit
+
+    def _slab_entries(self, layout, dist_a, dist_b, unit_a, unit_b, scratch):
+        """A pair's stacked-table index of every cell of a slab (float32 in ``scratch[0]``)."""
+        f32 = np.float32
+        c = self.speed_of_sound
+        max_delay, n_table, scale, step, n_levels = layout
+        entry, l1, t = scratch
+        # table entry = (tau + max_delay) * scale with tau = (db - da) / c
+        np.subtract(dist_b, dist_a, out=entry)
+        entry *= f32(scale / c)
+        entry += f32(max_delay * scale)
+        np.rint(entry, out=entry)
+        np.clip(entry, 0, n_table - 1, out=entry)
+        if n_levels > 1:  # then the grid has at least one cell axis
+            # ||grad tau||_1 * c = sum_i |u_b,i - u_a,i|
+            np.abs(np.subtract(unit_b[0], unit_a[0], out=l1), out=l1)
+            for i in range(1, len(unit_a)):
+                l1 += np.abs(np.subtract(unit_b[i], unit_a[i], out=t), out=t)
+            l1 *= f32(0.5 * self.grid.resolution * scale / c / step)
+            np.rint(l1, out=l1)
+            np.clip(l1, 0, n_levels - 1, out=l1)
+            l1 *= f32(n_table)
+            entry += l1
+        return entry
 
     def _stale(self, key, pos_a, pos_b):
         entry = self._lookups.get(key)
-        tol = self.move_tolerance
+        tol = self.settings.move_tolerance
         return (entry is None or np.linalg.norm(entry.pos_a - pos_a) > tol
                 or np.linalg.norm(entry.pos_b - pos_b) > tol)
 
@@ -307,7 +341,7 @@ class SpatialLikelihood:
         return [self._lookups[k] for k in keys]
 
     def _evict(self, keep):
-        while len(self._lookups) > max(self.max_cached_pairs, keep):
+        while len(self._lookups) > max(self.settings.max_cached_pairs, keep):
             self._lookups.popitem(last=False)
 
     def clear_cache(self):
@@ -332,6 +366,12 @@ class SpatialLikelihood:
             self._bins_cache[n_fft] = bins
         return bins
 
+    def _cross_spectra(self, frames, oriented, bins):
+        """PHAT-weighted cross-spectra (n_pairs, n_used) of one packet's ``oriented`` pairs."""
+        st = self.settings
+        spectra = channel_spectra(frames, st.window)
+        return phat_cross_spectra(spectra, oriented, bins, st.eps, frames.shape[1] % 2 == 1, st.phat_beta)
+
     def _prepare(self, frames, mic_ids, positions, position_sigmas, pairs):
         frames = np.asarray(frames, dtype=float)
         if frames.ndim != 2:
@@ -350,7 +390,7 @@ class SpatialLikelihood:
             if sigmas.shape != (n,) or not np.all(np.isfinite(sigmas)) or np.any(sigmas < 0):
                 raise ValueError(f'position_sigmas must be ({n},) finite values >= 0 m')
         if pairs is None:
-            pairs, dropped = microphone_pairs(mic_ids, positions, self.min_separation)
+            pairs, dropped = microphone_pairs(mic_ids, positions, self.settings.min_separation)
         else:
             pairs = np.asarray(pairs, dtype=np.intp).reshape(-1, 2)
             dropped = []
@@ -383,8 +423,7 @@ class SpatialLikelihood:
         """
         n_fft = frames.shape[1]
         bins = self._bins(n_fft)
-        spectra = channel_spectra(frames, self.window)
-        cross = phat_cross_spectra(spectra, oriented, bins, self.eps, n_fft % 2 == 1, self.phat_beta)
+        cross = self._cross_spectra(frames, oriented, bins)
         tables = []
         for p, entry in enumerate(entries):
             key = (n_fft, entry.max_delay, entry.n_table)
@@ -397,7 +436,7 @@ class SpatialLikelihood:
             if weights is not None:
                 raw = (raw * weights[p]).astype(np.float32)
             stacked = _stack_levels(raw, entry.level_step, entry.n_levels)
-            if self.level_background and len(entries) > 1:
+            if self.settings.level_background and len(entries) > 1:
                 _subtract_level_background(stacked, entry.n_levels, entry.n_table)
             tables.append(stacked)
         return tables
@@ -467,8 +506,7 @@ class SpatialLikelihood:
         n_fft = frames.shape[1]
         bins = self._bins(n_fft)
         omegas = bin_omegas(bins, n_fft, self.sample_rate)
-        cross = phat_cross_spectra(channel_spectra(frames, self.window), oriented, bins, self.eps,
-                                   n_fft % 2 == 1, self.phat_beta)
+        cross = self._cross_spectra(frames, oriented, bins)
         cells = np.arange(self.grid.n_cells) if cells is None else np.asarray(cells, dtype=np.intp)
         centers = self.grid.centers()[cells] if cells.size > 65536 else self.grid.centers_of(cells)
         out = np.zeros(cells.size)

@@ -3,13 +3,14 @@
 """
 ``evaluate``: run the paper's experiments in simulation and write tables and figures.
 
-ROS-free (it lives with the executables; it drives the core in ``dynarray_ros.evaluation.experiments`` and
-``dynarray_ros.evaluation.error_analysis``). Experiment A (two hand-moved wireless microphones: Table 1 and
-Figure 5), experiment B (robot + discovered wireless microphones) and Figure 3 (acceptable microphone
-position error) are split into independent trials run by ``--workers`` processes; one line per finished
-trial with the elapsed time and an ETA. Writes to ``--output``: ``results.md`` (tables beside the
-paper's numbers), ``table1.csv``, ``experiment_b.csv``, ``experiment_b_trials.csv``, ``figure3.csv``,
-``figure3.png``, ``figure5.png``, ``experiment_b.png`` and ``summary.json``.
+ROS-free (it lives with the executables; it drives the core in ``dynarray_ros.evaluation``: the trials of
+``hand_trials`` and ``discovery_trials``, their ``trial_statistics``, and ``error_analysis``). Experiment A
+(two hand-moved wireless microphones: Table 1 and Figure 5), experiment B (robot + discovered wireless
+microphones) and Figure 3 (acceptable microphone position error) are split into independent trials run by
+``--workers`` processes; one line per finished trial with the elapsed time and an ETA. Writes to
+``--output``: ``results.md`` (tables beside the paper's numbers), ``table1.csv``, ``experiment_b.csv``,
+``experiment_b_trials.csv``, ``figure3.csv``, ``figure3.png``, ``figure5.png``, ``experiment_b.png`` and
+``summary.json``.
 
 ``--full`` (default): 8 A trials, 10 B trials, the full Figure 3 check. ``--quick``: 2 A trials, 3 B
 trials, 4 Figure 3 points (for CI).
@@ -26,6 +27,10 @@ import sys
 import time
 
 import numpy as np
+
+from dynarray_ros.evaluation.hand_trials import COMBINATION_SIZES
+from dynarray_ros.evaluation.sound_levels import Levels
+from dynarray_ros.evaluation.trial_statistics import summarize_discovery, summarize_hand, threshold_curves
 
 PAPER_TABLE1 = {3: (0.26, 0.36), 4: (0.20, 0.27), 5: (0.18, 0.24)}        # positions -> (2D, 3D) m
 TARGET_TABLE1 = {3: (0.18, 0.25), 4: (0.14, 0.18), 5: (0.12, 0.15)}
@@ -51,18 +56,18 @@ def _init_worker(array_file, source_reference='microphones', floor_reflection=No
 def _run_task(task):
     """Run one task in a worker: ('A', seed) | ('B', seed) | ('F3', (theta_deg, baseline_m))."""
     from dynarray_ros.evaluation import error_analysis
-    from dynarray_ros.evaluation import experiments as evaluation
+    from dynarray_ros.evaluation.discovery_trials import make_discovery_trial, run_discovery_trial
+    from dynarray_ros.evaluation.hand_trials import make_hand_trial, run_hand_trial
     kind, arg = task
     t0 = time.perf_counter()
     if kind == 'A':
-        trial = evaluation.make_hand_trial(arg, _config)
-        levels = evaluation.Levels(ego_dba=None, source_reference=_source_reference)
-        res = evaluation.run_hand_trial(trial, _config, levels=levels, floor_reflection=_floor_reflection)
+        trial = make_hand_trial(arg, _config)
+        levels = Levels(ego_dba=None, source_reference=_source_reference)
+        res = run_hand_trial(trial, _config, levels=levels, floor_reflection=_floor_reflection)
     elif kind == 'B':
-        trial = evaluation.make_discovery_trial(arg, _config)
-        levels = evaluation.Levels(source_reference=_source_reference)
-        res = evaluation.run_discovery_trial(trial, _config, levels=levels,
-                                             floor_reflection=_floor_reflection)
+        trial = make_discovery_trial(arg, _config)
+        levels = Levels(source_reference=_source_reference)
+        res = run_discovery_trial(trial, _config, levels=levels, floor_reflection=_floor_reflection)
     elif kind == 'F3':
         theta_deg, d = arg
         sim = error_analysis.simulated_max_error(math.radians(theta_deg), d,
@@ -146,18 +151,17 @@ def figure5(results, path):
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
-    from dynarray_ros.evaluation import experiments as evaluation
     combos = [c for r in results for c in r.combinations]
     fig, axes = plt.subplots(3, 1, figsize=(6.4, 10))
     colors = {3: 'tab:blue', 4: 'tab:orange', 5: 'tab:green'}
     Lmax = max([c.log_likelihood for c in combos if math.isfinite(c.log_likelihood)] + [1.0])
     thr = np.linspace(0.0, Lmax, 300)
     for variant, ls in (('camera', '-'), ('known', '--')):
-        for n in evaluation.COMBINATION_SIZES:
+        for n in COMBINATION_SIZES:
             cs = [c for c in combos if c.variant == variant and c.n_positions == n]
             if not cs:
                 continue
-            cur = evaluation.threshold_curves([c.log_likelihood for c in cs], [c.error_3d for c in cs], thr)
+            cur = threshold_curves([c.log_likelihood for c in cs], [c.error_3d for c in cs], thr)
             lab = f'{n} positions ({variant})'
             axes[0].plot(thr, cur['accepted'] * 100, ls, color=colors[n], label=lab)
             axes[1].plot(thr, cur['mean_error'], ls, color=colors[n], label=lab)
@@ -201,11 +205,136 @@ def figure_b(results, path):
     plt.close(fig)
 
 
+def _cell(row, key):
+    """A Table 1 cell: ``row[key]`` in m to the millimetre, '-' without a row."""
+    return f'{row[key]:.3f}' if row else '-'
+
+
+def _table1_lines(rows):
+    """Table 1 beside the paper's numbers and the targets (markdown lines)."""
+    lines = ['Mean error (m) at the log-likelihood threshold accepting 80 % of the estimates. '
+             '"2D grid": the combination localized on a one-layer grid at the source height (the '
+             'paper\'s 2D localization); "2D of 3D": horizontal error of the 3D estimate.', '',
+             '| positions | grids | 2D grid camera | 2D grid known | 2D of 3D camera | 2D of 3D known | '
+             '2D paper | 2D target | 3D camera | 3D known | 3D paper | 3D target |',
+             '|---|---|---|---|---|---|---|---|---|---|---|---|']
+    by = {(r['variant'], r['positions']): r for r in rows}
+    for n in COMBINATION_SIZES:
+        c, k = by.get(('camera', n)), by.get(('known', n))
+        if c is None and k is None:
+            continue
+        ref = c or k
+        lines.append(f'| {n} | {ref["grids"]} | {_cell(c, "mean_plane")} | {_cell(k, "mean_plane")} | '
+                     f'{_cell(c, "mean_2d")} | {_cell(k, "mean_2d")} | {PAPER_TABLE1[n][0]:.2f} | '
+                     f'<= {TARGET_TABLE1[n][0]:.2f} | {_cell(c, "mean_3d")} | {_cell(k, "mean_3d")} | '
+                     f'{PAPER_TABLE1[n][1]:.2f} | <= {TARGET_TABLE1[n][1]:.2f} |')
+    return lines
+
+
+def _other_readings_lines(rows):
+    """The estimates by margin, the paper's centroid estimates and every estimate (markdown lines)."""
+    lines = ['', 'Other readings at 80 % acceptance (m): the estimate accepted by its ambiguity margin '
+             '(score minus the best distinct competitor\'s, a log-likelihood ratio) instead of L_c, and '
+             'the paper\'s estimate (weighted centroid of the cluster of largest L_c, no sub-cell '
+             'refinement) at the L_c threshold:', '',
+             '| variant | positions | 3D by margin | 2D of 3D by margin | 3D centroid (paper\'s) | '
+             '2D of 3D centroid |', '|---|---|---|---|---|---|']
+    for r in rows:
+        lines.append(f'| {r["variant"]} | {r["positions"]} | {r["mean_3d_margin"]:.3f} | '
+                     f'{r["mean_2d_margin"]:.3f} | {r["mean_3d_centroid"]:.3f} | '
+                     f'{r["mean_2d_centroid"]:.3f} |')
+    lines += ['', 'Every estimate (no threshold), m:', '',
+              '| variant | positions | L_c threshold (80 %) | mean 3D all | median 3D all | '
+              'mean 2D of 3D all | mean 2D grid all | 3D within 0.2 m |',
+              '|---|---|---|---|---|---|---|---|']
+    for r in rows:
+        lines.append(f'| {r["variant"]} | {r["positions"]} | {r["threshold"]:.0f} | '
+                     f'{r["mean_3d_all"]:.3f} | {r["median_3d_all"]:.3f} | {r["mean_2d_all"]:.3f} | '
+                     f'{r["mean_plane_all"]:.3f} | {r["within_0.2"] * 100:.0f} % |')
+    return lines + ['']
+
+
+def _experiment_a_outputs(a, out, summary):
+    """Experiment A: table1.csv, figure5.png, ``summary['table1']``; returns its results.md lines."""
+    rows = summarize_hand(a)
+    _write_csv(out / 'table1.csv', rows)
+    figure5(a, out / 'figure5.png')
+    summary['table1'] = rows
+    n_pos = [r.n_positions for r in a]
+    rec = sum(len(r.recorded_positions) for r in a)
+    cam = np.array([e for r in a for e in r.camera_errors])
+    lines = ['## Experiment A: two wireless microphones moved by hand (Table 1)', '',
+             f'{len(a)} trials, {sum(n_pos)} pair positions ({min(n_pos)}-{max(n_pos)} per trial), '
+             f'{rec} recorded (both microphones located by the camera).', '']
+    if cam.size:
+        lines += ['Camera-located microphone error per image: median '
+                  f'{np.median(cam) * 1000:.1f} mm, 95th percentile '
+                  f'{np.percentile(cam, 95) * 1000:.1f} mm, max {cam.max() * 1000:.1f} mm.', '']
+    return lines + _table1_lines(rows) + _other_readings_lines(rows)
+
+
+def _experiment_b_trial_rows(b):
+    """One experiment_b_trials.csv row per trial, by seed."""
+    trial_rows = []
+    for r in sorted(b, key=lambda r: r.seed):
+        row = {'seed': r.seed}
+        for v, e in r.errors.items():
+            row[f'{v}_3d'] = e[0]
+            row[f'{v}_2d'] = e[1]
+        row['found'] = ' '.join(r.discovery.get('found', []))
+        row['turned_rad'] = r.discovery.get('turned_rad', math.nan)
+        row['in_view'] = '|'.join(','.join(v) or '-' for v in r.in_view)
+        row['camera_mic_error_max'] = max(r.camera_errors.values()) if r.camera_errors else math.nan
+        trial_rows.append(row)
+    return trial_rows
+
+
+def _experiment_b_outputs(b, out, summary):
+    """Experiment B: its CSVs, experiment_b.png, ``summary['experiment_b']``; returns its lines."""
+    rows = summarize_discovery(b)
+    _write_csv(out / 'experiment_b.csv', rows)
+    _write_csv(out / 'experiment_b_trials.csv', _experiment_b_trial_rows(b))
+    figure_b(b, out / 'experiment_b.png')
+    summary['experiment_b'] = rows
+    found = sum(len(r.discovery.get('found', [])) for r in b)
+    expected = sum(len(r.discovery.get('found', [])) + len(r.discovery.get('missing', [])) for r in b)
+    turns = [r.discovery.get('turned_rad', math.nan) for r in b]
+    lines = ['## Experiment B: 2 robot + 2 discovered wireless microphones', '',
+             f'{len(b)} trials; discovery found {found}/{expected} wireless microphones, turning '
+             f'{np.nanmean(turns):.2f} rad on average (max {np.nanmax(turns):.2f}).', '',
+             '| configuration | trials | mean 3D | median 3D | max 3D | mean 2D | paper | target |',
+             '|---|---|---|---|---|---|---|---|']
+    for r in rows:
+        paper = PAPER_B['robot_only'] if r['configuration'] == 'robot_only' else PAPER_B['wireless']
+        target = '-' if r['configuration'] == 'robot_only' else f'<= {TARGET_B:.2f}'
+        lines.append(f'| {r["configuration"]} | {r["trials"]} | {r["mean_3d"]:.3f} | '
+                     f'{r["median_3d"]:.3f} | {r["max_3d"]:.3f} | {r["mean_2d"]:.3f} | {paper:.2f} | '
+                     f'{target} |')
+    return lines + ['']
+
+
+def _figure3_outputs(f3, out, summary):
+    """Figure 3: figure3.csv, figure3.png, ``summary['figure3']``; returns its results.md lines."""
+    from dynarray_ros.evaluation import error_analysis
+    _write_csv(out / 'figure3.csv', f3)
+    error_analysis.figure3(out / 'figure3.png', simulated=f3)
+    summary['figure3'] = f3
+    rel = [abs(r['simulated_max_error_m'] / r['closed_form_m'] - 1) for r in f3
+           if math.isfinite(r['simulated_max_error_m'])]
+    lines = ['## Figure 3: acceptable inter-microphone error for 5 deg', '',
+             '| angle (deg) | baseline (m) | closed form (mm) | simulated (mm) |', '|---|---|---|---|']
+    for r in f3:
+        lines.append(f'| {r["theta_deg"]:g} | {r["baseline_m"]:g} | {r["closed_form_m"] * 1000:.2f} | '
+                     f'{r["simulated_max_error_m"] * 1000:.2f} |')
+    if rel:
+        lines += ['', 'Simulated vs closed form: median relative difference '
+                      f'{np.median(rel) * 100:.1f} %, max {np.max(rel) * 100:.1f} %.']
+    return lines + ['']
+
+
 def write_outputs(results, out, mode, seconds, workers, source_reference='microphones',
                   floor_reflection=None):
     """Tables (markdown + CSV), figures and summary.json from the task results."""
-    from dynarray_ros.evaluation import error_analysis
-    from dynarray_ros.evaluation import experiments as evaluation
     out.mkdir(parents=True, exist_ok=True)
     a = [r for (k, _), r, _ in results if k == 'A']
     b = [r for (k, _), r, _ in results if k == 'B']
@@ -219,105 +348,11 @@ def write_outputs(results, out, mode, seconds, workers, source_reference='microp
     lines = [f'# Evaluation results ({mode} run, {seconds:.0f} s wall on {workers} worker(s))', '',
              f'Source 65 dBA {where}, ambient 49 dBA, robot ego-noise 51 dBA (A-weighted); {floor}.', '']
     if a:
-        rows = evaluation.summarize_hand(a)
-        _write_csv(out / 'table1.csv', rows)
-        figure5(a, out / 'figure5.png')
-        summary['table1'] = rows
-        n_pos = [r.n_positions for r in a]
-        rec = sum(len(r.recorded_positions) for r in a)
-        cam = np.array([e for r in a for e in r.camera_errors])
-        lines += ['## Experiment A: two wireless microphones moved by hand (Table 1)', '',
-                  f'{len(a)} trials, {sum(n_pos)} pair positions ({min(n_pos)}-{max(n_pos)} per trial), '
-                  f'{rec} recorded (both microphones located by the camera).', '']
-        if cam.size:
-            lines += ['Camera-located microphone error per image: median '
-                      f'{np.median(cam) * 1000:.1f} mm, 95th percentile '
-                      f'{np.percentile(cam, 95) * 1000:.1f} mm, max {cam.max() * 1000:.1f} mm.', '']
-        lines += ['Mean error (m) at the log-likelihood threshold accepting 80 % of the estimates. '
-                  '"2D grid": the combination localized on a one-layer grid at the source height (the '
-                  'paper\'s 2D localization); "2D of 3D": horizontal error of the 3D estimate.', '',
-                  '| positions | grids | 2D grid camera | 2D grid known | 2D of 3D camera | 2D of 3D known | '
-                  '2D paper | 2D target | 3D camera | 3D known | 3D paper | 3D target |',
-                  '|---|---|---|---|---|---|---|---|---|---|---|---|']
-        by = {(r['variant'], r['positions']): r for r in rows}
-        for n in evaluation.COMBINATION_SIZES:
-            c, k = by.get(('camera', n)), by.get(('known', n))
-            if c is None and k is None:
-                continue
-            ref = c or k
-
-            def g(r, key):
-                return f'{r[key]:.3f}' if r else '-'
-            lines.append(f'| {n} | {ref["grids"]} | {g(c, "mean_plane")} | {g(k, "mean_plane")} | '
-                         f'{g(c, "mean_2d")} | {g(k, "mean_2d")} | {PAPER_TABLE1[n][0]:.2f} | '
-                         f'<= {TARGET_TABLE1[n][0]:.2f} | {g(c, "mean_3d")} | {g(k, "mean_3d")} | '
-                         f'{PAPER_TABLE1[n][1]:.2f} | <= {TARGET_TABLE1[n][1]:.2f} |')
-        lines += ['', 'Other readings at 80 % acceptance (m): the estimate accepted by its ambiguity margin '
-                  '(score minus the best distinct competitor\'s, a log-likelihood ratio) instead of L_c, and '
-                  'the paper\'s estimate (weighted centroid of the cluster of largest L_c, no sub-cell '
-                  'refinement) at the L_c threshold:', '',
-                  '| variant | positions | 3D by margin | 2D of 3D by margin | 3D centroid (paper\'s) | '
-                  '2D of 3D centroid |', '|---|---|---|---|---|---|']
-        for r in rows:
-            lines.append(f'| {r["variant"]} | {r["positions"]} | {r["mean_3d_margin"]:.3f} | '
-                         f'{r["mean_2d_margin"]:.3f} | {r["mean_3d_centroid"]:.3f} | '
-                         f'{r["mean_2d_centroid"]:.3f} |')
-        lines += ['', 'Every estimate (no threshold), m:', '',
-                  '| variant | positions | L_c threshold (80 %) | mean 3D all | median 3D all | '
-                  'mean 2D of 3D all | mean 2D grid all | 3D within 0.2 m |',
-                  '|---|---|---|---|---|---|---|---|']
-        for r in rows:
-            lines.append(f'| {r["variant"]} | {r["positions"]} | {r["threshold"]:.0f} | '
-                         f'{r["mean_3d_all"]:.3f} | {r["median_3d_all"]:.3f} | {r["mean_2d_all"]:.3f} | '
-                         f'{r["mean_plane_all"]:.3f} | {r["within_0.2"] * 100:.0f} % |')
-        lines.append('')
+        lines += _experiment_a_outputs(a, out, summary)
     if b:
-        rows = evaluation.summarize_discovery(b)
-        _write_csv(out / 'experiment_b.csv', rows)
-        trial_rows = []
-        for r in sorted(b, key=lambda r: r.seed):
-            row = {'seed': r.seed}
-            for v, e in r.errors.items():
-                row[f'{v}_3d'] = e[0]
-                row[f'{v}_2d'] = e[1]
-            row['found'] = ' '.join(r.discovery.get('found', []))
-            row['turned_rad'] = r.discovery.get('turned_rad', math.nan)
-            row['in_view'] = '|'.join(','.join(v) or '-' for v in r.in_view)
-            row['camera_mic_error_max'] = max(r.camera_errors.values()) if r.camera_errors else math.nan
-            trial_rows.append(row)
-        _write_csv(out / 'experiment_b_trials.csv', trial_rows)
-        figure_b(b, out / 'experiment_b.png')
-        summary['experiment_b'] = rows
-        found = sum(len(r.discovery.get('found', [])) for r in b)
-        expected = sum(len(r.discovery.get('found', [])) + len(r.discovery.get('missing', [])) for r in b)
-        turns = [r.discovery.get('turned_rad', math.nan) for r in b]
-        lines += ['## Experiment B: 2 robot + 2 discovered wireless microphones', '',
-                  f'{len(b)} trials; discovery found {found}/{expected} wireless microphones, turning '
-                  f'{np.nanmean(turns):.2f} rad on average (max {np.nanmax(turns):.2f}).', '',
-                  '| configuration | trials | mean 3D | median 3D | max 3D | mean 2D | paper | target |',
-                  '|---|---|---|---|---|---|---|---|']
-        for r in rows:
-            paper = PAPER_B['robot_only'] if r['configuration'] == 'robot_only' else PAPER_B['wireless']
-            target = '-' if r['configuration'] == 'robot_only' else f'<= {TARGET_B:.2f}'
-            lines.append(f'| {r["configuration"]} | {r["trials"]} | {r["mean_3d"]:.3f} | '
-                         f'{r["median_3d"]:.3f} | {r["max_3d"]:.3f} | {r["mean_2d"]:.3f} | {paper:.2f} | '
-                         f'{target} |')
-        lines.append('')
+        lines += _experiment_b_outputs(b, out, summary)
     if f3:
-        _write_csv(out / 'figure3.csv', f3)
-        error_analysis.figure3(out / 'figure3.png', simulated=f3)
-        summary['figure3'] = f3
-        rel = [abs(r['simulated_max_error_m'] / r['closed_form_m'] - 1) for r in f3
-               if math.isfinite(r['simulated_max_error_m'])]
-        lines += ['## Figure 3: acceptable inter-microphone error for 5 deg', '',
-                  '| angle (deg) | baseline (m) | closed form (mm) | simulated (mm) |', '|---|---|---|---|']
-        for r in f3:
-            lines.append(f'| {r["theta_deg"]:g} | {r["baseline_m"]:g} | {r["closed_form_m"] * 1000:.2f} | '
-                         f'{r["simulated_max_error_m"] * 1000:.2f} |')
-        if rel:
-            lines += ['', 'Simulated vs closed form: median relative difference '
-                          f'{np.median(rel) * 100:.1f} %, max {np.max(rel) * 100:.1f} %.']
-        lines.append('')
+        lines += _figure3_outputs(f3, out, summary)
     (out / 'results.md').write_text('\n'.join(lines) + '\n')
     with open(out / 'summary.json', 'w') as f:
         json.dump(summary, f, indent=1, default=float)

@@ -15,10 +15,13 @@ coordinates (minimum corner at 0), ``EvaluationScene.to_room`` converts.
 
 from dataclasses import dataclass, field
 import math
+import time
 from typing import Dict, List, Optional
 
 import numpy as np
 
+from dynarray_ros.acoustics.source_extraction import ExtractionSettings
+from dynarray_ros.acoustics.source_localization import SourceLocalizer
 from dynarray_ros.core.microphone import KnownMicrophone
 from dynarray_ros.core.spatial_grid import GridSpec
 from dynarray_ros.simulation.acoustic_simulator import (AcousticScene, perturb_positions, ShoeboxRoom,
@@ -29,6 +32,25 @@ from dynarray_ros.simulation.acoustic_simulator import (AcousticScene, perturb_p
 ROBOT_MICROPHONES = {'robot_left': (0.0, 0.15, 1.2), 'robot_right': (0.0, -0.15, 1.2)}
 EGO_NOISE_OFFSET = (-0.2, 0.0, 0.4)
 DEFAULT_GRID = GridSpec(np.array([-3.0, -3.0, 0.0]), np.array([3.0, 3.0, 3.0]), 0.1)
+#: room sizes drawn (m): an office or lab room like the paper's
+ROOM_LENGTH_RANGE = (6.0, 7.5)
+ROOM_HEIGHT_RANGE = (2.7, 3.2)
+#: tries at placing the robot locations, and the wireless microphones, before a seed is given up
+PLACEMENT_TRIES = 10000
+#: audio recorded after the last location starts, s (the source signal covers it)
+RECORDING_TAIL_S = 2.0
+
+
+def room_origin(room_dimensions):
+    """World position (3,) m of the minimum corner of a room of size ``room_dimensions`` (3,) m."""
+    return np.array([-room_dimensions[0] / 2, -room_dimensions[1] / 2, 0.0])
+
+
+def draw_room(rng, rt60_range):
+    """Room size (3,) m and RT60 (s, uniform in ``rt60_range``) drawn from ``rng``, in that order."""
+    dims = np.array([rng.uniform(*ROOM_LENGTH_RANGE), rng.uniform(*ROOM_LENGTH_RANGE),
+                     rng.uniform(*ROOM_HEIGHT_RANGE)])
+    return dims, float(rng.uniform(*rt60_range))
 
 
 @dataclass
@@ -112,7 +134,7 @@ class EvaluationScene:
     @property
     def origin(self):
         """World position (3,) m of the room's minimum corner."""
-        return np.array([-self.room_dimensions[0] / 2, -self.room_dimensions[1] / 2, 0.0])
+        return room_origin(self.room_dimensions)
 
     def to_room(self, points):
         """World points (n, 3) m -> room coordinates (n, 3) m."""
@@ -192,8 +214,8 @@ def random_scene(seed, n_locations=4, n_wireless=2, rt60_range=(0.3, 0.5), snr_d
         m.
     wireless_sigma, robot_sigma : float
         Position error of the wireless microphones (applied to their reported positions, and claimed as
-        their uncertainty) and the uncertainty claimed for the robot microphones, m. The default 0 is
-        issue 2's setting (known positions); the benchmark also runs 0.01 and 0.02 m.
+        their uncertainty) and the uncertainty claimed for the robot microphones, m. The default 0: known
+        positions; ``bench/accuracy.py`` also runs 0.01 and 0.02 m.
     source_kind : str or None
         Override the source signal kind.
     robot_microphones : dict or None
@@ -210,40 +232,13 @@ def random_scene(seed, n_locations=4, n_wireless=2, rt60_range=(0.3, 0.5), snr_d
 
     """
     rng = np.random.default_rng([int(seed), 0x5CE7E])
-    dims = np.array([rng.uniform(6.0, 7.5), rng.uniform(6.0, 7.5), rng.uniform(2.7, 3.2)])
+    dims, rt60 = draw_room(rng, rt60_range)
     half = dims[:2] / 2
-    rt60 = float(rng.uniform(*rt60_range))
     lo = np.maximum(grid.min[:2] + 0.3, -half + 0.5)
     hi = np.minimum(grid.max[:2] - 0.3, half - 0.5)
     src = np.array([rng.uniform(lo[0], hi[0]), rng.uniform(lo[1], hi[1]), rng.uniform(0.5, 2.0)])
-    poses = []
-    for _ in range(10000):
-        xy = np.array([_uniform_xy(rng, half[0], 0.8), _uniform_xy(rng, half[1], 0.8)])
-        if np.linalg.norm(xy - src[:2]) < 1.0 or any(np.linalg.norm(xy - p[:2]) < 1.0 for p in poses):
-            continue
-        poses.append(np.array([xy[0], xy[1], rng.uniform(-math.pi, math.pi)]))
-        if len(poses) == n_locations:
-            break
-    else:
-        raise RuntimeError('could not place %d robot locations in scene %d' % (n_locations, seed))
-    poses = np.array(poses)
-    wireless = []
-    for _ in range(10000):
-        r = rng.uniform(0.5, wireless_radius)
-        a = rng.uniform(-math.pi, math.pi)
-        p = np.array([poses[0, 0] + r * math.cos(a), poses[0, 1] + r * math.sin(a), rng.uniform(0.4, 1.6)])
-        if np.any(np.abs(p[:2]) > half - 0.3) or np.linalg.norm(p - src) < 0.5:
-            continue
-        if any(np.linalg.norm(p[:2] - q[:2]) < 0.4 for q in poses):   # not on the robot's spot
-            continue
-        if any(np.linalg.norm(p - q) < 0.5 for q in wireless):
-            continue
-        wireless.append(p)
-        if len(wireless) == n_wireless:
-            break
-    else:
-        raise RuntimeError('could not place %d wireless microphones in scene %d' % (n_wireless, seed))
-    wireless = np.array(wireless).reshape(-1, 3)
+    poses = _place_robot(rng, seed, half, src, n_locations)
+    wireless = _place_wireless(rng, seed, half, src, poses, n_wireless, wireless_radius)
     reported = perturb_positions(wireless, wireless_sigma, rng)
     kind = source_kind or ('radio' if int(seed) % 2 == 0 else 'speech')
     return EvaluationScene(
@@ -254,6 +249,51 @@ def random_scene(seed, n_locations=4, n_wireless=2, rt60_range=(0.3, 0.5), snr_d
         robot_sigma=float(robot_sigma), snr_db=float(snr_db), grid=grid,
         packets_per_location=int(packets_per_location),
         ego_to_ambient_db=None if ego_to_ambient_db is None else float(ego_to_ambient_db))
+
+
+def _place_robot(rng, seed, half, src, n_locations):
+    """Robot poses (n_locations, 3): 0.8 m from the walls, 1 m from the source and each other."""
+    poses = []
+    for _ in range(PLACEMENT_TRIES):
+        xy = np.array([_uniform_xy(rng, half[0], 0.8), _uniform_xy(rng, half[1], 0.8)])
+        if np.linalg.norm(xy - src[:2]) < 1.0 or any(np.linalg.norm(xy - p[:2]) < 1.0 for p in poses):
+            continue
+        poses.append(np.array([xy[0], xy[1], rng.uniform(-math.pi, math.pi)]))
+        if len(poses) == n_locations:
+            return np.array(poses)
+    raise RuntimeError('could not place %d robot locations in scene %d' % (n_locations, seed))
+
+
+def _place_wireless(rng, seed, half, src, poses, n_wireless, radius):
+    """Wireless microphones (n_wireless, 3): 0.5-``radius`` m from the first robot location (module doc)."""
+    wireless = []
+    for _ in range(PLACEMENT_TRIES):
+        r = rng.uniform(0.5, radius)
+        a = rng.uniform(-math.pi, math.pi)
+        p = np.array([poses[0, 0] + r * math.cos(a), poses[0, 1] + r * math.sin(a), rng.uniform(0.4, 1.6)])
+        if np.any(np.abs(p[:2]) > half - 0.3) or np.linalg.norm(p - src) < 0.5:
+            continue
+        if any(np.linalg.norm(p[:2] - q[:2]) < 0.4 for q in poses):   # not on the robot's spot
+            continue
+        if any(np.linalg.norm(p - q) < 0.5 for q in wireless):
+            continue
+        wireless.append(p)
+        if len(wireless) == n_wireless:
+            return np.array(wireless).reshape(-1, 3)
+    raise RuntimeError('could not place %d wireless microphones in scene %d' % (n_wireless, seed))
+
+
+def scene_room(scene, floor_reflection=None):
+    """The scene's ``ShoeboxRoom`` (room coordinates); ``floor_reflection`` as ``ShoeboxRoom``'s."""
+    return ShoeboxRoom(scene.room_dimensions, scene.rt60_s, speed_of_sound=scene.speed_of_sound,
+                       seed=scene.seed, floor_reflection=floor_reflection)
+
+
+def scene_signal(scene):
+    """The scene's source signal (n,), long enough for every location's recording."""
+    rng = np.random.default_rng([scene.seed, 0x519])
+    duration = scene.n_locations * scene.location_period_s + RECORDING_TAIL_S
+    return source_signal(scene.source_kind, duration, scene.sample_rate, rng)
 
 
 def build_acoustic_scene(scene, sensor_to_ambient_db=-30.0):
@@ -271,14 +311,9 @@ def build_acoustic_scene(scene, sensor_to_ambient_db=-30.0):
         In room coordinates (use ``scene.to_room``).
 
     """
-    fs = scene.sample_rate
-    room = ShoeboxRoom(scene.room_dimensions, scene.rt60_s, speed_of_sound=scene.speed_of_sound,
-                       seed=scene.seed)
-    rng = np.random.default_rng([scene.seed, 0x519])
-    duration = scene.n_locations * scene.location_period_s + 2.0
-    sig = source_signal(scene.source_kind, duration, fs, rng)
-    acoustic = AcousticScene(room, scene.to_room(scene.source_position), fs, sig, ambient_noise_db=0.0,
-                             speed_of_sound=scene.speed_of_sound, seed=scene.seed)
+    acoustic = AcousticScene(scene_room(scene), scene.to_room(scene.source_position), scene.sample_rate,
+                             scene_signal(scene), ambient_noise_db=0.0, speed_of_sound=scene.speed_of_sound,
+                             seed=scene.seed)
     mics = scene.to_room(scene.mic_positions(0))
     ego = scene.to_room(scene.ego_position(0))
     n_r = len(scene.robot_microphones)
@@ -358,7 +393,7 @@ class LocalizationResult:
     localizer: object = None
 
 
-def localize_scene(scene, recordings, use_wireless=True, keep_localizer=False, **localizer_options):
+def localize_scene(scene, recordings, use_wireless=True, keep_localizer=False, **settings):
     """
     Feed a scene's packets to a fresh ``SourceLocalizer`` and compare its best source with the truth.
 
@@ -372,19 +407,17 @@ def localize_scene(scene, recordings, use_wireless=True, keep_localizer=False, *
         False: only the robot microphones are known (the robot-only baseline).
     keep_localizer : bool
         Return the localizer (with its evidence grid) in the result.
-    **localizer_options
-        Keyword arguments of ``SourceLocalizer``.
+    **settings
+        Settings of ``SourceLocalizer`` (``likelihood``, ``evidence``, ``refinement``: its settings
+        dataclasses); extraction runs once, after the last packet.
 
     Returns
     -------
     LocalizationResult
 
     """
-    import time
-
-    from dynarray_ros.acoustics.source_localization import SourceLocalizer
     loc = SourceLocalizer(scene.grid, scene.sample_rate, speed_of_sound=scene.speed_of_sound,
-                          extract_every_packet=False, **localizer_options)
+                          extraction=ExtractionSettings(every_packet=False), **settings)
     names = scene.channel_names
     t0 = time.perf_counter()
     for k, stamps, packets in recordings:

@@ -190,9 +190,9 @@ class SourceLocalizerNode(Node):
             raise
         gp = self.get_parameter
         try:
-            self.localizer = SourceLocalizer.from_config(self.config,
-                                                         forgetting=float(gp('forgetting').value),
-                                                         fraction=float(gp('cluster_fraction').value))
+            self.localizer = SourceLocalizer.from_config(self.config, tuning={
+                'evidence': {'forgetting': float(gp('forgetting').value)},
+                'extraction': {'cluster_fraction': float(gp('cluster_fraction').value)}})
         except GridTooLargeError as exc:
             self.get_logger().fatal(f'grid refused: {exc}')
             raise

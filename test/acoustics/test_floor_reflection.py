@@ -8,7 +8,9 @@ import numpy as np
 import pytest
 
 from dynarray_ros.acoustics.floor_reflection import EnergyCache, FloorReflection
+from dynarray_ros.acoustics.source_extraction import ExtractionSettings
 from dynarray_ros.acoustics.source_localization import SourceLocalizer
+from dynarray_ros.acoustics.source_refinement import RefinementSettings
 from dynarray_ros.acoustics.spatial_likelihood import SpatialLikelihood
 from dynarray_ros.core.microphone import KnownMicrophone
 from dynarray_ros.core.spatial_grid import GridSpec
@@ -65,8 +67,9 @@ def test_localizer_orders_tied_mirror_clusters_by_floor_evidence():
     packets = room_packets(source, MICS, 8, seed=32)
     firsts = {}
     # (floor, refine): the mirror-tie rule, the refinement (which scores the floor image too), neither
-    for floor, refine in ((0.0, False), (0.0, True), (None, False)):
-        loc = SourceLocalizer(GRID, FS, C, extract_every_packet=False, floor_height=floor, refine=refine)
+    for floor, refine in ((True, False), (True, True), (False, False)):
+        loc = SourceLocalizer(GRID, FS, C, extraction=ExtractionSettings(every_packet=False),
+                              refinement=RefinementSettings(enabled=refine, floor_reflection=floor))
         for k, frames in enumerate(packets):
             loc.process_packet(frames, IDS, k * N / FS, known)
         # the direct-path evidence of a flat array: two equal blobs, the mirror's one cell larger so
@@ -79,15 +82,15 @@ def test_localizer_orders_tied_mirror_clusters_by_floor_evidence():
         loc.evidence.log_odds[:] = lo
         clusters = loc.sources()
         firsts[floor, refine] = clusters[0].centroid
-        if floor is not None and not refine:
+        if floor and not refine:
             assert len(loc.last_mirror_check['tied']) == 2
         if refine:
             assert len(clusters) == 2 and clusters[0].score > clusters[1].score
             assert clusters[0].margin > 0
-    assert firsts[None, False][2] < 1.2          # by L_c the mirror leads
-    assert np.linalg.norm(firsts[0.0, False] - source) < 0.1
+    assert firsts[False, False][2] < 1.2          # by L_c the mirror leads
+    assert np.linalg.norm(firsts[True, False] - source) < 0.1
     # the refined estimate is the point of largest energy in the source's cells: within a few cm
-    assert np.linalg.norm(firsts[0.0, True] - source) < 0.06
+    assert np.linalg.norm(firsts[True, True] - source) < 0.06
 
 
 def test_extend_combines_stores_as_one_store_of_all_packets():

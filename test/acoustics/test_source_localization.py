@@ -97,24 +97,45 @@ def test_skips_and_exclusions_are_counted_with_reasons():
 
 def test_from_config_object():
     cfg = SimpleNamespace(sample_rate=FS, speed_of_sound=340.0, grid=GRID)
-    loc = SourceLocalizer.from_config(cfg, forgetting=0.05)
+    loc = SourceLocalizer.from_config(cfg, tuning={'evidence': {'forgetting': 0.05}})
     assert loc.likelihood.speed_of_sound == 340.0 and loc.evidence.forgetting == 0.05
     assert loc.grid == GRID and loc.sample_rate == FS
+    with pytest.raises(ValueError, match=r'^extraction\.cluster_fractio: unknown setting'):
+        SourceLocalizer.from_config(cfg, tuning={'extraction': {'cluster_fractio': 0.5}})
+    with pytest.raises(ValueError, match='unknown settings sections'):
+        SourceLocalizer.from_config(cfg, tuning={'extractions': {}})
+
+
+def test_from_config_reads_the_array_file_tuning():
+    from dynarray_ros.core.array_config import parse_array_config
+    doc = {'sample_rate': FS, 'packet_samples': 2048, 'speed_of_sound': 343.0,
+           'frames': {'world': 'odom', 'base': 'base_link'},
+           'camera': {'frame': 'cam', 'position': [0, 0, 1], 'orientation': [0, 0, 0, 1]},
+           'fiducials': {'dictionary': 'DICT_4X4_50', 'size': 0.1},
+           'microphones': [{'name': 'a', 'channel': 0, 'mount': 'robot', 'position': [0, 0, 1]},
+                           {'name': 'b', 'channel': 1, 'mount': 'robot', 'position': [0.3, 0, 1]}],
+           'grid': {'min': [0, 0, 0], 'max': [2, 2, 1], 'resolution': 0.1},
+           'tuning': {'likelihood': {'band_low_hz': 200, 'band_high_hz': 4000},
+                      'refinement': {'image_weight': 0.0}, 'evidence': {'forgetting': 0.1}}}
+    cfg = parse_array_config(doc)
+    loc = SourceLocalizer.from_config(cfg, tuning={'evidence': {'p_max': 0.9}})
+    assert loc.likelihood.band == (200.0, 4000.0)
+    assert loc.refinement.image_weight == 0.0 and loc.refinement.cache_weight is None
+    assert loc.evidence.forgetting == 0.1 and loc.evidence.p_max == 0.9
 
 
 @pytest.mark.slow
 def test_sources_after_every_packet_match_a_fresh_refinement():
     """The node's case: ``sources()`` after each packet (cached energies) equals a from-scratch refinement."""
-    from dynarray_ros.acoustics.floor_reflection import FloorReflection
-    from dynarray_ros.acoustics.source_extraction import extract_sources
-    from dynarray_ros.acoustics.source_localization import refine_sources
+    from dynarray_ros.acoustics.source_extraction import extract_sources, ExtractionSettings
+    from dynarray_ros.acoustics.source_refinement import refine_sources, RefinementSettings
     from dynarray_ros.evaluation import scenes
     scene = scenes.random_scene(4)
     rec = scenes.record_scene(scene)
-    loc = SourceLocalizer(scene.grid, scene.sample_rate, speed_of_sound=scene.speed_of_sound,
-                          extract_every_packet=False)
     # fewer geometries kept than the scene's 4 locations: geometries are dropped too
-    loc.floor = FloorReflection(0.0, scene.speed_of_sound, max_geometries=3)
+    loc = SourceLocalizer(scene.grid, scene.sample_rate, speed_of_sound=scene.speed_of_sound,
+                          extraction=ExtractionSettings(every_packet=False),
+                          refinement=RefinementSettings(max_geometries=3))
     checked = 0
     for k, stamps, packets in rec:
         known = scene.known_microphones(k, True)
@@ -122,8 +143,10 @@ def test_sources_after_every_packet_match_a_fresh_refinement():
             loc.process_packet(frames, scene.channel_names, stamp, known)
             cached = loc.sources()
             fresh = refine_sources(loc.grid, loc.evidence.log_odds,
-                                   extract_sources(loc.grid, loc.evidence.log_odds, loc.fraction,
-                                                   loc.min_log_likelihood), loc.floor)
+                                   extract_sources(loc.grid, loc.evidence.log_odds,
+                                                   loc.extraction.cluster_fraction,
+                                                   loc.extraction.min_log_likelihood), loc.floor,
+                                   loc.refinement)
             assert len(cached) == len(fresh)
             for a, b in zip(cached, fresh):
                 np.testing.assert_allclose(a.centroid, b.centroid, atol=1e-9)

@@ -1,7 +1,7 @@
 # Copyright 2026 dynarray_ros developers
 # Licensed under the Apache License, Version 2.0
 """
-Sub-cell source refinement (``source_localization.refine_sources``) on the paper's hardest geometry.
+Sub-cell source refinement (``source_refinement.refine_sources``) on the paper's hardest geometry.
 
 Two microphones moved to three places give three TDOA shells in 3D.  On the 0.1 m grid every shell is a
 cell or two thick, so shells crossing at a grazing angle leave a long cluster at full evidence whose
@@ -19,10 +19,11 @@ import pytest
 
 from dynarray_ros.acoustics.floor_reflection import FloorReflection
 from dynarray_ros.acoustics.source_extraction import extract_sources
-from dynarray_ros.acoustics.source_localization import refine_sources
+from dynarray_ros.acoustics.source_refinement import refine_sources, RefinementSettings
 from dynarray_ros.core.array_config import load_array_config
 from dynarray_ros.core.spatial_grid import GridSpec
-from dynarray_ros.evaluation import experiments as ev
+from dynarray_ros.evaluation import hand_trials
+from dynarray_ros.evaluation.sound_levels import Levels
 
 CONFIG = Path(__file__).resolve().parents[2] / 'config' / 'array.yaml'
 
@@ -31,11 +32,12 @@ CONFIG = Path(__file__).resolve().parents[2] / 'config' / 'array.yaml'
 def three_position_grids():
     """Experiment-A trial 0 reduced to four pair positions: its four 3-position grids, known positions."""
     config = load_array_config(str(CONFIG))
-    trial = ev.make_hand_trial(0, config)
+    trial = hand_trials.make_hand_trial(0, config)
     keep = [1, 3, 4, 7]
     trial = replace(trial, positions=[trial.positions[i] for i in keep],
                     markers=[trial.markers[i] for i in keep])
-    return ev.run_hand_trial(trial, config, variants=('known',), sizes=(3,), levels=ev.Levels(ego_dba=None))
+    return hand_trials.run_hand_trial(trial, config, variants=('known',), sizes=(3,),
+                                      levels=Levels(ego_dba=None))
 
 
 def test_refined_estimates_find_the_source_where_the_weighted_centroid_misses(three_position_grids):
@@ -90,7 +92,7 @@ def test_floor_image_breaks_the_tie_between_two_exact_intersections():
     assert out[0].margin > 0 and out[1].margin < 0
     assert out[0].weighted_centroid is not None
     # direct path only: the two intersections fit equally well, the margin is about zero
-    flat = refine_sources(grid, lo, clusters, store, image_weight=0.0)
+    flat = refine_sources(grid, lo, clusters, store, RefinementSettings(image_weight=0.0))
     assert abs(flat[0].margin) < 0.1 * flat[0].score
 
 

@@ -5,7 +5,7 @@
 import numpy as np
 import pytest
 
-from dynarray_ros.acoustics.spatial_likelihood import SpatialLikelihood
+from dynarray_ros.acoustics.spatial_likelihood import LikelihoodSettings, SpatialLikelihood
 from dynarray_ros.core.spatial_grid import GridSpec
 
 FS = 11025.0
@@ -56,7 +56,8 @@ def test_center_response_matches_direct_per_cell_sum():
     frames = free_field(source, MICS[:4], rng)
     errors = []
     for oversampling in (10.0, 40.0):
-        sl = SpatialLikelihood(GRID, FS, C, cell_response='center', table_oversampling=oversampling)
+        settings = LikelihoodSettings(cell_response='center', table_oversampling=oversampling)
+        sl = SpatialLikelihood(GRID, FS, C, settings)
         like = sl.compute(frames, IDS[:4], MICS[:4])
         cells = np.r_[rng.choice(GRID.n_cells, 300, replace=False), np.argsort(like)[-20:]]
         direct = sl.compute_direct(frames, IDS[:4], MICS[:4], cells=cells)
@@ -71,8 +72,10 @@ def test_center_response_matches_direct_per_cell_sum():
 def test_cell_max_response_bounds_the_centre_response():
     rng = np.random.default_rng(12)
     frames = free_field(np.array([0.1, 0.2, 0.9]), MICS, rng)
-    lmax = SpatialLikelihood(GRID, FS, C, level_background=False).compute(frames, IDS, MICS)
-    lcen = SpatialLikelihood(GRID, FS, C, cell_response='center').compute(frames, IDS, MICS)
+    lmax = SpatialLikelihood(GRID, FS, C, LikelihoodSettings(level_background=False)).compute(frames, IDS,
+                                                                                              MICS)
+    lcen = SpatialLikelihood(GRID, FS, C, LikelihoodSettings(cell_response='center')).compute(frames, IDS,
+                                                                                              MICS)
     # the maximum over a cell's delay span is never below its centre value
     assert np.all(lmax >= lcen - 1e-5)
 
@@ -87,7 +90,7 @@ def test_level_background_removes_the_span_bias_of_cells_inside_the_array():
     biased, unbiased = [], []
     for _ in range(4):
         frames = rng.normal(size=(4, N))
-        plain = SpatialLikelihood(GRID, FS, C, level_background=False)
+        plain = SpatialLikelihood(GRID, FS, C, LikelihoodSettings(level_background=False))
         lp = plain.compute(frames, IDS[:4], mics)
         lb = SpatialLikelihood(GRID, FS, C).compute(frames, IDS[:4], mics)
         if spans is None:
@@ -108,7 +111,7 @@ def test_lookup_rebuilds_only_for_the_moved_microphone():
     mics = MICS[:4].copy()
     ids = IDS[:4]
     frames = free_field(np.array([0.0, 0.5, 1.0]), mics, rng)
-    sl = SpatialLikelihood(GRID, FS, C, move_tolerance=0.005)
+    sl = SpatialLikelihood(GRID, FS, C, LikelihoodSettings(move_tolerance=0.005))
     sl.compute(frames, ids, mics)
     assert sl.n_lookup_rebuilds == 6
     index_before = {k: sl._lookups[k].index for k in sl.cached_pairs}
@@ -134,7 +137,7 @@ def test_pairs_built_together_equal_pairs_built_alone(cell_response):
     rng = np.random.default_rng(5)
     mics = rng.uniform(GRID.min, GRID.max, (5, 3))
     mics[4] = mics[1]   # two microphones at one place share a slot
-    sl = SpatialLikelihood(GRID, FS, C, cell_response=cell_response)
+    sl = SpatialLikelihood(GRID, FS, C, LikelihoodSettings(cell_response=cell_response))
     requests = [(mics[a], mics[b]) for a in range(5) for b in range(a + 1, 5) if a != 1 or b != 4]
     together = sl._build_lookups(requests)
     for (pa, pb), lookup in zip(requests, together):

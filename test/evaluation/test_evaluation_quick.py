@@ -22,10 +22,12 @@ import sys
 import numpy as np
 import pytest
 
+from dynarray_ros.acoustics.source_extraction import ExtractionSettings
 from dynarray_ros.acoustics.source_localization import SourceLocalizer
 from dynarray_ros.core.microphone import KnownMicrophone
 from dynarray_ros.core.spatial_grid import GridSpec
-from dynarray_ros.evaluation import experiments as ev
+from dynarray_ros.evaluation import sound_levels
+from dynarray_ros.evaluation import trial_statistics
 from dynarray_ros.simulation.acoustic_simulator import ShoeboxRoom, source_signal
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -35,7 +37,7 @@ TARGET_B = 0.15
 
 
 def test_a_weighting_reference_values():
-    a = ev.a_weighting_db([100.0, 1000.0, 4000.0])
+    a = sound_levels.a_weighting_db([100.0, 1000.0, 4000.0])
     np.testing.assert_allclose(a, [-19.1, 0.0, 1.0], atol=0.1)
 
 
@@ -45,14 +47,14 @@ def test_acoustics_reach_the_requested_dba_levels(reference):
     room = ShoeboxRoom(np.array([6.0, 5.0, 3.0]), 0.4, seed=1)
     sig = source_signal('radio', 6.0, fs, 1)
     mics = np.array([[2.0, 2.0, 1.0], [4.0, 3.0, 1.5], [0.8, 1.0, 0.8]])
-    levels = ev.Levels(ego_dba=None, source_reference=reference)
-    ac = ev.build_acoustics(room, np.array([3.0, 2.5, 1.2]), fs, sig, levels, mics, seed=2)
+    levels = sound_levels.Levels(ego_dba=None, source_reference=reference)
+    ac = sound_levels.build_acoustics(room, np.array([3.0, 2.5, 1.2]), fs, sig, levels, mics, seed=2)
     comp = ac.render_components(mics, 2.5, int(2 * fs), include=('source', 'ambient', 'sensor'))
     if reference == '1m':
-        src_a = ev.a_weighted_level(sig[:int(4 * fs)], fs)   # the direct sound 1 m away: 65 dBA
+        src_a = sound_levels.a_weighted_level(sig[:int(4 * fs)], fs)   # the direct sound 1 m away: 65 dBA
     else:
-        src_a = np.mean(ev.a_weighted_level(comp['source'], fs))   # at the microphones: 65 dBA
-    amb_a = np.mean(ev.a_weighted_level(comp['ambient'], fs))
+        src_a = np.mean(sound_levels.a_weighted_level(comp['source'], fs))   # at the microphones: 65 dBA
+    amb_a = np.mean(sound_levels.a_weighted_level(comp['ambient'], fs))
     assert amb_a - src_a == pytest.approx(49.0 - 65.0, abs=1.0)
     sensor = 10 * np.log10(np.mean(comp['sensor'] ** 2))
     assert sensor - ac.ambient_noise_db == pytest.approx(-30.0, abs=0.5)
@@ -65,8 +67,8 @@ def test_per_position_log_odds_add_up_to_the_sequential_grid():
     fs = 11025.0
     positions = [np.array([[-0.5, -0.6, 0.3], [0.6, -0.4, 0.5]]),
                  np.array([[-0.7, 0.5, 0.8], [0.4, 0.7, 0.2]])]
-    seq = SourceLocalizer(grid, fs, extract_every_packet=False)
-    each = SourceLocalizer(grid, fs, extract_every_packet=False)
+    seq = SourceLocalizer(grid, fs, extraction=ExtractionSettings(every_packet=False))
+    each = SourceLocalizer(grid, fs, extraction=ExtractionSettings(every_packet=False))
     parts = []
     for k, pos in enumerate(positions):
         known = {n: KnownMicrophone(n, i, pos[i], 0.0) for i, n in enumerate(('a', 'b'))}
@@ -82,9 +84,9 @@ def test_per_position_log_odds_add_up_to_the_sequential_grid():
 
 def test_acceptance_threshold_and_curves():
     L = [10.0, 50.0, 20.0, 40.0, 30.0]
-    thr = ev.acceptance_threshold(L, 0.8)
+    thr = trial_statistics.acceptance_threshold(L, 0.8)
     assert thr == 20.0 and np.mean(np.array(L) >= thr) == pytest.approx(0.8)
-    cur = ev.threshold_curves(L, [0.1, 0.5, 0.1, 0.3, 0.1], [0.0, 25.0, 60.0])
+    cur = trial_statistics.threshold_curves(L, [0.1, 0.5, 0.1, 0.3, 0.1], [0.0, 25.0, 60.0])
     np.testing.assert_allclose(cur['accepted'], [1.0, 0.6, 0.0])
     np.testing.assert_allclose(cur['positive'], [0.6, 0.2, 0.0])
     np.testing.assert_allclose(cur['negative'], [0.4, 0.4, 0.0])

@@ -1,0 +1,216 @@
+# Copyright 2026 dynarray_ros developers
+# Licensed under the Apache License, Version 2.0
+"""
+Sub-cell source refinement: each cluster placed and ranked by its direct + floor-image GCC-PHAT energy.
+
+Why: a cell's likelihood is the largest energy over the delays its volume spans
+(``SpatialLikelihood``'s ``cell_response='max'``), so a pair's shell is a cell or two thick and shells
+that cross at a grazing angle leave a long cluster of cells at full evidence whose centroid can be far
+from where the delays actually meet; and a geometry with as many unknowns as TDOAs (two microphones
+moved to three places in 3D: three shells) meets in two or more points whose direct evidence is equal.
+The summed GCC-PHAT tables of a ``FloorReflection`` give the exact energy at any point: at its
+direct-path TDOAs and at its floor image's (every pair also hears the floor reflection, which a ghost
+intersection does not reproduce).  Its sum is the score of a source model with one floor reflection:
+each packet's GCC-PHAT energy at a delay taken as a log-likelihood, the score is the log-likelihood of
+a source at the point, summed over packets.
+
+For every cluster (the first ``max_clusters`` by ``L_c``; of each, its ``max_cells`` highest cells) the
+energy ``E = E_direct + image_weight * E_image`` is evaluated on ``subdivisions ** 3`` points per cell;
+up to ``per_cluster`` maxima at least ``separation`` apart are taken and each is refined on a cube of
++-``search_radius`` at ``search_step``.  Each cluster is then placed at its best point (``centroid``; the
+weighted centroid is kept in ``weighted_centroid``), scored with ``E`` (``score``) and given ``margin``:
+``E`` minus the best ``E`` of every candidate point farther than ``separation`` from it (the score
+itself when there is none), the log-likelihood ratio of the hypothesis against its strongest distinct
+competitor.
+"""
+
+from dataclasses import dataclass, replace
+from typing import ClassVar, List, Optional
+
+import numpy as np
+
+from dynarray_ros.acoustics.floor_reflection import EnergyCache, FloorReflection
+from dynarray_ros.acoustics.source_extraction import SourceCluster
+from dynarray_ros.acoustics.tunable_checks import check_fields
+from dynarray_ros.core.spatial_grid import GridSpec
+from dynarray_ros.core.tunables import tunable
+
+#: weight of a hypothesis's floor-image energy against its direct-path energy
+DEFAULT_IMAGE_WEIGHT = 0.5
+
+
+@dataclass(frozen=True)
+class RefinementSettings:
+    """Tunables of the sub-cell refinement and of the floor-reflection store (``tuning.refinement``)."""
+
+    SECTION: ClassVar[str] = 'refinement'
+    enabled: bool = tunable(True, 'place and rank the clusters by direct + floor-image energy (else weighted '
+                                  'centroids by L_c, mirror ties broken by floor evidence)')
+    floor_reflection: bool = tunable(True, 'keep the summed GCC-PHAT tables for the floor-reflection '
+                                           'evidence (off: clusters by L_c only)')
+    floor_height: float = tunable(0.0, 'world z of the floor', 'm', lo=-100, hi=100)
+    mirror_tie: float = tunable(0.02, 'without refinement: clusters whose peak log-odds is within this '
+                                      'fraction of the best peak count as tied', lo=0, hi=1)
+    subdivisions: int = tunable(3, 'points per cell edge (3: 3.3 cm apart on a 0.1 m grid, about a GCC-PHAT '
+                                   'main lobe of path)', lo=1, hi=16)
+    separation: float = tunable(0.2, 'candidate points closer than this count as one hypothesis', 'm',
+                                lo=0, hi=100)
+    per_cluster: int = tunable(4, 'candidate maxima taken per cluster', lo=1, hi=64)
+    max_clusters: int = tunable(8, 'clusters refined (the first by L_c; the rest follow unrefined)',
+                                lo=1, hi=1000)
+    max_cells: int = tunable(256, 'highest cells of a cluster scored', lo=1, hi=1000000)
+    search_radius: float = tunable(0.02, 'half width of the local search around each candidate', 'm',
+                                   lo=0, hi=1)
+    search_step: float = tunable(0.01, 'spacing of the local search points', 'm', lo=1e-4, hi=1)
+    image_weight: float = tunable(DEFAULT_IMAGE_WEIGHT, "weight of the floor-image energy against the direct "
+                                  "path's (0: direct path only); the reflection arrives weaker than the "
+                                  "direct sound (longer path, floor absorption)", lo=0, hi=10)
+    max_geometries: int = tunable(64, 'microphone geometries whose tables are kept (oldest dropped)',
+                                  lo=1, hi=100000)
+    neighbourhood: float = tunable(0.06, 'half width of the cube searched for the best direct energy when '
+                                         'a mirror tie is scored', 'm', lo=0, hi=1)
+    neighbourhood_step: float = tunable(0.02, 'spacing of the points in that cube', 'm', lo=1e-4, hi=1)
+    image_separation: float = tunable(0.06, "path difference below which a pair's floor-image TDOA is not "
+                                            'counted (two samples at 11025 Hz, the GCC-PHAT main lobe)', 'm',
+                                      lo=0, hi=1)
+
+    def __post_init__(self):
+        """Check every field's range and that the local search steps fit their cubes."""
+        check_fields(self)
+        if self.search_radius > 0 and self.search_step > 2 * self.search_radius:
+            raise ValueError(f'search_step {self.search_step:g} m exceeds the search cube '
+                             f'(2 x search_radius = {2 * self.search_radius:g} m)')
+
+    @property
+    def cache_weight(self) -> Optional[float]:
+        """The image weight in ``EnergyCache``'s convention (None: the direct path only)."""
+        return self.image_weight if self.image_weight != 0.0 else None
+
+    def floor_store(self, speed_of_sound) -> Optional[FloorReflection]:
+        """An empty ``FloorReflection`` with these settings (None when ``floor_reflection`` is off)."""
+        if not self.floor_reflection:
+            return None
+        return FloorReflection(self.floor_height, speed_of_sound, max_geometries=self.max_geometries,
+                               neighbourhood=self.neighbourhood, step=self.neighbourhood_step,
+                               image_separation=self.image_separation)
+
+
+def _offsets(grid, n, step):
+    """Offsets (k, 3) m: ``n`` points per axis ``step`` m apart, centred; none along single-layer axes."""
+    axes = []
+    for i in range(3):
+        if grid.shape[i] > 1:
+            axes.append((np.arange(n) - (n - 1) / 2.0) * step)
+        else:
+            axes.append(np.zeros(1))
+    return np.stack(np.meshgrid(*axes, indexing='ij'), axis=-1).reshape(-1, 3)
+
+
+class _CandidatePoints:
+    """
+    The point sets ``EnergyCache`` scores: sub-cell points of a cell, fine search cubes around one of them.
+
+    Keys: ``(cell_key, cell)`` names the ``subdivisions ** 3`` points of a cell; ``(fine_key, cell, j)``
+    the search cube around sub-cell point ``j`` of ``cell``.
+    """
+
+    def __init__(self, grid: GridSpec, settings: RefinementSettings):
+        subdivisions = int(settings.subdivisions)
+        self.grid = grid
+        self.sub = _offsets(grid, subdivisions, grid.resolution / subdivisions)
+        n_fine = int(round(2 * settings.search_radius / settings.search_step)) + 1
+        self.fine = _offsets(grid, n_fine, settings.search_step)
+        self.cell_key = ('cell', subdivisions)
+        self.fine_key = ('fine', subdivisions, n_fine, float(settings.search_step))
+
+    def cells(self, keys):
+        """Sub-cell points of the cells named by ``keys``: list of (n_sub, 3) arrays, m."""
+        centres = self.grid.centers_of(np.array([key[1] for key in keys], dtype=np.intp))
+        return list(centres[:, None, :] + self.sub[None, :, :])
+
+    def cubes(self, keys):
+        """Search cubes of the sub-cell points named by ``keys``: list of (n_fine, 3) arrays, m."""
+        return [self.cells([(None, key[1])])[0][key[2]] + self.fine for key in keys]
+
+
+def _cluster_candidates(k, cluster, log_odds, points, cache, settings):
+    """Up to ``per_cluster`` refined maxima ``(score, point (3,), k)`` of one cluster, best first."""
+    cells = cluster.cell_indices
+    if cells.size > settings.max_cells:
+        cells = cells[np.argsort(-log_odds[cells], kind='stable')[:settings.max_cells]]
+    pts, e = cache.energy([(points.cell_key, int(i)) for i in cells], points.cells)
+    n_sub = len(points.sub)
+    out = []
+    for _ in range(int(settings.per_cluster)):
+        b = int(np.argmax(e))
+        if not np.isfinite(e[b]):
+            break
+        q, eq = cache.energy([(points.fine_key, int(cells[b // n_sub]), b % n_sub)], points.cubes)
+        j = int(np.argmax(eq))
+        out.append((float(eq[j]), q[j], k))
+        e[np.linalg.norm(pts - pts[b], axis=1) < settings.separation] = -np.inf
+    return out
+
+
+def _placed(head, candidates, separation):
+    """Each cluster of ``head`` at its best candidate, with ``score`` and ``margin``, best score first."""
+    scores = np.array([x[0] for x in candidates])
+    points = np.array([x[1] for x in candidates])
+    owner = np.array([x[2] for x in candidates])
+    out = []
+    for k, c in enumerate(head):
+        mine = np.flatnonzero(owner == k)
+        best = mine[np.argmax(scores[mine])]
+        far = np.linalg.norm(points - points[best], axis=1) > separation
+        rival = float(scores[far].max()) if far.any() else 0.0
+        out.append(replace(c, centroid=points[best].copy(), weighted_centroid=c.centroid,
+                           score=float(scores[best]), margin=float(scores[best]) - rival))
+    out.sort(key=lambda x: -x.score)
+    return out
+
+
+def refine_sources(grid: GridSpec, log_odds, clusters, floor: FloorReflection,
+                   settings: RefinementSettings = RefinementSettings(),
+                   cache: Optional[EnergyCache] = None) -> List[SourceCluster]:
+    """
+    Locate each cluster's source to sub-cell precision and rank the clusters (module docstring).
+
+    Parameters
+    ----------
+    grid : GridSpec
+    log_odds : ndarray (n_cells,)
+        The evidence the clusters were extracted from.
+    clusters : list[SourceCluster]
+        From ``extract_sources``.
+    floor : FloorReflection
+        The summed per-geometry GCC-PHAT tables of the packets behind ``log_odds``.
+    settings : RefinementSettings
+        Subdivisions, separation, work bounds, local search and image weight.
+    cache : EnergyCache or None
+        Keeps the energies of the points scored in the last call, so that a call after one more packet
+        reads only the geometries that changed (the fusion node's case); same results to rounding.  Its
+        ``image_weight`` must be ``settings.cache_weight``, and it must serve one grid only.
+
+    Returns
+    -------
+    list[SourceCluster]
+        The refined clusters by ``score`` descending, then the unrefined rest by ``L_c``; ``clusters``
+        unchanged when ``floor`` holds nothing.
+
+    """
+    clusters = list(clusters)
+    if not clusters or floor.n_geometries == 0:
+        return clusters
+    lo = np.asarray(log_odds, dtype=float)
+    if cache is None:
+        cache = EnergyCache(settings.cache_weight)
+    elif cache.image_weight != settings.cache_weight:
+        raise ValueError(f'the cache holds energies for image_weight {cache.image_weight}, '
+                         f'refine_sources was asked for {settings.image_weight}')
+    cache.start(floor)
+    points = _CandidatePoints(grid, settings)
+    head, tail = clusters[:settings.max_clusters], clusters[settings.max_clusters:]
+    candidates = []      # (score, point (3,), cluster index)
+    for k, c in enumerate(head):
+        candidates += _cluster_candidates(k, c, lo, points, cache, settings)
+    return _placed(head, candidates, settings.separation) + tail
