@@ -141,7 +141,7 @@ def simulated_angle_error(theta, baseline, error, sample_rate=11025.0, n_samples
     seed : int
         Randomness of the signal and noise.
     source_kind : str
-        ``acoustic_simulator.source_signal`` kind.
+        ``source_signals.source_signal`` kind.
     n_delays : int
         Delay-table length (2000: the paper's and the core's default).
 
@@ -152,7 +152,8 @@ def simulated_angle_error(theta, baseline, error, sample_rate=11025.0, n_samples
 
     """
     from dynarray_ros.acoustics.gcc_phat import gcc_phat_pairs
-    from dynarray_ros.simulation.acoustic_simulator import AcousticScene, source_signal
+    from dynarray_ros.simulation.acoustic_simulator import AcousticScene
+    from dynarray_ros.simulation.source_signals import source_signal
 
     d, e = float(baseline), float(error)
     if d + e <= 0:

@@ -34,7 +34,8 @@ from dynarray_ros.core.spatial_grid import GridSpec
 from dynarray_ros.evaluation.experiments import CameraRig, markers_overlap, robot_pose, VARIANTS
 from dynarray_ros.evaluation.scenes import DEFAULT_GRID, draw_room, room_origin
 from dynarray_ros.evaluation.sound_levels import build_acoustics, Levels
-from dynarray_ros.simulation.acoustic_simulator import ShoeboxRoom, source_signal
+from dynarray_ros.simulation.room_acoustics import ShoeboxRoom
+from dynarray_ros.simulation.source_signals import source_signal
 
 COMBINATION_SIZES = (3, 4, 5)
 #: tries at placing the source, and the microphone pairs, before a trial's seed is given up

@@ -24,8 +24,9 @@ from dynarray_ros.acoustics.source_extraction import ExtractionSettings
 from dynarray_ros.acoustics.source_localization import SourceLocalizer
 from dynarray_ros.core.microphone import KnownMicrophone
 from dynarray_ros.core.spatial_grid import GridSpec
-from dynarray_ros.simulation.acoustic_simulator import (AcousticScene, perturb_positions, ShoeboxRoom,
-                                                        source_signal)
+from dynarray_ros.simulation.acoustic_simulator import AcousticScene, perturb_positions
+from dynarray_ros.simulation.room_acoustics import ShoeboxRoom
+from dynarray_ros.simulation.source_signals import source_signal
 
 # the robot microphones and the ego-noise source in the base frame, m (as in config/array.yaml and the
 # default simulation scenario)
@@ -67,7 +68,7 @@ class EvaluationScene:
         s.
     source_position : ndarray (3,)
     source_kind : str
-        ``acoustic_simulator.source_signal`` kind.
+        ``source_signals.source_signal`` kind.
     robot_poses : ndarray (n_locations, 3)
         Robot base x (m), y (m) and yaw (rad) at each recording location.
     robot_microphones : dict

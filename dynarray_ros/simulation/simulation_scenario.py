@@ -565,7 +565,9 @@ class SimulatedWorld:
 
     def __init__(self, scenario, array_config, run_tour=True, render_options=None):
         # the heavy core modules are only needed once a scene is actually played
-        from dynarray_ros.simulation.acoustic_simulator import AcousticScene, ShoeboxRoom, source_signal
+        from dynarray_ros.simulation.acoustic_simulator import AcousticScene
+        from dynarray_ros.simulation.room_acoustics import ShoeboxRoom
+        from dynarray_ros.simulation.source_signals import source_signal
         from dynarray_ros.simulation.camera_renderer import RenderOptions
         from dynarray_ros.vision.camera_model import CameraModel
 

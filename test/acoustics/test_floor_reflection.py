@@ -14,7 +14,9 @@ from dynarray_ros.acoustics.source_refinement import RefinementSettings
 from dynarray_ros.acoustics.spatial_likelihood import SpatialLikelihood
 from dynarray_ros.core.microphone import KnownMicrophone
 from dynarray_ros.core.spatial_grid import GridSpec
-from dynarray_ros.simulation.acoustic_simulator import AcousticScene, ShoeboxRoom, source_signal
+from dynarray_ros.simulation.acoustic_simulator import AcousticScene
+from dynarray_ros.simulation.room_acoustics import ShoeboxRoom
+from dynarray_ros.simulation.source_signals import source_signal
 
 FS = 11025.0
 C = 343.0

@@ -28,7 +28,8 @@ from dynarray_ros.core.microphone import KnownMicrophone
 from dynarray_ros.core.spatial_grid import GridSpec
 from dynarray_ros.evaluation import sound_levels
 from dynarray_ros.evaluation import trial_statistics
-from dynarray_ros.simulation.acoustic_simulator import ShoeboxRoom, source_signal
+from dynarray_ros.simulation.room_acoustics import ShoeboxRoom
+from dynarray_ros.simulation.source_signals import source_signal
 
 ROOT = Path(__file__).resolve().parents[2]
 TARGET_3D = {3: 0.25, 4: 0.18, 5: 0.15}

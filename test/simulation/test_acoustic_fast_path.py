@@ -13,6 +13,10 @@ import pytest
 from scipy import signal as sps
 
 from dynarray_ros.simulation import acoustic_simulator as sim
+from dynarray_ros.simulation import fractional_delay
+from dynarray_ros.simulation import noise_signals
+from dynarray_ros.simulation import room_acoustics
+from dynarray_ros.simulation import source_signals
 
 FS = 11025.0
 
@@ -20,7 +24,7 @@ FS = 11025.0
 def test_tabulated_taps_equal_the_direct_formula():
     rng = np.random.default_rng(0)
     f = np.concatenate([[0.0, 1e-12, 0.5, 1.0 - 1e-12], rng.uniform(0.0, 1.0, 5000)])
-    fast, direct = sim._fast_taps(f), sim.fractional_delay_taps(f)
+    fast, direct = fractional_delay.fast_taps(f), fractional_delay.fractional_delay_taps(f)
     assert np.max(np.abs(fast - direct)) < 1e-12
     # they still sum to one (a delayed impulse keeps its DC gain) and peak at the nearest sample
     np.testing.assert_allclose(fast.sum(axis=1), 1.0, atol=2e-3)
@@ -30,7 +34,8 @@ def test_tabulated_taps_equal_the_direct_formula():
                                                           ([5.0, 4.0, 2.7], 0.5, None, 0.4),
                                                           ([6.0, 5.0, 3.0], 0.3, 4, None)])
 def test_fast_impulse_response_equals_the_reference(dims, rt60, max_order, floor):
-    room = sim.ShoeboxRoom(dims, rt60, max_images=1500, max_order=max_order, seed=3, floor_reflection=floor)
+    room = room_acoustics.ShoeboxRoom(dims, rt60, max_images=1500, max_order=max_order, seed=3,
+                                      floor_reflection=floor)
     rng = np.random.default_rng(int(rt60 * 100))
     for _ in range(3):
         src = rng.uniform(0.3, np.array(dims) - 0.3)
@@ -41,14 +46,14 @@ def test_fast_impulse_response_equals_the_reference(dims, rt60, max_order, floor
         np.testing.assert_array_equal(ord_fast, ord_ref)
         np.testing.assert_array_equal(room._images(src)[2], room._reference_images(src)[2])
         fast = room.impulse_response(src, mic, FS)
-        ref = room._reference_impulse_response(src, mic, FS)
+        ref = room.reference_impulse_response(src, mic, FS)
         assert fast.lead == ref.lead and fast.taps.shape == ref.taps.shape
         assert np.max(np.abs(fast.taps - ref.taps)) < 1e-12 * np.max(np.abs(ref.taps))
 
 
 def test_fast_rendering_equals_the_reference_while_microphones_move():
-    room = sim.ShoeboxRoom([8.0, 8.0, 3.0], 0.25, max_images=1500, seed=7)
-    scene = sim.AcousticScene(room, [5.2, 4.7, 1.0], FS, sim.source_signal('speech', 3.0, FS, 1),
+    room = room_acoustics.ShoeboxRoom([8.0, 8.0, 3.0], 0.25, max_images=1500, seed=7)
+    scene = sim.AcousticScene(room, [5.2, 4.7, 1.0], FS, source_signals.source_signal('speech', 3.0, FS, 1),
                               ambient_noise_db=-30.0, ego_noise_db=-25.0, sensor_noise_db=-50.0,
                               n_diffuse_directions=32, seed=7)
     ref = sim.AcousticScene(room, [5.2, 4.7, 1.0], FS, scene.source_signal, ambient_noise_db=-30.0,
@@ -69,7 +74,7 @@ def test_fast_rendering_equals_the_reference_while_microphones_move():
 
 
 def test_free_field_rendering_equals_the_reference():
-    sig = sim.source_signal('noise', 2.0, FS, 4)
+    sig = source_signals.source_signal('noise', 2.0, FS, 4)
     a = sim.AcousticScene(None, [0.0, 0.0, 1.0], FS, sig, ego_noise_db=-10.0, seed=2)
     b = sim.AcousticScene(None, [0.0, 0.0, 1.0], FS, sig, ego_noise_db=-10.0, seed=2)
     b.fast = False
@@ -89,7 +94,7 @@ def test_ego_noise_has_its_spectrum_and_is_coherent_between_microphones():
     # 0 dB is unit power 1 m from the source; amplitude falls as 1 / r
     np.testing.assert_allclose(np.mean(x ** 2, axis=1) * r ** 2, 1.0, rtol=0.05)
     f, pxx = sps.welch(x[0] * r[0], FS, nperseg=1024)
-    taps = sim.spectrum_filter('ego', FS)
+    taps = noise_signals.spectrum_filter('ego', FS)
     _, h = sps.freqz(taps, worN=f, fs=FS)
     tones = scene._ego._tones
     noise_power = 1.0 - sum(0.5 * a * a for _, a, _ in tones)

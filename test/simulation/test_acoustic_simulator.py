@@ -7,6 +7,8 @@ import pytest
 from scipy import signal as sps
 
 from dynarray_ros.simulation import acoustic_simulator as sim
+from dynarray_ros.simulation import room_acoustics
+from dynarray_ros.simulation import source_signals
 
 FS = 11025.0
 C = 343.0
@@ -54,7 +56,7 @@ def test_amplitude_falls_as_one_over_distance():
 
 
 def test_image_sources_mirror_the_source_in_each_wall():
-    room = sim.ShoeboxRoom([5.0, 4.0, 3.0], 0.4, late_tail=False)
+    room = room_acoustics.ShoeboxRoom([5.0, 4.0, 3.0], 0.4, late_tail=False)
     src = np.array([1.0, 1.5, 1.2])
     pos, order = room.image_sources(src)
     np.testing.assert_allclose(pos[order == 0], [src])
@@ -76,8 +78,8 @@ def test_image_sources_mirror_the_source_in_each_wall():
 @pytest.mark.parametrize('floor', [0.0, 0.5])
 def test_floor_reflection_coefficient_scales_only_the_floor_images(floor):
     src, mic = np.array([1.0, 1.5, 1.2]), np.array([3.0, 2.0, 1.0])
-    walls = sim.ShoeboxRoom([5.0, 4.0, 3.0], 0.4, late_tail=False)
-    room = sim.ShoeboxRoom([5.0, 4.0, 3.0], 0.4, late_tail=False, floor_reflection=floor)
+    walls = room_acoustics.ShoeboxRoom([5.0, 4.0, 3.0], 0.4, late_tail=False)
+    room = room_acoustics.ShoeboxRoom([5.0, 4.0, 3.0], 0.4, late_tail=False, floor_reflection=floor)
     assert room.reflection == walls.reflection          # RT60 still sets the walls
     ir = room.impulse_response(src, mic, FS)
 
@@ -101,7 +103,7 @@ def test_floor_reflection_coefficient_scales_only_the_floor_images(floor):
     np.testing.assert_array_equal(n_floor[np.all(np.isclose(pos, [1.0, 1.5, 7.2]), axis=1)], [1])
     assert np.all(n_floor <= order)
     with pytest.raises(ValueError, match='floor_reflection'):
-        sim.ShoeboxRoom([5.0, 4.0, 3.0], 0.4, floor_reflection=1.5)
+        room_acoustics.ShoeboxRoom([5.0, 4.0, 3.0], 0.4, floor_reflection=1.5)
 
 
 @pytest.mark.parametrize('rt60', [0.3, 0.4, 0.5])
@@ -109,28 +111,28 @@ def test_measured_rt60_matches_parameter(rt60):
     rng = np.random.default_rng(int(rt60 * 100))
     for _ in range(2):
         dims = rng.uniform([5.0, 5.0, 2.7], [8.0, 8.0, 3.3])
-        room = sim.ShoeboxRoom(dims, rt60, seed=int(rng.integers(1000)))
+        room = room_acoustics.ShoeboxRoom(dims, rt60, seed=int(rng.integers(1000)))
         src = rng.uniform(0.5, dims - 0.5)
         mic = rng.uniform(0.5, dims - 0.5)
         ir = room.impulse_response(src, mic, FS)
         assert len(ir.taps) <= room.rir_length(FS)
-        assert sim.schroeder_rt60(ir.taps, FS) == pytest.approx(rt60, rel=0.15)
+        assert room_acoustics.schroeder_rt60(ir.taps, FS) == pytest.approx(rt60, rel=0.15)
 
 
 def test_eyring_and_sabine_absorption_formulas():
     dims = np.array([6.0, 5.0, 3.0])
     v, s = 90.0, 2 * (30.0 + 18.0 + 15.0)
-    sab = sim.ShoeboxRoom(dims, 0.4, absorption_model='sabine')
-    eyr = sim.ShoeboxRoom(dims, 0.4, absorption_model='eyring')
+    sab = room_acoustics.ShoeboxRoom(dims, 0.4, absorption_model='sabine')
+    eyr = room_acoustics.ShoeboxRoom(dims, 0.4, absorption_model='eyring')
     assert sab.absorption == pytest.approx(0.161 * v / (s * 0.4), rel=1e-3)
     assert eyr.absorption == pytest.approx(1 - np.exp(-0.161 * v / (s * 0.4)), rel=1e-3)
     # a longer reverberation time means less absorption
-    assert sim.ShoeboxRoom(dims, 0.6).absorption < sim.ShoeboxRoom(dims, 0.3).absorption
+    assert room_acoustics.ShoeboxRoom(dims, 0.6).absorption < room_acoustics.ShoeboxRoom(dims, 0.3).absorption
 
 
 def test_consecutive_packets_continue_seamlessly():
-    room = sim.ShoeboxRoom([6.0, 5.0, 3.0], 0.4, seed=3)
-    scene = sim.AcousticScene(room, [2.0, 2.0, 1.5], FS, sim.source_signal('speech', 3.0, FS, 1),
+    room = room_acoustics.ShoeboxRoom([6.0, 5.0, 3.0], 0.4, seed=3)
+    scene = sim.AcousticScene(room, [2.0, 2.0, 1.5], FS, source_signals.source_signal('speech', 3.0, FS, 1),
                               ambient_noise_db=-20.0, ego_noise_db=-10.0, sensor_noise_db=-40.0, seed=5)
     mics = np.array([[3.0, 3.0, 1.2], [3.3, 3.0, 1.2], [4.0, 1.0, 0.5]])
     ego = [3.1, 3.0, 0.4]
@@ -161,8 +163,8 @@ def test_diffuse_noise_coherence_is_sinc(d):
 
 
 def test_noise_levels_and_snr_calibration():
-    room = sim.ShoeboxRoom([6.0, 6.0, 3.0], 0.35, seed=1)
-    scene = sim.AcousticScene(room, [1.5, 4.0, 1.3], FS, sim.source_signal('radio', 4.0, FS, 2),
+    room = room_acoustics.ShoeboxRoom([6.0, 6.0, 3.0], 0.35, seed=1)
+    scene = sim.AcousticScene(room, [1.5, 4.0, 1.3], FS, source_signals.source_signal('radio', 4.0, FS, 2),
                               ambient_noise_db=-20.0, ego_noise_db=-15.0, sensor_noise_db=-45.0, seed=2)
     mics = np.array([[4.0, 2.0, 1.2], [4.0, 2.3, 1.2], [2.5, 1.0, 0.8], [5.0, 4.5, 1.5]])
     ego = np.array([4.2, 2.15, 0.4])
@@ -182,16 +184,16 @@ def test_noise_levels_and_snr_calibration():
 
 
 def test_source_signals_are_broadband_and_shaped_like_their_kind():
-    for kind in sim.SIGNAL_KINDS:
-        a = sim.source_signal(kind, 4.0, FS, np.random.default_rng(11))
-        b = sim.source_signal(kind, 4.0, FS, np.random.default_rng(11))
+    for kind in source_signals.SIGNAL_KINDS:
+        a = source_signals.source_signal(kind, 4.0, FS, np.random.default_rng(11))
+        b = source_signals.source_signal(kind, 4.0, FS, np.random.default_rng(11))
         np.testing.assert_array_equal(a, b)
         assert a.shape == (int(4 * FS),)
         assert np.sqrt(np.mean(a ** 2)) == pytest.approx(1.0)
         f, p = sps.welch(a, FS, nperseg=1024)
         assert np.sum(p[f > 1000]) > 0.02 * np.sum(p), kind           # broadband, not a hum
-    speech = sim.source_signal('speech', 10.0, FS, 3)
-    music = sim.source_signal('music', 10.0, FS, 3)
+    speech = source_signals.source_signal('speech', 10.0, FS, 3)
+    music = source_signals.source_signal('music', 10.0, FS, 3)
 
     def frame_db(x):
         e = np.mean(x[:len(x) // 256 * 256].reshape(-1, 256) ** 2, axis=1)
@@ -216,12 +218,12 @@ def test_perturb_positions_has_the_requested_spread():
 
 def test_bad_input_is_rejected_with_a_clear_message():
     with pytest.raises(ValueError, match='unknown signal kind'):
-        sim.source_signal('opera', 1.0, FS, 0)
+        source_signals.source_signal('opera', 1.0, FS, 0)
     with pytest.raises(ValueError, match='dimensions'):
-        sim.ShoeboxRoom([5.0, -1.0, 3.0], 0.4)
+        room_acoustics.ShoeboxRoom([5.0, -1.0, 3.0], 0.4)
     with pytest.raises(ValueError, match='too short'):
-        sim.ShoeboxRoom([5.0, 5.0, 3.0], 0.01, absorption_model='sabine')
-    room = sim.ShoeboxRoom([5.0, 5.0, 3.0], 0.4)
+        room_acoustics.ShoeboxRoom([5.0, 5.0, 3.0], 0.01, absorption_model='sabine')
+    room = room_acoustics.ShoeboxRoom([5.0, 5.0, 3.0], 0.4)
     with pytest.raises(ValueError, match='outside the room'):
         sim.AcousticScene(room, [6.0, 1.0, 1.0], FS, np.ones(100))
     scene = sim.AcousticScene(room, [1.0, 1.0, 1.0], FS, np.ones(100))
