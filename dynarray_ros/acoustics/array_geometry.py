@@ -128,37 +128,16 @@ def analyze_geometry(positions, names=None, grid: Optional[GridSpec] = None,
     if len(names) != n:
         raise ValueError(f'{len(names)} names for {n} positions')
     report = GeometryReport(names=names, rank=0, point=p.mean(axis=0) if n else np.zeros(3))
-    warnings = report.warnings
-
-    # degenerate pairs; the distinct positions are what the rank is about
-    distinct = []
-    for a in range(n):
-        for b in range(a + 1, n):
-            dist = float(np.linalg.norm(p[a] - p[b]))
-            if dist < min_separation:
-                report.degenerate_pairs.append((names[a], names[b], dist))
-        if all(np.linalg.norm(p[a] - p[k]) >= min_separation for k in distinct):
-            distinct.append(a)
-    for a, b, dist in report.degenerate_pairs:
-        warnings.append(f'microphones {a} and {b} are at the same place ({dist * 1000:.2f} mm apart): their '
-                        f'pair carries no delay information and is dropped')
-
+    distinct = _note_degenerate_pairs(report, p, min_separation)
     if grid is not None and n:
-        inside = grid.index_of(p) >= 0
-        report.outside_grid = [names[i] for i in np.flatnonzero(~inside)]
-        if report.outside_grid:
-            warnings.append(f'microphone{"s" if len(report.outside_grid) > 1 else ""} '
-                            f'{", ".join(report.outside_grid)} outside the grid {grid.min.tolist()}..'
-                            f'{grid.max.tolist()} m: still used, but a source near '
-                            f'{"them" if len(report.outside_grid) > 1 else "it"} may be outside the grid')
-
+        _note_outside_grid(report, p, grid)
     q = p[distinct]
     k = q.shape[0]
     if k < 2:
         report.rank = 0
         report.resolvable = (f'{n} microphone{"s" if n != 1 else ""} at {"one place" if n else "no place"}: '
                              f'no delay information, nothing is resolvable')
-        warnings.append(report.resolvable)
+        report.warnings.append(report.resolvable)
         return report
     centre = q.mean(axis=0)
     report.point = centre
@@ -167,46 +146,83 @@ def analyze_geometry(positions, names=None, grid: Optional[GridSpec] = None,
     off_line = np.linalg.norm((q - centre) - np.outer((q - centre) @ vt[0], vt[0]), axis=1)
     line_thickness = float(off_line.max())
     if line_thickness <= tolerance:
-        report.rank = 1
-        report.collinear = True
-        report.axis = vt[0] * (1 if vt[0][np.argmax(np.abs(vt[0]))] > 0 else -1)
-        report.thickness = line_thickness
-        if k == 2:
-            pair = ', '.join(names[i] for i in distinct)
-            report.resolvable = (f'only two distinct microphone positions ({pair}): one delay, so only a '
-                                 f'hyperboloid about the axis {_fmt(report.axis)} is resolvable - in the '
-                                 f'far field the angle from that axis (a cone)')
-        else:
-            report.resolvable = (f'{k} microphones collinear along {_fmt(report.axis)}: only the angle from '
-                                 f'that axis is resolvable (a cone about it; rotations about the axis are '
-                                 f'invisible)')
-        warnings.append(report.resolvable)
-        return report
+        return _collinear(report, [names[i] for i in distinct], vt[0], line_thickness)
     normal = vt[2] if vt.shape[0] == 3 else np.cross(vt[0], vt[1])
     normal = normal / np.linalg.norm(normal)
     normal = normal * (1 if normal[np.argmax(np.abs(normal))] > 0 else -1)
     plane_thickness = float(np.max(np.abs((q - centre) @ normal)))
     if k == 3 or plane_thickness <= tolerance:
-        report.rank = 2
-        report.coplanar = True
-        report.normal = normal
-        report.thickness = plane_thickness
-        text = (f'{k} microphones coplanar (normal {_fmt(normal)}, through {_fmt(centre)} m): a source and '
-                f'its mirror image across that plane cannot be told apart (which side of the plane is '
-                f'unknown)')
-        if grid is not None:
-            frac = _mirror_fraction(grid, centre, normal)
-            report.mirror_in_grid_fraction = frac
-            if frac == 0.0:
-                text += '; the grid lies on one side of the plane, so this does not matter here'
-            else:
-                text += f'; {frac:.0%} of the grid cells have their mirror image inside the grid'
-        report.resolvable = text
-        if grid is None or report.mirror_in_grid_fraction:
-            warnings.append(text)
-        return report
+        return _coplanar(report, k, centre, normal, plane_thickness, grid)
     report.rank = 3
     report.thickness = plane_thickness
     report.resolvable = (f'{k} microphones span 3D (up to {plane_thickness:.3g} m off their best plane): '
                          f'3D positions are resolvable')
+    return report
+
+
+def _note_degenerate_pairs(report, p, min_separation):
+    """Record the pairs closer than ``min_separation`` m (and warn); return the distinct positions' rows."""
+    names = report.names
+    distinct = []
+    for a in range(p.shape[0]):
+        for b in range(a + 1, p.shape[0]):
+            dist = float(np.linalg.norm(p[a] - p[b]))
+            if dist < min_separation:
+                report.degenerate_pairs.append((names[a], names[b], dist))
+        if all(np.linalg.norm(p[a] - p[k]) >= min_separation for k in distinct):
+            distinct.append(a)
+    for a, b, dist in report.degenerate_pairs:
+        report.warnings.append(f'microphones {a} and {b} are at the same place ({dist * 1000:.2f} mm apart): '
+                               f'their pair carries no delay information and is dropped')
+    return distinct
+
+
+def _note_outside_grid(report, p, grid):
+    """Record (and warn about) the microphones outside the grid box."""
+    inside = grid.index_of(p) >= 0
+    out = [report.names[i] for i in np.flatnonzero(~inside)]
+    report.outside_grid = out
+    if out:
+        report.warnings.append(f'microphone{"s" if len(out) > 1 else ""} {", ".join(out)} outside the grid '
+                               f'{grid.min.tolist()}..{grid.max.tolist()} m: still used, but a source near '
+                               f'{"them" if len(out) > 1 else "it"} may be outside the grid')
+
+
+def _collinear(report, distinct_names, direction, thickness):
+    """Fill ``report`` for distinct positions on one line along ``direction`` (3,)."""
+    report.rank = 1
+    report.collinear = True
+    report.axis = direction * (1 if direction[np.argmax(np.abs(direction))] > 0 else -1)
+    report.thickness = thickness
+    if len(distinct_names) == 2:
+        report.resolvable = (f'only two distinct microphone positions ({", ".join(distinct_names)}): one '
+                             f'delay, so only a hyperboloid about the axis {_fmt(report.axis)} is resolvable '
+                             f'- in the far field the angle from that axis (a cone)')
+    else:
+        report.resolvable = (f'{len(distinct_names)} microphones collinear along {_fmt(report.axis)}: only '
+                             f'the angle from that axis is resolvable (a cone about it; rotations about the '
+                             f'axis are invisible)')
+    report.warnings.append(report.resolvable)
+    return report
+
+
+def _coplanar(report, k, centre, normal, thickness, grid):
+    """Fill ``report`` for ``k`` distinct positions in one plane (``normal`` (3,) through ``centre``)."""
+    report.rank = 2
+    report.coplanar = True
+    report.normal = normal
+    report.thickness = thickness
+    text = (f'{k} microphones coplanar (normal {_fmt(normal)}, through {_fmt(centre)} m): a source and '
+            f'its mirror image across that plane cannot be told apart (which side of the plane is '
+            f'unknown)')
+    if grid is not None:
+        frac = _mirror_fraction(grid, centre, normal)
+        report.mirror_in_grid_fraction = frac
+        if frac == 0.0:
+            text += '; the grid lies on one side of the plane, so this does not matter here'
+        else:
+            text += f'; {frac:.0%} of the grid cells have their mirror image inside the grid'
+    report.resolvable = text
+    if grid is None or report.mirror_in_grid_fraction:
+        report.warnings.append(text)
     return report

@@ -216,6 +216,40 @@ def decode_packet(fields, data, width, height, point_step, row_step, is_bigendia
         raise AudioPacketError(f'width (number of samples) must be positive, got {width}')
     if width > max_samples:
         raise AudioPacketError(f'width {width} samples exceeds the limit of {max_samples}')
+    specs = _checked_fields(fields, point_step)
+    buf = _checked_buffer(data, width, height, point_step, row_step)
+    names = [s[0] for s in specs]
+    keep, ignored, missing = names, [], []
+    if expected_names is not None:
+        known = set(expected_names)
+        keep = [n for n in names if n in known]
+        ignored = [n for n in names if n not in known]
+        missing = [n for n in expected_names if n not in set(names)]
+        if not keep:
+            raise AudioPacketError(f'no field is a microphone of the array: fields {names}, '
+                                   f'microphones {list(expected_names)}')
+    order = '>' if is_bigendian else '<'
+    offsets = {s[0]: s[1] for s in specs}
+    dtype = np.dtype({'names': keep, 'formats': [order + 'f4'] * len(keep),
+                      'offsets': [offsets[n] for n in keep], 'itemsize': point_step})
+    points = np.frombuffer(buf, dtype=dtype, count=width)
+    frames = np.empty((len(keep), width), dtype=np.float32)
+    for i, n in enumerate(keep):
+        frames[i] = points[n]  # converts to native byte order
+    finite = np.isfinite(frames)
+    nonfinite = ~finite.all(axis=1)
+    # constant = no variation among the finite samples (a channel without any finite sample counts too)
+    hi = np.where(finite, frames, -np.inf).max(axis=1)
+    lo = np.where(finite, frames, np.inf).min(axis=1)
+    constant = ~(hi > lo)
+    clipped_fraction = (np.abs(np.where(finite, frames, 0.0)) >= clip_level).mean(axis=1)
+    return DecodedPacket(frames=frames, names=list(keep), nonfinite=nonfinite, constant=constant,
+                         clipped_fraction=clipped_fraction, clipped=clipped_fraction > max_clipped_fraction,
+                         ignored_fields=ignored, missing_names=missing, byte_swapped=bool(is_bigendian))
+
+
+def _checked_fields(fields, point_step):
+    """``(name, offset, datatype, count)`` of every field: unique FLOAT32 channels tiling ``point_step``."""
     try:
         specs = [_field_tuple(f, i) for i, f in enumerate(fields)]
     except TypeError:
@@ -224,8 +258,7 @@ def decode_packet(fields, data, width, height, point_step, row_step, is_bigendia
         raise AudioPacketError('packet has no fields (no channels)')
     if len(specs) > MAX_CHANNELS:
         raise AudioPacketError(f'{len(specs)} fields exceed the limit of {MAX_CHANNELS} channels')
-    names = [s[0] for s in specs]
-    _check_names(names)
+    _check_names([s[0] for s in specs])
     for name, offset, datatype, count in specs:
         if datatype != FLOAT32:
             raise AudioPacketError(f'field {name!r} has datatype {DATATYPE_NAMES.get(datatype, datatype)}, '
@@ -245,6 +278,11 @@ def decode_packet(fields, data, width, height, point_step, row_step, is_bigendia
             where = (f'overlaps field {next_name!r}' if next_name
                      else f'does not fit in point_step {point_step}')
             raise AudioPacketError(f'point_step inconsistent: field {name!r} at offset {off} {where}')
+    return specs
+
+
+def _checked_buffer(data, width, height, point_step, row_step):
+    """``data`` as a byte memoryview of exactly ``row_step * height`` bytes (rows of ``width`` points)."""
     if row_step < width * point_step:
         raise AudioPacketError(f'row_step {row_step} is smaller than width*point_step = '
                                f'{width * point_step}')
@@ -258,36 +296,7 @@ def decode_packet(fields, data, width, height, point_step, row_step, is_bigendia
                                f'{expected_bytes}')
     if len(buf) > expected_bytes:
         raise AudioPacketError(f'data has {len(buf)} bytes, more than row_step*height = {expected_bytes}')
-
-    keep = names
-    ignored, missing = [], []
-    if expected_names is not None:
-        known = set(expected_names)
-        keep = [n for n in names if n in known]
-        ignored = [n for n in names if n not in known]
-        missing = [n for n in expected_names if n not in set(names)]
-        if not keep:
-            raise AudioPacketError(f'no field is a microphone of the array: fields {names}, '
-                                   f'microphones {list(expected_names)}')
-    order = '>' if is_bigendian else '<'
-    offsets = {s[0]: s[1] for s in specs}
-    dtype = np.dtype({'names': keep, 'formats': [order + 'f4'] * len(keep),
-                      'offsets': [offsets[n] for n in keep], 'itemsize': point_step})
-    points = np.frombuffer(buf, dtype=dtype, count=width)
-    frames = np.empty((len(keep), width), dtype=np.float32)
-    for i, n in enumerate(keep):
-        frames[i] = points[n]  # converts to native byte order
-
-    finite = np.isfinite(frames)
-    nonfinite = ~finite.all(axis=1)
-    # constant = no variation among the finite samples (a channel without any finite sample counts too)
-    hi = np.where(finite, frames, -np.inf).max(axis=1)
-    lo = np.where(finite, frames, np.inf).min(axis=1)
-    constant = ~(hi > lo)
-    clipped_fraction = (np.abs(np.where(finite, frames, 0.0)) >= clip_level).mean(axis=1)
-    return DecodedPacket(frames=frames, names=list(keep), nonfinite=nonfinite, constant=constant,
-                         clipped_fraction=clipped_fraction, clipped=clipped_fraction > max_clipped_fraction,
-                         ignored_fields=ignored, missing_names=missing, byte_swapped=bool(is_bigendian))
+    return buf
 
 
 def unpack_packet(fields, data, width, height, point_step, row_step, is_bigendian,

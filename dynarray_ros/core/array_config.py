@@ -314,14 +314,7 @@ def parse_array_config(doc) -> ArrayConfig:
     if world == base:
         raise ArrayConfigError(f'frames.base: must differ from frames.world ({world!r})')
 
-    cam = p.mapping(p.required(top, 'camera', 'camera'), 'camera', ('frame', 'position', 'orientation'))
-    cam_frame = p.string(p.required(cam, 'frame', 'camera.frame'), 'camera.frame')
-    cam_pos = p.vector(p.required(cam, 'position', 'camera.position'), 'camera.position', 3)
-    q = p.vector(p.required(cam, 'orientation', 'camera.orientation'), 'camera.orientation', 4)
-    try:
-        q = normalize_quaternion(q)
-    except ValueError as exc:
-        raise ArrayConfigError(f'camera.orientation: {exc}') from None
+    camera = _parse_camera(p, p.required(top, 'camera', 'camera'))
 
     fid = p.mapping(p.required(top, 'fiducials', 'fiducials'), 'fiducials', ('dictionary', 'size'))
     dictionary = p.string(p.required(fid, 'dictionary', 'fiducials.dictionary'), 'fiducials.dictionary')
@@ -332,16 +325,7 @@ def parse_array_config(doc) -> ArrayConfig:
     if not isinstance(mics_doc, list) or not mics_doc:
         raise ArrayConfigError(f'microphones: must be a non-empty list, got {_kind(mics_doc)}')
     mics = [_parse_microphone(p, m, f'microphones[{i}]') for i, m in enumerate(mics_doc)]
-    for attr, what in (('name', 'name'), ('channel', 'channel'), ('fiducial_id', 'fiducial_id')):
-        seen = {}
-        for i, m in enumerate(mics):
-            value = getattr(m, attr)
-            if value is None:
-                continue
-            if value in seen:
-                raise ArrayConfigError(f'microphones[{i}].{what}: {value!r} is already used by '
-                                       f'microphones[{seen[value]}]')
-            seen[value] = i
+    _check_unique(mics)
     if len(mics) < 2:
         p.warnings.append('microphones: fewer than two microphones, no time difference can be measured')
 
@@ -359,9 +343,35 @@ def parse_array_config(doc) -> ArrayConfig:
         warnings.warn(f'array file: {w}', ArrayConfigWarning, stacklevel=2)
     return ArrayConfig(sample_rate=sample_rate, packet_samples=packet_samples, speed_of_sound=c,
                        world_frame=world, base_frame=base,
-                       camera=CameraMount(cam_frame, cam_pos, q),
+                       camera=camera,
                        fiducials=FiducialConfig(dictionary, size), microphones=mics, grid=grid,
                        tuning=tuning, warnings=list(p.warnings))
+
+
+def _parse_camera(p, doc) -> CameraMount:
+    cam = p.mapping(doc, 'camera', ('frame', 'position', 'orientation'))
+    cam_frame = p.string(p.required(cam, 'frame', 'camera.frame'), 'camera.frame')
+    cam_pos = p.vector(p.required(cam, 'position', 'camera.position'), 'camera.position', 3)
+    q = p.vector(p.required(cam, 'orientation', 'camera.orientation'), 'camera.orientation', 4)
+    try:
+        q = normalize_quaternion(q)
+    except ValueError as exc:
+        raise ArrayConfigError(f'camera.orientation: {exc}') from None
+    return CameraMount(cam_frame, cam_pos, q)
+
+
+def _check_unique(mics):
+    # names, channels and marker ids each identify one microphone
+    for attr in ('name', 'channel', 'fiducial_id'):
+        seen = {}
+        for i, m in enumerate(mics):
+            value = getattr(m, attr)
+            if value is None:
+                continue
+            if value in seen:
+                raise ArrayConfigError(f'microphones[{i}].{attr}: {value!r} is already used by '
+                                       f'microphones[{seen[value]}]')
+            seen[value] = i
 
 
 def _parse_tuning(p, doc) -> Dict[str, dict]:

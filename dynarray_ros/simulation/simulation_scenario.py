@@ -264,6 +264,125 @@ def _mic_entries(array_config):
     return {m.name: m for m in array_config.microphones}
 
 
+def _parse_room(data):
+    room_d = _section(data, 'room', 'room')
+    dims = _vector(room_d.get('dimensions'), 'room.dimensions', 3)
+    if np.any(dims <= 0):
+        raise ScenarioError(f'room.dimensions: must be positive, got {dims.tolist()}')
+    room = RoomSpec(dims, _vector(room_d.get('origin', [0.0, 0.0, 0.0]), 'room.origin', 3),
+                    _number(room_d.get('rt60', 0.3), 'room.rt60', 0.0, strict=True),
+                    int(_number(room_d.get('max_images', 1500), 'room.max_images', 1)),
+                    _optional_number(room_d, 'floor_reflection', 'room.floor_reflection', 0.0))
+    if room.floor_reflection is not None and room.floor_reflection > 1.0:
+        raise ScenarioError(f'room.floor_reflection: must be <= 1, got {room.floor_reflection}')
+    return room
+
+
+def _parse_source(data, room):
+    src_d = _section(data, 'source', 'source')
+    source = SourceSpec(_vector(src_d.get('position'), 'source.position', 3),
+                        str(src_d.get('signal', 'noise')),
+                        _number(src_d.get('level_db', 65.0), 'source.level_db'))
+    if not room.contains(source.position)[0]:
+        raise ScenarioError(f'source.position: {source.position.tolist()} is outside the room')
+    return source
+
+
+def _parse_noise(data):
+    noise_d = _section(data, 'noise', 'noise', required=False)
+    return NoiseSpec(_number(noise_d.get('ambient_db', 35.0), 'noise.ambient_db'),
+                     _optional_number(noise_d, 'ego_db', 'noise.ego_db'),
+                     _vector(noise_d.get('ego_position', [-0.2, 0.0, 0.4]), 'noise.ego_position', 3),
+                     _optional_number(noise_d, 'sensor_db', 'noise.sensor_db'),
+                     int(_number(noise_d.get('diffuse_directions', 32), 'noise.diffuse_directions', 1)),
+                     _number(noise_d.get('full_scale_db', 94.0), 'noise.full_scale_db'))
+
+
+def _parse_camera(data):
+    cam_d = _section(data, 'camera', 'camera', required=False)
+    cam = SimCameraSpec()
+    # (keys, minimum, strict): sizes are whole pixels >= 1, focal lengths and rate positive
+    for keys, minimum, strict, kind in ((('width', 'height'), 1, False, int),
+                                        (('fx', 'fy', 'rate_hz'), 0.0, True, float),
+                                        (('cx', 'cy', 'pixel_noise'), 0.0, False, float)):
+        for k in keys:
+            if k in cam_d:
+                setattr(cam, k, kind(_number(cam_d[k], f'camera.{k}', minimum, strict)))
+    if 'cx' not in cam_d:
+        cam.cx = (cam.width - 1) / 2.0
+    if 'cy' not in cam_d:
+        cam.cy = (cam.height - 1) / 2.0
+    cam.encoding = str(cam_d.get('encoding', cam.encoding))
+    if cam.encoding not in CAMERA_ENCODINGS:
+        raise ScenarioError(f'camera.encoding: {cam.encoding!r} is not one of {", ".join(CAMERA_ENCODINGS)}')
+    return cam
+
+
+def _parse_robot(data):
+    robot_d = _section(data, 'robot', 'robot', required=False)
+    start_d = _section(robot_d, 'start', 'robot.start', required=False)
+    return RobotSpec(_vector(start_d.get('position', [0.0, 0.0]), 'robot.start.position', 2),
+                     _number(start_d.get('yaw', 0.0), 'robot.start.yaw'),
+                     _number(robot_d.get('max_linear_speed', 0.5), 'robot.max_linear_speed', 0.0, True),
+                     _number(robot_d.get('max_angular_speed', 1.2), 'robot.max_angular_speed', 0.0, True))
+
+
+def _marker_rotation(w, key, pos):
+    """World <- marker rotation (3, 3) of a wireless microphone entry: its orientation or face_towards."""
+    if 'orientation' in w:
+        q = _vector(w['orientation'], f'{key}.orientation', 4)
+        if np.linalg.norm(q) < 1e-9:
+            raise ScenarioError(f'{key}.orientation: zero quaternion')
+        return _quaternion_matrix(q)
+    if 'face_towards' in w:
+        return marker_rotation_facing(pos, _vector(w['face_towards'], f'{key}.face_towards', 3))
+    raise ScenarioError(f'{key}: give orientation [x, y, z, w] or face_towards [x, y, z]')
+
+
+def _parse_wireless_entry(w, key, array_config, room):
+    """One ``wireless_microphones`` entry (``key`` names it) as a `WirelessMicrophonePose`."""
+    if not isinstance(w, dict) or 'name' not in w:
+        raise ScenarioError(f'{key}: expected a mapping with a name')
+    name = str(w['name'])
+    entry = _mic_entries(array_config).get(name)
+    if array_config is not None and (entry is None or entry.mount != 'fiducial'):
+        raise ScenarioError(f'{key}.name: {name!r} is not a fiducial-mounted microphone of the array file')
+    default_size = None if array_config is None else float(array_config.fiducials.size)
+    pos = _vector(w.get('marker_position'), f'{key}.marker_position', 3)
+    rot = _marker_rotation(w, key, pos)
+    channel = w.get('channel', entry.channel if entry is not None else None)
+    fid = w.get('fiducial_id', entry.fiducial_id if entry is not None else None)
+    offset = w.get('offset', entry.offset if entry is not None else [0.0, 0.0, 0.0])
+    size = w.get('marker_size', (entry.size if entry is not None and entry.size else default_size))
+    if channel is None or fid is None or size is None:
+        raise ScenarioError(f'{key}: channel, fiducial_id and marker_size are needed without an array file')
+    wp = WirelessMicrophonePose(name, int(channel), int(fid), pos, rot, _vector(offset, f'{key}.offset', 3),
+                                _number(size, f'{key}.marker_size', 0.0, True))
+    if not room.contains(wp.position)[0]:
+        raise ScenarioError(f'{key}.marker_position: the microphone {wp.position.tolist()} is outside the '
+                            'room')
+    return wp
+
+
+def _parse_tour_stop(s, key, room):
+    """One ``tour`` entry (``key`` names it) as a `TourStop`."""
+    if not isinstance(s, dict):
+        raise ScenarioError(f'{key}: expected a mapping')
+    p = _vector(s.get('position'), f'{key}.position', 2)
+    if not room.contains(np.array([p[0], p[1], 0.0]), margin=0.0)[0]:
+        raise ScenarioError(f'{key}.position: {p.tolist()} is outside the room')
+    return TourStop(p, _number(s.get('yaw', 0.0), f'{key}.yaw'),
+                    _number(s.get('dwell', 2.0), f'{key}.dwell', 0.0))
+
+
+def _listed(data, k, what):
+    """The list under ``data[k]`` (empty when absent), else a `ScenarioError` saying it must be ``what``."""
+    v = data.get(k, [])
+    if not isinstance(v, list):
+        raise ScenarioError(f'{k}: expected {what}')
+    return v
+
+
 def parse_scenario(data, array_config=None):
     """
     Build a `Scenario` from a parsed YAML mapping.
@@ -284,113 +403,15 @@ def parse_scenario(data, array_config=None):
     """
     if not isinstance(data, dict):
         raise ScenarioError(f'scenario: expected a mapping at the top level, got {type(data).__name__}')
-    room_d = _section(data, 'room', 'room')
-    dims = _vector(room_d.get('dimensions'), 'room.dimensions', 3)
-    if np.any(dims <= 0):
-        raise ScenarioError(f'room.dimensions: must be positive, got {dims.tolist()}')
-    room = RoomSpec(dims, _vector(room_d.get('origin', [0.0, 0.0, 0.0]), 'room.origin', 3),
-                    _number(room_d.get('rt60', 0.3), 'room.rt60', 0.0, strict=True),
-                    int(_number(room_d.get('max_images', 1500), 'room.max_images', 1)),
-                    _optional_number(room_d, 'floor_reflection', 'room.floor_reflection', 0.0))
-    if room.floor_reflection is not None and room.floor_reflection > 1.0:
-        raise ScenarioError(f'room.floor_reflection: must be <= 1, got {room.floor_reflection}')
-
-    src_d = _section(data, 'source', 'source')
-    source = SourceSpec(_vector(src_d.get('position'), 'source.position', 3),
-                        str(src_d.get('signal', 'noise')),
-                        _number(src_d.get('level_db', 65.0), 'source.level_db'))
-    if not room.contains(source.position)[0]:
-        raise ScenarioError(f'source.position: {source.position.tolist()} is outside the room')
-
-    noise_d = _section(data, 'noise', 'noise', required=False)
-    noise = NoiseSpec(_number(noise_d.get('ambient_db', 35.0), 'noise.ambient_db'),
-                      _optional_number(noise_d, 'ego_db', 'noise.ego_db'),
-                      _vector(noise_d.get('ego_position', [-0.2, 0.0, 0.4]), 'noise.ego_position', 3),
-                      _optional_number(noise_d, 'sensor_db', 'noise.sensor_db'),
-                      int(_number(noise_d.get('diffuse_directions', 32), 'noise.diffuse_directions', 1)),
-                      _number(noise_d.get('full_scale_db', 94.0), 'noise.full_scale_db'))
-
-    cam_d = _section(data, 'camera', 'camera', required=False)
-    cam = SimCameraSpec()
-    for k in ('width', 'height'):
-        if k in cam_d:
-            setattr(cam, k, int(_number(cam_d[k], f'camera.{k}', 1)))
-    for k in ('fx', 'fy', 'rate_hz'):
-        if k in cam_d:
-            setattr(cam, k, _number(cam_d[k], f'camera.{k}', 0.0, strict=True))
-    for k in ('cx', 'cy', 'pixel_noise'):
-        if k in cam_d:
-            setattr(cam, k, _number(cam_d[k], f'camera.{k}', 0.0))
-    if 'cx' not in cam_d:
-        cam.cx = (cam.width - 1) / 2.0
-    if 'cy' not in cam_d:
-        cam.cy = (cam.height - 1) / 2.0
-    cam.encoding = str(cam_d.get('encoding', cam.encoding))
-    if cam.encoding not in CAMERA_ENCODINGS:
-        raise ScenarioError(f'camera.encoding: {cam.encoding!r} is not one of {", ".join(CAMERA_ENCODINGS)}')
-
-    robot_d = _section(data, 'robot', 'robot', required=False)
-    start_d = _section(robot_d, 'start', 'robot.start', required=False)
-    robot = RobotSpec(_vector(start_d.get('position', [0.0, 0.0]), 'robot.start.position', 2),
-                      _number(start_d.get('yaw', 0.0), 'robot.start.yaw'),
-                      _number(robot_d.get('max_linear_speed', 0.5), 'robot.max_linear_speed', 0.0, True),
-                      _number(robot_d.get('max_angular_speed', 1.2), 'robot.max_angular_speed', 0.0, True))
-
-    mics = _mic_entries(array_config)
-    default_size = None
-    if array_config is not None:
-        default_size = float(array_config.fiducials.size)
-    wl = data.get('wireless_microphones', [])
-    if not isinstance(wl, list):
-        raise ScenarioError('wireless_microphones: expected a list')
-    wireless = []
-    for i, w in enumerate(wl):
-        key = f'wireless_microphones[{i}]'
-        if not isinstance(w, dict) or 'name' not in w:
-            raise ScenarioError(f'{key}: expected a mapping with a name')
-        name = str(w['name'])
-        entry = mics.get(name)
-        if array_config is not None and (entry is None or entry.mount != 'fiducial'):
-            raise ScenarioError(f'{key}.name: {name!r} is not a fiducial-mounted microphone of the '
-                                'array file')
-        pos = _vector(w.get('marker_position'), f'{key}.marker_position', 3)
-        if 'orientation' in w:
-            q = _vector(w['orientation'], f'{key}.orientation', 4)
-            if np.linalg.norm(q) < 1e-9:
-                raise ScenarioError(f'{key}.orientation: zero quaternion')
-            rot = _quaternion_matrix(q)
-        elif 'face_towards' in w:
-            rot = marker_rotation_facing(pos, _vector(w['face_towards'], f'{key}.face_towards', 3))
-        else:
-            raise ScenarioError(f'{key}: give orientation [x, y, z, w] or face_towards [x, y, z]')
-        channel = w.get('channel', entry.channel if entry is not None else None)
-        fid = w.get('fiducial_id', entry.fiducial_id if entry is not None else None)
-        offset = w.get('offset', entry.offset if entry is not None else [0.0, 0.0, 0.0])
-        size = w.get('marker_size', (entry.size if entry is not None and entry.size else default_size))
-        if channel is None or fid is None or size is None:
-            raise ScenarioError(f'{key}: channel, fiducial_id and marker_size are needed without an '
-                                'array file')
-        wp = WirelessMicrophonePose(name, int(channel), int(fid), pos, rot,
-                                    _vector(offset, f'{key}.offset', 3),
-                                    _number(size, f'{key}.marker_size', 0.0, True))
-        if not room.contains(wp.position)[0]:
-            raise ScenarioError(f'{key}.marker_position: the microphone {wp.position.tolist()} is '
-                                'outside the room')
-        wireless.append(wp)
-
-    tour_d = data.get('tour', [])
-    if not isinstance(tour_d, list):
-        raise ScenarioError('tour: expected a list of stops')
-    tour = []
-    for i, s in enumerate(tour_d):
-        key = f'tour[{i}]'
-        if not isinstance(s, dict):
-            raise ScenarioError(f'{key}: expected a mapping')
-        p = _vector(s.get('position'), f'{key}.position', 2)
-        if not room.contains(np.array([p[0], p[1], 0.0]), margin=0.0)[0]:
-            raise ScenarioError(f'{key}.position: {p.tolist()} is outside the room')
-        tour.append(TourStop(p, _number(s.get('yaw', 0.0), f'{key}.yaw'),
-                             _number(s.get('dwell', 2.0), f'{key}.dwell', 0.0)))
+    room = _parse_room(data)
+    source = _parse_source(data, room)
+    noise = _parse_noise(data)
+    cam = _parse_camera(data)
+    robot = _parse_robot(data)
+    wireless = [_parse_wireless_entry(w, f'wireless_microphones[{i}]', array_config, room)
+                for i, w in enumerate(_listed(data, 'wireless_microphones', 'a list'))]
+    tour = [_parse_tour_stop(s, f'tour[{i}]', room)
+            for i, s in enumerate(_listed(data, 'tour', 'a list of stops'))]
     seed = int(_number(data.get('seed', 0), 'seed', 0))
     return Scenario(room, source, noise, cam, robot, wireless, tour, seed)
 
