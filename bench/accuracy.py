@@ -1,7 +1,7 @@
 # Copyright 2026 dynarray_ros developers
 # Licensed under the Apache License, Version 2.0
 """
-Localization accuracy on random reverberant scenes (issue 2; the paper's section IV.B).
+Localization accuracy on random reverberant scenes (the paper's section IV.B).
 
 Each scene (``dynarray_ros.evaluation.scenes.random_scene(seed)``, seeds ``first .. first + n - 1``): a
 shoebox room with RT60 0.3-0.5 s, diffuse ambient noise, SNR 10 dB at the microphones, 2 robot microphones

@@ -253,13 +253,13 @@ class EnergyCache:
     Direct + weighted floor-image energies of point sets that are asked for again and again.
 
     Why: the fusion scores the same cluster cells packet after packet, and between two packets only the
-    newest geometry of its ``FloorReflection`` changes (packets are summed into it) while one geometry
-    may be added and, once ``max_geometries`` are stored, the oldest dropped.  Re-reading every stored
-    geometry at every point on every packet took 80 % of the fusion node's time on a driving robot.  An
+    newest geometry of its ``FloorReflection`` changes (packets are summed into it) while one geometry may
+    be added and, once ``max_geometries`` are stored, the oldest dropped. Re-reading every stored geometry
+    at every point on every packet would take about 80 % of the fusion node's time on a driving robot. An
     entry keeps its points' energy summed over the frozen geometries (all but the newest); ``start`` adds
     the geometries frozen since and subtracts those dropped, and ``energy`` reads only the newest one
-    fresh, so a packet costs about three geometries' worth instead of ``max_geometries``.  The sums match
-    a fresh ``FloorReflection`` read to rounding (float64; added and subtracted in another order).
+    fresh, so a packet costs about three geometries' worth instead of ``max_geometries``. The sums match a
+    fresh ``FloorReflection`` read to rounding (float64; added and subtracted in another order).
 
     Entries not asked for during a round (from one ``start`` to the next) are forgotten, which bounds
     memory to the points of one round.

@@ -40,8 +40,8 @@ above what a span of its width picks up from reverberation and noise alone, and 
 span keeps its plain GCC-PHAT energy.  The shift applies only when two or more pairs are summed: the
 ghosts come from adding pair maxima taken at different points of a cell, while a single pair's maximum
 over a cell is exact (and its own peak, spread over a wide level, would inflate that level's median:
-with one pair per packet -- the paper's two-wireless-microphone experiment in ``evaluation`` -- the
-shift moved the 4-position mean error from 0.04 to 0.47 m).
+with one pair per packet -- the paper's two-wireless-microphone experiment, ``evaluation.hand_trials`` --
+shifting raises the 4-position mean error from 0.04 to 0.47 m).
 
 A microphone that moves more than ``move_tolerance`` metres from where a pair's lookup was built
 invalidates the lookups of the pairs it belongs to, and only those.

@@ -195,7 +195,7 @@ class CombinationResult:
     """
     One combined evidence grid of experiment A: which positions, the best cluster, its errors (m).
 
-    ``estimate``: the best cluster's position after ``source_localization.refine_sources`` (the node's
+    ``estimate``: the best cluster's position after ``source_refinement.refine_sources`` (the node's
     ``SourceLocalizer.sources()``); ``log_likelihood``: its cluster's ``L_c``; ``margin``: its score
     minus the best distinct competitor's (``SourceCluster.margin``); ``error_3d`` / ``error_2d``: 3D and
     horizontal distance of the estimate from the source; ``error_3d_centroid``: the same for the

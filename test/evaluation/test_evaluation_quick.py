@@ -8,7 +8,7 @@ experiment-B trials and 4 Figure 3 points. Every target is asserted as it stands
 the quick run measured (camera positions, m) A 3D 0.145 / 0.041 / 0.026, 2D of 3D 0.115 / 0.035 / 0.022
 for 3 / 4 / 5 positions, B 0.027, so each sits at 60 % or less of its target; the full run
 (docs/evaluation.md) is the reference. The 3-position target was missed until the sub-cell refinement
-with floor-image scoring (``source_localization.refine_sources``): the weighted centroid of the
+with floor-image scoring (``source_refinement.refine_sources``): the weighted centroid of the
 largest-``L_c`` cluster gave 0.35 m in the full run.
 """
 
