@@ -126,7 +126,7 @@ class EvidenceGrid:
 
     @classmethod
     def from_settings(cls, grid: GridSpec, settings: EvidenceSettings):
-        """An empty grid with the sensor model and forgetting of ``settings``."""
+        """Return an empty grid with the sensor model and forgetting of ``settings``."""
         return cls(grid, p_min=settings.p_min, p_max=settings.p_max, forgetting=settings.forgetting,
                    flat_tolerance=settings.flat_tolerance, scaling=settings.scaling)
 

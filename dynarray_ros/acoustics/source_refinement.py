@@ -87,7 +87,7 @@ class RefinementSettings:
         return self.image_weight if self.image_weight != 0.0 else None
 
     def floor_store(self, speed_of_sound) -> Optional[FloorReflection]:
-        """An empty ``FloorReflection`` with these settings (None when ``floor_reflection`` is off)."""
+        """Return an empty ``FloorReflection`` with these settings (None when ``floor_reflection`` is off)."""
         if not self.floor_reflection:
             return None
         return FloorReflection(self.floor_height, speed_of_sound, max_geometries=self.max_geometries,

@@ -120,7 +120,7 @@ class LikelihoodSettings:
             raise ValueError(f'table_oversampling must be > 0, got {self.table_oversampling}')
 
     def band(self, sample_rate) -> Optional[Tuple[float, float]]:
-        """The GCC-PHAT band (low, high) Hz at ``sample_rate`` Hz, or None for every bin above DC."""
+        """Return the GCC-PHAT band as (low, high) Hz at ``sample_rate`` Hz (None: every bin above DC)."""
         if self.band_low_hz == 0.0 and self.band_high_hz == 0.0:
             return None
         high = self.band_high_hz if self.band_high_hz > 0 else float(sample_rate) / 2.0
@@ -301,7 +301,7 @@ class SpatialLikelihood:
         return dist, unit
 
     def _slab_entries(self, layout, dist_a, dist_b, unit_a, unit_b, scratch):
-        """A pair's stacked-table index of every cell of a slab (float32 in ``scratch[0]``)."""
+        """Return a pair's stacked-table index of every cell of a slab (float32 in ``scratch[0]``)."""
         f32 = np.float32
         c = self.speed_of_sound
         max_delay, n_table, scale, step, n_levels = layout

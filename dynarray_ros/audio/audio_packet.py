@@ -282,7 +282,7 @@ def _checked_fields(fields, point_step):
 
 
 def _checked_buffer(data, width, height, point_step, row_step):
-    """``data`` as a byte memoryview of exactly ``row_step * height`` bytes (rows of ``width`` points)."""
+    """Return ``data`` as a byte memoryview, checked to be ``row_step * height`` bytes long."""
     if row_step < width * point_step:
         raise AudioPacketError(f'row_step {row_step} is smaller than width*point_step = '
                                f'{width * point_step}')

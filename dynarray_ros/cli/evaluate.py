@@ -206,7 +206,7 @@ def figure_b(results, path):
 
 
 def _cell(row, key):
-    """A Table 1 cell: ``row[key]`` in m to the millimetre, '-' without a row."""
+    """Format a Table 1 cell: ``row[key]`` in m to the millimetre, '-' without a row."""
     return f'{row[key]:.3f}' if row else '-'
 
 
@@ -232,7 +232,7 @@ def _table1_lines(rows):
 
 
 def _other_readings_lines(rows):
-    """The estimates by margin, the paper's centroid estimates and every estimate (markdown lines)."""
+    """Tabulate the estimates by margin, the paper's centroid estimates and every estimate (markdown)."""
     lines = ['', 'Other readings at 80 % acceptance (m): the estimate accepted by its ambiguity margin '
              '(score minus the best distinct competitor\'s, a log-likelihood ratio) instead of L_c, and '
              'the paper\'s estimate (weighted centroid of the cluster of largest L_c, no sub-cell '

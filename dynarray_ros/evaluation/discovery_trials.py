@@ -205,7 +205,7 @@ def discover(rig, trial, angular_speed=0.5, image_rate=3.0, timeout_s=60.0):
 
 
 def _trial_acoustics(scene, levels, floor_reflection):
-    """The scene's acoustic model (room coordinates) with the noise levels of ``levels``."""
+    """Build the scene's acoustic model (room coordinates) with the noise levels of ``levels``."""
     return build_acoustics(scene_room(scene, floor_reflection), scene.to_room(scene.source_position),
                            float(scene.sample_rate), scene_signal(scene), levels,
                            scene.to_room(scene.mic_positions(0)), scene.to_room(scene.ego_position(0)),

@@ -99,7 +99,7 @@ def _inside(dims, p, margin):
 
 
 def _place_source(rng, seed, dims, yaw, cam, grid):
-    """The loudspeaker: 1.5-3.5 m in front of the camera within 22 deg of its axis, 0.6-1.4 m high."""
+    """Place the loudspeaker 1.5-3.5 m in front of the camera within 22 deg of its axis, 0.6-1.4 m high."""
     for _ in range(SOURCE_TRIES):
         a = yaw + rng.uniform(-math.radians(22), math.radians(22))
         r = rng.uniform(1.5, 3.5)
@@ -264,7 +264,7 @@ class _PositionEvidence:
         self.plane_floors.append(_copy_floor(self.plane_loc.floor))
 
     def combination(self, trial, variant, combo, recorded):
-        """The ``CombinationResult`` of the positions ``combo`` (indices into the recorded ones)."""
+        """Localize the positions ``combo`` (indices into the recorded ones)."""
         grid, plane = self.loc.grid, self.plane_loc.grid
         fraction = self.loc.extraction.cluster_fraction
         lo = np.sum([self.log_odds[i] for i in combo], axis=0)
@@ -305,7 +305,7 @@ def _source_plane(grid, trial):
 
 def _camera_known(rig, trial, k, stamps, cam_err):
     """
-    What the camera's tracker knows at each packet of position ``k``: a list of dicts, one per stamp.
+    Return what the camera's tracker knows at each packet of position ``k``: one dict per stamp.
 
     The images of the position (``IMAGE_PERIOD_S`` apart from ``IMAGE_LEAD_S`` before the recording) are
     rendered and processed; each located microphone's error from the truth (m) is appended to ``cam_err``.
@@ -326,7 +326,7 @@ def _camera_known(rig, trial, k, stamps, cam_err):
 
 
 def _trial_acoustics(trial, config, levels, floor_reflection):
-    """The trial's acoustic scene (room coordinates) with the noise levels of ``levels``."""
+    """Build the trial's acoustic scene (room coordinates) with the noise levels of ``levels``."""
     fs = float(config.sample_rate)
     c = float(config.speed_of_sound)
     room = ShoeboxRoom(trial.room_dimensions, trial.rt60_s, speed_of_sound=c, seed=trial.seed,

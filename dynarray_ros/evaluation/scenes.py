@@ -285,13 +285,13 @@ def _place_wireless(rng, seed, half, src, poses, n_wireless, radius):
 
 
 def scene_room(scene, floor_reflection=None):
-    """The scene's ``ShoeboxRoom`` (room coordinates); ``floor_reflection`` as ``ShoeboxRoom``'s."""
+    """Return the scene's ``ShoeboxRoom`` (room coordinates); ``floor_reflection`` as ``ShoeboxRoom``'s."""
     return ShoeboxRoom(scene.room_dimensions, scene.rt60_s, speed_of_sound=scene.speed_of_sound,
                        seed=scene.seed, floor_reflection=floor_reflection)
 
 
 def scene_signal(scene):
-    """The scene's source signal (n,), long enough for every location's recording."""
+    """Return the scene's source signal (n,), long enough for every location's recording."""
     rng = np.random.default_rng([scene.seed, 0x519])
     duration = scene.n_locations * scene.location_period_s + RECORDING_TAIL_S
     return source_signal(scene.source_kind, duration, scene.sample_rate, rng)

@@ -1,8 +1,6 @@
 # Copyright 2026 dynarray_ros developers
 # Licensed under the Apache License, Version 2.0
-"""
-Statistics of the experiments: the acceptance threshold on ``L_c``, Figure 5's curves and Table 1's rows.
-"""
+"""Statistics of the experiments: the acceptance threshold on ``L_c``, Figure 5's curves, Table 1."""
 
 import math
 

@@ -376,7 +376,7 @@ def _parse_tour_stop(s, key, room):
 
 
 def _listed(data, k, what):
-    """The list under ``data[k]`` (empty when absent), else a `ScenarioError` saying it must be ``what``."""
+    """Return the list under ``data[k]`` ([] when absent); anything else raises, expecting ``what``."""
     v = data.get(k, [])
     if not isinstance(v, list):
         raise ScenarioError(f'{k}: expected {what}')

@@ -1,8 +1,6 @@
 # Copyright 2026 dynarray_ros developers
 # Licensed under the Apache License, Version 2.0
-"""
-Source signals: synthetic speech, music, an FM-radio-like mix and noises, each normalised to unit RMS.
-"""
+"""Source signals: synthetic speech, music, an FM-radio-like mix and noises, normalised to unit RMS."""
 
 import math
 
