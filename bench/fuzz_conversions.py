@@ -6,14 +6,14 @@ Fuzz the message -> array conversions with hypothesis: only the documented error
 Targets (each gets an equal share of the time, round robin in rounds of ``--examples`` examples):
 
 - ``audio_packet.decode_packet`` on arbitrary field lists, byte strings and sizes, and on valid packets
-  with one mutation; ``ros.conversions.pointcloud2_to_audio`` on real ``sensor_msgs/PointCloud2``;
+  with one mutation; ``ros.codecs.audio.pointcloud2_to_audio`` on real ``sensor_msgs/PointCloud2``;
 - ``image_encoding.decode_image`` on arbitrary sizes/steps/encodings/bytes and
-  ``ros.conversions.image_to_gray`` on real ``sensor_msgs/Image``;
+  ``ros.codecs.image.image_to_gray`` on real ``sensor_msgs/Image``;
 - ``camera_model.CameraModel.from_camera_info`` on dicts and, through ``camera_info_to_dict``, on real
   ``sensor_msgs/CameraInfo``;
 - ``array_config.parse_array_config`` on mutations of the default array description;
 - seeded random mutations of valid audio, image, camera_info and odometry messages (``mutated_*``);
-- ``ros.conversions``: ``odometry_to_transform`` (``nav_msgs/Odometry``), ``marker_array_to_microphones``
+- ``ros.codecs``: ``odometry.odometry_to_transform`` (``nav_msgs/Odometry``), ``marker_array_to_microphones``
   (``visualization_msgs/MarkerArray``), ``cloud_fields`` (audio clouds and mutated ``evidence_grid``
   clouds), ``seconds_to_time`` /
   ``ns_to_time``.
@@ -52,12 +52,19 @@ from dynarray_ros.audio.audio_packet import (AudioPacketError, decode_packet, Fi
 from dynarray_ros.core import array_config  # noqa: E402
 from dynarray_ros.core.array_config import (ArrayConfigError, ArrayConfigWarning,  # noqa: E402
                                             parse_array_config)
-from dynarray_ros.ros import conversions as conv  # noqa: E402
+from dynarray_ros.ros.codecs.audio import audio_to_pointcloud2, pointcloud2_to_audio  # noqa: E402
+from dynarray_ros.ros.codecs.camera_info import camera_info_to_dict  # noqa: E402
+from dynarray_ros.ros.codecs.evidence_grid import cloud_fields, evidence_cloud  # noqa: E402
+from dynarray_ros.ros.codecs.image import image_to_gray  # noqa: E402
+from dynarray_ros.ros.codecs.microphones import marker_array_to_microphones  # noqa: E402
+from dynarray_ros.ros.codecs.odometry import odometry_to_transform  # noqa: E402
+from dynarray_ros.ros.codecs.stamps import (  # noqa: E402
+    ConversionError, ns_to_time, seconds_to_time, time_to_seconds)
 from dynarray_ros.vision.camera_model import CameraModel, CameraModelError  # noqa: E402
 from dynarray_ros.vision.image_encoding import (decode_image, encode_image, ENCODINGS,  # noqa: E402
                                                 ImageEncodingError)
 
-DOCUMENTED = (AudioPacketError, ImageEncodingError, CameraModelError, ArrayConfigError, conv.ConversionError)
+DOCUMENTED = (AudioPacketError, ImageEncodingError, CameraModelError, ArrayConfigError, ConversionError)
 NAMES = ['robot_left', 'robot_right', 'wireless_a', 'wireless_b', 'x', '', 'intensity']
 U32 = 2 ** 32 - 1
 
@@ -205,17 +212,17 @@ def t_pointcloud2_to_audio(data):
                   for n, o, d, c in fields]
     msg.data = payload
     expected = data.draw(st.one_of(st.none(), st.lists(st.sampled_from(NAMES), max_size=4)))
-    call('pointcloud2_to_audio', conv.pointcloud2_to_audio, msg, expected)
+    call('pointcloud2_to_audio', pointcloud2_to_audio, msg, expected)
     # the field names come from the calling code (x, y, z[, intensity]), not from the message
-    call('cloud_fields', conv.cloud_fields, msg, data.draw(st.sampled_from([('x', 'y', 'z'),
-                                                                            ('x', 'y', 'z', 'intensity')])))
+    call('cloud_fields', cloud_fields, msg, data.draw(st.sampled_from([('x', 'y', 'z'),
+                                                                       ('x', 'y', 'z', 'intensity')])))
 
 
 def t_cloud_fields(data):
     """Read back an ``evidence_grid``-style cloud (x, y, z, intensity) after one mutation."""
     n = data.draw(st.integers(0, 20))
     rng = np.random.default_rng(data.draw(st.integers(0, 2 ** 32 - 1)))
-    msg = conv.evidence_cloud(rng.normal(size=(n, 3)), rng.random(n), 'odom', 0)
+    msg = evidence_cloud(rng.normal(size=(n, 3)), rng.random(n), 'odom', 0)
     what = data.draw(st.sampled_from(['none', 'width', 'height', 'point_step', 'truncate', 'datatype',
                                       'offset', 'drop', 'bigendian']))
     if what in ('width', 'height', 'point_step'):
@@ -234,7 +241,7 @@ def t_cloud_fields(data):
         msg.fields = fields
     elif what == 'bigendian':
         msg.is_bigendian = True
-    out = call('cloud_fields', conv.cloud_fields, msg, ('x', 'y', 'z', 'intensity'))
+    out = call('cloud_fields', cloud_fields, msg, ('x', 'y', 'z', 'intensity'))
     if out is not None:
         assert out.shape == (msg.width * msg.height, 4)
 
@@ -267,7 +274,7 @@ def t_image_to_gray(data):
     size = data.draw(st.one_of(st.just(step * h if step < 4096 else 16), st.integers(0, 1024)))
     msg = Image(height=h, width=w, encoding=enc, is_bigendian=data.draw(st.integers(0, 1)), step=step)
     msg.data = bytes(size)
-    call('image_to_gray', conv.image_to_gray, msg)
+    call('image_to_gray', image_to_gray, msg)
 
 
 def _k_strategy():
@@ -301,7 +308,7 @@ def t_camera_info_msg(data):
     k = data.draw(_k_strategy())
     msg.k = (k + [0.0] * 9)[:9]
     msg.d = data.draw(st.lists(floats_any, max_size=14))
-    info = conv.camera_info_to_dict(msg)
+    info = camera_info_to_dict(msg)
     call('camera_info_msg', CameraModel.from_camera_info, info)
 
 
@@ -367,7 +374,7 @@ def t_odometry(data):
         q.x, q.y, q.z, q.w = (data.draw(floats_any) for _ in range(4))
     msg.header.stamp = Time(sec=data.draw(st.integers(-2 ** 31, 2 ** 31 - 1)),
                             nanosec=data.draw(st.integers(0, U32)))
-    out = call('odometry_to_transform', conv.odometry_to_transform, msg)
+    out = call('odometry_to_transform', odometry_to_transform, msg)
     if out is not None:
         assert np.all(np.isfinite(out[1].rotation)) and np.all(np.isfinite(out[1].translation))
 
@@ -381,15 +388,15 @@ def t_markers(data):
         m.pose.position.x = data.draw(floats_any)
         m.scale.x = data.draw(floats_any)
         msg.markers.append(m)
-    call('marker_array_to_microphones', conv.marker_array_to_microphones, msg)
+    call('marker_array_to_microphones', marker_array_to_microphones, msg)
 
 
 def t_times(data):
     s = data.draw(floats_any)
-    t = call('seconds_to_time', conv.seconds_to_time, s)
+    t = call('seconds_to_time', seconds_to_time, s)
     if t is not None:
-        assert abs(conv.time_to_seconds(t) - s) <= max(1e-9, abs(s) * 1e-15) + 1e-9
-    call('ns_to_time', conv.ns_to_time, data.draw(st.integers(-2 ** 70, 2 ** 70)))
+        assert abs(time_to_seconds(t) - s) <= max(1e-9, abs(s) * 1e-15) + 1e-9
+    call('ns_to_time', ns_to_time, data.draw(st.integers(-2 ** 70, 2 ** 70)))
 
 
 # ---- seeded numpy mutation fuzzers of valid messages (the first version of this bench, commit 57c7bd8)
@@ -407,7 +414,7 @@ def fuzz_audio(rng):
     x = rng.standard_normal((4, n)).astype(np.float32)
     if rng.random() < 0.2:
         x[rng.integers(4), rng.integers(n)] = rng.choice([np.nan, np.inf, -np.inf])
-    msg = conv.audio_to_pointcloud2(x, MUT_NAMES, int(rng.integers(0, 1 << 62)), 'base_link')
+    msg = audio_to_pointcloud2(x, MUT_NAMES, int(rng.integers(0, 1 << 62)), 'base_link')
     for f in msg.fields:
         if rng.random() < 0.15:
             f.name = str(rng.choice(MUT_NAMES + ['', 'x', 'robot_left']))
@@ -433,7 +440,7 @@ def fuzz_audio(rng):
     elif r < 0.3:
         data = rng.bytes(len(data))
     msg.data = data
-    d = conv.pointcloud2_to_audio(msg, expected_names=MUT_NAMES if rng.random() < 0.7 else None)
+    d = pointcloud2_to_audio(msg, expected_names=MUT_NAMES if rng.random() < 0.7 else None)
     assert d.frames.shape == (len(d.names), msg.width)
 
 
@@ -453,7 +460,7 @@ def fuzz_image(rng):
         msg.data = bytes(msg.data)[:int(rng.integers(0, len(msg.data) + 1))]
     elif r < 0.2:
         msg.data = bytes(msg.data) + rng.bytes(int(rng.integers(1, 100)))
-    out = conv.image_to_gray(msg)
+    out = image_to_gray(msg)
     assert out.gray.shape == (msg.height, msg.width)
 
 
@@ -467,7 +474,7 @@ def fuzz_camera_info(rng):
     models = ['plumb_bob', 'rational_polynomial', 'equidistant', '', 'fisheye9']
     info.distortion_model = str(rng.choice(models))
     info.d = [float(v) for v in rng.normal(0, 0.1, int(rng.integers(0, 10)))]
-    CameraModel.from_camera_info(conv.camera_info_to_dict(info))
+    CameraModel.from_camera_info(camera_info_to_dict(info))
 
 
 def fuzz_odometry(rng):
@@ -482,7 +489,7 @@ def fuzz_odometry(rng):
     p.x, p.y, p.z = (float(v) for v in rng.normal(0, 10, 3))
     if rng.random() < 0.1:
         p.y = math.nan
-    conv.odometry_to_transform(msg)
+    odometry_to_transform(msg)
 
 
 def _mutation_target(name, fn):

@@ -4,7 +4,7 @@
 Health bookkeeping shared by every node: counters, rates, latencies, a status level and key/values.
 
 ROS-free: a node feeds it events and periodically turns :meth:`Diagnostics.status` into a
-diagnostic_msgs/DiagnosticStatus (see ``ros.conversions.diagnostic_array``). Times are float seconds on
+diagnostic_msgs/DiagnosticStatus (see ``ros.codecs.diagnostics.diagnostic_array``). Times are float seconds on
 whatever clock the caller uses (the node clock, so replays with ``use_sim_time`` behave the same); every
 method that needs "now" takes it as an argument.
 """

@@ -30,7 +30,8 @@ from sensor_msgs.msg import PointCloud2
 from dynarray_ros.audio.capture_clock import CaptureClock
 from dynarray_ros.core.array_config import load_array_config
 from dynarray_ros.core.diagnostics import Diagnostics, ERROR, OK, WARN
-from dynarray_ros.ros.conversions import audio_to_pointcloud2, diagnostic_array
+from dynarray_ros.ros.codecs.audio import audio_to_pointcloud2
+from dynarray_ros.ros.codecs.diagnostics import diagnostic_array
 from dynarray_ros.ros.node_runner import run_node
 
 NS_PER_S = 1_000_000_000

@@ -227,7 +227,9 @@ def run_ros(args, config, scenario, array_file, scenario_file):
     from sensor_msgs.msg import PointCloud2
     from visualization_msgs.msg import MarkerArray
 
-    from dynarray_ros.ros import conversions as conv
+    from dynarray_ros.ros.codecs.diagnostics import diagnostic_values
+    from dynarray_ros.ros.codecs.evidence_grid import cloud_fields
+    from dynarray_ros.ros.codecs.stamps import time_to_seconds
 
     out = Path(args.output)
     logs = out / 'logs'
@@ -250,7 +252,7 @@ def run_ros(args, config, scenario, array_file, scenario_file):
 
     def on_source(msg):
         state['source'] = np.array([msg.point.x, msg.point.y, msg.point.z])
-        state['source_stamp'] = conv.time_to_seconds(msg.header.stamp)
+        state['source_stamp'] = time_to_seconds(msg.header.stamp)
         state['n_source'] += 1
         state['last_source_wall'] = time.monotonic()
 
@@ -273,7 +275,7 @@ def run_ros(args, config, scenario, array_file, scenario_file):
 
     def on_diag(msg):
         for st in msg.status:
-            state.setdefault('diag', {})[st.name.split(': ')[-1]] = conv.diagnostic_values(st)
+            state.setdefault('diag', {})[st.name.split(': ')[-1]] = diagnostic_values(st)
 
     latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                          reliability=ReliabilityPolicy.RELIABLE)
@@ -335,7 +337,7 @@ def run_ros(args, config, scenario, array_file, scenario_file):
                      fusion.get('processing latency median (s)', '?')))
         err = _report(state['source'], state['truth'], args.tolerance)
         if state['evidence'] is not None:
-            cloud = conv.cloud_fields(state['evidence'], ('x', 'y', 'z', 'intensity'))
+            cloud = cloud_fields(state['evidence'], ('x', 'y', 'z', 'intensity'))
             log_odds = np.zeros(config.grid.n_cells)  # cells below the display threshold: no evidence
             idx = config.grid.index_of(cloud[:, :3])
             ok = idx >= 0

@@ -31,7 +31,9 @@ from visualization_msgs.msg import MarkerArray
 
 from dynarray_ros.core.array_config import default_array_file, load_array_config
 from dynarray_ros.core.diagnostics import Diagnostics, ERROR, WARN
-from dynarray_ros.ros import conversions as conv
+from dynarray_ros.ros.codecs.diagnostics import diagnostic_array
+from dynarray_ros.ros.codecs.microphones import marker_array_to_microphones
+from dynarray_ros.ros.codecs.odometry import odometry_to_transform
 from dynarray_ros.ros.node_runner import describe as _desc, run_node
 from dynarray_ros.vision.discovery import DiscoveryController
 
@@ -101,7 +103,7 @@ class MicDiscoveryNode(Node):
     # ----------------------------------------------------------------- inputs
     def _on_odom(self, msg):
         try:
-            _, transform = conv.odometry_to_transform(msg)
+            _, transform = odometry_to_transform(msg)
         except ValueError as exc:
             self.diag.count('bad odometry')
             self.get_logger().warning(f'odometry refused: {exc}', throttle_duration_sec=5.0)
@@ -114,7 +116,7 @@ class MicDiscoveryNode(Node):
 
     def _on_microphones(self, msg):
         try:
-            located, _ = conv.marker_array_to_microphones(msg)
+            located, _ = marker_array_to_microphones(msg)
         except ValueError as exc:
             self.diag.count('bad microphone markers')
             self.get_logger().warning(f'microphones message refused: {exc}', throttle_duration_sec=5.0)
@@ -191,7 +193,7 @@ class MicDiscoveryNode(Node):
                 self.diag.report(ERROR, f'discovery failed: {self.failed}', now)
             elif self.result['missing']:
                 self.diag.report(WARN, 'not every wireless microphone was found', now)
-        self.pub_diag.publish(conv.diagnostic_array([self.diag.status(now)], self.get_clock().now().to_msg()))
+        self.pub_diag.publish(diagnostic_array([self.diag.status(now)], self.get_clock().now().to_msg()))
 
 
 def _stop_robot(node):

@@ -12,7 +12,7 @@ axis from the position covariance; a DELETE once a microphone has not been seen 
 After every image it has finished (used or skipped) it publishes ``microphones_progress``
 (std_msgs/Header, stamp = that image's stamp) so a fusion node can wait for the microphones of a packet's
 time before using it; its ``frame_id`` is the world frame, with ``#microphones`` appended when that
-image's ``microphones`` MarkerArray was published before it (see `ros.progress`).
+image's ``microphones`` MarkerArray was published before it (see `ros.codecs.progress`).
 
 Images wait in a short queue for the odometry that covers their stamp; a worker thread processes them so
 the subscriptions never block.
@@ -37,9 +37,14 @@ from visualization_msgs.msg import MarkerArray
 from dynarray_ros.core.array_config import default_array_file, load_array_config
 from dynarray_ros.core.diagnostics import Diagnostics, ERROR, WARN, WarningThrottle
 from dynarray_ros.core.geometry import PoseBuffer
-from dynarray_ros.ros import conversions as conv
+from dynarray_ros.ros.codecs.camera_info import camera_info_to_dict
+from dynarray_ros.ros.codecs.diagnostics import diagnostic_array
+from dynarray_ros.ros.codecs.image import image_to_gray
+from dynarray_ros.ros.codecs.markers import delete_marker, sphere_marker
+from dynarray_ros.ros.codecs.odometry import odometry_to_transform
+from dynarray_ros.ros.codecs.stamps import seconds_to_time, time_to_ns, time_to_seconds
 from dynarray_ros.ros.node_runner import describe as _desc, run_node
-from dynarray_ros.ros.progress import progress_header
+from dynarray_ros.ros.codecs.progress import progress_header
 from dynarray_ros.vision.camera_model import CameraModel
 from dynarray_ros.vision.mic_localization import MicLocalizer
 from dynarray_ros.vision.mic_tracking import MicrophoneTracker
@@ -51,7 +56,7 @@ def microphone_marker(name, channel, position, covariance, frame_id, stamp):
     """SPHERE of a located microphone: id = channel, text = name, scale = 3 sigma per axis (m)."""
     C = np.asarray(covariance, dtype=float)
     sig = np.sqrt(np.clip(np.diag(C), 0.0, None))
-    m = conv.sphere_marker(MICROPHONE_NS, int(channel), frame_id, stamp, position, 1.0, text=str(name))
+    m = sphere_marker(MICROPHONE_NS, int(channel), frame_id, stamp, position, 1.0, text=str(name))
     m.scale.x, m.scale.y, m.scale.z = (float(3.0 * s) for s in sig)
     return m
 
@@ -163,7 +168,7 @@ class MicLocalizerNode(Node):
             self.get_logger().warning(message + more)
 
     def _on_camera_info(self, msg):
-        seen = (conv.time_to_ns(msg.header.stamp), msg.header.frame_id)
+        seen = (time_to_ns(msg.header.stamp), msg.header.frame_id)
         if seen in self._seen_infos:
             return  # the same message through the other subscription
         self._seen_infos.append(seen)
@@ -171,7 +176,7 @@ class MicLocalizerNode(Node):
         if key == self._camera_key:
             return
         try:
-            camera = CameraModel.from_camera_info(conv.camera_info_to_dict(msg))
+            camera = CameraModel.from_camera_info(camera_info_to_dict(msg))
         except ValueError as exc:
             self._warn('bad camera_info', f'camera_info refused: {exc}')
             return
@@ -186,7 +191,7 @@ class MicLocalizerNode(Node):
 
     def _on_odom(self, msg):
         try:
-            stamp_ns, transform = conv.odometry_to_transform(msg)
+            stamp_ns, transform = odometry_to_transform(msg)
         except ValueError as exc:
             self._warn('bad odometry', f'odometry refused: {exc}')
             return
@@ -202,18 +207,18 @@ class MicLocalizerNode(Node):
             self._cv.notify_all()
 
     def _on_image(self, msg):
-        key = (conv.time_to_ns(msg.header.stamp), msg.header.frame_id)
+        key = (time_to_ns(msg.header.stamp), msg.header.frame_id)
         if key in self._seen_images:
             return  # the same image through the other subscription
         self._seen_images.append(key)
         self.diag.count('images received')
         self.diag.tick('images', time.monotonic())
-        self._last_image_stamp = conv.time_to_seconds(msg.header.stamp)
+        self._last_image_stamp = time_to_seconds(msg.header.stamp)
         with self._cv:
             camera = self._camera
             if camera is None:
                 if len(self._held) == self._held.maxlen:
-                    self._skip(conv.time_to_seconds(self._held[0].header.stamp))
+                    self._skip(time_to_seconds(self._held[0].header.stamp))
                 self._held.append(msg)
         if camera is None:
             self._warn('images without camera_info', 'image received before any valid camera_info: '
@@ -225,7 +230,7 @@ class MicLocalizerNode(Node):
     def _accept_image(self, msg, camera):
         stamp = self._remember_stamp(msg.header.stamp)
         try:
-            decoded = conv.image_to_gray(msg)
+            decoded = image_to_gray(msg)
         except ValueError as exc:  # ImageEncodingError is a ValueError
             self._warn('bad images', f'image refused: {exc}')
             self._skip(stamp)
@@ -312,7 +317,7 @@ class MicLocalizerNode(Node):
 
     def _remember_stamp(self, msg_stamp):
         """Float seconds of a header stamp, remembered so outputs carry the exact original stamp."""
-        stamp = conv.time_to_seconds(msg_stamp)
+        stamp = time_to_seconds(msg_stamp)
         with self._cv:
             self._msg_stamps[stamp] = msg_stamp
             while len(self._msg_stamps) > 1000:
@@ -335,7 +340,7 @@ class MicLocalizerNode(Node):
         with self._cv:
             msg_stamp = self._msg_stamps.pop(stamp, None)
         if msg_stamp is None:
-            msg_stamp = conv.seconds_to_time(stamp)
+            msg_stamp = seconds_to_time(stamp)
         promised, self._promised = self._promised == stamp, None
         self.pub_progress.publish(progress_header(msg_stamp, self.world_frame, promised))
 
@@ -380,7 +385,7 @@ class MicLocalizerNode(Node):
                 channel = self.localizer.tracker.channels.get(ev.name)
                 if channel is None:
                     continue
-                m = conv.delete_marker(MICROPHONE_NS, channel, self.world_frame, self._original_stamp(stamp))
+                m = delete_marker(MICROPHONE_NS, channel, self.world_frame, self._original_stamp(stamp))
                 m.text = ev.name
                 out.markers.append(m)
                 self._published.discard(int(channel))
@@ -407,7 +412,7 @@ class MicLocalizerNode(Node):
             self.diag.set_value(k, v)
         with self._cv:
             self.diag.set_value('queue length', len(self._queue))
-        self.pub_diag.publish(conv.diagnostic_array([self.diag.status(now)], self.get_clock().now().to_msg()))
+        self.pub_diag.publish(diagnostic_array([self.diag.status(now)], self.get_clock().now().to_msg()))
 
     def destroy_node(self):
         """Stop the worker thread, then destroy the node."""

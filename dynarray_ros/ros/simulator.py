@@ -39,7 +39,11 @@ from visualization_msgs.msg import MarkerArray
 
 from dynarray_ros.core.array_config import ArrayConfigError, default_array_file, load_array_config
 from dynarray_ros.core.diagnostics import Diagnostics
-from dynarray_ros.ros import conversions as conv
+from dynarray_ros.ros.codecs.audio import audio_to_pointcloud2
+from dynarray_ros.ros.codecs.diagnostics import diagnostic_array
+from dynarray_ros.ros.codecs.microphones import microphones_marker_array
+from dynarray_ros.ros.codecs.sources import point_stamped
+from dynarray_ros.ros.codecs.stamps import seconds_to_time
 from dynarray_ros.ros.node_runner import describe as _desc
 from dynarray_ros.simulation.simulation_scenario import (default_scenario_file, load_scenario, ScenarioError,
                                                          SimulatedWorld)
@@ -48,7 +52,7 @@ from dynarray_ros.simulation.simulation_scenario import (default_scenario_file, 
 def odometry_msg(stamp, world_frame, base_frame, transform, linear, angular):
     """Build a nav_msgs/Odometry of ``transform`` (world<-base) and body-frame velocity (m/s, rad/s)."""
     msg = Odometry()
-    msg.header.stamp = conv.seconds_to_time(stamp)
+    msg.header.stamp = seconds_to_time(stamp)
     msg.header.frame_id = world_frame
     msg.child_frame_id = base_frame
     p, q = transform.translation, transform.quaternion
@@ -69,7 +73,7 @@ def image_msg(stamp, frame_id, pixels, encoding):
     if encoding == 'rgb8':
         img = np.ascontiguousarray(img[:, :, ::-1])
     msg = Image()
-    msg.header.stamp = conv.seconds_to_time(stamp)
+    msg.header.stamp = seconds_to_time(stamp)
     msg.header.frame_id = frame_id
     msg.height, msg.width = int(img.shape[0]), int(img.shape[1])
     msg.encoding = encoding
@@ -83,7 +87,7 @@ def camera_info_msg(stamp, camera):
     """Build a sensor_msgs/CameraInfo of a `CameraModel`."""
     d = camera.to_camera_info_dict()
     msg = CameraInfo()
-    msg.header.stamp = conv.seconds_to_time(stamp)
+    msg.header.stamp = seconds_to_time(stamp)
     msg.header.frame_id = d['frame_id']
     msg.width, msg.height = int(d['width']), int(d['height'])
     msg.distortion_model = d['distortion_model']
@@ -242,7 +246,7 @@ class SimulatorNode(Node):
                 elif kind == 'packet':
                     start_s = n_packet * T
                     frames = self.world.render_audio(start_s, cfg.packet_samples, mid_pose or pose)
-                    out.append((self.pub_audio, conv.audio_to_pointcloud2(
+                    out.append((self.pub_audio, audio_to_pointcloud2(
                         frames, self.world.channel_names, t0 + start_s, cfg.base_frame)))
                     n_packet += 1
                     nxt['packet'] = (n_packet + 1) * T
@@ -262,10 +266,10 @@ class SimulatorNode(Node):
                     self.diag.set_value('markers in view',
                                         ', '.join(str(i) for i in res.visible_ids) or 'none')
                 elif kind == 'truth':
-                    out.append((self.pub_truth, conv.point_stamped(truth, cfg.world_frame, t0 + t)))
+                    out.append((self.pub_truth, point_stamped(truth, cfg.world_frame, t0 + t)))
                     located = [(w_.name, w_.channel, w_.position, 0.01 / 3.0, t0 + t)
                                for w_ in self.scenario.wireless]
-                    out.append((self.pub_truth_mics, conv.microphones_marker_array(located, cfg.world_frame)))
+                    out.append((self.pub_truth_mics, microphones_marker_array(located, cfg.world_frame)))
                     nxt['truth'] += gt_dt
             # pace: publish when the wall clock reaches the simulated time
             target = wall0 + (t - sim0) / rate
@@ -275,7 +279,7 @@ class SimulatorNode(Node):
             elif lag > 0.5:  # cannot keep up: slow the simulated clock down rather than burst
                 wall0, sim0 = time.monotonic(), t
             if self.pub_clock is not None:
-                self.pub_clock.publish(ClockMsg(clock=conv.seconds_to_time(t0 + t)))
+                self.pub_clock.publish(ClockMsg(clock=seconds_to_time(t0 + t)))
             for pub, msg in out:
                 pub.publish(msg)
             elapsed = time.monotonic() - wall_start
@@ -297,7 +301,7 @@ class SimulatorNode(Node):
             self.diag.set_value('tour stop', f'{self.world.tour.index}/{len(self.world.tour.stops)} '
                                 f'({self.world.tour.phase})')
         self.diag.set_value('achieved rate factor', float(self.achieved_rate))
-        self.pub_diag.publish(conv.diagnostic_array([self.diag.status(now)], self.get_clock().now().to_msg()))
+        self.pub_diag.publish(diagnostic_array([self.diag.status(now)], self.get_clock().now().to_msg()))
 
     def destroy_node(self):
         """Stop the simulation thread, then destroy the node."""

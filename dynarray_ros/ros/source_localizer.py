@@ -16,7 +16,7 @@ computation shows up as queue latency (and, past ``queue_size``, counted drops) 
 of lost or blocked messages. A packet waits until odometry covers its stamp (at most ``odom_wait`` wall
 time) and, when a mic_localizer publishes ``microphones_progress``, until the images up to its stamp have
 been processed (while that stream advances: ``mic_wait``), so replays at any speed use the same inputs.
-A progress that promises the ``microphones`` of its image (`ros.progress`) counts only once those have
+A progress that promises the ``microphones`` of its image (`ros.codecs.progress`) counts only once those have
 arrived too (they travel on another topic and may come later), or ``mic_wait`` after it, counted as
 ``promised microphones missing``.
 """
@@ -53,9 +53,14 @@ from dynarray_ros.core.diagnostics import Diagnostics, ERROR, WARN, WarningThrot
 from dynarray_ros.core.geometry import PoseBuffer
 from dynarray_ros.core.microphone import KnownMicrophone
 from dynarray_ros.core.spatial_grid import GridTooLargeError
-from dynarray_ros.ros import conversions as conv
+from dynarray_ros.ros.codecs.audio import pointcloud2_to_audio
+from dynarray_ros.ros.codecs.diagnostics import diagnostic_array
+from dynarray_ros.ros.codecs.evidence_grid import evidence_cloud
+from dynarray_ros.ros.codecs.odometry import odometry_to_transform
+from dynarray_ros.ros.codecs.sources import point_stamped, sources_marker_array
+from dynarray_ros.ros.codecs.stamps import time_to_ns, time_to_seconds
 from dynarray_ros.ros.node_runner import describe as _desc, run_node
-from dynarray_ros.ros.progress import promises_microphones
+from dynarray_ros.ros.codecs.progress import promises_microphones
 
 MICROPHONE_NS = 'microphones'
 INTENSITY_MODES = ('probability', 'log_odds', 'relative')
@@ -305,7 +310,7 @@ class SourceLocalizerNode(Node):
 
     def _on_odom(self, msg):
         try:
-            stamp_ns, transform = conv.odometry_to_transform(msg)
+            stamp_ns, transform = odometry_to_transform(msg)
         except (ValueError, TypeError) as exc:
             self._warn('bad odometry', f'odometry refused: {exc}')
             return
@@ -330,7 +335,7 @@ class SourceLocalizerNode(Node):
 
     def _on_microphones(self, msg):
         self._take_microphones(msg)
-        stamps = {conv.time_to_ns(m.header.stamp) for m in msg.markers if m.ns == MICROPHONE_NS}
+        stamps = {time_to_ns(m.header.stamp) for m in msg.markers if m.ns == MICROPHONE_NS}
         with self._cv:
             self._mic_stamps_seen.extend(stamps)
             self._apply_progress(time.monotonic())
@@ -346,7 +351,7 @@ class SourceLocalizerNode(Node):
                     continue
                 name = m.text or self._name_of_channel(m.id)
                 if name:
-                    self.wireless.remove(name, conv.time_to_seconds(m.header.stamp))
+                    self.wireless.remove(name, time_to_seconds(m.header.stamp))
                     self.diag.count('microphones lost')
                 continue
             name = m.text or self._name_of_channel(m.id)
@@ -365,13 +370,13 @@ class SourceLocalizerNode(Node):
                            f'microphone {name}: non-finite position or scale; ignored')
                 continue
             sigma = float(np.sqrt(np.mean((scale / 3.0) ** 2)))  # scale is 3 sigma per axis
-            self.wireless.add(name, self.channel_of[name], conv.time_to_seconds(m.header.stamp), pos, sigma)
+            self.wireless.add(name, self.channel_of[name], time_to_seconds(m.header.stamp), pos, sigma)
             self.diag.count('microphone observations')
 
     def _on_mic_progress(self, msg):
         now = time.monotonic()
         with self._cv:
-            self._progress_pending.append((conv.time_to_seconds(msg.stamp), conv.time_to_ns(msg.stamp),
+            self._progress_pending.append((time_to_seconds(msg.stamp), time_to_ns(msg.stamp),
                                            promises_microphones(msg), now))
             self._mic_progress_wall = now
             self._apply_progress(now)
@@ -381,7 +386,7 @@ class SourceLocalizerNode(Node):
         """
         Advance the image progress over the pending progress messages whose promise is kept (under _cv).
 
-        A progress that promises a ``microphones`` MarkerArray of its stamp (`ros.progress`) may arrive
+        A progress that promises a ``microphones`` MarkerArray of its stamp (`ros.codecs.progress`) may arrive
         before that array: it is held, with everything after it, until the array is here, or for at most
         ``mic_wait`` wall seconds (then counted as ``promised microphones missing`` and applied anyway).
         """
@@ -407,9 +412,9 @@ class SourceLocalizerNode(Node):
         arrival = time.monotonic()
         self.diag.tick('audio packets', arrival)
         self.diag.count('audio packets received')
-        stamp = conv.time_to_seconds(msg.header.stamp)
+        stamp = time_to_seconds(msg.header.stamp)
         try:
-            packet = conv.pointcloud2_to_audio(msg, expected_names=self.names)
+            packet = pointcloud2_to_audio(msg, expected_names=self.names)
         except ValueError as exc:  # AudioPacketError is a ValueError
             self._warn('bad audio packets', f'audio packet refused: {exc}')
             if 0 < msg.width <= MAX_PACKET_SAMPLES:
@@ -554,12 +559,12 @@ class SourceLocalizerNode(Node):
         threshold = float(self.get_parameter('min_log_likelihood').value)
         if clusters and clusters[0].log_likelihood >= threshold:
             best = clusters[0]
-            self.pub_source.publish(conv.point_stamped(best.centroid, self.world_frame, header_stamp))
+            self.pub_source.publish(point_stamped(best.centroid, self.world_frame, header_stamp))
             self.diag.count('sources published')
             self.diag.set_value('best source', '[%.2f, %.2f, %.2f] L_c=%.1f'
                                 % (*best.centroid, best.log_likelihood))
         n_max = int(self.get_parameter('max_sources').value)
-        self.pub_sources.publish(conv.sources_marker_array(clusters[:n_max], self.world_frame, header_stamp))
+        self.pub_sources.publish(sources_marker_array(clusters[:n_max], self.world_frame, header_stamp))
         if evidence is not None:
             self.pub_evidence.publish(self._evidence_cloud(evidence, header_stamp))
         self.diag.latency('packet to source (wall)', time.monotonic() - arrival)
@@ -626,7 +631,7 @@ class SourceLocalizerNode(Node):
             value = np.clip(log_odds[keep] / peak, 0.0, 1.0) if peak > 0 else np.zeros(int(keep.sum()))
         else:
             value = sigmoid(log_odds[keep])
-        return conv.evidence_cloud(self._cell_centers(np.flatnonzero(keep)), value, self.world_frame, stamp)
+        return evidence_cloud(self._cell_centers(np.flatnonzero(keep)), value, self.world_frame, stamp)
 
     def _cell_centers(self, flat):
         """Centres (n, 3) m of the cells with flat indices ``flat`` (n,): only those, not the whole grid."""
@@ -645,7 +650,7 @@ class SourceLocalizerNode(Node):
         # lag another node's after a start-up
         self.diag.set_value('image progress publishers', self.count_publishers(self._progress_topic))
         status = self.diag.status(now)
-        self.pub_diag.publish(conv.diagnostic_array([status], self.get_clock().now().to_msg()))
+        self.pub_diag.publish(diagnostic_array([status], self.get_clock().now().to_msg()))
 
     def destroy_node(self):
         """Stop the worker thread, then destroy the node."""

@@ -83,20 +83,22 @@ def _collect(ros_node):
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import PointCloud2
 
-    from dynarray_ros.ros import conversions as cv
+    from dynarray_ros.ros.codecs.audio import names_of, pointcloud2_to_audio
+    from dynarray_ros.ros.codecs.diagnostics import diagnostic_values
+    from dynarray_ros.ros.codecs.stamps import time_to_ns
 
     node, spin_until = ros_node('audio_capture_test')
     packets, diags = [], []
 
     def on_audio(msg):
-        packets.append((cv.time_to_ns(msg.header.stamp), msg.header.frame_id, cv.names_of(msg),
-                        cv.pointcloud2_to_audio(msg), node.get_clock().now().nanoseconds))
+        packets.append((time_to_ns(msg.header.stamp), msg.header.frame_id, names_of(msg),
+                        pointcloud2_to_audio(msg), node.get_clock().now().nanoseconds))
 
     def on_diag(msg):
         for s in msg.status:
             if 'audio capture' in s.name:
                 level = s.level[0] if isinstance(s.level, (bytes, bytearray)) else int(s.level)
-                diags.append((level, s.message, cv.diagnostic_values(s)))
+                diags.append((level, s.message, diagnostic_values(s)))
 
     node.create_subscription(PointCloud2, 'audio', on_audio,
                              QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))

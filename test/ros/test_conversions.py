@@ -19,7 +19,17 @@ from visualization_msgs.msg import Marker  # noqa: E402
 from dynarray_ros.audio.audio_packet import AudioPacketError  # noqa: E402
 from dynarray_ros.core.diagnostics import Diagnostics, WARN  # noqa: E402
 from dynarray_ros.core.geometry import quaternion_to_matrix  # noqa: E402
-from dynarray_ros.ros import conversions as cv  # noqa: E402
+from dynarray_ros.ros.codecs.audio import audio_to_pointcloud2, names_of, pointcloud2_to_audio  # noqa: E402
+from dynarray_ros.ros.codecs.camera_info import camera_info_to_dict  # noqa: E402
+from dynarray_ros.ros.codecs.diagnostics import diagnostic_array, diagnostic_values  # noqa: E402
+from dynarray_ros.ros.codecs.evidence_grid import cloud_fields, evidence_cloud  # noqa: E402
+from dynarray_ros.ros.codecs.image import image_to_gray  # noqa: E402
+from dynarray_ros.ros.codecs.microphones import (  # noqa: E402
+    marker_array_to_microphones, microphones_marker_array)
+from dynarray_ros.ros.codecs.odometry import odometry_to_transform  # noqa: E402
+from dynarray_ros.ros.codecs.sources import sources_marker_array  # noqa: E402
+from dynarray_ros.ros.codecs.stamps import (  # noqa: E402
+    ConversionError, ns_to_time, seconds_to_time, time_to_ns, time_to_seconds)
 from dynarray_ros.vision.camera_model import CameraModel, CameraModelError  # noqa: E402
 from dynarray_ros.vision.image_encoding import encode_image, ImageEncodingError  # noqa: E402
 
@@ -36,20 +46,20 @@ def _tones(n=2048, fs=FS):
 
 def test_time_round_trips_are_exact():
     for ns in (0, 1, 999_999_999, 1_765_000_000_123_456_789, 2 ** 31 * 10 ** 9 - 1):
-        t = cv.ns_to_time(ns)
-        assert cv.time_to_ns(t) == ns and 0 <= t.nanosec < 10 ** 9
-    t = cv.seconds_to_time(1765000000.25)
+        t = ns_to_time(ns)
+        assert time_to_ns(t) == ns and 0 <= t.nanosec < 10 ** 9
+    t = seconds_to_time(1765000000.25)
     assert (t.sec, t.nanosec) == (1765000000, 250_000_000)
     # a stamp that floating-point multiplication by 1e9 would get wrong is split exactly
     s = 1765000000.123456
-    assert abs(cv.time_to_seconds(cv.seconds_to_time(s)) - s) <= 2.4e-7
-    t = cv.seconds_to_time(0.9999999999)  # rounds up into the next second, carried
+    assert abs(time_to_seconds(seconds_to_time(s)) - s) <= 2.4e-7
+    t = seconds_to_time(0.9999999999)  # rounds up into the next second, carried
     assert (t.sec, t.nanosec) == (1, 0)
     for bad in (-1e-9, math.nan, math.inf):
-        with pytest.raises(cv.ConversionError):
-            cv.seconds_to_time(bad)
-    with pytest.raises(cv.ConversionError, match='int32'):
-        cv.ns_to_time(2 ** 31 * 10 ** 9)
+        with pytest.raises(ConversionError):
+            seconds_to_time(bad)
+    with pytest.raises(ConversionError, match='int32'):
+        ns_to_time(2 ** 31 * 10 ** 9)
 
 
 # ---------------------------------------------------------------------------------------------- audio
@@ -57,13 +67,13 @@ def test_time_round_trips_are_exact():
 def test_audio_message_round_trip():
     x = _tones()
     stamp_ns = 1_765_000_000_123_456_789
-    msg = cv.audio_to_pointcloud2(x, NAMES, stamp_ns, 'base_link')
+    msg = audio_to_pointcloud2(x, NAMES, stamp_ns, 'base_link')
     assert (msg.height, msg.width, msg.point_step, msg.row_step) == (1, 2048, 16, 16 * 2048)
     assert msg.is_dense and not msg.is_bigendian and msg.header.frame_id == 'base_link'
-    assert cv.time_to_ns(msg.header.stamp) == stamp_ns
-    assert cv.names_of(msg) == NAMES
+    assert time_to_ns(msg.header.stamp) == stamp_ns
+    assert names_of(msg) == NAMES
     assert all(f.datatype == PointField.FLOAT32 and f.count == 1 for f in msg.fields)
-    d = cv.pointcloud2_to_audio(msg, expected_names=NAMES)
+    d = pointcloud2_to_audio(msg, expected_names=NAMES)
     np.testing.assert_array_equal(d.frames, x)
     # the dominant frequency of each named channel survives the trip
     spec = np.abs(np.fft.rfft(d.frames, axis=1))
@@ -73,7 +83,7 @@ def test_audio_message_round_trip():
 
 def _bad_audio(case):
     x = _tones(256)
-    msg = cv.audio_to_pointcloud2(x, NAMES, 0, 'base_link')
+    msg = audio_to_pointcloud2(x, NAMES, 0, 'base_link')
     if case == 'wrong_names':
         for f, n in zip(msg.fields, ('a', 'b', 'c', 'd')):
             f.name = n
@@ -106,7 +116,7 @@ AUDIO_ERRORS = {
 @pytest.mark.parametrize('case', sorted(AUDIO_ERRORS))
 def test_bad_audio_message_raises_packet_error(case):
     with pytest.raises(AudioPacketError) as err:
-        cv.pointcloud2_to_audio(_bad_audio(case), expected_names=NAMES)
+        pointcloud2_to_audio(_bad_audio(case), expected_names=NAMES)
     assert AUDIO_ERRORS[case] in str(err.value)
 
 
@@ -116,7 +126,7 @@ def test_nan_inf_dead_and_clipped_channels_are_flagged_not_refused():
     x[1, 9] = -np.inf
     x[2] = 0.0
     x[3] = np.clip(4 * x[3], -1, 1)
-    d = cv.pointcloud2_to_audio(cv.audio_to_pointcloud2(x, NAMES, 0, 'base_link'), expected_names=NAMES)
+    d = pointcloud2_to_audio(audio_to_pointcloud2(x, NAMES, 0, 'base_link'), expected_names=NAMES)
     assert d.nonfinite.tolist() == [True, True, False, False]
     assert d.constant.tolist() == [False, False, True, False]
     assert d.clipped.tolist() == [False, False, False, True]
@@ -136,7 +146,7 @@ def _image(encoding='bgr8', w=16, h=12, padding=0):
                                       'bayer_bggr8', 'bayer_gbrg8', 'bayer_grbg8'])
 def test_every_contract_encoding_decodes_to_gray(encoding):
     msg, bgr = _image(encoding, w=32, h=24, padding=3)
-    gray = cv.image_to_gray(msg).gray
+    gray = image_to_gray(msg).gray
     assert gray.shape == (24, 32) and gray.dtype == np.uint8
     if encoding in ('bgr8', 'rgb8', 'bgra8', 'rgba8'):
         expected = 0.114 * bgr[..., 0] + 0.587 * bgr[..., 1] + 0.299 * bgr[..., 2]
@@ -163,7 +173,7 @@ def test_bad_image_raises_encoding_error(case):
     else:
         msg.data = bytes(msg.data)[:-10]
     with pytest.raises(ImageEncodingError, match=IMAGE_ERRORS[case][1]):
-        cv.image_to_gray(msg)
+        image_to_gray(msg)
 
 
 def test_camera_info_dict_builds_the_model_and_bad_info_is_refused():
@@ -172,7 +182,7 @@ def test_camera_info_dict_builds_the_model_and_bad_info_is_refused():
     info.d = [0.1, -0.05, 0.0, 0.0, 0.0]
     info.header.frame_id = 'camera_optical'
     info.header.stamp = Time(sec=12, nanosec=5)
-    d = cv.camera_info_to_dict(info)
+    d = camera_info_to_dict(info)
     assert d['stamp_ns'] == 12 * 10 ** 9 + 5 and d['frame_id'] == 'camera_optical'
     model = CameraModel.from_camera_info(d)
     assert (model.fx, model.fy, model.cx, model.cy) == (500.0, 510.0, 319.5, 239.5)
@@ -180,11 +190,11 @@ def test_camera_info_dict_builds_the_model_and_bad_info_is_refused():
     np.testing.assert_allclose(model.project(np.array([[0.0, 0.0, 2.0]])), [[319.5, 239.5]])
     info.k = [0.0] * 9
     with pytest.raises(CameraModelError, match='all zeros'):
-        CameraModel.from_camera_info(cv.camera_info_to_dict(info))
+        CameraModel.from_camera_info(camera_info_to_dict(info))
     info.k = [500.0, 0.0, 319.5, 0.0, 510.0, 239.5, 0.0, 0.0, 1.0]
     info.distortion_model = 'fisheye_v9'
     with pytest.raises(CameraModelError, match='unknown distortion_model'):
-        CameraModel.from_camera_info(cv.camera_info_to_dict(info))
+        CameraModel.from_camera_info(camera_info_to_dict(info))
 
 
 # ---------------------------------------------------------------------------------------------- odometry
@@ -200,7 +210,7 @@ def _odom(pos=(1.0, 2.0, 0.0), yaw=0.5):
 
 
 def test_odometry_to_transform_maps_base_points_into_the_world():
-    stamp, T = cv.odometry_to_transform(_odom())
+    stamp, T = odometry_to_transform(_odom())
     assert stamp == 100_250_000_000
     # a point 1 m ahead of the robot lies 1 m along the heading from the robot's position
     np.testing.assert_allclose(T.apply(np.array([[1.0, 0.0, 0.0]]))[0],
@@ -222,14 +232,14 @@ def test_bad_odometry_raises_conversion_error(case, message):
         q.w *= 2.0
     else:
         q.x = q.y = q.z = q.w = 0.0
-    with pytest.raises(cv.ConversionError, match=message):
-        cv.odometry_to_transform(msg)
+    with pytest.raises(ConversionError, match=message):
+        odometry_to_transform(msg)
 
 
 def test_slightly_non_unit_odometry_quaternion_is_normalised():
     msg = _odom(yaw=1.0)
     msg.pose.pose.orientation.w *= 1.001
-    _, T = cv.odometry_to_transform(msg)
+    _, T = odometry_to_transform(msg)
     q = T.quaternion
     np.testing.assert_allclose(T.rotation, quaternion_to_matrix(q), atol=1e-12)
     assert np.linalg.det(T.rotation) == pytest.approx(1.0)
@@ -239,19 +249,19 @@ def test_slightly_non_unit_odometry_quaternion_is_normalised():
 
 def test_microphone_markers_round_trip_and_delete():
     located = [('wireless_a', 2, np.array([1.0, 0.5, 0.8]), 0.02, 5_000_000_001)]
-    msg = cv.microphones_marker_array(located, 'odom', lost=[(3, 5_000_000_001)])
+    msg = microphones_marker_array(located, 'odom', lost=[(3, 5_000_000_001)])
     sphere, gone = msg.markers
     assert (sphere.ns, sphere.id, sphere.type, sphere.text) == ('microphones', 2, Marker.SPHERE, 'wireless_a')
     assert sphere.scale.x == pytest.approx(0.06) and sphere.header.frame_id == 'odom'
     assert gone.action == Marker.DELETE and gone.id == 3
-    back, deleted = cv.marker_array_to_microphones(msg)
+    back, deleted = marker_array_to_microphones(msg)
     name, channel, pos, sigma, stamp = back[0]
     assert (name, channel, stamp, deleted) == ('wireless_a', 2, 5_000_000_001, [3])
     np.testing.assert_allclose(pos, [1.0, 0.5, 0.8])
     assert sigma == pytest.approx(0.02)
     sphere.pose.position.x = math.nan
-    with pytest.raises(cv.ConversionError, match='non-finite'):
-        cv.marker_array_to_microphones(msg)
+    with pytest.raises(ConversionError, match='non-finite'):
+        marker_array_to_microphones(msg)
 
 
 def test_sources_markers_clear_then_label_each_cluster():
@@ -259,7 +269,7 @@ def test_sources_markers_clear_then_label_each_cluster():
         def __init__(self, c, ll, n):
             self.centroid, self.log_likelihood, self.n_cells = np.array(c), ll, n
 
-    msg = cv.sources_marker_array([C([1, 2, 1], 42.0, 30), C([-1, 0, 1], 7.5, 4)], 'odom', 1.5)
+    msg = sources_marker_array([C([1, 2, 1], 42.0, 30), C([-1, 0, 1], 7.5, 4)], 'odom', 1.5)
     assert msg.markers[0].action == Marker.DELETEALL
     texts = [m.text for m in msg.markers if m.type == Marker.TEXT_VIEW_FACING]
     assert texts == ['L=42.0', 'L=7.5']
@@ -272,28 +282,28 @@ def test_evidence_cloud_round_trip():
     rng = np.random.default_rng(0)
     pts = rng.uniform(-3, 3, (500, 3))
     p = rng.uniform(0, 1, 500)
-    msg = cv.evidence_cloud(pts, p, 'odom', 2.0)
+    msg = evidence_cloud(pts, p, 'odom', 2.0)
     assert [f.name for f in msg.fields] == ['x', 'y', 'z', 'intensity']
     assert msg.point_step == 16 and msg.width == 500 and msg.is_dense
-    back = cv.cloud_fields(msg, ['x', 'y', 'z', 'intensity'])
+    back = cloud_fields(msg, ['x', 'y', 'z', 'intensity'])
     np.testing.assert_allclose(back[:, :3], pts, atol=1e-6)
     np.testing.assert_allclose(back[:, 3], p, atol=1e-7)
-    empty = cv.evidence_cloud(np.zeros((0, 3)), np.zeros(0), 'odom', 2.0)
-    assert cv.cloud_fields(empty, ['x']).shape == (0, 1)
-    with pytest.raises(cv.ConversionError, match='no field'):
-        cv.cloud_fields(msg, ['rgb'])
-    with pytest.raises(cv.ConversionError, match='500 points but 3'):
-        cv.evidence_cloud(pts, p[:3], 'odom', 2.0)
+    empty = evidence_cloud(np.zeros((0, 3)), np.zeros(0), 'odom', 2.0)
+    assert cloud_fields(empty, ['x']).shape == (0, 1)
+    with pytest.raises(ConversionError, match='no field'):
+        cloud_fields(msg, ['rgb'])
+    with pytest.raises(ConversionError, match='500 points but 3'):
+        evidence_cloud(pts, p[:3], 'odom', 2.0)
 
 
 def test_diagnostic_array_carries_level_and_values():
     d = Diagnostics('dynarray_ros: audio_capture', hardware_id='pulse')
     d.count('dropped packets', 2)
     d.report(WARN, 'input overflow', now=1.0)
-    msg = cv.diagnostic_array([d.status(1.5)], cv.ns_to_time(1_500_000_000))
+    msg = diagnostic_array([d.status(1.5)], ns_to_time(1_500_000_000))
     st_ = msg.status[0]
     assert st_.level == DiagnosticStatus.WARN and st_.message == 'input overflow'
-    assert cv.diagnostic_values(st_)['dropped packets'] == '2' and st_.hardware_id == 'pulse'
+    assert diagnostic_values(st_)['dropped packets'] == '2' and st_.hardware_id == 'pulse'
 
 
 # ---------------------------------------------------------------------------------------------- fuzz
@@ -308,7 +318,7 @@ def test_fuzz_image_only_encoding_errors_escape(width, height, step, encoding, d
     # message fields are unsigned: out-of-range values are what a malformed header decodes to
     msg.width, msg.height, msg.step = max(width, 0), max(height, 0), max(step, 0)
     try:
-        out = cv.image_to_gray(msg)
+        out = image_to_gray(msg)
     except ImageEncodingError:
         return
     assert out.gray.shape == (msg.height, msg.width) and out.gray.dtype == np.uint8
@@ -320,13 +330,13 @@ def test_fuzz_image_only_encoding_errors_escape(width, height, step, encoding, d
                           min_size=6, max_size=6),
        width=st.integers(0, 64), point_step=st.integers(0, 32), cut=st.integers(0, 20), big=st.booleans())
 def test_fuzz_audio_message_only_packet_errors_escape(names, datatypes, width, point_step, cut, big):
-    msg = cv.audio_to_pointcloud2(_tones(64), NAMES, 0, 'base_link')
+    msg = audio_to_pointcloud2(_tones(64), NAMES, 0, 'base_link')
     msg.fields = [PointField(name=n, offset=4 * i, datatype=dt, count=1)
                   for i, (n, dt) in enumerate(zip(names, datatypes))]
     msg.width, msg.point_step, msg.row_step, msg.is_bigendian = width, point_step, point_step * width, big
     msg.data = bytes(msg.data)[:max(0, point_step * width - cut)]
     try:
-        d = cv.pointcloud2_to_audio(msg, expected_names=NAMES)
+        d = pointcloud2_to_audio(msg, expected_names=NAMES)
     except AudioPacketError:
         return
     assert d.frames.shape == (len(d.names), width) and set(d.names) <= set(NAMES)

@@ -25,7 +25,11 @@ from std_srvs.srv import Trigger  # noqa: E402
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
 from dynarray_ros.core.array_config import load_array_config  # noqa: E402
-from dynarray_ros.ros import conversions as conv  # noqa: E402
+from dynarray_ros.ros.codecs.audio import audio_to_pointcloud2  # noqa: E402
+from dynarray_ros.ros.codecs.diagnostics import diagnostic_values  # noqa: E402
+from dynarray_ros.ros.codecs.microphones import microphones_marker_array  # noqa: E402
+from dynarray_ros.ros.codecs.stamps import (  # noqa: E402
+    ns_to_time, seconds_to_time, time_to_ns, time_to_seconds)
 from dynarray_ros.ros.simulator import camera_info_msg, image_msg, odometry_msg  # noqa: E402
 from dynarray_ros.simulation.simulation_scenario import (default_scenario_file, load_scenario,  # noqa: E402
                                                          SimulatedWorld)
@@ -57,7 +61,7 @@ class Diag:
 
     def _cb(self, msg):
         for s in msg.status:
-            self.values[s.name.split(': ')[-1]] = conv.diagnostic_values(s)
+            self.values[s.name.split(': ')[-1]] = diagnostic_values(s)
 
     def count(self, node_name, key):
         return int(self.values.get(node_name, {}).get(key, 0))
@@ -85,15 +89,15 @@ def test_source_localizer_survives_bad_audio(ros_process, ros_node, world):
     n_packets = 16
     _publish_odom(pub_odom, world, T0 + np.arange(-1.0, n_packets * T + 1.0, 0.05))
     located = [(w.name, w.channel, w.position, 0.01, T0 + 0.5) for w in world.scenario.wireless]
-    pub_mics.publish(conv.microphones_marker_array(located, cfg.world_frame))
+    pub_mics.publish(microphones_marker_array(located, cfg.world_frame))
     spin_until(lambda: False, 0.3)
     names = world.channel_names
     sent = []
 
     def send(k, frames, channel_names):
         stamp = T0 + k * T
-        pub_audio.publish(conv.audio_to_pointcloud2(frames, channel_names, stamp, cfg.base_frame))
-        sent.append(conv.time_to_ns(conv.seconds_to_time(stamp)))
+        pub_audio.publish(audio_to_pointcloud2(frames, channel_names, stamp, cfg.base_frame))
+        sent.append(time_to_ns(seconds_to_time(stamp)))
 
     good = [world.render_audio(k * T, cfg.packet_samples) for k in range(n_packets)]
     for k in range(5):
@@ -109,7 +113,7 @@ def test_source_localizer_survives_bad_audio(ros_process, ros_node, world):
     nan[2, 100:120] = np.nan
     send(8, nan, names)
     # int16 instead of FLOAT32 fields: refused
-    bad = conv.audio_to_pointcloud2(good[9], names, T0 + 9 * T, cfg.base_frame)
+    bad = audio_to_pointcloud2(good[9], names, T0 + 9 * T, cfg.base_frame)
     for f in bad.fields:
         f.datatype = 4
     pub_audio.publish(bad)
@@ -121,7 +125,7 @@ def test_source_localizer_survives_bad_audio(ros_process, ros_node, world):
     def done():
         return diag.count('source_localizer', 'audio packets received') == len(sent) and \
             diag.values['source_localizer'].get('queue length') == '0' and \
-            sent[-1] in {conv.time_to_ns(m.header.stamp) for m in estimates}
+            sent[-1] in {time_to_ns(m.header.stamp) for m in estimates}
 
     assert spin_until(done, 60.0), diag.values.get('source_localizer')
     v = diag.values['source_localizer']
@@ -129,7 +133,7 @@ def test_source_localizer_survives_bad_audio(ros_process, ros_node, world):
     assert diag.count('source_localizer', 'bad audio packets') == 2, v
     assert diag.count('source_localizer', 'packets missing microphones') >= 2, v
     assert diag.count('source_localizer', 'unusable channels') == 1, v
-    stamps = {conv.time_to_ns(m.header.stamp) for m in estimates}
+    stamps = {time_to_ns(m.header.stamp) for m in estimates}
     # good data before and after the bad packets was used
     assert good_stamps <= stamps
     # the renamed packet still had two known microphones and the NaN packet three: both used
@@ -142,14 +146,14 @@ def test_source_localizer_survives_bad_audio(ros_process, ros_node, world):
     client = node.create_client(Trigger, 'source_localizer/reset')
     assert call_service(client, Trigger.Request(), spin_until).success
     # a stamp that float seconds cannot hold exactly: the estimate must carry it to the nanosecond
-    odd = conv.ns_to_time(int(round((T0 + n_packets * T) * 1e9)) + 37)
-    pub_audio.publish(conv.audio_to_pointcloud2(world.render_audio(n_packets * T, cfg.packet_samples), names,
-                                                odd, cfg.base_frame))
+    odd = ns_to_time(int(round((T0 + n_packets * T) * 1e9)) + 37)
+    pub_audio.publish(audio_to_pointcloud2(world.render_audio(n_packets * T, cfg.packet_samples), names,
+                                           odd, cfg.base_frame))
     _publish_odom(pub_odom, world, T0 + n_packets * T + np.arange(0.0, 1.0, 0.05))
     v = diag.values['source_localizer']
     assert spin_until(lambda: diag.values['source_localizer'].get('evidence updates') == '1'
                       and diag.count('source_localizer', 'resets') == 1, 20.0), v
-    assert spin_until(lambda: conv.time_to_ns(odd) in {conv.time_to_ns(m.header.stamp) for m in estimates},
+    assert spin_until(lambda: time_to_ns(odd) in {time_to_ns(m.header.stamp) for m in estimates},
                       10.0)
     assert proc.running()
 
@@ -174,9 +178,9 @@ def test_mic_localizer_survives_bad_images_and_missing_camera_info(ros_process, 
     spin_until(lambda: False, 0.3)
 
     def seen(stamp):
-        ns = conv.time_to_ns(conv.seconds_to_time(stamp))
+        ns = time_to_ns(seconds_to_time(stamp))
         return {m.text for a in arrays for m in a.markers
-                if m.action == Marker.ADD and conv.time_to_ns(m.header.stamp) == ns}
+                if m.action == Marker.ADD and time_to_ns(m.header.stamp) == ns}
 
     # an image before any camera_info: counted, held until the camera_info comes
     pub_img.publish(_image(world, T0 + 1.0))
@@ -207,7 +211,7 @@ def test_mic_localizer_survives_bad_images_and_missing_camera_info(ros_process, 
 
     def deleted():
         return {m.text for a in arrays for m in a.markers if m.action == Marker.DELETE
-                and conv.time_to_seconds(m.header.stamp) > T0 + 6.0}
+                and time_to_seconds(m.header.stamp) > T0 + 6.0}
 
     assert spin_until(lambda: deleted() == {'wireless_a', 'wireless_b'}, 20.0), diag.values
 

@@ -28,7 +28,10 @@ from sensor_msgs.msg import CameraInfo, Image, PointCloud2  # noqa: E402
 from std_msgs.msg import Bool  # noqa: E402
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
-from dynarray_ros.ros import conversions as conv  # noqa: E402
+from dynarray_ros.ros.codecs.audio import names_of  # noqa: E402
+from dynarray_ros.ros.codecs.diagnostics import diagnostic_values  # noqa: E402
+from dynarray_ros.ros.codecs.evidence_grid import cloud_fields  # noqa: E402
+from dynarray_ros.ros.codecs.stamps import time_to_ns  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -38,7 +41,7 @@ _recording = {}  # the live run's recording, reused by the replay test
 
 
 def _ns(t):
-    return conv.time_to_ns(t)
+    return time_to_ns(t)
 
 
 class Observer:
@@ -89,7 +92,7 @@ class Observer:
 
     def _on_diag(self, msg):
         for s in msg.status:
-            self.diag[s.name] = conv.diagnostic_values(s)
+            self.diag[s.name] = diagnostic_values(s)
 
     def values(self, node_name):
         """Latest diagnostics key/values of the node whose status name ends with ``node_name``."""
@@ -144,8 +147,8 @@ def _check_contract(obs, world_frame='odom'):
     assert last[1].type == Marker.SPHERE and last[2].text.startswith('L=')
     # evidence grid cloud: x, y, z, intensity of the cells above the display threshold
     cloud = obs.evidence
-    assert cloud is not None and conv.names_of(cloud) == ['x', 'y', 'z', 'intensity']
-    pts = conv.cloud_fields(cloud, ('x', 'y', 'z', 'intensity'))
+    assert cloud is not None and names_of(cloud) == ['x', 'y', 'z', 'intensity']
+    pts = cloud_fields(cloud, ('x', 'y', 'z', 'intensity'))
     assert len(pts) > 0 and np.all((pts[:, 3] > 0.6) & (pts[:, 3] <= 1.0))
 
 

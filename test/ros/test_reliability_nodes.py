@@ -32,7 +32,10 @@ from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
 from conftest import call_service, DOMAIN_ID, format_param, installed_exe, NodeProcess  # noqa: E402
 from dynarray_ros.core.array_config import load_array_config  # noqa: E402
-from dynarray_ros.ros import conversions as conv  # noqa: E402
+from dynarray_ros.ros.codecs.audio import audio_to_pointcloud2  # noqa: E402
+from dynarray_ros.ros.codecs.diagnostics import diagnostic_values  # noqa: E402
+from dynarray_ros.ros.codecs.microphones import microphones_marker_array  # noqa: E402
+from dynarray_ros.ros.codecs.stamps import seconds_to_time, time_to_ns, time_to_seconds  # noqa: E402
 from dynarray_ros.ros.simulator import camera_info_msg, image_msg, odometry_msg  # noqa: E402
 from dynarray_ros.simulation.simulation_scenario import (default_scenario_file, load_scenario,  # noqa: E402
                                                          SimulatedWorld)
@@ -75,7 +78,7 @@ class Rig:
         self.diag = {}
         n.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 100)
         self.estimates = set()
-        n.create_subscription(PointStamped, 'source', lambda m: self.estimates.add(conv.time_to_ns(
+        n.create_subscription(PointStamped, 'source', lambda m: self.estimates.add(time_to_ns(
             m.header.stamp)), RELIABLE)
         self.cam_arrays = []
         n.create_subscription(MarkerArray, '/cam/microphones', self.cam_arrays.append, RELIABLE)
@@ -114,7 +117,7 @@ class Rig:
 
     def _on_diag(self, msg):
         for s in msg.status:
-            self.diag[s.name.split(': ')[-1]] = conv.diagnostic_values(s)
+            self.diag[s.name.split(': ')[-1]] = diagnostic_values(s)
 
     def spin_until(self, predicate, timeout):
         deadline = time.monotonic() + timeout
@@ -145,7 +148,7 @@ class Rig:
         return T0 + k * self.T
 
     def ns(self, k):
-        return conv.time_to_ns(conv.seconds_to_time(self.stamp(k)))
+        return time_to_ns(seconds_to_time(self.stamp(k)))
 
     def take(self, n=1):
         k = self.k
@@ -160,7 +163,7 @@ class Rig:
     def microphones(self, stamp, positions=None):
         located = [(w.name, w.channel, w.position if positions is None else positions[w.name], 0.01, stamp)
                    for w in self.world.scenario.wireless]
-        self.pub_mics.publish(conv.microphones_marker_array(located, self.cfg.world_frame))
+        self.pub_mics.publish(microphones_marker_array(located, self.cfg.world_frame))
 
     def prepare(self, k0, k1, odom=True, mics=True):
         """Odometry and wireless sightings covering slots k0..k1."""
@@ -173,7 +176,7 @@ class Rig:
     def packet(self, k, names=None, frames=None, stamp=None):
         frames = self.frames[k % 4] if frames is None else frames
         stamp = self.stamp(k) if stamp is None else stamp
-        return conv.audio_to_pointcloud2(frames, names or self.names, stamp, self.cfg.base_frame)
+        return audio_to_pointcloud2(frames, names or self.names, stamp, self.cfg.base_frame)
 
     def send(self, msg):
         self.pub_audio.publish(msg)
@@ -418,8 +421,8 @@ def test_no_odometry_and_too_few_microphones(rig):
     assert rig.spin_until(lambda: rig.used(late + 1), 20.0)
     lost = rig.count(SL, 'microphones lost')
     gone = rig.stamp(late + 2) - 0.05
-    dele = conv.microphones_marker_array([], rig.cfg.world_frame,
-                                         lost=[(w.channel, gone) for w in rig.world.scenario.wireless])
+    dele = microphones_marker_array([], rig.cfg.world_frame,
+                                    lost=[(w.channel, gone) for w in rig.world.scenario.wireless])
     rig.pub_mics.publish(dele)
     rig.spin(0.2)
     rig.send(rig.packet(late + 2))
@@ -554,9 +557,9 @@ IMAGE_CASES = {
 
 
 def _seen(r, t):
-    ns = conv.time_to_ns(conv.seconds_to_time(t))
+    ns = time_to_ns(seconds_to_time(t))
     return {m.text for a in r.cam_arrays for m in a.markers
-            if m.action == Marker.ADD and conv.time_to_ns(m.header.stamp) == ns}
+            if m.action == Marker.ADD and time_to_ns(m.header.stamp) == ns}
 
 
 def _ensure_camera_info(r):
@@ -639,7 +642,7 @@ def test_camera_stops_microphones_leave(rig):
 
     def deleted():
         return {m.text for a in rig.cam_arrays for m in a.markers if m.action == Marker.DELETE
-                and conv.time_to_seconds(m.header.stamp) > t}
+                and time_to_seconds(m.header.stamp) > t}
 
     assert rig.spin_until(lambda: deleted() == all_mics and rig.count(ML, 'microphones lost') > lost,
                           20.0), (rig.diag.get(ML), deleted())
@@ -658,7 +661,7 @@ def test_camera_stops_fusion_counts_packets_with_too_few_microphones(rig):
         pub_audio = rig.node.create_publisher(PointCloud2, '/cam/audio', RELIABLE)
         estimates = set()
         rig.node.create_subscription(PointStamped, '/cam/source', lambda m: estimates.add(
-            conv.time_to_ns(m.header.stamp)), RELIABLE)
+            time_to_ns(m.header.stamp)), RELIABLE)
         assert rig.spin_until(lambda: 'fusion_cam' in rig.diag and pub_audio.get_subscription_count() > 0,
                               40.0), fusion.log()
         # the fusion node must be subscribed to the mic_localizer's sightings before the images go out
@@ -694,7 +697,7 @@ def test_camera_stops_fusion_counts_packets_with_too_few_microphones(rig):
 
         for j in range(n_live):
             send(j)
-        live = {conv.time_to_ns(conv.seconds_to_time(t + j * rig.T)) for j in range(n_live)}
+        live = {time_to_ns(seconds_to_time(t + j * rig.T)) for j in range(n_live)}
         assert rig.spin_until(lambda: live <= estimates, 30.0), fusion.log()
         # the camera stops; odometry and audio go on for 4 s more
         rig.odom(t + 1.2, t + 6.0, pub=rig.pub_cam_odom)
@@ -703,7 +706,7 @@ def test_camera_stops_fusion_counts_packets_with_too_few_microphones(rig):
 
         def deleted():
             return {m.text for a in rig.cam_arrays for m in a.markers if m.action == Marker.DELETE
-                    and conv.time_to_seconds(m.header.stamp) > t}
+                    and time_to_seconds(m.header.stamp) > t}
 
         key = 'not used: too few microphones with known positions'
 

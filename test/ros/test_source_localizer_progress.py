@@ -24,8 +24,11 @@ from std_msgs.msg import Header  # noqa: E402
 from visualization_msgs.msg import MarkerArray  # noqa: E402
 
 from dynarray_ros.core.array_config import load_array_config  # noqa: E402
-from dynarray_ros.ros import conversions as conv  # noqa: E402
-from dynarray_ros.ros.progress import progress_header, promises_microphones  # noqa: E402
+from dynarray_ros.ros.codecs.audio import audio_to_pointcloud2  # noqa: E402
+from dynarray_ros.ros.codecs.diagnostics import diagnostic_values  # noqa: E402
+from dynarray_ros.ros.codecs.microphones import microphones_marker_array  # noqa: E402
+from dynarray_ros.ros.codecs.stamps import seconds_to_time, time_to_ns  # noqa: E402
+from dynarray_ros.ros.codecs.progress import progress_header, promises_microphones  # noqa: E402
 from dynarray_ros.simulation.simulation_scenario import (default_scenario_file, load_scenario,  # noqa: E402
                                                          SimulatedWorld)
 
@@ -38,8 +41,8 @@ SL = 'source_localizer'
 
 
 def test_progress_header_promise_round_trip():
-    assert promises_microphones(progress_header(conv.seconds_to_time(1.5), 'odom', True))
-    plain = progress_header(conv.seconds_to_time(1.5), 'odom', False)
+    assert promises_microphones(progress_header(seconds_to_time(1.5), 'odom', True))
+    plain = progress_header(seconds_to_time(1.5), 'odom', False)
     assert plain.frame_id == 'odom' and not promises_microphones(plain)
     assert not promises_microphones(Header(frame_id=''))  # a publisher that knows nothing of promises
 
@@ -65,7 +68,7 @@ class Driver:
         self.estimates = set()
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 100)
         self.node.create_subscription(PointStamped, 'source', lambda m: self.estimates.add(
-            conv.time_to_ns(m.header.stamp)), RELIABLE)
+            time_to_ns(m.header.stamp)), RELIABLE)
         self.pub_audio = self.node.create_publisher(PointCloud2, 'audio', RELIABLE)
         self.pub_mics = self.node.create_publisher(MarkerArray, 'microphones', RELIABLE)
         self.pub_progress = self.node.create_publisher(Header, 'microphones_progress', RELIABLE)
@@ -78,22 +81,22 @@ class Driver:
 
     def _on_diag(self, msg):
         for s in msg.status:
-            self.diag[s.name.split(': ')[-1]] = conv.diagnostic_values(s)
+            self.diag[s.name.split(': ')[-1]] = diagnostic_values(s)
 
     def count(self, key):
         return int(float(self.diag.get(SL, {}).get(key, 0)))
 
     def progress(self, t, promised):
-        self.pub_progress.publish(progress_header(conv.seconds_to_time(t), self.cfg.world_frame, promised))
+        self.pub_progress.publish(progress_header(seconds_to_time(t), self.cfg.world_frame, promised))
 
     def microphones(self, t):
         located = [(m.name, m.channel, m.position, 0.01, t) for m in self.w.scenario.wireless]
-        self.pub_mics.publish(conv.microphones_marker_array(located, self.cfg.world_frame))
+        self.pub_mics.publish(microphones_marker_array(located, self.cfg.world_frame))
 
     def packet(self, t):
         frames = self.w.render_audio(0.0, self.cfg.packet_samples)
-        self.pub_audio.publish(conv.audio_to_pointcloud2(frames, self.w.channel_names, t,
-                                                         self.cfg.base_frame))
+        self.pub_audio.publish(audio_to_pointcloud2(frames, self.w.channel_names, t,
+                                                    self.cfg.base_frame))
 
     def settle(self, seconds):
         self.spin_until(lambda: False, seconds)
@@ -114,7 +117,7 @@ def test_progress_before_its_microphones_waits_for_them(ros_process, ros_node, w
     assert d.count('packets used') + d.count('packets not used') == 0, sorted(d.diag[SL].items())
     # the MarkerArray arrives late: the packet goes on with the microphones of the image at t
     d.microphones(t)
-    ns = conv.time_to_ns(conv.seconds_to_time(t + 0.2))
+    ns = time_to_ns(seconds_to_time(t + 0.2))
     assert d.spin_until(lambda: d.count('packets used') == 1 and ns in d.estimates, 20.0), \
         (sorted(d.diag[SL].items()), d.fusion.log())
     assert d.count('packets not used') == 0

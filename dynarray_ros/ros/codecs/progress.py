@@ -14,12 +14,14 @@ progress publisher that knows nothing of it (plain frame_id) promises nothing.
 
 from std_msgs.msg import Header
 
+from dynarray_ros.ros.codecs.stamps import to_time
+
 PROMISE_SUFFIX = '#microphones'
 
 
 def progress_header(stamp, world_frame, promised):
-    """Return the progress Header of an image: ``stamp`` (builtin_interfaces/Time), promise flag (bool)."""
-    return Header(stamp=stamp, frame_id=world_frame + (PROMISE_SUFFIX if promised else ''))
+    """Return the progress Header of an image: ``stamp`` (any form `stamps.to_time` takes), ``promised``."""
+    return Header(stamp=to_time(stamp), frame_id=world_frame + (PROMISE_SUFFIX if promised else ''))
 
 
 def promises_microphones(header):

@@ -1,0 +1,238 @@
+# Copyright 2026 dynarray_ros developers
+# Licensed under the Apache License, Version 2.0
+"""
+What every long-running node shares: worker thread, diagnostics timer, warnings, parameter declaration.
+
+The parameters come from a table (`ParameterSpec`) or from a ``core.tunables`` settings dataclass.
+
+`NodeBase` is an ``rclpy`` ``Node`` subclass; a node derives from it instead of ``Node`` and
+
+- calls :meth:`NodeBase.start_diagnostics` once (a wall-clock timer publishes ``/diagnostics``; override
+  :meth:`NodeBase.update_diagnostics` to set values just before each status is taken);
+- calls :meth:`NodeBase.start_worker` with the function its worker thread runs; that function loops while
+  :attr:`NodeBase.running` and waits on the condition ``self._cv`` (shared with the callbacks that feed
+  it), which :meth:`NodeBase.stop_worker` (called by ``destroy_node``) notifies;
+- reports a bad input with ``self._warn(key, message)``: counted under ``key`` in the diagnostics, status
+  raised to WARN, logged at most once per ``warning_period`` parameter (if the node declares one, else
+  `DEFAULT_WARNING_PERIOD`) with the number held back.
+
+:func:`declare_parameters` declares a node's own parameters from a table of `ParameterSpec`;
+:func:`declare_settings` declares ``<SECTION>.<field>`` for every field of a ``core.tunables`` settings
+dataclass and returns a `LiveSettings` whose ``value`` follows accepted runtime changes.
+"""
+
+from dataclasses import dataclass
+import threading
+import time
+from typing import Any, Callable, Iterable, Optional
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+
+from dynarray_ros.core.diagnostics import Diagnostics, WARN, WarningThrottle
+from dynarray_ros.core.tunables import settings_with, tunables_of, TunableError
+from dynarray_ros.ros.codecs.diagnostics import diagnostic_array
+from dynarray_ros.ros.node_runner import describe
+
+#: wall seconds between two log lines of one warning kind when the node has no ``warning_period``
+DEFAULT_WARNING_PERIOD = 5.0
+#: wall seconds ``stop_worker`` waits for the worker thread to finish
+WORKER_JOIN_TIMEOUT = 5.0
+# int64 limits: a parameter's integer range must have both ends
+_INT64_MIN, _INT64_MAX = -2 ** 63, 2 ** 63 - 1
+
+
+class NodeBase(Node):
+    """
+    A ``Node`` with a worker thread, a ``/diagnostics`` timer and a warning throttle (module docstring).
+
+    Parameters
+    ----------
+    node_name : str
+        The node's default name.
+    diagnostics_name : str, optional
+        Name of the node's diagnostic status; default ``"dynarray_ros: <node name>"``.
+    **kwargs
+        Passed to ``rclpy.node.Node``.
+
+    """
+
+    def __init__(self, node_name: str, diagnostics_name: Optional[str] = None, **kwargs):
+        super().__init__(node_name, **kwargs)
+        self.diag = Diagnostics(diagnostics_name or f'dynarray_ros: {self.get_name()}',
+                                hardware_id=self.get_fully_qualified_name())
+        self._cv = threading.Condition()
+        self._running = True
+        self._worker = None
+        self._warnings = WarningThrottle()
+        self.pub_diag = None
+
+    @property
+    def running(self) -> bool:
+        """False once the node is being stopped (the worker's loop condition)."""
+        return self._running
+
+    # ----------------------------------------------------------------- diagnostics
+    def start_diagnostics(self, period_s: float, wall_clock: bool = True):
+        """Publish ``/diagnostics`` every ``period_s`` s (steady wall time, or the node clock)."""
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        clock = Clock(clock_type=ClockType.STEADY_TIME) if wall_clock else None
+        return self.create_timer(float(period_s), self.publish_diagnostics, clock=clock)
+
+    def update_diagnostics(self, now: float):
+        """Set values that are sampled, not counted, before a status is taken (``now``: monotonic s)."""
+
+    def publish_diagnostics(self):
+        """Publish the node's status now (the timer's callback)."""
+        now = time.monotonic()
+        self.update_diagnostics(now)
+        self.pub_diag.publish(diagnostic_array([self.diag.status(now)], self.get_clock().now().to_msg()))
+
+    def _warn(self, key: str, message: str):
+        """Count ``key``, raise the status to WARN and log ``message`` (at most every warning period)."""
+        now = time.monotonic()
+        self.diag.count(key)
+        self.diag.report(WARN, key, now)
+        period = (float(self.get_parameter('warning_period').value) if self.has_parameter('warning_period')
+                  else DEFAULT_WARNING_PERIOD)
+        suppressed = self._warnings.admit(key, now, period)
+        if suppressed is not None:
+            more = f' ({suppressed} more since the last report)' if suppressed else ''
+            self.get_logger().warning(message + more)
+
+    # ----------------------------------------------------------------- worker thread
+    def start_worker(self, target: Callable[[], None], name: str):
+        """Start the worker thread running ``target`` (a daemon, so a hung worker cannot block exit)."""
+        self._worker = threading.Thread(target=target, name=name, daemon=True)
+        self._worker.start()
+
+    def stop_worker(self, timeout_s: float = WORKER_JOIN_TIMEOUT):
+        """Clear `running`, wake every waiter on ``self._cv`` and join the worker (idempotent)."""
+        with self._cv:
+            self._running = False
+            self._cv.notify_all()
+        if self._worker is not None and self._worker is not threading.current_thread():
+            self._worker.join(timeout=timeout_s)
+
+    def destroy_node(self):
+        """Stop the worker thread, then destroy the node."""
+        self.stop_worker()
+        return super().destroy_node()
+
+
+# --------------------------------------------------------------------------------------------- parameters
+
+@dataclass(frozen=True)
+class ParameterSpec:
+    """One row of a node's parameter table: name, default, description, optional [lo, hi], read-only."""
+
+    name: str
+    default: Any
+    text: str
+    lo: Optional[float] = None
+    hi: Optional[float] = None
+    read_only: bool = False
+
+
+def declare_parameters(node: Node, specs: Iterable[ParameterSpec]):
+    """Declare every parameter of ``specs`` on ``node`` (integer ranges for integer defaults)."""
+    for s in specs:
+        integer = isinstance(s.default, int) and not isinstance(s.default, bool)
+        node.declare_parameter(s.name, s.default, describe(s.text, s.lo, s.hi, integer=integer,
+                                                           read_only=s.read_only))
+
+
+def tunable_descriptor(meta, default) -> ParameterDescriptor:
+    """Build the descriptor of a ``core.tunables.Tunable`` field with ``default``: text, range, read-only."""
+    d = ParameterDescriptor(description=meta.describe(), read_only=bool(meta.start_only))
+    if meta.lo is None and meta.hi is None or isinstance(default, (bool, str, tuple)):
+        return d
+    if isinstance(default, int):
+        lo = _INT64_MIN if meta.lo is None else int(meta.lo)
+        hi = _INT64_MAX if meta.hi is None else int(meta.hi)
+        d.integer_range = [IntegerRange(from_value=lo, to_value=hi, step=1)]
+    else:
+        lo = -float('inf') if meta.lo is None else float(meta.lo)
+        hi = float('inf') if meta.hi is None else float(meta.hi)
+        d.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi)]
+    return d
+
+
+class LiveSettings:
+    """
+    The current instance of one settings dataclass declared as node parameters.
+
+    ``value`` is replaced (never mutated) when a runtime parameter set is accepted, so a reader that takes
+    ``value`` once per unit of work sees one consistent set of settings. ``section`` is the parameter
+    prefix; ``parameters`` maps each parameter name to its field. ``on_change(settings)`` callbacks run
+    after each accepted change.
+    """
+
+    def __init__(self, section: str, value, parameters: dict):
+        self.section = section
+        self.value = value
+        self.parameters = dict(parameters)
+        self._callbacks = []
+
+    def on_change(self, callback: Callable[[Any], None]):
+        """Call ``callback(new_settings)`` after every accepted runtime change."""
+        self._callbacks.append(callback)
+
+    def changes_of(self, params) -> dict:
+        """Field -> value of the ``rclpy.Parameter`` s in ``params`` that belong to these settings."""
+        return {self.parameters[p.name]: plain_value(p.value) for p in params if p.name in self.parameters}
+
+    def validate(self, params) -> SetParametersResult:
+        """Judge a parameter set (on-set callback): refused with the ``TunableError`` text if bad."""
+        try:
+            settings_with(self.value, self.changes_of(params), self.section)
+        except TunableError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def apply(self, params):
+        """Post-set: take the accepted values and notify the callbacks."""
+        changes = self.changes_of(params)
+        if not changes:
+            return
+        self.value = settings_with(self.value, changes, self.section)
+        for cb in self._callbacks:
+            cb(self.value)
+
+
+def declare_settings(node: Node, settings_cls, array_config, on_change=None) -> LiveSettings:
+    """
+    Declare ``<SECTION>.<field>`` for every tunable field of ``settings_cls`` and return its `LiveSettings`.
+
+    Defaults are the array file's values (``array_config.settings(settings_cls)``); descriptions come from
+    ``Tunable.describe()``; numbers get their range; ``start_only`` fields are read-only. The values given
+    at start-up are validated with ``core.tunables``: a bad one raises ``TunableError`` naming the
+    parameter (``node_runner.run_node`` turns it into a refusal, exit status 2). A runtime set of a
+    changeable field is refused with the reason when invalid, else ``value`` is replaced and ``on_change``
+    (optional) is called with the new settings.
+    """
+    section = settings_cls.SECTION
+    base = array_config.settings(settings_cls)
+    parameters = {}
+    for name, _, meta in tunables_of(settings_cls):
+        default = getattr(base, name)
+        param = f'{section}.{name}'
+        ros_default = list(default) if isinstance(default, tuple) else default
+        node.declare_parameter(param, ros_default, tunable_descriptor(meta, default))
+        parameters[param] = name
+    given = {field: plain_value(node.get_parameter(p).value) for p, field in parameters.items()}
+    live = LiveSettings(section, settings_with(base, given, section), parameters)
+    if on_change is not None:
+        live.on_change(on_change)
+    node.add_on_set_parameters_callback(live.validate)
+    node.add_post_set_parameters_callback(live.apply)
+    return live
+
+
+def plain_value(value):
+    """Return a parameter value as ``core.tunables`` takes it (arrays as tuples of float)."""
+    if isinstance(value, (list, tuple)) or hasattr(value, 'tolist'):
+        return tuple(float(v) for v in value)
+    return value
