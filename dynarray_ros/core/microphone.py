@@ -1,9 +1,16 @@
 # Copyright 2026 dynarray_ros developers
 # Licensed under the Apache License, Version 2.0
-"""A microphone whose world position is known at a given time: the type every stage shares."""
+"""
+A microphone whose world position is known at a given time: the type every stage shares.
+
+Also the two rules every path that builds these follows: :func:`isotropic_sigma` (one sigma for a
+position covariance) and :func:`robot_and_wireless` (robot microphones from the pose plus the wireless
+ones).
+"""
 
 from dataclasses import dataclass
 import math
+from typing import Dict, Iterable, Sequence, Tuple
 
 import numpy as np
 
@@ -40,3 +47,55 @@ class KnownMicrophone:
             raise ValueError(f'microphone {self.name!r}: sigma must be >= 0 m, got {self.sigma}')
         object.__setattr__(self, 'position', p)
         object.__setattr__(self, 'sigma', sigma)
+
+    @classmethod
+    def from_covariance(cls, name: str, channel: int, position, covariance) -> 'KnownMicrophone':
+        """Build one at ``position`` (3,) m with the :func:`isotropic_sigma` of ``covariance`` (3, 3) m^2."""
+        return cls(name, channel, position, isotropic_sigma(covariance))
+
+
+def isotropic_sigma(covariance) -> float:
+    """
+    Return the one isotropic 1-sigma (m) that stands for a (3, 3) position covariance (m^2) everywhere.
+
+    The square root of the largest eigenvalue: the uncertainty along the worst direction, so a pair weight
+    never treats a microphone as better known than it is along any axis. The ROS-free path (tracker) and
+    the ``microphones`` topic (writer and reader) all use it, so both weight microphone pairs identically.
+    """
+    C = np.asarray(covariance, dtype=float)
+    if C.shape != (3, 3):
+        raise ValueError(f'covariance must have shape (3, 3), got {C.shape}')
+    return float(math.sqrt(max(float(np.linalg.eigvalsh(C)[-1]), 0.0)))
+
+
+def robot_and_wireless(robot: Sequence[Tuple[str, int, np.ndarray]], pose, robot_sigma: float,
+                       wireless: Iterable[KnownMicrophone] = ()) -> Dict[str, KnownMicrophone]:
+    """
+    Return the microphones known at one time: the robot's, placed by the pose, plus the wireless ones.
+
+    Parameters
+    ----------
+    robot : sequence of (name, channel, position (3,) m in the base frame)
+        The robot-mounted microphones.
+    pose : core.geometry.Transform or None
+        World <- base at that time; None (no odometry): no robot microphone is known.
+    robot_sigma : float
+        Isotropic 1-sigma of every robot microphone, m.
+    wireless : iterable of KnownMicrophone
+        The wireless microphones known at that time (world frame); one of the same name as a robot
+        microphone replaces it.
+
+    Returns
+    -------
+    dict
+        name -> KnownMicrophone, robot microphones first.
+
+    """
+    known = {}
+    if pose is not None and len(robot):
+        world = pose.apply(np.array([p for _, _, p in robot], dtype=float).reshape(-1, 3))
+        for (name, channel, _), p in zip(robot, world):
+            known[name] = KnownMicrophone(name, channel, p, robot_sigma)
+    for m in wireless:
+        known[m.name] = m
+    return known

@@ -271,7 +271,12 @@ class CameraRig:
         return result
 
     def known(self, stamp):
-        """Wireless microphones the tracker knows at ``stamp`` (s): dict name -> KnownMicrophone."""
+        """
+        Wireless microphones the tracker knows at ``stamp`` (s): dict name -> KnownMicrophone.
+
+        Each sigma is ``core.microphone.isotropic_sigma`` of the track's covariance at ``stamp``, the rule
+        the ``microphones`` topic carries too.
+        """
         return self.localizer.known(stamp)
 
 

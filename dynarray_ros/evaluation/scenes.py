@@ -19,7 +19,8 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
-from dynarray_ros.core.microphone import KnownMicrophone
+from dynarray_ros.core.geometry import Transform
+from dynarray_ros.core.microphone import KnownMicrophone, robot_and_wireless
 from dynarray_ros.core.spatial_grid import GridSpec
 from dynarray_ros.simulation.acoustic_simulator import (AcousticScene, perturb_positions, ShoeboxRoom,
                                                         source_signal)
@@ -150,14 +151,19 @@ class EvaluationScene:
             name -> ``core.microphone.KnownMicrophone``.
 
         """
-        out = {}
-        for i, (name, p) in enumerate(zip(self.robot_microphones, self.robot_mic_positions(k))):
-            out[name] = KnownMicrophone(name, i, p, self.robot_sigma)
+        robot = [(name, i, p) for i, (name, p) in enumerate(self.robot_microphones.items())]
+        wireless = []
         if use_wireless:
             n_r = len(self.robot_microphones)
-            for j, name in enumerate(self.wireless_names):
-                out[name] = KnownMicrophone(name, n_r + j, self.wireless_reported[j], self.wireless_sigma)
-        return out
+            wireless = [KnownMicrophone(name, n_r + j, self.wireless_reported[j], self.wireless_sigma)
+                        for j, name in enumerate(self.wireless_names)]
+        return robot_and_wireless(robot, self.robot_pose(k), self.robot_sigma, wireless)
+
+    def robot_pose(self, k):
+        """World <- base ``core.geometry.Transform`` at location ``k`` (planar: x, y, yaw)."""
+        x, y, yaw = self.robot_poses[k]
+        c, s = math.cos(yaw), math.sin(yaw)
+        return Transform(np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]), np.array([x, y, 0.0]))
 
 
 def _uniform_xy(rng, half, margin):

@@ -116,7 +116,7 @@ def _report(estimate, truth, tolerance):
 def run_core_only(args, config, scenario):
     """Play the scene through the ROS-free core (same data flow as the nodes); return the exit status."""
     from dynarray_ros.acoustics.source_localization import SourceLocalizer
-    from dynarray_ros.core.microphone import KnownMicrophone
+    from dynarray_ros.core.microphone import robot_and_wireless
     from dynarray_ros.vision.mic_localization import MicLocalizer
     from dynarray_ros.vision.mic_tracking import MicrophoneTracker
 
@@ -125,7 +125,8 @@ def run_core_only(args, config, scenario):
     mics = MicLocalizer(config, camera=world.camera,
                         tracker=MicrophoneTracker(mic_timeout_s=2.0, channels=channels))
     loc = SourceLocalizer.from_config(config)
-    robot = [m for m in config.microphones if m.mount == 'robot']
+    robot = [(m.name, m.channel, m.position) for m in config.microphones if m.mount == 'robot']
+    robot_sigma = 0.005  # the source_localizer node's default robot_mic_sigma, m
     T = config.packet_samples / config.sample_rate
     img_dt = 1.0 / scenario.camera.rate_hz
     next_img, n, path, best = 0.5 * img_dt, 0, [], None
@@ -144,9 +145,7 @@ def run_core_only(args, config, scenario):
         pose = world.base_transform()
         path.append(pose.translation.copy())
         frames = world.render_audio(start, config.packet_samples, pose)
-        known = dict(mics.known(start))
-        for m in robot:
-            known[m.name] = KnownMicrophone(m.name, m.channel, pose.apply(m.position), 0.005)
+        known = robot_and_wireless(robot, pose, robot_sigma, mics.known(start).values())
         result = loc.process_packet(frames, world.channel_names, start, known)
         if result.used and result.clusters:
             best = result.clusters[0]

@@ -25,6 +25,7 @@ from typing import Dict, List
 import numpy as np
 
 from dynarray_ros.core.geometry import Transform
+from dynarray_ros.core.microphone import isotropic_sigma
 from dynarray_ros.vision.fiducial_detection import DetectorParams, FiducialDetector
 from dynarray_ros.vision.marker_pose import estimate_marker_pose, point_covariance, point_in_camera
 from dynarray_ros.vision.mic_tracking import MicrophoneTracker
@@ -72,7 +73,7 @@ class LocatedMicrophone:
     @property
     def sigma(self):
         """Largest 1-sigma world position uncertainty, m."""
-        return float(np.sqrt(max(np.linalg.eigvalsh(self.covariance)[-1], 0.0)))
+        return isotropic_sigma(self.covariance)
 
 
 @dataclass

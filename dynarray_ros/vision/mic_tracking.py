@@ -26,7 +26,7 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
-from dynarray_ros.core.microphone import KnownMicrophone
+from dynarray_ros.core.microphone import isotropic_sigma, KnownMicrophone
 
 
 @dataclass
@@ -65,7 +65,7 @@ class MicrophoneTrack:
     @property
     def sigma(self):
         """Isotropic 1-sigma uncertainty, m: square root of the largest covariance eigenvalue."""
-        return float(math.sqrt(max(float(np.linalg.eigvalsh(self.covariance)[-1]), 0.0)))
+        return isotropic_sigma(self.covariance)
 
 
 @dataclass
@@ -240,8 +240,7 @@ class MicrophoneTracker:
         out = {}
         for n, t in self.tracks.items():
             P = self._predicted(t, stamp)
-            sigma = float(math.sqrt(max(float(np.linalg.eigvalsh(P)[-1]), 0.0)))
-            out[n] = KnownMicrophone(n, t.channel, t.position.copy(), sigma)
+            out[n] = KnownMicrophone.from_covariance(n, t.channel, t.position.copy(), P)
         return out
 
     def track(self, name) -> Optional[MicrophoneTrack]:

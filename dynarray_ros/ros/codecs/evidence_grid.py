@@ -7,6 +7,7 @@ from typing import Sequence
 import numpy as np
 from sensor_msgs.msg import PointCloud2, PointField
 
+from dynarray_ros.acoustics.evidence_grid import logit, sigmoid
 from dynarray_ros.ros.codecs.stamps import ConversionError, header
 
 _XYZI = [PointField(name=n, offset=4 * i, datatype=PointField.FLOAT32, count=1)
@@ -75,3 +76,30 @@ def cloud_fields(msg: PointCloud2, names: Sequence[str]) -> np.ndarray:
     if not count:
         return np.zeros((0, len(names)))
     return np.stack([rec[n].astype(np.float64) for n in names], axis=1)
+
+
+#: what ``evidence_grid`` may carry in its intensity field
+INTENSITY_MODES = ('probability', 'log_odds', 'relative')
+
+
+def evidence_points(log_odds, grid, threshold: float, mode: str):
+    """
+    Return the cells ``evidence_grid`` shows and their intensities: ``(centres (n, 3) m, values (n,))``.
+
+    Cells with a probability above ``threshold`` are kept; ``mode`` (`INTENSITY_MODES`) is what the
+    intensity carries: the probability, the raw log-odds (which keep their contrast where probabilities
+    saturate at 1), or the log-odds over the grid maximum clipped to [0, 1]. ``log_odds`` is (n_cells,)
+    over ``grid`` (a ``core.spatial_grid.GridSpec``); only the kept cells' centres are computed.
+    """
+    limit = logit(threshold) if 0.0 < threshold < 1.0 else (-np.inf if threshold <= 0.0 else np.inf)
+    keep = log_odds > limit
+    if mode == 'log_odds':
+        value = log_odds[keep]
+    elif mode == 'relative':
+        peak = float(log_odds.max())
+        value = np.clip(log_odds[keep] / peak, 0.0, 1.0) if peak > 0 else np.zeros(int(keep.sum()))
+    else:
+        value = sigmoid(log_odds[keep])
+    ix, iy, iz = np.unravel_index(np.flatnonzero(keep), grid.shape)
+    centres = np.stack([grid.axis_centers(0)[ix], grid.axis_centers(1)[iy], grid.axis_centers(2)[iz]], axis=1)
+    return centres, value

@@ -1,0 +1,98 @@
+# Copyright 2026 dynarray_ros developers
+# Licensed under the Apache License, Version 2.0
+"""
+Recent world positions of the wireless microphones, as a fusion node receives them, looked up by time.
+
+A packet is localized with, per wireless microphone, the latest sighting at or before the packet stamp,
+if it was seen recently enough; a "lost" entry (the tracker gave the microphone up) hides the sightings
+before it. Sightings may arrive out of stamp order; each microphone keeps its most recent ``history``.
+"""
+
+from collections import deque
+from dataclasses import dataclass
+import threading
+from typing import Dict, List, Optional
+
+import numpy as np
+
+from dynarray_ros.core.microphone import KnownMicrophone
+
+
+@dataclass(frozen=True)
+class Sighting:
+    """One entry of a microphone's history: ``stamp`` s; ``position`` (3,) m and ``sigma`` m, or lost."""
+
+    stamp: float
+    position: Optional[np.ndarray]
+    sigma: float = 0.0
+    channel: int = -1
+
+    @property
+    def lost(self) -> bool:
+        """True for the entry that marks the microphone lost from ``stamp`` on."""
+        return self.position is None
+
+
+class WirelessMicrophoneStore:
+    """
+    Sightings per wireless microphone, kept in stamp order; thread-safe.
+
+    Parameters
+    ----------
+    history : int
+        Entries kept per microphone (the oldest are forgotten).
+
+    """
+
+    def __init__(self, history: int = 64):
+        self._obs: Dict[str, deque] = {}
+        self._history = int(history)
+        self._lock = threading.Lock()
+
+    def _insert(self, name: str, entry: Sighting):
+        obs = self._obs.setdefault(name, deque(maxlen=self._history))
+        if obs and entry.stamp < obs[-1].stamp:  # out of order: keep the history sorted by stamp
+            items = sorted(list(obs) + [entry], key=lambda e: e.stamp)
+            obs.clear()
+            obs.extend(items[-self._history:])
+        else:
+            obs.append(entry)
+
+    def add(self, name: str, channel: int, stamp: float, position, sigma: float):
+        """Record one sighting (stamp s, position (3,) m, isotropic 1-sigma m)."""
+        with self._lock:
+            self._insert(name, Sighting(float(stamp), np.asarray(position, dtype=float), float(sigma),
+                                        int(channel)))
+
+    def remove(self, name: str, stamp: float):
+        """Mark a microphone lost from ``stamp`` (s) on (ignored for a microphone never seen)."""
+        with self._lock:
+            if name in self._obs:
+                self._insert(name, Sighting(float(stamp), None))
+
+    def clear(self):
+        """Forget every microphone."""
+        with self._lock:
+            self._obs.clear()
+
+    def names(self) -> List[str]:
+        """Names whose latest entry is a position (not lost), sorted."""
+        with self._lock:
+            return sorted(n for n, obs in self._obs.items() if obs and not obs[-1].lost)
+
+    def at(self, stamp: float, timeout: float) -> Dict[str, KnownMicrophone]:
+        """
+        The microphones known at ``stamp`` (s): name -> KnownMicrophone.
+
+        Per microphone, the latest entry at or before ``stamp``; it counts if it is a position seen at most
+        ``timeout`` s before ``stamp``.
+        """
+        out = {}
+        with self._lock:
+            for name, obs in self._obs.items():
+                for e in reversed(obs):
+                    if e.stamp <= stamp:
+                        if not e.lost and stamp - e.stamp <= timeout:
+                            out[name] = KnownMicrophone(name, e.channel, e.position, e.sigma)
+                        break
+        return out

@@ -1,0 +1,77 @@
+# Copyright 2026 dynarray_ros developers
+# Licensed under the Apache License, Version 2.0
+"""
+The parameter tables of the fusion and microphone-localizer nodes: name, default, meaning, range.
+
+Each node declares its table with ``node_base.declare_parameters``; ``read_only`` parameters are read once
+at start-up, the others may be changed while the node runs (read where they are used).
+"""
+
+from dynarray_ros.ros.node_base import ParameterSpec as P
+
+#: the ``evidence_intensity`` values (`ros.codecs.evidence_grid.INTENSITY_MODES`), listed for the text
+_INTENSITY_TEXT = ('What `evidence_grid` carries in its intensity field: "probability" (the occupancy '
+                   'probability), "log_odds" (the raw log-odds, which keep their contrast where '
+                   'probabilities saturate at 1) or "relative" (log-odds over the grid maximum, clipped to '
+                   '[0, 1]).')
+
+SOURCE_LOCALIZER = (
+    P('array_file', '', 'Array description YAML; empty: the installed config/array.yaml.', read_only=True),
+    P('mic_timeout', 2.0, 'A wireless microphone position is used for a packet when it was seen within '
+      'this many seconds of the packet stamp (s).', 0.0, 3600.0),
+    P('odom_tolerance', 0.1, 'A packet stamp may lie this far outside the buffered odometry and still take '
+      'the nearest pose (s).', 0.0, 10.0, True),
+    P('odom_wait', 1.0, 'Wall time a packet waits for odometry that covers its stamp before it is processed '
+      'with what is there (s).', 0.0, 30.0),
+    P('mic_wait', 2.0, 'When `microphones_progress` has a publisher, a packet waits until the images up to '
+      'its stamp are processed, as long as that progress last advanced less than this wall time ago (s).',
+      0.0, 60.0),
+    P('robot_mic_sigma', 0.005, 'Position uncertainty of robot-mounted microphones (m).', 0.0, 1.0),
+    P('min_log_likelihood', 0.0, 'Acceptance threshold on the best cluster\'s combined log-likelihood L_c '
+      'before `source` is published.', -1e9, 1e12),
+    P('cluster_fraction', 0.9, 'Cells below this fraction of the maximum are discarded before clustering.',
+      0.0, 1.0, True),
+    P('forgetting', 0.0, 'Per-update decay of the log-odds towards 0 (0: keep everything; for moving '
+      'sources).', 0.0, 0.999, True),
+    P('evidence_period', 1.0, 'Minimum stamp time between two `evidence_grid` clouds (s).', 0.0, 3600.0),
+    P('evidence_threshold', 0.6, 'Cells with a probability above this go into `evidence_grid`.', 0.0, 1.0),
+    P('queue_size', 2000, 'Packets buffered between the subscription and the worker; beyond this the oldest '
+      'are dropped and counted.', 1, 1000000),
+    P('audio_qos_depth', 200, 'Depth of the reliable `audio` subscription.', 10, 100000, True),
+    P('diagnostics_period', 1.0, 'Wall time between two /diagnostics messages (s).', 0.05, 60.0, True),
+    P('warning_period', 5.0, 'A warning of one kind is logged at most this often (wall s); the number '
+      'suppressed in between is given with the next one.', 0.0, 3600.0),
+    P('persist_path', '', 'File the evidence grid is saved to (atomically, every `persist_period` and at '
+      'shutdown) and restored from at start; empty: no persistence.', read_only=True),
+    P('persist_period', 30.0, 'Wall time between two saves of the evidence grid (s).', 0.1, 86400.0),
+    P('rate_window', 10.0, 'Gap-free stream time over which the sample rate implied by the audio stamps is '
+      'compared with the array file\'s (s).', 0.5, 3600.0, True),
+    P('evidence_intensity', 'probability', _INTENSITY_TEXT),
+    P('max_sources', 10, 'Clusters shown in `sources`.', 1, 1000),
+)
+
+MIC_LOCALIZER = (
+    P('array_file', '', 'Array description YAML; empty: the installed config/array.yaml.', read_only=True),
+    P('mic_timeout', 2.0, 'A microphone not seen for this long is lost and deleted (s).', 0.01, 3600.0, True),
+    P('odom_tolerance', 0.1, 'An image stamp may lie this far outside the buffered odometry and still take '
+      'the nearest pose (s).', 0.0, 10.0, True),
+    P('odom_wait', 1.0, 'Wall time an image waits for odometry covering its stamp (s).', 0.0, 30.0),
+    P('corner_sigma_px', 0.3, 'Marker corner noise assumed for the pose covariance (px).', 0.01, 20.0, True),
+    P('queue_size', 100, 'Images waiting for processing; beyond this the oldest is dropped and counted.',
+      1, 1000),
+    P('max_image_lag', 0.0, 'An image that waited longer than this for the worker (wall s) is skipped, '
+      'counted, while a newer one waits: bounds the lag when processing cannot keep up with the camera (a '
+      'live robot: e.g. 1.0). 0: never (every image is processed, as a replay needs for reproducible '
+      'results).', 0.0, 3600.0),
+    P('diagnostics_period', 1.0, 'Wall time between two /diagnostics messages (s).', 0.05, 60.0, True),
+    P('warning_period', 5.0, 'A warning of one kind is logged at most this often (wall s); the number '
+      'suppressed in between is given with the next one.', 0.0, 3600.0),
+    P('camera_gamma', 1.0, 'Encoding gamma of the camera, undone before the corner fits; a Bayer image\'s '
+      'raw samples are linearized with it (1: linear, 2.2: sRGB-like).', 0.2, 5.0, True),
+    P('edge_offset_px', 0.0, 'Outward correction of the detected marker sides (px), as printed by '
+      '`calibrate_camera refine-focal --fit-edge-offset`.', -3.0, 3.0, True),
+    P('focal_rel_std', 0.002, 'One-sigma relative focal-length uncertainty of the calibration (0.002 = '
+      '0.2 %), added to the position covariance.', 0.0, 0.5, True),
+    P('principal_point_std_px', 0.5, 'One-sigma principal-point uncertainty of the calibration (px), added '
+      'to the position covariance.', 0.0, 200.0, True),
+)

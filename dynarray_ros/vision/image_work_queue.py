@@ -1,0 +1,98 @@
+# Copyright 2026 dynarray_ros developers
+# Licensed under the Apache License, Version 2.0
+"""
+The mic_localizer's work queue: images to locate microphones in, refused images, track expiries.
+
+Every image the node receives becomes one item, in stamp order (two subscriptions may deliver out of
+order), so its ``microphones_progress`` is announced in order after the images before it: an
+`ImageWork` (decoded, to process) or a `SkippedImage` (refused or stale: only its progress is
+announced). An `ExpireTracks` (the camera went quiet while odometry goes on) is processed where it was
+queued: images that arrive after it are not sorted in front of it. Not thread-safe: the node calls it under
+its own lock. Times: stamps in s, arrival in monotonic wall s.
+"""
+
+from collections import deque
+from dataclasses import dataclass
+from typing import Any, List, Union
+
+
+@dataclass(frozen=True)
+class ImageWork:
+    """A decoded image to process: ``stamp`` s, ``decoded`` (DecodedImage), ``camera`` (CameraModel)."""
+
+    stamp: float
+    decoded: Any
+    camera: Any
+    arrival: float
+    header_stamp: Any = None   # the stamp as received (published with its results, exactly)
+
+
+@dataclass(frozen=True)
+class SkippedImage:
+    """An image not processed (refused or stale): only its progress is announced, in order."""
+
+    stamp: float
+    arrival: float
+    header_stamp: Any = None
+
+
+@dataclass(frozen=True)
+class ExpireTracks:
+    """No image for a while: expire the tracks at odometry stamp ``stamp`` s."""
+
+    stamp: float
+    arrival: float
+
+
+WorkItem = Union[ImageWork, SkippedImage, ExpireTracks]
+
+
+class ImageWorkQueue:
+    """The queue of `WorkItem` s (module docstring); ``len()`` is the number of items."""
+
+    def __init__(self):
+        self._items = deque()
+
+    def __len__(self):
+        return len(self._items)
+
+    def add(self, item: WorkItem):
+        """Queue an image item in stamp order (never in front of an expiry), an expiry at the end."""
+        if isinstance(item, ExpireTracks):
+            self._items.append(item)
+            return
+        i = len(self._items)
+        while (i > 0 and self._items[i - 1].stamp > item.stamp
+               and not isinstance(self._items[i - 1], ExpireTracks)):
+            i -= 1
+        self._items.insert(i, item)
+
+    def drop_oldest(self) -> WorkItem:
+        """Remove and return the oldest item (the queue is full)."""
+        return self._items.popleft()
+
+    def head(self) -> WorkItem:
+        """The next item, left in the queue."""
+        return self._items[0]
+
+    def pop(self) -> WorkItem:
+        """Remove and return the next item."""
+        return self._items.popleft()
+
+    def skip_stale(self, now: float, max_lag: float) -> int:
+        """
+        Turn images that waited more than ``max_lag`` s into `SkippedImage` s; return how many.
+
+        Only while a newer image waits: the newest image is always processed. ``max_lag`` <= 0: never.
+        """
+        if max_lag <= 0.0:
+            return 0
+        images: List[int] = [i for i, it in enumerate(self._items) if isinstance(it, ImageWork)]
+        n = 0
+        for i in images[:-1]:
+            it = self._items[i]
+            if now - it.arrival <= max_lag:
+                break
+            self._items[i] = SkippedImage(it.stamp, it.arrival, it.header_stamp)
+            n += 1
+        return n

@@ -1,0 +1,38 @@
+# Copyright 2026 dynarray_ros developers
+# Licensed under the Apache License, Version 2.0
+"""acoustics.wireless_microphones: sightings looked up by packet stamp."""
+
+import numpy as np
+
+from dynarray_ros.acoustics.wireless_microphones import WirelessMicrophoneStore
+
+
+def test_latest_sighting_at_or_before_the_stamp_within_the_timeout():
+    s = WirelessMicrophoneStore(history=8)
+    s.add('a', 2, 10.0, [1, 0, 0], 0.01)
+    s.add('a', 2, 11.0, [2, 0, 0], 0.02)
+    s.add('b', 3, 10.5, [0, 1, 0], 0.03)
+    at = s.at(10.7, timeout=2.0)
+    assert sorted(at) == ['a', 'b']
+    np.testing.assert_array_equal(at['a'].position, [1, 0, 0])
+    assert (at['a'].channel, at['a'].sigma) == (2, 0.01)
+    assert s.at(11.0, 2.0)['a'].sigma == 0.02
+    assert 'a' not in s.at(9.9, 2.0)           # nothing before the stamp
+    assert 'b' not in s.at(13.0, 2.0)          # seen 2.5 s before: too old
+    assert s.names() == ['a', 'b']
+
+
+def test_lost_hides_earlier_sightings_and_order_is_kept():
+    s = WirelessMicrophoneStore(history=3)
+    s.remove('never', 1.0)                     # a microphone never seen is not recorded
+    s.add('a', 2, 10.0, [1, 0, 0], 0.01)
+    s.remove('a', 11.0)
+    assert 'a' in s.at(10.5, 5.0) and 'a' not in s.at(11.5, 5.0)
+    assert s.names() == []
+    s.add('a', 2, 10.8, [3, 0, 0], 0.01)       # out of order: sorted in before the loss
+    np.testing.assert_array_equal(s.at(10.9, 5.0)['a'].position, [3, 0, 0])
+    assert 'a' not in s.at(11.5, 5.0)
+    s.add('a', 2, 9.0, [9, 0, 0], 0.01)        # history 3: the oldest entry is forgotten
+    assert 'a' not in s.at(10.5, 5.0) or s.at(10.5, 5.0)['a'].position[0] != 9
+    s.clear()
+    assert s.at(20.0, 100.0) == {} and s.names() == []

@@ -1,0 +1,39 @@
+# Copyright 2026 dynarray_ros developers
+# Licensed under the Apache License, Version 2.0
+"""vision.image_work_queue: named work items in stamp order, stale images skipped, expiries kept in place."""
+
+from dynarray_ros.vision.image_work_queue import ExpireTracks, ImageWork, ImageWorkQueue, SkippedImage
+
+
+def _stamps(q):
+    out = []
+    while len(q):
+        it = q.pop()
+        out.append((type(it).__name__, it.stamp))
+    return out
+
+
+def test_items_are_kept_in_stamp_order_but_never_before_an_expiry():
+    q = ImageWorkQueue()
+    q.add(ImageWork(2.0, 'img2', 'cam', 0.0))
+    q.add(SkippedImage(1.0, 0.0))
+    q.add(ExpireTracks(5.0, 0.0))
+    q.add(ImageWork(1.5, 'img15', 'cam', 0.0))   # after the expiry: not sorted in front of it
+    assert isinstance(q.head(), SkippedImage) and len(q) == 4
+    assert _stamps(q) == [('SkippedImage', 1.0), ('ImageWork', 2.0), ('ExpireTracks', 5.0),
+                          ('ImageWork', 1.5)]
+
+
+def test_stale_images_become_skipped_except_the_newest():
+    q = ImageWorkQueue()
+    for i, arrival in enumerate((0.0, 0.1, 0.2, 5.0)):
+        q.add(ImageWork(float(i), f'img{i}', 'cam', arrival, header_stamp=f'h{i}'))
+    assert q.skip_stale(now=1.0, max_lag=0.0) == 0                  # 0: never
+    assert q.skip_stale(now=1.0, max_lag=0.85) == 2                 # 0.9 and 1.0 s waited; 0.8 s did not
+    items = [q.pop() for _ in range(4)]
+    assert [type(i).__name__ for i in items] == ['SkippedImage', 'SkippedImage', 'ImageWork', 'ImageWork']
+    assert items[0].header_stamp == 'h0'                             # the progress keeps the exact stamp
+    q.add(ImageWork(9.0, 'only', 'cam', 0.0))
+    assert q.skip_stale(now=100.0, max_lag=1.0) == 0                 # the newest image is always processed
+    q.drop_oldest()
+    assert len(q) == 0
