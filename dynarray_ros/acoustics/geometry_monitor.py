@@ -110,3 +110,28 @@ class GeometryMonitor:
         new = verdict != self._last_verdict
         self._last_verdict = verdict
         return GeometryCheck(in_use, text, warn, rank, new, counts if new else {})
+
+    def update(self, names, known, diag) -> Optional[Tuple[str, str]]:
+        """
+        :meth:`check`, with the verdict put in ``diag`` (a ``core.diagnostics.Diagnostics``).
+
+        Returns what to log, ``(level, line)`` with level 'warning' or 'info', or None: a new verdict is
+        logged and counted, a failed analysis is logged as a warning.
+        """
+        check = self.check(names, known)
+        if check is None:
+            return None
+        if check.error:
+            return 'warning', check.text
+        if check.rank is not None:
+            diag.set_value('geometry rank', check.rank)
+        diag.set_value('geometry', check.text)
+        if not check.new:
+            return None
+        diag.count('geometry reports')
+        for key, n in check.counts.items():
+            diag.count(key, n)
+        if check.warn:
+            diag.count('geometry warnings')
+        return ('warning' if check.warn else 'info',
+                f'microphones in use: {", ".join(check.in_use) or "none"}: {check.text}')

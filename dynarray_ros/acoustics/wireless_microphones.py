@@ -11,11 +11,14 @@ before it. Sightings may arrive out of stamp order; each microphone keeps its mo
 from collections import deque
 from dataclasses import dataclass
 import threading
-from typing import Dict, List, Optional
+from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
 from dynarray_ros.core.microphone import KnownMicrophone
+
+#: what a received entry says: a position, the microphone lost, every microphone forgotten, or unreadable
+LOCATED, LOST, CLEAR, BAD = 'located', 'lost', 'clear', 'bad'
 
 
 @dataclass(frozen=True)
@@ -41,10 +44,16 @@ class WirelessMicrophoneStore:
     ----------
     history : int
         Entries kept per microphone (the oldest are forgotten).
+    channel_of : dict, optional
+        The array file's microphones, name -> channel (for :meth:`take`).
+    world_frame : str
+        The frame positions must be in (for :meth:`take`; '' accepts any).
 
     """
 
-    def __init__(self, history: int = 64):
+    def __init__(self, history: int = 64, channel_of: Optional[Dict[str, int]] = None, world_frame: str = ''):
+        self.channel_of = dict(channel_of or {})
+        self.world_frame = world_frame
         self._obs: Dict[str, deque] = {}
         self._history = int(history)
         self._lock = threading.Lock()
@@ -96,3 +105,34 @@ class WirelessMicrophoneStore:
                             out[name] = KnownMicrophone(name, e.channel, e.position, e.sigma)
                         break
         return out
+
+    def take(self, kind: str, text: str, channel: int, stamp: float, frame_id: str = '', position=None,
+             sigma: float = 0.0) -> Tuple[str, Optional[str]]:
+        """
+        Take one received entry, checked against the array file's microphones and the world frame.
+
+        ``kind`` is LOCATED, LOST, CLEAR or BAD; ``text`` the name ('' for the microphone of
+        ``channel``); ``stamp`` s; ``position`` (3,) m and ``sigma`` m for LOCATED.
+
+        Returns ``(key, message)``: a counter ``key`` and None when taken, or a warning ``key`` and the
+        ``message`` saying why the entry is ignored ('', None: nothing to report).
+        """
+        if kind == CLEAR:
+            self.clear()
+            return '', None
+        name = text or next((n for n, c in self.channel_of.items() if c == channel), None)
+        if kind == LOST:
+            if not name:
+                return '', None
+            self.remove(name, stamp)
+            return 'microphones lost', None
+        if name not in self.channel_of:
+            return 'unknown microphones', (f'microphone marker id {channel} text {text!r}: not a microphone '
+                                           'of the array file; ignored')
+        if frame_id and self.world_frame and frame_id != self.world_frame:
+            return 'microphones in wrong frame', (f'microphone {name}: frame {frame_id!r} is not the world '
+                                                  f'frame {self.world_frame!r}; ignored')
+        if kind == BAD:
+            return 'bad microphone markers', f'microphone {name}: non-finite position or scale; ignored'
+        self.add(name, self.channel_of[name], stamp, position, sigma)
+        return 'microphone observations', None

@@ -26,7 +26,6 @@ import sys
 import threading
 import time
 
-import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -41,7 +40,8 @@ from dynarray_ros.acoustics.evidence_autosave import EvidenceAutosave
 from dynarray_ros.acoustics.geometry_monitor import GeometryMonitor
 from dynarray_ros.acoustics.image_progress import ImageProgress
 from dynarray_ros.acoustics.source_localization import SourceLocalizer
-from dynarray_ros.acoustics.wireless_microphones import WirelessMicrophoneStore
+from dynarray_ros.acoustics.wireless_microphones import BAD, WirelessMicrophoneStore
+from dynarray_ros.audio.packet_intake import PacketIntake
 from dynarray_ros.audio.stream_health import AudioStreamMonitor
 from dynarray_ros.core.array_config import ArrayConfigError, default_array_file, load_array_config
 from dynarray_ros.core.diagnostics import ERROR
@@ -50,8 +50,7 @@ from dynarray_ros.core.microphone import robot_and_wireless
 from dynarray_ros.core.spatial_grid import GridTooLargeError
 from dynarray_ros.ros.codecs.audio import pointcloud2_to_audio
 from dynarray_ros.ros.codecs.evidence_grid import evidence_cloud, evidence_points, INTENSITY_MODES
-from dynarray_ros.ros.codecs.microphones import (CLEAR, decode_microphone_marker, LOCATED,
-                                                 microphone_markers)
+from dynarray_ros.ros.codecs.microphones import decode_microphone_marker, microphone_markers
 from dynarray_ros.ros.codecs.odometry import odometry_to_transform
 from dynarray_ros.ros.codecs.progress import promises_microphones
 from dynarray_ros.ros.codecs.sources import point_stamped, sources_marker_array
@@ -60,16 +59,10 @@ from dynarray_ros.ros.node_base import declare_parameters, NodeBase
 from dynarray_ros.ros.node_parameters import SOURCE_LOCALIZER
 from dynarray_ros.ros.node_runner import run_node
 
-#: widths (samples) beyond which a refused packet's stamp is not trusted for the stream check either
-MAX_PACKET_SAMPLES = 1 << 20
 #: sightings kept per wireless microphone for the packets still queued: 34 s of stamps at 30 images/s (at
 #: least the odometry buffer's 30 s), 341 s at 3/s; 64 (21 s at 3/s) is less than a lagging node falls
 #: behind (measured in bench/soak.py on a loaded machine)
 WIRELESS_HISTORY = 1024
-#: stream_health event kind -> diagnostics counter
-STREAM_COUNTERS = {'gap': 'audio gaps', 'overlap': 'overlapping packets', 'duplicate': 'duplicate stamps',
-                   'backwards': 'stamps backwards', 'resync': 'stream resyncs',
-                   'rate_mismatch': 'sample rate mismatches'}
 
 
 class SourceLocalizerNode(NodeBase):
@@ -99,9 +92,10 @@ class SourceLocalizerNode(NodeBase):
         self.names = self.config.names
         self.channel_of = {m.name: m.channel for m in self.config.microphones}
         self.poses = PoseBuffer(tolerance_s=gp('odom_tolerance').value)
-        self.wireless = WirelessMicrophoneStore(history=WIRELESS_HISTORY)
-        self.stream = AudioStreamMonitor(self.config.sample_rate, self.config.packet_samples,
-                                         rate_window_s=float(gp('rate_window').value))
+        self.wireless = WirelessMicrophoneStore(WIRELESS_HISTORY, self.channel_of, self.world_frame)
+        self.intake = PacketIntake(AudioStreamMonitor(self.config.sample_rate, self.config.packet_samples,
+                                                      rate_window_s=float(gp('rate_window').value)),
+                                   self.diag, self._warn)
         self.geometry = GeometryMonitor(self.config.grid, self.localizer.min_separation)
         self.progress = ImageProgress()
         self._state_lock = threading.Lock()  # guards the localizer against reset during processing
@@ -183,31 +177,15 @@ class SourceLocalizerNode(NodeBase):
         """Record one ``microphones`` marker in the store (or warn why it is ignored)."""
         try:
             d = decode_microphone_marker(m)
-        except ValueError:  # a non-finite sphere: reported below, after the checks that come first
+        except ValueError:  # a non-finite sphere: the store says so after its other checks
             d = None
-        if d is not None and d.kind == CLEAR:
-            self.wireless.clear()
-            return
-        name = m.text or self._name_of_channel(m.id)
-        if d is not None and d.kind != LOCATED:
-            if name:
-                self.wireless.remove(name, time_to_seconds(m.header.stamp))
-                self.diag.count('microphones lost')
-        elif name not in self.channel_of:
-            self._warn('unknown microphones', f'microphone marker id {m.id} text {m.text!r}: not a '
-                       'microphone of the array file; ignored')
-        elif m.header.frame_id and m.header.frame_id != self.world_frame:
-            self._warn('microphones in wrong frame', f'microphone {name}: frame {m.header.frame_id!r} is not '
-                       f'the world frame {self.world_frame!r}; ignored')
-        elif d is None:
-            self._warn('bad microphone markers', f'microphone {name}: non-finite position or scale; ignored')
-        else:
-            self.wireless.add(name, self.channel_of[name], time_to_seconds(m.header.stamp), d.position,
-                              d.sigma)
-            self.diag.count('microphone observations')
-
-    def _name_of_channel(self, channel):
-        return next((n for n, c in self.channel_of.items() if c == channel), None)
+        key, problem = self.wireless.take(BAD if d is None else d.kind, m.text, int(m.id),
+                                          time_to_seconds(m.header.stamp), m.header.frame_id,
+                                          *(() if d is None else (d.position, d.sigma)))
+        if problem:
+            self._warn(key, problem)
+        elif key:
+            self.diag.count(key)
 
     def _on_mic_progress(self, msg):
         with self._cv:
@@ -231,40 +209,17 @@ class SourceLocalizerNode(NodeBase):
         try:
             packet = pointcloud2_to_audio(msg, expected_names=self.names)
         except ValueError as exc:  # AudioPacketError is a ValueError
-            self._warn('bad audio packets', f'audio packet refused: {exc}')
-            if 0 < msg.width <= MAX_PACKET_SAMPLES:  # its stamp still tells where the stream is
-                self.stream.check(stamp, msg.width)
+            self.intake.refused(stamp, msg.width, str(exc))
             return
-        if not self._check_timing(stamp, packet.frames.shape[1]):
+        usable = self.intake.accept(stamp, packet)
+        if usable is None:
             return
-        if packet.ignored_fields:
-            self._warn('unknown channel names', 'audio packet: fields not in the array file: '
-                       + ', '.join(packet.ignored_fields))
-        if packet.missing_names:
-            self.diag.count('packets missing microphones')
-        if not np.all(packet.usable):
-            self._warn('unusable channels', 'audio packet: channels left out: ' + '; '.join(
-                p for p in packet.problems() if not p.startswith(('fields not', 'microphones missing'))))
-        keep = np.flatnonzero(packet.usable)
         with self._cv:
             if len(self._queue) >= int(self._param('queue_size')):
                 self._queue.popleft()
                 self._warn('queue drops', 'processing cannot keep up: oldest queued packet dropped')
-            self._queue.append((stamp, packet.frames[keep], [packet.names[i] for i in keep], arrival,
-                                msg.header.stamp))
+            self._queue.append((stamp, *usable, arrival, msg.header.stamp))
             self._cv.notify_all()
-
-    def _check_timing(self, stamp, n_samples):
-        """Check the packet's stamp against the stream (stream_health); False: refuse the packet."""
-        event = self.stream.check(stamp, n_samples)
-        if event.measured_rate is not None:
-            self.diag.set_value('sample rate from stamps (Hz)', float(event.measured_rate))
-        if event.kind == 'ok':
-            return True
-        self._warn(STREAM_COUNTERS[event.kind], event.message)
-        if event.dropped:
-            self.diag.count('packets missed (estimated)', event.dropped)
-        return event.use
 
     def _on_reset(self, request, response):
         with self._state_lock:
@@ -327,7 +282,9 @@ class SourceLocalizerNode(NodeBase):
             self.diag.count('packets without odometry')
         known = robot_and_wireless(self.robot, pose, float(self._param('robot_mic_sigma')),
                                    self.wireless.at(stamp, float(self._param('mic_timeout'))).values())
-        self._report_geometry(self.geometry.check(names, known))
+        log = self.geometry.update(names, known, self.diag)
+        if log is not None:
+            getattr(self.get_logger(), log[0])(log[1])
         with self._state_lock:
             result = self.localizer.process_packet(frames, names, stamp, known)
             clusters = list(result.clusters) if result.used else []
@@ -359,28 +316,6 @@ class SourceLocalizerNode(NodeBase):
                                              self._param('evidence_intensity'))
             self.pub_evidence.publish(evidence_cloud(points, values, self.world_frame, header_stamp))
         self.diag.latency('packet to source (wall)', time.monotonic() - arrival)
-
-    def _report_geometry(self, check):
-        """Put a geometry verdict in the diagnostics; log and count it when it is new."""
-        if check is None:
-            return
-        if check.error:
-            self.get_logger().warning(check.text, throttle_duration_sec=5.0)
-            return
-        if check.rank is not None:
-            self.diag.set_value('geometry rank', check.rank)
-        self.diag.set_value('geometry', check.text)
-        if not check.new:
-            return
-        self.diag.count('geometry reports')
-        for key, n in check.counts.items():
-            self.diag.count(key, n)
-        line = f'microphones in use: {", ".join(check.in_use) or "none"}: {check.text}'
-        if check.warn:
-            self.diag.count('geometry warnings')
-            self.get_logger().warning(line)
-        else:
-            self.get_logger().info(line)
 
     def update_diagnostics(self, now):
         """Sample the queue, the wireless microphones, the evidence and the image-progress publishers."""

@@ -41,3 +41,18 @@ def test_too_few_microphones_and_counts():
     moved = dict(pair, c=[5.0, 5.0, 0.5 + 2 * GEOMETRY_MOVE])
     assert mon.check(list(pair), _known(moved)).counts == {}         # same verdict: nothing to count
     assert np.isfinite(mon.min_separation)
+
+
+def test_update_puts_verdicts_in_the_diagnostics():
+    from dynarray_ros.core.diagnostics import Diagnostics
+    diag = Diagnostics('test')
+    mon = GeometryMonitor(GRID, min_separation=0.02)
+    line = {'a': [0, 0, 0.5], 'b': [1, 0, 0.5], 'c': [2, 0, 0.5]}
+    level, text = mon.update(list(line), _known(line), diag)
+    assert level == 'warning' and text.startswith('microphones in use: a, b, c: ')
+    assert diag.counters['geometry reports'] == 1 and diag.counters['geometry warnings'] == 1
+    assert diag.values['geometry rank'] == '1'
+    assert mon.update(list(line), _known(line), diag) is None and diag.counters['geometry reports'] == 1
+    square = {'a': [0, 0, 0.5], 'b': [1, 0, 0.5], 'c': [0, 1, 0.5], 'd': [0, 0, 1.5]}
+    assert mon.update(list(square), _known(square), diag)[0] == 'info'
+    assert diag.counters['geometry reports'] == 2 and diag.counters['geometry warnings'] == 1

@@ -36,3 +36,19 @@ def test_lost_hides_earlier_sightings_and_order_is_kept():
     assert 'a' not in s.at(10.5, 5.0) or s.at(10.5, 5.0)['a'].position[0] != 9
     s.clear()
     assert s.at(20.0, 100.0) == {} and s.names() == []
+
+
+def test_take_checks_entries_against_the_array_file():
+    from dynarray_ros.acoustics.wireless_microphones import BAD, CLEAR, LOCATED, LOST
+    s = WirelessMicrophoneStore(channel_of={'wa': 2, 'wb': 3}, world_frame='odom')
+    assert s.take(LOCATED, 'wa', 2, 1.0, 'odom', [1, 2, 3], 0.01) == ('microphone observations', None)
+    assert s.take(LOCATED, '', 3, 1.0, '', [0, 0, 1], 0.02)[0] == 'microphone observations'  # by channel
+    assert s.names() == ['wa', 'wb']
+    key, why = s.take(LOCATED, 'stranger', 9, 1.0, 'odom', [0, 0, 0], 0.0)
+    assert key == 'unknown microphones' and 'not a microphone of the array file' in why
+    key, why = s.take(LOCATED, 'wa', 2, 2.0, 'map', [0, 0, 0], 0.0)
+    assert key == 'microphones in wrong frame' and "'map'" in why
+    assert s.take(BAD, 'wa', 2, 2.0, 'odom')[0] == 'bad microphone markers'
+    assert s.take(LOST, '', 2, 3.0) == ('microphones lost', None)
+    assert s.names() == ['wb'] and s.take(LOST, '', 7, 3.0) == ('', None)
+    assert s.take(CLEAR, '', 0, 4.0) == ('', None) and s.names() == []

@@ -16,13 +16,13 @@ from typing import Iterable, Iterator, List, Optional, Tuple
 import numpy as np
 from visualization_msgs.msg import Marker, MarkerArray
 
+from dynarray_ros.acoustics.wireless_microphones import CLEAR, LOCATED, LOST
 from dynarray_ros.ros.codecs.markers import delete_marker, sphere_marker
 from dynarray_ros.ros.codecs.stamps import ConversionError, time_to_ns
 
 MICROPHONE_NS = 'microphones'
 #: a sphere's diameter is this many sigmas (the 3-sigma sphere a viewer shows)
 SIGMAS_PER_DIAMETER = 3.0
-LOCATED, LOST, CLEAR = 'located', 'lost', 'clear'
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,53 @@
+# Copyright 2026 dynarray_ros developers
+# Licensed under the Apache License, Version 2.0
+"""audio.packet_intake: stream checks, reports and the usable channels of each packet."""
+
+import numpy as np
+
+from dynarray_ros.audio.audio_packet import decode_packet, pack_packet
+from dynarray_ros.audio.packet_intake import PacketIntake
+from dynarray_ros.audio.stream_health import AudioStreamMonitor
+from dynarray_ros.core.diagnostics import Diagnostics
+
+FS, N = 16000.0, 1600
+NAMES = ['a', 'b', 'c']
+
+
+def _packet(frames, names, expected=NAMES):
+    fields, data, step = pack_packet(frames, names)
+    n = len(data) // step
+    return decode_packet(fields, data, n, 1, step, step * n, False, expected_names=expected)
+
+
+def _intake():
+    warnings = []
+    intake = PacketIntake(AudioStreamMonitor(FS, N), Diagnostics('test'), lambda *w: warnings.append(w))
+    return intake, warnings
+
+
+def test_good_packets_pass_with_their_usable_channels():
+    intake, warnings = _intake()
+    rng = np.random.default_rng(0)
+    frames = 0.1 * rng.normal(size=(3, N))
+    out = intake.accept(0.0, _packet(frames, NAMES))
+    assert out[1] == NAMES and out[0].shape == (3, N) and warnings == []
+    silent = frames.copy()
+    silent[1] = 0.0  # a dead channel is left out and reported
+    out = intake.accept(N / FS, _packet(silent, NAMES))
+    assert out[1] == ['a', 'c'] and warnings[-1][0] == 'unusable channels'
+    out = intake.accept(2 * N / FS, _packet(frames[:2], ['a', 'x']))
+    assert out[1] == ['a'] and warnings[-1] == ('unknown channel names',
+                                                'audio packet: fields not in the array file: x')
+    assert intake.diag.counters['packets missing microphones'] == 1
+
+
+def test_the_stream_check_refuses_and_refused_packets_keep_it_in_step():
+    intake, warnings = _intake()
+    frames = 0.1 * np.random.default_rng(1).normal(size=(3, N))
+    assert intake.accept(0.0, _packet(frames, NAMES)) is not None
+    assert intake.accept(0.0, _packet(frames, NAMES)) is None      # the same stamp again: refused
+    assert warnings[-1][0] == 'duplicate stamps'
+    intake.refused(N / FS, N, 'truncated')                          # undecodable, but its stamp counts
+    assert warnings[-1] == ('bad audio packets', 'audio packet refused: truncated')
+    assert intake.accept(2 * N / FS, _packet(frames, NAMES)) is not None
+    assert 'audio gaps' not in intake.diag.counters
