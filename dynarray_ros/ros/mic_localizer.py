@@ -70,7 +70,6 @@ class MicLocalizerNode(NodeBase):
         self.poses = PoseBuffer(tolerance_s=float(gp('odom_tolerance').value))
         self._camera, self._camera_key = None, None
         self._queue = ImageWorkQueue()
-        self._last_odom_stamp = -float('inf')
         self._last_image_stamp = float('inf')  # no image yet: nothing to expire
         self._expiry_queued = False
         self._promised = None  # stamp of the image whose microphones were just published
@@ -128,7 +127,7 @@ class MicLocalizerNode(NodeBase):
         stamp = stamp_ns * 1e-9
         with self._cv:
             self.poses.add(stamp, transform)
-            self._last_odom_stamp = max(self._last_odom_stamp, stamp)
+            self._queue.odometry_until = max(self._queue.odometry_until, stamp)
             # the camera went quiet: tracks must still time out (in the data's own time)
             if (not self._expiry_queued and self.localizer.tracker.tracks
                     and stamp - self._last_image_stamp > self.localizer.tracker.mic_timeout_s):
@@ -189,21 +188,11 @@ class MicLocalizerNode(NodeBase):
     def _next_item(self):
         """Block until an item is queued and, for an image, odometry covers it (or ``odom_wait`` passed)."""
         with self._cv:
-            while self.running and not len(self._queue):
-                self._cv.wait(0.2)
-            if not self.running:
-                return None, None
-            stale = self._queue.skip_stale(time.monotonic(), float(self.get_parameter('max_image_lag').value))
-            head = self._queue.head()
-            deadline = head.arrival + float(self.get_parameter('odom_wait').value)
-            while (self.running and isinstance(head, ImageWork) and self._last_odom_stamp < head.stamp
-                   and time.monotonic() < deadline):
-                self._cv.wait(min(0.05, max(1e-3, deadline - time.monotonic())))
-            if not self.running:
-                return None, None
-            item = self._queue.pop()
-            pose = self.poses.at(item.stamp)
-        if stale:
+            item, stale = self._queue.next(self._cv, self.is_running,
+                                           float(self.get_parameter('odom_wait').value),
+                                           float(self.get_parameter('max_image_lag').value))
+            pose = None if item is None else self.poses.at(item.stamp)
+        if stale and item is not None:
             self.diag.count('images skipped (stale)', stale - 1)
             self._warn('images skipped (stale)', f'image processing cannot keep up with the camera: {stale} '
                        f'image(s) waited more than max_image_lag and were skipped (a newer one waits)')

@@ -74,6 +74,10 @@ class NodeBase(Node):
         """False once the node is being stopped (the worker's loop condition)."""
         return self._running
 
+    def is_running(self) -> bool:
+        """`running` as a call, for code that polls it (e.g. a queue's wait)."""
+        return self._running
+
     # ----------------------------------------------------------------- diagnostics
     def start_diagnostics(self, period_s: float, wall_clock: bool = True):
         """Publish ``/diagnostics`` every ``period_s`` s (steady wall time, or the node clock)."""

@@ -19,7 +19,6 @@ the same inputs.
 """
 
 from dynarray_ros.core import blas_threads  # noqa: F401,I100 - before numpy: one BLAS thread
-from collections import deque
 import math
 import re
 import sys
@@ -39,6 +38,7 @@ from visualization_msgs.msg import MarkerArray
 from dynarray_ros.acoustics.evidence_autosave import EvidenceAutosave
 from dynarray_ros.acoustics.geometry_monitor import GeometryMonitor
 from dynarray_ros.acoustics.image_progress import ImageProgress
+from dynarray_ros.acoustics.packet_queue import PacketQueue, QueuedPacket
 from dynarray_ros.acoustics.source_localization import SourceLocalizer
 from dynarray_ros.acoustics.wireless_microphones import BAD, WirelessMicrophoneStore
 from dynarray_ros.audio.packet_intake import PacketIntake
@@ -102,9 +102,8 @@ class SourceLocalizerNode(NodeBase):
         self.autosave = EvidenceAutosave(gp('persist_path').value, self.localizer.evidence, self.diag,
                                          self._log, self._state_lock)
         self.autosave.restore()
-        self._queue = deque()
+        self._queue = PacketQueue(self._cv, self.progress)
         self._last_evidence_stamp = -math.inf
-        self._last_odom_stamp = -math.inf
         qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                          depth=int(gp('audio_qos_depth').value))
         self.create_subscription(PointCloud2, 'audio', self._on_audio, qos)
@@ -154,8 +153,7 @@ class SourceLocalizerNode(NodeBase):
             outcome = self.poses.add(stamp, transform)
             rejection = self.poses.last_rejection
             if outcome != 'jump':
-                self._last_odom_stamp = max(self._last_odom_stamp, stamp)
-            self._cv.notify_all()
+                self._queue.covered_by_odometry(stamp)
         if outcome == 'jump':
             self._warn('odometry jumps', f'odometry refused: {rejection} at stamp {stamp:.6f} s')
             return
@@ -215,11 +213,9 @@ class SourceLocalizerNode(NodeBase):
         if usable is None:
             return
         with self._cv:
-            if len(self._queue) >= int(self._param('queue_size')):
-                self._queue.popleft()
+            if self._queue.put(QueuedPacket(stamp, *usable, arrival, msg.header.stamp),
+                               int(self._param('queue_size'))):
                 self._warn('queue drops', 'processing cannot keep up: oldest queued packet dropped')
-            self._queue.append((stamp, *usable, arrival, msg.header.stamp))
-            self._cv.notify_all()
 
     def _on_reset(self, request, response):
         with self._state_lock:
@@ -231,41 +227,18 @@ class SourceLocalizerNode(NodeBase):
         return response
 
     # ----------------------------------------------------------------- worker thread
-    def _next_packet(self):
-        """Block until a packet is queued and its inputs are there (odometry, images) or waited for."""
-        with self._cv:
-            while self.running and not self._queue:
-                self._cv.wait(0.2)
-            if not self.running:
-                return None
-            stamp, _, _, arrival, _ = self._queue[0]
-            deadline = arrival + float(self._param('odom_wait'))
-            while (self.running and self._last_odom_stamp < stamp and self.robot
-                   and time.monotonic() < deadline):
-                self._cv.wait(min(0.05, max(1e-3, deadline - time.monotonic())))
-            if self.count_publishers(self._progress_topic) > 0:
-                self._wait_for_images(stamp, arrival)
-            return self._queue.popleft() if self.running else None
-
-    def _wait_for_images(self, stamp, arrival):
-        """Wait (under ``_cv``) while the image stream is alive and has not reached ``stamp``."""
-        mic_wait = float(self._param('mic_wait'))
-        while self.running:
-            now = time.monotonic()
-            self._warn_missed(self.progress.apply(now, mic_wait))  # a held promise may have timed out
-            if self.progress.covers(stamp) or not self.progress.alive(now, arrival, mic_wait):
-                break
-            self._cv.wait(0.05)
-        if not self.progress.covers(stamp):
-            self.diag.count('packets ahead of the image stream')
-
     def _work(self):
         while self.running:
-            item = self._next_packet()
-            if item is None:
+            with self._cv:
+                packet, ahead = self._queue.next(
+                    self.is_running, float(self._param('odom_wait')), bool(self.robot),
+                    self._images_reported, float(self._param('mic_wait')), self._warn_missed)
+            if packet is None:
                 return
+            if ahead:
+                self.diag.count('packets ahead of the image stream')
             try:
-                self._process(*item)
+                self._process(packet)
                 self.autosave.save_when_due(float(self._param('persist_period')))
             except Exception as exc:  # noqa: BLE001 - a bug must not kill the worker; say it loudly
                 self.diag.count('processing errors')
@@ -273,9 +246,13 @@ class SourceLocalizerNode(NodeBase):
                 self.get_logger().error(f'packet processing failed: {type(exc).__name__}: {exc}',
                                         throttle_duration_sec=5.0)
 
-    def _process(self, stamp, frames, names, arrival, header_stamp):
+    def _images_reported(self):
+        return self.count_publishers(self._progress_topic) > 0
+
+    def _process(self, packet):
+        stamp, names, header_stamp = packet.stamp, packet.names, packet.header_stamp
         start = time.monotonic()
-        self.diag.latency('queue wait', start - arrival)
+        self.diag.latency('queue wait', start - packet.arrival)
         with self._cv:
             pose = self.poses.at(stamp)
         if pose is None and self.robot:
@@ -286,7 +263,7 @@ class SourceLocalizerNode(NodeBase):
         if log is not None:
             getattr(self.get_logger(), log[0])(log[1])
         with self._state_lock:
-            result = self.localizer.process_packet(frames, names, stamp, known)
+            result = self.localizer.process_packet(packet.frames, names, stamp, known)
             clusters = list(result.clusters) if result.used else []
             evidence = None
             if result.used and stamp - self._last_evidence_stamp >= float(self._param('evidence_period')):
@@ -315,7 +292,7 @@ class SourceLocalizerNode(NodeBase):
                                              float(self._param('evidence_threshold')),
                                              self._param('evidence_intensity'))
             self.pub_evidence.publish(evidence_cloud(points, values, self.world_frame, header_stamp))
-        self.diag.latency('packet to source (wall)', time.monotonic() - arrival)
+        self.diag.latency('packet to source (wall)', time.monotonic() - packet.arrival)
 
     def update_diagnostics(self, now):
         """Sample the queue, the wireless microphones, the evidence and the image-progress publishers."""

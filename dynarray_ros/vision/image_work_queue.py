@@ -7,13 +7,17 @@ Every image the node receives becomes one item, in stamp order (two subscription
 order), so its ``microphones_progress`` is announced in order after the images before it: an
 `ImageWork` (decoded, to process) or a `SkippedImage` (refused or stale: only its progress is
 announced). An `ExpireTracks` (the camera went quiet while odometry goes on) is processed where it was
-queued: images that arrive after it are not sorted in front of it. Not thread-safe: the node calls it under
-its own lock. Times: stamps in s, arrival in monotonic wall s.
+queued: images that arrive after it are not sorted in front of it. An image leaves once odometry covers
+its stamp or ``odom_wait`` wall seconds after its arrival. Not thread-safe by itself: the node calls it
+under its own condition, which :meth:`ImageWorkQueue.next` waits on. Times: stamps in s, arrival in
+monotonic wall s.
 """
 
 from collections import deque
 from dataclasses import dataclass
-from typing import Any, List, Union
+import math
+import time
+from typing import Any, Callable, List, Tuple, Union
 
 
 @dataclass(frozen=True)
@@ -45,6 +49,10 @@ class ExpireTracks:
 
 
 WorkItem = Union[ImageWork, SkippedImage, ExpireTracks]
+#: wall seconds between two checks while an image waits for odometry
+POLL_S = 0.05
+#: wall seconds an empty queue waits before it checks whether the node is stopping
+IDLE_POLL_S = 0.2
 
 
 class ImageWorkQueue:
@@ -52,6 +60,7 @@ class ImageWorkQueue:
 
     def __init__(self):
         self._items = deque()
+        self.odometry_until = -math.inf   # newest odometry stamp, s
 
     def __len__(self):
         return len(self._items)
@@ -96,3 +105,23 @@ class ImageWorkQueue:
             self._items[i] = SkippedImage(it.stamp, it.arrival, it.header_stamp)
             n += 1
         return n
+
+    def next(self, cv, running: Callable[[], bool], odom_wait: float,
+             max_lag: float) -> Tuple[Union[WorkItem, None], int]:
+        """
+        Block on ``cv`` (held) until the next item may go: ``(item, images skipped as stale)``.
+
+        Stale images are skipped first (:meth:`skip_stale`); an image then waits for odometry up to
+        ``odom_wait`` s after its arrival. The item is None once ``running()`` is False.
+        """
+        while running() and not self._items:
+            cv.wait(IDLE_POLL_S)
+        if not running():
+            return None, 0
+        stale = self.skip_stale(time.monotonic(), max_lag)
+        head = self._items[0]
+        deadline = head.arrival + odom_wait
+        while (running() and isinstance(head, ImageWork) and self.odometry_until < head.stamp
+               and time.monotonic() < deadline):
+            cv.wait(min(POLL_S, max(1e-3, deadline - time.monotonic())))
+        return (self._items.popleft() if running() else None), stale

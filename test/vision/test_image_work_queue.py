@@ -37,3 +37,24 @@ def test_stale_images_become_skipped_except_the_newest():
     assert q.skip_stale(now=100.0, max_lag=1.0) == 0                 # the newest image is always processed
     q.drop_oldest()
     assert len(q) == 0
+
+
+def test_next_waits_for_odometry_only_for_images():
+    import threading
+    import time
+    cv = threading.Condition()
+    q = ImageWorkQueue()
+    now = time.monotonic()
+    q.add(SkippedImage(1.0, now))
+    q.add(ImageWork(2.0, 'img', 'cam', now))
+    with cv:
+        item, stale = q.next(cv, lambda: True, odom_wait=60.0, max_lag=0.0)
+        assert isinstance(item, SkippedImage) and stale == 0          # no odometry needed for a skip
+        q.odometry_until = 2.0
+        item, _ = q.next(cv, lambda: True, odom_wait=60.0, max_lag=0.0)
+        assert isinstance(item, ImageWork) and item.stamp == 2.0      # covered: no wait
+        q.add(ImageWork(3.0, 'img', 'cam', time.monotonic()))
+        start = time.monotonic()
+        item, _ = q.next(cv, lambda: True, odom_wait=0.2, max_lag=0.0)
+        assert item.stamp == 3.0 and time.monotonic() - start >= 0.15  # waited odom_wait, then went
+        assert q.next(cv, lambda: False, 0.0, 0.0) == (None, 0)

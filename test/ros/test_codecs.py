@@ -1,6 +1,6 @@
 # Copyright 2026 dynarray_ros developers
 # Licensed under the Apache License, Version 2.0
-"""Message <-> numpy conversions: round trips through real ROS messages and every bad input of issue 6."""
+"""Message codecs (ros.codecs): round trips through real ROS messages and every malformed input refused."""
 
 import math
 
