@@ -63,13 +63,13 @@ class EvidenceAutosave:
         self._saved_updates = int(self.evidence.n_updates) if result.loaded else None
 
     def save_when_due(self, period_s: float):
-        """Save if period_s wall seconds passed since the last attempt."""
+        """Save if ``period_s`` wall seconds passed since the last attempt."""
         if self.path and time.monotonic() - self._last_save >= period_s:
             self._last_save = time.monotonic()
             self.save()
 
     def save(self, final: bool = False):
-        """Save the grid now when it changed since the last save (final: say where it went)."""
+        """Save the grid now if it changed since the last save; with ``final``, log where it went."""
         if not self.path:
             return
         with self.lock:

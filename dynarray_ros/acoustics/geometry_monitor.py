@@ -18,6 +18,8 @@ from dynarray_ros.acoustics.array_geometry import analyze_geometry
 
 #: metres a microphone in use may move before its geometry is analysed again
 GEOMETRY_MOVE = 0.1
+#: the log level :meth:`GeometryMonitor.update` gives a failed analysis (a warning worth throttling)
+FAILED = 'failed'
 
 
 @dataclass(frozen=True)
@@ -113,16 +115,16 @@ class GeometryMonitor:
 
     def update(self, names, known, diag) -> Optional[Tuple[str, str]]:
         """
-        :meth:`check`, with the verdict put in ``diag`` (a ``core.diagnostics.Diagnostics``).
+        Run :meth:`check` and put the verdict in ``diag`` (a ``core.diagnostics.Diagnostics``).
 
-        Returns what to log, ``(level, line)`` with level 'warning' or 'info', or None: a new verdict is
-        logged and counted, a failed analysis is logged as a warning.
+        Returns what to log, ``(level, line)``, or None: a new verdict is logged ('warning' or 'info') and
+        counted; a failed analysis is ``(FAILED, reason)``, a warning that repeats while the positions do.
         """
         check = self.check(names, known)
         if check is None:
             return None
         if check.error:
-            return 'warning', check.text
+            return FAILED, check.text
         if check.rank is not None:
             diag.set_value('geometry rank', check.rank)
         diag.set_value('geometry', check.text)

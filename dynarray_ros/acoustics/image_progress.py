@@ -43,13 +43,13 @@ class ImageProgress:
         self._seen = deque(maxlen=SEEN_STAMPS)
 
     def on_progress(self, stamp: float, stamp_ns: int, promised: bool, now: float, mic_wait: float):
-        """Take a progress received at wall now; return the notes whose promise timed out (see apply)."""
+        """Take a progress received at wall ``now``; return the notes whose promise timed out (`apply`)."""
         self._pending.append(ProgressNote(float(stamp), int(stamp_ns), bool(promised), float(now)))
         self.last_wall = float(now)
         return self.apply(now, mic_wait)
 
     def on_microphones(self, stamps_ns: Iterable[int], now: float, mic_wait: float):
-        """Take the stamps (ns) of microphone positions received; return timed-out notes (see apply)."""
+        """Take the stamps (ns) of microphone positions received; return timed-out notes (`apply`)."""
         self._seen.extend(int(s) for s in stamps_ns)
         return self.apply(now, mic_wait)
 
@@ -58,7 +58,7 @@ class ImageProgress:
         Advance the progress over the pending notes whose promise is kept (or has timed out).
 
         Returns the notes applied although the positions they promised did not arrive within
-        mic_wait s (the caller reports them).
+        ``mic_wait`` s (the caller reports them).
         """
         missed = []
         while self._pending:
@@ -72,10 +72,10 @@ class ImageProgress:
         return missed
 
     def covers(self, stamp: float) -> bool:
-        """True when every image up to stamp (s) is done."""
+        """Tell whether every image up to ``stamp`` (s) is done."""
         return self.progress >= stamp
 
     def alive(self, now: float, arrival: float, mic_wait: float) -> bool:
-        """True while the image stream advanced less than mic_wait s ago (before any: since arrival)."""
+        """Tell whether the image stream advanced under ``mic_wait`` s ago (before any: since ``arrival``)."""
         since = arrival if self.last_wall == -math.inf else self.last_wall
         return now - since < mic_wait

@@ -91,7 +91,7 @@ class WirelessMicrophoneStore:
 
     def at(self, stamp: float, timeout: float) -> Dict[str, KnownMicrophone]:
         """
-        The microphones known at ``stamp`` (s): name -> KnownMicrophone.
+        Return the microphones known at ``stamp`` (s): name -> KnownMicrophone.
 
         Per microphone, the latest entry at or before ``stamp``; it counts if it is a position seen at most
         ``timeout`` s before ``stamp``.

@@ -46,7 +46,7 @@ class PacketIntake:
         self.warn = warn
 
     def refused(self, stamp: float, width: int, reason: str):
-        """A packet that could not be decoded (``reason``): report it, keep the stream check in step."""
+        """Report a packet that could not be decoded (``reason``) and keep the stream check in step."""
         self.warn('bad audio packets', f'audio packet refused: {reason}')
         if 0 < width <= MAX_PACKET_SAMPLES:
             self.stream.check(stamp, width)

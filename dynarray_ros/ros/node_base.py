@@ -75,7 +75,7 @@ class NodeBase(Node):
         return self._running
 
     def is_running(self) -> bool:
-        """`running` as a call, for code that polls it (e.g. a queue's wait)."""
+        """Return `running` (a method, for code that polls it, e.g. a queue's wait)."""
         return self._running
 
     # ----------------------------------------------------------------- diagnostics

@@ -36,7 +36,7 @@ from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
 from dynarray_ros.acoustics.evidence_autosave import EvidenceAutosave
-from dynarray_ros.acoustics.geometry_monitor import GeometryMonitor
+from dynarray_ros.acoustics.geometry_monitor import FAILED, GeometryMonitor
 from dynarray_ros.acoustics.image_progress import ImageProgress
 from dynarray_ros.acoustics.packet_queue import PacketQueue, QueuedPacket
 from dynarray_ros.acoustics.source_localization import SourceLocalizer
@@ -131,9 +131,16 @@ class SourceLocalizerNode(NodeBase):
         return SetParametersResult(successful=True)
 
     def _log(self, level, text):
-        """Log for `EvidenceAutosave`: errors (a failing disk) at most every 30 s."""
-        throttle = {'throttle_duration_sec': 30.0} if level == 'error' else {}
-        getattr(self.get_logger(), level)(text, **throttle)
+        """Log ``text`` at ``level``: 'info', 'warning', 'error' (a failing disk: every 30 s) or FAILED."""
+        # one call site per severity: rclpy refuses a call site whose severity changes
+        if level == FAILED:  # the geometry analysis failed: repeats with every packet of those positions
+            self.get_logger().warning(text, throttle_duration_sec=5.0)
+        elif level == 'error':
+            self.get_logger().error(text, throttle_duration_sec=30.0)
+        elif level == 'warning':
+            self.get_logger().warning(text)
+        else:
+            self.get_logger().info(text)
 
     def _param(self, name):
         return self.get_parameter(name).value
@@ -261,7 +268,7 @@ class SourceLocalizerNode(NodeBase):
                                    self.wireless.at(stamp, float(self._param('mic_timeout'))).values())
         log = self.geometry.update(names, known, self.diag)
         if log is not None:
-            getattr(self.get_logger(), log[0])(log[1])
+            self._log(*log)
         with self._state_lock:
             result = self.localizer.process_packet(packet.frames, names, stamp, known)
             clusters = list(result.clusters) if result.used else []

@@ -81,7 +81,7 @@ class ImageWorkQueue:
         return self._items.popleft()
 
     def head(self) -> WorkItem:
-        """The next item, left in the queue."""
+        """Return the next item, left in the queue."""
         return self._items[0]
 
     def pop(self) -> WorkItem:

@@ -56,3 +56,6 @@ def test_update_puts_verdicts_in_the_diagnostics():
     square = {'a': [0, 0, 0.5], 'b': [1, 0, 0.5], 'c': [0, 1, 0.5], 'd': [0, 0, 1.5]}
     assert mon.update(list(square), _known(square), diag)[0] == 'info'
     assert diag.counters['geometry reports'] == 2 and diag.counters['geometry warnings'] == 1
+    bad = {'a': [0, 0, np.nan], 'b': [1, 0, 0.5]}
+    level, text = mon.update(list(bad), _known(bad), diag)
+    assert level == 'failed' and text.startswith('microphone geometry not analysed: ')
