@@ -1,6 +1,6 @@
 # Copyright 2026 dynarray_ros developers
 # Licensed under the Apache License, Version 2.0
-"""What the long-running nodes share: parameter descriptors and ``main`` (refusal 2, shutdown 0)."""
+"""Parameter descriptors and ``main`` of every node (start-up refusal: exit status 2; shutdown: 0)."""
 
 import sys
 from typing import Callable, Optional, Tuple, Type
