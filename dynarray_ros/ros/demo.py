@@ -116,7 +116,7 @@ def _report(estimate, truth, tolerance):
 def run_core_only(args, config, scenario):
     """Play the scene through the ROS-free core (same data flow as the nodes); return the exit status."""
     from dynarray_ros.acoustics.source_localization import SourceLocalizer
-    from dynarray_ros.core.microphone import KnownMicrophone
+    from dynarray_ros.core.microphone import robot_and_wireless
     from dynarray_ros.vision.mic_localization import MicLocalizer
     from dynarray_ros.vision.mic_tracking import MicrophoneTracker
 
@@ -125,7 +125,8 @@ def run_core_only(args, config, scenario):
     mics = MicLocalizer(config, camera=world.camera,
                         tracker=MicrophoneTracker(mic_timeout_s=2.0, channels=channels))
     loc = SourceLocalizer.from_config(config)
-    robot = [m for m in config.microphones if m.mount == 'robot']
+    robot = [(m.name, m.channel, m.position) for m in config.microphones if m.mount == 'robot']
+    robot_sigma = 0.005  # the source_localizer node's default robot_mic_sigma, m
     T = config.packet_samples / config.sample_rate
     img_dt = 1.0 / scenario.camera.rate_hz
     next_img, n, path, best = 0.5 * img_dt, 0, [], None
@@ -144,9 +145,7 @@ def run_core_only(args, config, scenario):
         pose = world.base_transform()
         path.append(pose.translation.copy())
         frames = world.render_audio(start, config.packet_samples, pose)
-        known = dict(mics.known(start))
-        for m in robot:
-            known[m.name] = KnownMicrophone(m.name, m.channel, pose.apply(m.position), 0.005)
+        known = robot_and_wireless(robot, pose, robot_sigma, mics.known(start).values())
         result = loc.process_packet(frames, world.channel_names, start, known)
         if result.used and result.clusters:
             best = result.clusters[0]
@@ -227,7 +226,9 @@ def run_ros(args, config, scenario, array_file, scenario_file):
     from sensor_msgs.msg import PointCloud2
     from visualization_msgs.msg import MarkerArray
 
-    from dynarray_ros.ros import conversions as conv
+    from dynarray_ros.ros.codecs.diagnostics import diagnostic_values
+    from dynarray_ros.ros.codecs.evidence_grid import cloud_fields
+    from dynarray_ros.ros.codecs.stamps import time_to_seconds
 
     out = Path(args.output)
     logs = out / 'logs'
@@ -250,7 +251,7 @@ def run_ros(args, config, scenario, array_file, scenario_file):
 
     def on_source(msg):
         state['source'] = np.array([msg.point.x, msg.point.y, msg.point.z])
-        state['source_stamp'] = conv.time_to_seconds(msg.header.stamp)
+        state['source_stamp'] = time_to_seconds(msg.header.stamp)
         state['n_source'] += 1
         state['last_source_wall'] = time.monotonic()
 
@@ -273,7 +274,7 @@ def run_ros(args, config, scenario, array_file, scenario_file):
 
     def on_diag(msg):
         for st in msg.status:
-            state.setdefault('diag', {})[st.name.split(': ')[-1]] = conv.diagnostic_values(st)
+            state.setdefault('diag', {})[st.name.split(': ')[-1]] = diagnostic_values(st)
 
     latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                          reliability=ReliabilityPolicy.RELIABLE)
@@ -335,7 +336,7 @@ def run_ros(args, config, scenario, array_file, scenario_file):
                      fusion.get('processing latency median (s)', '?')))
         err = _report(state['source'], state['truth'], args.tolerance)
         if state['evidence'] is not None:
-            cloud = conv.cloud_fields(state['evidence'], ('x', 'y', 'z', 'intensity'))
+            cloud = cloud_fields(state['evidence'], ('x', 'y', 'z', 'intensity'))
             log_odds = np.zeros(config.grid.n_cells)  # cells below the display threshold: no evidence
             idx = config.grid.index_of(cloud[:, :3])
             ok = idx >= 0
