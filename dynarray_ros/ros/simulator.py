@@ -41,8 +41,15 @@ from dynarray_ros.core.array_config import ArrayConfigError, default_array_file,
 from dynarray_ros.core.diagnostics import Diagnostics
 from dynarray_ros.ros import conversions as conv
 from dynarray_ros.ros.node_runner import describe as _desc
+from dynarray_ros.simulation.real_time_pacer import RealTimePacer
+from dynarray_ros.simulation.sensor_playback import (AudioPacket, CameraFrame, OdometrySample,
+                                                     SensorPlayback)
+from dynarray_ros.simulation.sensor_schedule import SensorSchedule
 from dynarray_ros.simulation.simulation_scenario import (default_scenario_file, load_scenario, ScenarioError,
                                                          SimulatedWorld)
+
+# ground_truth/microphones spheres: 1 cm across (3 sigma), as exact as a marker can show
+TRUTH_SIGMA_M = 0.01 / 3.0
 
 
 def odometry_msg(stamp, world_frame, base_frame, transform, linear, angular):
@@ -204,91 +211,52 @@ class SimulatorNode(Node):
         self.failed = None
         self._wait_for_subscribers()
         gp = self.get_parameter
-        rate = float(gp('rate_factor').value)
         start = float(gp('start_time').value)
         t0 = time.time() if start < 0 else start
         cfg = self.config
-        T = cfg.packet_samples / cfg.sample_rate
-        odom_dt = 1.0 / float(gp('odom_rate').value)
-        img_rate = float(gp('image_rate').value) or self.scenario.camera.rate_hz
-        img_dt = 1.0 / img_rate
-        gt_dt = 1.0 / float(gp('ground_truth_rate').value)
-        max_duration = float(gp('max_duration').value)
-        end_delay = float(gp('end_delay').value)
-        # next time of each periodic event; the packet mid-point fixes the robot microphones' positions
-        nxt = {'odom': 0.0, 'image': 0.5 * img_dt, 'mid': 0.5 * T, 'packet': T, 'truth': 0.0}
-        n_packet = 0
-        mid_pose = None
-        done_at = None
-        wall0, sim0 = time.monotonic(), 0.0
-        wall_start = wall0
-        truth = self.world.source_position()
+        image_rate = float(gp('image_rate').value) or self.scenario.camera.rate_hz
+        schedule = SensorSchedule(cfg.packet_samples / cfg.sample_rate, 1.0 / float(gp('odom_rate').value),
+                                  1.0 / image_rate, 1.0 / float(gp('ground_truth_rate').value))
+        playback = SensorPlayback(self.world, schedule, cfg.packet_samples, self.encoding,
+                                  bool(gp('run_tour').value), end_delay_s=float(gp('end_delay').value),
+                                  max_duration_s=float(gp('max_duration').value), lock=self.world_lock)
+        pacer = RealTimePacer(float(gp('rate_factor').value))
         while not self._stop.is_set():
-            t = min(nxt.values())
-            with self.world_lock:
-                self.world.advance(t - self.world.t)
-                pose = self.world.base_transform()
-                v, w = self.world.robot.linear, self.world.robot.angular
-                tour_done = self.world.tour.done and not self.world.under_command
-            out = []
-            for kind in [k for k, tk in nxt.items() if tk <= t + 1e-9]:
-                if kind == 'odom':
-                    out.append((self.pub_odom, odometry_msg(t0 + t, cfg.world_frame, cfg.base_frame,
-                                                            pose, v, w)))
-                    nxt['odom'] += odom_dt
-                elif kind == 'mid':
-                    mid_pose = pose
-                    nxt['mid'] += T
-                elif kind == 'packet':
-                    start_s = n_packet * T
-                    frames = self.world.render_audio(start_s, cfg.packet_samples, mid_pose or pose)
-                    out.append((self.pub_audio, conv.audio_to_pointcloud2(
-                        frames, self.world.channel_names, t0 + start_s, cfg.base_frame)))
-                    n_packet += 1
-                    nxt['packet'] = (n_packet + 1) * T
-                    self.diag.count('audio packets')
-                elif kind == 'image':
-                    res = self.world.render_image(pose)
-                    if self.encoding == 'mono8':
-                        pixels = res.gray
-                    elif res.bayer is not None:   # bayer_*8: the raw mosaic, as a camera driver sends it
-                        pixels = res.bayer
-                    else:
-                        pixels = res.image_bgr
-                    out.append((self.pub_info, camera_info_msg(t0 + t, self.world.camera)))
-                    out.append((self.pub_image, image_msg(t0 + t, cfg.camera.frame, pixels, self.encoding)))
-                    nxt['image'] += img_dt
-                    self.diag.count('images')
-                    self.diag.set_value('markers in view',
-                                        ', '.join(str(i) for i in res.visible_ids) or 'none')
-                elif kind == 'truth':
-                    out.append((self.pub_truth, conv.point_stamped(truth, cfg.world_frame, t0 + t)))
-                    located = [(w_.name, w_.channel, w_.position, 0.01 / 3.0, t0 + t)
-                               for w_ in self.scenario.wireless]
-                    out.append((self.pub_truth_mics, conv.microphones_marker_array(located, cfg.world_frame)))
-                    nxt['truth'] += gt_dt
-            # pace: publish when the wall clock reaches the simulated time
-            target = wall0 + (t - sim0) / rate
-            lag = time.monotonic() - target
-            if lag < 0:
-                time.sleep(-lag)
-            elif lag > 0.5:  # cannot keep up: slow the simulated clock down rather than burst
-                wall0, sim0 = time.monotonic(), t
+            step = playback.step()
+            out = [m for output in step.outputs for m in self._messages(output, t0)]
+            pacer.wait_for(step.t)
             if self.pub_clock is not None:
-                self.pub_clock.publish(ClockMsg(clock=conv.seconds_to_time(t0 + t)))
+                self.pub_clock.publish(ClockMsg(clock=conv.seconds_to_time(t0 + step.t)))
             for pub, msg in out:
                 pub.publish(msg)
-            elapsed = time.monotonic() - wall_start
-            if elapsed > 1.0:
-                self.achieved_rate = t / elapsed
-            if tour_done and done_at is None and self.scenario.tour and gp('run_tour').value:
-                done_at = t
+            pacer.done(step.t)
+            self.achieved_rate = pacer.achieved_rate
+            if step.tour_completed:
                 self.pub_done.publish(Bool(data=True))
-                self.get_logger().info(f'tour done at simulated t = {t:.2f} s')
-            if done_at is not None and t >= done_at + end_delay and gp('stop_after_tour').value:
+                self.get_logger().info(f'tour done at simulated t = {step.t:.2f} s')
+            if playback.finished(step.t, bool(gp('stop_after_tour').value)):
                 return
-            if max_duration > 0 and t >= max_duration:
-                return
+
+    def _messages(self, output, t0):
+        """``(publisher, message)`` pairs of one playback output, stamped ``t0 +`` its simulated time."""
+        cfg = self.config
+        if isinstance(output, OdometrySample):
+            return [(self.pub_odom, odometry_msg(t0 + output.t, cfg.world_frame, cfg.base_frame, output.pose,
+                                                 output.linear, output.angular))]
+        if isinstance(output, AudioPacket):
+            self.diag.count('audio packets')
+            return [(self.pub_audio, conv.audio_to_pointcloud2(output.frames, self.world.channel_names,
+                                                               t0 + output.start_s, cfg.base_frame))]
+        if isinstance(output, CameraFrame):
+            self.diag.count('images')
+            self.diag.set_value('markers in view', ', '.join(str(i) for i in output.visible_ids) or 'none')
+            stamp = t0 + output.t
+            return [(self.pub_info, camera_info_msg(stamp, self.world.camera)),
+                    (self.pub_image, image_msg(stamp, cfg.camera.frame, output.pixels, self.encoding))]
+        stamp = t0 + output.t
+        located = [(w.name, w.channel, w.position, TRUTH_SIGMA_M, stamp) for w in output.wireless]
+        return [(self.pub_truth, conv.point_stamped(output.source, cfg.world_frame, stamp)),
+                (self.pub_truth_mics, conv.microphones_marker_array(located, cfg.world_frame))]
 
     def _publish_diagnostics(self):
         now = time.monotonic()
