@@ -22,7 +22,10 @@ from sensor_msgs.msg import PointCloud2
 from visualization_msgs.msg import MarkerArray
 
 from dynarray_ros.evaluation.evidence_picture import evidence_from_cells
-from dynarray_ros.ros import conversions as conv
+from dynarray_ros.ros.codecs.diagnostics import diagnostic_values
+from dynarray_ros.ros.codecs.evidence_grid import cloud_fields
+from dynarray_ros.ros.codecs.microphones import marker_array_to_microphones
+from dynarray_ros.ros.codecs.stamps import ConversionError
 
 # the robot path keeps a pose only when it is this far (m) from the last one kept: enough for a picture
 PATH_STEP_M = 0.02
@@ -61,9 +64,12 @@ class DemoMonitor(Node):
         self.truth = _xyz(msg.point)
 
     def _on_microphones(self, msg):
-        for m in msg.markers:
-            if m.ns == 'microphones' and m.action == m.ADD:
-                self.wireless[m.text] = _xyz(m.pose.position)
+        try:
+            located, _ = marker_array_to_microphones(msg)
+        except ConversionError:
+            return  # a malformed message has nothing to show
+        for name, _, position, _, _ in located:
+            self.wireless[name] = position
 
     def _on_odom(self, msg):
         p = msg.pose.pose.position
@@ -75,7 +81,7 @@ class DemoMonitor(Node):
 
     def _on_diagnostics(self, msg):
         for st in msg.status:
-            self.diag[st.name.split(': ')[-1]] = conv.diagnostic_values(st)
+            self.diag[st.name.split(': ')[-1]] = diagnostic_values(st)
 
     def spin_until_quiet(self, quiet_s):
         """Spin until no ``source`` estimate has arrived for ``quiet_s`` wall seconds."""
@@ -109,5 +115,5 @@ class DemoMonitor(Node):
         """The latest ``evidence_grid`` as per-cell values (n_cells,) of ``grid``, or None before one came."""
         if self.evidence is None:
             return None
-        cloud = conv.cloud_fields(self.evidence, ('x', 'y', 'z', 'intensity'))
+        cloud = cloud_fields(self.evidence, ('x', 'y', 'z', 'intensity'))
         return evidence_from_cells(grid, cloud[:, :3], cloud[:, 3])

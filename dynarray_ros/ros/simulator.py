@@ -39,7 +39,11 @@ from visualization_msgs.msg import MarkerArray
 
 from dynarray_ros.core.array_config import ArrayConfigError, default_array_file, load_array_config
 from dynarray_ros.core.diagnostics import Diagnostics
-from dynarray_ros.ros import conversions as conv
+from dynarray_ros.ros.codecs.audio import audio_to_pointcloud2
+from dynarray_ros.ros.codecs.diagnostics import diagnostic_array
+from dynarray_ros.ros.codecs.microphones import microphones_marker_array
+from dynarray_ros.ros.codecs.sources import point_stamped
+from dynarray_ros.ros.codecs.stamps import seconds_to_time
 from dynarray_ros.ros.node_runner import describe as _desc
 from dynarray_ros.simulation.real_time_pacer import RealTimePacer
 from dynarray_ros.simulation.sensor_playback import (AudioPacket, CameraFrame, OdometrySample,
@@ -55,7 +59,7 @@ TRUTH_SIGMA_M = 0.01 / 3.0
 def odometry_msg(stamp, world_frame, base_frame, transform, linear, angular):
     """Build a nav_msgs/Odometry of ``transform`` (world<-base) and body-frame velocity (m/s, rad/s)."""
     msg = Odometry()
-    msg.header.stamp = conv.seconds_to_time(stamp)
+    msg.header.stamp = seconds_to_time(stamp)
     msg.header.frame_id = world_frame
     msg.child_frame_id = base_frame
     p, q = transform.translation, transform.quaternion
@@ -76,7 +80,7 @@ def image_msg(stamp, frame_id, pixels, encoding):
     if encoding == 'rgb8':
         img = np.ascontiguousarray(img[:, :, ::-1])
     msg = Image()
-    msg.header.stamp = conv.seconds_to_time(stamp)
+    msg.header.stamp = seconds_to_time(stamp)
     msg.header.frame_id = frame_id
     msg.height, msg.width = int(img.shape[0]), int(img.shape[1])
     msg.encoding = encoding
@@ -90,7 +94,7 @@ def camera_info_msg(stamp, camera):
     """Build a sensor_msgs/CameraInfo of a `CameraModel`."""
     d = camera.to_camera_info_dict()
     msg = CameraInfo()
-    msg.header.stamp = conv.seconds_to_time(stamp)
+    msg.header.stamp = seconds_to_time(stamp)
     msg.header.frame_id = d['frame_id']
     msg.width, msg.height = int(d['width']), int(d['height'])
     msg.distortion_model = d['distortion_model']
@@ -226,7 +230,7 @@ class SimulatorNode(Node):
             out = [m for output in step.outputs for m in self._messages(output, t0)]
             pacer.wait_for(step.t)
             if self.pub_clock is not None:
-                self.pub_clock.publish(ClockMsg(clock=conv.seconds_to_time(t0 + step.t)))
+                self.pub_clock.publish(ClockMsg(clock=seconds_to_time(t0 + step.t)))
             for pub, msg in out:
                 pub.publish(msg)
             pacer.done(step.t)
@@ -245,8 +249,8 @@ class SimulatorNode(Node):
                                                  output.linear, output.angular))]
         if isinstance(output, AudioPacket):
             self.diag.count('audio packets')
-            return [(self.pub_audio, conv.audio_to_pointcloud2(output.frames, self.world.channel_names,
-                                                               t0 + output.start_s, cfg.base_frame))]
+            return [(self.pub_audio, audio_to_pointcloud2(output.frames, self.world.channel_names,
+                                                          t0 + output.start_s, cfg.base_frame))]
         if isinstance(output, CameraFrame):
             self.diag.count('images')
             self.diag.set_value('markers in view', ', '.join(str(i) for i in output.visible_ids) or 'none')
@@ -255,8 +259,8 @@ class SimulatorNode(Node):
                     (self.pub_image, image_msg(stamp, cfg.camera.frame, output.pixels, self.encoding))]
         stamp = t0 + output.t
         located = [(w.name, w.channel, w.position, TRUTH_SIGMA_M, stamp) for w in output.wireless]
-        return [(self.pub_truth, conv.point_stamped(output.source, cfg.world_frame, stamp)),
-                (self.pub_truth_mics, conv.microphones_marker_array(located, cfg.world_frame))]
+        return [(self.pub_truth, point_stamped(output.source, cfg.world_frame, stamp)),
+                (self.pub_truth_mics, microphones_marker_array(located, cfg.world_frame))]
 
     def _publish_diagnostics(self):
         now = time.monotonic()
@@ -265,7 +269,7 @@ class SimulatorNode(Node):
             self.diag.set_value('tour stop', f'{self.world.tour.index}/{len(self.world.tour.stops)} '
                                 f'({self.world.tour.phase})')
         self.diag.set_value('achieved rate factor', float(self.achieved_rate))
-        self.pub_diag.publish(conv.diagnostic_array([self.diag.status(now)], self.get_clock().now().to_msg()))
+        self.pub_diag.publish(diagnostic_array([self.diag.status(now)], self.get_clock().now().to_msg()))
 
     def destroy_node(self):
         """Stop the simulation thread, then destroy the node."""
