@@ -48,15 +48,15 @@ def _array_file(tmp_path):
 
 def test_parameter_parsing():
     pytest.importorskip('rclpy')
-    from dynarray_ros.ros.audio_capture import _parse_device, _parse_latency, ParameterError
-    assert _parse_device('') is None and _parse_device('3') == 3 and _parse_device(3) == 3
-    assert _parse_device('pulse') == 'pulse'
-    with pytest.raises(ParameterError, match='>= 0'):
-        _parse_device('-1')
-    assert _parse_latency('HIGH') == 'high' and _parse_latency('0.05') == 0.05
+    from dynarray_ros.audio.capture_settings import CaptureSettingError, parse_device, parse_latency
+    assert parse_device('') is None and parse_device('3') == 3 and parse_device(3) == 3
+    assert parse_device('pulse') == 'pulse'
+    with pytest.raises(CaptureSettingError, match='>= 0'):
+        parse_device('-1')
+    assert parse_latency('HIGH') == 'high' and parse_latency('0.05') == 0.05
     for bad in ('fast', '-1', 'nan'):
-        with pytest.raises(ParameterError, match='latency'):
-            _parse_latency(bad)
+        with pytest.raises(CaptureSettingError, match='latency'):
+            parse_latency(bad)
 
 
 @pytest.mark.ros
@@ -65,7 +65,7 @@ def test_parameter_parsing():
     ({'array_file': '/nonexistent/array.yaml'}, 'cannot read the array file'),
     ({'latency': 'fast'}, 'latency must be'),
     ({'clock_tolerance': 1.0, 'clock_step': 0.5}, 'clock_tolerance (1.0 s) must be below clock_step'),
-    ({'sample_rate': 'abc'}, 'sample_rate must be a number'),
+    ({'sample_rate': 'abc'}, 'sample_rate: must be a number'),
 ])
 def test_invalid_parameters_are_refused_at_start(ros_process, params, reason):
     node = ros_process('audio_capture', params=params)

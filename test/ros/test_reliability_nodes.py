@@ -36,7 +36,7 @@ from dynarray_ros.ros.codecs.audio import audio_to_pointcloud2  # noqa: E402
 from dynarray_ros.ros.codecs.diagnostics import diagnostic_values  # noqa: E402
 from dynarray_ros.ros.codecs.microphones import microphones_marker_array  # noqa: E402
 from dynarray_ros.ros.codecs.stamps import seconds_to_time, time_to_ns, time_to_seconds  # noqa: E402
-from dynarray_ros.ros.simulator import camera_info_msg, image_msg, odometry_msg  # noqa: E402
+from dynarray_ros.ros.simulated_sensors import camera_info_msg, image_msg, odometry_msg  # noqa: E402
 from dynarray_ros.simulation.simulation_scenario import (default_scenario_file, load_scenario,  # noqa: E402
                                                          SimulatedWorld)
 

@@ -272,7 +272,7 @@ def test_bayer_camera_publishes_its_raw_mosaic_and_the_localizer_uses_it(encodin
     """A ``bayer_*8`` scenario camera sends the raw mosaic, which mic_localizer refines corners on."""
     from dynarray_ros.core.array_config import load_array_config
     from dynarray_ros.ros.codecs.image import image_to_gray
-    from dynarray_ros.ros.simulator import image_msg
+    from dynarray_ros.ros.simulated_sensors import image_msg
     from dynarray_ros.simulation.simulation_scenario import SimulatedWorld
     from dynarray_ros.vision.mic_localization import MicLocalizer
     cfg = load_array_config(ROOT / 'config' / 'array.yaml')
