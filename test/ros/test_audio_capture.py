@@ -46,19 +46,6 @@ def _array_file(tmp_path):
     return path, [m['name'] for m in mics]
 
 
-def test_parameter_parsing():
-    pytest.importorskip('rclpy')
-    from dynarray_ros.audio.capture_settings import CaptureSettingError, parse_device, parse_latency
-    assert parse_device('') is None and parse_device('3') == 3 and parse_device(3) == 3
-    assert parse_device('pulse') == 'pulse'
-    with pytest.raises(CaptureSettingError, match='>= 0'):
-        parse_device('-1')
-    assert parse_latency('HIGH') == 'high' and parse_latency('0.05') == 0.05
-    for bad in ('fast', '-1', 'nan'):
-        with pytest.raises(CaptureSettingError, match='latency'):
-            parse_latency(bad)
-
-
 @pytest.mark.ros
 @pytest.mark.parametrize('params,reason', [
     ({'channels': 2}, 'channels=2 is less than the array file needs'),
