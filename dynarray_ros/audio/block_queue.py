@@ -77,7 +77,7 @@ class BlockQueue:
         return self.generation
 
     def callback(self, indata, frames, time_info, status) -> None:
-        """PortAudio stream callback: copy the block and enqueue it, never blocking."""
+        """Copy the block and enqueue it, never blocking (the PortAudio stream callback)."""
         index = self._index
         self._index += frames
         block = CapturedBlock(self.generation, indata.copy(), index, frames, time_info.inputBufferAdcTime,

@@ -65,7 +65,7 @@ class CaptureSettings:
 
 
 def parse_device(text) -> Optional[Union[int, str]]:
-    """PortAudio device from a setting: None (default device), an index (int >= 0) or a name substring."""
+    """Read the device setting: None (default device), an index (int >= 0) or a name substring."""
     text = str(text).strip()
     if not text:
         return None
@@ -78,7 +78,7 @@ def parse_device(text) -> Optional[Union[int, str]]:
 
 
 def parse_latency(text) -> Union[str, float]:
-    """PortAudio suggested latency from a setting: ``'high'``, ``'low'`` or a positive number of seconds."""
+    """Read the suggested latency setting: ``'high'``, ``'low'`` or a positive number of seconds."""
     text = str(text).strip().lower()
     if text in ('high', 'low'):
         return text

@@ -50,7 +50,7 @@ class PortAudioInput:
         return stream
 
     def device_name(self, stream) -> str:
-        """The name PortAudio gives the device of an open ``stream``."""
+        """Return the name PortAudio gives the device of an open ``stream``."""
         import sounddevice as sd
         return sd.query_devices(stream.device)['name']
 

@@ -24,11 +24,11 @@ class ReconnectBackoff:
         self.wait_s = self.initial_s
 
     def next_wait(self) -> float:
-        """The wait before the coming attempt, s; the one after it is twice as long (up to the cap)."""
+        """Return the wait before the coming attempt, s; the one after it is twice as long (up to the cap)."""
         wait = self.wait_s
         self.wait_s = min(2 * wait, self.max_s)
         return wait
 
     def reset(self) -> None:
-        """The device worked again: the next loss starts from the initial wait."""
+        """Start the next back-off from the initial wait (the device worked again)."""
         self.wait_s = self.initial_s

@@ -94,7 +94,7 @@ class StreamTiming:
             self._measured_at = now_s
 
     def block_time(self, block, block_ns: int) -> BlockTime:
-        """Times of ``block``'s first sample (a `CapturedBlock` lasting ``block_ns``) on the node clock."""
+        """Return the node-clock times of the first sample of a `CapturedBlock` lasting ``block_ns``."""
         if block.adc_time and block.adc_time > 0 and block.callback_time and block.callback_time > 0:
             observed = int(round(block.adc_time * NS_PER_S)) + self.adc_offset_ns
             latest = int(round(block.callback_time * NS_PER_S)) + self.adc_offset_ns - block_ns

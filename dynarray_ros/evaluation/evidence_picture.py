@@ -92,7 +92,7 @@ def save_evidence_picture(path, grid, log_odds, truth=None, estimate=None, micro
 
 
 def _path_3d(robot_path):
-    """The robot path as (n, 3) m (a 2-D path on the floor, z = 0), or None when empty."""
+    """Return the robot path as (n, 3) m (a 2-D path on the floor, z = 0), or None when empty."""
     if robot_path is None or not len(robot_path):
         return None
     rp = np.asarray(robot_path, dtype=float)

@@ -33,6 +33,12 @@ NODES = ('mic_localizer', 'source_localizer', 'simulator')
 PROGRESS_PERIOD_S = 5.0
 # wall s without a new estimate after the simulator exits before the run counts as complete
 QUIET_S = 2.0
+# the core-only run: a wireless microphone unseen this long (s) is dropped, as the mic_localizer node's
+# default mic_timeout; the run ends this long (simulated s) after the tour, as the simulator's end_delay
+CORE_MIC_TIMEOUT_S = 2.0
+CORE_END_DELAY_S = 1.0
+# a progress line every this many packets (about 3.7 s at 11025 Hz and 2048 samples per packet)
+CORE_PROGRESS_PACKETS = 20
 
 
 def _report(estimate, truth, tolerance):
@@ -57,7 +63,7 @@ def run_core_only(args, config, scenario):
     world = SimulatedWorld(scenario, config)
     channels = {m.name: m.channel for m in config.microphones if m.mount == 'fiducial'}
     mics = MicLocalizer(config, camera=world.camera,
-                        tracker=MicrophoneTracker(mic_timeout_s=2.0, channels=channels))
+                        tracker=MicrophoneTracker(mic_timeout_s=CORE_MIC_TIMEOUT_S, channels=channels))
     loc = SourceLocalizer.from_config(config)
     robot = [(m.name, m.channel, m.position) for m in config.microphones if m.mount == 'robot']
     robot_sigma = 0.005  # the source_localizer node's default robot_mic_sigma, m
@@ -65,7 +71,6 @@ def run_core_only(args, config, scenario):
     img_dt = 1.0 / scenario.camera.rate_hz
     next_img, n, path, best = 0.5 * img_dt, 0, [], None
     t_wall = time.monotonic()
-    end_delay = 1.0
     done_at = None
     while True:
         start = n * T
@@ -85,13 +90,13 @@ def run_core_only(args, config, scenario):
             best = result.clusters[0]
         world.advance(start + T - world.t)
         n += 1
-        if n % 20 == 0 and best is not None:
+        if n % CORE_PROGRESS_PACKETS == 0 and best is not None:
             print('t = %5.1f s, stop %d/%d, microphones %s: estimate [%.2f, %.2f, %.2f]'
                   % (world.t, min(world.tour.index + 1, len(world.tour.stops)), len(world.tour.stops),
                      ','.join(result.mic_ids), *best.centroid), flush=True)
         if world.tour.done and done_at is None:
             done_at = world.t
-        if done_at is not None and world.t >= done_at + end_delay:
+        if done_at is not None and world.t >= done_at + CORE_END_DELAY_S:
             break
     print('core-only run: %d packets (%.1f s simulated) in %.1f s' % (n, n * T, time.monotonic() - t_wall))
     if best is None:

@@ -112,7 +112,7 @@ class DemoMonitor(Node):
         return lines
 
     def evidence_log_odds(self, grid):
-        """The latest ``evidence_grid`` as per-cell values (n_cells,) of ``grid``, or None before one came."""
+        """Return the latest ``evidence_grid`` as values (n_cells,) of ``grid``, or None before one came."""
         if self.evidence is None:
             return None
         cloud = cloud_fields(self.evidence, ('x', 'y', 'z', 'intensity'))

@@ -109,7 +109,7 @@ class SensorMessages:
         self.t0 = float(t0)
 
     def of(self, output):
-        """The messages of one output (`OdometrySample`, `AudioPacket`, `CameraFrame` or `GroundTruth`)."""
+        """Return the messages of an `OdometrySample`, `AudioPacket`, `CameraFrame` or `GroundTruth`."""
         cfg = self.config
         if isinstance(output, OdometrySample):
             return [(ODOMETRY, odometry_msg(self.t0 + output.t, cfg.world_frame, cfg.base_frame, output.pose,

@@ -54,11 +54,11 @@ class SensorSchedule:
         self._count = dict.fromkeys(EVENT_ORDER, 0)
 
     def next_time(self) -> float:
-        """Simulated time (s) of the earliest pending event."""
+        """Return the simulated time (s) of the earliest pending event."""
         return min(self._next.values())
 
     def take_due(self, t: float) -> List[ScheduledEvent]:
-        """The events due at ``t`` (s) in `EVENT_ORDER`; each is rescheduled one period later."""
+        """Return the events due at ``t`` (s) in `EVENT_ORDER`; each is rescheduled one period later."""
         due = [kind for kind in EVENT_ORDER if self._next[kind] <= t + SIMULTANEOUS_S]
         events = []
         for kind in due:
