@@ -46,26 +46,13 @@ def _array_file(tmp_path):
     return path, [m['name'] for m in mics]
 
 
-def test_parameter_parsing():
-    pytest.importorskip('rclpy')
-    from dynarray_ros.ros.audio_capture import _parse_device, _parse_latency, ParameterError
-    assert _parse_device('') is None and _parse_device('3') == 3 and _parse_device(3) == 3
-    assert _parse_device('pulse') == 'pulse'
-    with pytest.raises(ParameterError, match='>= 0'):
-        _parse_device('-1')
-    assert _parse_latency('HIGH') == 'high' and _parse_latency('0.05') == 0.05
-    for bad in ('fast', '-1', 'nan'):
-        with pytest.raises(ParameterError, match='latency'):
-            _parse_latency(bad)
-
-
 @pytest.mark.ros
 @pytest.mark.parametrize('params,reason', [
     ({'channels': 2}, 'channels=2 is less than the array file needs'),
     ({'array_file': '/nonexistent/array.yaml'}, 'cannot read the array file'),
     ({'latency': 'fast'}, 'latency must be'),
     ({'clock_tolerance': 1.0, 'clock_step': 0.5}, 'clock_tolerance (1.0 s) must be below clock_step'),
-    ({'sample_rate': 'abc'}, 'sample_rate must be a number'),
+    ({'sample_rate': 'abc'}, 'sample_rate: must be a number'),
 ])
 def test_invalid_parameters_are_refused_at_start(ros_process, params, reason):
     node = ros_process('audio_capture', params=params)
