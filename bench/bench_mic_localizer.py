@@ -93,9 +93,20 @@ def _transform(M):
     return Transform(M[:3, :3], M[:3, 3])
 
 
+def make_localizer(cfg, camera_gamma=None):
+    """A MicLocalizer of the imported tree, ``camera_gamma`` None: the detector default."""
+    if camera_gamma is None:
+        return MicLocalizer(cfg)
+    try:
+        from dynarray_ros.vision.fiducial_detection import DetectorSettings
+    except ImportError:  # a --baseline-rev tree from before the settings dataclasses
+        return MicLocalizer(cfg, camera_gamma=camera_gamma)
+    return MicLocalizer(cfg, detector=DetectorSettings(camera_gamma=camera_gamma))
+
+
 def run_sequence(cfg, camera, frames, bayer, profiler=None, camera_gamma=None):
     """Feed the frames to a fresh MicLocalizer: (per-image (wall, CPU) seconds (n, 2), outputs)."""
-    loc = MicLocalizer(cfg, camera_gamma=camera_gamma)
+    loc = make_localizer(cfg, camera_gamma)
     loc.set_camera(camera)
     times, outs = [], []
     for fr in frames:
@@ -187,7 +198,7 @@ def main(argv=None):
     ap.add_argument('--save-reference', metavar='PATH', help='store images and outputs here (.npz)')
     ap.add_argument('--reference', metavar='PATH', help='process the stored images, compare the outputs')
     ap.add_argument('--camera-gamma', type=float, default=None,
-                    help='MicLocalizer camera_gamma (default: the detector default, 1)')
+                    help='DetectorSettings.camera_gamma (default: the detector default, 1)')
     ap.add_argument('--cv-threads', type=int, default=None,
                     help='cv2.setNumThreads for the run (default: OpenCV\'s, one per core)')
     ap.add_argument('--baseline-rev', metavar='REV', help='also time git revision REV, alternating with this '

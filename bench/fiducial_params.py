@@ -31,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from dynarray_ros.core.geometry import Transform  # noqa: E402
 from dynarray_ros.simulation.camera_renderer import MarkerPlacement, render_scene, RenderOptions  # noqa: E402
 from dynarray_ros.vision.camera_model import CameraModel  # noqa: E402
-from dynarray_ros.vision.fiducial_detection import Detection, DetectorParams, FiducialDetector  # noqa: E402
+from dynarray_ros.vision.fiducial_detection import Detection, DetectorSettings, FiducialDetector  # noqa: E402
 
 PHOTOS = Path(__file__).resolve().parents[2] / 'shared' / 'data' / 'apriltag-photos'
 
@@ -135,7 +135,7 @@ class PlainOpenCV:
 
 
 def _make(dictionary, kw):
-    return PlainOpenCV(dictionary) if kw is None else FiducialDetector(dictionary, DetectorParams(**kw))
+    return PlainOpenCV(dictionary) if kw is None else FiducialDetector(dictionary, DetectorSettings(**kw))
 
 
 def _timed(detector, gray, repeats):

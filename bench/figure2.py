@@ -92,7 +92,7 @@ def measure(system, detector, camera_true, test, separation, trials, frames, rng
     """
     Frame errors and frame-averaged errors (m) of ``trials`` scenes; missing detections counted.
 
-    ``detector`` is the calibrated one (the fitted edge offset set in its ``DetectorParams``, as the node
+    ``detector`` is the calibrated one (the fitted edge offset set in its ``DetectorSettings``, as the node
     runs it), so the corners go to the pose solver unchanged.
     """
     frame_err, avg_err, missing = [], [], 0
@@ -271,7 +271,7 @@ def main(argv=None):
     p.add_argument('--prior-inflation', type=float, default=2.0,
                    help='focal prior of the refinement: board sigma(fx) times this (small: keep board fx)')
     p.add_argument('--no-pattern-fit', action='store_true',
-                   help="edge fit only (DetectorParams.model_refine_max_side_px = 0)")
+                   help="edge fit only (DetectorSettings.model_refine_max_side_px = 0)")
     p.add_argument('--camera-demosaic', action='store_true',
                    help='detect on the camera\'s demosaiced grey image only, without the raw Bayer mosaic')
     p.add_argument('--plot', default=str(ROOT / 'docs' / 'figures' / 'figure2.png'), help="'' for none")

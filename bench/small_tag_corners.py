@@ -32,7 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from vision_scenes import DICTIONARY, facing_pose, make_detector, realistic_options, true_camera  # noqa: E402
 from dynarray_ros.simulation.camera_renderer import MarkerPlacement, render_scene  # noqa: E402
-from dynarray_ros.vision.fiducial_detection import side_offsets  # noqa: E402
+from dynarray_ros.vision.marker_quad import side_offsets  # noqa: E402
 from dynarray_ros.vision.marker_pose import estimate_marker_pose  # noqa: E402
 
 VARIANTS = {

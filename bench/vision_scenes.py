@@ -27,7 +27,7 @@ from dynarray_ros.calibration.intrinsics import calibrate_intrinsics
 from dynarray_ros.simulation import camera_renderer
 from dynarray_ros.simulation.camera_renderer import MarkerPlacement, render_scene, RenderOptions
 from dynarray_ros.vision.camera_model import CameraModel
-from dynarray_ros.vision.fiducial_detection import DetectorParams, FiducialDetector
+from dynarray_ros.vision.fiducial_detection import DetectorSettings, FiducialDetector
 from dynarray_ros.vision.uncertainty import intrinsics_point_covariance
 
 DICTIONARY = 'DICT_4X4_50'
@@ -349,11 +349,11 @@ def make_detector(refinement=None, gamma=1.0, edge_offset_px=0.0, **params):
     """
     Make the fiducial detector the node runs: its defaults, or the given corner refinement.
 
-    ``gamma`` is the camera's encoding gamma (``DetectorParams.camera_gamma``, undone by the detector) and
-    ``edge_offset_px`` the fitted side correction (``DetectorParams.edge_offset_px``); further
-    ``DetectorParams`` fields as keywords.
+    ``gamma`` is the camera's encoding gamma (``DetectorSettings.camera_gamma``, undone by the detector) and
+    ``edge_offset_px`` the fitted side correction (``DetectorSettings.edge_offset_px``); further
+    ``DetectorSettings`` fields as keywords.
     """
     if refinement is not None:
         params['corner_refinement'] = refinement
-    return FiducialDetector(DICTIONARY, DetectorParams(camera_gamma=float(gamma),
-                                                       edge_offset_px=float(edge_offset_px), **params))
+    return FiducialDetector(DICTIONARY, DetectorSettings(camera_gamma=float(gamma),
+                                                         edge_offset_px=float(edge_offset_px), **params))

@@ -119,9 +119,9 @@ def _add_refine_args(p, required):
 
 
 def _detector(dictionary, refinement):
-    from dynarray_ros.vision.fiducial_detection import DetectorParams, FiducialDetector
-    params = DetectorParams() if refinement is None else DetectorParams(corner_refinement=refinement)
-    return FiducialDetector(dictionary, params)
+    from dynarray_ros.vision.fiducial_detection import DetectorSettings, FiducialDetector
+    settings = DetectorSettings() if refinement is None else DetectorSettings(corner_refinement=refinement)
+    return FiducialDetector(dictionary, settings)
 
 
 def load_pair_views(pairs_path, images_dir, dictionary, refinement=None, out=sys.stdout, gamma=1.0):

@@ -186,7 +186,7 @@ class CameraRig:
         from dynarray_ros.simulation.camera_renderer import RenderOptions
         from dynarray_ros.vision.camera_model import CameraModel
         from dynarray_ros.vision.mic_localization import MicLocalizer
-        from dynarray_ros.vision.mic_tracking import MicrophoneTracker
+        from dynarray_ros.vision.mic_tracking import TrackerSettings
 
         self.config = config
         if camera is None:
@@ -197,9 +197,8 @@ class CameraRig:
         self.options = RenderOptions(samples_per_pixel=4, read_noise=pixel_noise / 255.0,
                                      background_seed=seed)
         self.rng = np.random.default_rng([seed, 0xCA3])
-        channels = {m.name: m.channel for m in config.microphones if m.mount == 'fiducial'}
-        tracker = MicrophoneTracker(mic_timeout_s=mic_timeout_s, channels=channels)
-        self.localizer = MicLocalizer(config, camera=camera, tracker=tracker)
+        self.localizer = MicLocalizer(config, camera=camera,
+                                      tracker=TrackerSettings(mic_timeout_s=mic_timeout_s))
         self.fiducial_mics = {m.name: m for m in config.microphones if m.mount == 'fiducial'}
         self.n_images = 0
         self.seconds = 0.0

@@ -118,12 +118,10 @@ def run_core_only(args, config, scenario):
     from dynarray_ros.acoustics.source_localization import SourceLocalizer
     from dynarray_ros.core.microphone import KnownMicrophone
     from dynarray_ros.vision.mic_localization import MicLocalizer
-    from dynarray_ros.vision.mic_tracking import MicrophoneTracker
+    from dynarray_ros.vision.mic_tracking import TrackerSettings
 
     world = SimulatedWorld(scenario, config)
-    channels = {m.name: m.channel for m in config.microphones if m.mount == 'fiducial'}
-    mics = MicLocalizer(config, camera=world.camera,
-                        tracker=MicrophoneTracker(mic_timeout_s=2.0, channels=channels))
+    mics = MicLocalizer(config, camera=world.camera, tracker=TrackerSettings(mic_timeout_s=2.0))
     loc = SourceLocalizer.from_config(config)
     robot = [m for m in config.microphones if m.mount == 'robot']
     T = config.packet_samples / config.sample_rate

@@ -41,8 +41,10 @@ from dynarray_ros.ros import conversions as conv
 from dynarray_ros.ros.node_runner import describe as _desc, run_node
 from dynarray_ros.ros.progress import progress_header
 from dynarray_ros.vision.camera_model import CameraModel
+from dynarray_ros.vision.fiducial_detection import DetectorSettings
+from dynarray_ros.vision.marker_pose import MarkerPoseSettings
 from dynarray_ros.vision.mic_localization import MicLocalizer
-from dynarray_ros.vision.mic_tracking import MicrophoneTracker
+from dynarray_ros.vision.mic_tracking import TrackerSettings
 
 MICROPHONE_NS = 'microphones'
 
@@ -102,12 +104,14 @@ class MicLocalizerNode(Node):
         self.config = load_array_config(path)
         self.world_frame = self.config.world_frame
         channels = {m.name: m.channel for m in self.config.microphones if m.mount == 'fiducial'}
-        tracker = MicrophoneTracker(mic_timeout_s=float(gp('mic_timeout').value), channels=channels)
-        self.localizer = MicLocalizer(self.config, corner_sigma_px=float(gp('corner_sigma_px').value),
-                                      tracker=tracker, camera_gamma=float(gp('camera_gamma').value),
-                                      edge_offset_px=float(gp('edge_offset_px').value),
-                                      focal_rel_std=float(gp('focal_rel_std').value),
-                                      principal_point_std_px=float(gp('principal_point_std_px').value))
+        self.localizer = MicLocalizer(
+            self.config,
+            detector=DetectorSettings(camera_gamma=float(gp('camera_gamma').value),
+                                      edge_offset_px=float(gp('edge_offset_px').value)),
+            pose=MarkerPoseSettings(corner_sigma_px=float(gp('corner_sigma_px').value),
+                                    focal_rel_std=float(gp('focal_rel_std').value),
+                                    principal_point_std_px=float(gp('principal_point_std_px').value)),
+            tracker=TrackerSettings(mic_timeout_s=float(gp('mic_timeout').value)))
         self.poses = PoseBuffer(tolerance_s=float(gp('odom_tolerance').value))
         self.diag = Diagnostics(f'dynarray_ros: {self.get_name()}',
                                 hardware_id=self.get_fully_qualified_name())

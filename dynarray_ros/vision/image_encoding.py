@@ -425,6 +425,14 @@ def encode_image(image, encoding, is_bigendian=False, padding=0):
     return np.ascontiguousarray(px).tobytes(), step
 
 
+def linear_levels(gamma: float) -> np.ndarray:
+    """Linear light x 255, shape (256,) float64, of each encoded grey level v: ``255 (v / 255)^gamma``."""
+    if not gamma > 0:
+        raise ImageEncodingError(f'gamma must be > 0, got {gamma}')
+    x = np.arange(256, dtype=np.float64) / 255.0
+    return 255.0 * x ** float(gamma)
+
+
 def gamma_linearization_lut(gamma: float) -> np.ndarray:
     """
     Lookup table, shape (256,) uint8, mapping gamma-encoded grey levels to linear light (x 255).
@@ -435,10 +443,7 @@ def gamma_linearization_lut(gamma: float) -> np.ndarray:
     markers too far (the paper's segmentation-threshold effect).  Apply the table before detection
     (``lut[gray]``); ``gamma = 1`` is the identity.
     """
-    if not gamma > 0:
-        raise ImageEncodingError(f'gamma must be > 0, got {gamma}')
-    x = np.arange(256, dtype=np.float64) / 255.0
-    return np.clip(np.rint(255.0 * x ** float(gamma)), 0, 255).astype(np.uint8)
+    return np.clip(np.rint(linear_levels(gamma)), 0, 255).astype(np.uint8)
 
 
 def linearize_gray(gray: np.ndarray, gamma: float) -> np.ndarray:

@@ -18,17 +18,61 @@ probability (likelihood of its residuals, and the temporal prior when a previous
 """
 
 from dataclasses import dataclass
-from typing import Optional
+import math
+from typing import ClassVar, Optional, Tuple
 
 import cv2
 import numpy as np
 
 from dynarray_ros.core.geometry import Transform
+from dynarray_ros.core.tunables import tunable
 
 # the data leave the planar ambiguity open when the worse solution keeps this much likelihood weight
 AMBIGUITY_WEIGHT = 0.05
 # prior probability that a marker kept its orientation since the previous image
 TEMPORAL_PRIOR = 0.9
+# two refined solutions closer than this (rad) are the same pose
+SAME_SOLUTION_RAD = 1e-6
+
+
+@dataclass(frozen=True)
+class MarkerPoseSettings:
+    """
+    Noise behind a marker-based microphone position: corner noise and the camera calibration's uncertainty.
+
+    ``corner_sigma_px`` goes into :func:`estimate_marker_pose`; the intrinsics uncertainty is added to the
+    camera-frame position covariance (``uncertainty.intrinsics_point_covariance``).  A single number for
+    ``principal_point_std_px`` is taken for both cx and cy.
+    """
+
+    SECTION: ClassVar[str] = 'marker_pose'
+
+    corner_sigma_px: float = tunable(0.3, 'Marker corner noise assumed for the pose covariance', 'px',
+                                     lo=0.01, hi=20)
+    focal_rel_std: float = tunable(
+        0.002, 'One-sigma relative focal-length uncertainty of the calibration (0.002 = 0.2 %; '
+        'FocalRefinement.focal_scale_std), added to the position covariance; 0: exact', lo=0, hi=0.5)
+    principal_point_std_px: Tuple[float, float] = tunable(
+        (0.5, 0.5), 'One-sigma principal-point uncertainty (cx, cy) of the calibration '
+        '(IntrinsicCalibration.intrinsic_std), added to the position covariance; 0: exact', 'px',
+        lo=0, hi=200)
+
+    def __post_init__(self):
+        """Check the values (ValueError naming the field), store floats; one principal-point sigma: (s, s)."""
+        sigma = float(self.corner_sigma_px)
+        if not (math.isfinite(sigma) and sigma > 0):
+            raise ValueError('corner_sigma_px must be > 0 px, got %r' % (self.corner_sigma_px,))
+        f = float(self.focal_rel_std)
+        if not (math.isfinite(f) and 0.0 <= f < 0.5):
+            raise ValueError('focal_rel_std must be within 0..0.5 (relative), got %r' % (self.focal_rel_std,))
+        pp = self.principal_point_std_px
+        std = np.broadcast_to(np.asarray(pp, dtype=float).ravel(), (2,)) if np.size(pp) in (1, 2) else None
+        if std is None or not np.all(np.isfinite(std)) or np.any(std < 0):
+            raise ValueError('principal_point_std_px must be one or two finite values >= 0 px, got %r'
+                             % (pp,))
+        object.__setattr__(self, 'corner_sigma_px', sigma)
+        object.__setattr__(self, 'focal_rel_std', f)
+        object.__setattr__(self, 'principal_point_std_px', (float(std[0]), float(std[1])))
 
 
 def marker_object_points(size):
@@ -280,28 +324,8 @@ def estimate_marker_pose(corners, size, camera, corner_sigma_px=0.3, previous=No
     if not np.isfinite(sigma) or sigma <= 0:
         raise ValueError('corner_sigma_px must be > 0, got %r' % corner_sigma_px)
     cam = _as_camera(camera)
-    xy = np.asarray(cam.undistort_points(uv), dtype=np.float64).reshape(4, 2)
-    if not np.all(np.isfinite(xy)):
-        raise ValueError('marker corners %s cannot be undistorted with this camera model' % uv.tolist())
-    X = marker_object_points(size)
-    n, rvecs, tvecs, _ = cv2.solvePnPGeneric(X, xy.reshape(4, 1, 2), np.eye(3), None,
-                                             flags=cv2.SOLVEPNP_IPPE_SQUARE)
-    if n < 1:
-        raise ValueError('IPPE_SQUARE found no pose for corners %s' % uv.tolist())
-    problem = _Problem(cam, X, uv)
-    sols = []
-    for rv, tv in zip(rvecs[:n], tvecs[:n]):
-        R0 = _exp_so3(rv)
-        t0 = np.asarray(tv, dtype=np.float64).ravel()
-        R, t, r = problem.refine(R0, t0)
-        if not np.all(np.isfinite(r)) or t[2] <= 0:
-            continue
-        sols.append((R, t, r))
-    if not sols:
-        raise ValueError('no valid marker pose in front of the camera for corners %s' % uv.tolist())
-    # drop a second solution that converged onto the first
-    if len(sols) == 2 and np.linalg.norm(_log_so3(sols[0][0] @ sols[1][0].T)) < 1e-6:
-        sols = sols[:1]
+    problem = _Problem(cam, marker_object_points(size), uv)
+    sols = _refined_solutions(problem, cam, uv)
     errs = [float(np.sqrt(float(r @ r) / 4.0)) for _, _, r in sols]  # RMS corner distance, px
     ssr = [float(r @ r) for _, _, r in sols]
     best = int(np.argmin(ssr))
@@ -310,19 +334,9 @@ def estimate_marker_pose(corners, size, camera, corner_sigma_px=0.3, previous=No
     sigma_eff = sigma if s2 <= (2.0 * sigma) ** 2 else float(np.sqrt(s2))
     chosen, w_alt, ratio = best, 0.0, 0.0
     if len(sols) == 2:
-        other = 1 - best
         ratio = min(errs) / max(max(errs), 1e-12)
-        # likelihood weight of the worse-fitting solution under Gaussian corner noise
-        chi = (ssr[other] - ssr[best]) / (2.0 * sigma_eff ** 2)
-        w_other = float(1.0 / (1.0 + np.exp(np.clip(chi, -50.0, 50.0))))
-        w_alt = w_other
-        prev_R = _previous_rotation(previous)
-        if prev_R is not None and w_other > ambiguity_weight:
-            angles = [np.linalg.norm(_log_so3(R @ prev_R.T)) for R, _, _ in sols]
-            chosen = int(np.argmin(angles))
-            lik = {best: 1.0 - w_other, other: w_other}
-            a_ = lik[1 - chosen] * (1.0 - temporal_prior)
-            w_alt = float(a_ / (a_ + lik[chosen] * temporal_prior))
+        chosen, w_alt = _choose_solution(sols, ssr, best, sigma_eff, _previous_rotation(previous),
+                                         ambiguity_weight, temporal_prior)
     R, t, r = sols[chosen]
     cov = _covariance(problem, R, t, sigma_eff)
     alternative = None
@@ -337,6 +351,55 @@ def estimate_marker_pose(corners, size, camera, corner_sigma_px=0.3, previous=No
     return MarkerPose(rotation=R, translation=t, covariance=0.5 * (total + total.T),
                       reprojection_error=errs[chosen], ambiguity_ratio=float(ratio), alternative=alternative,
                       alternative_weight=w_alt, size=size, sigma_px=sigma_eff, chosen_covariance=cov)
+
+
+def _refined_solutions(problem, cam, uv):
+    """
+    Both IPPE_SQUARE solutions, refined on the pixel error: list of (R (3, 3), t (3,), residual (8,)).
+
+    Solutions behind the camera are dropped, and a second one that converged onto the first.
+    """
+    xy = np.asarray(cam.undistort_points(uv), dtype=np.float64).reshape(4, 2)
+    if not np.all(np.isfinite(xy)):
+        raise ValueError('marker corners %s cannot be undistorted with this camera model' % uv.tolist())
+    n, rvecs, tvecs, _ = cv2.solvePnPGeneric(problem.X, xy.reshape(4, 1, 2), np.eye(3), None,
+                                             flags=cv2.SOLVEPNP_IPPE_SQUARE)
+    if n < 1:
+        raise ValueError('IPPE_SQUARE found no pose for corners %s' % uv.tolist())
+    sols = []
+    for rv, tv in zip(rvecs[:n], tvecs[:n]):
+        R0 = _exp_so3(rv)
+        t0 = np.asarray(tv, dtype=np.float64).ravel()
+        R, t, r = problem.refine(R0, t0)
+        if not np.all(np.isfinite(r)) or t[2] <= 0:
+            continue
+        sols.append((R, t, r))
+    if not sols:
+        raise ValueError('no valid marker pose in front of the camera for corners %s' % uv.tolist())
+    if len(sols) == 2 and np.linalg.norm(_log_so3(sols[0][0] @ sols[1][0].T)) < SAME_SOLUTION_RAD:
+        sols = sols[:1]
+    return sols
+
+
+def _choose_solution(sols, ssr, best, sigma_eff, prev_R, ambiguity_weight, temporal_prior):
+    """
+    Index of the solution to keep and the probability of the other one, of two solutions.
+
+    ``ssr`` are their squared residual sums, px^2, ``best`` the index of the smaller; when the data leave
+    the ambiguity open (the worse one keeps more than ``ambiguity_weight``), the one nearer the previous
+    rotation ``prev_R`` (3, 3) is kept, with the temporal prior in the weight.
+    """
+    other = 1 - best
+    # likelihood weight of the worse-fitting solution under Gaussian corner noise
+    chi = (ssr[other] - ssr[best]) / (2.0 * sigma_eff ** 2)
+    w_other = float(1.0 / (1.0 + np.exp(np.clip(chi, -50.0, 50.0))))
+    if prev_R is None or w_other <= ambiguity_weight:
+        return best, w_other
+    angles = [np.linalg.norm(_log_so3(R @ prev_R.T)) for R, _, _ in sols]
+    chosen = int(np.argmin(angles))
+    lik = {best: 1.0 - w_other, other: w_other}
+    a_ = lik[1 - chosen] * (1.0 - temporal_prior)
+    return chosen, float(a_ / (a_ + lik[chosen] * temporal_prior))
 
 
 def _previous_rotation(previous):

@@ -1,8 +1,12 @@
 # Copyright 2026 dynarray_ros developers
 # Licensed under the Apache License, Version 2.0
-"""A marker's image quadrilateral: side length and an outward shift of its sides."""
+"""A marker's image quadrilateral: corner order, side length and perimeter, an outward shift of its sides."""
 
 import numpy as np
+
+# the next and the previous corner of each corner of a quad (np.roll by -1 and +1 along axis 0)
+NEXT_CORNER = np.array([1, 2, 3, 0])
+PREV_CORNER = np.array([3, 0, 1, 2])
 
 
 def offset_quad(corners: np.ndarray, delta_px: float) -> np.ndarray:
@@ -53,3 +57,29 @@ def quad_side_px(corners: np.ndarray) -> float:
     """Mean side length of a quadrilateral ``(4, 2)`` px, px."""
     c = np.asarray(corners, dtype=np.float64).reshape(4, 2)
     return float(np.mean(np.linalg.norm(c - np.roll(c, -1, axis=0), axis=1)))
+
+
+def quad_perimeter_px(corners: np.ndarray) -> float:
+    """Perimeter of a quadrilateral ``(4, 2)`` px, px."""
+    c = np.asarray(corners)
+    return float(np.linalg.norm(c - c[NEXT_CORNER], axis=1).sum())
+
+
+def side_offsets(corners: np.ndarray, true_corners: np.ndarray) -> np.ndarray:
+    """
+    Mean outward offset (4,) px of each side of ``corners`` (4, 2) px from the true side line.
+
+    Side ``i`` joins corner ``i`` and ``i + 1`` of ``true_corners`` (4, 2) px; positive: the detected side
+    lies outside the true square (the marker measured too large).  For bias studies on renders.
+    """
+    det = np.asarray(corners, dtype=np.float64).reshape(4, 2)
+    true = np.asarray(true_corners, dtype=np.float64).reshape(4, 2)
+    centre = true.mean(axis=0)
+    out = []
+    for i in range(4):
+        p, q = true[i], true[(i + 1) % 4]
+        d = (q - p) / np.linalg.norm(q - p)
+        n = np.array([d[1], -d[0]])
+        n = n if n @ (p - centre) > 0 else -n
+        out.append(0.5 * ((det[i] - p) @ n + (det[(i + 1) % 4] - p) @ n))
+    return np.array(out)

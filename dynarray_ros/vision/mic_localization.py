@@ -16,18 +16,21 @@ This is the per-image pipeline of the ``mic_localizer`` node, free of ROS:
 5. camera -> base (array file camera mount) -> world (odometry at the image stamp) rotates the position and
    the covariance (odometry uncertainty is not modelled);
 6. ``MicrophoneTracker`` rejects jumps, accepts confirmed moves, fuses repeated sightings, times out.
+
+The tunables of the three stages are ``DetectorSettings``, ``MarkerPoseSettings`` and ``TrackerSettings``
+(array-file sections ``tuning.detector``, ``tuning.marker_pose``, ``tuning.tracker``).
 """
 
 from dataclasses import dataclass, field, replace
-import math
 from typing import Dict, List
 
 import numpy as np
 
 from dynarray_ros.core.geometry import Transform
-from dynarray_ros.vision.fiducial_detection import DetectorParams, FiducialDetector
-from dynarray_ros.vision.marker_pose import estimate_marker_pose, point_covariance, point_in_camera
-from dynarray_ros.vision.mic_tracking import MicrophoneTracker
+from dynarray_ros.vision.fiducial_detection import DetectorSettings, FiducialDetector
+from dynarray_ros.vision.marker_pose import (AMBIGUITY_WEIGHT, estimate_marker_pose, MarkerPoseSettings,
+                                             point_covariance, point_in_camera)
+from dynarray_ros.vision.mic_tracking import MicrophoneTracker, TrackerSettings
 from dynarray_ros.vision.uncertainty import intrinsics_point_covariance
 
 
@@ -120,6 +123,15 @@ def _camera_mount_transform(config):
                                np.asarray(cam.orientation, dtype=float))
 
 
+def _settings(given, cls, config):
+    """``given``, else the array file's ``tuning`` section for ``cls`` (defaults without one)."""
+    if given is not None:
+        if not isinstance(given, cls):
+            raise TypeError('expected %s, got %s' % (cls.__name__, type(given).__name__))
+        return given
+    return config.settings(cls) if hasattr(config, 'settings') else cls()
+
+
 class MicLocalizer:
     """
     Locate the array file's fiducial microphones in camera images.
@@ -131,43 +143,26 @@ class MicLocalizer:
         with ``name``, ``channel``, ``mount``, ``fiducial_id``, ``offset`` (3,) m, ``size`` m or None)
     camera : CameraModel, optional
         Intrinsics; can be set later with :meth:`set_camera` (images before that are refused).
-    detector_params : DetectorParams, optional
-        Detector settings (measured defaults when omitted).
-    corner_sigma_px : float
-        Corner noise used for the pose covariance, px.
-    tracker : MicrophoneTracker, optional
-        Track keeper (a default one with ``mic_timeout_s=2.0`` when omitted).
-    camera_gamma : float or None
-        Encoding gamma of the camera, undone before detection (``DetectorParams.camera_gamma``; 2.2 for
-        sRGB-like output, 1 for linear).  None keeps the value of ``detector_params`` (default 1).
-    edge_offset_px : float or None
-        Outward side correction of the detected quads, px (``DetectorParams.edge_offset_px``), the
-        ``edge_offset_px`` that ``calibrate_camera refine-focal --fit-edge-offset`` printed for the same
-        gamma.  None keeps the value of ``detector_params`` (default 0).
-    focal_rel_std : float
-        One-sigma relative focal-length uncertainty of the camera calibration (0.002 = 0.2 %, typical
-        after a board calibration and the fiducial refinement; ``FocalRefinement.focal_scale_std``).
-        Adds the depth uncertainty ``z focal_rel_std`` to every position; 0 treats the focal length as
-        exact.
-    principal_point_std_px : float or (float, float)
-        One-sigma principal-point uncertainty (cx, cy), px (0.5 px when unknown;
-        ``IntrinsicCalibration.intrinsic_std['cx']``, ``['cy']``).  0 treats it as exact.
+    detector : DetectorSettings, optional
+        Detector settings, including the camera's encoding gamma (``camera_gamma``, 2.2 for sRGB-like
+        output) and the fitted side correction (``edge_offset_px``, as ``calibrate_camera refine-focal
+        --fit-edge-offset`` printed it for the same gamma).
+    pose : MarkerPoseSettings, optional
+        Corner noise of the pose covariance and the calibration uncertainty added to every position
+        (``focal_rel_std`` adds the depth uncertainty ``z focal_rel_std``; 0 treats a value as exact).
+    tracker : TrackerSettings, optional
+        Settings of the track keeper.
+
+    Settings not given come from the array file's ``tuning`` section (``config.settings``), else the
+    defaults.
 
     """
 
-    def __init__(self, config, camera=None, detector_params=None, corner_sigma_px=0.3, tracker=None,
-                 camera_gamma=None, edge_offset_px=None, focal_rel_std=0.002, principal_point_std_px=0.5):
+    def __init__(self, config, camera=None, detector=None, pose=None, tracker=None):
         self.config = config
-        params = detector_params if detector_params is not None else DetectorParams()
-        if camera_gamma is not None:
-            params = replace(params, camera_gamma=float(camera_gamma))
-        if edge_offset_px is not None:
-            params = replace(params, edge_offset_px=float(edge_offset_px))
-        self.detector = FiducialDetector(config.fiducials.dictionary, params)
-        self.corner_sigma_px = float(corner_sigma_px)
-        if not self.corner_sigma_px > 0:
-            raise ValueError('corner_sigma_px must be > 0 px, got %r' % corner_sigma_px)
-        self.set_intrinsics_uncertainty(focal_rel_std, principal_point_std_px)
+        self.detector = FiducialDetector(config.fiducials.dictionary,
+                                         _settings(detector, DetectorSettings, config))
+        self.pose_settings = _settings(pose, MarkerPoseSettings, config)
         self.base_from_camera = _camera_mount_transform(config)
         self.mics_by_id = {}
         for m in config.microphones:
@@ -175,8 +170,7 @@ class MicLocalizer:
                 continue
             self.mics_by_id.setdefault(int(m.fiducial_id), []).append(m)
         channels = {m.name: int(m.channel) for ms in self.mics_by_id.values() for m in ms}
-        self.tracker = tracker if tracker is not None else MicrophoneTracker(channels=channels)
-        self.tracker.channels.update(channels)
+        self.tracker = MicrophoneTracker(_settings(tracker, TrackerSettings, config), channels=channels)
         self.camera = camera
         self._previous_world_rotation = {}
         self.counters = {'images': 0, 'detections': 0, 'unknown_ids': 0, 'duplicate_ids': 0,
@@ -198,16 +192,8 @@ class MicLocalizer:
             One-sigma principal-point uncertainty of cx (and cy), px, >= 0.
 
         """
-        f = float(focal_rel_std)
-        pp = np.broadcast_to(np.asarray(principal_point_std_px, dtype=float).ravel(), (2,)).copy() \
-            if np.size(principal_point_std_px) in (1, 2) else None
-        if not (math.isfinite(f) and 0.0 <= f < 0.5):
-            raise ValueError('focal_rel_std must be within 0..0.5 (relative), got %r' % (focal_rel_std,))
-        if pp is None or not np.all(np.isfinite(pp)) or np.any(pp < 0):
-            raise ValueError('principal_point_std_px must be one or two finite values >= 0 px, got %r'
-                             % (principal_point_std_px,))
-        self.focal_rel_std = f
-        self.principal_point_std_px = (float(pp[0]), float(pp[1]))
+        self.pose_settings = replace(self.pose_settings, focal_rel_std=focal_rel_std,
+                                     principal_point_std_px=principal_point_std_px)
 
     def marker_size(self, mic):
         """Marker side of a microphone, m."""
@@ -291,23 +277,24 @@ class MicLocalizer:
 
     def _locate(self, result, det, mic, world_from_camera, Rwc, stamp):
         size = self.marker_size(mic)
+        settings = self.pose_settings
         prev = self._previous_world_rotation.get(det.id)
         prev_cam = None if prev is None else Rwc.T @ prev
         try:
-            pose = estimate_marker_pose(det.corners, size, self.camera, self.corner_sigma_px,
+            pose = estimate_marker_pose(det.corners, size, self.camera, settings.corner_sigma_px,
                                         previous=prev_cam)
         except ValueError as exc:
             self.counters['pose_failures'] += 1
             result.warnings.append('marker id %d: no pose (%s)' % (det.id, exc))
             return
-        if pose.alternative_weight > 0.05:
+        if pose.alternative_weight > AMBIGUITY_WEIGHT:  # counted as an ambiguous pose
             self.counters['ambiguous_poses'] += 1
         offset = np.zeros(3) if getattr(mic, 'offset', None) is None else np.asarray(mic.offset, dtype=float)
         p_cam = point_in_camera(pose, offset)
         C_cam = point_covariance(pose, offset)
-        if self.focal_rel_std > 0 or any(self.principal_point_std_px):
-            C_cam = C_cam + intrinsics_point_covariance(p_cam, self.camera, self.focal_rel_std,
-                                                        *self.principal_point_std_px)
+        if settings.focal_rel_std > 0 or any(settings.principal_point_std_px):
+            C_cam = C_cam + intrinsics_point_covariance(p_cam, self.camera, settings.focal_rel_std,
+                                                        *settings.principal_point_std_px)
         p_world = world_from_camera.apply(p_cam)
         C_world = Rwc @ C_cam @ Rwc.T
         C_world = 0.5 * (C_world + C_world.T)

@@ -22,11 +22,12 @@ than ``mic_timeout_s`` (a replayed recording restarted) resets the affected trac
 
 from dataclasses import dataclass, field
 import math
-from typing import Dict, List, Optional
+from typing import ClassVar, Dict, List, Optional
 
 import numpy as np
 
 from dynarray_ros.core.microphone import KnownMicrophone
+from dynarray_ros.core.tunables import tunable
 
 
 @dataclass
@@ -94,47 +95,64 @@ def _check_observation(name, stamp, position, covariance):
     return s, z, C
 
 
+@dataclass(frozen=True)
+class TrackerSettings:
+    """Gate, move confirmation, process noise, uncertainty floor and timeout of :class:`MicrophoneTracker`."""
+
+    SECTION: ClassVar[str] = 'tracker'
+
+    mic_timeout_s: float = tunable(2.0, 'A microphone not seen for this long is lost (and deleted)', 's',
+                                   lo=0.01, hi=1e6)
+    gate_sigma: float = tunable(4.0, 'Mahalanobis gate for accepting a sighting as the same place',
+                                'sigmas', lo=0, hi=100)
+    move_confirm: int = tunable(3, 'Mutually consistent out-of-gate sightings in a row that confirm a '
+                                'move (1 follows every jump)', lo=1, hi=100)
+    process_noise: float = tunable(0.002, 'Random-walk position noise added before each fusion',
+                                   'm/sqrt(s)', lo=0, hi=10)
+    min_sigma: float = tunable(0.001, 'Floor of a track\'s 1-sigma uncertainty per axis', 'm', lo=0, hi=10)
+
+    def __post_init__(self):
+        """Raise ``ValueError`` naming the first bad setting; store the numbers as float (int for counts)."""
+        if not self.mic_timeout_s > 0:
+            raise ValueError('mic_timeout_s must be > 0 s, got %r' % (self.mic_timeout_s,))
+        if not self.gate_sigma > 0:
+            raise ValueError('gate_sigma must be > 0, got %r' % (self.gate_sigma,))
+        if int(self.move_confirm) < 1:
+            raise ValueError('move_confirm must be >= 1, got %r' % (self.move_confirm,))
+        if not (self.process_noise >= 0 and self.min_sigma >= 0):
+            raise ValueError('process_noise and min_sigma must be >= 0')
+        for name in ('mic_timeout_s', 'gate_sigma', 'process_noise', 'min_sigma'):
+            object.__setattr__(self, name, float(getattr(self, name)))
+        object.__setattr__(self, 'move_confirm', int(self.move_confirm))
+
+
 class MicrophoneTracker:
     """
     Outlier rejection, move acceptance, fusion and timeout of wireless-microphone positions.
 
     Parameters
     ----------
-    mic_timeout_s : float
-        A microphone not seen for this long (s) is lost.
-    gate_sigma : float
-        Mahalanobis gate (in sigmas) for accepting a sighting as the same place.
-    move_confirm : int
-        Consistent out-of-gate sightings needed to accept a move (>= 1; 1 follows every jump).
-    process_noise : float
-        Random-walk position noise, m / sqrt(s), added before each fusion.
-    min_sigma : float
-        Floor of the track's 1-sigma uncertainty per axis, m.
+    settings : TrackerSettings, optional
+        Gate, move confirmation, process noise, uncertainty floor, timeout (the defaults when omitted).
     channels : dict[str, int], optional
         Channel of each microphone name (can also be given per observation).
 
     """
 
-    def __init__(self, mic_timeout_s=2.0, gate_sigma=4.0, move_confirm=3, process_noise=0.002,
-                 min_sigma=0.001, channels=None):
-        if not mic_timeout_s > 0:
-            raise ValueError('mic_timeout_s must be > 0 s, got %r' % mic_timeout_s)
-        if not gate_sigma > 0:
-            raise ValueError('gate_sigma must be > 0, got %r' % gate_sigma)
-        if int(move_confirm) < 1:
-            raise ValueError('move_confirm must be >= 1, got %r' % move_confirm)
-        if process_noise < 0 or min_sigma < 0:
-            raise ValueError('process_noise and min_sigma must be >= 0')
-        self.mic_timeout_s = float(mic_timeout_s)
-        self.gate_sigma = float(gate_sigma)
-        self.move_confirm = int(move_confirm)
-        self.process_noise = float(process_noise)
-        self.min_sigma = float(min_sigma)
+    def __init__(self, settings=None, channels=None):
+        self.settings = settings if settings is not None else TrackerSettings()
+        if not isinstance(self.settings, TrackerSettings):
+            raise TypeError('settings must be TrackerSettings, got %s' % type(self.settings).__name__)
         self.channels = dict(channels or {})
         self.tracks: Dict[str, MicrophoneTrack] = {}
         self._events: List[TrackEvent] = []
         self.counters = {'observations': 0, 'fused': 0, 'outliers': 0, 'moves': 0, 'losses': 0, 'new': 0,
                          'time_resets': 0}
+
+    @property
+    def mic_timeout_s(self) -> float:
+        """A microphone not seen for this long is lost, s."""
+        return float(self.settings.mic_timeout_s)
 
     # ------------------------------------------------------------------ updates
     def observe(self, name, stamp, position, covariance, channel=None):
@@ -176,7 +194,7 @@ class MicrophoneTracker:
         S = P + R + np.eye(3) * 1e-12
         d = z - tr.position
         d2 = float(d @ np.linalg.solve(S, d))
-        if d2 <= self.gate_sigma ** 2:
+        if d2 <= self.settings.gate_sigma ** 2:
             info = np.linalg.inv(P) + np.linalg.inv(R + np.eye(3) * 1e-15)
             Pn = np.linalg.inv(info)
             xn = Pn @ (np.linalg.solve(P, tr.position) + np.linalg.solve(R + np.eye(3) * 1e-15, z))
@@ -193,10 +211,10 @@ class MicrophoneTracker:
         if tr.pending:
             pz, pC = self._combine(tr.pending)
             dd = z - pz
-            if float(dd @ np.linalg.solve(pC + R, dd)) > self.gate_sigma ** 2:
+            if float(dd @ np.linalg.solve(pC + R, dd)) > self.settings.gate_sigma ** 2:
                 tr.pending = []
         tr.pending.append((stamp, z, R))
-        if len(tr.pending) >= self.move_confirm:
+        if len(tr.pending) >= self.settings.move_confirm:
             pz, pC = self._combine(tr.pending)
             n = len(tr.pending)
             self._start(name, stamp, pz, pC, 'moved')
@@ -259,12 +277,12 @@ class MicrophoneTracker:
 
     def _predicted(self, tr, stamp):
         dt = max(0.0, stamp - tr.last_seen)
-        return tr.covariance + np.eye(3) * (self.process_noise ** 2 * dt)
+        return tr.covariance + np.eye(3) * (self.settings.process_noise ** 2 * dt)
 
     def _floor(self, C):
         C = 0.5 * (np.asarray(C, dtype=float) + np.asarray(C, dtype=float).T)
         w, V = np.linalg.eigh(C)
-        w = np.maximum(w, self.min_sigma ** 2 + 1e-18)
+        w = np.maximum(w, self.settings.min_sigma ** 2 + 1e-18)
         return (V * w) @ V.T
 
     @staticmethod

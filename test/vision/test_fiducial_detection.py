@@ -12,9 +12,10 @@ import pytest
 from dynarray_ros.core.geometry import Transform
 from dynarray_ros.simulation.camera_renderer import MarkerPlacement, render_scene, RenderOptions
 from dynarray_ros.vision.camera_model import CameraModel
-from dynarray_ros.vision.fiducial_detection import (Detection, DetectorParams, dictionary_names,
-                                                    FiducialDetector, refine_corners_edge, REFINEMENTS,
-                                                    side_offsets)
+from dynarray_ros.vision.corner_refinement import refine_corners_edge
+from dynarray_ros.vision.dictionaries import dictionary_names
+from dynarray_ros.vision.fiducial_detection import Detection, DetectorSettings, FiducialDetector, REFINEMENTS
+from dynarray_ros.vision.marker_quad import side_offsets
 
 PHOTOS = Path(__file__).resolve().parents[3] / 'shared' / 'data' / 'apriltag-photos'
 DICTIONARIES = ('DICT_4X4_50', 'DICT_APRILTAG_36h11', 'DICT_ARUCO_ORIGINAL')
@@ -60,10 +61,10 @@ def test_unknown_dictionary_lists_valid_names():
 
 def test_bad_parameters_are_refused_with_their_name():
     with pytest.raises(ValueError, match='corner_refinement'):
-        FiducialDetector('DICT_4X4_50', DetectorParams(corner_refinement='magic'))
+        FiducialDetector('DICT_4X4_50', DetectorSettings(corner_refinement='magic'))
     with pytest.raises(ValueError, match='adaptive_thresh_win_size_max'):
-        FiducialDetector('DICT_4X4_50', DetectorParams(adaptive_thresh_win_size_min=23,
-                                                       adaptive_thresh_win_size_max=5))
+        FiducialDetector('DICT_4X4_50', DetectorSettings(adaptive_thresh_win_size_min=23,
+                                                         adaptive_thresh_win_size_max=5))
     det = FiducialDetector('DICT_4X4_50')
     with pytest.raises(ValueError, match='single-channel'):
         det.detect(np.zeros((48, 64, 3), np.uint8))
@@ -75,7 +76,7 @@ def test_bad_parameters_are_refused_with_their_name():
 @pytest.mark.parametrize('refinement', REFINEMENTS)
 def test_renders_every_dictionary_and_refinement(renders, dictionary, refinement):
     res = renders[dictionary]
-    det = FiducialDetector(dictionary, DetectorParams(corner_refinement=refinement))
+    det = FiducialDetector(dictionary, DetectorSettings(corner_refinement=refinement))
     found = {d.id: d for d in det.detect(res.gray)}
     assert set(found) == {3, 5, 9}, 'wrong ids: %s' % sorted(found)
     errs = np.concatenate([corner_errors(found[i], res.true_corners[i]) for i in found])
@@ -96,7 +97,7 @@ def test_contour_corners_shrink_the_square_and_edge_fit_does_not(renders):
     res = renders['DICT_4X4_50']
     bias = {}
     for refinement in ('none', 'edge'):
-        det = FiducialDetector('DICT_4X4_50', DetectorParams(corner_refinement=refinement))
+        det = FiducialDetector('DICT_4X4_50', DetectorSettings(corner_refinement=refinement))
         rad = [radial(corner_errors(d, res.true_corners[d.id]), res.true_corners[d.id])
                for d in det.detect(res.gray)]
         bias[refinement] = float(np.mean(np.concatenate(rad)))
@@ -129,25 +130,25 @@ def test_camera_gamma_removes_the_gamma_shrink_and_edge_offset_moves_the_sides()
         return np.mean([radial(corner_errors(found[i], res.true_corners[i]), res.true_corners[i]).mean()
                         for i in found]), found
 
-    plain, _ = bias(DetectorParams())
-    linear, found = bias(DetectorParams(camera_gamma=2.2))
+    plain, _ = bias(DetectorSettings())
+    linear, found = bias(DetectorSettings(camera_gamma=2.2))
     assert plain < -0.1, plain  # the square measured too small (edge fit alone: -0.5 px)
     assert abs(linear) < 0.08, linear
-    shifted, moved = bias(DetectorParams(camera_gamma=2.2, edge_offset_px=0.25))
+    shifted, moved = bias(DetectorSettings(camera_gamma=2.2, edge_offset_px=0.25))
     assert abs(shifted - linear - 0.25 * np.sqrt(2)) < 0.03  # corners move along the diagonal
     for i in found:  # each side moves 0.25 px outward: the perimeter grows by 8 x 0.25 px
         assert abs(moved[i].perimeter_px - found[i].perimeter_px - 2.0) < 0.05
     with pytest.raises(ValueError, match='camera_gamma'):
-        FiducialDetector('DICT_4X4_50', DetectorParams(camera_gamma=0.0))
+        FiducialDetector('DICT_4X4_50', DetectorSettings(camera_gamma=0.0))
     with pytest.raises(ValueError, match='edge_offset_px'):
-        FiducialDetector('DICT_4X4_50', DetectorParams(edge_offset_px=float('nan')))
+        FiducialDetector('DICT_4X4_50', DetectorSettings(edge_offset_px=float('nan')))
 
 
 def test_pattern_fit_beats_the_edge_fit_on_small_tags():
     """19 px tags (3.5 m), Bayer + gamma + blur + noise: the blurred-pattern fit beats the edge fit."""
     rng = np.random.default_rng(8)
-    plain = FiducialDetector('DICT_4X4_50', DetectorParams(camera_gamma=2.2, model_refine_max_side_px=0))
-    model = FiducialDetector('DICT_4X4_50', DetectorParams(camera_gamma=2.2))
+    plain = FiducialDetector('DICT_4X4_50', DetectorSettings(camera_gamma=2.2, model_refine_max_side_px=0))
+    model = FiducialDetector('DICT_4X4_50', DetectorSettings(camera_gamma=2.2))
     err = {'edge': [], 'model': []}
     for k in range(8):
         pose = facing(3.5 + rng.uniform(-0.1, 0.1), rng.uniform(-10, 10), rng.uniform(-0.3, 0.3),
@@ -173,7 +174,7 @@ def test_raw_mosaic_fit_removes_the_size_dependent_demosaic_bias():
     filter site) instead of the camera's demosaic of encoded values makes the side bias the same for
     19 px and 44 px tags (what one fitted edge offset can absorb) and halves the per-side scatter."""
     rng = np.random.default_rng(3)
-    det = FiducialDetector('DICT_4X4_50', DetectorParams(camera_gamma=2.2))
+    det = FiducialDetector('DICT_4X4_50', DetectorSettings(camera_gamma=2.2))
     offsets = {(mode, dist): [] for mode in ('demosaiced', 'raw') for dist in (1.5, 3.5)}
     for k in range(12):
         dist = (1.5, 3.5)[k % 2]

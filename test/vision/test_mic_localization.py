@@ -15,6 +15,8 @@ from dynarray_ros.core.array_config import parse_array_config
 from dynarray_ros.core.geometry import Transform
 from dynarray_ros.simulation.camera_renderer import MarkerPlacement, render_scene, RenderOptions
 from dynarray_ros.vision.camera_model import CameraModel
+from dynarray_ros.vision.fiducial_detection import DetectorSettings
+from dynarray_ros.vision.marker_pose import MarkerPoseSettings
 from dynarray_ros.vision.mic_localization import MicLocalizer
 
 CHI2_3_3SIGMA = 14.16
@@ -162,8 +164,9 @@ def test_intrinsics_uncertainty_widens_the_covariance_along_the_ray():
     W = robot_pose(0.0, 0.0, 0.0)
     _, _, markers = scene(W)
     gray = image_of(W, markers).gray
-    exact = {m.name: m for m in MicLocalizer(CONFIG, CAMERA, focal_rel_std=0.0, principal_point_std_px=0.0)
-             .process_image(gray, 1.0, W).located}
+    exact_pose = MarkerPoseSettings(focal_rel_std=0.0, principal_point_std_px=0.0)
+    exact = {m.name: m
+             for m in MicLocalizer(CONFIG, CAMERA, pose=exact_pose).process_image(gray, 1.0, W).located}
     wide = {m.name: m for m in MicLocalizer(CONFIG, CAMERA).process_image(gray, 1.0, W).located}
     for name, m in wide.items():
         z = m.position_camera[2]
@@ -176,9 +179,9 @@ def test_intrinsics_uncertainty_widens_the_covariance_along_the_ray():
         Rwc = W.compose(CONFIG.camera.transform).rotation
         assert np.allclose(m.covariance, Rwc @ m.covariance_camera @ Rwc.T, atol=1e-12)
     with pytest.raises(ValueError, match='focal_rel_std'):
-        MicLocalizer(CONFIG, CAMERA, focal_rel_std=-0.1)
+        MicLocalizer(CONFIG, CAMERA, pose=MarkerPoseSettings(focal_rel_std=-0.1))
     with pytest.raises(ValueError, match='principal_point_std_px'):
-        MicLocalizer(CONFIG, CAMERA, principal_point_std_px=(0.5, 0.5, 0.5))
+        MicLocalizer(CONFIG, CAMERA, pose=MarkerPoseSettings(principal_point_std_px=(0.5, 0.5, 0.5)))
 
 
 def test_camera_gamma_and_edge_offset_reach_the_detector_and_fix_gamma_encoded_images():
@@ -188,9 +191,10 @@ def test_camera_gamma_and_edge_offset_reach_the_detector_and_fix_gamma_encoded_i
     placements = [MarkerPlacement(i, cam_from_world.compose(T), s) for i, T, s in markers]
     opts = RenderOptions(defocus_sigma_px=0.8, read_noise=0.004, gamma=2.2)
     gray = render_scene(CAMERA, placements, 'DICT_4X4_50', opts, np.random.default_rng(2)).gray
-    loc = MicLocalizer(CONFIG, CAMERA, camera_gamma=2.2, edge_offset_px=0.0)
-    assert loc.detector.params.camera_gamma == 2.2
-    assert MicLocalizer(CONFIG, CAMERA, edge_offset_px=0.1).detector.params.edge_offset_px == 0.1
+    loc = MicLocalizer(CONFIG, CAMERA, detector=DetectorSettings(camera_gamma=2.2, edge_offset_px=0.0))
+    assert loc.detector.settings.camera_gamma == 2.2
+    shifted = MicLocalizer(CONFIG, CAMERA, detector=DetectorSettings(edge_offset_px=0.1))
+    assert shifted.detector.settings.edge_offset_px == 0.1
     truth = {'wireless_a': a.apply(OFFSET), 'wireless_b': b.apply(OFFSET)}
 
     def depth_errors(localizer):
@@ -216,7 +220,7 @@ def test_raw_bayer_mosaic_reaches_the_detector():
     decoded = decode_image(np.ascontiguousarray(res.bayer).tobytes(), 640, 480, 640, 'bayer_grbg8')
     assert decoded.bayer_pattern == 'grbg' and np.array_equal(decoded.mosaic, res.bayer)
     truth = {'wireless_a': a.apply(OFFSET), 'wireless_b': b.apply(OFFSET)}
-    loc = MicLocalizer(CONFIG, CAMERA, camera_gamma=2.2)
+    loc = MicLocalizer(CONFIG, CAMERA, detector=DetectorSettings(camera_gamma=2.2))
     before = loc.detector.n_model_refined
     out = loc.process_image(decoded.gray, 1.0, W, mosaic=decoded.mosaic, bayer_pattern=decoded.bayer_pattern)
     got = {m.name: m for m in out.located}

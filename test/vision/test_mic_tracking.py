@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from dynarray_ros.core.microphone import KnownMicrophone
-from dynarray_ros.vision.mic_tracking import MicrophoneTracker
+from dynarray_ros.vision.mic_tracking import MicrophoneTracker, TrackerSettings
 
 SIGMA = 0.01  # m, per-sighting 1-sigma
 COV = np.eye(3) * SIGMA ** 2
@@ -21,7 +21,7 @@ def test_fusion_shrinks_the_uncertainty_and_the_error_but_never_below_the_floor(
     rng = np.random.default_rng(0)
     errs_single, errs_fused = [], []
     for trial in range(40):
-        tr = MicrophoneTracker(process_noise=0.0, min_sigma=0.001, channels={'a': 2})
+        tr = MicrophoneTracker(TrackerSettings(process_noise=0.0, min_sigma=0.001), channels={'a': 2})
         zs = sightings(rng, HOME, 25)
         for k, z in enumerate(zs):
             tr.observe('a', 0.1 * k, z, COV)
@@ -33,7 +33,7 @@ def test_fusion_shrinks_the_uncertainty_and_the_error_but_never_below_the_floor(
     k = tr.known(2.4)['a']
     assert isinstance(k, KnownMicrophone) and k.channel == 2 and k.sigma == pytest.approx(SIGMA / 5, rel=0.02)
     # the floor: thousands of sightings cannot make the track more certain than min_sigma
-    tr2 = MicrophoneTracker(process_noise=0.0, min_sigma=0.002)
+    tr2 = MicrophoneTracker(TrackerSettings(process_noise=0.0, min_sigma=0.002))
     for k in range(2000):
         tr2.observe('a', 0.01 * k, HOME, COV)
     assert tr2.track('a').sigma == pytest.approx(0.002, rel=1e-6)
@@ -41,7 +41,7 @@ def test_fusion_shrinks_the_uncertainty_and_the_error_but_never_below_the_floor(
 
 
 def test_process_noise_keeps_a_long_fused_track_honest():
-    tr = MicrophoneTracker(process_noise=0.002, min_sigma=0.0, mic_timeout_s=100.0)
+    tr = MicrophoneTracker(TrackerSettings(process_noise=0.002, min_sigma=0.0, mic_timeout_s=100.0))
     for k in range(400):
         tr.observe('a', 0.1 * k, HOME, COV)
     # steady state of the Riccati recursion P = (P + Q) R / (P + Q + R) for a random walk of 2 mm/sqrt(s)
@@ -57,7 +57,7 @@ def test_process_noise_keeps_a_long_fused_track_honest():
 
 def test_single_jump_is_rejected_as_an_outlier():
     rng = np.random.default_rng(1)
-    tr = MicrophoneTracker(move_confirm=3)
+    tr = MicrophoneTracker(TrackerSettings(move_confirm=3))
     for k, z in enumerate(sightings(rng, HOME, 5)):
         assert tr.observe('a', 0.1 * k, z, COV) in ('new', 'fused')
     before = tr.track('a').position.copy()
@@ -74,7 +74,7 @@ def test_single_jump_is_rejected_as_an_outlier():
 
 def test_real_move_is_accepted_after_confirmation():
     rng = np.random.default_rng(2)
-    tr = MicrophoneTracker(move_confirm=3)
+    tr = MicrophoneTracker(TrackerSettings(move_confirm=3))
     for k, z in enumerate(sightings(rng, HOME, 10)):
         tr.observe('a', 0.1 * k, z, COV)
     tr.pop_events()
@@ -89,7 +89,7 @@ def test_real_move_is_accepted_after_confirmation():
 
 
 def test_timeout_loses_the_microphone_once_and_a_new_sighting_restarts_it():
-    tr = MicrophoneTracker(mic_timeout_s=2.0)
+    tr = MicrophoneTracker(TrackerSettings(mic_timeout_s=2.0))
     tr.observe('a', 10.0, HOME, COV)
     tr.observe('b', 10.0, HOME + 1.0, COV)
     tr.observe('b', 11.5, HOME + 1.0, COV)
@@ -103,7 +103,7 @@ def test_timeout_loses_the_microphone_once_and_a_new_sighting_restarts_it():
 
 
 def test_replay_restart_resets_instead_of_freezing():
-    tr = MicrophoneTracker(mic_timeout_s=2.0)
+    tr = MicrophoneTracker(TrackerSettings(mic_timeout_s=2.0))
     tr.observe('a', 1000.0, HOME, COV)
     assert tr.observe('a', 5.0, HOME + 0.5, COV) == 'new'  # clock went back 995 s: a new recording
     assert tr.counters['time_resets'] == 1
@@ -119,5 +119,5 @@ def test_bad_observations_are_refused_with_the_microphone_name():
     with pytest.raises(ValueError, match='positive semi-definite'):
         tr.observe('a', 0.0, HOME, -COV)
     with pytest.raises(ValueError, match='move_confirm'):
-        MicrophoneTracker(move_confirm=0)
+        TrackerSettings(move_confirm=0)
     assert tr.tracks == {}
