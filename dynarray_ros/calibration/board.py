@@ -9,9 +9,17 @@ import cv2
 import numpy as np
 
 from dynarray_ros.calibration import CalibrationError
+from dynarray_ros.vision.dictionaries import get_dictionary
 
 BOARD_KINDS = ('chessboard', 'charuco')
+# sub-pixel window of ChArUco corners, fraction of the corner spacing: the markers inside the white
+# squares come within 1/8 square of a corner
 CHARUCO_WINDOW_FRACTION = 0.12
+# sub-pixel window of chessboard corners, fraction of the corner spacing, and its half-size bounds, px
+SADDLE_WINDOW_FRACTION = 0.3
+SADDLE_HALF_WINDOW_PX = (2, 10)
+# a refined corner that moved more than this fraction of the spacing wandered off (clutter, a neighbour)
+MAX_SADDLE_MOVE = 0.25
 
 
 # --------------------------------------------------------------------------------------------- boards
@@ -84,10 +92,11 @@ class BoardSpec:
 
 
 def _aruco_dictionary(name: str):
-    if not hasattr(cv2.aruco, name):
-        raise CalibrationError(f'unknown OpenCV aruco dictionary {name!r} '
-                               '(e.g. DICT_4X4_50, DICT_APRILTAG_36h11)')
-    return cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, name))
+    """Return the predefined dictionary ``name``; CalibrationError naming the valid ones if none."""
+    try:
+        return get_dictionary(name)
+    except ValueError as exc:
+        raise CalibrationError(str(exc)) from None
 
 
 @dataclass
@@ -154,7 +163,7 @@ def detect_board(image: np.ndarray, board: BoardSpec, label: str = '',
     return _detect_charuco(gray, board, label, min_corners)
 
 
-def _refine_saddles(gray, pts, nx, window_fraction=0.3):
+def _refine_saddles(gray, pts, nx, window_fraction=SADDLE_WINDOW_FRACTION):
     """
     Refine saddle corners sub-pixel with a window matched to the corner spacing.
 
@@ -167,13 +176,13 @@ def _refine_saddles(gray, pts, nx, window_fraction=0.3):
     d = np.linalg.norm(pts[:, None, :] - pts[None, :, :], axis=2)
     np.fill_diagonal(d, np.inf)
     spacing = float(np.median(d.min(axis=1)))
-    half = int(np.clip(window_fraction * spacing, 2, 10))
+    half = int(np.clip(window_fraction * spacing, *SADDLE_HALF_WINDOW_PX))
     criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 100, 1e-4)
     out = cv2.cornerSubPix(gray, pts.reshape(-1, 1, 2).copy(), (half, half), (-1, -1), criteria)
     out = out.reshape(-1, 2).astype(np.float64)
     moved = np.linalg.norm(out - pts, axis=1)
-    # a refinement that wandered off (clutter, a neighbouring corner) keeps the detector's position
-    return np.where((moved < 0.25 * spacing)[:, None], out, pts.astype(np.float64))
+    # a refinement that wandered off keeps the detector's position
+    return np.where((moved < MAX_SADDLE_MOVE * spacing)[:, None], out, pts.astype(np.float64))
 
 
 def _detect_chessboard(gray, board, label):
@@ -209,20 +218,7 @@ def _detect_charuco(gray, board, label, min_corners):
     if ch_ids is None or len(ch_ids) < min_corners:
         return None
     ids = np.asarray(ch_ids).reshape(-1).astype(int)
-    # the markers inside the white squares come within 1/8 square of a corner: a smaller window
     pts = _refine_saddles(gray, ch_corners, board.inner_corners[0], CHARUCO_WINDOW_FRACTION)
     # ChArUco corner i is inner corner i in OpenCV's row-major order, origin at the board's top-left
     obj_all = board.object_points()
     return BoardDetection(pts, obj_all[ids], ids, label)
-
-
-# ---------------------------------------------------------------------------------------- intrinsics
-
-
-# ------------------------------------------------------------------ fiducial focal-length refinement
-
-
-# ------------------------------------------------------------------------------------- camera response
-
-
-# -------------------------------------------------------------------------------- corner noise model

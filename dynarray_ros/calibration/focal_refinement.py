@@ -18,7 +18,15 @@ from scipy.optimize import least_squares
 
 from dynarray_ros.calibration import CalibrationError
 from dynarray_ros.vision.camera_model import CameraModel
+from dynarray_ros.vision.marker_pose import estimate_marker_pose, marker_object_points
 from dynarray_ros.vision.marker_quad import offset_quad
+
+# least-squares settings of the refinement: finite-difference step (relative), tolerances, and the
+# parameter scales (the multipliers move by about 1e-2, the edge offset by about 0.1 px)
+DIFF_STEP = 1e-5
+LSQ_TOLERANCE = 1e-12
+MULTIPLIER_SCALE = 1e-2
+EDGE_OFFSET_SCALE_PX = 0.1
 
 
 @dataclass
@@ -108,17 +116,23 @@ def scaled_camera(camera: CameraModel, focal_scale: float) -> CameraModel:
                        camera.distortion_model, getattr(camera, 'frame_id', ''))
 
 
-def _fast_centre(corners_px, camera, marker_size):
-    """Marker centre (3,) m by OpenCV's IPPE_SQUARE on undistorted corners (the lower-error solution)."""
-    xn = camera.undistort_points(np.asarray(corners_px, dtype=np.float64).reshape(4, 2))
-    h = 0.5 * marker_size
-    obj = np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
-    n, rvecs, tvecs, errs = cv2.solvePnPGeneric(obj, xn.reshape(4, 1, 2), np.eye(3), None,
-                                                flags=cv2.SOLVEPNP_IPPE_SQUARE)
+def _ippe_centre(normalized, object_points):
+    """Marker centre (3,) m by OpenCV's IPPE_SQUARE on undistorted corners (4, 2), the lower-error solution.
+
+    None when IPPE finds no solution; cv2.error propagates.
+    """
+    n, _, tvecs, errs = cv2.solvePnPGeneric(object_points, normalized.reshape(4, 1, 2), np.eye(3), None,
+                                            flags=cv2.SOLVEPNP_IPPE_SQUARE)
     if not n:
         return None
     k = int(np.argmin(np.asarray(errs).reshape(-1))) if errs is not None and len(errs) else 0
     return np.asarray(tvecs[k], dtype=np.float64).reshape(3)
+
+
+def _fast_centre(corners_px, camera, marker_size):
+    """Marker centre (3,) m from corners (4, 2) px by IPPE_SQUARE (see :func:`_ippe_centre`)."""
+    xn = camera.undistort_points(np.asarray(corners_px, dtype=np.float64).reshape(4, 2))
+    return _ippe_centre(xn, marker_object_points(marker_size))
 
 
 def marker_centres(corners: Dict[int, np.ndarray], camera: CameraModel, marker_size: float,
@@ -150,7 +164,6 @@ def marker_centres(corners: Dict[int, np.ndarray], camera: CameraModel, marker_s
         Ids whose pose estimation failed are left out.
 
     """
-    from dynarray_ros.vision.marker_pose import estimate_marker_pose
     out = {}
     for mid in (corners.keys() if ids is None else ids):
         if mid not in corners:
@@ -221,18 +234,15 @@ class _FastPairErrors:
         quads = np.concatenate([offset_quad(q, delta) for q in self.quads]) if delta else \
             np.concatenate(self.quads)
         xn = camera.undistort_points(quads).reshape(-1, 4, 2)
-        h = 0.5 * marker_size
-        obj = np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
+        obj = marker_object_points(marker_size)
         centres = np.full((len(self.quads), 3), np.nan)
         for i, q in enumerate(xn):
             try:
-                n, _, tvecs, errs = cv2.solvePnPGeneric(obj, q.reshape(4, 1, 2), np.eye(3), None,
-                                                        flags=cv2.SOLVEPNP_IPPE_SQUARE)
+                centre = _ippe_centre(q, obj)
             except cv2.error:
                 continue
-            if n:
-                k = int(np.argmin(np.asarray(errs).reshape(-1))) if errs is not None and len(errs) else 0
-                centres[i] = np.asarray(tvecs[k]).reshape(3)
+            if centre is not None:
+                centres[i] = centre
         ia, ib = self.pairs[:, 0].astype(int), self.pairs[:, 1].astype(int)
         e = np.linalg.norm(centres[ia] - centres[ib], axis=1) - self.pairs[:, 2]
         return np.where(np.isfinite(e), e, 1.0)
@@ -288,8 +298,61 @@ def refine_focal_length(views: Sequence[FiducialPairView], camera: CameraModel, 
     """
     if not marker_size > 0:
         raise CalibrationError(f'marker_size must be > 0 m, got {marker_size}')
+    if focal_prior_std is not None and not focal_prior_std > 0:
+        raise CalibrationError(f'focal_prior_std must be > 0, got {focal_prior_std}')
+    views, before, labels, missing = _measurable_pairs(views, camera, marker_size, edge_offset_px)
+    names = ['focal'] + (['size'] if fit_marker_size else []) + (['edge'] if fit_edge_offset else [])
+    if before.size < len(names):
+        raise CalibrationError(f'{before.size} usable fiducial pairs; need at least {len(names)} '
+                               f'({missing} pairs had an undetected marker)')
+    problem = _FocalProblem(_FastPairErrors(views, labels), camera, marker_size, names, edge_offset_px)
+    x0, options = _start_and_options(names, edge_offset_px, max_scale_change, max_edge_offset_px)
+    # with a prior, its residual row is there from the start, weighted 0 in the first fit
+    first_weight = None if focal_prior_std is None else 0.0
+    sol = least_squares(problem.residuals, x0, kwargs={'prior_weight': first_weight}, **options)
+    sigma2 = float(np.sum(sol.fun[:before.size] ** 2)) / max(before.size - len(names), 1)
+    if focal_prior_std is not None:
+        # chi^2 = sum (e / sigma_e)^2 + ((s_f - 1) / prior)^2, scaled by sigma_e^2 to stay in metres
+        weight = math.sqrt(sigma2) / float(focal_prior_std)
+        sol = least_squares(problem.residuals, sol.x, kwargs={'prior_weight': weight}, **options)
+    std = dict(zip(names, _parameter_stds(sol.jac, sigma2)))
+    s_f, s_m, delta = problem.unpack(sol.x)
+    refined = scaled_camera(camera, s_f)
+    after, _, _ = pair_distance_errors(views, refined, marker_size * s_m, delta)
+    return FocalRefinement(camera=refined, marker_size=marker_size * s_m, edge_offset_px=float(delta),
+                           focal_scale=float(s_f), size_scale=float(s_m),
+                           focal_scale_std=float(std['focal']), size_scale_std=float(std.get('size', 0.0)),
+                           edge_offset_std_px=float(std.get('edge', 0.0)),
+                           errors_before=before, errors_after=after, labels=labels, n_missing=missing)
+
+
+def _start_and_options(names, edge_offset_px, max_scale_change, max_edge_offset_px):
+    """Start vector of the parameters ``names`` and the least_squares options (bounds, scales, tolerances)."""
+    x0 = np.array([{'focal': 1.0, 'size': 1.0, 'edge': edge_offset_px}[n] for n in names])
+    lo = np.array([1.0 - max_scale_change if n != 'edge' else -max_edge_offset_px for n in names])
+    hi = np.array([1.0 + max_scale_change if n != 'edge' else max_edge_offset_px for n in names])
+    x0 = np.clip(x0, lo + 1e-9, hi - 1e-9)
+    scale = np.array([MULTIPLIER_SCALE if n != 'edge' else EDGE_OFFSET_SCALE_PX for n in names])
+    return x0, dict(bounds=(lo, hi), diff_step=DIFF_STEP, x_scale=scale, xtol=LSQ_TOLERANCE,
+                    ftol=LSQ_TOLERANCE)
+
+
+def _parameter_stds(jac, sigma2):
+    """One-sigma uncertainties (k,) of the parameters from the Jacobian (n, k) and the residual variance."""
+    try:
+        return np.sqrt(np.clip(np.diag(np.linalg.inv(jac.T @ jac) * sigma2), 0, None))
+    except np.linalg.LinAlgError:
+        return np.full(jac.shape[1], np.inf)
+
+
+def _measurable_pairs(views, camera, marker_size, edge_offset_px):
+    """
+    The views restricted to the pairs both pose solvers can measure, with their errors.
+
+    Returns ``(views, errors (n,) m, labels, n_missing)``: the least-squares loop uses the fast solver on
+    the pairs the full one could measure; pairs only the full one measures count as missing.
+    """
     before, labels, missing = pair_distance_errors(views, camera, marker_size, edge_offset_px)
-    # the least-squares loop uses the fast solver on the pairs the full one could measure
     _, fast_labels, _ = pair_distance_errors(views, camera, marker_size, edge_offset_px, True)
     if fast_labels != labels:
         keep = set(labels) & set(fast_labels)
@@ -298,56 +361,31 @@ def refine_focal_length(views: Sequence[FiducialPairView], camera: CameraModel, 
         dropped = len(labels) - len(keep)
         before, labels, missing = pair_distance_errors(views, camera, marker_size, edge_offset_px)
         missing += dropped
-    names = ['focal'] + (['size'] if fit_marker_size else []) + (['edge'] if fit_edge_offset else [])
-    n_params = len(names)
-    if before.size < n_params:
-        raise CalibrationError(f'{before.size} usable fiducial pairs; need at least {n_params} '
-                               f'({missing} pairs had an undetected marker)')
+    return views, before, labels, missing
 
-    def unpack(p):
-        v = dict(zip(names, p))
-        return v['focal'], v.get('size', 1.0), v.get('edge', edge_offset_px)
 
-    prior_weight = [0.0]
+class _FocalProblem:
+    """Pair-distance residuals (m) over the fitted parameters ``names`` (focal, size, edge)."""
 
-    fast = _FastPairErrors(views, labels)
+    def __init__(self, errors, camera, marker_size, names, edge_offset_px):
+        self.errors = errors
+        self.camera = camera
+        self.marker_size = marker_size
+        self.names = names
+        self.edge_offset_px = edge_offset_px
 
-    def residuals(p):
-        s_f, s_m, delta = unpack(p)
-        e = fast(scaled_camera(camera, s_f), marker_size * s_m, delta)
-        if focal_prior_std is not None:
-            e = np.append(e, prior_weight[0] * (s_f - 1.0))
+    def unpack(self, p):
+        """Focal multiplier, size multiplier and edge offset (px) of the parameter vector ``p``."""
+        v = dict(zip(self.names, p))
+        return v['focal'], v.get('size', 1.0), v.get('edge', self.edge_offset_px)
+
+    def residuals(self, p, prior_weight=None):
+        """Pair errors (n,) m at ``p``, then ``prior_weight (s_f - 1)`` unless the weight is None."""
+        s_f, s_m, delta = self.unpack(p)
+        e = self.errors(scaled_camera(self.camera, s_f), self.marker_size * s_m, delta)
+        if prior_weight is not None:
+            e = np.append(e, prior_weight * (s_f - 1.0))
         return e
-
-    x0 = np.array([{'focal': 1.0, 'size': 1.0, 'edge': edge_offset_px}[n] for n in names])
-    lo = np.array([1.0 - max_scale_change if n != 'edge' else -max_edge_offset_px for n in names])
-    hi = np.array([1.0 + max_scale_change if n != 'edge' else max_edge_offset_px for n in names])
-    x0 = np.clip(x0, lo + 1e-9, hi - 1e-9)
-    scale = np.array([1e-2 if n != 'edge' else 0.1 for n in names])
-    sol = least_squares(residuals, x0, bounds=(lo, hi), diff_step=1e-5, x_scale=scale,
-                        xtol=1e-12, ftol=1e-12)
-    dof = max(before.size - n_params, 1)
-    sigma2 = float(np.sum(sol.fun[:before.size] ** 2)) / dof
-    if focal_prior_std is not None:
-        if not focal_prior_std > 0:
-            raise CalibrationError(f'focal_prior_std must be > 0, got {focal_prior_std}')
-        # chi^2 = sum (e / sigma_e)^2 + ((s_f - 1) / prior)^2, scaled by sigma_e^2 to stay in metres
-        prior_weight[0] = math.sqrt(sigma2) / float(focal_prior_std)
-        sol = least_squares(residuals, sol.x, bounds=(lo, hi), diff_step=1e-5, x_scale=scale,
-                            xtol=1e-12, ftol=1e-12)
-    try:
-        stds = np.sqrt(np.clip(np.diag(np.linalg.inv(sol.jac.T @ sol.jac) * sigma2), 0, None))
-    except np.linalg.LinAlgError:
-        stds = np.full(n_params, np.inf)
-    std = dict(zip(names, stds))
-    s_f, s_m, delta = unpack(sol.x)
-    refined = scaled_camera(camera, s_f)
-    after, _, _ = pair_distance_errors(views, refined, marker_size * s_m, delta)
-    return FocalRefinement(camera=refined, marker_size=marker_size * s_m, edge_offset_px=float(delta),
-                           focal_scale=float(s_f), size_scale=float(s_m),
-                           focal_scale_std=float(std['focal']), size_scale_std=float(std.get('size', 0.0)),
-                           edge_offset_std_px=float(std.get('edge', 0.0)),
-                           errors_before=before, errors_after=after, labels=labels, n_missing=missing)
 
 
 def parse_pair_file(data: dict) -> Tuple[Dict[str, List[Tuple[int, int, float]]], dict]:

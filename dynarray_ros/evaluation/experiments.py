@@ -228,13 +228,13 @@ class CameraRig:
 
         ``markers``: dict name -> (rotation (3, 3), centre (3,)).
         """
-        from dynarray_ros.simulation.camera_renderer import marker_corners_3d
+        from dynarray_ros.vision.marker_pose import marker_object_points
         T_cw = world_from_base.compose(self.base_from_camera).inverse()
         cam_pos = self.camera_position(world_from_base)
         out = []
         for name, (R, p) in markers.items():
             size = float(self.fiducial_mics[name].size or self.config.fiducials.size)
-            corners = marker_corners_3d(size) @ R.T + p
+            corners = marker_object_points(size) @ R.T + p
             pc = T_cw.apply(corners)
             if np.any(pc[:, 2] < 0.2):
                 continue
@@ -432,12 +432,12 @@ def _merge_floors(floors):
 
 
 def _markers_overlap(rig, T, markers, pad_px=12.0):
-    from dynarray_ros.simulation.camera_renderer import marker_corners_3d
+    from dynarray_ros.vision.marker_pose import marker_object_points
     T_cw = T.compose(rig.base_from_camera).inverse()
     boxes = []
     for name, (R, p) in markers.items():
         size = float(rig.fiducial_mics[name].size or rig.config.fiducials.size) * 1.5  # with quiet zone
-        px = rig.camera.project(T_cw.apply(marker_corners_3d(size) @ R.T + p))
+        px = rig.camera.project(T_cw.apply(marker_object_points(size) @ R.T + p))
         boxes.append((px.min(axis=0) - pad_px, px.max(axis=0) + pad_px))
     (a0, a1), (b0, b1) = boxes[:2]
     return bool(np.all(a0 < b1) and np.all(b0 < a1))

@@ -29,7 +29,14 @@ import cv2
 import numpy as np
 
 from dynarray_ros.vision.camera_model import CameraModel
+from dynarray_ros.vision.dictionaries import dictionary_size, get_dictionary, marker_black_cells
 from dynarray_ros.vision.image_encoding import BAYER_PATTERNS, demosaic, mosaic_bgr
+from dynarray_ros.vision.marker_pose import marker_object_points
+
+# samples per chunk of the second (edge) pass: bounds its memory
+EDGE_PASS_SAMPLES = 2_000_000
+# a marker counts as visible with at least this fraction of its black square unoccluded
+MIN_VISIBLE_FRACTION = 0.999
 
 
 class RendererError(ValueError):
@@ -192,34 +199,21 @@ def _pose_matrix(T):
     return R, t
 
 
-def get_dictionary(dictionary_name):
-    """Return the OpenCV predefined aruco dictionary called ``dictionary_name`` (e.g. ``DICT_4X4_50``)."""
-    code = getattr(cv2.aruco, str(dictionary_name), None)
-    if not isinstance(code, int) or not str(dictionary_name).startswith('DICT_'):
-        raise RendererError('unknown fiducial dictionary %r (OpenCV predefined names such as DICT_4X4_50, '
-                            'DICT_APRILTAG_36h11, DICT_ARUCO_ORIGINAL)' % (dictionary_name,))
-    if hasattr(cv2.aruco, 'getPredefinedDictionary'):
-        return cv2.aruco.getPredefinedDictionary(code)
-    return cv2.aruco.Dictionary_get(code)  # OpenCV < 4.7
-
-
 @functools.lru_cache(maxsize=256)
 def marker_cells(dictionary_name, marker_id):
     """Return the printed cells of a marker, black border included: (cells, cells) bool, True = white.
 
     Row 0 is the top of the print (marker +y), column 0 its left (marker -x).
     """
-    dictionary = get_dictionary(dictionary_name)
-    n_markers = dictionary.bytesList.shape[0]
+    try:
+        dictionary = get_dictionary(dictionary_name)
+    except ValueError as exc:
+        raise RendererError(str(exc)) from None
+    n_markers = dictionary_size(dictionary)
     if not 0 <= int(marker_id) < n_markers:
         raise RendererError('marker id %r is not in %s (ids 0..%d)'
                             % (marker_id, dictionary_name, n_markers - 1))
-    cells = dictionary.markerSize + 2
-    if hasattr(cv2.aruco, 'generateImageMarker'):
-        img = cv2.aruco.generateImageMarker(dictionary, int(marker_id), cells, borderBits=1)
-    else:  # OpenCV < 4.7
-        img = cv2.aruco.drawMarker(dictionary, int(marker_id), cells, borderBits=1)
-    bits = img > 127
+    bits = ~marker_black_cells(dictionary, marker_id, dictionary.markerSize + 2)
     bits.flags.writeable = False
     return bits
 
@@ -370,12 +364,6 @@ def _marker_roi(camera, R, t, half_extent):
     return x0, y0, x1, y1
 
 
-def marker_corners_3d(size):
-    """Black-square corners in the marker frame, (4, 3) m, OpenCV order (TL, TR, BR, BL)."""
-    h = size / 2.0
-    return np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
-
-
 @dataclass
 class _Prepared:
     marker: MarkerPlacement
@@ -493,6 +481,22 @@ def render_scene(camera, markers, dictionary_name, options=None, rng=None):
     opts = options if options is not None else RenderOptions()
     if rng is None:
         rng = np.random.default_rng()
+    _check_options(opts)
+    placements = [m if isinstance(m, MarkerPlacement) else MarkerPlacement(*m) for m in markers]
+    ids = [int(m.id) for m in placements]
+    if len(set(ids)) != len(ids):
+        raise RendererError('marker ids must be unique in one scene, got %s' % ids)
+    radiance = _background(camera, opts)
+    prepared = [_prepare(camera, m, dictionary_name, opts) for m in placements]
+    visible_fraction = _draw_markers(radiance, camera.pixel_rays(), prepared, opts)
+    true_corners, visible_ids = _ground_truth(camera, prepared, visible_fraction)
+    image, bayer = _expose(radiance, camera, opts, rng)
+    gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    return RenderResult(image_bgr=image, gray=gray, bayer=bayer, true_corners=true_corners,
+                        visible_ids=visible_ids, visible_fraction=visible_fraction)
+
+
+def _check_options(opts):
     if opts.bayer_pattern is not None and opts.bayer_pattern not in BAYER_PATTERNS:
         raise RendererError('unknown bayer_pattern %r (supported: %s)'
                             % (opts.bayer_pattern, ', '.join(BAYER_PATTERNS)))
@@ -500,75 +504,90 @@ def render_scene(camera, markers, dictionary_name, options=None, rng=None):
         raise RendererError('samples_per_pixel must be >= 1')
     if opts.gamma <= 0:
         raise RendererError('gamma must be positive')
-    placements = [m if isinstance(m, MarkerPlacement) else MarkerPlacement(*m) for m in markers]
-    ids = [int(m.id) for m in placements]
-    if len(set(ids)) != len(ids):
-        raise RendererError('marker ids must be unique in one scene, got %s' % ids)
 
-    h, w = camera.height, camera.width
-    radiance = _background(camera, opts)
-    rays = camera.pixel_rays()
 
-    prepared = []
-    for m in placements:
-        if not np.isfinite(m.size) or m.size <= 0:
-            raise RendererError('marker %d: size must be a positive length in metres, got %r'
-                                % (m.id, m.size))
-        R, t = _pose_matrix(m.T_cam_marker)
-        bits = marker_cells(dictionary_name, m.id)
-        half_sq = m.size / 2.0
-        half_quiet = half_sq + opts.quiet_zone * m.size / bits.shape[0]
-        half_extent = half_quiet + max(0.0, opts.mount_margin)
-        roi = _marker_roi(camera, R, t, half_extent)
-        prepared.append(_Prepared(m, R, t, bits, half_sq, half_quiet, half_extent, roi))
+def _prepare(camera, m, dictionary_name, opts):
+    """The print, extents and pixel box of one placement."""
+    if not np.isfinite(m.size) or m.size <= 0:
+        raise RendererError('marker %d: size must be a positive length in metres, got %r' % (m.id, m.size))
+    R, t = _pose_matrix(m.T_cam_marker)
+    bits = marker_cells(dictionary_name, m.id)
+    half_sq = m.size / 2.0
+    half_quiet = half_sq + opts.quiet_zone * m.size / bits.shape[0]
+    half_extent = half_quiet + max(0.0, opts.mount_margin)
+    roi = _marker_roi(camera, R, t, half_extent)
+    return _Prepared(m, R, t, bits, half_sq, half_quiet, half_extent, roi)
 
-    true_corners, visible_fraction, visible_ids = {}, {}, []
+
+def _draw_markers(radiance, rays, prepared, opts):
+    """
+    Composite the markers into ``radiance`` (h, w, 3) in place; return each marker's visible fraction.
+
+    A first pass with few samples covers every pixel of the markers' boxes; pixels where those samples
+    disagree (and their neighbours) are integrated again with many samples.
+    """
+    visible_fraction = {}
     rois = [p.roi for p in prepared if p.roi is not None]
-    if rois:
-        ux0, uy0 = min(r[0] for r in rois), min(r[1] for r in rois)
-        ux1, uy1 = max(r[2] for r in rois), max(r[3] for r in rois)
-        vv, uu = np.mgrid[uy0:uy1, ux0:ux1]
-        us, vs = uu.ravel(), vv.ravel()
-        # first pass: few samples everywhere; pixels whose samples agree are exact already
-        value, owner, square_masks = _shade(rays, us, vs, _lattice_offsets(int(opts.samples_per_pixel)),
-                                            prepared, opts)
-        for k, samples in square_masks.items():
-            won = int(np.count_nonzero(owner.ravel()[samples] == k))
-            visible_fraction[prepared[k].marker.id] = won / samples.size if samples.size else 0.0
-        # refine pixels whose samples disagree, and both pixels of any pure pair that differ (an edge can run
-        # through the gap between two pixels' outermost samples), plus their 4-neighbours
-        mixed = (np.any(owner != owner[:, :1], axis=1) | np.any(value != value[:, :1], axis=1))
-        mixed = mixed.reshape(uu.shape)
-        key = (value[:, 0] + 4.0 * owner[:, 0]).reshape(uu.shape)
-        step_x = key[:, 1:] != key[:, :-1]
-        step_y = key[1:, :] != key[:-1, :]
-        mixed[:, 1:] |= step_x
-        mixed[:, :-1] |= step_x
-        mixed[1:, :] |= step_y
-        mixed[:-1, :] |= step_y
-        cross = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], np.uint8)
-        mixed = cv2.dilate(mixed.astype(np.uint8), cross).ravel() > 0
-        hit = owner >= 0
-        n_hit = hit.sum(axis=1).astype(np.float32) / owner.shape[1]
-        sum_val = np.where(hit, value, 0.0).sum(axis=1, dtype=np.float32) / owner.shape[1]
-        del value, owner, hit
-        # second pass: edge pixels integrated with many samples, in chunks to bound memory
-        edge_idx = np.nonzero(mixed)[0]
-        edge_offsets = _lattice_offsets(int(max(opts.edge_samples_per_pixel, opts.samples_per_pixel)))
-        chunk = max(1, 2_000_000 // edge_offsets.shape[0])
-        for c0 in range(0, edge_idx.size, chunk):
-            idx = edge_idx[c0:c0 + chunk]
-            v2, o2, _ = _shade(rays, us[idx], vs[idx], edge_offsets, prepared, opts)
-            hit2 = o2 >= 0
-            n_hit[idx] = hit2.sum(axis=1).astype(np.float32) / o2.shape[1]
-            sum_val[idx] = np.where(hit2, v2, 0.0).sum(axis=1, dtype=np.float32) / o2.shape[1]
-        region = radiance[uy0:uy1, ux0:ux1]
-        region[...] = (region * (1.0 - n_hit.reshape(uu.shape))[..., None]
-                       + sum_val.reshape(uu.shape)[..., None])
+    if not rois:
+        return visible_fraction
+    ux0, uy0 = min(r[0] for r in rois), min(r[1] for r in rois)
+    ux1, uy1 = max(r[2] for r in rois), max(r[3] for r in rois)
+    vv, uu = np.mgrid[uy0:uy1, ux0:ux1]
+    us, vs = uu.ravel(), vv.ravel()
+    # first pass: few samples everywhere; pixels whose samples agree are exact already
+    value, owner, square_masks = _shade(rays, us, vs, _lattice_offsets(int(opts.samples_per_pixel)),
+                                        prepared, opts)
+    for k, samples in square_masks.items():
+        won = int(np.count_nonzero(owner.ravel()[samples] == k))
+        visible_fraction[prepared[k].marker.id] = won / samples.size if samples.size else 0.0
+    mixed = _mixed_pixels(value, owner, uu.shape)
+    hit = owner >= 0
+    n_hit = hit.sum(axis=1).astype(np.float32) / owner.shape[1]
+    sum_val = np.where(hit, value, 0.0).sum(axis=1, dtype=np.float32) / owner.shape[1]
+    del value, owner, hit
+    # second pass: edge pixels integrated with many samples, in chunks to bound memory
+    edge_idx = np.nonzero(mixed)[0]
+    edge_offsets = _lattice_offsets(int(max(opts.edge_samples_per_pixel, opts.samples_per_pixel)))
+    chunk = max(1, EDGE_PASS_SAMPLES // edge_offsets.shape[0])
+    for c0 in range(0, edge_idx.size, chunk):
+        idx = edge_idx[c0:c0 + chunk]
+        v2, o2, _ = _shade(rays, us[idx], vs[idx], edge_offsets, prepared, opts)
+        hit2 = o2 >= 0
+        n_hit[idx] = hit2.sum(axis=1).astype(np.float32) / o2.shape[1]
+        sum_val[idx] = np.where(hit2, v2, 0.0).sum(axis=1, dtype=np.float32) / o2.shape[1]
+    region = radiance[uy0:uy1, ux0:ux1]
+    region[...] = (region * (1.0 - n_hit.reshape(uu.shape))[..., None]
+                   + sum_val.reshape(uu.shape)[..., None])
+    return visible_fraction
 
+
+def _mixed_pixels(value, owner, shape):
+    """
+    Pixels (flat bool) of the first pass to integrate again.
+
+    Those whose samples disagree, both pixels of any pure pair that differ (an edge can run through the
+    gap between two pixels' outermost samples), plus their 4-neighbours.
+    """
+    mixed = (np.any(owner != owner[:, :1], axis=1) | np.any(value != value[:, :1], axis=1))
+    mixed = mixed.reshape(shape)
+    key = (value[:, 0] + 4.0 * owner[:, 0]).reshape(shape)
+    step_x = key[:, 1:] != key[:, :-1]
+    step_y = key[1:, :] != key[:-1, :]
+    mixed[:, 1:] |= step_x
+    mixed[:, :-1] |= step_x
+    mixed[1:, :] |= step_y
+    mixed[:-1, :] |= step_y
+    cross = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], np.uint8)
+    return cv2.dilate(mixed.astype(np.uint8), cross).ravel() > 0
+
+
+def _ground_truth(camera, prepared, visible_fraction):
+    """Distorted corners (4, 2) px of every front-facing marker, and the ids fully visible."""
+    h, w = camera.height, camera.width
+    true_corners, visible_ids = {}, []
     for p in prepared:
         m, R, t = p.marker, p.R, p.t
-        corners_cam = marker_corners_3d(m.size) @ R.T + t
+        corners_cam = marker_object_points(m.size) @ R.T + t
         # front face towards the camera centre; an edge-on marker (|cos| < 1e-6) shows no code
         facing = -float(R[:, 2] @ t) > 1e-6 * float(np.linalg.norm(t))
         if not facing or np.any(corners_cam[:, 2] <= 0):
@@ -577,15 +596,18 @@ def render_scene(camera, markers, dictionary_name, options=None, rng=None):
         true_corners[m.id] = px
         inside = np.all((px[:, 0] >= -0.5) & (px[:, 0] <= w - 0.5)
                         & (px[:, 1] >= -0.5) & (px[:, 1] <= h - 0.5))
-        if inside and visible_fraction.get(m.id, 0.0) >= 0.999:
+        if inside and visible_fraction.get(m.id, 0.0) >= MIN_VISIBLE_FRACTION:
             visible_ids.append(m.id)
+    return true_corners, visible_ids
 
+
+def _expose(radiance, camera, opts, rng):
+    """Illumination, optics and sensor: (image (h, w, 3) uint8 as delivered, raw mosaic (h, w) or None)."""
     light = _illumination(camera, opts)
     if light is not None:
         radiance = radiance * light
     radiance = np.clip(radiance * np.float32(opts.exposure), 0.0, 1.0)
     radiance = _blur(radiance, opts)
-
     gain = np.asarray(opts.channel_gain, dtype=np.float32).reshape(-1)
     if gain.shape != (3,) or not np.all(np.isfinite(gain)) or np.any(gain < 0):
         raise RendererError('channel_gain must be three non-negative (B, G, R) factors, got %r'
@@ -600,14 +622,8 @@ def render_scene(camera, markers, dictionary_name, options=None, rng=None):
     encoded = np.clip(signal, 0.0, 1.0) ** np.float32(1.0 / opts.gamma)
     quantised = np.clip(np.rint(encoded * 255.0), 0, 255).astype(np.uint8)
     if opts.bayer_pattern is not None:
-        bayer = quantised
-        image = demosaic(bayer, opts.bayer_pattern, opts.demosaic_method)
-    else:
-        bayer = None
-        image = quantised
-    gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-    return RenderResult(image_bgr=image, gray=gray, bayer=bayer, true_corners=true_corners,
-                        visible_ids=visible_ids, visible_fraction=visible_fraction)
+        return demosaic(quantised, opts.bayer_pattern, opts.demosaic_method), quantised
+    return quantised, None
 
 
 def _sensor_noise(signal, opts, rng):

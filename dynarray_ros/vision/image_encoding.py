@@ -32,6 +32,10 @@ ENCODINGS = {
 }
 BAYER_PATTERNS = ('rggb', 'bggr', 'gbrg', 'grbg')
 DEMOSAIC_METHODS = ('edge_aware', 'vng', 'bilinear')
+# colour encoding -> OpenCV conversion into BGR and out of BGR (None: it is BGR)
+_TO_BGR = {'bgr8': None, 'rgb8': cv2.COLOR_RGB2BGR, 'bgra8': cv2.COLOR_BGRA2BGR, 'rgba8': cv2.COLOR_RGBA2BGR}
+_FROM_BGR = {'bgr8': None, 'rgb8': cv2.COLOR_BGR2RGB, 'bgra8': cv2.COLOR_BGR2BGRA,
+             'rgba8': cv2.COLOR_BGR2RGBA}
 
 # ROS pattern -> OpenCV two-letter name (present in OpenCV 3.x .. 5.x)
 _CV_BAYER_NAME = {'rggb': 'BG', 'bggr': 'RG', 'gbrg': 'GR', 'grbg': 'GB'}
@@ -310,10 +314,37 @@ def decode_image(data, width, height, step, encoding, is_bigendian=False, demosa
         For an unknown encoding, a zero or negative size, ``step < width * bytes_per_pixel`` or fewer than
         ``step * height`` bytes.
     """
+    enc = _check_encoding(encoding)
+    rows, channels, depth = _image_rows(data, width, height, step, enc)
+    height, width = rows.shape[0], rows.shape[1] // (channels * depth)
+    if depth == 2:
+        dtype = np.dtype('>u2' if is_bigendian else '<u2')
+        img16 = np.ascontiguousarray(rows).view(dtype).reshape(height, width).astype(np.uint16)
+        gray = _mono16_to_8(img16, mono16_bits)
+        return DecodedImage(gray=gray, color_bgr=None)
+    pix = np.ascontiguousarray(rows).reshape(height, width, channels) if channels > 1 else \
+        np.ascontiguousarray(rows)
+    if enc == 'mono8':
+        return DecodedImage(gray=pix, color_bgr=None)
+    pattern = bayer_pattern(enc)
+    if pattern is not None:
+        return _decode_bayer(pix, pattern, _check_gamma(camera_gamma), demosaic_method)
+    code = _TO_BGR[enc]
+    color = pix if code is None else cv2.cvtColor(pix, code)
+    return DecodedImage(gray=cv2.cvtColor(color, cv2.COLOR_BGR2GRAY), color_bgr=color)
+
+
+def _check_encoding(encoding):
+    """The lower-case name of a supported encoding, else ImageEncodingError."""
     enc = str(encoding).strip().lower()
     if enc not in ENCODINGS:
         raise ImageEncodingError('unknown image encoding %r (supported: %s)'
                                  % (encoding, ', '.join(ENCODINGS)))
+    return enc
+
+
+def _image_rows(data, width, height, step, enc):
+    """The pixel bytes of an image message without row padding: (rows (h, w c d) uint8 copy, c, d)."""
     try:
         width, height, step = int(width), int(height), int(step)
     except (TypeError, ValueError):
@@ -331,35 +362,19 @@ def decode_image(data, width, height, step, encoding, is_bigendian=False, demosa
                                  % (len(buf), step, height, step * height))
     # a writable copy: callers draw on the result, and the message buffer must not change under them
     rows = np.frombuffer(buf, dtype=np.uint8, count=step * height).reshape(height, step)[:, :row_bytes].copy()
-    if depth == 2:
-        dtype = np.dtype('>u2' if is_bigendian else '<u2')
-        img16 = np.ascontiguousarray(rows).view(dtype).reshape(height, width).astype(np.uint16)
-        gray = _mono16_to_8(img16, mono16_bits)
-        return DecodedImage(gray=gray, color_bgr=None)
-    pix = np.ascontiguousarray(rows).reshape(height, width, channels) if channels > 1 else \
-        np.ascontiguousarray(rows)
-    if enc == 'mono8':
-        return DecodedImage(gray=pix, color_bgr=None)
-    pattern = bayer_pattern(enc)
-    if pattern is not None:
-        gamma = _check_gamma(camera_gamma)
-        if gamma != 1.0:
-            linear = demosaic_linear(pix, pattern, gamma, demosaic_method)
-            gray = encode_gamma(cv2.cvtColor(linear, cv2.COLOR_BGR2GRAY), gamma)
-            return DecodedImage(gray=gray, color_bgr=encode_gamma(linear, gamma), mosaic=pix,
-                                bayer_pattern=pattern)
-        color = demosaic(pix, pattern, demosaic_method)
-        return DecodedImage(gray=cv2.cvtColor(color, cv2.COLOR_BGR2GRAY), color_bgr=color, mosaic=pix,
+    return rows, channels, depth
+
+
+def _decode_bayer(pix, pattern, gamma, demosaic_method):
+    """Grey and colour images of a raw mosaic (h, w) uint8; demosaiced in linear light unless gamma is 1."""
+    if gamma != 1.0:
+        linear = demosaic_linear(pix, pattern, gamma, demosaic_method)
+        gray = encode_gamma(cv2.cvtColor(linear, cv2.COLOR_BGR2GRAY), gamma)
+        return DecodedImage(gray=gray, color_bgr=encode_gamma(linear, gamma), mosaic=pix,
                             bayer_pattern=pattern)
-    elif enc == 'bgr8':
-        color = pix
-    elif enc == 'rgb8':
-        color = cv2.cvtColor(pix, cv2.COLOR_RGB2BGR)
-    elif enc == 'bgra8':
-        color = cv2.cvtColor(pix, cv2.COLOR_BGRA2BGR)
-    else:  # rgba8
-        color = cv2.cvtColor(pix, cv2.COLOR_RGBA2BGR)
-    return DecodedImage(gray=cv2.cvtColor(color, cv2.COLOR_BGR2GRAY), color_bgr=color)
+    color = demosaic(pix, pattern, demosaic_method)
+    return DecodedImage(gray=cv2.cvtColor(color, cv2.COLOR_BGR2GRAY), color_bgr=color, mosaic=pix,
+                        bayer_pattern=pattern)
 
 
 def encode_image(image, encoding, is_bigendian=False, padding=0):
@@ -385,10 +400,7 @@ def encode_image(image, encoding, is_bigendian=False, padding=0):
     step : int
         Row length in bytes.
     """
-    enc = str(encoding).strip().lower()
-    if enc not in ENCODINGS:
-        raise ImageEncodingError('unknown image encoding %r (supported: %s)'
-                                 % (encoding, ', '.join(ENCODINGS)))
+    enc = _check_encoding(encoding)
     img = np.asarray(image)
     if img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] != 3) or img.size == 0:
         raise ImageEncodingError('image must be (h, w) gray or (h, w, 3) BGR, got shape %s' % (img.shape,))
@@ -407,14 +419,9 @@ def encode_image(image, encoding, is_bigendian=False, padding=0):
             pattern = bayer_pattern(enc)
             if pattern is not None:
                 px = mosaic_bgr(bgr, pattern)
-            elif enc == 'bgr8':
-                px = bgr
-            elif enc == 'rgb8':
-                px = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
-            elif enc == 'bgra8':
-                px = cv2.cvtColor(bgr, cv2.COLOR_BGR2BGRA)
             else:
-                px = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGBA)
+                code = _FROM_BGR[enc]
+                px = bgr if code is None else cv2.cvtColor(bgr, code)
         px = px.reshape(px.shape[0], -1)
     padding = int(padding)
     if padding < 0:

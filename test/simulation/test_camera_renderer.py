@@ -8,10 +8,11 @@ import cv2
 import numpy as np
 import pytest
 
-from dynarray_ros.simulation.camera_renderer import (marker_corners_3d, MarkerPlacement, render_scene,
-                                                     RenderOptions, RendererError)
+from dynarray_ros.simulation.camera_renderer import (MarkerPlacement, render_scene, RenderOptions,
+                                                     RendererError)
 from dynarray_ros.vision.camera_model import CameraModel
 from dynarray_ros.vision.image_encoding import decode_image, encode_image, mosaic_bgr
+from dynarray_ros.vision.marker_pose import marker_object_points
 
 LENSES = {
     'pinhole': ((), 'plumb_bob'),
@@ -62,7 +63,7 @@ def _edge_offsets(camera, image, R, t, size, opts, half_len=3.0, fractions=np.li
     """
     img = image.astype(np.float32)
     black, white = 255.0 * opts.black, 255.0 * opts.white
-    corners = marker_corners_3d(size)
+    corners = marker_object_points(size)
     outward = np.array([[0, 1, 0], [1, 0, 0], [0, -1, 0], [-1, 0, 0]], float)  # sides TL-TR, TR-BR, ...
     s = np.arange(-half_len, half_len + 1e-9, 0.02)
     offsets = []
@@ -118,7 +119,7 @@ def test_corners_from_fitted_edges_match_the_true_corners():
     size = 0.15
     r = render_scene(cam, [MarkerPlacement(9, T, size)], 'DICT_4X4_50', opts)
     R, t = T[:3, :3], T[:3, 3]
-    corners = marker_corners_3d(size)
+    corners = marker_object_points(size)
     fractions = np.linspace(0.15, 0.85, 36)  # many profiles: their interpolation errors average out
     offs = _edge_offsets(cam, r.gray, R, t, size, opts, fractions=fractions).reshape(4, -1)
     lines = []
@@ -246,7 +247,7 @@ def test_gamma_encodes_the_linear_reflectance():
 
 def _rise_10_90(camera, gray, R, t, side, opts):
     """10-90 % rise distance (px) across the middle of one side of the black square."""
-    corners = marker_corners_3d(0.15)
+    corners = marker_object_points(0.15)
     outward = np.array([[0, 1, 0], [1, 0, 0], [0, -1, 0], [-1, 0, 0]], float)[side]
     p = 0.5 * (corners[side] + corners[(side + 1) % 4])
     u0, u1 = camera.project(np.array([R @ p + t, R @ (p + 1e-4 * outward) + t]))
