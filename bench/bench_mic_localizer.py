@@ -94,7 +94,7 @@ def _transform(M):
 
 
 def make_localizer(cfg, camera_gamma=None):
-    """A MicLocalizer of the imported tree, ``camera_gamma`` None: the detector default."""
+    """Build a MicLocalizer of the imported tree (``camera_gamma`` None: the detector default)."""
     if camera_gamma is None:
         return MicLocalizer(cfg)
     try:

@@ -347,7 +347,7 @@ def _parameter_stds(jac, sigma2):
 
 def _measurable_pairs(views, camera, marker_size, edge_offset_px):
     """
-    The views restricted to the pairs both pose solvers can measure, with their errors.
+    Restrict the views to the pairs both pose solvers can measure, with their errors.
 
     Returns ``(views, errors (n,) m, labels, n_missing)``: the least-squares loop uses the fast solver on
     the pairs the full one could measure; pairs only the full one measures count as missing.

@@ -507,7 +507,7 @@ def _check_options(opts):
 
 
 def _prepare(camera, m, dictionary_name, opts):
-    """The print, extents and pixel box of one placement."""
+    """Look up the print, extents and pixel box of one placement."""
     if not np.isfinite(m.size) or m.size <= 0:
         raise RendererError('marker %d: size must be a positive length in metres, got %r' % (m.id, m.size))
     R, t = _pose_matrix(m.T_cam_marker)

@@ -364,7 +364,7 @@ class FiducialDetector:
         return out
 
     def _find(self, gray):
-        """Decoded markers ``(id, corners (4, 2) px, upscaled)`` of OpenCV and of the second pass."""
+        """Decode markers with OpenCV, then the second pass: list of ``(id, corners (4, 2) px, upscaled)``."""
         s = self.settings
         ids, corners, rejected = self._main(gray)
         found = [(i, c, False) for i, c in zip(ids, corners)]

@@ -335,7 +335,7 @@ def decode_image(data, width, height, step, encoding, is_bigendian=False, demosa
 
 
 def _check_encoding(encoding):
-    """The lower-case name of a supported encoding, else ImageEncodingError."""
+    """Return the lower-case name of a supported encoding, else raise ImageEncodingError."""
     enc = str(encoding).strip().lower()
     if enc not in ENCODINGS:
         raise ImageEncodingError('unknown image encoding %r (supported: %s)'
@@ -344,7 +344,7 @@ def _check_encoding(encoding):
 
 
 def _image_rows(data, width, height, step, enc):
-    """The pixel bytes of an image message without row padding: (rows (h, w c d) uint8 copy, c, d)."""
+    """Return the pixel bytes of an image message without row padding: (rows (h, w c d) uint8, c, d)."""
     try:
         width, height, step = int(width), int(height), int(step)
     except (TypeError, ValueError):

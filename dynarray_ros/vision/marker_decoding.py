@@ -49,7 +49,7 @@ def _border_rings(n_cells):
 
 
 def _cell_grid(n):
-    """The marker's corners in grid cells (4, 2) float32, ``Detection`` order."""
+    """Return the marker's corners in grid cells (4, 2) float32, ``Detection`` order."""
     return np.array([[0, 0], [n, 0], [n, n], [0, n]], dtype=np.float32)
 
 
@@ -168,7 +168,7 @@ class CellModel:
         return cls(frac, use, obs, m)
 
     def levels(self, sigma):
-        """Least-squares cell levels (k,) under blur ``sigma`` px, and their mean squared residual."""
+        """Fit the cell levels under blur ``sigma`` px; return the mean squared residual and the k levels."""
         bh, bw, k = self.frac.shape
         blurred = [cv2.GaussianBlur(np.ascontiguousarray(self.frac[..., j:j + BLUR_CHANNELS]), (0, 0), sigma)
                    .reshape(bh, bw, -1) for j in range(0, k, BLUR_CHANNELS)]

@@ -208,7 +208,7 @@ def marker_pixels(image, c0, n, margin_cells, max_move_px, channels=None):
 
 
 def _grid(n):
-    """The marker's corners in grid cells (4, 2), ``Detection`` order."""
+    """Return the marker's corners in grid cells (4, 2), ``Detection`` order."""
     return np.array([[0.0, 0.0], [n, 0.0], [n, n], [0.0, n]])
 
 
@@ -241,7 +241,7 @@ class PatternModel:
         self._last = {}
 
     def geometry(self, q):
-        """Grid coordinates (m, 2) of the pixels, inverse homography (3, 3), its w (m,) for corners ``q``."""
+        """Return grid coordinates (m, 2) of the pixels, inverse homography (3, 3), its w (m,) at ``q``."""
         P = self.pixels.P
         Hi = _homography4(q.reshape(4, 2) - self.pixels.centre, self.grid)
         wq = P @ Hi[2, :2] + Hi[2, 2]
@@ -290,11 +290,11 @@ class PatternModel:
         return self._last
 
     def residuals(self, p):
-        """Weighted residuals (m,) at ``p``, grey levels."""
+        """Return the weighted residuals, shape (m,), grey levels, at ``p``."""
         return self.forward(p)['r']
 
     def levels(self, p):
-        """Level planes (6 n_sites,) at ``p``: per site white (1, x, y) then black (1, x, y)."""
+        """Return the level planes (6 n_sites,) at ``p``: per site white (1, x, y), then black (1, x, y)."""
         return self.forward(p)['coef']
 
     def jacobian(self, p):
@@ -400,7 +400,7 @@ def _trusted(x, info, max_move_px, min_contrast):
 
 
 def _normal_cdf(a):
-    """The standard normal cdf of ``a`` (any shape), computed only where it is not saturated."""
+    """Return the standard normal cdf of ``a`` (any shape), computed only where it is not saturated."""
     F = (a > 0).astype(np.float64)
     near = np.flatnonzero(np.abs(a) < CDF_SATURATION)   # flat take / put: cheaper than a boolean mask
     F.reshape(-1).put(near, ndtr(a.reshape(-1).take(near)))
