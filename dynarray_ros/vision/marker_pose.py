@@ -33,6 +33,18 @@ AMBIGUITY_WEIGHT = 0.05
 TEMPORAL_PRIOR = 0.9
 # two refined solutions closer than this (rad) are the same pose
 SAME_SOLUTION_RAD = 1e-6
+# the residuals demand a larger corner noise than the assumed one beyond this many times it
+RESIDUAL_SIGMA_FACTOR = 2.0
+# Levenberg-Marquardt of the pixel error: start damping, its floor, damping increases tried per step,
+# and convergence (largest step, rad or m; relative cost decrease)
+LM_DAMPING = 1e-3
+LM_MIN_DAMPING = 1e-9
+LM_TRIES = 8
+LM_MIN_STEP = 1e-10
+LM_MIN_DECREASE = 1e-14
+# covariance of a pose the corners do not determine (singular information): rotation and translation
+# unknown (pi^2 rad^2, 1e6 m^2)
+UNDETERMINED_COVARIANCE = np.diag([np.pi ** 2] * 3 + [1e6] * 3)
 
 
 @dataclass(frozen=True)
@@ -104,8 +116,10 @@ def _rotation_steps(h):
     return out
 
 
-# rotation step of the central-difference Jacobian, rad, and its 6 rotations (the same for every pose)
+# rotation step of the central-difference Jacobian, rad, and its 6 rotations (the same for every pose);
+# its translation step, relative to the distance (at least 1 m)
 _ROTATION_STEP = 1e-6
+_TRANSLATION_STEP = 1e-6
 _ROTATION_STEPS = np.array(_rotation_steps(_ROTATION_STEP))            # (6, 3, 3)
 # unit translation steps +-x, +-y, +-z in the Jacobian's column order (6, 3)
 _TRANSLATION_SIGNS = np.repeat(np.eye(3), 2, axis=0) * np.tile([1.0, -1.0], 3)[:, None]
@@ -218,7 +232,7 @@ class _Problem:
 
     def jacobian(self, R, t):
         """Jacobian d residual / d [delta, t], shape (8, 6), central differences."""
-        ht = 1e-6 * max(1.0, float(np.linalg.norm(t)))
+        ht = _TRANSLATION_STEP * max(1.0, float(np.linalg.norm(t)))
         # the rotation steps are the same every call; a translation step leaves R as it is
         Rs = np.empty((12, 3, 3))
         Rs[:6] = _ROTATION_STEPS @ R
@@ -236,7 +250,7 @@ class _Problem:
         if not np.isfinite(r).all():
             return R, t, r
         cost = float(r @ r)
-        lam = 1e-3
+        lam = LM_DAMPING
         for _ in range(iterations):
             J = self.jacobian(R, t)
             if not np.isfinite(J).all():
@@ -245,7 +259,7 @@ class _Problem:
             g = J.T @ r
             dA = A.diagonal() + 1e-12
             improved = False
-            for _ in range(8):
+            for _ in range(LM_TRIES):
                 # A + lam diag(diag(A) + 1e-12), adding to the diagonal only
                 M = A.copy()
                 M.flat[::7] += lam * dA
@@ -260,8 +274,8 @@ class _Problem:
                 c2 = float(r2 @ r2) if np.isfinite(r2).all() else np.inf
                 if c2 < cost:
                     R, t, r, improved = R2, t2, r2, True
-                    lam = max(lam / 10.0, 1e-9)
-                    small = np.abs(step).max() < 1e-10 or cost - c2 < 1e-14 * max(cost, 1e-30)
+                    lam = max(lam / 10.0, LM_MIN_DAMPING)
+                    small = np.abs(step).max() < LM_MIN_STEP or cost - c2 < LM_MIN_DECREASE * max(cost, 1e-30)
                     cost = c2
                     break
                 lam *= 10.0
@@ -276,7 +290,7 @@ def _covariance(problem, R, t, sigma):
     try:
         return sigma ** 2 * np.linalg.inv(info)
     except np.linalg.LinAlgError:
-        return np.diag([np.pi ** 2] * 3 + [1e6] * 3)
+        return UNDETERMINED_COVARIANCE.copy()
 
 
 def estimate_marker_pose(corners, size, camera, corner_sigma_px=0.3, previous=None,
@@ -331,7 +345,7 @@ def estimate_marker_pose(corners, size, camera, corner_sigma_px=0.3, previous=No
     best = int(np.argmin(ssr))
     # corner noise: the assumed one, or what the residuals demand when grossly larger (2 dof: chi2 test)
     s2 = ssr[best] / max(8 - 6, 1)
-    sigma_eff = sigma if s2 <= (2.0 * sigma) ** 2 else float(np.sqrt(s2))
+    sigma_eff = sigma if s2 <= (RESIDUAL_SIGMA_FACTOR * sigma) ** 2 else float(np.sqrt(s2))
     chosen, w_alt, ratio = best, 0.0, 0.0
     if len(sols) == 2:
         ratio = min(errs) / max(max(errs), 1e-12)

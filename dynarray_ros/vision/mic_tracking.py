@@ -29,6 +29,15 @@ import numpy as np
 from dynarray_ros.core.microphone import KnownMicrophone
 from dynarray_ros.core.tunables import tunable
 
+# added to the innovation covariance, m^2: keeps it invertible for exact (zero-covariance) sightings
+INNOVATION_JITTER_M2 = 1e-12
+# added to a sighting's covariance before inverting it, m^2
+SIGHTING_JITTER_M2 = 1e-15
+# added to the floor of the track covariance's eigenvalues, m^2: positive definite with min_sigma 0
+FLOOR_JITTER_M2 = 1e-18
+# a covariance eigenvalue below minus this (m^2) is not rounding: not positive semi-definite
+PSD_TOLERANCE_M2 = 1e-12
+
 
 @dataclass
 class MicrophoneTrack:
@@ -87,7 +96,7 @@ def _check_observation(name, stamp, position, covariance):
     if C.shape != (3, 3) or not np.all(np.isfinite(C)):
         raise ValueError('microphone %r: covariance must be a finite (3, 3) matrix of m^2' % (name,))
     C = 0.5 * (C + C.T)
-    if np.linalg.eigvalsh(C)[0] < -1e-12:
+    if np.linalg.eigvalsh(C)[0] < -PSD_TOLERANCE_M2:
         raise ValueError('microphone %r: covariance is not positive semi-definite' % (name,))
     s = float(stamp)
     if not math.isfinite(s):
@@ -191,13 +200,14 @@ class MicrophoneTracker:
             self._start(name, stamp, z, R, 'new')
             return 'new'
         P = self._predicted(tr, stamp)
-        S = P + R + np.eye(3) * 1e-12
+        S = P + R + np.eye(3) * INNOVATION_JITTER_M2
         d = z - tr.position
         d2 = float(d @ np.linalg.solve(S, d))
         if d2 <= self.settings.gate_sigma ** 2:
-            info = np.linalg.inv(P) + np.linalg.inv(R + np.eye(3) * 1e-15)
+            Rj = R + np.eye(3) * SIGHTING_JITTER_M2
+            info = np.linalg.inv(P) + np.linalg.inv(Rj)
             Pn = np.linalg.inv(info)
-            xn = Pn @ (np.linalg.solve(P, tr.position) + np.linalg.solve(R + np.eye(3) * 1e-15, z))
+            xn = Pn @ (np.linalg.solve(P, tr.position) + np.linalg.solve(Rj, z))
             tr.position = xn
             tr.covariance = self._floor(Pn)
             tr.last_seen = max(tr.last_seen, stamp)
@@ -282,7 +292,7 @@ class MicrophoneTracker:
     def _floor(self, C):
         C = 0.5 * (np.asarray(C, dtype=float) + np.asarray(C, dtype=float).T)
         w, V = np.linalg.eigh(C)
-        w = np.maximum(w, self.settings.min_sigma ** 2 + 1e-18)
+        w = np.maximum(w, self.settings.min_sigma ** 2 + FLOOR_JITTER_M2)
         return (V * w) @ V.T
 
     @staticmethod
@@ -290,7 +300,7 @@ class MicrophoneTracker:
         info = np.zeros((3, 3))
         vec = np.zeros(3)
         for _, z, R in pending:
-            Ri = np.linalg.inv(R + np.eye(3) * 1e-15)
+            Ri = np.linalg.inv(R + np.eye(3) * SIGHTING_JITTER_M2)
             info += Ri
             vec += Ri @ z
         C = np.linalg.inv(info)
