@@ -14,7 +14,7 @@ covariance (``marker_pose.point_covariance``), i.e. the error lies inside the pr
 ellipsoid (97.1 % for an exact Gaussian model).  Three corner-noise models are compared:
 
 * ``const``: 0.3 px for every corner (the localizer's default);
-* ``fitted``: ``calibration.CornerNoiseModel`` fitted (RMS) on a separate training set of renders with
+* ``fitted``: ``vision.uncertainty.CornerNoiseModel`` fitted (RMS) on a separate training set of renders with
   known true corners, as a function of the tag's side in pixels;
 * ``fitted95``: the same, inflated so that 95 % of training corner errors are inside their 2D 95 % radius.
 

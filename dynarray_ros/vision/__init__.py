@@ -3,7 +3,9 @@
 """
 The camera path, from images to wireless microphone positions.
 
-Image encodings, the camera model, fiducial detection, marker pose and its uncertainty, microphone
-tracking, :class:`~dynarray_ros.vision.mic_localization.MicLocalizer` (the whole pipeline) and microphone
+Image encodings, the camera model, fiducial detection (:mod:`.dictionaries`, :mod:`.fiducial_detection`
+with its small-tag decoding :mod:`.marker_decoding` and the corner fits :mod:`.corner_refinement` and
+:mod:`.pattern_fit`), marker pose and its uncertainty, microphone tracking,
+:class:`~dynarray_ros.vision.mic_localization.MicLocalizer` (the whole pipeline) and microphone
 discovery.  Imports core; never acoustics or calibration.
 """

@@ -15,6 +15,9 @@ the corners about equally well given the corner noise, the one closer to a previ
 propagates isotropic corner noise through the reprojection Jacobian, ``sigma^2 (J^T J)^-1``, and is widened
 to the second moment of both solutions about the chosen one, weighted by the alternative's posterior
 probability (likelihood of its residuals, and the temporal prior when a previous pose is given).
+
+:class:`MarkerPoseSettings` (array-file section ``tuning.marker_pose``) holds the corner noise and the
+calibration uncertainty the microphone localizer adds to every position.
 """
 
 from dataclasses import dataclass

@@ -11,7 +11,7 @@ This is the per-image pipeline of the ``mic_localizer`` node, free of ROS:
 3. ``estimate_marker_pose`` gives camera <- marker with a 6x6 covariance; the microphone offset (marker
    frame) is mapped into the camera frame with its 3x3 covariance;
 4. the uncertainty of the intrinsics (focal length, principal point) is added to the camera-frame
-   covariance (``calibration.intrinsics_point_covariance``): without it the predicted 3-sigma covered
+   covariance (``uncertainty.intrinsics_point_covariance``): without it the predicted 3-sigma covered
    44 % of the errors of a calibrated camera, with it 99 % (docs/vision_accuracy.md);
 5. camera -> base (array file camera mount) -> world (odometry at the image stamp) rotates the position and
    the covariance (odometry uncertainty is not modelled);

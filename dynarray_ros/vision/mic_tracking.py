@@ -17,7 +17,8 @@ distance ``d^2 = (z - x)^T (P + Rz)^-1 (z - x)``:
 * not seen for ``mic_timeout_s``: the track is lost (reported once, so a node can publish DELETE).
 
 All times are message stamps in seconds; the tracker never reads a clock.  A stamp that goes back by more
-than ``mic_timeout_s`` (a replayed recording restarted) resets the affected track.
+than ``mic_timeout_s`` (a replayed recording restarted) resets the affected track.  The tunables are
+:class:`TrackerSettings` (array-file section ``tuning.tracker``).
 """
 
 from dataclasses import dataclass, field
