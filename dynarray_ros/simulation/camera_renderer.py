@@ -35,6 +35,11 @@ from dynarray_ros.vision.marker_pose import marker_object_points
 
 # samples per chunk of the second (edge) pass: bounds its memory
 EDGE_PASS_SAMPLES = 2_000_000
+# points per side of the outline projected for a marker's pixel box, and the box's padding, px
+OUTLINE_SAMPLES = 33
+ROI_PAD_PX = 3
+# an outline point nearer the camera plane than this (m) makes the box the whole image
+MIN_OUTLINE_DEPTH_M = 1e-3
 # a marker counts as visible with at least this fraction of its black square unoccluded
 MIN_VISIBLE_FRACTION = 0.999
 
@@ -341,7 +346,7 @@ def _blur(img, options):
 
 def _marker_roi(camera, R, t, half_extent):
     """Pixel bounding box (x0, y0, x1, y1) exclusive of the marker's outline, or None if not in view."""
-    s = np.linspace(-half_extent, half_extent, 33)
+    s = np.linspace(-half_extent, half_extent, OUTLINE_SAMPLES)
     edge = np.concatenate([np.stack([s, np.full_like(s, half_extent)], -1),
                            np.stack([s, np.full_like(s, -half_extent)], -1),
                            np.stack([np.full_like(s, half_extent), s], -1),
@@ -350,14 +355,14 @@ def _marker_roi(camera, R, t, half_extent):
     w, h = camera.width, camera.height
     if np.all(pts[:, 2] <= 0):
         return None
-    if np.any(pts[:, 2] <= 1e-3):
+    if np.any(pts[:, 2] <= MIN_OUTLINE_DEPTH_M):
         return 0, 0, w, h  # straddles the camera plane: test every pixel
     px = camera.project(pts)
     # a strongly distorted or wide camera: the outline's image is not its convex hull; pad generously
-    x0 = int(np.floor(px[:, 0].min())) - 3
-    y0 = int(np.floor(px[:, 1].min())) - 3
-    x1 = int(np.ceil(px[:, 0].max())) + 4
-    y1 = int(np.ceil(px[:, 1].max())) + 4
+    x0 = int(np.floor(px[:, 0].min())) - ROI_PAD_PX
+    y0 = int(np.floor(px[:, 1].min())) - ROI_PAD_PX
+    x1 = int(np.ceil(px[:, 0].max())) + ROI_PAD_PX + 1
+    y1 = int(np.ceil(px[:, 1].max())) + ROI_PAD_PX + 1
     x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
     if x0 >= x1 or y0 >= y1:
         return None

@@ -44,6 +44,8 @@ APRILTAG_CORNER_OFFSET = -0.5
 _CV_REFINE_VALUES = {'CORNER_REFINE_NONE': 0, 'CORNER_REFINE_SUBPIX': 1,
                      'CORNER_REFINE_CONTOUR': 2, 'CORNER_REFINE_APRILTAG': 3}
 
+# an image with a side below this (px) holds no marker OpenCV could segment
+MIN_IMAGE_SIDE_PX = 8
 # second pass: candidates with a mean side below this are too small to hold a code, px
 MIN_CANDIDATE_SIDE_PX = 3.0
 # a candidate whose shortest side is below this fraction of its longest is a bar, not a square seen at
@@ -334,7 +336,7 @@ class FiducialDetector:
             raise ValueError('detect() needs a single-channel image, got shape %s' % (gray.shape,))
         if gray.dtype != np.uint8:
             raise ValueError('detect() needs a uint8 image, got %s' % gray.dtype)
-        if gray.shape[0] < 8 or gray.shape[1] < 8:
+        if min(gray.shape) < MIN_IMAGE_SIDE_PX:
             return []
         if mosaic is not None:
             self._check_mosaic(mosaic, bayer_pattern, gray.shape)
