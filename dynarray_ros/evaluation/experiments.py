@@ -53,7 +53,7 @@ class CameraRig:
         from dynarray_ros.simulation.camera_renderer import RenderOptions
         from dynarray_ros.vision.camera_model import CameraModel
         from dynarray_ros.vision.mic_localization import MicLocalizer
-        from dynarray_ros.vision.mic_tracking import MicrophoneTracker
+        from dynarray_ros.vision.mic_tracking import TrackerSettings
 
         self.config = config
         if camera is None:
@@ -64,9 +64,8 @@ class CameraRig:
         self.options = RenderOptions(samples_per_pixel=4, read_noise=pixel_noise / 255.0,
                                      background_seed=seed)
         self.rng = np.random.default_rng([seed, 0xCA3])
-        channels = {m.name: m.channel for m in config.microphones if m.mount == 'fiducial'}
-        tracker = MicrophoneTracker(mic_timeout_s=mic_timeout_s, channels=channels)
-        self.localizer = MicLocalizer(config, camera=camera, tracker=tracker)
+        self.localizer = MicLocalizer(config, camera=camera,
+                                      tracker=TrackerSettings(mic_timeout_s=mic_timeout_s))
         self.fiducial_mics = {m.name: m for m in config.microphones if m.mount == 'fiducial'}
         self.n_images = 0
         self.seconds = 0.0
@@ -96,13 +95,13 @@ class CameraRig:
 
         ``markers``: dict name -> (rotation (3, 3), centre (3,)).
         """
-        from dynarray_ros.simulation.camera_renderer import marker_corners_3d
+        from dynarray_ros.vision.marker_pose import marker_object_points
         T_cw = world_from_base.compose(self.base_from_camera).inverse()
         cam_pos = self.camera_position(world_from_base)
         out = []
         for name, (R, p) in markers.items():
             size = float(self.fiducial_mics[name].size or self.config.fiducials.size)
-            corners = marker_corners_3d(size) @ R.T + p
+            corners = marker_object_points(size) @ R.T + p
             pc = T_cw.apply(corners)
             if np.any(pc[:, 2] < _MIN_VIEW_DEPTH):
                 continue
@@ -155,12 +154,12 @@ def robot_pose(x, y, yaw):
 
 def markers_overlap(rig, T, markers, pad_px=12.0):
     """Whether the image footprints (with quiet zone, +``pad_px``) of the first two ``markers`` overlap."""
-    from dynarray_ros.simulation.camera_renderer import marker_corners_3d
+    from dynarray_ros.vision.marker_pose import marker_object_points
     T_cw = T.compose(rig.base_from_camera).inverse()
     boxes = []
     for name, (R, p) in markers.items():
         size = float(rig.fiducial_mics[name].size or rig.config.fiducials.size) * QUIET_ZONE_FACTOR
-        px = rig.camera.project(T_cw.apply(marker_corners_3d(size) @ R.T + p))
+        px = rig.camera.project(T_cw.apply(marker_object_points(size) @ R.T + p))
         boxes.append((px.min(axis=0) - pad_px, px.max(axis=0) + pad_px))
     (a0, a1), (b0, b1) = boxes[:2]
     return bool(np.all(a0 < b1) and np.all(b0 < a1))

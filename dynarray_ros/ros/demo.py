@@ -58,12 +58,11 @@ def run_core_only(args, config, scenario):
     from dynarray_ros.acoustics.source_localization import SourceLocalizer
     from dynarray_ros.core.microphone import robot_and_wireless
     from dynarray_ros.vision.mic_localization import MicLocalizer
-    from dynarray_ros.vision.mic_tracking import MicrophoneTracker
+    from dynarray_ros.vision.mic_tracking import TrackerSettings
 
     world = SimulatedWorld(scenario, config)
-    channels = {m.name: m.channel for m in config.microphones if m.mount == 'fiducial'}
     mics = MicLocalizer(config, camera=world.camera,
-                        tracker=MicrophoneTracker(mic_timeout_s=CORE_MIC_TIMEOUT_S, channels=channels))
+                        tracker=TrackerSettings(mic_timeout_s=CORE_MIC_TIMEOUT_S))
     loc = SourceLocalizer.from_config(config)
     robot = [(m.name, m.channel, m.position) for m in config.microphones if m.mount == 'robot']
     robot_sigma = 0.005  # the source_localizer node's default robot_mic_sigma, m
