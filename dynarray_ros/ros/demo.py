@@ -56,7 +56,7 @@ def _report(estimate, truth, tolerance):
 def run_core_only(args, config, scenario):
     """Play the scene through the ROS-free core (same data flow as the nodes); return the exit status."""
     from dynarray_ros.acoustics.source_localization import SourceLocalizer
-    from dynarray_ros.core.microphone import robot_and_wireless
+    from dynarray_ros.core.microphone import robot_and_wireless, ROBOT_MIC_SIGMA_M
     from dynarray_ros.vision.mic_localization import MicLocalizer
     from dynarray_ros.vision.mic_tracking import TrackerSettings
 
@@ -65,7 +65,6 @@ def run_core_only(args, config, scenario):
                         tracker=TrackerSettings(mic_timeout_s=CORE_MIC_TIMEOUT_S))
     loc = SourceLocalizer.from_config(config)
     robot = [(m.name, m.channel, m.position) for m in config.microphones if m.mount == 'robot']
-    robot_sigma = 0.005  # the source_localizer node's default robot_mic_sigma, m
     T = config.packet_samples / config.sample_rate
     img_dt = 1.0 / scenario.camera.rate_hz
     next_img, n, path, best = 0.5 * img_dt, 0, [], None
@@ -83,7 +82,7 @@ def run_core_only(args, config, scenario):
         pose = world.base_transform()
         path.append(pose.translation.copy())
         frames = world.render_audio(start, config.packet_samples, pose)
-        known = robot_and_wireless(robot, pose, robot_sigma, mics.known(start).values())
+        known = robot_and_wireless(robot, pose, ROBOT_MIC_SIGMA_M, mics.known(start).values())
         result = loc.process_packet(frames, world.channel_names, start, known)
         if result.used and result.clusters:
             best = result.clusters[0]

@@ -7,7 +7,7 @@ Subscribes ``image_raw`` + ``camera_info`` (sensor-data QoS, so best-effort and 
 connect) and ``odom`` (world<-base); runs the core `MicLocalizer` (detection, marker pose with covariance,
 microphone offset, camera->base->world at the image stamp, tracking); publishes ``microphones``
 (`ros.codecs.microphones`: per microphone seen in an image one sphere stamped with the image stamp, a
-DELETE once it has not been seen for ``mic_timeout``). After every image it has finished (used or
+DELETE once it has not been seen for ``tracker.mic_timeout_s``). After every image it has finished (used or
 skipped) it publishes ``microphones_progress`` (`ros.codecs.progress`) so a fusion node can wait for the
 microphones of a packet's time before using it.
 
@@ -36,7 +36,7 @@ from dynarray_ros.ros.codecs.microphones import lost_marker, microphone_marker
 from dynarray_ros.ros.codecs.odometry import odometry_to_transform
 from dynarray_ros.ros.codecs.progress import progress_header
 from dynarray_ros.ros.codecs.stamps import time_to_ns, time_to_seconds
-from dynarray_ros.ros.node_base import declare_parameters, NodeBase
+from dynarray_ros.ros.node_base import declare_parameters, declare_settings, NodeBase
 from dynarray_ros.ros.node_parameters import MIC_LOCALIZER
 from dynarray_ros.ros.node_runner import run_node
 from dynarray_ros.vision.camera_model import CameraModel
@@ -63,14 +63,10 @@ class MicLocalizerNode(NodeBase):
         self.config = load_array_config(path)
         self.world_frame = self.config.world_frame
         channels = {m.name: m.channel for m in self.config.microphones if m.mount == 'fiducial'}
-        self.localizer = MicLocalizer(
-            self.config,
-            detector=DetectorSettings(camera_gamma=float(gp('camera_gamma').value),
-                                      edge_offset_px=float(gp('edge_offset_px').value)),
-            pose=MarkerPoseSettings(corner_sigma_px=float(gp('corner_sigma_px').value),
-                                    focal_rel_std=float(gp('focal_rel_std').value),
-                                    principal_point_std_px=float(gp('principal_point_std_px').value)),
-            tracker=TrackerSettings(mic_timeout_s=float(gp('mic_timeout').value)))
+        settings = {cls.SECTION: declare_settings(self, cls, self.config).value
+                    for cls in (DetectorSettings, MarkerPoseSettings, TrackerSettings)}
+        self.localizer = MicLocalizer(self.config, detector=settings['detector'],
+                                      pose=settings['marker_pose'], tracker=settings['tracker'])
         self.poses = PoseBuffer(tolerance_s=float(gp('odom_tolerance').value))
         self._camera, self._camera_key = None, None
         self._queue = ImageWorkQueue()
@@ -261,7 +257,7 @@ class MicLocalizerNode(NodeBase):
             if ev.kind == 'lost' and channel is not None:
                 out.markers.append(lost_marker(ev.name, channel, self.world_frame, stamp))
                 self.diag.count('microphones lost')
-                self.get_logger().info(f'microphone {ev.name} lost (not seen for mic_timeout)')
+                self.get_logger().info(f'microphone {ev.name} lost (not seen for tracker.mic_timeout_s)')
             elif ev.kind in ('new', 'moved'):
                 self.diag.count(f'microphones {ev.kind}')
                 self.get_logger().info(f'microphone {ev.name}: {ev.kind}')
@@ -270,7 +266,7 @@ class MicLocalizerNode(NodeBase):
         self.diag.set_value('microphones located', ', '.join(sorted(self.localizer.tracker.tracks)) or 'none')
 
     def _expire(self, stamp):
-        """No images for mic_timeout (by the odometry's stamps): lose the stale tracks, send DELETEs."""
+        """No images for ``tracker.mic_timeout_s`` (odometry stamps): lose the stale tracks, send DELETEs."""
         self._expiry_queued = False
         self.localizer.tracker.expire(stamp)
         out = MarkerArray()

@@ -4,9 +4,12 @@
 The parameter tables of the fusion and microphone-localizer nodes: name, default, meaning, range.
 
 Each node declares its table with ``node_base.declare_parameters``; ``read_only`` parameters are read once
-at start-up, the others may be changed while the node runs (read where they are used).
+at start-up, the others may be changed while the node runs (read where they are used).  The tunables of the
+core stages are not listed here: each node declares them from their settings dataclasses
+(``node_base.declare_settings``) as ``<section>.<field>``.
 """
 
+from dynarray_ros.core.microphone import ROBOT_MIC_SIGMA_M
 from dynarray_ros.ros.node_base import ParameterSpec as P
 
 #: the ``evidence_intensity`` values (`ros.codecs.evidence_grid.INTENSITY_MODES`), listed for the text
@@ -26,13 +29,10 @@ SOURCE_LOCALIZER = (
     P('mic_wait', 2.0, 'When `microphones_progress` has a publisher, a packet waits until the images up to '
       'its stamp are processed, as long as that progress last advanced less than this wall time ago (s).',
       0.0, 60.0),
-    P('robot_mic_sigma', 0.005, 'Position uncertainty of robot-mounted microphones (m).', 0.0, 1.0),
+    P('robot_mic_sigma', ROBOT_MIC_SIGMA_M, 'Position uncertainty of robot-mounted microphones (m).', 0.0, 1.0),
     P('min_log_likelihood', 0.0, 'Acceptance threshold on the best cluster\'s combined log-likelihood L_c '
-      'before `source` is published.', -1e9, 1e12),
-    P('cluster_fraction', 0.9, 'Cells below this fraction of the maximum are discarded before clustering.',
-      0.0, 1.0, True),
-    P('forgetting', 0.0, 'Per-update decay of the log-odds towards 0 (0: keep everything; for moving '
-      'sources).', 0.0, 0.999, True),
+      'before `source` is published (`extraction.min_log_likelihood` instead leaves clusters below it out '
+      'of `sources` as well).', -1e9, 1e12),
     P('evidence_period', 1.0, 'Minimum stamp time between two `evidence_grid` clouds (s).', 0.0, 3600.0),
     P('evidence_threshold', 0.6, 'Cells with a probability above this go into `evidence_grid`.', 0.0, 1.0),
     P('queue_size', 2000, 'Packets buffered between the subscription and the worker; beyond this the oldest '
@@ -52,11 +52,9 @@ SOURCE_LOCALIZER = (
 
 MIC_LOCALIZER = (
     P('array_file', '', 'Array description YAML; empty: the installed config/array.yaml.', read_only=True),
-    P('mic_timeout', 2.0, 'A microphone not seen for this long is lost and deleted (s).', 0.01, 3600.0, True),
     P('odom_tolerance', 0.1, 'An image stamp may lie this far outside the buffered odometry and still take '
       'the nearest pose (s).', 0.0, 10.0, True),
     P('odom_wait', 1.0, 'Wall time an image waits for odometry covering its stamp (s).', 0.0, 30.0),
-    P('corner_sigma_px', 0.3, 'Marker corner noise assumed for the pose covariance (px).', 0.01, 20.0, True),
     P('queue_size', 100, 'Images waiting for processing; beyond this the oldest is dropped and counted.',
       1, 1000),
     P('max_image_lag', 0.0, 'An image that waited longer than this for the worker (wall s) is skipped, '
@@ -66,12 +64,4 @@ MIC_LOCALIZER = (
     P('diagnostics_period', 1.0, 'Wall time between two /diagnostics messages (s).', 0.05, 60.0, True),
     P('warning_period', 5.0, 'A warning of one kind is logged at most this often (wall s); the number '
       'suppressed in between is given with the next one.', 0.0, 3600.0),
-    P('camera_gamma', 1.0, 'Encoding gamma of the camera, undone before the corner fits; a Bayer image\'s '
-      'raw samples are linearized with it (1: linear, 2.2: sRGB-like).', 0.2, 5.0, True),
-    P('edge_offset_px', 0.0, 'Outward correction of the detected marker sides (px), as printed by '
-      '`calibrate_camera refine-focal --fit-edge-offset`.', -3.0, 3.0, True),
-    P('focal_rel_std', 0.002, 'One-sigma relative focal-length uncertainty of the calibration (0.002 = '
-      '0.2 %), added to the position covariance.', 0.0, 0.5, True),
-    P('principal_point_std_px', 0.5, 'One-sigma principal-point uncertainty of the calibration (px), added '
-      'to the position covariance.', 0.0, 200.0, True),
 )

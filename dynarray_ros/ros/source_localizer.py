@@ -39,7 +39,7 @@ from dynarray_ros.acoustics.evidence_autosave import EvidenceAutosave
 from dynarray_ros.acoustics.geometry_monitor import FAILED, GeometryMonitor
 from dynarray_ros.acoustics.image_progress import ImageProgress
 from dynarray_ros.acoustics.packet_queue import PacketQueue, QueuedPacket
-from dynarray_ros.acoustics.source_localization import SourceLocalizer
+from dynarray_ros.acoustics.source_localization import SETTINGS_CLASSES, SourceLocalizer
 from dynarray_ros.acoustics.wireless_microphones import BAD, WirelessMicrophoneStore
 from dynarray_ros.audio.packet_intake import PacketIntake
 from dynarray_ros.audio.stream_health import AudioStreamMonitor
@@ -55,7 +55,7 @@ from dynarray_ros.ros.codecs.odometry import odometry_to_transform
 from dynarray_ros.ros.codecs.progress import promises_microphones
 from dynarray_ros.ros.codecs.sources import point_stamped, sources_marker_array
 from dynarray_ros.ros.codecs.stamps import time_to_ns, time_to_seconds
-from dynarray_ros.ros.node_base import declare_parameters, NodeBase
+from dynarray_ros.ros.node_base import declare_parameters, declare_settings, NodeBase
 from dynarray_ros.ros.node_parameters import SOURCE_LOCALIZER
 from dynarray_ros.ros.node_runner import run_node
 
@@ -80,9 +80,9 @@ class SourceLocalizerNode(NodeBase):
         path = gp('array_file').value or str(default_array_file())
         try:
             self.config = load_array_config(path)
-            self.localizer = SourceLocalizer.from_config(self.config, tuning={
-                'evidence': {'forgetting': float(gp('forgetting').value)},
-                'extraction': {'cluster_fraction': float(gp('cluster_fraction').value)}})
+            settings = {name: declare_settings(self, cls, self.config).value
+                        for name, cls in SETTINGS_CLASSES.items()}
+            self.localizer = SourceLocalizer.from_config(self.config, **settings)
         except (ArrayConfigError, GridTooLargeError) as exc:
             what = 'array file' if isinstance(exc, ArrayConfigError) else 'grid'
             self.get_logger().fatal(f'{what} refused: {exc}')
