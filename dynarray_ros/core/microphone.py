@@ -14,6 +14,9 @@ from typing import Dict, Iterable, Sequence, Tuple
 
 import numpy as np
 
+#: position uncertainty of a robot-mounted microphone, m: the mount's machining and calibration tolerance
+ROBOT_MIC_SIGMA_M = 0.005
+
 
 @dataclass(frozen=True, eq=False)
 class KnownMicrophone:

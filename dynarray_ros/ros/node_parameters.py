@@ -29,7 +29,8 @@ SOURCE_LOCALIZER = (
     P('mic_wait', 2.0, 'When `microphones_progress` has a publisher, a packet waits until the images up to '
       'its stamp are processed, as long as that progress last advanced less than this wall time ago (s).',
       0.0, 60.0),
-    P('robot_mic_sigma', ROBOT_MIC_SIGMA_M, 'Position uncertainty of robot-mounted microphones (m).', 0.0, 1.0),
+    P('robot_mic_sigma', ROBOT_MIC_SIGMA_M, 'Position uncertainty of robot-mounted microphones (m).',
+      0.0, 1.0),
     P('min_log_likelihood', 0.0, 'Acceptance threshold on the best cluster\'s combined log-likelihood L_c '
       'before `source` is published (`extraction.min_log_likelihood` instead leaves clusters below it out '
       'of `sources` as well).', -1e9, 1e12),
