@@ -95,8 +95,13 @@ class Monitor:
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import PointCloud2
 
+        from dynarray_ros.ros.codecs.diagnostics import diagnostic_values
+        from dynarray_ros.ros.codecs.stamps import time_to_ns
+
         rclpy.init()
         self.rclpy = rclpy
+        self.time_to_ns = time_to_ns
+        self.diagnostic_values = diagnostic_values
         self.node = rclpy.create_node('soak_monitor')
         self.lock = threading.Lock()
         self.audio_wall = {}        # stamp ns -> monotonic receive time
@@ -127,13 +132,9 @@ class Monitor:
                     return
                 raise
 
-    @staticmethod
-    def _ns(stamp):
-        return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
-
     def _on_audio(self, msg):
         now = time.monotonic()
-        ns = self._ns(msg.header.stamp)
+        ns = self.time_to_ns(msg.header.stamp)
         with self.lock:
             self.n_audio += 1
             # keyed by microsecond: the fusion node's stamps pass through float seconds (0.2 us resolution)
@@ -150,7 +151,7 @@ class Monitor:
     def _on_source(self, msg):
         now = time.monotonic()
         with self.lock:
-            us = (self._ns(msg.header.stamp) + 500) // 1000
+            us = (self.time_to_ns(msg.header.stamp) + 500) // 1000
             t = next((self.audio_wall[k] for k in (us, us - 1, us + 1) if k in self.audio_wall), None)
             if t is None:
                 self.unmatched_sources += 1
@@ -162,7 +163,7 @@ class Monitor:
     def _on_diag(self, msg):
         with self.lock:
             for st in msg.status:
-                self.diag[st.name] = ({kv.key: kv.value for kv in st.values}, st.message, time.monotonic())
+                self.diag[st.name] = (self.diagnostic_values(st), st.message, time.monotonic())
 
     def values(self, node):
         """Latest /diagnostics key/values of ``node`` (by its status name suffix)."""

@@ -25,14 +25,12 @@ from dynarray_ros.evaluation.evidence_picture import evidence_from_cells
 from dynarray_ros.ros.codecs.diagnostics import diagnostic_values
 from dynarray_ros.ros.codecs.evidence_grid import cloud_fields
 from dynarray_ros.ros.codecs.microphones import marker_array_to_microphones
+from dynarray_ros.ros.codecs.odometry import odometry_to_transform
+from dynarray_ros.ros.codecs.sources import point_stamped_to_position
 from dynarray_ros.ros.codecs.stamps import ConversionError
 
 # the robot path keeps a pose only when it is this far (m) from the last one kept: enough for a picture
 PATH_STEP_M = 0.02
-
-
-def _xyz(point):
-    return np.array([point.x, point.y, point.z])
 
 
 class DemoMonitor(Node):
@@ -57,11 +55,17 @@ class DemoMonitor(Node):
         self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 50)
 
     def _on_source(self, msg):
-        self.source = _xyz(msg.point)
+        try:
+            _, self.source = point_stamped_to_position(msg)
+        except ConversionError:
+            return  # a malformed estimate is neither shown nor counted
         self.n_source += 1
 
     def _on_truth(self, msg):
-        self.truth = _xyz(msg.point)
+        try:
+            _, self.truth = point_stamped_to_position(msg)
+        except ConversionError:
+            return
 
     def _on_microphones(self, msg):
         try:
@@ -72,9 +76,13 @@ class DemoMonitor(Node):
             self.wireless[name] = position
 
     def _on_odom(self, msg):
-        p = msg.pose.pose.position
-        if not self.path or np.hypot(p.x - self.path[-1][0], p.y - self.path[-1][1]) > PATH_STEP_M:
-            self.path.append((p.x, p.y, 0.0))
+        try:
+            _, pose = odometry_to_transform(msg)
+        except ConversionError:
+            return
+        x, y = (float(v) for v in pose.translation[:2])
+        if not self.path or np.hypot(x - self.path[-1][0], y - self.path[-1][1]) > PATH_STEP_M:
+            self.path.append((x, y, 0.0))
 
     def _on_evidence(self, msg):
         self.evidence = msg

@@ -18,16 +18,17 @@ from visualization_msgs.msg import Marker  # noqa: E402
 
 from dynarray_ros.audio.audio_packet import AudioPacketError  # noqa: E402
 from dynarray_ros.core.diagnostics import Diagnostics, WARN  # noqa: E402
-from dynarray_ros.core.geometry import quaternion_to_matrix  # noqa: E402
+from dynarray_ros.core.geometry import quaternion_to_matrix, Transform  # noqa: E402
 from dynarray_ros.ros.codecs.audio import audio_to_pointcloud2, names_of, pointcloud2_to_audio  # noqa: E402
-from dynarray_ros.ros.codecs.camera_info import camera_info_to_dict  # noqa: E402
+from dynarray_ros.ros.codecs.camera_info import camera_info_to_dict, camera_to_camera_info  # noqa: E402
 from dynarray_ros.ros.codecs.diagnostics import diagnostic_array, diagnostic_values  # noqa: E402
 from dynarray_ros.ros.codecs.evidence_grid import cloud_fields, evidence_cloud  # noqa: E402
-from dynarray_ros.ros.codecs.image import image_to_gray  # noqa: E402
+from dynarray_ros.ros.codecs.image import image_to_gray, pixels_to_image  # noqa: E402
 from dynarray_ros.ros.codecs.microphones import (  # noqa: E402
     marker_array_to_microphones, microphones_marker_array)
-from dynarray_ros.ros.codecs.odometry import odometry_to_transform  # noqa: E402
-from dynarray_ros.ros.codecs.sources import sources_marker_array  # noqa: E402
+from dynarray_ros.ros.codecs.odometry import odometry_to_transform, transform_to_odometry  # noqa: E402
+from dynarray_ros.ros.codecs.sources import (  # noqa: E402
+    point_stamped, point_stamped_to_position, sources_marker_array)
 from dynarray_ros.ros.codecs.stamps import (  # noqa: E402
     ConversionError, ns_to_time, seconds_to_time, time_to_ns, time_to_seconds)
 from dynarray_ros.vision.camera_model import CameraModel, CameraModelError  # noqa: E402
@@ -176,6 +177,36 @@ def test_bad_image_raises_encoding_error(case):
         image_to_gray(msg)
 
 
+@pytest.mark.parametrize('encoding', ['mono8', 'bayer_rggb8', 'bayer_grbg8', 'bgr8', 'rgb8'])
+def test_image_round_trip_gives_back_the_pixels(encoding):
+    rng = np.random.default_rng(5)
+    shape = (12, 16, 3) if encoding in ('bgr8', 'rgb8') else (12, 16)
+    pixels = rng.integers(0, 256, shape, dtype=np.uint8)
+    msg = pixels_to_image(pixels, encoding, 'camera_optical', 1765000000.5)
+    assert (msg.width, msg.height, msg.encoding, msg.header.frame_id) == (16, 12, encoding, 'camera_optical')
+    assert time_to_ns(msg.header.stamp) == 1765000000_500_000_000
+    d = image_to_gray(msg)
+    if encoding == 'mono8':
+        np.testing.assert_array_equal(d.gray, pixels)
+    elif encoding.startswith('bayer_'):
+        assert d.bayer_pattern == encoding[len('bayer_'):-1]
+        np.testing.assert_array_equal(d.mosaic, pixels)
+    else:
+        np.testing.assert_array_equal(d.color_bgr, pixels)  # rgb8 is written in RGB order, read back as BGR
+
+
+def test_camera_info_round_trip_gives_back_the_model():
+    camera = CameraModel(640, 480, np.array([[500.0, 0.0, 319.5], [0.0, 510.0, 239.5], [0.0, 0.0, 1.0]]),
+                         D=[0.1, -0.05, 0.001, -0.002, 0.01], frame_id='camera_optical')
+    d = camera_info_to_dict(camera_to_camera_info(camera, 12_000_000_005))
+    assert d.pop('stamp_ns') == 12_000_000_005
+    assert d == camera.to_camera_info_dict()
+    back = CameraModel.from_camera_info(d)
+    np.testing.assert_array_equal(back.K, camera.K)
+    np.testing.assert_array_equal(back.D, camera.D)
+    assert (back.width, back.height, back.distortion_model) == (640, 480, 'plumb_bob')
+
+
 def test_camera_info_dict_builds_the_model_and_bad_info_is_refused():
     info = CameraInfo(width=640, height=480, distortion_model='plumb_bob')
     info.k = [500.0, 0.0, 319.5, 0.0, 510.0, 239.5, 0.0, 0.0, 1.0]
@@ -236,6 +267,21 @@ def test_bad_odometry_raises_conversion_error(case, message):
         odometry_to_transform(msg)
 
 
+def test_odometry_round_trip_gives_back_the_pose():
+    yaw = 2.5
+    pose = Transform.from_pose([1.5, -0.25, 0.0], [0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)])
+    variances = (1e-6, 2e-6, 1e-9, 1e-9, 1e-9, 3e-6)
+    msg = transform_to_odometry(pose, 0.3, -0.2, 'odom', 'base_link', 100.25, variances)
+    assert (msg.header.frame_id, msg.child_frame_id) == ('odom', 'base_link')
+    assert (msg.twist.twist.linear.x, msg.twist.twist.angular.z) == (0.3, -0.2)
+    np.testing.assert_array_equal(np.diag(np.reshape(msg.pose.covariance, (6, 6))), variances)
+    stamp, back = odometry_to_transform(msg)
+    assert stamp == 100_250_000_000
+    np.testing.assert_array_equal(back.translation, pose.translation)
+    np.testing.assert_allclose(back.rotation, pose.rotation, atol=1e-15)
+    assert not np.any(transform_to_odometry(pose, 0.0, 0.0, 'odom', 'base_link', 0).pose.covariance)
+
+
 def test_slightly_non_unit_odometry_quaternion_is_normalised():
     msg = _odom(yaw=1.0)
     msg.pose.pose.orientation.w *= 1.001
@@ -276,6 +322,16 @@ def test_sources_markers_clear_then_label_each_cluster():
     spheres = [m for m in msg.markers if m.type == Marker.SPHERE]
     assert [m.pose.position.x for m in spheres] == [1.0, -1.0]
     assert len({(m.ns, m.id) for m in msg.markers[1:]}) == 4
+
+
+def test_point_stamped_round_trip_and_non_finite_refused():
+    msg = point_stamped([1.25, -0.5, 0.75], 'odom', 7_000_000_003)
+    assert msg.header.frame_id == 'odom'
+    stamp, position = point_stamped_to_position(msg)
+    assert stamp == 7_000_000_003 and position.tolist() == [1.25, -0.5, 0.75]
+    msg.point.z = math.inf
+    with pytest.raises(ConversionError, match='not finite'):
+        point_stamped_to_position(msg)
 
 
 def test_evidence_cloud_round_trip():

@@ -26,11 +26,14 @@ from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
 from dynarray_ros.core.array_config import load_array_config  # noqa: E402
 from dynarray_ros.ros.codecs.audio import audio_to_pointcloud2  # noqa: E402
+from dynarray_ros.ros.codecs.camera_info import camera_to_camera_info  # noqa: E402
 from dynarray_ros.ros.codecs.diagnostics import diagnostic_values  # noqa: E402
+from dynarray_ros.ros.codecs.image import pixels_to_image  # noqa: E402
 from dynarray_ros.ros.codecs.microphones import microphones_marker_array  # noqa: E402
+from dynarray_ros.ros.codecs.odometry import transform_to_odometry  # noqa: E402
 from dynarray_ros.ros.codecs.stamps import (  # noqa: E402
     ns_to_time, seconds_to_time, time_to_ns, time_to_seconds)
-from dynarray_ros.ros.simulated_sensors import camera_info_msg, image_msg, odometry_msg  # noqa: E402
+from dynarray_ros.ros.simulated_sensors import ODOMETRY_POSE_VARIANCES  # noqa: E402
 from dynarray_ros.simulation.simulation_scenario import (default_scenario_file, load_scenario,  # noqa: E402
                                                          SimulatedWorld)
 
@@ -70,7 +73,8 @@ class Diag:
 def _publish_odom(pub, world, stamps):
     cfg = world.config
     for t in stamps:
-        pub.publish(odometry_msg(t, cfg.world_frame, cfg.base_frame, world.base_transform(), 0.0, 0.0))
+        pub.publish(transform_to_odometry(world.base_transform(), 0.0, 0.0, cfg.world_frame, cfg.base_frame,
+                                          t, ODOMETRY_POSE_VARIANCES))
 
 
 def test_source_localizer_survives_bad_audio(ros_process, ros_node, world):
@@ -160,7 +164,7 @@ def test_source_localizer_survives_bad_audio(ros_process, ros_node, world):
 
 def _image(world, stamp, encoding='mono8'):
     res = world.render_image()
-    return image_msg(stamp, world.config.camera.frame, res.gray, encoding)
+    return pixels_to_image(res.gray, encoding, world.config.camera.frame, stamp)
 
 
 def test_mic_localizer_survives_bad_images_and_missing_camera_info(ros_process, ros_node, world):
@@ -185,7 +189,7 @@ def test_mic_localizer_survives_bad_images_and_missing_camera_info(ros_process, 
     # an image before any camera_info: counted, held until the camera_info comes
     pub_img.publish(_image(world, T0 + 1.0))
     assert spin_until(lambda: diag.count('mic_localizer', 'images without camera_info') == 1, 20.0)
-    info = camera_info_msg(T0 + 1.0, world.camera)
+    info = camera_to_camera_info(world.camera, T0 + 1.0)
     pub_info.publish(info)
     assert spin_until(lambda: seen(T0 + 1.0) == {'wireless_a', 'wireless_b'}, 20.0)
     pub_img.publish(_image(world, T0 + 2.0))
@@ -197,7 +201,7 @@ def test_mic_localizer_survives_bad_images_and_missing_camera_info(ros_process, 
     short = _image(world, T0 + 3.5)
     short.data = bytes(short.data[:1000])
     pub_img.publish(short)
-    zero_k = camera_info_msg(T0 + 3.6, world.camera)
+    zero_k = camera_to_camera_info(world.camera, T0 + 3.6)
     zero_k.k = [0.0] * 9
     pub_info.publish(zero_k)
     assert spin_until(lambda: diag.count('mic_localizer', 'bad images') == 2

@@ -34,9 +34,12 @@ from conftest import call_service, DOMAIN_ID, format_param, installed_exe, NodeP
 from dynarray_ros.core.array_config import load_array_config  # noqa: E402
 from dynarray_ros.ros.codecs.audio import audio_to_pointcloud2  # noqa: E402
 from dynarray_ros.ros.codecs.diagnostics import diagnostic_values  # noqa: E402
+from dynarray_ros.ros.codecs.camera_info import camera_to_camera_info  # noqa: E402
+from dynarray_ros.ros.codecs.image import pixels_to_image  # noqa: E402
 from dynarray_ros.ros.codecs.microphones import microphones_marker_array  # noqa: E402
+from dynarray_ros.ros.codecs.odometry import transform_to_odometry  # noqa: E402
 from dynarray_ros.ros.codecs.stamps import seconds_to_time, time_to_ns, time_to_seconds  # noqa: E402
-from dynarray_ros.ros.simulated_sensors import camera_info_msg, image_msg, odometry_msg  # noqa: E402
+from dynarray_ros.ros.simulated_sensors import ODOMETRY_POSE_VARIANCES  # noqa: E402
 from dynarray_ros.simulation.simulation_scenario import (default_scenario_file, load_scenario,  # noqa: E402
                                                          SimulatedWorld)
 
@@ -157,8 +160,9 @@ class Rig:
 
     def odom(self, t0, t1, pub=None, step=0.05):
         for t in np.arange(t0, t1, step):
-            (pub or self.pub_odom).publish(odometry_msg(t, self.cfg.world_frame, self.cfg.base_frame,
-                                                        self.world.base_transform(), 0.0, 0.0))
+            (pub or self.pub_odom).publish(transform_to_odometry(
+                self.world.base_transform(), 0.0, 0.0, self.cfg.world_frame, self.cfg.base_frame, t,
+                ODOMETRY_POSE_VARIANCES))
 
     def microphones(self, stamp, positions=None):
         located = [(w.name, w.channel, w.position if positions is None else positions[w.name], 0.01, stamp)
@@ -353,7 +357,8 @@ def test_gap_and_sample_rate_mismatch(rig):
 
 # ------------------------------------------------------------------------------------------ odometry
 def _odom_msg(r, t):
-    return odometry_msg(t, r.cfg.world_frame, r.cfg.base_frame, r.world.base_transform(), 0.0, 0.0)
+    return transform_to_odometry(r.world.base_transform(), 0.0, 0.0, r.cfg.world_frame, r.cfg.base_frame, t,
+                                 ODOMETRY_POSE_VARIANCES)
 
 
 def _odom_nan(r, t):
@@ -476,7 +481,8 @@ def test_geometry_report(rig, kind):
 
 # ------------------------------------------------------------------------------------------ images
 def _image(r, t, gray=None):
-    return image_msg(t, r.cfg.camera.frame, r.world.render_image().gray if gray is None else gray, 'mono8')
+    pixels = r.world.render_image().gray if gray is None else gray
+    return pixels_to_image(pixels, 'mono8', r.cfg.camera.frame, t)
 
 
 def _marker_patch(marker_id, side):
@@ -522,13 +528,13 @@ def _truncated_image(r, t):
 
 
 def _zero_k(r, t):
-    info = camera_info_msg(t, r.world.camera)
+    info = camera_to_camera_info(r.world.camera, t)
     info.k = [0.0] * 9
     return [info, _image(r, t + 0.01)]
 
 
 def _unknown_model(r, t):
-    info = camera_info_msg(t, r.world.camera)
+    info = camera_to_camera_info(r.world.camera, t)
     info.distortion_model = 'fisheye_of_the_future'
     info.d = [0.1, 0.2, 0.3]
     return [info, _image(r, t + 0.01)]
@@ -565,7 +571,7 @@ def _seen(r, t):
 def _ensure_camera_info(r):
     if getattr(r, '_info_sent', False):
         return
-    r.pub_info.publish(camera_info_msg(r.image_t - 0.1, r.world.camera))
+    r.pub_info.publish(camera_to_camera_info(r.world.camera, r.image_t - 0.1))
     r._info_sent = True
     r.spin(0.2)
 

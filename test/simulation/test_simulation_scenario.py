@@ -271,8 +271,7 @@ def test_core_only_demo_localizes_the_source_on_a_short_tour(tmp_path):
 def test_bayer_camera_publishes_its_raw_mosaic_and_the_localizer_uses_it(encoding):
     """A ``bayer_*8`` scenario camera sends the raw mosaic, which mic_localizer refines corners on."""
     from dynarray_ros.core.array_config import load_array_config
-    from dynarray_ros.ros.codecs.image import image_to_gray
-    from dynarray_ros.ros.simulated_sensors import image_msg
+    from dynarray_ros.ros.codecs.image import image_to_gray, pixels_to_image
     from dynarray_ros.simulation.simulation_scenario import SimulatedWorld
     from dynarray_ros.vision.mic_localization import MicLocalizer
     cfg = load_array_config(ROOT / 'config' / 'array.yaml')
@@ -283,7 +282,7 @@ def test_bayer_camera_publishes_its_raw_mosaic_and_the_localizer_uses_it(encodin
     w.robot.x, w.robot.y, w.robot.yaw = float(stop.position[0]), float(stop.position[1]), float(stop.yaw)
     res = w.render_image()
     assert res.bayer is not None and res.bayer.shape == (w.camera.height, w.camera.width)
-    decoded = image_to_gray(image_msg(0.0, cfg.camera.frame, res.bayer, encoding))
+    decoded = image_to_gray(pixels_to_image(res.bayer, encoding, cfg.camera.frame, 0.0))
     assert decoded.bayer_pattern == encoding[len('bayer_'):-1]
     np.testing.assert_array_equal(decoded.mosaic, res.bayer)
     loc = MicLocalizer(cfg, w.camera)

@@ -1,8 +1,24 @@
 # Copyright 2026 dynarray_ros developers
 # Licensed under the Apache License, Version 2.0
-"""The ``camera_info`` (sensor_msgs/CameraInfo): read into the plain dict ``CameraModel`` takes."""
+"""The ``camera_info`` (sensor_msgs/CameraInfo): built from a camera model, read into a plain dict."""
 
-from dynarray_ros.ros.codecs.stamps import time_to_ns
+from sensor_msgs.msg import CameraInfo
+
+from dynarray_ros.ros.codecs.stamps import header, time_to_ns
+
+
+def camera_to_camera_info(camera, stamp) -> CameraInfo:
+    """
+    Build a ``sensor_msgs/CameraInfo`` of a ``vision.camera_model.CameraModel``.
+
+    The values are those of ``camera.to_camera_info_dict()`` (size px, ``k``, ``d``, ``r``, ``p``, the
+    distortion model and the optical frame); ``stamp`` (Time, int ns or float s) is the image's.
+    """
+    d = camera.to_camera_info_dict()
+    return CameraInfo(header=header(stamp, d['frame_id']), width=int(d['width']), height=int(d['height']),
+                      distortion_model=d['distortion_model'], d=[float(v) for v in d['d']],
+                      k=[float(v) for v in d['k']], r=[float(v) for v in d['r']],
+                      p=[float(v) for v in d['p']])
 
 
 def camera_info_to_dict(msg) -> dict:

@@ -1,8 +1,36 @@
 # Copyright 2026 dynarray_ros developers
 # Licensed under the Apache License, Version 2.0
-"""The camera ``image_raw`` (sensor_msgs/Image): decoded to grey and colour by ``vision.image_encoding``."""
+"""The camera ``image_raw`` (sensor_msgs/Image): built from pixels, decoded by ``vision.image_encoding``."""
 
+import numpy as np
+from sensor_msgs.msg import Image
+
+from dynarray_ros.ros.codecs.stamps import header
 from dynarray_ros.vision.image_encoding import decode_image, DecodedImage
+
+
+def pixels_to_image(pixels, encoding: str, frame_id: str, stamp) -> Image:
+    """
+    Build a ``sensor_msgs/Image`` of pixels already in the layout of ``encoding``, rows unpadded.
+
+    Parameters
+    ----------
+    pixels : ndarray, shape (h, w) or (h, w, 3), uint8
+        (h, w) for one-byte encodings (mono8, the raw mosaic of bayer_*8); (h, w, 3) BGR for bgr8, and
+        for rgb8, whose channels are written in RGB order.
+    encoding : str
+        The message's encoding.
+    frame_id : str
+        The camera's optical frame.
+    stamp : Time, int ns or float s
+        Exposure time.
+
+    """
+    img = np.ascontiguousarray(pixels, dtype=np.uint8)
+    if encoding == 'rgb8':
+        img = np.ascontiguousarray(img[:, :, ::-1])
+    return Image(header=header(stamp, frame_id), height=int(img.shape[0]), width=int(img.shape[1]),
+                 encoding=encoding, is_bigendian=0, step=int(img.strides[0]), data=img.tobytes())
 
 
 def image_to_gray(msg, demosaic_method: str = 'edge_aware') -> DecodedImage:

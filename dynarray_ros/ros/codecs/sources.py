@@ -3,13 +3,14 @@
 """The fusion node's outputs ``sources`` (visualization_msgs/MarkerArray) and ``source`` (PointStamped)."""
 
 import math
-from typing import Sequence
+from typing import Sequence, Tuple
 
 from geometry_msgs.msg import Point, PointStamped
+import numpy as np
 from visualization_msgs.msg import Marker, MarkerArray
 
 from dynarray_ros.ros.codecs.markers import color, sphere_marker
-from dynarray_ros.ros.codecs.stamps import header
+from dynarray_ros.ros.codecs.stamps import ConversionError, header, time_to_ns
 
 #: colours (r, g, b, a) of the best cluster and of the others
 BEST_RGBA = (1.0, 0.1, 0.1, 0.9)
@@ -50,3 +51,16 @@ def point_stamped(position, frame_id: str, stamp) -> PointStamped:
     """Build a ``geometry_msgs/PointStamped`` at ``position`` (3,) m (the ``source`` topic)."""
     x, y, z = (float(v) for v in position)
     return PointStamped(header=header(stamp, frame_id), point=Point(x=x, y=y, z=z))
+
+
+def point_stamped_to_position(msg: PointStamped) -> Tuple[int, np.ndarray]:
+    """
+    Read a ``geometry_msgs/PointStamped``: ``(stamp_ns, position (3,) m in the header frame)``.
+
+    Raises :class:`ConversionError` for a non-finite position.
+    """
+    p = msg.point
+    position = np.array([p.x, p.y, p.z], dtype=float)
+    if not np.all(np.isfinite(position)):
+        raise ConversionError(f'point is not finite: {position.tolist()}')
+    return time_to_ns(msg.header.stamp), position
