@@ -19,9 +19,9 @@ import numpy as np
 
 from dynarray_ros.acoustics.source_extraction import ExtractionSettings
 from dynarray_ros.acoustics.source_localization import SourceLocalizer
-from dynarray_ros.evaluation.experiments import bearing, CameraRig, robot_pose, VARIANTS
+from dynarray_ros.evaluation.experiments import bearing, CameraRig, VARIANTS
 from dynarray_ros.evaluation.scenes import (DEFAULT_GRID, EvaluationScene, location_packets, random_scene,
-                                            scene_room, scene_signal)
+                                            robot_pose, scene_room, scene_signal)
 from dynarray_ros.evaluation.sound_levels import build_acoustics, Levels
 from dynarray_ros.vision.discovery import DiscoveryController
 
@@ -225,19 +225,17 @@ def _discovered(rig, trial, out):
     return t_end + DRIVE_TO_FIRST_LOCATION_S
 
 
-def _camera_known(rig, trial, k, stamps, robot_known, t_offset):
+def _camera_known(rig, trial, k, stamps, t_offset):
     """Microphones known at each packet of location ``k`` with the camera's wireless ones: list of dicts."""
-    x, y, yaw = trial.scene.robot_poses[k]
-    T = robot_pose(x, y, yaw)
+    scene = trial.scene
+    T = scene.robot_pose(k)
     img_t = stamps[0] + t_offset
     out = []
     for s in stamps:
         while img_t <= s + t_offset:
             rig.observe(T, trial.markers, img_t)
             img_t += IMAGE_PERIOD_S
-        kn = dict(robot_known)
-        kn.update(rig.known(s + t_offset))
-        out.append(kn)
+        out.append(scene.known_with_wireless(k, rig.known(s + t_offset).values()))
     return out
 
 
@@ -291,7 +289,7 @@ def run_discovery_trial(trial, config, variants=VARIANTS, grid=DEFAULT_GRID, lev
         camera_known = []
         if rig is not None:
             tc = time.perf_counter()
-            camera_known = _camera_known(rig, trial, k, stamps, known['robot_only'], t_offset)
+            camera_known = _camera_known(rig, trial, k, stamps, t_offset)
             timings['camera'] += time.perf_counter() - tc
         tl = time.perf_counter()
         for v in configs:

@@ -147,12 +147,6 @@ class CameraRig:
         return self.localizer.known(stamp)
 
 
-def robot_pose(x, y, yaw):
-    """``world <- base`` transform of a robot at ``x``, ``y`` (m) heading ``yaw`` (rad) on the floor."""
-    c, s = math.cos(yaw), math.sin(yaw)
-    return Transform(np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]), np.array([x, y, 0.0]))
-
-
 def markers_overlap(rig, T, markers, pad_px=12.0):
     """Whether the image footprints (with quiet zone, +``pad_px``) of the first two ``markers`` overlap."""
     from dynarray_ros.simulation.camera_renderer import marker_corners_3d

@@ -31,8 +31,8 @@ from dynarray_ros.acoustics.source_localization import SourceLocalizer
 from dynarray_ros.acoustics.source_refinement import refine_sources
 from dynarray_ros.core.microphone import KnownMicrophone
 from dynarray_ros.core.spatial_grid import GridSpec
-from dynarray_ros.evaluation.experiments import CameraRig, markers_overlap, robot_pose, VARIANTS
-from dynarray_ros.evaluation.scenes import DEFAULT_GRID, draw_room, room_origin
+from dynarray_ros.evaluation.experiments import CameraRig, markers_overlap, VARIANTS
+from dynarray_ros.evaluation.scenes import DEFAULT_GRID, draw_room, robot_pose, room_origin
 from dynarray_ros.evaluation.sound_levels import build_acoustics, Levels
 from dynarray_ros.simulation.room_acoustics import ShoeboxRoom
 from dynarray_ros.simulation.source_signals import source_signal

@@ -48,6 +48,12 @@ def room_origin(room_dimensions):
     return np.array([-room_dimensions[0] / 2, -room_dimensions[1] / 2, 0.0])
 
 
+def robot_pose(x, y, yaw):
+    """``world <- base`` transform of a robot at ``x``, ``y`` (m) heading ``yaw`` (rad) on the floor."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    return Transform(np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]), np.array([x, y, 0.0]))
+
+
 def draw_room(rng, rt60_range):
     """Room size (3,) m and RT60 (s, uniform in ``rt60_range``) drawn from ``rng``, in that order."""
     dims = np.array([rng.uniform(*ROOM_LENGTH_RANGE), rng.uniform(*ROOM_LENGTH_RANGE),
@@ -144,10 +150,7 @@ class EvaluationScene:
 
     def base_to_world(self, k, points_base):
         """Map base-frame points (n, 3) m to the world at location ``k``: (n, 3) m."""
-        x, y, yaw = self.robot_poses[k]
-        c, s = math.cos(yaw), math.sin(yaw)
-        R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        return np.atleast_2d(np.asarray(points_base, float)) @ R.T + np.array([x, y, 0.0])
+        return self.robot_pose(k).apply(np.atleast_2d(np.asarray(points_base, float)))
 
     def robot_mic_positions(self, k):
         """World positions (n_robot, 3) m of the robot microphones at location ``k``."""
@@ -174,19 +177,28 @@ class EvaluationScene:
             name -> ``core.microphone.KnownMicrophone``.
 
         """
-        robot = [(name, i, p) for i, (name, p) in enumerate(self.robot_microphones.items())]
         wireless = []
         if use_wireless:
             n_r = len(self.robot_microphones)
             wireless = [KnownMicrophone(name, n_r + j, self.wireless_reported[j], self.wireless_sigma)
                         for j, name in enumerate(self.wireless_names)]
+        return self.known_with_wireless(k, wireless)
+
+    def known_with_wireless(self, k, wireless):
+        """
+        Return the robot microphones at location ``k`` (as `known_microphones` places them) plus ``wireless``.
+
+        ``wireless`` is an iterable of ``core.microphone.KnownMicrophone`` (world frame), e.g. what a
+        camera's tracker knows; the rule is ``core.microphone.robot_and_wireless``. Returns name ->
+        KnownMicrophone, robot microphones first.
+        """
+        robot = [(name, i, p) for i, (name, p) in enumerate(self.robot_microphones.items())]
         return robot_and_wireless(robot, self.robot_pose(k), self.robot_sigma, wireless)
 
     def robot_pose(self, k):
         """World <- base ``core.geometry.Transform`` at location ``k`` (planar: x, y, yaw)."""
         x, y, yaw = self.robot_poses[k]
-        c, s = math.cos(yaw), math.sin(yaw)
-        return Transform(np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]), np.array([x, y, 0.0]))
+        return robot_pose(x, y, yaw)
 
 
 def _uniform_xy(rng, half, margin):
