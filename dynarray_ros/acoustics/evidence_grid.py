@@ -26,9 +26,8 @@ from typing import ClassVar
 
 import numpy as np
 
-from dynarray_ros.acoustics.tunable_checks import check_fields
 from dynarray_ros.core.spatial_grid import GridSpec
-from dynarray_ros.core.tunables import tunable
+from dynarray_ros.core.tunables import check_settings, OPEN_MARGIN, tunable
 
 STATE_VERSION = 1
 # cells sampled for a measurement's background median: O(1) per packet, ample for a median
@@ -41,10 +40,11 @@ class EvidenceSettings:
     """Tunables of the log-odds evidence grid (array file section ``tuning.evidence``)."""
 
     SECTION: ClassVar[str] = 'evidence'
+    # probabilities strictly inside (0, 0.5) and (0.5, 1): the worst cell counts against, the best for
     p_min: float = tunable(0.01, 'probability the inverse sensor model gives the worst cell (the paper: '
-                                 '0.01)', lo=1e-6, hi=0.5)
+                                 '0.01)', lo=OPEN_MARGIN, hi=0.5 - OPEN_MARGIN)
     p_max: float = tunable(0.99, 'probability the inverse sensor model gives the best cell (the paper: '
-                                 '0.99)', lo=0.5, hi=1 - 1e-6)
+                                 '0.99)', lo=0.5 + OPEN_MARGIN, hi=1 - OPEN_MARGIN)
     forgetting: float = tunable(0.0, 'fraction of the log-odds forgotten per update (0: static source)',
                                 lo=0, hi=0.999)
     scaling: str = tunable('median', 'inverse sensor model: background (median) at 0.5, or the paper\'s '
@@ -53,10 +53,8 @@ class EvidenceSettings:
                                     lo=0, hi=1)
 
     def __post_init__(self):
-        """Check every field's range and that 0 < p_min < 0.5 < p_max < 1."""
-        check_fields(self)
-        if not 0.0 < self.p_min < 0.5 < self.p_max < 1.0:
-            raise ValueError(f'need 0 < p_min < 0.5 < p_max < 1, got p_min={self.p_min}, p_max={self.p_max}')
+        """Check every field against its declaration (the fields have no relations to check)."""
+        check_settings(self)
 
 
 def logit(p):

@@ -21,9 +21,8 @@ from typing import ClassVar, Optional
 import numpy as np
 from scipy import ndimage
 
-from dynarray_ros.acoustics.tunable_checks import check_fields
 from dynarray_ros.core.spatial_grid import GridSpec
-from dynarray_ros.core.tunables import tunable
+from dynarray_ros.core.tunables import check_settings, OPEN_MARGIN, tunable
 
 _STRUCTURE_26 = np.ones((3, 3, 3), dtype=bool)
 
@@ -34,15 +33,15 @@ class ExtractionSettings:
 
     SECTION: ClassVar[str] = 'extraction'
     cluster_fraction: float = tunable(0.9, 'cells below this fraction of the maximum log-odds are discarded '
-                                           'before clustering', lo=1e-6, hi=1)
+                                           'before clustering', lo=OPEN_MARGIN, hi=1)
     min_log_likelihood: float = tunable(0.0, "clusters whose L_c is below this are left out (0 keeps "
                                              "every cluster: a cluster's L_c is always positive)",
                                         lo=0, hi=1e12)
     every_packet: bool = tunable(True, 'extract the sources after every used packet (else on request)')
 
     def __post_init__(self):
-        """Check every field's range."""
-        check_fields(self)
+        """Check every field against its declaration (the fields have no relations to check)."""
+        check_settings(self)
 
 
 @dataclass(frozen=True, eq=False)

@@ -31,9 +31,8 @@ import numpy as np
 
 from dynarray_ros.acoustics.floor_reflection import EnergyCache, FloorReflection
 from dynarray_ros.acoustics.source_extraction import SourceCluster
-from dynarray_ros.acoustics.tunable_checks import check_fields
 from dynarray_ros.core.spatial_grid import GridSpec
-from dynarray_ros.core.tunables import tunable
+from dynarray_ros.core.tunables import check_settings, tunable
 
 #: weight of a hypothesis's floor-image energy against its direct-path energy
 DEFAULT_IMAGE_WEIGHT = 0.5
@@ -75,8 +74,8 @@ class RefinementSettings:
                                       lo=0, hi=1)
 
     def __post_init__(self):
-        """Check every field's range and that the local search steps fit their cubes."""
-        check_fields(self)
+        """Check every field against its declaration, then that the local search step fits its cube."""
+        check_settings(self)
         if self.search_radius > 0 and self.search_step > 2 * self.search_radius:
             raise ValueError(f'search_step {self.search_step:g} m exceeds the search cube '
                              f'(2 x search_radius = {2 * self.search_radius:g} m)')

@@ -67,9 +67,8 @@ from dynarray_ros.acoustics.gcc_phat import (band_bins, bin_omegas, channel_spec
                                              DEFAULT_N_DELAYS, DelayTablePlan, direct_energy,
                                              phat_cross_spectra)
 from dynarray_ros.acoustics.stream_inclusion import DEFAULT_MIN_SEPARATION, microphone_pairs
-from dynarray_ros.acoustics.tunable_checks import check_fields
 from dynarray_ros.core.spatial_grid import GridSpec
-from dynarray_ros.core.tunables import tunable
+from dynarray_ros.core.tunables import check_settings, tunable
 
 # uint16 indices address tables up to this length
 _UINT16_ENTRIES = 65535
@@ -111,13 +110,11 @@ class LikelihoodSettings:
                                     'pairs', lo=1, hi=100000)
 
     def __post_init__(self):
-        """Check every field's range and the relations between fields (the band's edges)."""
-        check_fields(self)
+        """Check every field against its declaration, then the relation between the band's edges."""
+        check_settings(self)
         if self.band_high_hz > 0 and not self.band_high_hz > self.band_low_hz:
             raise ValueError(f'band_high_hz {self.band_high_hz:g} must be above band_low_hz '
                              f'{self.band_low_hz:g} (or 0 for Nyquist)')
-        if not self.table_oversampling > 0:
-            raise ValueError(f'table_oversampling must be > 0, got {self.table_oversampling}')
 
     def band(self, sample_rate) -> Optional[Tuple[float, float]]:
         """Return the GCC-PHAT band as (low, high) Hz at ``sample_rate`` Hz (None: every bin above DC)."""

@@ -14,7 +14,7 @@ from typing import Optional, Tuple, Union
 
 import numpy as np
 
-from dynarray_ros.core.tunables import tunable
+from dynarray_ros.core.tunables import check_settings, tunable
 
 # a device counts as lost after at least this long without blocks (s): callbacks arrive in bursts
 MIN_DEVICE_TIMEOUT_S = 1.0
@@ -56,6 +56,8 @@ class CaptureSettings:
     retry_max: float = tunable(10.0, 'longest wait between re-open attempts', 's', lo=0.01, hi=3600.0)
 
     def __post_init__(self):
+        """Check every field against its declaration, then the clock and retry relations."""
+        check_settings(self)
         if self.clock_tolerance >= self.clock_step:
             raise CaptureSettingError(f'clock_tolerance ({self.clock_tolerance} s) must be below clock_step '
                                       f'({self.clock_step} s)')

@@ -9,15 +9,25 @@ Each processing stage groups its tunables in a frozen dataclass whose fields are
 - an optional section of the array file (``tuning: {<section>: {<field>: value}}``), read with
   :func:`settings_from_mapping`, which refuses an unknown key or a bad value with a message naming it;
 - ROS parameters ``<section>.<field>`` that a node declares from :func:`tunables_of` (range, description,
-  read-only flag), then applies with :func:`settings_with`.
+  read-only flag), then applies with :func:`settings_with`;
+- a dataclass built directly in code (``LikelihoodSettings(n_delays=1)``): its ``__post_init__`` calls
+  :func:`check_settings`, then checks only the relations between fields (e.g. a band's low edge below its
+  high edge).
 
 A field's value is one of: ``bool``, ``int``, ``float``, ``str`` (optionally from ``choices``) or a tuple
-of floats of fixed length (``length``).  Ranges are inclusive.
+of floats of fixed length (``length``).  Ranges are inclusive: a field that must be above a bound
+declares the bound plus :data:`OPEN_MARGIN`.  Numbers may be numpy scalars; they are stored as ``int`` or
+``float``.
 """
 
 from dataclasses import dataclass, field, fields, is_dataclass, replace
 import math
+import numbers
 from typing import Any, Mapping, Optional, Sequence, Tuple
+
+
+#: how far inside an open bound (> 0, < 0.5 ...) an inclusive range stops: below any setting's resolution
+OPEN_MARGIN = 1e-6
 
 
 class TunableError(ValueError):
@@ -87,9 +97,9 @@ def check_value(key: str, value, default, meta: Tunable):
             raise TunableError(f'{key}: must be a list of {meta.length} numbers, got {value!r}')
         return tuple(_number(f'{key}[{i}]', v, meta, float) for i, v in enumerate(value))
     if isinstance(default, int):
-        if isinstance(value, float) and value.is_integer():
+        if _is_number(value) and not isinstance(value, numbers.Integral) and float(value).is_integer():
             value = int(value)
-        if isinstance(value, bool) or not isinstance(value, int):
+        if isinstance(value, bool) or not isinstance(value, numbers.Integral):
             raise TunableError(f'{key}: must be an integer, got {value!r}')
         return _number(key, value, meta, int)
     if isinstance(default, float):
@@ -103,8 +113,12 @@ def check_value(key: str, value, default, meta: Tunable):
     raise TypeError(f'{key}: unsupported default type {type(default).__name__}')
 
 
+def _is_number(value) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
 def _number(key, value, meta, kind):
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
+    if not _is_number(value):
         raise TunableError(f'{key}: must be a number, got {value!r}')
     value = kind(value)
     if not math.isfinite(value):
@@ -113,6 +127,21 @@ def _number(key, value, meta, kind):
         raise TunableError(f'{key}: {value:g} is outside {_fmt(meta.lo)} .. {_fmt(meta.hi)}'
                            + (f' {meta.unit}' if meta.unit else ''))
     return value
+
+
+def check_settings(settings):
+    """
+    Check every tunable field of a settings instance against its declaration; store the converted values.
+
+    The first call of each settings dataclass's ``__post_init__``: an int in a float field becomes a
+    float, a list in a tuple field a tuple of floats, a numpy scalar a Python number (``object.__setattr__``,
+    so frozen dataclasses too).  Raises :class:`TunableError` naming the first field whose value its
+    declaration refuses.
+    """
+    if isinstance(settings, type):
+        raise TypeError(f'check_settings needs a settings instance, got the class {settings.__name__}')
+    for name, default, meta in tunables_of(settings):
+        object.__setattr__(settings, name, check_value(name, getattr(settings, name), default, meta))
 
 
 def settings_with(settings, values: Mapping[str, Any], section: str = ''):

@@ -26,7 +26,7 @@ from dynarray_ros.audio.capture_settings import capture_format, CaptureSettings,
 from dynarray_ros.audio.portaudio_input import PortAudioInput
 from dynarray_ros.core.array_config import load_array_config
 from dynarray_ros.core.diagnostics import Diagnostics
-from dynarray_ros.core.tunables import settings_with, tunable, tunables_of
+from dynarray_ros.core.tunables import check_settings, settings_with, tunable, tunables_of
 from dynarray_ros.ros.codecs.audio import audio_to_pointcloud2
 from dynarray_ros.ros.codecs.diagnostics import diagnostic_array
 from dynarray_ros.ros.node_base import NodeBase, tunable_descriptor
@@ -49,6 +49,10 @@ class PublisherSettings:
 
     qos_depth: int = tunable(50, 'depth of the reliable audio publisher', lo=10, hi=100000)
     diagnostics_period: float = tunable(1.0, 'time between /diagnostics messages', 's', lo=0.05, hi=3600.0)
+
+    def __post_init__(self):
+        """Check every field against its declaration (the fields have no relations to check)."""
+        check_settings(self)
 
 
 def _number_descriptor(meta, default) -> ParameterDescriptor:

@@ -23,7 +23,7 @@ import warnings
 import cv2
 import numpy as np
 
-from dynarray_ros.core.tunables import tunable
+from dynarray_ros.core.tunables import check_settings, OPEN_MARGIN, tunable
 from dynarray_ros.vision.corner_refinement import refine_corners_edge
 from dynarray_ros.vision.dictionaries import get_dictionary, marker_black_cells, random_match_rate
 from dynarray_ros.vision.image_encoding import (BAYER_PATTERNS, bayer_channel_index, demosaic_linear,
@@ -86,13 +86,15 @@ class DetectorSettings:
     adaptive_thresh_constant: float = tunable(
         7.0, 'Subtracted from the local mean before thresholding; lower finds low-contrast tags and more '
         'clutter', 'grey levels', lo=-255, hi=255)
+    # OpenCV's contour search asserts a positive perimeter rate and a positive approximation accuracy
     min_marker_perimeter_rate: float = tunable(
         0.03, 'Smallest candidate perimeter relative to the larger image side (0.03 on 640 px: 5 px '
-        'sides)', lo=0, hi=4)
+        'sides)', lo=OPEN_MARGIN, hi=4)
     max_marker_perimeter_rate: float = tunable(
         4.0, 'Largest candidate perimeter relative to the larger image side', lo=0, hi=8)
     polygonal_approx_accuracy_rate: float = tunable(
-        0.03, 'Douglas-Peucker tolerance of the square fit, relative to the perimeter', lo=0, hi=1)
+        0.03, 'Douglas-Peucker tolerance of the square fit, relative to the perimeter', lo=OPEN_MARGIN,
+        hi=1)
     min_corner_distance_rate: float = tunable(
         0.05, 'Smallest side relative to the perimeter', lo=0, hi=1)
     perspective_remove_pixel_per_cell: int = tunable(
@@ -153,34 +155,14 @@ class DetectorSettings:
         'refine-focal --fit-edge-offset for this detector', 'px', lo=-3, hi=3)
 
     def __post_init__(self):
-        """Raise ``ValueError`` naming the first inconsistent setting."""
-        if self.corner_refinement not in REFINEMENTS:
-            raise ValueError('corner_refinement must be one of %s, got %r'
-                             % (', '.join(REFINEMENTS), self.corner_refinement))
-        if int(self.adaptive_thresh_win_size_min) < 3:
-            raise ValueError('adaptive_thresh_win_size_min must be >= 3 px')
-        if int(self.adaptive_thresh_win_size_max) < int(self.adaptive_thresh_win_size_min):
-            raise ValueError('adaptive_thresh_win_size_max must be >= adaptive_thresh_win_size_min')
-        if int(self.adaptive_thresh_win_size_step) < 1:
-            raise ValueError('adaptive_thresh_win_size_step must be >= 1 px')
-        if not 0.0 < self.min_marker_perimeter_rate < self.max_marker_perimeter_rate:
-            raise ValueError('need 0 < min_marker_perimeter_rate < max_marker_perimeter_rate')
-        if self.polygonal_approx_accuracy_rate <= 0:
-            raise ValueError('polygonal_approx_accuracy_rate must be > 0')
-        if int(self.perspective_remove_pixel_per_cell) < 1:
-            raise ValueError('perspective_remove_pixel_per_cell must be >= 1')
-        if not 1 <= int(self.upscale_factor) <= 8:
-            raise ValueError('upscale_factor must be within 1..8')
-        if int(self.edge_passes) < 1:
-            raise ValueError('edge_passes must be >= 1')
-        if not 0.0 <= float(self.model_refine_margin_cells) <= 2.0:
-            raise ValueError('model_refine_margin_cells must be within 0..2 cells')
-        if not (np.isfinite(float(self.camera_gamma)) and 0.2 <= float(self.camera_gamma) <= 5.0):
-            raise ValueError('camera_gamma must be within 0.2..5 (1 = linear camera), got %r'
-                             % (self.camera_gamma,))
-        if not (np.isfinite(float(self.edge_offset_px)) and abs(float(self.edge_offset_px)) <= 3.0):
-            raise ValueError('edge_offset_px must be a finite shift within +-3 px, got %r'
-                             % (self.edge_offset_px,))
+        """Check every field against its declaration, then that each minimum is below its maximum."""
+        check_settings(self)
+        if self.adaptive_thresh_win_size_max < self.adaptive_thresh_win_size_min:
+            raise ValueError(f'adaptive_thresh_win_size_max must be >= adaptive_thresh_win_size_min, got '
+                             f'{self.adaptive_thresh_win_size_max} < {self.adaptive_thresh_win_size_min}')
+        if not self.min_marker_perimeter_rate < self.max_marker_perimeter_rate:
+            raise ValueError(f'max_marker_perimeter_rate must be above min_marker_perimeter_rate, got '
+                             f'{self.max_marker_perimeter_rate:g} <= {self.min_marker_perimeter_rate:g}')
 
     def to_opencv(self, refinement=None):
         """Build OpenCV ``DetectorParameters`` with these settings (``refinement`` overrides the method)."""

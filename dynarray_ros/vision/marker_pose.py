@@ -21,14 +21,13 @@ calibration uncertainty the microphone localizer adds to every position.
 """
 
 from dataclasses import dataclass
-import math
 from typing import ClassVar, Optional, Tuple
 
 import cv2
 import numpy as np
 
 from dynarray_ros.core.geometry import Transform
-from dynarray_ros.core.tunables import tunable
+from dynarray_ros.core.tunables import check_settings, OPEN_MARGIN, tunable
 
 # the data leave the planar ambiguity open when the worse solution keeps this much likelihood weight
 AMBIGUITY_WEIGHT = 0.05
@@ -64,30 +63,29 @@ class MarkerPoseSettings:
 
     corner_sigma_px: float = tunable(0.3, 'Marker corner noise assumed for the pose covariance', 'px',
                                      lo=0.01, hi=20)
+    # below one half: the added depth error z e is first order, no model of a focal length 50 % off
     focal_rel_std: float = tunable(
         0.002, 'One-sigma relative focal-length uncertainty of the calibration (0.002 = 0.2 %; '
-        'FocalRefinement.focal_scale_std), added to the position covariance; 0: exact', lo=0, hi=0.5)
+        'FocalRefinement.focal_scale_std), added to the position covariance; 0: exact', lo=0,
+        hi=0.5 - OPEN_MARGIN)
     principal_point_std_px: Tuple[float, float] = tunable(
         (0.5, 0.5), 'One-sigma principal-point uncertainty (cx, cy) of the calibration '
         '(IntrinsicCalibration.intrinsic_std), added to the position covariance; 0: exact', 'px',
         lo=0, hi=200)
 
     def __post_init__(self):
-        """Check the values (ValueError naming the field), store floats; one principal-point sigma: (s, s)."""
-        sigma = float(self.corner_sigma_px)
-        if not (math.isfinite(sigma) and sigma > 0):
-            raise ValueError('corner_sigma_px must be > 0 px, got %r' % (self.corner_sigma_px,))
-        f = float(self.focal_rel_std)
-        if not (math.isfinite(f) and 0.0 <= f < 0.5):
-            raise ValueError('focal_rel_std must be within 0..0.5 (relative), got %r' % (self.focal_rel_std,))
-        pp = self.principal_point_std_px
-        std = np.broadcast_to(np.asarray(pp, dtype=float).ravel(), (2,)) if np.size(pp) in (1, 2) else None
-        if std is None or not np.all(np.isfinite(std)) or np.any(std < 0):
-            raise ValueError('principal_point_std_px must be one or two finite values >= 0 px, got %r'
-                             % (pp,))
-        object.__setattr__(self, 'corner_sigma_px', sigma)
-        object.__setattr__(self, 'focal_rel_std', f)
-        object.__setattr__(self, 'principal_point_std_px', (float(std[0]), float(std[1])))
+        """Take one principal-point sigma (a number, or one value in a list or array) as (s, s); check."""
+        object.__setattr__(self, 'principal_point_std_px', _per_axis(self.principal_point_std_px))
+        check_settings(self)
+
+
+def _per_axis(value):
+    """``(value, value)`` for one number (or a one-element list / array), else ``value`` (array: tuple)."""
+    if isinstance(value, np.ndarray):
+        value = tuple(value.ravel().tolist())
+    if isinstance(value, (list, tuple)) and len(value) == 1:
+        value = value[0]
+    return value if isinstance(value, (list, tuple)) else (value, value)
 
 
 def marker_object_points(size):

@@ -28,7 +28,7 @@ from typing import ClassVar, Dict, List, Optional
 import numpy as np
 
 from dynarray_ros.core.microphone import isotropic_sigma, KnownMicrophone
-from dynarray_ros.core.tunables import tunable
+from dynarray_ros.core.tunables import check_settings, OPEN_MARGIN, tunable
 
 # added to the innovation covariance, m^2: keeps it invertible for exact (zero-covariance) sightings
 INNOVATION_JITTER_M2 = 1e-12
@@ -113,8 +113,9 @@ class TrackerSettings:
 
     mic_timeout_s: float = tunable(2.0, 'A microphone not seen for this long is lost (and deleted)', 's',
                                    lo=0.01, hi=1e6)
+    # a zero gate would fuse only a sighting exactly at the track's estimate: every other one is a move
     gate_sigma: float = tunable(4.0, 'Mahalanobis gate for accepting a sighting as the same place',
-                                'sigmas', lo=0, hi=100)
+                                'sigmas', lo=OPEN_MARGIN, hi=100)
     move_confirm: int = tunable(3, 'Mutually consistent out-of-gate sightings in a row that confirm a '
                                 'move (1 follows every jump)', lo=1, hi=100)
     process_noise: float = tunable(0.002, 'Random-walk position noise added before each fusion',
@@ -122,18 +123,8 @@ class TrackerSettings:
     min_sigma: float = tunable(0.001, 'Floor of a track\'s 1-sigma uncertainty per axis', 'm', lo=0, hi=10)
 
     def __post_init__(self):
-        """Raise ``ValueError`` naming the first bad setting; store the numbers as float (int for counts)."""
-        if not self.mic_timeout_s > 0:
-            raise ValueError('mic_timeout_s must be > 0 s, got %r' % (self.mic_timeout_s,))
-        if not self.gate_sigma > 0:
-            raise ValueError('gate_sigma must be > 0, got %r' % (self.gate_sigma,))
-        if int(self.move_confirm) < 1:
-            raise ValueError('move_confirm must be >= 1, got %r' % (self.move_confirm,))
-        if not (self.process_noise >= 0 and self.min_sigma >= 0):
-            raise ValueError('process_noise and min_sigma must be >= 0')
-        for name in ('mic_timeout_s', 'gate_sigma', 'process_noise', 'min_sigma'):
-            object.__setattr__(self, name, float(getattr(self, name)))
-        object.__setattr__(self, 'move_confirm', int(self.move_confirm))
+        """Check every field against its declaration (the fields have no relations to check)."""
+        check_settings(self)
 
 
 class MicrophoneTracker:

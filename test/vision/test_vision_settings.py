@@ -5,6 +5,7 @@
 from dataclasses import FrozenInstanceError
 import math
 
+import numpy as np
 import pytest
 
 from dynarray_ros.core.array_config import ArrayConfigError, parse_array_config, TUNING_SECTIONS
@@ -63,21 +64,42 @@ def test_defaults_are_the_measured_values():
         (2.0, 4.0, 3, 0.002, 0.001)
 
 
+@pytest.mark.parametrize('make, message', [
+    (lambda: MarkerPoseSettings(principal_point_std_px=(0.5, -1.0)),
+     r'^principal_point_std_px\[1\]: -1 is outside 0 \.\. 200 px$'),
+    (lambda: MarkerPoseSettings(principal_point_std_px=(0.5, 0.5, 0.5)),
+     '^principal_point_std_px: must be a list of 2'),
+    (lambda: MarkerPoseSettings(corner_sigma_px=0.0), r'^corner_sigma_px: 0 is outside 0\.01 \.\. 20 px$'),
+    (lambda: MarkerPoseSettings(focal_rel_std=0.5), r'^focal_rel_std: 0\.5 is outside 0 \.\. 0\.499999$'),
+    (lambda: TrackerSettings(gate_sigma=0.0), r'^gate_sigma: 0 is outside 1e-06 \.\. 100 sigmas$'),
+    (lambda: TrackerSettings(move_confirm=2.5), '^move_confirm: must be an integer'),
+    (lambda: DetectorSettings(min_marker_perimeter_rate=0.0),
+     '^min_marker_perimeter_rate: 0 is outside 1e-06'),
+    (lambda: DetectorSettings(polygonal_approx_accuracy_rate=0.0),
+     '^polygonal_approx_accuracy_rate: 0 is outside 1e-06'),
+    (lambda: DetectorSettings(corner_refinement='magic'), '^corner_refinement: must be one of none, '),
+    (lambda: DetectorSettings(camera_gamma=float('inf')), '^camera_gamma: must be finite'),
+])
+def test_a_value_outside_its_declaration_is_refused_on_construction(make, message):
+    with pytest.raises(TunableError, match=message):
+        make()
+
+
 def test_relations_between_fields_are_checked_on_construction():
-    with pytest.raises(ValueError, match='adaptive_thresh_win_size_max'):
+    with pytest.raises(ValueError, match='^adaptive_thresh_win_size_max must be >= '
+                                         'adaptive_thresh_win_size_min, got 5 < 23'):
         DetectorSettings(adaptive_thresh_win_size_min=23, adaptive_thresh_win_size_max=5)
-    with pytest.raises(ValueError, match='max_marker_perimeter_rate'):
+    with pytest.raises(ValueError, match='^max_marker_perimeter_rate must be above '
+                                         'min_marker_perimeter_rate, got 0.4 <= 0.5'):
         DetectorSettings(min_marker_perimeter_rate=0.5, max_marker_perimeter_rate=0.4)
-    with pytest.raises(ValueError, match='principal_point_std_px'):
-        MarkerPoseSettings(principal_point_std_px=(0.5, -1.0))
-    with pytest.raises(ValueError, match='corner_sigma_px'):
-        MarkerPoseSettings(corner_sigma_px=0.0)
-    with pytest.raises(ValueError, match='gate_sigma'):
-        TrackerSettings(gate_sigma=0.0)
     # one principal-point sigma stands for cx and cy; numbers are stored as float / int
-    assert MarkerPoseSettings(principal_point_std_px=0.7).principal_point_std_px == (0.7, 0.7)
-    t = TrackerSettings(gate_sigma=5, mic_timeout_s=3)
+    for one in (0.75, [0.75], np.array([0.75]), np.float32(0.75)):
+        assert MarkerPoseSettings(principal_point_std_px=one).principal_point_std_px == (0.75, 0.75)
+    pair = MarkerPoseSettings(principal_point_std_px=np.array([0.25, 0.5])).principal_point_std_px
+    assert pair == (0.25, 0.5) and all(type(v) is float for v in pair)
+    t = TrackerSettings(gate_sigma=5, mic_timeout_s=3, move_confirm=np.int64(4))
     assert isinstance(t.gate_sigma, float) and isinstance(t.mic_timeout_s, float)
+    assert type(t.move_confirm) is int and t.move_confirm == 4
     # settings_with checks the range and names the key; the relation checks run on the result
     with pytest.raises(TunableError, match=r'tracker\.move_confirm: 0 is outside 1 \.\. 100'):
         settings_with(TrackerSettings(), {'move_confirm': 0}, 'tracker')
