@@ -29,6 +29,10 @@ def test_settings_are_checked_with_the_key_and_their_relations():
     with pytest.raises(TunableError, match='retry_initial'):
         settings_with(CaptureSettings(), {'retry_initial': 20.0})
     assert settings_with(CaptureSettings(), {'sample_rate': 11025}).sample_rate == 11025.0
+    # built in code: the same declarations, the value converted to the field's type
+    with pytest.raises(TunableError, match=r'^queue_size: 1 is outside 2 \.\. 100000$'):
+        CaptureSettings(queue_size=1)
+    assert type(CaptureSettings(sample_rate=8000).sample_rate) is float
 
 
 def test_format_comes_from_the_array_file_unless_set():
