@@ -13,7 +13,7 @@ Read from the source with ``ast`` (every ``import`` and ``from ... import``, als
   ros/rosdistro it was found and what it installs on Ubuntu 24.04 (noble).
 
 The standard library (``sys.stdlib_module_names``), the package itself and the repository's own test and
-bench modules are not dependencies.  No network: the rosdistro look-ups are recorded in the YAML file.
+bench modules (and the docs' figure scripts) are not dependencies.  No network: the rosdistro look-ups are recorded in the YAML file.
 """
 
 import ast
@@ -32,7 +32,7 @@ KEYS_FILE = Path(__file__).with_name('rosdep_keys.yaml')
 RUN_TIME_DIRS = ('dynarray_ros', 'launch')
 TEST_DIRS = ('test',)
 # the tests import helpers from these folders of the repository (put on sys.path by the tests)
-LOCAL_MODULE_DIRS = ('test', 'bench')
+LOCAL_MODULE_DIRS = ('test', 'bench', 'docs')
 # package.xml format 3 dependency tags; `depend` is build + exec + test
 EXEC_TAGS = ('exec_depend', 'depend')
 TEST_TAGS = ('test_depend', 'depend')
