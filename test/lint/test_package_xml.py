@@ -12,8 +12,9 @@ Read from the source with ``ast`` (every ``import`` and ``from ... import``, als
 - every declared key is listed in ``rosdep_keys.yaml`` beside this file, which records where in
   ros/rosdistro it was found and what it installs on Ubuntu 24.04 (noble).
 
-The standard library (``sys.stdlib_module_names``), the package itself and the repository's own test and
-bench modules (and the docs' figure scripts) are not dependencies.  No network: the rosdistro look-ups are recorded in the YAML file.
+The standard library (``sys.stdlib_module_names``), the package itself and the repository's own test,
+bench and docs modules are not dependencies.  No network: the rosdistro look-ups are recorded in the
+YAML file.
 """
 
 import ast
