@@ -170,8 +170,9 @@ def _run_refine(args, camera, out, prior=None):
     if args.fit_marker_size:
         print(f'set the fiducial size in the array file to {result.marker_size:.5f} m', file=out)
     if args.fit_edge_offset:
-        print(f'detected corners must be moved outward by {result.edge_offset_px:+.4f} px '
-              '(calibration.offset_quad)', file=out)
+        print(f'detected corners must be moved outward by {result.edge_offset_px:+.4f} px: set the '
+              f'mic_localizer parameter detector.edge_offset_px (or tuning.detector.edge_offset_px in the '
+              f'array file) to {result.edge_offset_px:.4f}', file=out)
     return result
 
 
