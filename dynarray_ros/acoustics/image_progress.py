@@ -32,6 +32,11 @@ class ProgressNote:
     promised: bool
     arrival: float
 
+    def missed_message(self, mic_wait) -> str:
+        """Say that the positions this progress promised did not arrive within ``mic_wait`` s."""
+        return (f'microphones_progress at {self.stamp:.6f} s promised microphones that did not arrive '
+                f'within mic_wait ({mic_wait} s); going on without them')
+
 
 class ImageProgress:
     """The image progress a fusion node has applied, and the promises it still holds (module docstring)."""

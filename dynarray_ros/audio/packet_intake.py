@@ -45,6 +45,11 @@ class PacketIntake:
         self.diag = diag
         self.warn = warn
 
+    def received(self, arrival: float):
+        """Count a packet received at wall ``arrival`` (monotonic s), before it is decoded."""
+        self.diag.tick('audio packets', arrival)
+        self.diag.count('audio packets received')
+
     def refused(self, stamp: float, width: int, reason: str):
         """Report a packet that could not be decoded (``reason``) and keep the stream check in step."""
         self.warn('bad audio packets', f'audio packet refused: {reason}')

@@ -11,11 +11,12 @@ DELETE once it has not been seen for ``tracker.mic_timeout_s``). After every ima
 skipped) it publishes ``microphones_progress`` (`ros.codecs.progress`) so a fusion node can wait for the
 microphones of a packet's time before using it.
 
-Images wait in a `vision.image_work_queue.ImageWorkQueue` for the odometry that covers their stamp; the
-worker thread processes them so the subscriptions never block.
+A message arriving through both subscriptions is taken once and images that come before the first
+camera_info are held (`vision.image_intake`). Images wait in a `vision.image_work_queue.ImageWorkQueue`
+for the odometry that covers their stamp; the worker thread processes them so the subscriptions never
+block, and publishes what `vision.localization_report` picks from each result.
 """
 
-from collections import deque
 import sys
 import time
 
@@ -27,7 +28,6 @@ from std_msgs.msg import Header
 from visualization_msgs.msg import MarkerArray
 
 from dynarray_ros.core.array_config import default_array_file, load_array_config
-from dynarray_ros.core.diagnostics import ERROR
 from dynarray_ros.core.geometry import PoseBuffer
 from dynarray_ros.core.microphone import isotropic_sigma
 from dynarray_ros.ros.codecs.camera_info import camera_info_to_dict
@@ -41,15 +41,12 @@ from dynarray_ros.ros.node_parameters import MIC_LOCALIZER
 from dynarray_ros.ros.node_runner import run_node
 from dynarray_ros.vision.camera_model import CameraModel
 from dynarray_ros.vision.fiducial_detection import DetectorSettings
+from dynarray_ros.vision.image_intake import ImageIntake
 from dynarray_ros.vision.image_work_queue import ExpireTracks, ImageWork, ImageWorkQueue, SkippedImage
+from dynarray_ros.vision.localization_report import event_report, id_warnings, published_tracks
 from dynarray_ros.vision.marker_pose import MarkerPoseSettings
 from dynarray_ros.vision.mic_localization import MicLocalizer
 from dynarray_ros.vision.mic_tracking import TrackerSettings
-
-#: recent image / camera_info stamps remembered to drop the copy from the other subscription
-SEEN_COPIES = 200
-#: images held while no camera_info has arrived yet
-HELD_IMAGES = 10
 
 
 class MicLocalizerNode(NodeBase):
@@ -58,8 +55,7 @@ class MicLocalizerNode(NodeBase):
     def __init__(self, node_name='mic_localizer', **kwargs):
         super().__init__(node_name, **kwargs)
         declare_parameters(self, MIC_LOCALIZER)
-        gp = self.get_parameter
-        path = gp('array_file').value or str(default_array_file())
+        path = self.param('array_file') or str(default_array_file())
         self.config = load_array_config(path)
         self.world_frame = self.config.world_frame
         channels = {m.name: m.channel for m in self.config.microphones if m.mount == 'fiducial'}
@@ -67,14 +63,10 @@ class MicLocalizerNode(NodeBase):
                     for cls in (DetectorSettings, MarkerPoseSettings, TrackerSettings)}
         self.localizer = MicLocalizer(self.config, detector=settings['detector'],
                                       pose=settings['marker_pose'], tracker=settings['tracker'])
-        self.poses = PoseBuffer(tolerance_s=float(gp('odom_tolerance').value))
-        self._camera, self._camera_key = None, None
+        self.poses = PoseBuffer(tolerance_s=float(self.param('odom_tolerance')))
+        self.intake = ImageIntake()
         self._queue = ImageWorkQueue()
-        self._last_image_stamp = float('inf')  # no image yet: nothing to expire
-        self._expiry_queued = False
         self._promised = None  # stamp of the image whose microphones were just published
-        self._seen_images, self._seen_infos = deque(maxlen=SEEN_COPIES), deque(maxlen=SEEN_COPIES)
-        self._held = deque(maxlen=HELD_IMAGES)  # images waiting for the first camera_info
         # sensor-data QoS (best effort: best-effort and reliable cameras both connect), with a deeper
         # history than its 5 so a burst of a faster-than-real-time replay is not dropped; plus a reliable
         # twin that only reliable publishers match, so their images arrive without loss (copies that come
@@ -90,7 +82,7 @@ class MicLocalizerNode(NodeBase):
         self.create_subscription(Odometry, 'odom', self._on_odom, 500)  # deep: bursts of fast replays
         self.pub = self.create_publisher(MarkerArray, 'microphones', 10)
         self.pub_progress = self.create_publisher(Header, 'microphones_progress', 10)
-        self.start_diagnostics(float(gp('diagnostics_period').value))
+        self.start_diagnostics(float(self.param('diagnostics_period')))
         self.start_worker(self._work, 'mic_localizer_worker')
         self.get_logger().info(
             f'array {path}: fiducial microphones {", ".join(sorted(channels)) or "none"} '
@@ -98,22 +90,16 @@ class MicLocalizerNode(NodeBase):
 
     # ----------------------------------------------------------------- inputs (executor thread)
     def _on_camera_info(self, msg):
-        seen = (time_to_ns(msg.header.stamp), msg.header.frame_id)
-        if seen in self._seen_infos:
-            return  # the same message through the other subscription
-        self._seen_infos.append(seen)
         key = (msg.width, msg.height, tuple(msg.k), tuple(msg.d), msg.distortion_model)
-        if key == self._camera_key:
-            return
+        if not self.intake.new_camera_info((time_to_ns(msg.header.stamp), msg.header.frame_id), key):
+            return  # the same message through the other subscription, or the intrinsics in use
         try:
             camera = CameraModel.from_camera_info(camera_info_to_dict(msg))
         except ValueError as exc:
             self._warn('bad camera_info', f'camera_info refused: {exc}')
             return
         with self._cv:
-            self._camera, self._camera_key = camera, key
-            held = list(self._held)
-            self._held.clear()
+            held = self.intake.set_camera(camera, key)
         self.get_logger().info(f'camera model: {camera!r}')
         for m in held:  # images that came before the first camera_info
             self._accept_image(m, camera)
@@ -125,34 +111,27 @@ class MicLocalizerNode(NodeBase):
             self._warn('bad odometry', f'odometry refused: {exc}')
             return
         stamp = stamp_ns * 1e-9
+        tracker = self.localizer.tracker
         with self._cv:
             self.poses.add(stamp, transform)
-            self._queue.odometry_until = max(self._queue.odometry_until, stamp)
-            # the camera went quiet: tracks must still time out (in the data's own time)
-            if (not self._expiry_queued and self.localizer.tracker.tracks
-                    and stamp - self._last_image_stamp > self.localizer.tracker.mic_timeout_s):
-                self._queue.add(ExpireTracks(stamp, time.monotonic()))
-                self._expiry_queued = True
+            self._queue.covered_by_odometry(stamp, bool(tracker.tracks), tracker.mic_timeout_s,
+                                            time.monotonic())
             self._cv.notify_all()
 
     def _on_image(self, msg):
-        key = (time_to_ns(msg.header.stamp), msg.header.frame_id)
-        if key in self._seen_images:
+        if not self.intake.images.first_time((time_to_ns(msg.header.stamp), msg.header.frame_id)):
             return  # the same image through the other subscription
-        self._seen_images.append(key)
         self.diag.count('images received')
         self.diag.tick('images', time.monotonic())
-        self._last_image_stamp = time_to_seconds(msg.header.stamp)
         with self._cv:
-            camera = self._camera
-            if camera is None:
-                if len(self._held) == self._held.maxlen:
-                    self._skip(self._held[0].header.stamp)
-                self._held.append(msg)
+            self._queue.image_received(time_to_seconds(msg.header.stamp))
+            camera, given_up = self.intake.hold(msg)
+            if given_up is not None:
+                self._skip(given_up.header.stamp)
         if camera is None:
             self._warn('images without camera_info', 'image received before any valid camera_info: '
                        'cannot locate markers without intrinsics; held until camera_info arrives '
-                       f'(at most {self._held.maxlen} images)')
+                       f'(at most {self.intake.max_held} images)')
             return
         self._accept_image(msg, camera)
 
@@ -170,7 +149,7 @@ class MicLocalizerNode(NodeBase):
             self._skip(msg.header.stamp)
             return
         with self._cv:
-            if len(self._queue) >= int(self.get_parameter('queue_size').value):
+            if len(self._queue) >= int(self.param('queue_size')):
                 self._queue.drop_oldest()
                 self._warn('image queue drops', 'image processing cannot keep up: oldest image dropped')
             # the decoded image: a Bayer image keeps its raw mosaic for the corner refinement
@@ -188,9 +167,8 @@ class MicLocalizerNode(NodeBase):
     def _next_item(self):
         """Block until an item is queued and, for an image, odometry covers it (or ``odom_wait`` passed)."""
         with self._cv:
-            item, stale = self._queue.next(self._cv, self.is_running,
-                                           float(self.get_parameter('odom_wait').value),
-                                           float(self.get_parameter('max_image_lag').value))
+            item, stale = self._queue.next(self._cv, self.is_running, float(self.param('odom_wait')),
+                                           float(self.param('max_image_lag')))
             pose = None if item is None else self.poses.at(item.stamp)
         if stale and item is not None:
             self.diag.count('images skipped (stale)', stale - 1)
@@ -206,14 +184,8 @@ class MicLocalizerNode(NodeBase):
             if isinstance(item, ExpireTracks):
                 self._expire(item.stamp)
                 continue
-            try:
-                if isinstance(item, ImageWork):
-                    self._process(item, pose)
-            except Exception as exc:  # noqa: BLE001 - a bug must not kill the worker; say it loudly
-                self.diag.count('processing errors')
-                self.diag.report(ERROR, 'processing error', time.monotonic())
-                self.get_logger().error(f'image processing failed: {type(exc).__name__}: {exc}',
-                                        throttle_duration_sec=5.0)
+            if isinstance(item, ImageWork):
+                self.run_guarded(self._process, 'image', item, pose)
             if self.running:
                 promised, self._promised = self._promised == item.stamp, None
                 self.pub_progress.publish(progress_header(item.header_stamp, self.world_frame, promised))
@@ -233,45 +205,31 @@ class MicLocalizerNode(NodeBase):
         self.diag.latency('image to microphones (wall)', time.monotonic() - item.arrival)
         for w in result.warnings:
             self.get_logger().warning(w, throttle_duration_sec=5.0)
-        if result.unknown_ids:
-            self._warn('unknown marker ids', 'markers not in the array file (ignored): '
-                       + ', '.join(str(i) for i in result.unknown_ids))
-        if result.duplicate_ids:
-            self._warn('duplicate marker ids', 'marker ids seen more than once in one image (ambiguous, not '
-                       'used): ' + ', '.join(str(i) for i in result.duplicate_ids))
-        located = {x.name for x in result.located}
-        out = MarkerArray()
-        for name, track in result.tracks.items():
-            if name in located and track is not None:
-                out.markers.append(microphone_marker(name, track.channel, track.position,
-                                                     isotropic_sigma(track.covariance), self.world_frame,
-                                                     item.header_stamp))
-        self._publish(out, result.events, item.header_stamp)
-        if out.markers:
+        for key, message in id_warnings(result):
+            self._warn(key, message)
+        markers = [microphone_marker(name, track.channel, track.position, isotropic_sigma(track.covariance),
+                                     self.world_frame, item.header_stamp)
+                   for name, track in published_tracks(result)]
+        if self._publish(markers, result.events, item.header_stamp):
             self._promised = item.stamp  # the progress of this image promises these markers
 
-    def _publish(self, out, events, stamp):
-        """Append a DELETE per lost microphone to ``out``, count and log ``events``, publish ``out``."""
-        for ev in events:
-            channel = self.localizer.tracker.channels.get(ev.name)
-            if ev.kind == 'lost' and channel is not None:
-                out.markers.append(lost_marker(ev.name, channel, self.world_frame, stamp))
-                self.diag.count('microphones lost')
-                self.get_logger().info(f'microphone {ev.name} lost (not seen for tracker.mic_timeout_s)')
-            elif ev.kind in ('new', 'moved'):
-                self.diag.count(f'microphones {ev.kind}')
-                self.get_logger().info(f'microphone {ev.name}: {ev.kind}')
+    def _publish(self, markers, events, stamp):
+        """Publish ``markers`` and a DELETE per lost microphone, count and log ``events``; True if sent."""
+        report = event_report(events, self.localizer.tracker.channels)
+        out = MarkerArray(markers=markers + [lost_marker(name, channel, self.world_frame, stamp)
+                                             for name, channel in report.lost])
+        for counter, line in report.notes:
+            self.diag.count(counter)
+            self.get_logger().info(line)
         if out.markers:
             self.pub.publish(out)
         self.diag.set_value('microphones located', ', '.join(sorted(self.localizer.tracker.tracks)) or 'none')
+        return bool(out.markers)
 
     def _expire(self, stamp):
         """No images for ``tracker.mic_timeout_s`` (odometry stamps): lose the stale tracks, send DELETEs."""
-        self._expiry_queued = False
         self.localizer.tracker.expire(stamp)
-        out = MarkerArray()
-        self._publish(out, self.localizer.tracker.pop_events(), stamp)
-        if out.markers:
+        if self._publish([], self.localizer.tracker.pop_events(), stamp):
             self.diag.count('expired without images')
 
     def update_diagnostics(self, now):

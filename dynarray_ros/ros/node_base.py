@@ -11,12 +11,15 @@ The parameters come from a table (`ParameterSpec`) or from a ``core.tunables`` s
   :meth:`NodeBase.update_diagnostics` to set values just before each status is taken);
 - calls :meth:`NodeBase.start_worker` with the function its worker thread runs; that function loops while
   :attr:`NodeBase.running` and waits on the condition ``self._cv`` (shared with the callbacks that feed
-  it), which :meth:`NodeBase.stop_worker` (called by ``destroy_node``) notifies;
+  it), which :meth:`NodeBase.stop_worker` (called by ``destroy_node``) notifies; the worker runs each unit
+  of work through :meth:`NodeBase.run_guarded`, so a failing one is counted, reported and logged instead
+  of ending the thread;
 - reports a bad input with ``self._warn(key, message)``: counted under ``key`` in the diagnostics, status
   raised to WARN, logged at most once per ``warning_period`` parameter (if the node declares one, else
   `DEFAULT_WARNING_PERIOD`) with the number held back.
 
-:func:`declare_parameters` declares a node's own parameters from a table of `ParameterSpec`;
+:func:`declare_parameters` declares a node's own parameters from a table of `ParameterSpec` (a string
+parameter with ``choices`` is refused at start-up and at runtime when its value is not one of them);
 :func:`declare_settings` declares ``<SECTION>.<field>`` for every field of a ``core.tunables`` settings
 dataclass and returns a `LiveSettings` whose ``value`` follows accepted runtime changes.
 """
@@ -24,14 +27,14 @@ dataclass and returns a `LiveSettings` whose ``value`` follows accepted runtime 
 from dataclasses import dataclass
 import threading
 import time
-from typing import Any, Callable, Iterable, Optional
+from typing import Any, Callable, Iterable, Optional, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
-from dynarray_ros.core.diagnostics import Diagnostics, WARN, WarningThrottle
+from dynarray_ros.core.diagnostics import Diagnostics, ERROR, WARN, WarningThrottle
 from dynarray_ros.core.tunables import settings_with, tunables_of, TunableError
 from dynarray_ros.ros.codecs.diagnostics import diagnostic_array
 from dynarray_ros.ros.node_runner import describe
@@ -40,6 +43,8 @@ from dynarray_ros.ros.node_runner import describe
 DEFAULT_WARNING_PERIOD = 5.0
 #: wall seconds ``stop_worker`` waits for the worker thread to finish
 WORKER_JOIN_TIMEOUT = 5.0
+#: wall seconds between two log lines of a failing unit of work (a bug repeats with every input)
+FAILURE_LOG_PERIOD = 5.0
 # int64 limits: a parameter's integer range must have both ends
 _INT64_MIN, _INT64_MAX = -2 ** 63, 2 ** 63 - 1
 
@@ -78,6 +83,10 @@ class NodeBase(Node):
         """Return `running` (a method, for code that polls it, e.g. a queue's wait)."""
         return self._running
 
+    def param(self, name: str):
+        """Return the current value of parameter ``name`` (runtime changes are seen at the next call)."""
+        return self.get_parameter(name).value
+
     # ----------------------------------------------------------------- diagnostics
     def start_diagnostics(self, period_s: float, wall_clock: bool = True):
         """Publish ``/diagnostics`` every ``period_s`` s (steady wall time, or the node clock)."""
@@ -112,6 +121,24 @@ class NodeBase(Node):
         self._worker = threading.Thread(target=target, name=name, daemon=True)
         self._worker.start()
 
+    def run_guarded(self, work: Callable[..., None], what: str, *args) -> bool:
+        """
+        Run ``work(*args)`` on the worker thread; return False when it raised.
+
+        A bug must not kill the worker: the exception is counted ('processing errors'), raises the status to
+        ERROR and is logged as ``"<what> processing failed: <type>: <text>"`` at most every
+        `FAILURE_LOG_PERIOD` s.
+        """
+        try:
+            work(*args)
+        except Exception as exc:  # noqa: BLE001 - a bug must not kill the worker; say it loudly
+            self.diag.count('processing errors')
+            self.diag.report(ERROR, 'processing error', time.monotonic())
+            self.get_logger().error(f'{what} processing failed: {type(exc).__name__}: {exc}',
+                                    throttle_duration_sec=FAILURE_LOG_PERIOD)
+            return False
+        return True
+
     def stop_worker(self, timeout_s: float = WORKER_JOIN_TIMEOUT):
         """Clear `running`, wake every waiter on ``self._cv`` and join the worker (idempotent)."""
         with self._cv:
@@ -130,7 +157,7 @@ class NodeBase(Node):
 
 @dataclass(frozen=True)
 class ParameterSpec:
-    """One row of a node's parameter table: name, default, description, optional [lo, hi], read-only."""
+    """One row of a node's parameter table: name, default, description, [lo, hi], read-only, choices."""
 
     name: str
     default: Any
@@ -138,14 +165,48 @@ class ParameterSpec:
     lo: Optional[float] = None
     hi: Optional[float] = None
     read_only: bool = False
+    choices: Tuple[str, ...] = ()
 
 
 def declare_parameters(node: Node, specs: Iterable[ParameterSpec]):
-    """Declare every parameter of ``specs`` on ``node`` (integer ranges for integer defaults)."""
+    """
+    Declare every parameter of ``specs`` on ``node`` (integer ranges for integer defaults).
+
+    A parameter with ``choices`` given a value outside them raises ``ValueError`` here; a runtime set of
+    such a value is refused with the reason (`ChoiceCheck`).
+    """
+    specs = list(specs)
     for s in specs:
         integer = isinstance(s.default, int) and not isinstance(s.default, bool)
         node.declare_parameter(s.name, s.default, describe(s.text, s.lo, s.hi, integer=integer,
                                                            read_only=s.read_only))
+    check = ChoiceCheck({s.name: s.choices for s in specs if s.choices})
+    if check.choices:
+        check.check_start(node)
+        node.add_on_set_parameters_callback(check)
+
+
+class ChoiceCheck:
+    """The on-set callback of the parameters that take one of a few values: name -> allowed values."""
+
+    def __init__(self, choices: dict):
+        self.choices = dict(choices)
+
+    def check_start(self, node: Node):
+        """Raise ``ValueError`` when a parameter's value at start-up is not one of its choices."""
+        for name, allowed in self.choices.items():
+            value = node.get_parameter(name).value
+            if value not in allowed:
+                raise ValueError(f'parameter {name}: {value!r} is not one of {", ".join(allowed)}')
+
+    def __call__(self, params) -> SetParametersResult:
+        """Refuse a parameter set giving one of these parameters a value outside its choices."""
+        for prm in params:
+            allowed = self.choices.get(prm.name)
+            if allowed is not None and prm.value not in allowed:
+                return SetParametersResult(successful=False, reason=f'{prm.name} must be one of '
+                                           f'{", ".join(allowed)}, got {prm.value!r}')
+        return SetParametersResult(successful=True)
 
 
 def tunable_descriptor(meta, default) -> ParameterDescriptor:

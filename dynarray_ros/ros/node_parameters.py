@@ -10,6 +10,7 @@ core stages are not listed here: each node declares them from their settings dat
 """
 
 from dynarray_ros.core.microphone import ROBOT_MIC_SIGMA_M
+from dynarray_ros.ros.codecs.evidence_grid import INTENSITY_MODES
 from dynarray_ros.ros.node_base import ParameterSpec as P
 
 #: the ``evidence_intensity`` values (`ros.codecs.evidence_grid.INTENSITY_MODES`), listed for the text
@@ -47,7 +48,7 @@ SOURCE_LOCALIZER = (
     P('persist_period', 30.0, 'Wall time between two saves of the evidence grid (s).', 0.1, 86400.0),
     P('rate_window', 10.0, 'Gap-free stream time over which the sample rate implied by the audio stamps is '
       'compared with the array file\'s (s).', 0.5, 3600.0, True),
-    P('evidence_intensity', 'probability', _INTENSITY_TEXT),
+    P('evidence_intensity', 'probability', _INTENSITY_TEXT, choices=INTENSITY_MODES),
     P('max_sources', 10, 'Clusters shown in `sources`.', 1, 1000),
 )
 

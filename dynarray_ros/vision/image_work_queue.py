@@ -6,9 +6,11 @@ The mic_localizer's work queue: images to locate microphones in, refused images,
 Every image the node receives becomes one item, in stamp order (two subscriptions may deliver out of
 order), so its ``microphones_progress`` is announced in order after the images before it: an
 `ImageWork` (decoded, to process) or a `SkippedImage` (refused or stale: only its progress is
-announced). An `ExpireTracks` (the camera went quiet while odometry goes on) is processed where it was
-queued: images that arrive after it are not sorted in front of it. An image leaves once odometry covers
-its stamp or ``odom_wait`` wall seconds after its arrival. Not thread-safe by itself: the node calls it
+announced). An `ExpireTracks` is queued when odometry arrives more than the tracker's timeout after the
+last image's stamp while tracks exist (the camera went quiet: tracks must still time out, in the data's
+own time), one at a time: the next only after the worker took it. It is processed where it was queued:
+images that arrive after it are not sorted in front of it. An image leaves once odometry covers its stamp
+or ``odom_wait`` wall seconds after its arrival. Not thread-safe by itself: the node calls it
 under its own condition, which :meth:`ImageWorkQueue.next` waits on. Times: stamps in s, arrival in
 monotonic wall s.
 """
@@ -61,6 +63,8 @@ class ImageWorkQueue:
     def __init__(self):
         self._items = deque()
         self.odometry_until = -math.inf   # newest odometry stamp, s
+        self.last_image_stamp = math.inf  # stamp (s) of the latest image received (none yet: no expiry)
+        self._expiry_queued = False
 
     def __len__(self):
         return len(self._items)
@@ -76,6 +80,24 @@ class ImageWorkQueue:
             i -= 1
         self._items.insert(i, item)
 
+    def image_received(self, stamp: float):
+        """Note the stamp (s) of an image just received (the camera is not quiet)."""
+        self.last_image_stamp = float(stamp)
+
+    def covered_by_odometry(self, stamp: float, tracking: bool, timeout_s: float, now: float) -> bool:
+        """
+        Odometry up to ``stamp`` s has arrived; queue an `ExpireTracks` when the camera went quiet.
+
+        ``tracking``: tracks exist; ``timeout_s``: the tracker's ``mic_timeout_s``; ``now``: wall time
+        (monotonic s). Returns True when an expiry was queued.
+        """
+        self.odometry_until = max(self.odometry_until, stamp)
+        if self._expiry_queued or not tracking or stamp - self.last_image_stamp <= timeout_s:
+            return False
+        self.add(ExpireTracks(stamp, now))
+        self._expiry_queued = True
+        return True
+
     def drop_oldest(self) -> WorkItem:
         """Remove and return the oldest item (the queue is full)."""
         return self._items.popleft()
@@ -85,8 +107,11 @@ class ImageWorkQueue:
         return self._items[0]
 
     def pop(self) -> WorkItem:
-        """Remove and return the next item."""
-        return self._items.popleft()
+        """Remove and return the next item (an expiry taken lets the next one be queued)."""
+        item = self._items.popleft()
+        if isinstance(item, ExpireTracks):
+            self._expiry_queued = False
+        return item
 
     def skip_stale(self, now: float, max_lag: float) -> int:
         """
@@ -124,4 +149,4 @@ class ImageWorkQueue:
         while (running() and isinstance(head, ImageWork) and self.odometry_until < head.stamp
                and time.monotonic() < deadline):
             cv.wait(min(POLL_S, max(1e-3, deadline - time.monotonic())))
-        return (self._items.popleft() if running() else None), stale
+        return (self.pop() if running() else None), stale

@@ -33,3 +33,11 @@ def test_a_promise_not_kept_is_released_after_mic_wait_and_reported():
     # microphones that came before their progress keep the promise at once
     p.on_microphones([3_000_000_000], now=12.1, mic_wait=WAIT)
     assert p.on_progress(3.0, 3_000_000_000, True, now=12.2, mic_wait=WAIT) == [] and p.covers(3.0)
+
+
+def test_a_missed_promise_says_which_progress_and_the_wait():
+    p = ImageProgress()
+    p.on_progress(1.5, 1_500_000_000, True, now=10.0, mic_wait=WAIT)
+    (note,) = p.apply(now=10.0 + WAIT, mic_wait=WAIT)
+    assert note.missed_message(WAIT) == (f'microphones_progress at 1.500000 s promised microphones that did '
+                                         f'not arrive within mic_wait ({WAIT} s); going on without them')

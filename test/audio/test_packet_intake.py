@@ -51,3 +51,11 @@ def test_the_stream_check_refuses_and_refused_packets_keep_it_in_step():
     assert warnings[-1] == ('bad audio packets', 'audio packet refused: truncated')
     assert intake.accept(2 * N / FS, _packet(frames, NAMES)) is not None
     assert 'audio gaps' not in intake.diag.counters
+
+
+def test_received_packets_are_counted_and_ticked_before_decoding():
+    intake, warnings = _intake()
+    intake.received(100.0)
+    intake.received(100.5)
+    assert intake.diag.counters['audio packets received'] == 2 and warnings == []
+    assert intake.diag.rate('audio packets', 101.0) > 0.0

@@ -4,6 +4,7 @@
 
 from dataclasses import dataclass, replace
 import threading
+import time
 from typing import ClassVar, Tuple
 
 import pytest
@@ -15,6 +16,7 @@ from rclpy.exceptions import ParameterException  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 
 from dynarray_ros.core.array_config import load_array_config  # noqa: E402
+from dynarray_ros.core.diagnostics import ERROR  # noqa: E402
 from dynarray_ros.core.tunables import tunable, TunableError  # noqa: E402
 from dynarray_ros.ros.node_base import (  # noqa: E402
     declare_parameters, declare_settings, NodeBase, ParameterSpec)
@@ -136,3 +138,34 @@ def test_parameter_table_and_worker_stop(ros):
     finally:
         node.destroy_node()
     assert not node.running and not node._worker.is_alive()
+
+
+def test_a_failing_unit_of_work_is_counted_reported_and_does_not_raise(ros):
+    node = _node('guarded_work')
+    try:
+        done = []
+        assert node.run_guarded(done.append, 'packet', 1) and done == [1]
+        assert not node.run_guarded(lambda: 1 / 0, 'packet')
+        assert node.diag.counters['processing errors'] == 1
+        assert node.diag.level(time.monotonic()) == ERROR
+    finally:
+        node.destroy_node()
+
+
+def test_a_parameter_with_choices_is_refused_outside_them(ros):
+    spec = [ParameterSpec('mode', 'fast', 'how', choices=('fast', 'slow'))]
+    node = _node('choices_start', [('mode', 'bogus')])
+    try:
+        with pytest.raises(ValueError, match="parameter mode: 'bogus' is not one of fast, slow"):
+            declare_parameters(node, spec)
+    finally:
+        node.destroy_node()
+    node = _node('choices_runtime')
+    try:
+        declare_parameters(node, spec)
+        result = node.set_parameters([Parameter('mode', value='medium')])[0]
+        assert not result.successful and result.reason == "mode must be one of fast, slow, got 'medium'"
+        assert node.set_parameters([Parameter('mode', value='slow')])[0].successful
+        assert node.param('mode') == 'slow'
+    finally:
+        node.destroy_node()

@@ -58,3 +58,35 @@ def test_next_waits_for_odometry_only_for_images():
         item, _ = q.next(cv, lambda: True, odom_wait=0.2, max_lag=0.0)
         assert item.stamp == 3.0 and time.monotonic() - start >= 0.15  # waited odom_wait, then went
         assert q.next(cv, lambda: False, 0.0, 0.0) == (None, 0)
+
+
+def test_a_quiet_camera_queues_one_expiry_at_a_time():
+    q = ImageWorkQueue()
+    assert not q.covered_by_odometry(10.0, True, 2.0, 0.0)          # no image yet: nothing to expire
+    assert q.odometry_until == 10.0
+    q.image_received(10.0)
+    assert not q.covered_by_odometry(12.0, True, 2.0, 0.0)          # 2 s: not more than the timeout
+    assert not q.covered_by_odometry(13.0, False, 2.0, 0.0)         # no tracks: nothing to expire
+    assert q.covered_by_odometry(12.5, True, 2.0, 7.0)
+    assert not q.covered_by_odometry(14.0, True, 2.0, 8.0)          # one queued already
+    assert q.odometry_until == 14.0 and len(q) == 1
+    item = q.pop()
+    assert isinstance(item, ExpireTracks) and (item.stamp, item.arrival) == (12.5, 7.0)
+    assert q.covered_by_odometry(15.0, True, 2.0, 9.0)              # taken: the next may be queued
+    with _NoWait() as cv:
+        item, stale = q.next(cv, lambda: True, 0.0, 0.0)
+    assert isinstance(item, ExpireTracks) and stale == 0
+    assert q.covered_by_odometry(16.0, True, 2.0, 9.5)              # taken through next() as well
+
+
+class _NoWait:
+    """A condition for `next` that never needs to wait (an item is always there)."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def wait(self, timeout):
+        raise AssertionError('next() waited although an item was queued')

@@ -1,0 +1,51 @@
+# Copyright 2026 dynarray_ros developers
+# Licensed under the Apache License, Version 2.0
+"""core.odometry_intake: poses buffered, wrong frames, jumps and re-localisations reported."""
+
+import numpy as np
+
+from dynarray_ros.core.diagnostics import Diagnostics
+from dynarray_ros.core.geometry import PoseBuffer, Transform
+from dynarray_ros.core.odometry_intake import JUMP, OdometryIntake, OK, RELOCALIZED
+
+
+def _intake():
+    warnings = []
+    intake = OdometryIntake(PoseBuffer(jump_persist=2), 'odom', Diagnostics('test'),
+                            lambda *w: warnings.append(w))
+    return intake, warnings
+
+
+def _at(x):
+    return Transform.from_pose(np.array([x, 0.0, 0.0]), np.array([0.0, 0.0, 0.0, 1.0]))
+
+
+def test_poses_in_the_world_frame_are_buffered_and_counted():
+    intake, warnings = _intake()
+    intake.check_frame('odom')
+    intake.check_frame('')                       # no frame: taken as the world frame
+    for t in (0.0, 0.1):
+        outcome = intake.add(t, _at(0.1 * t))
+        intake.report(t, outcome)
+        assert outcome == OK
+    assert warnings == [] and intake.diag.counters['odometry messages'] == 2 and len(intake.poses) == 2
+    intake.check_frame('map')
+    assert warnings == [('odometry in wrong frame', "odometry frame 'map' is not the world frame 'odom'; "
+                         'used as if it were')]
+
+
+def test_a_jump_is_refused_and_a_persisting_one_accepted_with_warnings():
+    intake, warnings = _intake()
+    intake.report(0.0, intake.add(0.0, _at(0.0)))
+    outcome = intake.add(0.1, _at(50.0))         # 50 m in 0.1 s
+    assert outcome == JUMP
+    intake.report(0.1, outcome)
+    key, message = warnings[-1]
+    assert key == 'odometry jumps' and message.startswith('odometry refused: odometry jump: ')
+    assert message.endswith(' at stamp 0.100000 s') and intake.diag.counters['odometry messages'] == 1
+    outcome = intake.add(0.2, _at(50.0))         # the jump persists: a re-localisation
+    assert outcome == RELOCALIZED
+    intake.report(0.2, outcome)
+    assert warnings[-1][0] == 'odometry relocalizations' and 'the jump persisted (odometry jump' in \
+        warnings[-1][1]
+    assert intake.diag.counters['odometry messages'] == 2
