@@ -32,7 +32,7 @@ from dynarray_ros.core.array_config import default_array_file, load_array_config
 from dynarray_ros.core.diagnostics import ERROR, WARN
 from dynarray_ros.ros.codecs.microphones import marker_array_to_microphones
 from dynarray_ros.ros.codecs.odometry import odometry_to_transform
-from dynarray_ros.ros.node_base import declare_parameters, NodeBase, ParameterSpec
+from dynarray_ros.ros.node_base import ARRAY_FILE, declare_parameters, NodeBase, ParameterSpec
 from dynarray_ros.ros.node_runner import run_node
 from dynarray_ros.vision.discovery import DiscoveryController
 from dynarray_ros.vision.discovery_search import DiscoverySearch
@@ -45,8 +45,7 @@ DIAGNOSTICS_PERIOD_S = 1.0
 WAITING_LOG_PERIOD_S = 5.0
 
 PARAMETERS = (
-    ParameterSpec('array_file', '', 'Array description YAML; empty: the installed config/array.yaml.',
-                  read_only=True),
+    ARRAY_FILE,
     ParameterSpec('angular_speed', 0.5, 'Turn rate while searching (rad/s; negative turns clockwise).',
                   -3.0, 3.0, read_only=True),
     ParameterSpec('full_turn', 2.0 * math.pi, 'Rotation after which the search gives up (rad).', 0.1, 20.0,

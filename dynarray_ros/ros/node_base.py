@@ -168,6 +168,11 @@ class ParameterSpec:
     choices: Tuple[str, ...] = ()
 
 
+#: the parameter every node that reads the array description declares
+ARRAY_FILE = ParameterSpec('array_file', '', 'Array description YAML; empty: the installed '
+                           'config/array.yaml.', read_only=True)
+
+
 def declare_parameters(node: Node, specs: Iterable[ParameterSpec]):
     """
     Declare every parameter of ``specs`` on ``node`` (integer ranges for integer defaults).

@@ -31,7 +31,7 @@ from std_msgs.msg import Bool
 
 from dynarray_ros.core.array_config import ArrayConfigError, default_array_file, load_array_config
 from dynarray_ros.ros.codecs.stamps import seconds_to_time
-from dynarray_ros.ros.node_base import declare_parameters, NodeBase, ParameterSpec
+from dynarray_ros.ros.node_base import ARRAY_FILE, declare_parameters, NodeBase, ParameterSpec
 from dynarray_ros.ros.simulated_sensors import (AUDIO, CAMERA_INFO, IMAGE, MESSAGE_TYPES, ODOMETRY,
                                                 SensorMessages, TRUE_MICROPHONES, TRUE_SOURCE)
 from dynarray_ros.simulation.real_time_pacer import RealTimePacer
@@ -52,8 +52,7 @@ FLUSH_S = 0.5
 
 # name, default, description, optional range, read-only: README's simulator parameter table
 PARAMETERS = (
-    ParameterSpec('array_file', '', 'Array description YAML; empty: the installed config/array.yaml.',
-                  read_only=True),
+    ARRAY_FILE,
     ParameterSpec('scenario_file', '', 'Scenario YAML; empty: the installed config/scenario_default.yaml.',
                   read_only=True),
     ParameterSpec('rate_factor', 1.0, 'Simulated seconds per wall second (1: real time, 5: five times '
