@@ -28,6 +28,7 @@ Run: ``OPENBLAS_NUM_THREADS=1 python bench/bench_mic_localizer.py [--images 24] 
 
 import argparse
 import cProfile
+import importlib
 import io
 import json
 import os
@@ -48,11 +49,23 @@ REPO = Path(__file__).resolve().parents[1]
 CODE = Path(sys.argv[sys.argv.index('--repo') + 1]) if '--repo' in sys.argv[:-1] else REPO
 sys.path.insert(0, str(CODE))
 
-from dynarray_ros.core.array_config import load_array_config  # noqa: E402
-from dynarray_ros.simulation.simulation_scenario import (default_scenario_file, load_scenario,  # noqa: E402
-                                                         SimulatedWorld)
-from dynarray_ros.vision.image_encoding import decode_image  # noqa: E402
-from dynarray_ros.vision.mic_localization import MicLocalizer  # noqa: E402
+
+def _module(*names):
+    """Import the first of ``names`` that exists: a --baseline-rev tree may have the flat layout."""
+    for name in names:
+        try:
+            return importlib.import_module(name)
+        except ModuleNotFoundError:
+            continue
+    raise ModuleNotFoundError(f'none of {names} in {CODE}')
+
+
+load_array_config = _module('dynarray_ros.core.array_config', 'dynarray_ros.array_config').load_array_config
+_scenario = _module('dynarray_ros.simulation.simulation_scenario', 'dynarray_ros.simulation_scenario')
+default_scenario_file, load_scenario = _scenario.default_scenario_file, _scenario.load_scenario
+SimulatedWorld = _scenario.SimulatedWorld
+decode_image = _module('dynarray_ros.vision.image_encoding', 'dynarray_ros.image_encoding').decode_image
+MicLocalizer = _module('dynarray_ros.vision.mic_localization', 'dynarray_ros.mic_localization').MicLocalizer
 
 BAYER_ENCODING = 'bayer_rggb8'
 
@@ -89,7 +102,7 @@ def render_tour(n_images, n_bayer):
 
 
 def _transform(M):
-    from dynarray_ros.core.geometry import Transform
+    Transform = _module('dynarray_ros.core.geometry', 'dynarray_ros.geometry').Transform
     return Transform(M[:3, :3], M[:3, 3])
 
 
