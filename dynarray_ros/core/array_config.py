@@ -31,6 +31,18 @@ MAX_PACKET_SAMPLES = 1 << 20
 SPEED_OF_SOUND_RANGE = (200.0, 500.0)
 # sections of the optional ``tuning`` mapping; each is read by the settings dataclass whose SECTION it is
 TUNING_SECTIONS = ('likelihood', 'evidence', 'extraction', 'refinement', 'detector', 'marker_pose', 'tracker')
+# the keys the loader knows in each mapping of the file, by key path ('' the top level, 'microphones[]' every
+# microphone): other keys are warned about and ignored, other tuning sections refused;
+# config/array.schema.json names the same keys
+TOP_KEYS = ('sample_rate', 'packet_samples', 'speed_of_sound', 'frames', 'camera', 'fiducials', 'microphones',
+            'grid', 'tuning')
+FRAMES_KEYS = ('world', 'base')
+CAMERA_KEYS = ('frame', 'position', 'orientation')
+FIDUCIALS_KEYS = ('dictionary', 'size')
+MICROPHONE_KEYS = ('name', 'channel', 'mount', 'position', 'fiducial_id', 'offset', 'size')
+GRID_KEYS = ('min', 'max', 'resolution')
+KNOWN_KEYS = {'': TOP_KEYS, 'frames': FRAMES_KEYS, 'camera': CAMERA_KEYS, 'fiducials': FIDUCIALS_KEYS,
+              'microphones[]': MICROPHONE_KEYS, 'grid': GRID_KEYS, 'tuning': TUNING_SECTIONS}
 
 
 class ArrayConfigError(ValueError):
@@ -297,8 +309,7 @@ def parse_array_config(doc) -> ArrayConfig:
 
     """
     p = _Parser()
-    top = p.mapping(doc, '', ('sample_rate', 'packet_samples', 'speed_of_sound', 'frames', 'camera',
-                              'fiducials', 'microphones', 'grid', 'tuning'))
+    top = p.mapping(doc, '', TOP_KEYS)
     sample_rate = p.number(p.required(top, 'sample_rate', 'sample_rate'), 'sample_rate', positive=True)
     packet_samples = p.integer(p.required(top, 'packet_samples', 'packet_samples'), 'packet_samples', 1)
     if packet_samples > MAX_PACKET_SAMPLES:
@@ -308,7 +319,7 @@ def parse_array_config(doc) -> ArrayConfig:
         raise ArrayConfigError(f'speed_of_sound: {c:g} m/s is outside the plausible range for air '
                                f'{SPEED_OF_SOUND_RANGE[0]:g}..{SPEED_OF_SOUND_RANGE[1]:g} m/s')
 
-    frames = p.mapping(p.required(top, 'frames', 'frames'), 'frames', ('world', 'base'))
+    frames = p.mapping(p.required(top, 'frames', 'frames'), 'frames', FRAMES_KEYS)
     world = p.string(p.required(frames, 'world', 'frames.world'), 'frames.world')
     base = p.string(p.required(frames, 'base', 'frames.base'), 'frames.base')
     if world == base:
@@ -316,7 +327,7 @@ def parse_array_config(doc) -> ArrayConfig:
 
     camera = _parse_camera(p, p.required(top, 'camera', 'camera'))
 
-    fid = p.mapping(p.required(top, 'fiducials', 'fiducials'), 'fiducials', ('dictionary', 'size'))
+    fid = p.mapping(p.required(top, 'fiducials', 'fiducials'), 'fiducials', FIDUCIALS_KEYS)
     dictionary = p.string(p.required(fid, 'dictionary', 'fiducials.dictionary'), 'fiducials.dictionary')
     _check_dictionary(dictionary, 'fiducials.dictionary')
     size = p.number(p.required(fid, 'size', 'fiducials.size'), 'fiducials.size', positive=True)
@@ -329,7 +340,7 @@ def parse_array_config(doc) -> ArrayConfig:
     if len(mics) < 2:
         p.warnings.append('microphones: fewer than two microphones, no time difference can be measured')
 
-    grid_doc = p.mapping(p.required(top, 'grid', 'grid'), 'grid', ('min', 'max', 'resolution'))
+    grid_doc = p.mapping(p.required(top, 'grid', 'grid'), 'grid', GRID_KEYS)
     lo = p.vector(p.required(grid_doc, 'min', 'grid.min'), 'grid.min', 3)
     hi = p.vector(p.required(grid_doc, 'max', 'grid.max'), 'grid.max', 3)
     res = p.number(p.required(grid_doc, 'resolution', 'grid.resolution'), 'grid.resolution', positive=True)
@@ -349,7 +360,7 @@ def parse_array_config(doc) -> ArrayConfig:
 
 
 def _parse_camera(p, doc) -> CameraMount:
-    cam = p.mapping(doc, 'camera', ('frame', 'position', 'orientation'))
+    cam = p.mapping(doc, 'camera', CAMERA_KEYS)
     cam_frame = p.string(p.required(cam, 'frame', 'camera.frame'), 'camera.frame')
     cam_pos = p.vector(p.required(cam, 'position', 'camera.position'), 'camera.position', 3)
     q = p.vector(p.required(cam, 'orientation', 'camera.orientation'), 'camera.orientation', 4)
@@ -392,7 +403,7 @@ def _parse_tuning(p, doc) -> Dict[str, dict]:
 
 
 def _parse_microphone(p, doc, key) -> MicrophoneConfig:
-    d = p.mapping(doc, key, ('name', 'channel', 'mount', 'position', 'fiducial_id', 'offset', 'size'))
+    d = p.mapping(doc, key, MICROPHONE_KEYS)
     name = p.string(p.required(d, 'name', f'{key}.name'), f'{key}.name')
     channel = p.integer(p.required(d, 'channel', f'{key}.channel'), f'{key}.channel', 0)
     mount = p.required(d, 'mount', f'{key}.mount')

@@ -71,6 +71,7 @@ keys:
   python3-sounddevice-pip: {file: rosdep/python.yaml, noble: {pip: [sounddevice]}, imports: [sounddevice]}
   python3-pytest: {file: rosdep/python.yaml, noble: [python3-pytest], imports: [pytest]}
   python3-hypothesis: {file: rosdep/python.yaml, noble: [python3-hypothesis], imports: [hypothesis]}
+  python3-jsonschema: {file: rosdep/python.yaml, noble: [python3-jsonschema], imports: [jsonschema]}
 
   # System libraries (rosdep/base.yaml)
   # portaudio19-dev depends on libportaudio2, the shared library sounddevice opens with ctypes
