@@ -17,6 +17,7 @@ EXECUTABLES = {
     'demo': 'dynarray_ros.ros.demo:main',
     'mic_discovery': 'dynarray_ros.ros.mic_discovery:main',
     'calibrate_camera': 'dynarray_ros.cli.calibrate_camera:main',
+    'check_array': 'dynarray_ros.cli.check_array:main',
     'evaluate': 'dynarray_ros.cli.evaluate:main',
 }
 
