@@ -18,9 +18,9 @@ from dynarray_ros.core.array_config import (ArrayConfigError, KNOWN_KEYS, parse_
 ROOT = Path(__file__).resolve().parents[2]
 SCHEMA_FILE = ROOT / 'config' / 'array.schema.json'
 DOC_FILE = ROOT / 'docs' / 'array_file.md'
-# keys the schema documents ahead of the loader: accepted in the schema while the loader does not know
-# them yet (the loader warns about them as unknown); once the loader knows one, it must agree as any other
-DOCUMENTED_AHEAD = {('microphones[]', 'latency')}
+# keys the schema documents ahead of the loader, with a valid value: accepted in the schema while the
+# loader does not know them yet; once the loader's KNOWN_KEYS has one, it must agree as any other key
+DOCUMENTED_AHEAD = {('microphones[]', 'latency'): 0.004}
 
 
 @pytest.fixture(scope='module')
@@ -112,6 +112,18 @@ def test_loader_and_schema_know_the_same_keys(schema):
         assert in_schema[path] - ahead == set(known), path
 
 
+def test_keys_documented_ahead_are_really_unknown_to_the_loader():
+    # a key the loader parses must be in its KNOWN_KEYS: otherwise the parser warns it is unknown
+    doc = yaml.safe_load((ROOT / 'config' / 'array.yaml').read_text())
+    for (path, key), value in DOCUMENTED_AHEAD.items():
+        item = _mutated(doc, path.replace('[]', '.2') + '.' + key, value)
+        with warnings.catch_warnings():
+            warnings.simplefilter('ignore')
+            cfg = parse_array_config(item)
+        where = path.replace('[]', '[2]') + '.' + key
+        assert (f'{where}: unknown key (ignored)' in cfg.warnings) == (key not in KNOWN_KEYS[path]), where
+
+
 def test_tuning_sections_are_listed_in_the_schema(schema):
     assert set(schema['properties']['tuning']['properties']) == set(TUNING_SECTIONS)
 
@@ -188,9 +200,28 @@ BOTH_REFUSE = [
 @pytest.mark.parametrize('path,value', BOTH_REFUSE, ids=[f'{p}={v!r}' for p, v in BOTH_REFUSE])
 def test_schema_and_loader_refuse_the_same_values(validator, path, value):
     doc = _mutated(yaml.safe_load((ROOT / 'config' / 'array.yaml').read_text()), path, value)
-    assert not validator.is_valid(doc)
+    # the schema's error is about the changed key: at it, inside it, or at a mapping holding it
+    changed = path.split('.')
+    where = [[str(k) for k in e.absolute_path] for e in validator.iter_errors(doc)]
+    assert where and all(w == changed[:len(w)] or changed == w[:len(changed)] for w in where), where
     with pytest.raises(ArrayConfigError):
         parse_array_config(doc)
+
+
+# values both accept
+BOTH_ACCEPT = [
+    ('microphones.2.offset', KeyError), ('microphones.3.size', 0.08), ('microphones.3.channel', 7),
+    ('grid.max', [3.0, 3.0, 0.0]), ('tuning', {}), ('tuning', {'likelihood': {}}), ('sample_rate', 48000),
+    ('speed_of_sound', 200), ('packet_samples', 2 ** 20), ('fiducials.dictionary', 'DICT_APRILTAG_36h11'),
+    ('frames.world', 'map'), ('camera.orientation', [-0.501, 0.5, -0.5, 0.5]),
+]
+
+
+@pytest.mark.parametrize('path,value', BOTH_ACCEPT, ids=[f'{p}={v!r}' for p, v in BOTH_ACCEPT])
+def test_schema_and_loader_accept_the_same_values(validator, path, value):
+    doc = _mutated(yaml.safe_load((ROOT / 'config' / 'array.yaml').read_text()), path, value)
+    validator.validate(doc)
+    assert parse_array_config(doc).warnings == []
 
 
 def test_latency_is_a_non_negative_number_in_the_schema(validator):
