@@ -12,7 +12,7 @@ RUN_DEMO=1
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( (RANDOM % 100) + 100 ))}"
 
-APT_PACKAGES=(python3-venv python3-dev pulseaudio pulseaudio-utils libportaudio2 libasound2-plugins)
+APT_PACKAGES=(python3-venv python3-dev pulseaudio pulseaudio-utils libportaudio2 libasound2-plugins poppler-utils)
 missing=()
 for p in "${APT_PACKAGES[@]}"; do dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p"); done
 if ((${#missing[@]})); then
