@@ -19,6 +19,7 @@ EXECUTABLES = {
     'calibrate_camera': 'dynarray_ros.cli.calibrate_camera:main',
     'check_array': 'dynarray_ros.cli.check_array:main',
     'evaluate': 'dynarray_ros.cli.evaluate:main',
+    'make_markers': 'dynarray_ros.cli.make_markers:main',
 }
 
 setup(

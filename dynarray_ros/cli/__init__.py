@@ -1,7 +1,7 @@
 # Copyright 2026 dynarray_ros developers
 # Licensed under the Apache License, Version 2.0
 """
-ROS-free command-line executables: ``evaluate``, ``calibrate_camera`` and ``check_array``.
+ROS-free command-line executables: ``evaluate``, ``calibrate_camera``, ``check_array`` and ``make_markers``.
 
 They import the layers below; nothing imports them.
 """
