@@ -18,6 +18,7 @@ EXECUTABLES = {
     'mic_discovery': 'dynarray_ros.ros.mic_discovery:main',
     'calibrate_camera': 'dynarray_ros.cli.calibrate_camera:main',
     'evaluate': 'dynarray_ros.cli.evaluate:main',
+    'calibrate_latency': 'dynarray_ros.cli.calibrate_latency:main',
 }
 
 setup(

@@ -21,6 +21,15 @@ costs two FFTs per pair instead of n_bins * n_delays complex exponentials, and h
 interpolation error (``test_gcc_phat.py`` and ``bench/bench_core.py`` measure the difference from
 the direct sum: ~1e-12).
 
+A channel that its hardware delays by a fixed latency ``d`` (s; e.g. a digital wireless receiver) is
+advanced before the cross-spectra are formed: ``advance_spectra`` multiplies its spectrum by
+``exp(j omega_k d)``.  This is exact, not an interpolation: with latencies ``d_a``, ``d_b`` the pair's
+energy becomes ``E(tau + d_b - d_a)`` of the uncorrected channels, i.e. the same as shifting every
+pair's delay axis, for one complex multiply per channel and bin.  In the time domain it is a circular
+shift of the windowed packet by ``d`` (an integer-sample latency gives exactly the shifted samples), so
+the ``d / packet duration`` share of the packet that wraps around is the only approximation against
+a channel recorded without latency.
+
 Bins whose cross-power magnitude is below ``eps`` times the pair's largest magnitude are weighted
 by ``1 / (eps * max)`` instead of ``1 / |G|`` (no division by ~0), and a pair with an all-zero
 channel has zero energy at every delay (never NaN).
@@ -94,6 +103,28 @@ def channel_spectra(frames, window='hann', n_fft=None):
     if window is not None and window != 'boxcar':
         x = x * _window(window, n)
     return scipy.fft.rfft(x, n=n_fft, axis=1)
+
+
+def advance_spectra(spectra, latencies, n_fft, sample_rate):
+    """
+    Return ``spectra`` (n_mics, n_freq) of ``channel_spectra`` with each row advanced by its latency.
+
+    ``latencies`` (n_mics,) s, >= 0, the delay each channel's hardware adds; bin ``k`` of row ``m`` is
+    multiplied by ``exp(j omega_k latencies[m])``, ``omega_k = 2 pi k sample_rate / n_fft``, which removes
+    the delay (module docstring).  Rows with zero latency are returned unchanged (bit for bit).
+    """
+    spectra = np.asarray(spectra)
+    latencies = np.asarray(latencies, dtype=float).reshape(-1)
+    if latencies.size != spectra.shape[0]:
+        raise ValueError(f'{latencies.size} latencies for {spectra.shape[0]} channels')
+    if not np.all(np.isfinite(latencies)):
+        raise ValueError(f'latencies must be finite, got {latencies.tolist()}')
+    out = np.array(spectra, dtype=complex)
+    rows = np.flatnonzero(latencies)
+    if rows.size:
+        omegas = bin_omegas(np.arange(spectra.shape[1]), n_fft, sample_rate)
+        out[rows] *= np.exp(1j * np.outer(latencies[rows], omegas))
+    return out
 
 
 def phat_cross_spectra(spectra, pairs, bins, eps=DEFAULT_EPS, n_fft_is_odd=False, beta=1.0):

@@ -176,8 +176,11 @@ class PacketFusion:
                                                                             best.log_likelihood))
 
     def sample_diagnostics(self):
-        """Set the sampled values: the wireless microphones seen and the evidence updates so far."""
+        """Set the sampled values: wireless microphones seen, channel latencies removed, evidence updates."""
         self.diag.set_value('wireless microphones seen', ', '.join(self.wireless.names()) or 'none')
+        latencies = sorted(self.localizer.likelihood.latencies.items())
+        self.diag.set_value('channel latencies', ', '.join(f'{n} {d * 1e3:.3f} ms' for n, d in latencies)
+                            or 'none')
         self.diag.set_value('evidence updates', int(self.localizer.evidence.n_updates))
 
     def reset(self):

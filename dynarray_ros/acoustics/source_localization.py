@@ -93,6 +93,9 @@ class SourceLocalizer:
     memory_budget_bytes : int or None
         Budget of that check (None: half of ``MemAvailable``); a grid that does not fit raises
         ``spatial_grid.GridTooLargeError`` before anything is allocated.
+    latencies : mapping or None
+        ``{microphone name: s}``: fixed channel delays removed before GCC-PHAT (``from_config``: the array
+        file's ``latency`` keys); the floor-reflection store sees the corrected pair tables too.
 
     """
 
@@ -101,7 +104,7 @@ class SourceLocalizer:
                  evidence: EvidenceSettings = EvidenceSettings(),
                  extraction: ExtractionSettings = ExtractionSettings(),
                  refinement: RefinementSettings = RefinementSettings(), expected_pairs=None,
-                 memory_budget_bytes=None):
+                 memory_budget_bytes=None, latencies=None):
         if not isinstance(grid, GridSpec):
             raise TypeError(f'grid must be a GridSpec, got {type(grid).__name__}')
         for name, value in (('likelihood', likelihood), ('evidence', evidence), ('extraction', extraction),
@@ -116,7 +119,8 @@ class SourceLocalizer:
         self.extraction = extraction
         self.refinement = refinement
         self.min_separation = float(likelihood.min_separation)
-        self.likelihood = SpatialLikelihood(grid, sample_rate, speed_of_sound, likelihood)
+        self.likelihood = SpatialLikelihood(grid, sample_rate, speed_of_sound, likelihood,
+                                            latencies=latencies)
         self.evidence = EvidenceGrid.from_settings(grid, evidence)
         self.floor = refinement.floor_store(speed_of_sound)
         # the node asks for sources after every packet: keep the scored points' energies between calls
@@ -133,14 +137,16 @@ class SourceLocalizer:
 
         Each settings section comes from the array file's ``tuning`` (``config.settings``, when the object
         has it) with the values of ``tuning[<section>]`` applied on top (e.g. node parameters), checked
-        and named ``<section>.<key>`` when bad; ``overrides`` are further constructor keywords.
+        and named ``<section>.<key>`` when bad; the microphones' ``latency`` values (when the object has
+        ``latencies``) are removed from their channels; ``overrides`` are further constructor keywords.
         """
         tuning = dict(tuning or {})
         unknown = set(tuning) - set(SETTINGS_CLASSES)
         if unknown:
             raise ValueError(f'unknown settings sections {sorted(unknown)} '
                              f'(known: {", ".join(SETTINGS_CLASSES)})')
-        kwargs = {'speed_of_sound': float(config.speed_of_sound)}
+        kwargs = {'speed_of_sound': float(config.speed_of_sound),
+                  'latencies': dict(getattr(config, 'latencies', {}))}
         n_mics = len(getattr(config, 'microphones', ()))
         if n_mics >= 2:
             kwargs['expected_pairs'] = n_mics * (n_mics - 1) // 2

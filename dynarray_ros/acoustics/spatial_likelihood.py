@@ -53,6 +53,11 @@ upper band edge, Nyquist by default): ``w = 1 / (1 + (sigma_tau / tau_res)^2)``.
 error is small against its resolution keeps weight ~1, one whose error spans the main lobe gets
 ~1/2, and one with a much larger error contributes little.  User weights ``pair_weights`` (a
 mapping ``(id_a, id_b) -> factor``) multiply these.
+
+Channel latencies (optional, ``latencies``: microphone id -> s): a channel its hardware delays is
+advanced by its latency in the frequency domain before the cross-spectra (``gcc_phat.advance_spectra``),
+so every pair table -- the likelihood's and ``last_pair_tables``, which the floor-reflection store
+evaluates -- holds the corrected delays.
 """
 
 from collections import OrderedDict
@@ -63,8 +68,8 @@ from typing import ClassVar, Optional, Tuple
 import numpy as np
 from scipy.ndimage import maximum_filter1d
 
-from dynarray_ros.acoustics.gcc_phat import (band_bins, bin_omegas, channel_spectra, DEFAULT_EPS,
-                                             DEFAULT_N_DELAYS, DelayTablePlan, direct_energy,
+from dynarray_ros.acoustics.gcc_phat import (advance_spectra, band_bins, bin_omegas, channel_spectra,
+                                             DEFAULT_EPS, DEFAULT_N_DELAYS, DelayTablePlan, direct_energy,
                                              phat_cross_spectra)
 from dynarray_ros.acoustics.stream_inclusion import DEFAULT_MIN_SEPARATION, microphone_pairs
 from dynarray_ros.core.spatial_grid import GridSpec
@@ -158,11 +163,14 @@ class SpatialLikelihood:
         Band, delay table, window, PHAT exponent, cell response, lookup cache (see its fields).
     pair_weights : mapping or None
         ``{(id_a, id_b): factor}`` multiplying the pair's weight (either id order).
+    latencies : mapping or None
+        ``{id: s}``: the fixed delay (>= 0 s) of a microphone's channel, removed before GCC-PHAT
+        (module docstring); microphones not listed have none.
 
     """
 
     def __init__(self, grid: GridSpec, sample_rate, speed_of_sound=343.0,
-                 settings: LikelihoodSettings = LikelihoodSettings(), pair_weights=None):
+                 settings: LikelihoodSettings = LikelihoodSettings(), pair_weights=None, latencies=None):
         if not isinstance(grid, GridSpec):
             raise TypeError(f'grid must be a GridSpec, got {type(grid).__name__}')
         if not isinstance(settings, LikelihoodSettings):
@@ -181,6 +189,12 @@ class SpatialLikelihood:
             if not (np.isfinite(w) and w >= 0):
                 raise ValueError(f'pair weight of ({ia}, {ib}) must be finite and >= 0, got {w}')
             self.pair_weights[tuple(sorted((ia, ib)))] = float(w)
+        self.latencies = {}
+        for mic_id, d in dict(latencies or {}).items():
+            if not (np.isfinite(d) and d >= 0):
+                raise ValueError(f'latency of {mic_id!r} must be finite and >= 0 s, got {d}')
+            if d > 0:
+                self.latencies[str(mic_id)] = float(d)
         f_high = self.sample_rate / 2 if self.band is None else min(self.band[1], self.sample_rate / 2)
         self.tau_resolution = 1.0 / (2.0 * f_high)
         self.n_lookup_rebuilds = 0
@@ -363,10 +377,19 @@ class SpatialLikelihood:
             self._bins_cache[n_fft] = bins
         return bins
 
-    def _cross_spectra(self, frames, oriented, bins):
-        """PHAT-weighted cross-spectra (n_pairs, n_used) of one packet's ``oriented`` pairs."""
+    def row_latencies(self, mic_ids):
+        """Latencies (n_mics,) s of the rows ``mic_ids``, or None when none of them has one."""
+        if not self.latencies:
+            return None
+        out = np.array([self.latencies.get(str(m), 0.0) for m in mic_ids])
+        return out if out.any() else None
+
+    def _cross_spectra(self, frames, oriented, bins, latencies=None):
+        """PHAT cross-spectra (n_pairs, n_used) of ``oriented`` pairs, rows advanced by ``latencies``."""
         st = self.settings
         spectra = channel_spectra(frames, st.window)
+        if latencies is not None:
+            spectra = advance_spectra(spectra, latencies, frames.shape[1], self.sample_rate)
         return phat_cross_spectra(spectra, oriented, bins, st.eps, frames.shape[1] % 2 == 1, st.phat_beta)
 
     def _prepare(self, frames, mic_ids, positions, position_sigmas, pairs):
@@ -408,11 +431,12 @@ class SpatialLikelihood:
         self.last_pair_weights = weights
         return frames, oriented, keys, weights / weights.sum(), entries
 
-    def pair_energies(self, frames, oriented, entries, weights=None):
+    def pair_energies(self, frames, oriented, entries, weights=None, latencies=None):
         """
         GCC-PHAT energy tables of each pair on its cached delay table.
 
-        ``frames`` (n_mics, n_samples); ``oriented`` (n_pairs, 2) int; returns a list of
+        ``frames`` (n_mics, n_samples); ``oriented`` (n_pairs, 2) int; ``latencies`` (n_mics,) s or None,
+        removed from the rows before the cross-spectra (``row_latencies``); returns a list of
         (n_levels_p * n_table_p,) float64 arrays: level ``j`` is the table max-filtered over
         ``+-j * level_step`` entries (level 0 is the energy itself), shifted to level 0's median with
         ``level_background``.  With ``weights`` (n_pairs,) the
@@ -420,7 +444,7 @@ class SpatialLikelihood:
         """
         n_fft = frames.shape[1]
         bins = self._bins(n_fft)
-        cross = self._cross_spectra(frames, oriented, bins)
+        cross = self._cross_spectra(frames, oriented, bins, latencies)
         tables = []
         for p, entry in enumerate(entries):
             key = (n_fft, entry.max_delay, entry.n_table)
@@ -465,7 +489,7 @@ class SpatialLikelihood:
         frames, oriented, keys, weights, entries = self._prepare(frames, mic_ids, positions, position_sigmas,
                                                                  pairs)
         t1 = time.perf_counter()
-        tables = self.pair_energies(frames, oriented, entries, weights)
+        tables = self.pair_energies(frames, oriented, entries, weights, self.row_latencies(mic_ids))
         t2 = time.perf_counter()
         n_cells = self.grid.n_cells
         if out is None:
@@ -503,7 +527,7 @@ class SpatialLikelihood:
         n_fft = frames.shape[1]
         bins = self._bins(n_fft)
         omegas = bin_omegas(bins, n_fft, self.sample_rate)
-        cross = self._cross_spectra(frames, oriented, bins)
+        cross = self._cross_spectra(frames, oriented, bins, self.row_latencies(mic_ids))
         cells = np.arange(self.grid.n_cells) if cells is None else np.asarray(cells, dtype=np.intp)
         centers = self.grid.centers()[cells] if cells.size > 65536 else self.grid.centers_of(cells)
         out = np.zeros(cells.size)

@@ -1,7 +1,7 @@
 # Copyright 2026 dynarray_ros developers
 # Licensed under the Apache License, Version 2.0
 """
-ROS-free command-line executables: ``evaluate`` and ``calibrate_camera``.
+ROS-free command-line executables: ``evaluate``, ``calibrate_camera`` and ``calibrate_latency``.
 
 They import the layers below; nothing imports them.
 """

@@ -29,6 +29,9 @@ MOUNTS = ('robot', 'fiducial')
 MAX_PACKET_SAMPLES = 1 << 20
 #: plausible speed of sound in air, m/s
 SPEED_OF_SOUND_RANGE = (200.0, 500.0)
+#: largest accepted per-microphone latency, s: digital wireless receivers delay by a few ms; 0.1 s (34 m of
+#: path) is far beyond any receiver and catches a value typed in ms instead of s
+MAX_LATENCY_S = 0.1
 # sections of the optional ``tuning`` mapping; each is read by the settings dataclass whose SECTION it is
 TUNING_SECTIONS = ('likelihood', 'evidence', 'extraction', 'refinement', 'detector', 'marker_pose', 'tracker')
 
@@ -97,6 +100,9 @@ class MicrophoneConfig:
         Microphone position in the marker frame, m (fiducial mount only; default zeros).
     size : float or None
         Side of this microphone's marker, m, when it differs from ``fiducials.size``.
+    latency : float
+        Fixed delay of this channel behind the others, s (e.g. a digital wireless receiver's), in
+        [0, ``MAX_LATENCY_S``]; removed from the channel before GCC-PHAT (default 0).
 
     """
 
@@ -107,6 +113,7 @@ class MicrophoneConfig:
     fiducial_id: Optional[int] = None
     offset: Optional[np.ndarray] = None
     size: Optional[float] = None
+    latency: float = 0.0
 
 
 @dataclass
@@ -162,6 +169,11 @@ class ArrayConfig:
             if m.name == name:
                 return m
         raise KeyError(f'no microphone named {name!r} in the array file')
+
+    @property
+    def latencies(self) -> Dict[str, float]:
+        """Latency in s of each microphone that has one (name -> s; microphones without are left out)."""
+        return {m.name: m.latency for m in self.microphones if m.latency > 0}
 
     def by_channel(self) -> Dict[int, MicrophoneConfig]:
         """Microphones keyed by channel index."""
@@ -392,9 +404,11 @@ def _parse_tuning(p, doc) -> Dict[str, dict]:
 
 
 def _parse_microphone(p, doc, key) -> MicrophoneConfig:
-    d = p.mapping(doc, key, ('name', 'channel', 'mount', 'position', 'fiducial_id', 'offset', 'size'))
+    d = p.mapping(doc, key, ('name', 'channel', 'mount', 'position', 'fiducial_id', 'offset', 'size',
+                             'latency'))
     name = p.string(p.required(d, 'name', f'{key}.name'), f'{key}.name')
     channel = p.integer(p.required(d, 'channel', f'{key}.channel'), f'{key}.channel', 0)
+    latency = _parse_latency(p, d.get('latency'), f'{key}.latency')
     mount = p.required(d, 'mount', f'{key}.mount')
     if mount not in MOUNTS:
         raise ArrayConfigError(f'{key}.mount: must be one of {", ".join(MOUNTS)}, got {_kind(mount)}')
@@ -405,7 +419,7 @@ def _parse_microphone(p, doc, key) -> MicrophoneConfig:
         if d.get('position') is None:
             raise ArrayConfigError(f"{key}.position: missing for mount 'robot'")
         return MicrophoneConfig(name, channel, mount,
-                                position=p.vector(d['position'], f'{key}.position', 3))
+                                position=p.vector(d['position'], f'{key}.position', 3), latency=latency)
     if d.get('position') is not None:
         raise ArrayConfigError(f"{key}.position: only for mount 'robot' (a fiducial microphone is placed "
                                f"by its marker; use offset)")
@@ -414,4 +428,15 @@ def _parse_microphone(p, doc, key) -> MicrophoneConfig:
     fiducial_id = p.integer(d['fiducial_id'], f'{key}.fiducial_id', 0)
     offset = np.zeros(3) if d.get('offset') is None else p.vector(d['offset'], f'{key}.offset', 3)
     size = None if d.get('size') is None else p.number(d['size'], f'{key}.size', positive=True)
-    return MicrophoneConfig(name, channel, mount, fiducial_id=fiducial_id, offset=offset, size=size)
+    return MicrophoneConfig(name, channel, mount, fiducial_id=fiducial_id, offset=offset, size=size,
+                            latency=latency)
+
+
+def _parse_latency(p, value, key) -> float:
+    if value is None:
+        return 0.0
+    latency = p.number(value, key)
+    if not 0.0 <= latency <= MAX_LATENCY_S:
+        raise ArrayConfigError(f'{key}: must lie in [0, {MAX_LATENCY_S:g}] s, got {latency:g} '
+                               f'(seconds, not milliseconds)')
+    return latency
