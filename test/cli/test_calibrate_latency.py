@@ -3,6 +3,7 @@
 """``calibrate_latency``: a simulated WAV / .npy recording in, the array file's latency lines out."""
 
 import re
+import subprocess
 
 import numpy as np
 import pytest
@@ -74,3 +75,13 @@ def test_errors_are_reported_with_exit_code_2(tmp_path, capsys):
     np.save(mono, np.zeros(4096))
     assert main([str(mono), '--source', '0', '0', '1']) == 2
     assert 'channels' in capsys.readouterr().err
+
+
+def test_installed_executable_runs(installed, tmp_path):
+    npy = tmp_path / 'rec.npy'
+    np.save(npy, _recording())
+    argv = [str(installed('calibrate_latency')), str(npy), '--source', *map(str, SOURCE),
+            '--mic', 'wireless_a', *map(str, WIRELESS['wireless_a'])]
+    done = subprocess.run(argv, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert _pasted(done.stdout)['wireless_a'] == pytest.approx(LATENCIES['wireless_a'], abs=0.05e-3)
