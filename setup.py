@@ -20,6 +20,7 @@ EXECUTABLES = {
     'check_array': 'dynarray_ros.cli.check_array:main',
     'evaluate': 'dynarray_ros.cli.evaluate:main',
     'make_markers': 'dynarray_ros.cli.make_markers:main',
+    'calibrate_latency': 'dynarray_ros.cli.calibrate_latency:main',
 }
 
 setup(

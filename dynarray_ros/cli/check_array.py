@@ -54,11 +54,14 @@ def microphone_lines(config):
     for m in config.microphones:
         head = f'  {m.name:<{width}}  channel {m.channel:<3d} {m.mount:<8s}'
         if m.mount == 'robot':
-            lines.append(f'{head}  position {_vector(m.position)} m (base frame)')
+            line = f'{head}  position {_vector(m.position)} m (base frame)'
         else:
             own = '' if m.size is None else ' (own size)'
-            lines.append(f'{head}  marker id {m.fiducial_id}, offset {_vector(m.offset)} m (marker frame), '
-                         f'marker {config.marker_size(m):g} m{own}')
+            line = (f'{head}  marker id {m.fiducial_id}, offset {_vector(m.offset)} m (marker frame), '
+                    f'marker {config.marker_size(m):g} m{own}')
+        if m.latency:
+            line += f', latency {1e3 * m.latency:.3f} ms (removed before GCC-PHAT)'
+        lines.append(line)
     return lines
 
 

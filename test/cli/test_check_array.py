@@ -57,11 +57,14 @@ def test_pairs_count_robot_and_wireless_microphones(doc):
 
 def test_marker_size_tuning_and_warnings_are_reported(tmp_path, doc, capsys):
     doc['microphones'][3]['size'] = 0.08
+    doc['microphones'][2]['latency'] = 0.0034
     doc['tuning'] = {'likelihood': {'band_low_hz': 300.0}, 'tracker': {'gate_sigma': 5.0}}
     doc['microphones'][0]['gain_db'] = 3
     assert main([str(_write(tmp_path, doc))]) == 0
     out = capsys.readouterr().out
     assert 'marker 0.08 m (own size)' in out
+    assert 'latency 3.400 ms (removed before GCC-PHAT)' in out
+    assert out.count('latency') == 1  # only the microphone that has one
     assert "  likelihood: band_low_hz=300.0" in out and "  tracker: gate_sigma=5.0" in out
     assert 'warning: microphones[0].gain_db: unknown key (ignored)' in out
 

@@ -18,9 +18,6 @@ from dynarray_ros.core.array_config import (ArrayConfigError, KNOWN_KEYS, parse_
 ROOT = Path(__file__).resolve().parents[2]
 SCHEMA_FILE = ROOT / 'config' / 'array.schema.json'
 DOC_FILE = ROOT / 'docs' / 'array_file.md'
-# keys the schema documents ahead of the loader, with a valid value: accepted in the schema while the
-# loader does not know them yet; once the loader's KNOWN_KEYS has one, it must agree as any other key
-DOCUMENTED_AHEAD = {('microphones[]', 'latency'): 0.004}
 
 
 @pytest.fixture(scope='module')
@@ -96,9 +93,7 @@ def test_documented_example_validates_and_loads(validator):
     with warnings.catch_warnings():
         warnings.simplefilter('ignore')
         cfg = parse_array_config(doc)
-    ahead = {key for _, key in DOCUMENTED_AHEAD}
-    unexpected = [w for w in cfg.warnings if not any(f'.{k}: unknown key' in w for k in ahead)]
-    assert not unexpected, unexpected
+    assert not cfg.warnings, cfg.warnings
     # the example shows every mount option: a marker of its own size and the optional offset default
     assert any(m.size is not None for m in cfg.microphones)
     assert set(doc.get('tuning', {})) <= set(TUNING_SECTIONS)
@@ -108,20 +103,7 @@ def test_loader_and_schema_know_the_same_keys(schema):
     in_schema = schema_mappings(schema)
     assert set(in_schema) == set(KNOWN_KEYS)
     for path, known in KNOWN_KEYS.items():
-        ahead = {key for p, key in DOCUMENTED_AHEAD if p == path} - set(known)
-        assert in_schema[path] - ahead == set(known), path
-
-
-def test_keys_documented_ahead_are_really_unknown_to_the_loader():
-    # a key the loader parses must be in its KNOWN_KEYS: otherwise the parser warns it is unknown
-    doc = yaml.safe_load((ROOT / 'config' / 'array.yaml').read_text())
-    for (path, key), value in DOCUMENTED_AHEAD.items():
-        item = _mutated(doc, path.replace('[]', '.2') + '.' + key, value)
-        with warnings.catch_warnings():
-            warnings.simplefilter('ignore')
-            cfg = parse_array_config(item)
-        where = path.replace('[]', '[2]') + '.' + key
-        assert (f'{where}: unknown key (ignored)' in cfg.warnings) == (key not in KNOWN_KEYS[path]), where
+        assert in_schema[path] == set(known), path
 
 
 def test_tuning_sections_are_listed_in_the_schema(schema):
