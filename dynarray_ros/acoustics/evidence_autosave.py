@@ -4,9 +4,10 @@
 When a fusion node saves its evidence grid, and what it reports: restore at start, save when changed.
 
 The file format and the atomic write are ``acoustics.grid_persistence``; this is the policy around it:
-restore once at start (a corrupt or mismatched file is set aside and reported, never used), save every
-``period`` wall seconds and at shutdown, but only when the grid changed since the last save, and never
-write an empty grid over a missing file. Outcomes go to a ``core.diagnostics.Diagnostics`` and to
+restore once, when the world frame is known (the fusion node: at its first pose; a corrupt file, or one for
+another grid or world frame, is set aside and reported, never used), save every ``period`` wall seconds and
+at shutdown in that frame, but only when the grid changed since the last save, never before the restore,
+and never write an empty grid over a missing file. Outcomes go to a ``core.diagnostics.Diagnostics`` and to
 ``log(level, text)`` with ``level`` one of 'info', 'warning', 'error'.
 """
 
@@ -46,12 +47,14 @@ class EvidenceAutosave:
         self.lock = lock or threading.Lock()
         self._saved_updates = None
         self._last_save = time.monotonic()
+        self.world_frame = None
 
-    def restore(self):
-        """Load the file into the grid if it is there and valid; report what happened."""
+    def restore(self, world_frame: str):
+        """Load the file into the grid if it is there, valid and in ``world_frame``; report what happened."""
+        self.world_frame = world_frame
         if not self.path:
             return
-        result = grid_persistence.load_evidence(self.path, self.evidence)
+        result = grid_persistence.load_evidence(self.path, self.evidence, world_frame)
         self.diag.set_value('persistence', result.status)
         self.diag.set_value('persistence message', result.message)
         if result.status in (grid_persistence.CORRUPT, grid_persistence.MISMATCHED):
@@ -70,14 +73,14 @@ class EvidenceAutosave:
 
     def save(self, final: bool = False):
         """Save the grid now if it changed since the last save; with ``final``, log where it went."""
-        if not self.path:
-            return
+        if not self.path or self.world_frame is None:
+            return  # no persistence, or not restored yet: a save would replace the file unread
         with self.lock:
             updates = int(self.evidence.n_updates)
             if updates == self._saved_updates or (updates == 0 and self._saved_updates is None):
                 return  # unchanged, or nothing learnt yet (no empty file written over a missing one)
             try:
-                grid_persistence.save_evidence(self.path, self.evidence)
+                grid_persistence.save_evidence(self.path, self.evidence, self.world_frame)
             except (OSError, TypeError) as exc:  # PersistError is an OSError
                 self.diag.count('evidence save failures')
                 self.diag.report(ERROR, 'evidence grid not saved', time.monotonic())

@@ -3,11 +3,12 @@
 """
 Saving and reloading the evidence grid across restarts of the fusion node (its ``persist_path``).
 
-File format (version 1): an uncompressed numpy ``.npz`` archive holding only plain arrays, read with
+File format (version 2): an uncompressed numpy ``.npz`` archive holding only plain arrays, read with
 ``allow_pickle=False`` so nothing in a file is ever unpickled or executed:
 
 - ``header``: a 0-d unicode array with a JSON object ``{"magic": "dynarray_ros evidence grid",
-  "format_version": 1, "grid": {"min": [3], "max": [3], "resolution": m, "shape": [3]},
+  "format_version": 2, "world_frame": the frame the grid's cells are in, "grid": {"min": [3], "max": [3],
+  "resolution": m, "shape": [3]},
   "n_updates", "n_flat", "p_min", "p_max", "forgetting", "scaling", "dtype": "<f8",
   "sha256": hex digest of the little-endian float64 log-odds bytes, "saved_unix_s"}``;
 - ``log_odds``: (n_cells,) float64 little-endian.
@@ -15,9 +16,11 @@ File format (version 1): an uncompressed numpy ``.npz`` archive holding only pla
 Writes are atomic: the archive goes to a temporary file in the same directory, is fsync'ed, then
 ``os.replace``d over the target (and the directory fsync'ed), so a crash leaves either the old or the new
 file, never a torn one.  Loading checks the magic, the format version, the grid (it must equal the
-configured one), the size, the checksum and that every value is finite.  A file that fails is never used:
+configured one), the world frame (it must be the frame the node's poses are in), the size, the checksum and
+that every value is finite.  A file that fails is never used:
 it is renamed to ``<name>.corrupt-<UTC timestamp>`` (unreadable, bad checksum, non-finite values) or
-``<name>.mismatched-<UTC timestamp>`` (a valid file for another grid or format version) so the next save
+``<name>.mismatched-<UTC timestamp>`` (a valid file for another grid, world frame or format version) so the
+next save
 does not destroy it, and the reason is returned.  The path only ever comes from the caller (a node
 parameter), never from a message.
 """
@@ -38,7 +41,7 @@ import numpy as np
 from dynarray_ros.acoustics.evidence_grid import EvidenceGrid
 
 MAGIC = 'dynarray_ros evidence grid'
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 
 LOADED = 'loaded'
 ABSENT = 'absent'
@@ -62,8 +65,8 @@ class LoadResult:
     Attributes
     ----------
     status : str
-        ``'loaded'``, ``'absent'`` (no file: a fresh start), ``'mismatched'`` (valid file for another grid
-        or version; set aside) or ``'corrupt'`` (unreadable or failed a check; set aside).
+        ``'loaded'``, ``'absent'`` (no file: a fresh start), ``'mismatched'`` (valid file for another grid,
+        world frame or version; set aside) or ``'corrupt'`` (unreadable or failed a check; set aside).
     message : str
         One line for the log and diagnostics.
     path : Path
@@ -99,12 +102,12 @@ def _grid_header(grid):
             'resolution': float(grid.resolution), 'shape': [int(n) for n in grid.shape]}
 
 
-def save_evidence(path, evidence: EvidenceGrid):
+def save_evidence(path, evidence: EvidenceGrid, world_frame: str):
     """
-    Write ``evidence`` (an ``EvidenceGrid``) to ``path`` atomically; returns the final ``Path``.
+    Write ``evidence`` (an ``EvidenceGrid`` in ``world_frame``) to ``path`` atomically; returns the ``Path``.
 
     The caller must keep ``evidence`` from changing during the call (it copies the log-odds first, so
-    holding a lock for the copy is enough: ``save_evidence(path, snapshot)`` with a copied grid also
+    holding a lock for the copy is enough: ``save_evidence(path, snapshot, frame)`` with a copied grid also
     works).  Raises ``PersistError`` when the directory does not exist or the write fails; a failed write
     leaves any previous file untouched.
     """
@@ -120,6 +123,7 @@ def save_evidence(path, evidence: EvidenceGrid):
     header = {
         'magic': MAGIC,
         'format_version': FORMAT_VERSION,
+        'world_frame': str(world_frame),
         'grid': _grid_header(evidence.grid),
         'n_updates': int(evidence.n_updates),
         'n_flat': int(evidence.n_flat),
@@ -184,7 +188,7 @@ class _Refused(Exception):
         self.header = header
 
 
-def _read_checked(path, grid):
+def _read_checked(path, grid, world_frame):
     """Return (header, log_odds (n_cells,)) of a file that passes every check, else raise _Refused."""
     expected_bytes = grid.n_cells * 8
     size = path.stat().st_size
@@ -207,6 +211,9 @@ def _read_checked(path, grid):
             if version != FORMAT_VERSION:
                 raise _Refused(MISMATCHED, f'format version {version!r} is not supported (this build reads '
                                            f'version {FORMAT_VERSION})', header)
+            if header.get('world_frame') != world_frame:
+                raise _Refused(MISMATCHED, f'saved in world frame {header.get("world_frame")!r}, the poses '
+                                           f'are in {world_frame!r}', header)
             stored = header.get('grid', {})
             current = _grid_header(grid)
             for key in ('min', 'max', 'resolution', 'shape'):
@@ -236,15 +243,16 @@ def _read_checked(path, grid):
     return header, log_odds
 
 
-def load_evidence(path, evidence: EvidenceGrid):
+def load_evidence(path, evidence: EvidenceGrid, world_frame: str):
     """
-    Restore ``evidence`` (an ``EvidenceGrid``, modified in place) from ``path``; returns a ``LoadResult``.
+    Restore ``evidence`` (an ``EvidenceGrid`` in ``world_frame``, modified in place) from ``path``.
 
-    Only a file that passes every check (magic, format version, grid equal to ``evidence.grid``, size,
-    sha256 of the log-odds, all finite) is used: then the log-odds, ``n_updates`` and ``n_flat`` are
-    copied in (the sensor-model parameters of ``evidence`` are kept; a difference is mentioned in the
-    message).  Any other file is moved aside (``.corrupt-<ts>`` / ``.mismatched-<ts>``) and ``evidence``
-    is left untouched.  Never raises for file content.
+    Returns a ``LoadResult``. Only a file that passes every check (magic, format version, world frame equal
+    to ``world_frame``, grid equal to ``evidence.grid``, size, sha256 of the log-odds, all finite) is used:
+    then the log-odds, ``n_updates`` and ``n_flat`` are copied in (the sensor-model parameters of
+    ``evidence`` are kept; a difference is mentioned in the message).  Any other file is moved aside
+    (``.corrupt-<ts>`` / ``.mismatched-<ts>``) and ``evidence`` is left untouched.  Never raises for file
+    content.
     """
     if not isinstance(evidence, EvidenceGrid):
         raise TypeError(f'evidence must be an EvidenceGrid, got {type(evidence).__name__}')
@@ -254,7 +262,7 @@ def load_evidence(path, evidence: EvidenceGrid):
     if not path.is_file():
         return LoadResult(CORRUPT, f'saved evidence grid {path} is not a regular file: not used', path)
     try:
-        header, log_odds = _read_checked(path, evidence.grid)
+        header, log_odds = _read_checked(path, evidence.grid, world_frame)
     except _Refused as refused:
         aside = _set_aside(path, refused.status)
         where = f'; moved to {aside}' if aside else '; could not be moved aside'

@@ -4,12 +4,12 @@
 The visual microphone localizer: camera images of fiducials -> world positions of wireless microphones.
 
 Subscribes ``image_raw`` + ``camera_info`` (sensor-data QoS, so best-effort and reliable cameras both
-connect) and ``odom`` (world<-base); runs the core `MicLocalizer` (detection, marker pose with covariance,
-microphone offset, camera->base->world at the image stamp, tracking); publishes ``microphones``
-(`ros.codecs.microphones`: per microphone seen in an image one sphere stamped with the image stamp, a
-DELETE once it has not been seen for ``tracker.mic_timeout_s``). After every image it has finished (used or
-skipped) it publishes ``microphones_progress`` (`ros.codecs.progress`) so a fusion node can wait for the
-microphones of a packet's time before using it.
+connect) and ``odom`` (world<-base, `ros.pose_input`: its frame is the world frame); runs the core
+`MicLocalizer` (detection, marker pose with covariance, microphone offset, camera->base->world at the image
+stamp, tracking); publishes ``microphones`` (`ros.codecs.microphones`: per microphone seen in an image one
+sphere stamped with the image stamp, a DELETE once it has not been seen for ``tracker.mic_timeout_s``).
+After every image it has finished (used or skipped) it publishes ``microphones_progress``
+(`ros.codecs.progress`) so a fusion node can wait for the microphones of a packet's time before using it.
 
 A message arriving through both subscriptions is taken once and images that come before the first
 camera_info are held (`vision.image_intake`). Images wait in a `vision.image_work_queue.ImageWorkQueue`
@@ -22,7 +22,6 @@ import time
 
 from rclpy.qos import HistoryPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 
-from nav_msgs.msg import Odometry
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Header
 from visualization_msgs.msg import MarkerArray
@@ -30,15 +29,16 @@ from visualization_msgs.msg import MarkerArray
 from dynarray_ros.core.array_config import default_array_file, load_array_config
 from dynarray_ros.core.geometry import PoseBuffer
 from dynarray_ros.core.microphone import isotropic_sigma
+from dynarray_ros.core.odometry_intake import OdometryIntake
 from dynarray_ros.ros.codecs.camera_info import camera_info_to_dict
 from dynarray_ros.ros.codecs.image import image_to_gray
 from dynarray_ros.ros.codecs.microphones import lost_marker, microphone_marker
-from dynarray_ros.ros.codecs.odometry import odometry_to_transform
 from dynarray_ros.ros.codecs.progress import progress_header
 from dynarray_ros.ros.codecs.stamps import time_to_ns, time_to_seconds
 from dynarray_ros.ros.node_base import declare_parameters, declare_settings, NodeBase
 from dynarray_ros.ros.node_parameters import MIC_LOCALIZER
 from dynarray_ros.ros.node_runner import run_node
+from dynarray_ros.ros.pose_input import PoseSubscription
 from dynarray_ros.vision.camera_model import CameraModel
 from dynarray_ros.vision.fiducial_detection import DetectorSettings
 from dynarray_ros.vision.image_intake import ImageIntake
@@ -57,13 +57,13 @@ class MicLocalizerNode(NodeBase):
         declare_parameters(self, MIC_LOCALIZER)
         path = self.param('array_file') or str(default_array_file())
         self.config = load_array_config(path)
-        self.world_frame = self.config.world_frame
         channels = {m.name: m.channel for m in self.config.microphones if m.mount == 'fiducial'}
         settings = {cls.SECTION: declare_settings(self, cls, self.config).value
                     for cls in (DetectorSettings, MarkerPoseSettings, TrackerSettings)}
         self.localizer = MicLocalizer(self.config, detector=settings['detector'],
                                       pose=settings['marker_pose'], tracker=settings['tracker'])
         self.poses = PoseBuffer(tolerance_s=float(self.param('odom_tolerance')))
+        self.odometry = OdometryIntake(self.poses, self.config.world_frame, self.diag, self._warn)  # frames
         self.intake = ImageIntake()
         self._queue = ImageWorkQueue()
         self._promised = None  # stamp of the image whose microphones were just published
@@ -79,7 +79,7 @@ class MicLocalizerNode(NodeBase):
         for qos in (sensor, reliable):
             self.create_subscription(Image, 'image_raw', self._on_image, qos)
             self.create_subscription(CameraInfo, 'camera_info', self._on_camera_info, qos)
-        self.create_subscription(Odometry, 'odom', self._on_odom, 500)  # deep: bursts of fast replays
+        PoseSubscription(self, self._on_pose, self._warn, 500)  # deep: bursts of fast replays
         self.pub = self.create_publisher(MarkerArray, 'microphones', 10)
         self.pub_progress = self.create_publisher(Header, 'microphones_progress', 10)
         self.start_diagnostics(float(self.param('diagnostics_period')))
@@ -104,11 +104,8 @@ class MicLocalizerNode(NodeBase):
         for m in held:  # images that came before the first camera_info
             self._accept_image(m, camera)
 
-    def _on_odom(self, msg):
-        try:
-            stamp_ns, transform = odometry_to_transform(msg)
-        except ValueError as exc:
-            self._warn('bad odometry', f'odometry refused: {exc}')
+    def _on_pose(self, stamp_ns, frame_id, transform):
+        if not self.odometry.check_frame(frame_id):
             return
         stamp = stamp_ns * 1e-9
         tracker = self.localizer.tracker
@@ -188,7 +185,8 @@ class MicLocalizerNode(NodeBase):
                 self.run_guarded(self._process, 'image', item, pose)
             if self.running:
                 promised, self._promised = self._promised == item.stamp, None
-                self.pub_progress.publish(progress_header(item.header_stamp, self.world_frame, promised))
+                frame = self.odometry.world_frame
+                self.pub_progress.publish(progress_header(item.header_stamp, frame, promised))
 
     def _process(self, item, pose):
         if pose is None:
@@ -208,7 +206,7 @@ class MicLocalizerNode(NodeBase):
         for key, message in id_warnings(result):
             self._warn(key, message)
         markers = [microphone_marker(name, track.channel, track.position, isotropic_sigma(track.covariance),
-                                     self.world_frame, item.header_stamp)
+                                     self.odometry.world_frame, item.header_stamp)
                    for name, track in published_tracks(result)]
         if self._publish(markers, result.events, item.header_stamp):
             self._promised = item.stamp  # the progress of this image promises these markers
@@ -216,7 +214,7 @@ class MicLocalizerNode(NodeBase):
     def _publish(self, markers, events, stamp):
         """Publish ``markers`` and a DELETE per lost microphone, count and log ``events``; True if sent."""
         report = event_report(events, self.localizer.tracker.channels)
-        out = MarkerArray(markers=markers + [lost_marker(name, channel, self.world_frame, stamp)
+        out = MarkerArray(markers=markers + [lost_marker(name, channel, self.odometry.world_frame, stamp)
                                              for name, channel in report.lost])
         for counter, line in report.notes:
             self.diag.count(counter)

@@ -12,6 +12,7 @@ core stages are not listed here: each node declares them from their settings dat
 from dynarray_ros.core.microphone import ROBOT_MIC_SIGMA_M
 from dynarray_ros.ros.codecs.evidence_grid import INTENSITY_MODES
 from dynarray_ros.ros.node_base import ARRAY_FILE, ParameterSpec as P
+from dynarray_ros.ros.pose_input import POSE_TYPE
 
 #: the ``evidence_intensity`` values (`ros.codecs.evidence_grid.INTENSITY_MODES`), listed for the text
 _INTENSITY_TEXT = ('What `evidence_grid` carries in its intensity field: "probability" (the occupancy '
@@ -21,6 +22,7 @@ _INTENSITY_TEXT = ('What `evidence_grid` carries in its intensity field: "probab
 
 SOURCE_LOCALIZER = (
     ARRAY_FILE,
+    POSE_TYPE,
     P('mic_timeout', 2.0, 'A wireless microphone position is used for a packet when it was seen within '
       'this many seconds of the packet stamp (s).', 0.0, 3600.0),
     P('odom_tolerance', 0.1, 'A packet stamp may lie this far outside the buffered odometry and still take '
@@ -54,6 +56,7 @@ SOURCE_LOCALIZER = (
 
 MIC_LOCALIZER = (
     ARRAY_FILE,
+    POSE_TYPE,
     P('odom_tolerance', 0.1, 'An image stamp may lie this far outside the buffered odometry and still take '
       'the nearest pose (s).', 0.0, 10.0, True),
     P('odom_wait', 1.0, 'Wall time an image waits for odometry covering its stamp (s).', 0.0, 30.0),

@@ -3,9 +3,9 @@
 """
 The fusion node: audio packets + microphone positions -> evidence grid -> most likely sound source.
 
-Subscribes ``audio`` (sensor_msgs/PointCloud2, reliable), ``odom`` (nav_msgs/Odometry, world<-base),
-``microphones`` (`ros.codecs.microphones`) and ``microphones_progress``; publishes ``source``
-(geometry_msgs/PointStamped), ``sources`` (MarkerArray), ``evidence_grid`` (PointCloud2 x, y, z,
+Subscribes ``audio`` (sensor_msgs/PointCloud2, reliable), ``odom`` (world<-base, `ros.pose_input`: its
+frame is the world frame), ``microphones`` (`ros.codecs.microphones`), ``microphones_progress``; publishes
+``source`` (geometry_msgs/PointStamped), ``sources`` (MarkerArray), ``evidence_grid`` (PointCloud2 x, y, z,
 intensity) and ``/diagnostics``; offers ``~/reset`` (std_srvs/Trigger).
 
 Everything works from message stamps: robot microphone positions come from the odometry interpolated at
@@ -25,7 +25,6 @@ import time
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from geometry_msgs.msg import PointStamped
-from nav_msgs.msg import Odometry
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Header
 from std_srvs.srv import Trigger
@@ -47,13 +46,13 @@ from dynarray_ros.core.spatial_grid import GridTooLargeError
 from dynarray_ros.ros.codecs.audio import pointcloud2_to_audio
 from dynarray_ros.ros.codecs.evidence_grid import evidence_cloud, evidence_points
 from dynarray_ros.ros.codecs.microphones import decode_microphone_marker, microphone_markers
-from dynarray_ros.ros.codecs.odometry import odometry_to_transform
 from dynarray_ros.ros.codecs.progress import promises_microphones
 from dynarray_ros.ros.codecs.sources import point_stamped, sources_marker_array
 from dynarray_ros.ros.codecs.stamps import time_to_ns, time_to_seconds
 from dynarray_ros.ros.node_base import declare_parameters, declare_settings, NodeBase
 from dynarray_ros.ros.node_parameters import SOURCE_LOCALIZER
 from dynarray_ros.ros.node_runner import run_node
+from dynarray_ros.ros.pose_input import PoseSubscription
 
 
 class SourceLocalizerNode(NodeBase):
@@ -72,24 +71,24 @@ class SourceLocalizerNode(NodeBase):
             what = 'array file' if isinstance(exc, ArrayConfigError) else 'grid'
             self.get_logger().fatal(f'{what} refused: {exc}')
             raise
-        self.world_frame = self.config.world_frame
         self.names = self.config.names
-        self.poses = PoseBuffer(tolerance_s=self.param('odom_tolerance'))
-        self.odometry = OdometryIntake(self.poses, self.world_frame, self.diag, self._warn)
-        self.fusion = PacketFusion(self.localizer, self.config, self.poses, self._cv, self.diag, self._log,
-                                   self._warn)
+        self.odometry = OdometryIntake(PoseBuffer(tolerance_s=self.param('odom_tolerance')),
+                                       self.config.world_frame, self.diag, self._warn, self._fix_world_frame)
+        self.fusion = PacketFusion(self.localizer, self.config, self.odometry.poses, self._cv, self.diag,
+                                   self._log, self._warn)
         self.intake = PacketIntake(AudioStreamMonitor(self.config.sample_rate, self.config.packet_samples,
                                                       rate_window_s=float(self.param('rate_window'))),
                                    self.diag, self._warn)
         self.autosave = EvidenceAutosave(self.param('persist_path'), self.localizer.evidence, self.diag,
                                          self._log, self.fusion.lock)
-        self.autosave.restore()
+        if not self.fusion.needs_odometry:  # no robot microphones: no packet waits for a pose
+            self.odometry.check_frame('')   # so frames.world is fixed as the world frame at once
         self.progress = ImageProgress()
         self._queue = PacketQueue(self._cv, self.progress)
         qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                          depth=int(self.param('audio_qos_depth')))
         self.create_subscription(PointCloud2, 'audio', self._on_audio, qos)
-        self.create_subscription(Odometry, 'odom', self._on_odom, 500)  # deep: bursts of fast replays
+        PoseSubscription(self, self._on_pose, self._warn, 500)  # deep: bursts of fast replays
         self.create_subscription(MarkerArray, 'microphones', self._on_microphones, 50)
         self.create_subscription(Header, 'microphones_progress', self._on_mic_progress, 50)
         self.pub_source = self.create_publisher(PointStamped, 'source', 10)
@@ -103,7 +102,8 @@ class SourceLocalizerNode(NodeBase):
         self.start_worker(self._work, 'source_localizer_worker')
         self.get_logger().info(
             f'array {path}: {len(self.names)} microphones ({", ".join(self.names)}), grid '
-            f'{self.config.grid.shape} cells of {self.config.grid.resolution} m in {self.world_frame}')
+            f'{self.config.grid.shape} cells of {self.config.grid.resolution} m, frames.world '
+            f'{self.config.world_frame}')
 
     def _log(self, level, text):
         """Log ``text`` at ``level``: 'info', 'warning', 'error' (a failing disk: every 30 s) or FAILED."""
@@ -118,19 +118,19 @@ class SourceLocalizerNode(NodeBase):
             self.get_logger().info(text)
 
     # ----------------------------------------------------------------- inputs (executor thread)
-    def _on_odom(self, msg):
-        try:
-            stamp_ns, transform = odometry_to_transform(msg)
-        except (ValueError, TypeError) as exc:
-            self._warn('bad odometry', f'odometry refused: {exc}')
+    def _on_pose(self, stamp_ns, frame_id, transform):
+        if not self.odometry.check_frame(frame_id):
             return
-        self.odometry.check_frame(msg.header.frame_id)
         stamp = stamp_ns * 1e-9
         with self._cv:
             outcome = self.odometry.add(stamp, transform)
             if outcome != JUMP:
                 self._queue.covered_by_odometry(stamp)
         self.odometry.report(stamp, outcome)
+
+    def _fix_world_frame(self):  # once, before a packet is processed: microphones and saved grid in it
+        self.fusion.wireless.world_frame = self.odometry.world_frame
+        self.autosave.restore(self.odometry.world_frame)
 
     def _on_microphones(self, msg):
         stamps = set()
@@ -213,16 +213,17 @@ class SourceLocalizerNode(NodeBase):
     def _publish(self, out, header_stamp):
         """Publish ``source`` (when the best cluster passes), ``sources`` and a due ``evidence_grid``."""
         best = out.source(float(self.param('min_log_likelihood')))
+        frame = self.odometry.world_frame  # fixed before any packet is processed
         if best is not None:
-            self.pub_source.publish(point_stamped(best.centroid, self.world_frame, header_stamp))
+            self.pub_source.publish(point_stamped(best.centroid, frame, header_stamp))
             self.fusion.source_published(best)
         n_max = int(self.param('max_sources'))
-        self.pub_sources.publish(sources_marker_array(out.clusters[:n_max], self.world_frame, header_stamp))
+        self.pub_sources.publish(sources_marker_array(out.clusters[:n_max], frame, header_stamp))
         if out.evidence is not None:
             points, values = evidence_points(out.evidence, self.config.grid,
                                              float(self.param('evidence_threshold')),
                                              self.param('evidence_intensity'))
-            self.pub_evidence.publish(evidence_cloud(points, values, self.world_frame, header_stamp))
+            self.pub_evidence.publish(evidence_cloud(points, values, frame, header_stamp))
 
     def update_diagnostics(self, now):
         """Sample the queue, the wireless microphones, the evidence and the image-progress publishers."""

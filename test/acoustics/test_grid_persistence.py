@@ -34,9 +34,9 @@ def _aside(tmp_path, kind):
 
 def test_round_trip_restores_evidence_and_counts(tmp_path):
     ev = _evidence_with_data()
-    path = gp.save_evidence(tmp_path / 'grid.npz', ev)
+    path = gp.save_evidence(tmp_path / 'grid.npz', ev, 'odom')
     fresh = EvidenceGrid(_grid())
-    res = gp.load_evidence(path, fresh)
+    res = gp.load_evidence(path, fresh, 'odom')
     assert res.status == gp.LOADED and res.loaded
     np.testing.assert_array_equal(fresh.log_odds, ev.log_odds)
     assert fresh.n_updates == ev.n_updates == 5 and res.n_updates == 5
@@ -51,14 +51,14 @@ def test_round_trip_restores_evidence_and_counts(tmp_path):
 
 def test_absent_file_is_a_fresh_start(tmp_path):
     ev = EvidenceGrid(_grid())
-    res = gp.load_evidence(tmp_path / 'none.npz', ev)
+    res = gp.load_evidence(tmp_path / 'none.npz', ev, 'odom')
     assert res.status == gp.ABSENT and not ev.log_odds.any()
 
 
 def test_save_replaces_atomically_and_keeps_old_file_on_failure(tmp_path, monkeypatch):
     path = tmp_path / 'grid.npz'
     first = _evidence_with_data(1)
-    gp.save_evidence(path, first)
+    gp.save_evidence(path, first, 'odom')
     second = _evidence_with_data(2)
 
     def broken_savez(f, **arrays):
@@ -67,27 +67,49 @@ def test_save_replaces_atomically_and_keeps_old_file_on_failure(tmp_path, monkey
 
     monkeypatch.setattr(gp.np, 'savez', broken_savez)
     with pytest.raises(gp.PersistError, match='No space left'):
-        gp.save_evidence(path, second)
+        gp.save_evidence(path, second, 'odom')
     monkeypatch.undo()
     restored = EvidenceGrid(_grid())
-    assert gp.load_evidence(path, restored).loaded
+    assert gp.load_evidence(path, restored, 'odom').loaded
     np.testing.assert_array_equal(restored.log_odds, first.log_odds)
     assert [p.name for p in tmp_path.iterdir()] == ['grid.npz']
 
 
 def test_save_refuses_missing_directory(tmp_path):
     with pytest.raises(gp.PersistError, match='does not exist'):
-        gp.save_evidence(tmp_path / 'no' / 'grid.npz', _evidence_with_data())
+        gp.save_evidence(tmp_path / 'no' / 'grid.npz', _evidence_with_data(), 'odom')
 
 
 def test_other_grid_is_mismatched_and_set_aside(tmp_path):
-    path = gp.save_evidence(tmp_path / 'grid.npz', _evidence_with_data())
+    path = gp.save_evidence(tmp_path / 'grid.npz', _evidence_with_data(), 'odom')
     other = EvidenceGrid(GridSpec(np.array([-1.0, -1.0, 0.0]), np.array([1.0, 1.0, 1.0]), 0.5))
-    res = gp.load_evidence(path, other)
+    res = gp.load_evidence(path, other, 'odom')
     assert res.status == gp.MISMATCHED
     assert 'resolution' in res.message or 'shape' in res.message
     assert not path.exists() and res.set_aside.exists() and _aside(tmp_path, 'mismatched')
     assert not other.log_odds.any()
+
+
+def test_a_grid_saved_in_another_world_frame_is_refused_with_the_reason(tmp_path):
+    saved = _evidence_with_data()
+    path = gp.save_evidence(tmp_path / 'grid.npz', saved, 'odom')
+    here = EvidenceGrid(_grid())
+    res = gp.load_evidence(path, here, 'map')
+    assert res.status == gp.MISMATCHED and not res.loaded
+    assert "saved in world frame 'odom', the poses are in 'map'" in res.message
+    assert not here.log_odds.any() and here.n_updates == 0
+    assert not path.exists() and _aside(tmp_path, 'mismatched')
+    res.set_aside.rename(path)                     # back in its own frame it loads
+    again = EvidenceGrid(_grid())
+    assert gp.load_evidence(path, again, 'odom').loaded
+    np.testing.assert_array_equal(again.log_odds, saved.log_odds)
+
+
+def test_a_file_without_a_world_frame_is_mismatched(tmp_path):
+    path = gp.save_evidence(tmp_path / 'grid.npz', _evidence_with_data(), 'odom')
+    _rewrite(path, {'format_version': 1, 'world_frame': None})
+    res = gp.load_evidence(path, EvidenceGrid(_grid()), 'odom')
+    assert res.status == gp.MISMATCHED and 'format version 1' in res.message
 
 
 def _rewrite(path, header_update=None, log_odds=None, raw_header=None):
@@ -114,7 +136,7 @@ def _rewrite(path, header_update=None, log_odds=None, raw_header=None):
 ])
 def test_damaged_files_are_refused_and_set_aside(tmp_path, damage, status, words):
     good = _evidence_with_data()
-    path = gp.save_evidence(tmp_path / 'grid.npz', good)
+    path = gp.save_evidence(tmp_path / 'grid.npz', good, 'odom')
     if damage == 'flip_bit':
         with np.load(path, allow_pickle=False) as a:
             lo = a['log_odds'].copy()
@@ -148,20 +170,20 @@ def test_damaged_files_are_refused_and_set_aside(tmp_path, damage, status, words
     elif damage == 'negative_count':
         _rewrite(path, {'n_updates': -3})
     fresh = EvidenceGrid(_grid())
-    res = gp.load_evidence(path, fresh)
+    res = gp.load_evidence(path, fresh, 'odom')
     assert res.status == status, res.message
     assert words in res.message
     assert not fresh.log_odds.any() and fresh.n_updates == 0
     assert not path.exists() and res.set_aside is not None and res.set_aside.exists()
     assert _aside(tmp_path, status)
     # the next save starts a fresh file and keeps the set-aside one
-    gp.save_evidence(path, fresh)
-    assert gp.load_evidence(path, EvidenceGrid(_grid())).loaded
+    gp.save_evidence(path, fresh, 'odom')
+    assert gp.load_evidence(path, EvidenceGrid(_grid()), 'odom').loaded
     assert res.set_aside.exists()
 
 
 def test_changed_sensor_model_loads_and_says_so(tmp_path):
-    path = gp.save_evidence(tmp_path / 'grid.npz', _evidence_with_data())
+    path = gp.save_evidence(tmp_path / 'grid.npz', _evidence_with_data(), 'odom')
     ev = EvidenceGrid(_grid(), forgetting=0.01)
-    res = gp.load_evidence(path, ev)
+    res = gp.load_evidence(path, ev, 'odom')
     assert res.loaded and 'forgetting' in res.message

@@ -1,6 +1,6 @@
 # Copyright 2026 dynarray_ros developers
 # Licensed under the Apache License, Version 2.0
-"""core.odometry_intake: poses buffered, wrong frames, jumps and re-localisations reported."""
+"""core.odometry_intake: the world frame fixed by the poses, poses buffered, jumps and re-localisations."""
 
 import numpy as np
 
@@ -29,9 +29,22 @@ def test_poses_in_the_world_frame_are_buffered_and_counted():
         intake.report(t, outcome)
         assert outcome == OK
     assert warnings == [] and intake.diag.counters['odometry messages'] == 2 and len(intake.poses) == 2
-    intake.check_frame('map')
-    assert warnings == [('odometry in wrong frame', "odometry frame 'map' is not the world frame 'odom'; "
-                         'used as if it were')]
+    assert intake.world_frame == 'odom'
+    assert not intake.check_frame('map')
+    assert warnings == [('odometry in wrong frame', "pose frame 'map' is not the world frame 'odom' of the "
+                         'poses before it; pose refused')]
+
+
+def test_the_first_pose_fixes_the_world_frame_and_a_difference_is_warned_each_time():
+    intake, warnings = _intake()
+    assert intake.world_frame == 'odom' and intake.fixed_frame is None   # the array file's, until a pose
+    assert intake.check_frame('map') and intake.world_frame == 'map'
+    assert intake.check_frame('map')
+    assert warnings == [('pose frame is not frames.world', "pose frame 'map' differs from the array file's "
+                         "frames.world 'odom'; the world frame is 'map'")] * 2
+    assert not intake.check_frame('odom') and not intake.check_frame('')   # '' is frames.world
+    assert [w[0] for w in warnings[2:]] == ['odometry in wrong frame'] * 2
+    assert intake.world_frame == 'map'
 
 
 def test_a_jump_is_refused_and_a_persisting_one_accepted_with_warnings():

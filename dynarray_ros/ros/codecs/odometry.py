@@ -7,8 +7,9 @@ from typing import Optional, Sequence, Tuple
 import numpy as np
 from nav_msgs.msg import Odometry
 
-from dynarray_ros.core.geometry import normalize_quaternion, Transform
-from dynarray_ros.ros.codecs.stamps import ConversionError, header, time_to_ns
+from dynarray_ros.core.geometry import Transform
+from dynarray_ros.ros.codecs.pose import pose_to_transform, transform_to_pose
+from dynarray_ros.ros.codecs.stamps import header, time_to_ns
 
 #: pose covariance axes, in the message's order
 POSE_AXES = ('x', 'y', 'z', 'roll', 'pitch', 'yaw')
@@ -36,10 +37,7 @@ def transform_to_odometry(transform: Transform, linear: float, angular: float, w
 
     """
     msg = Odometry(header=header(stamp, world_frame), child_frame_id=base_frame)
-    p, q = transform.translation, transform.quaternion
-    msg.pose.pose.position.x, msg.pose.pose.position.y, msg.pose.pose.position.z = (float(v) for v in p)
-    o = msg.pose.pose.orientation
-    o.x, o.y, o.z, o.w = (float(v) for v in q)
+    msg.pose.pose = transform_to_pose(transform)
     if pose_variances is not None:
         msg.pose.covariance = np.diag(np.asarray(pose_variances, dtype=float)).ravel().tolist()
     msg.twist.twist.linear.x = float(linear)
@@ -51,16 +49,14 @@ def odometry_to_transform(msg) -> Tuple[int, Transform]:
     """
     ``(stamp_ns, T_world_base)`` of a ``nav_msgs/Odometry``.
 
-    The pose maps base-frame points into the world (header) frame. Raises :class:`ConversionError` for
-    non-finite values and quaternions that are not (nearly) unit.
+    The pose maps base-frame points into the world (header) frame. Raises
+    :class:`ros.codecs.stamps.ConversionError` for non-finite values and quaternions that are not (nearly)
+    unit.
     """
-    p = msg.pose.pose.position
-    q = msg.pose.pose.orientation
-    position = np.array([p.x, p.y, p.z], dtype=float)
-    if not np.all(np.isfinite(position)):
-        raise ConversionError(f'odometry position is not finite: {position.tolist()}')
-    try:
-        quat = normalize_quaternion([q.x, q.y, q.z, q.w])
-    except ValueError as exc:
-        raise ConversionError(f'odometry orientation: {exc}') from None
-    return time_to_ns(msg.header.stamp), Transform.from_pose(position, quat)
+    return time_to_ns(msg.header.stamp), pose_to_transform(msg.pose.pose, 'odometry')
+
+
+def odometry_to_pose(msg) -> Tuple[int, str, Transform]:
+    """``(stamp_ns, frame_id, T_world_base)`` of a ``nav_msgs/Odometry``, as the `ros.codecs.pose` readers."""
+    stamp_ns, transform = odometry_to_transform(msg)
+    return stamp_ns, msg.header.frame_id, transform
