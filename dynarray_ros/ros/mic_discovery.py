@@ -4,12 +4,13 @@
 Microphone discovery: the robot turns in place until it has seen every wireless microphone.
 
 Subscribes ``microphones`` (visualization_msgs/MarkerArray from ``mic_localizer``: ns "microphones",
-id = channel, text = name) and ``odom`` (nav_msgs/Odometry, its yaw is integrated); publishes
-``cmd_vel`` (geometry_msgs/Twist, angular.z only) while searching. The core
+id = channel, text = name) and ``odom`` (the robot pose, `ros.pose_input`: its yaw is integrated);
+publishes ``cmd_vel`` (geometry_msgs/TwistStamped in the base frame, or Twist with ``cmd_vel_stamped``
+false: `ros.codecs.twist`; angular.z only) while searching. The core
 ``discovery.DiscoveryController`` decides, guarded by ``discovery_search.DiscoverySearch`` (odometry
 timeouts, start delay): it stops when every fiducial microphone of the array file has been seen, or when
 a full turn (plus ``grace`` s for detections still in flight) found no more, or after ``timeout`` s. Then
-the node sends zero Twists, logs what was found and publishes it as a JSON std_msgs/String on
+the node sends zero commands, logs what was found and publishes it as a JSON std_msgs/String on
 ``discovery/result`` (latched): ``{"found": [...], "missing": [...], "unexpected": [...], "turned_rad":
 ..., "duration_s": ..., "reason": ..., "first_seen": {...}, "complete": bool}``. /diagnostics shows the
 state, the found and missing microphones and the rotation so far.
@@ -23,21 +24,21 @@ import time
 from rclpy.clock import Clock, ClockType
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from geometry_msgs.msg import Twist
-from nav_msgs.msg import Odometry
 from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 
 from dynarray_ros.core.array_config import default_array_file, load_array_config
 from dynarray_ros.core.diagnostics import ERROR, WARN
 from dynarray_ros.ros.codecs.microphones import marker_array_to_microphones
-from dynarray_ros.ros.codecs.odometry import odometry_to_transform
-from dynarray_ros.ros.node_base import ARRAY_FILE, declare_parameters, NodeBase, ParameterSpec
+from dynarray_ros.ros.codecs.twist import cmd_vel_type, velocity_command
+from dynarray_ros.ros.node_base import (ARRAY_FILE, CMD_VEL_STAMPED, declare_parameters, NodeBase,
+                                        ParameterSpec)
 from dynarray_ros.ros.node_runner import run_node
+from dynarray_ros.ros.pose_input import POSE_TYPE, PoseSubscription
 from dynarray_ros.vision.discovery import DiscoveryController
 from dynarray_ros.vision.discovery_search import DiscoverySearch
 
-# zero Twists sent once the search is over, so the robot surely stops even if one is lost
+# zero commands sent once the search is over, so the robot surely stops even if one is lost
 STOP_COMMANDS = 5
 # wall s between /diagnostics messages
 DIAGNOSTICS_PERIOD_S = 1.0
@@ -46,6 +47,8 @@ WAITING_LOG_PERIOD_S = 5.0
 
 PARAMETERS = (
     ARRAY_FILE,
+    POSE_TYPE,
+    CMD_VEL_STAMPED,
     ParameterSpec('angular_speed', 0.5, 'Turn rate while searching (rad/s; negative turns clockwise).',
                   -3.0, 3.0, read_only=True),
     ParameterSpec('full_turn', 2.0 * math.pi, 'Rotation after which the search gives up (rad).', 0.1, 20.0,
@@ -87,12 +90,13 @@ class MicDiscoveryNode(NodeBase):
                                       time.monotonic())
         self._stop_sent = 0
 
-        self.pub_cmd = self.create_publisher(Twist, 'cmd_vel', 10)
+        self.stamped = bool(gp(CMD_VEL_STAMPED.name).value)
+        self.pub_cmd = self.create_publisher(cmd_vel_type(self.stamped), 'cmd_vel', 10)
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                              reliability=ReliabilityPolicy.RELIABLE)
         self.pub_result = self.create_publisher(String, 'discovery/result', latched)
         self.create_subscription(MarkerArray, 'microphones', self._on_microphones, 10)
-        self.create_subscription(Odometry, 'odom', self._on_odom, 20)
+        PoseSubscription(self, self._on_pose, self._warn, 20)
         self.create_timer(1.0 / float(gp('control_rate').value), self._control,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.start_diagnostics(DIAGNOSTICS_PERIOD_S)
@@ -111,12 +115,7 @@ class MicDiscoveryNode(NodeBase):
         return self.search.failure
 
     # ----------------------------------------------------------------- inputs
-    def _on_odom(self, msg):
-        try:
-            _, transform = odometry_to_transform(msg)
-        except ValueError as exc:
-            self._warn('bad odometry', f'odometry refused: {exc}')
-            return
+    def _on_pose(self, stamp_ns, frame_id, transform):  # only the yaw is used: any world frame will do
         self.search.odometry(yaw_of(transform), time.monotonic())
         self.diag.count('odometry messages')
 
@@ -135,7 +134,7 @@ class MicDiscoveryNode(NodeBase):
     def _control(self):
         if self.result is not None:
             if self._stop_sent < STOP_COMMANDS:
-                self.pub_cmd.publish(Twist())
+                self.turn(0.0)
                 self._stop_sent += 1
             return
         gp = self.get_parameter
@@ -144,16 +143,19 @@ class MicDiscoveryNode(NodeBase):
         if step.finished:
             self._finish()
         elif step.angular is not None:
-            cmd = Twist()
-            cmd.angular.z = step.angular
-            self.pub_cmd.publish(cmd)
+            self.turn(step.angular)
             self.diag.count('cmd_vel messages')
         elif self.search.yaw is None:
             self.get_logger().warning('waiting for odometry before turning',
                                       throttle_duration_sec=WAITING_LOG_PERIOD_S)
 
+    def turn(self, angular: float):
+        """Publish one ``cmd_vel``: turn in place at ``angular`` rad/s (0: stop), stamped now if stamped."""
+        self.pub_cmd.publish(velocity_command(0.0, angular, self.stamped, self.get_clock().now(),
+                                              self.config.base_frame))
+
     def _finish(self):
-        self.pub_cmd.publish(Twist())
+        self.turn(0.0)
         report = self.result
         self.pub_result.publish(String(data=json.dumps(report, sort_keys=True)))
         log = self.get_logger().warning if (report['missing'] or self.failed) else self.get_logger().info
@@ -179,7 +181,7 @@ class MicDiscoveryNode(NodeBase):
 
 
 def _stop_robot(node):
-    node.pub_cmd.publish(Twist())  # never leave the robot turning
+    node.turn(0.0)  # never leave the robot turning
 
 
 def main(args=None):

@@ -172,6 +172,11 @@ class ParameterSpec:
 ARRAY_FILE = ParameterSpec('array_file', '', 'Array description YAML; empty: the installed '
                            'config/array.yaml.', read_only=True)
 
+#: the parameter of both ends of ``cmd_vel`` (the node that drives, the robot that obeys)
+CMD_VEL_STAMPED = ParameterSpec('cmd_vel_stamped', True, '`cmd_vel` is geometry_msgs/TwistStamped (as '
+                                'Jazzy\'s diff_drive_controller expects); false: geometry_msgs/Twist.',
+                                read_only=True)
+
 
 def declare_parameters(node: Node, specs: Iterable[ParameterSpec]):
     """

@@ -7,8 +7,9 @@ Plays a scenario (``scenario_file``, see `simulation_scenario`) on a simulated t
 the robot's sensors would: ``audio`` (PointCloud2 packets, continuous, stamped with the first sample's
 time), ``image_raw`` + ``camera_info`` (the robot camera's view of the wireless microphones' fiducials),
 ``odom`` (world<-base), ``ground_truth/source`` (PointStamped) and ``ground_truth/microphones``
-(MarkerArray); optionally ``/clock``. The robot drives the scenario's tour and obeys ``cmd_vel`` (Twist)
-while commands keep coming. ``~/tour_done`` (std_msgs/Bool, latched) turns true when the tour is over.
+(MarkerArray); optionally ``/clock``. The robot drives the scenario's tour and obeys ``cmd_vel``
+(TwistStamped, or Twist with ``cmd_vel_stamped`` false: `ros.codecs.twist`) while commands keep coming.
+``~/tour_done`` (std_msgs/Bool, latched) turns true when the tour is over.
 
 Stamps: simulated time t maps to ``start_time + t``; the clock runs ``rate_factor`` times faster than the
 wall clock (if rendering cannot keep up, the simulated clock slows down instead of skipping: stamps stay
@@ -25,13 +26,14 @@ import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from geometry_msgs.msg import Twist
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Bool
 
 from dynarray_ros.core.array_config import ArrayConfigError, default_array_file, load_array_config
 from dynarray_ros.ros.codecs.stamps import seconds_to_time
-from dynarray_ros.ros.node_base import ARRAY_FILE, declare_parameters, NodeBase, ParameterSpec
+from dynarray_ros.ros.codecs.twist import cmd_vel_type, velocity_of
+from dynarray_ros.ros.node_base import (ARRAY_FILE, CMD_VEL_STAMPED, declare_parameters, NodeBase,
+                                        ParameterSpec)
 from dynarray_ros.ros.simulated_sensors import (AUDIO, CAMERA_INFO, IMAGE, MESSAGE_TYPES, ODOMETRY,
                                                 SensorMessages, TRUE_MICROPHONES, TRUE_SOURCE)
 from dynarray_ros.simulation.real_time_pacer import RealTimePacer
@@ -77,6 +79,7 @@ PARAMETERS = (
                   0.0, 100.0, read_only=True),
     ParameterSpec('ground_truth_rate', 1.0, 'ground_truth/* messages per simulated second (Hz).', 0.01, 100.0,
                   read_only=True),
+    CMD_VEL_STAMPED,
     ParameterSpec('cmd_vel_timeout', 0.5, 'A cmd_vel command holds for this long (simulated s).', 0.01, 10.0),
     ParameterSpec('max_duration', 0.0, 'Stop after this much simulated time (s); 0: no limit.', 0.0, 1e7,
                   read_only=True),
@@ -105,7 +108,8 @@ class SimulatorNode(NodeBase):
         self.pub_done = self.create_publisher(Bool, '~/tour_done', latched)
         self.pub_clock = (self.create_publisher(ClockMsg, '/clock', 10) if gp('publish_clock').value
                           else None)
-        self.create_subscription(Twist, 'cmd_vel', self._on_cmd_vel, 10)
+        self.create_subscription(cmd_vel_type(bool(gp(CMD_VEL_STAMPED.name).value)), 'cmd_vel',
+                                 self._on_cmd_vel, 10)
         self.start_diagnostics(DIAGNOSTICS_PERIOD_S)
         self.finished = False
         self.failed = None
@@ -119,7 +123,7 @@ class SimulatorNode(NodeBase):
 
     # ----------------------------------------------------------------- inputs
     def _on_cmd_vel(self, msg):
-        v, w = msg.linear.x, msg.angular.z
+        v, w = velocity_of(msg)
         if not (math.isfinite(v) and math.isfinite(w)):
             self._warn('bad cmd_vel', 'cmd_vel with non-finite values ignored')
             return

@@ -8,6 +8,8 @@ End to end: the installed ``simulator`` (no tour: the robot only obeys ``cmd_vel
 heading, so it has to turn to see them: it must find both, stop turning (zero angular velocity in the
 odometry, constant yaw) before a full turn, and publish the result. With an array file that lists a third
 wireless microphone that is nowhere in the room, the robot turns a full turn, stops and reports it missing.
+``cmd_vel`` is geometry_msgs/TwistStamped by default and plain Twist with ``cmd_vel_stamped`` false on both
+ends; the robot is driven either way.
 """
 
 import json
@@ -125,18 +127,26 @@ class _Watcher:
         self.odom.append((time.monotonic(), yaw, msg.twist.twist.angular.z))
 
 
-def _run(ros_process, ros_node, tmp_path, array_file=None, timeout=60.0):
+def _cmd_vel_types(node):
+    return {t for name, types in node.get_topic_names_and_types() if name == '/cmd_vel' for t in types}
+
+
+def _run(ros_process, ros_node, tmp_path, array_file=None, timeout=60.0, stamped=None):
     pytest.importorskip('rclpy')
     scenario = _scenario(tmp_path / 'scenario.yaml')
     common = {'array_file': array_file} if array_file else {}
+    drive = {} if stamped is None else {'cmd_vel_stamped': stamped}   # None: both ends' default
     node, spin_until = ros_node('discovery_watcher')
     watch = _Watcher(node)
     ros_process('mic_localizer', params=dict(common, mic_timeout=30.0))
-    ros_process('simulator', params=dict(common, scenario_file=scenario, run_tour=False,
+    ros_process('simulator', params=dict(common, **drive, scenario_file=scenario, run_tour=False,
                                          wait_for_subscribers=0.0, cmd_vel_timeout=0.3))
-    disc = ros_process('mic_discovery', params=dict(common, angular_speed=0.8, grace=1.5, start_delay=2.0))
+    disc = ros_process('mic_discovery', params=dict(common, **drive, angular_speed=0.8, grace=1.5,
+                                                    start_delay=2.0))
     assert spin_until(lambda: watch.result is not None, timeout), \
         f'no discovery result within {timeout} s:\n{disc.log()}'
+    expected = 'geometry_msgs/msg/Twist' if stamped is False else 'geometry_msgs/msg/TwistStamped'
+    assert _cmd_vel_types(node) == {expected}
     t_done = time.monotonic()
     spin_until(lambda: False, 2.5)   # watch the robot after the result
     after = [(yaw, w) for t, yaw, w in watch.odom if t > t_done + 1.0]
@@ -170,3 +180,12 @@ def test_discovery_reports_a_microphone_it_cannot_find(ros_process, ros_node, tm
     assert result['missing'] == ['wireless_c'] and result['complete'] is False
     assert 2 * math.pi <= result['turned_rad'] < 2 * math.pi + 0.5
     assert 'missing wireless_c' in disc.log()
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_discovery_drives_with_plain_twist_when_both_ends_say_so(ros_process, ros_node, tmp_path):
+    result, disc = _run(ros_process, ros_node, tmp_path, stamped=False)
+    assert result['reason'] == 'all found', disc.log()
+    assert sorted(result['found']) == ['wireless_a', 'wireless_b']
+    assert math.radians(180) < result['turned_rad'] < 2 * math.pi

@@ -227,7 +227,7 @@ def test_mic_localizer_survives_bad_images_and_missing_camera_info(ros_process, 
 
 def test_simulator_ignores_non_finite_cmd_vel_and_obeys_good_ones(ros_process, ros_node):
     proc = ros_process('simulator', params={'run_tour': False, 'wait_for_subscribers': 0.0,
-                                            'rate_factor': 2.0, 'image_rate': 0.5})
+                                            'rate_factor': 2.0, 'image_rate': 0.5, 'cmd_vel_stamped': False})
     node, spin_until = ros_node('bad_cmd_vel_sender')
     diag = Diag(node)
     odom = []
