@@ -1,7 +1,7 @@
 # Copyright 2026 dynarray_ros developers
 # Licensed under the Apache License, Version 2.0
 """
-When a fusion node saves its evidence grid, and what it reports: restore at start, save when changed.
+When a fusion node saves its evidence grid, and what it reports: restore once, save when changed.
 
 The file format and the atomic write are ``acoustics.grid_persistence``; this is the policy around it:
 restore once, when the world frame is known (the fusion node: at its first pose; a corrupt file, or one for

@@ -57,6 +57,6 @@ def odometry_to_transform(msg) -> Tuple[int, Transform]:
 
 
 def odometry_to_pose(msg) -> Tuple[int, str, Transform]:
-    """``(stamp_ns, frame_id, T_world_base)`` of a ``nav_msgs/Odometry``, as the `ros.codecs.pose` readers."""
+    """Read ``(stamp_ns, frame_id, T_world_base)`` of a ``nav_msgs/Odometry`` (as `ros.codecs.pose` does)."""
     stamp_ns, transform = odometry_to_transform(msg)
     return stamp_ns, msg.header.frame_id, transform

@@ -20,7 +20,7 @@ from dynarray_ros.ros.codecs.stamps import ConversionError, header, time_to_ns
 
 def pose_to_transform(pose, what: str = 'pose') -> Transform:
     """
-    The ``Transform`` of a geometry_msgs/Pose (position in m, unit quaternion).
+    Read the ``Transform`` of a geometry_msgs/Pose (position in m, unit quaternion).
 
     Raises :class:`ConversionError` (its message starts with ``what``) for a non-finite position or a
     quaternion that is not (nearly) unit.
@@ -37,7 +37,7 @@ def pose_to_transform(pose, what: str = 'pose') -> Transform:
 
 
 def transform_to_pose(transform: Transform) -> Pose:
-    """The geometry_msgs/Pose of a ``Transform``."""
+    """Build the geometry_msgs/Pose of a ``Transform``."""
     pose = Pose()
     p, q = transform.translation, transform.quaternion
     pose.position.x, pose.position.y, pose.position.z = (float(v) for v in p)
@@ -47,7 +47,7 @@ def transform_to_pose(transform: Transform) -> Pose:
 
 
 def pose_stamped(transform: Transform, world_frame: str, stamp) -> PoseStamped:
-    """A geometry_msgs/PoseStamped of ``transform`` (world <- base) in ``world_frame`` at ``stamp``."""
+    """Build a geometry_msgs/PoseStamped of ``transform`` (world <- base) in ``world_frame`` at ``stamp``."""
     return PoseStamped(header=header(stamp, world_frame), pose=transform_to_pose(transform))
 
 
@@ -55,7 +55,7 @@ def pose_with_covariance_stamped(transform: Transform, world_frame: str, stamp,
                                  pose_variances: Optional[Sequence[float]] = None
                                  ) -> PoseWithCovarianceStamped:
     """
-    A geometry_msgs/PoseWithCovarianceStamped of ``transform`` in ``world_frame`` at ``stamp``.
+    Build a geometry_msgs/PoseWithCovarianceStamped of ``transform`` in ``world_frame`` at ``stamp``.
 
     ``pose_variances``: 6 variances (x, y, z in m^2, roll, pitch, yaw in rad^2) on the covariance's
     diagonal; None leaves it all zero (unknown).
@@ -68,10 +68,10 @@ def pose_with_covariance_stamped(transform: Transform, world_frame: str, stamp,
 
 
 def pose_stamped_to_transform(msg) -> Tuple[int, str, Transform]:
-    """``(stamp_ns, frame_id, T_world_base)`` of a geometry_msgs/PoseStamped."""
+    """Read ``(stamp_ns, frame_id, T_world_base)`` of a geometry_msgs/PoseStamped."""
     return time_to_ns(msg.header.stamp), msg.header.frame_id, pose_to_transform(msg.pose)
 
 
 def pose_with_covariance_to_transform(msg) -> Tuple[int, str, Transform]:
-    """``(stamp_ns, frame_id, T_world_base)`` of a geometry_msgs/PoseWithCovarianceStamped."""
+    """Read ``(stamp_ns, frame_id, T_world_base)`` of a geometry_msgs/PoseWithCovarianceStamped."""
     return time_to_ns(msg.header.stamp), msg.header.frame_id, pose_to_transform(msg.pose.pose)

@@ -16,13 +16,13 @@ from dynarray_ros.ros.codecs.stamps import header
 
 
 def cmd_vel_type(stamped: bool):
-    """The message class of ``cmd_vel``: TwistStamped when ``stamped``, else Twist."""
+    """Return the message class of ``cmd_vel``: TwistStamped when ``stamped``, else Twist."""
     return TwistStamped if stamped else Twist
 
 
 def velocity_command(linear: float, angular: float, stamped: bool, stamp=0, base_frame: str = ''):
     """
-    A ``cmd_vel`` message: forward speed ``linear`` (m/s) and turn rate ``angular`` (rad/s).
+    Build a ``cmd_vel`` message: forward speed ``linear`` (m/s) and turn rate ``angular`` (rad/s).
 
     With ``stamped``, a TwistStamped with header (``stamp``: Time, int ns or float s; ``base_frame``);
     else a plain Twist (``stamp`` and ``base_frame`` unused).
@@ -36,6 +36,6 @@ def velocity_command(linear: float, angular: float, stamped: bool, stamp=0, base
 
 
 def velocity_of(msg) -> Tuple[float, float]:
-    """``(linear.x m/s, angular.z rad/s)`` of a Twist or a TwistStamped."""
+    """Read ``(linear.x m/s, angular.z rad/s)`` of a Twist or a TwistStamped."""
     twist = msg.twist if isinstance(msg, TwistStamped) else msg
     return float(twist.linear.x), float(twist.angular.z)
