@@ -832,12 +832,16 @@ def _restart_sl(rig):
     assert rig.spin_until(lambda: SL in rig.diag and rig.pub_audio.get_subscription_count() > 0, 40.0), \
         rig.sl.log()
     rig.spin(0.5)  # the driver's publishers reach the new subscriptions
+    # the grid is restored when the first pose fixes the world frame
+    rig.odom(rig.stamp(rig.k) - 0.3, rig.stamp(rig.k) - 0.29)
+    assert rig.spin_until(lambda: rig.value(SL, 'persistence') is not None, 20.0), rig.diag.get(SL)
 
 
 def test_persistence_reload_and_corrupt_file(rig):
-    assert rig.value(SL, 'persistence') == 'absent'
     k = rig.take(3)
     rig.prepare(k, k + 3)
+    # restored (here: no file yet) when the first pose fixed the world frame
+    assert rig.spin_until(lambda: rig.value(SL, 'persistence') == 'absent', 20.0), rig.diag.get(SL)
     for j in range(3):
         rig.send(rig.packet(k + j))
     assert rig.spin_until(lambda: rig.used(k + 2) and rig.idle(), 20.0)
