@@ -57,13 +57,14 @@ class MicLocalizerNode(NodeBase):
         declare_parameters(self, MIC_LOCALIZER)
         path = self.param('array_file') or str(default_array_file())
         self.config = load_array_config(path)
+        self.world_frame = self.config.world_frame  # until the first pose fixes it (core.odometry_intake)
         channels = {m.name: m.channel for m in self.config.microphones if m.mount == 'fiducial'}
         settings = {cls.SECTION: declare_settings(self, cls, self.config).value
                     for cls in (DetectorSettings, MarkerPoseSettings, TrackerSettings)}
         self.localizer = MicLocalizer(self.config, detector=settings['detector'],
                                       pose=settings['marker_pose'], tracker=settings['tracker'])
         self.poses = PoseBuffer(tolerance_s=float(self.param('odom_tolerance')))
-        self.odometry = OdometryIntake(self.poses, self.config.world_frame, self.diag, self._warn)  # frames
+        self.odometry = OdometryIntake(self.poses, self.config.world_frame, self.diag, self._warn)
         self.intake = ImageIntake()
         self._queue = ImageWorkQueue()
         self._promised = None  # stamp of the image whose microphones were just published
@@ -107,6 +108,7 @@ class MicLocalizerNode(NodeBase):
     def _on_pose(self, stamp_ns, frame_id, transform):
         if not self.odometry.check_frame(frame_id):
             return
+        self.world_frame = self.odometry.world_frame
         stamp = stamp_ns * 1e-9
         tracker = self.localizer.tracker
         with self._cv:
@@ -185,8 +187,7 @@ class MicLocalizerNode(NodeBase):
                 self.run_guarded(self._process, 'image', item, pose)
             if self.running:
                 promised, self._promised = self._promised == item.stamp, None
-                frame = self.odometry.world_frame
-                self.pub_progress.publish(progress_header(item.header_stamp, frame, promised))
+                self.pub_progress.publish(progress_header(item.header_stamp, self.world_frame, promised))
 
     def _process(self, item, pose):
         if pose is None:
@@ -206,7 +207,7 @@ class MicLocalizerNode(NodeBase):
         for key, message in id_warnings(result):
             self._warn(key, message)
         markers = [microphone_marker(name, track.channel, track.position, isotropic_sigma(track.covariance),
-                                     self.odometry.world_frame, item.header_stamp)
+                                     self.world_frame, item.header_stamp)
                    for name, track in published_tracks(result)]
         if self._publish(markers, result.events, item.header_stamp):
             self._promised = item.stamp  # the progress of this image promises these markers
@@ -214,7 +215,7 @@ class MicLocalizerNode(NodeBase):
     def _publish(self, markers, events, stamp):
         """Publish ``markers`` and a DELETE per lost microphone, count and log ``events``; True if sent."""
         report = event_report(events, self.localizer.tracker.channels)
-        out = MarkerArray(markers=markers + [lost_marker(name, channel, self.odometry.world_frame, stamp)
+        out = MarkerArray(markers=markers + [lost_marker(name, channel, self.world_frame, stamp)
                                              for name, channel in report.lost])
         for counter, line in report.notes:
             self.diag.count(counter)

@@ -71,6 +71,7 @@ class SourceLocalizerNode(NodeBase):
             what = 'array file' if isinstance(exc, ArrayConfigError) else 'grid'
             self.get_logger().fatal(f'{what} refused: {exc}')
             raise
+        self.world_frame = self.config.world_frame  # until the first pose fixes it (core.odometry_intake)
         self.names = self.config.names
         self.odometry = OdometryIntake(PoseBuffer(tolerance_s=self.param('odom_tolerance')),
                                        self.config.world_frame, self.diag, self._warn, self._fix_world_frame)
@@ -102,8 +103,7 @@ class SourceLocalizerNode(NodeBase):
         self.start_worker(self._work, 'source_localizer_worker')
         self.get_logger().info(
             f'array {path}: {len(self.names)} microphones ({", ".join(self.names)}), grid '
-            f'{self.config.grid.shape} cells of {self.config.grid.resolution} m, frames.world '
-            f'{self.config.world_frame}')
+            f'{self.config.grid.shape} cells of {self.config.grid.resolution} m in {self.world_frame}')
 
     def _log(self, level, text):
         """Log ``text`` at ``level``: 'info', 'warning', 'error' (a failing disk: every 30 s) or FAILED."""
@@ -129,8 +129,8 @@ class SourceLocalizerNode(NodeBase):
         self.odometry.report(stamp, outcome)
 
     def _fix_world_frame(self):  # once, before a packet is processed: microphones and saved grid in it
-        self.fusion.wireless.world_frame = self.odometry.world_frame
-        self.autosave.restore(self.odometry.world_frame)
+        self.world_frame = self.fusion.wireless.world_frame = self.odometry.world_frame
+        self.autosave.restore(self.world_frame)
 
     def _on_microphones(self, msg):
         stamps = set()
@@ -213,17 +213,16 @@ class SourceLocalizerNode(NodeBase):
     def _publish(self, out, header_stamp):
         """Publish ``source`` (when the best cluster passes), ``sources`` and a due ``evidence_grid``."""
         best = out.source(float(self.param('min_log_likelihood')))
-        frame = self.odometry.world_frame  # fixed before any packet is processed
         if best is not None:
-            self.pub_source.publish(point_stamped(best.centroid, frame, header_stamp))
+            self.pub_source.publish(point_stamped(best.centroid, self.world_frame, header_stamp))
             self.fusion.source_published(best)
         n_max = int(self.param('max_sources'))
-        self.pub_sources.publish(sources_marker_array(out.clusters[:n_max], frame, header_stamp))
+        self.pub_sources.publish(sources_marker_array(out.clusters[:n_max], self.world_frame, header_stamp))
         if out.evidence is not None:
             points, values = evidence_points(out.evidence, self.config.grid,
                                              float(self.param('evidence_threshold')),
                                              self.param('evidence_intensity'))
-            self.pub_evidence.publish(evidence_cloud(points, values, frame, header_stamp))
+            self.pub_evidence.publish(evidence_cloud(points, values, self.world_frame, header_stamp))
 
     def update_diagnostics(self, now):
         """Sample the queue, the wireless microphones, the evidence and the image-progress publishers."""
