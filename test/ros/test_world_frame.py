@@ -8,7 +8,8 @@ on ``amcl_pose`` (``pose_type`` pose_with_covariance, ``-r odom:=amcl_pose``) or
 in ``map`` while the array file says ``frames.world: odom``, with the wireless microphones in ``map`` and
 the audio of the default scenario. The estimates come out in ``map``, the difference from the array file is
 counted, a pose in another frame is refused and counted, and the evidence grid saved in ``map`` is refused
-with the reason when the node is restarted on odometry in ``odom``.
+with the reason when the node is restarted on odometry in ``odom``. The installed ``mic_localizer`` on
+``amcl_pose`` in ``map`` locates the wireless microphones in ``map``.
 """
 
 from pathlib import Path
@@ -23,12 +24,15 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import PointStamped, PoseStamped, PoseWithCovarianceStamped  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
-from sensor_msgs.msg import PointCloud2  # noqa: E402
-from visualization_msgs.msg import MarkerArray  # noqa: E402
+from sensor_msgs.msg import CameraInfo, Image, PointCloud2  # noqa: E402
+from std_msgs.msg import Header  # noqa: E402
+from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
 from dynarray_ros.core.array_config import load_array_config  # noqa: E402
 from dynarray_ros.ros.codecs.audio import audio_to_pointcloud2  # noqa: E402
+from dynarray_ros.ros.codecs.camera_info import camera_to_camera_info  # noqa: E402
 from dynarray_ros.ros.codecs.diagnostics import diagnostic_values  # noqa: E402
+from dynarray_ros.ros.codecs.image import pixels_to_image  # noqa: E402
 from dynarray_ros.ros.codecs.microphones import microphones_marker_array  # noqa: E402
 from dynarray_ros.ros.codecs.odometry import transform_to_odometry  # noqa: E402
 from dynarray_ros.ros.codecs.pose import pose_stamped, pose_with_covariance_stamped  # noqa: E402
@@ -148,3 +152,28 @@ def test_pose_stamped_in_map_gives_sources_in_map_and_a_pose_in_another_frame_is
     assert feed.spin_until(lambda: feed.count('odometry in wrong frame') == 3, 20.0), feed.diag.get(SL)
     assert feed.count('odometry messages') == used       # none of them was buffered
     assert 'pose refused' in feed.proc.log() and feed.proc.running()
+
+
+def test_mic_localizer_on_amcl_pose_in_map_locates_the_microphones_in_map(ros_process, ros_node, world):
+    _, topic, message_class, build = AMCL
+    proc = ros_process('mic_localizer', {'pose_type': 'pose_with_covariance', 'warning_period': 0.0},
+                       args=['--ros-args', '-r', f'odom:={topic}'])
+    node, spin_until = ros_node('world_frame_camera')
+    arrays, progress = [], []
+    node.create_subscription(MarkerArray, 'microphones', arrays.append, RELIABLE)
+    node.create_subscription(Header, 'microphones_progress', progress.append, RELIABLE)
+    pub_pose = node.create_publisher(message_class, topic, RELIABLE)
+    pub_img = node.create_publisher(Image, 'image_raw', RELIABLE)
+    pub_info = node.create_publisher(CameraInfo, 'camera_info', RELIABLE)
+    assert spin_until(lambda: all(p.get_subscription_count() > 0 for p in (pub_pose, pub_img, pub_info)),
+                      30.0), proc.log()
+    for t in T0 + np.arange(0.0, 3.0, 0.05):
+        pub_pose.publish(build(world.base_transform(), 'map', t))
+    pub_info.publish(camera_to_camera_info(world.camera, T0 + 1.0))
+    spin_until(lambda: False, 0.3)
+    pub_img.publish(pixels_to_image(world.render_image().gray, 'mono8', world.config.camera.frame, T0 + 1.0))
+    assert spin_until(lambda: len([m for a in arrays for m in a.markers if m.action == Marker.ADD]) >= 2
+                      and progress, 30.0), proc.log()
+    located = [m for a in arrays for m in a.markers if m.action == Marker.ADD]
+    assert {m.text for m in located} == {'wireless_a', 'wireless_b'}
+    assert {m.header.frame_id for m in located} == {'map'} and progress[-1].frame_id.startswith('map')
