@@ -13,6 +13,12 @@ from dynarray_ros.core.microphone import ROBOT_MIC_SIGMA_M
 from dynarray_ros.ros.codecs.evidence_grid import INTENSITY_MODES
 from dynarray_ros.ros.node_base import ARRAY_FILE, ParameterSpec as P
 
+#: packets the fusion node queues by default: 200 packets of the shipped array file (2048 samples at
+#: 11025 Hz) are 37 s of audio: a live robot's fusion lags its microphones by at most that much
+LIVE_PACKET_QUEUE = 200
+#: wall s an image may wait for the corner fits by default: a live robot uses recent images, not a backlog
+LIVE_IMAGE_LAG_S = 1.0
+
 #: the ``evidence_intensity`` values (`ros.codecs.evidence_grid.INTENSITY_MODES`), listed for the text
 _INTENSITY_TEXT = ('What `evidence_grid` carries in its intensity field: "probability" (the occupancy '
                    'probability), "log_odds" (the raw log-odds, which keep their contrast where '
@@ -37,8 +43,9 @@ SOURCE_LOCALIZER = (
       'of `sources` as well).', -1e9, 1e12),
     P('evidence_period', 1.0, 'Minimum stamp time between two `evidence_grid` clouds (s).', 0.0, 3600.0),
     P('evidence_threshold', 0.6, 'Cells with a probability above this go into `evidence_grid`.', 0.0, 1.0),
-    P('queue_size', 2000, 'Packets buffered between the subscription and the worker; beyond this the oldest '
-      'are dropped and counted.', 1, 1000000),
+    P('queue_size', LIVE_PACKET_QUEUE, 'Packets buffered between the subscription and the worker; beyond '
+      'this the oldest are dropped and counted (bounds the lag when fusion cannot keep up; a replay that '
+      'must process every packet sets it deep, see config/replay.yaml).', 1, 1000000),
     P('audio_qos_depth', 200, 'Depth of the reliable `audio` subscription.', 10, 100000, True),
     P('diagnostics_period', 1.0, 'Wall time between two /diagnostics messages (s).', 0.05, 60.0, True),
     P('warning_period', 5.0, 'A warning of one kind is logged at most this often (wall s); the number '
@@ -59,10 +66,10 @@ MIC_LOCALIZER = (
     P('odom_wait', 1.0, 'Wall time an image waits for odometry covering its stamp (s).', 0.0, 30.0),
     P('queue_size', 100, 'Images waiting for processing; beyond this the oldest is dropped and counted.',
       1, 1000),
-    P('max_image_lag', 0.0, 'An image that waited longer than this for the worker (wall s) is skipped, '
-      'counted, while a newer one waits: bounds the lag when processing cannot keep up with the camera (a '
-      'live robot: e.g. 1.0). 0: never (every image is processed, as a replay needs for reproducible '
-      'results).', 0.0, 3600.0),
+    P('max_image_lag', LIVE_IMAGE_LAG_S, 'An image that waited longer than this for the worker (wall s) is '
+      'skipped, counted, while a newer one waits: bounds the lag when processing cannot keep up with the '
+      'camera. 0: never (every image is processed, as a replay needs for reproducible results, see '
+      'config/replay.yaml).', 0.0, 3600.0),
     P('diagnostics_period', 1.0, 'Wall time between two /diagnostics messages (s).', 0.05, 60.0, True),
     P('warning_period', 5.0, 'A warning of one kind is logged at most this often (wall s); the number '
       'suppressed in between is given with the next one.', 0.0, 3600.0),
