@@ -5,11 +5,11 @@ Launch the dynamic microphone array on a live robot, a bag replay or the simulat
 
 For users with a full ROS 2 installation (launch, launch_ros)::
 
-    ros2 launch dynarray_ros dynarray.launch.py capture:=true device:=USB \\
-        image_raw_topic:=/camera/image_raw camera_info_topic:=/camera/camera_info odom_topic:=/odom
-    ros2 launch dynarray_ros dynarray.launch.py use_sim_time:=true \\
-        params_file:=$(ros2 pkg prefix dynarray_ros)/share/dynarray_ros/config/replay.yaml   # a bag replay
+    ros2 launch dynarray_ros dynarray.launch.py capture:=true device:=USB image_raw_topic:=/camera/image_raw
+    ros2 launch dynarray_ros dynarray.launch.py use_sim_time:=true params_file:=<share>/config/replay.yaml
     ros2 launch dynarray_ros dynarray.launch.py simulate:=true rviz:=true
+
+(``<share>``: ``$(ros2 pkg prefix dynarray_ros)/share/dynarray_ros``; the second is a bag replay.)
 
 ``params_file`` (default: the installed ``config/live.yaml``) is given to every node of this package but
 the simulator; ``array_file``, ``use_sim_time`` and ``device`` are set after it and win. The ``*_topic``
@@ -37,7 +37,7 @@ PACKAGE_NODES = (
 
 
 def _arguments(share):
-    """The launch arguments, with defaults and descriptions."""
+    """Return the launch arguments, with defaults and descriptions."""
     config = [share, 'config']
     args = [
         DeclareLaunchArgument('namespace', default_value='', description='namespace of every node'),

@@ -21,6 +21,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 INSTALL_LIB = ROOT / 'install' / 'dynarray_ros' / 'lib' / 'dynarray_ros'
+INSTALL_CONFIG = ROOT / 'install' / 'dynarray_ros' / 'share' / 'dynarray_ros' / 'config'
 DOMAIN_RANGE = range(100, 200)
 _domain_lock = None  # the open lock file, kept for the whole session
 

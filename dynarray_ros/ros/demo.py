@@ -23,12 +23,15 @@ import time
 import numpy as np
 
 from dynarray_ros.core.array_config import ArrayConfigError, default_array_file, load_array_config
+from dynarray_ros.core.package_files import config_file
 from dynarray_ros.evaluation.evidence_picture import save_evidence_picture
 from dynarray_ros.simulation.simulation_scenario import (default_scenario_file, load_scenario, ScenarioError,
                                                          SimulatedWorld)
 
 # started in this order: the simulator last, once its subscribers are coming up
 NODES = ('mic_localizer', 'source_localizer', 'simulator')
+# the parameters file of the localizers (every image and packet processed)
+REPLAY_PARAMETERS = 'replay.yaml'
 # wall s between progress lines while the tour runs
 PROGRESS_PERIOD_S = 5.0
 # wall s without a new estimate after the simulator exits before the run counts as complete
@@ -113,16 +116,19 @@ def run_core_only(args, config, scenario):
 
 # --------------------------------------------------------------------------------------------- ROS
 
-def _node_arguments(args, array_file, scenario_file):
+def node_arguments(args, array_file, scenario_file):
     """ROS arguments of each node: the demo's files, the tour's end, the evidence the picture shows."""
     common = ['-p', f'array_file:={array_file}']
+    # the localizers process every image and packet however fast the tour runs (config/replay.yaml's
+    # queues and lag), on the simulator's stamps (no /clock): the answer does not depend on the load
+    replay = ['--params-file', str(config_file(REPLAY_PARAMETERS)), '-p', 'use_sim_time:=false']
     extra = {
         'simulator': ['-p', f'scenario_file:={scenario_file}', '-p', f'rate_factor:={args.rate_factor}',
                       '-p', 'stop_after_tour:=true', '-p', 'end_delay:=1.5',
                       '-p', 'wait_for_subscribers:=30.0'],
-        'source_localizer': ['-p', 'evidence_threshold:=0.5', '-p', 'evidence_period:=2.0',
-                             '-p', 'evidence_intensity:=log_odds'],
-        'mic_localizer': [],
+        'source_localizer': replay + ['-p', 'evidence_threshold:=0.5', '-p', 'evidence_period:=2.0',
+                                      '-p', 'evidence_intensity:=log_odds'],
+        'mic_localizer': replay,
     }
     return {name: common + extra[name] for name in NODES}
 
@@ -180,7 +186,7 @@ def run_ros(args, config, scenario, array_file, scenario_file):
     monitor = DemoMonitor()
     procs = NodeProcesses(env, out / 'logs')
     try:
-        for name, ros_args in _node_arguments(args, array_file, scenario_file).items():
+        for name, ros_args in node_arguments(args, array_file, scenario_file).items():
             cmd = procs.start(name, ros_args)
             print('started %s: %s' % (name, ' '.join(cmd)), flush=True)
         status = _follow(monitor, procs, args)

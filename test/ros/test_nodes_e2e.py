@@ -28,6 +28,7 @@ from sensor_msgs.msg import CameraInfo, Image, PointCloud2  # noqa: E402
 from std_msgs.msg import Bool  # noqa: E402
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
+from conftest import INSTALL_CONFIG  # noqa: E402
 from dynarray_ros.ros.codecs.audio import names_of  # noqa: E402
 from dynarray_ros.ros.codecs.diagnostics import diagnostic_values  # noqa: E402
 from dynarray_ros.ros.codecs.evidence_grid import cloud_fields  # noqa: E402
@@ -155,8 +156,11 @@ def _check_contract(obs, world_frame='odom'):
 def test_live_tour_localizes_the_source(ros_process, ros_node):
     node, spin_until = ros_node('e2e_live_observer')
     obs = Observer(node, record=True)
-    ros_process('mic_localizer')
-    ros_process('source_localizer', params={'evidence_period': 2.0})
+    # the replay's processing (every image, every packet) on the live clock: the replay test below feeds
+    # the same messages and must reach the same answer
+    every_input = ('--ros-args', '--params-file', str(INSTALL_CONFIG / 'replay.yaml'))
+    ros_process('mic_localizer', params={'use_sim_time': False}, args=every_input)
+    ros_process('source_localizer', params={'evidence_period': 2.0, 'use_sim_time': False}, args=every_input)
     _wait_for_nodes(obs, spin_until, ('mic_localizer', 'source_localizer'))
     t0 = time.monotonic()
     # audio, image_raw, camera_info and odom have at least two subscribers each: this observer and a node
@@ -197,9 +201,10 @@ def test_replay_at_five_times_real_time(ros_process, ros_node):
         _record_simulator(ros_process, ros_node)
     messages = _recording['messages']
     assert messages
-    args = ('--ros-args', '-r', '__ns:=/replay')
-    ros_process('mic_localizer', params={'use_sim_time': True}, args=args)
-    ros_process('source_localizer', params={'evidence_period': 2.0, 'use_sim_time': True}, args=args)
+    # config/replay.yaml: every image and packet processed, on the recording's /clock
+    args = ('--ros-args', '-r', '__ns:=/replay', '--params-file', str(INSTALL_CONFIG / 'replay.yaml'))
+    ros_process('mic_localizer', args=args)
+    ros_process('source_localizer', params={'evidence_period': 2.0}, args=args)
     node, spin_until = ros_node('e2e_replayer')
     obs = Observer(node, prefix='/replay/')
     pubs = {name: node.create_publisher(typ, '/replay/' + name, QoSProfile(

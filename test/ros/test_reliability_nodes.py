@@ -39,6 +39,7 @@ from dynarray_ros.ros.codecs.image import pixels_to_image  # noqa: E402
 from dynarray_ros.ros.codecs.microphones import microphones_marker_array  # noqa: E402
 from dynarray_ros.ros.codecs.odometry import transform_to_odometry  # noqa: E402
 from dynarray_ros.ros.codecs.stamps import seconds_to_time, time_to_ns, time_to_seconds  # noqa: E402
+from dynarray_ros.ros.node_parameters import LIVE_PACKET_QUEUE  # noqa: E402
 from dynarray_ros.ros.simulated_sensors import ODOMETRY_POSE_VARIANCES  # noqa: E402
 from dynarray_ros.simulation.simulation_scenario import (default_scenario_file, load_scenario,  # noqa: E402
                                                          SimulatedWorld)
@@ -96,8 +97,9 @@ class Rig:
                                   'warning_period': 0.0})
         # odom_wait: the odometry is published before the images, but on a loaded machine its callbacks
         # can trail the worker by more than the default 1 s (CI once skipped an image for that)
+        # max_image_lag 0: every image is processed, which the tests count on (one test sets a lag)
         self.ml = self.start(ML, {'diagnostics_period': 0.2, 'warning_period': 0.0,
-                                  'odom_wait': ML_ODOM_WAIT}, ns='/cam')
+                                  'odom_wait': ML_ODOM_WAIT, 'max_image_lag': 0.0}, ns='/cam')
         assert self.spin_until(lambda: SL in self.diag and ML in self.diag
                                and self.pub_audio.get_subscription_count() > 0
                                and self.pub_mics.get_subscription_count() > 0
@@ -777,7 +779,7 @@ def test_slow_consumer_reports_queue_drops(rig):
         rig.send(rig.packet(k + j))
     assert rig.spin_until(lambda: rig.count(SL, 'queue drops') > drops and rig.used(k + 59) and rig.idle(),
                           40.0), rig.diag.get(SL)
-    assert rig.set_params(SL, queue_size=2000)[0].successful
+    assert rig.set_params(SL, queue_size=LIVE_PACKET_QUEUE)[0].successful
     assert any('queue wait' in key for key in rig.diag[SL]), rig.diag[SL]
     assert 'cannot keep up' in rig.sl.log()
     assert rig.count(SL, 'audio gaps') == gaps  # queue drops are not gaps of the stream
