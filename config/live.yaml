@@ -25,12 +25,15 @@
 
 /**/mic_localizer:
   ros__parameters:
+    pose_type: odometry             # robot pose from nav_msgs/Odometry on `odom`; nav2: pose_with_covariance
+                                    # with the remap odom:=amcl_pose (the world frame is then `map`)
     max_image_lag: 1.0              # s: older images are skipped while a newer one waits (bounded lag)
     queue_size: 100                 # images waiting for the worker; the oldest is dropped beyond
     odom_wait: 1.0                  # s an image waits for odometry covering its stamp
 
 /**/source_localizer:
   ros__parameters:
+    pose_type: odometry             # as mic_localizer's: both must see the same world frame
     queue_size: 200                 # packets waiting for fusion (37 s of the shipped array's audio)
     audio_qos_depth: 200            # reliable audio subscription depth
     odom_wait: 1.0                  # s a packet waits for odometry covering its stamp
@@ -39,5 +42,7 @@
 
 /**/mic_discovery:
   ros__parameters:
+    pose_type: odometry             # as mic_localizer's
+    cmd_vel_stamped: true           # geometry_msgs/TwistStamped, as Jazzy's diff_drive_controller takes
     timeout: 120.0                  # s, give up the search whatever the rotation
     odom_timeout: 10.0              # s without odometry before the search fails (and stops the robot)
