@@ -23,6 +23,7 @@ from sensor_msgs.msg import PointCloud2
 
 from dynarray_ros.audio.capture_session import CaptureSession, NS_PER_S
 from dynarray_ros.audio.capture_settings import capture_format, CaptureSettings, parse_device, parse_latency
+from dynarray_ros.audio.input_survey import run_check
 from dynarray_ros.audio.portaudio_input import PortAudioInput
 from dynarray_ros.core.array_config import load_array_config
 from dynarray_ros.core.diagnostics import Diagnostics
@@ -130,7 +131,10 @@ class AudioCapture(NodeBase):
 
 
 def main(args=None):
-    """Run the node (``ros2 run dynarray_ros audio_capture``)."""
+    """Run the node (``ros2 run dynarray_ros audio_capture``), or a ROS-free check (``--list-devices``)."""
+    status = run_check(sys.argv[1:] if args is None else list(args))
+    if status is not None:
+        return status
     return run_node('audio_capture', AudioCapture, args)
 
 
