@@ -12,6 +12,8 @@ from typing import List, Sequence, Tuple
 
 import numpy as np
 
+from dynarray_ros.core.text_table import text_table
+
 # dBFS reported for an all-zero channel instead of -inf
 FLOOR_DBFS = -200.0
 # |sample| at or above this counts as clipped: the largest 16-bit code (32767/32768), so a converter of
@@ -22,6 +24,9 @@ DEAD_SPAN = 2.0 ** -16
 # more clipped samples than this fraction of the recording flags the channel clipped (a single over is
 # tolerated: it is a transient, not a gain set too high)
 CLIP_FRACTION = 1e-4
+# the columns of format_levels
+LEVEL_COLUMNS = (('name', 16, '<'), ('channel', 7, '>'), ('rms dBFS', 9, '>'), ('peak dBFS', 9, '>'),
+                 ('clipped', 8, '>'), ('flag', 7, '<'))
 
 
 @dataclass(frozen=True)
@@ -76,8 +81,5 @@ def channel_levels(frames: np.ndarray, microphones: Sequence[Tuple[str, int]]) -
 
 def format_levels(levels: Sequence[ChannelLevel]) -> str:
     """Return the levels as a text table, one line per microphone."""
-    lines = [f'{"name":<16} {"channel":>7} {"rms dBFS":>9} {"peak dBFS":>9} {"clipped":>8}  flag']
-    for lv in levels:
-        lines.append(f'{lv.name:<16} {lv.channel:>7} {lv.rms_dbfs:>9.1f} {lv.peak_dbfs:>9.1f} '
-                     f'{lv.clipped_samples:>8}  {lv.flag}')
-    return '\n'.join(lines)
+    return text_table(LEVEL_COLUMNS, [(lv.name, str(lv.channel), f'{lv.rms_dbfs:.1f}', f'{lv.peak_dbfs:.1f}',
+                                       str(lv.clipped_samples), lv.flag) for lv in levels])

@@ -16,9 +16,13 @@ import numpy as np
 from dynarray_ros.audio.capture_settings import parse_device
 from dynarray_ros.audio.channel_levels import channel_levels, format_levels
 from dynarray_ros.core.array_config import load_array_config
+from dynarray_ros.core.text_table import text_table
 
 # the recording --levels makes unless told otherwise, s: long enough for a spoken sentence per microphone
 DEFAULT_SECONDS = 3.0
+# the columns of format_devices
+DEVICE_COLUMNS = (('index', 5, '>'), ('name', 40, '<'), ('host API', 12, '<'), ('inputs', 6, '>'),
+                  ('rate (Hz)', 9, '>'))
 
 
 def input_devices() -> List[dict]:
@@ -41,11 +45,9 @@ def input_devices() -> List[dict]:
 
 def format_devices(devices: List[dict]) -> str:
     """Return the input devices as a text table, one line per device."""
-    lines = [f'{"index":>5}  {"name":<40} {"host API":<12} {"inputs":>6} {"rate (Hz)":>9}']
-    for d in devices:
-        lines.append(f'{d["index"]:>5}  {d["name"]:<40} {d["hostapi"]:<12} {d["max_input_channels"]:>6} '
-                     f'{d["default_samplerate"]:>9.0f}')
-    return '\n'.join(lines)
+    rows = [(str(d['index']), d['name'], d['hostapi'], str(d['max_input_channels']),
+             f"{d['default_samplerate']:.0f}") for d in devices]
+    return text_table(DEVICE_COLUMNS, rows)
 
 
 def record(device, channels: int, sample_rate: float, seconds: float) -> np.ndarray:
