@@ -3,8 +3,9 @@
 """Raw image bytes (the data of a sensor_msgs/Image) to numpy arrays and back, including Bayer mosaics.
 
 Supported ROS encodings: ``mono8``, ``mono16``, ``bgr8``, ``rgb8``, ``bgra8``, ``rgba8``, ``bayer_rggb8``,
-``bayer_bggr8``, ``bayer_gbrg8``, ``bayer_grbg8``. A Bayer name gives the colours of the top-left 2x2 block
-read row by row (``rggb``: R at (row 0, col 0), G at (0, 1) and (1, 0), B at (1, 1)).
+``bayer_bggr8``, ``bayer_gbrg8``, ``bayer_grbg8``, and the 4:2:2 ``yuv422`` (= ``uyvy``) and ``yuv422_yuy2``
+(= ``yuyv``), whose grey image is the luma Y as the camera sent it. A Bayer name gives the colours of the
+top-left 2x2 block read row by row (``rggb``: R at (row 0, col 0), G at (0, 1) and (1, 0), B at (1, 1)).
 
 OpenCV names its Bayer conversions after the second row's second and third pixels, so ROS ``rggb`` is
 OpenCV ``BayerBG`` (OpenCV >= 5 also has the alias ``BayerRGGB`` with the same code).
@@ -29,6 +30,15 @@ import numpy as np
 ENCODINGS = {
     'mono8': (1, 1), 'mono16': (1, 2), 'bgr8': (3, 1), 'rgb8': (3, 1), 'bgra8': (4, 1), 'rgba8': (4, 1),
     'bayer_rggb8': (1, 1), 'bayer_bggr8': (1, 1), 'bayer_gbrg8': (1, 1), 'bayer_grbg8': (1, 1),
+    'yuv422': (2, 1), 'uyvy': (2, 1), 'yuv422_yuy2': (2, 1), 'yuyv': (2, 1),
+}
+# 4:2:2 encoding -> (byte of Y within each 2-byte pixel, OpenCV decoding, OpenCV encoding); ROS's
+# ``yuv422`` is the UYVY byte order and ``yuv422_yuy2`` the YUYV one (sensor_msgs image_encodings)
+_YUV422 = {
+    'yuv422': (1, cv2.COLOR_YUV2BGR_UYVY, cv2.COLOR_BGR2YUV_UYVY),
+    'uyvy': (1, cv2.COLOR_YUV2BGR_UYVY, cv2.COLOR_BGR2YUV_UYVY),
+    'yuv422_yuy2': (0, cv2.COLOR_YUV2BGR_YUYV, cv2.COLOR_BGR2YUV_YUYV),
+    'yuyv': (0, cv2.COLOR_YUV2BGR_YUYV, cv2.COLOR_BGR2YUV_YUYV),
 }
 BAYER_PATTERNS = ('rggb', 'bggr', 'gbrg', 'grbg')
 DEMOSAIC_METHODS = ('edge_aware', 'vng', 'bilinear')
@@ -55,7 +65,7 @@ class DecodedImage:
     Attributes
     ----------
     gray : ndarray of uint8, shape (height, width)
-        Luminance (ITU-R BT.601 weights for colour sources).
+        Luminance (ITU-R BT.601 weights for colour sources; the Y samples of a 4:2:2 image).
     color_bgr : ndarray of uint8, shape (height, width, 3), or None
         Colour image in BGR order; None for mono encodings.
     mosaic : ndarray of uint8, shape (height, width), or None
@@ -329,9 +339,20 @@ def decode_image(data, width, height, step, encoding, is_bigendian=False, demosa
     pattern = bayer_pattern(enc)
     if pattern is not None:
         return _decode_bayer(pix, pattern, _check_gamma(camera_gamma), demosaic_method)
+    if enc in _YUV422:
+        return _decode_yuv422(pix, enc)
     code = _TO_BGR[enc]
     color = pix if code is None else cv2.cvtColor(pix, code)
     return DecodedImage(gray=cv2.cvtColor(color, cv2.COLOR_BGR2GRAY), color_bgr=color)
+
+
+def _decode_yuv422(pix, enc):
+    """Grey (the camera's luma Y, as sent) and colour images of 4:2:2 pixels (h, w, 2) uint8."""
+    if pix.shape[1] % 2:
+        raise ImageEncodingError('%s needs an even width (two pixels share U and V), got %d'
+                                 % (enc, pix.shape[1]))
+    luma, to_bgr, _ = _YUV422[enc]
+    return DecodedImage(gray=np.ascontiguousarray(pix[:, :, luma]), color_bgr=cv2.cvtColor(pix, to_bgr))
 
 
 def _check_encoding(encoding):
@@ -387,7 +408,8 @@ def encode_image(image, encoding, is_bigendian=False, padding=0):
     encoding : str
         Target encoding, one of :data:`ENCODINGS`. A colour image for ``mono*`` is converted to luminance; a
         gray image for colour encodings is replicated; Bayer encodings sample the BGR image through the
-        colour filter array (:func:`mosaic_bgr`).
+        colour filter array (:func:`mosaic_bgr`); 4:2:2 encodings (``yuv422``/``uyvy``,
+        ``yuv422_yuy2``/``yuyv``, even width) use OpenCV's BT.601 limited-range conversion.
     is_bigendian : bool
         Byte order for ``mono16``.
     padding : int
@@ -419,6 +441,10 @@ def encode_image(image, encoding, is_bigendian=False, padding=0):
             pattern = bayer_pattern(enc)
             if pattern is not None:
                 px = mosaic_bgr(bgr, pattern)
+            elif enc in _YUV422:
+                if bgr.shape[1] % 2:
+                    raise ImageEncodingError('%s needs an even width, got %d' % (enc, bgr.shape[1]))
+                px = cv2.cvtColor(bgr, _YUV422[enc][2])
             else:
                 code = _FROM_BGR[enc]
                 px = bgr if code is None else cv2.cvtColor(bgr, code)

@@ -12,6 +12,8 @@ from dynarray_ros.vision.image_encoding import (BAYER_PATTERNS, decode_image, de
                                                 vng_is_reliable)
 
 H, W = 48, 64
+#: the 4:2:2 encodings with the byte of Y in each 2-byte pixel (ROS yuv422 is UYVY, yuv422_yuy2 YUYV)
+YUV422 = {'yuv422': 1, 'uyvy': 1, 'yuv422_yuy2': 0, 'yuyv': 0}
 
 
 def _colour_image(seed=0, h=H, w=W):
@@ -182,12 +184,14 @@ def test_every_encoding_round_trips_through_bytes(encoding):
         np.testing.assert_array_equal(out.gray, gray)
     elif encoding.startswith('bayer'):
         assert _psnr(out.color_bgr, img) > 35.0
+    elif encoding in YUV422:
+        assert _psnr(out.color_bgr, img) > 35.0
     else:
         np.testing.assert_array_equal(out.color_bgr, img)
 
 
 @pytest.mark.parametrize('args, message', [
-    (dict(encoding='yuv422'), "unknown image encoding 'yuv422'"),
+    (dict(encoding='yuv420'), "unknown image encoding 'yuv420'"),
     (dict(encoding='16UC1'), "unknown image encoding '16UC1'"),
     (dict(width=0), 'image size must be positive'),
     (dict(height=0, data=b''), 'image size must be positive'),
@@ -231,7 +235,7 @@ def test_decoded_arrays_are_writable_copies():
 
 @settings(max_examples=150, deadline=None)
 @given(data=st.binary(max_size=600), width=st.integers(-2, 12), height=st.integers(-2, 12),
-       step=st.integers(-4, 60), encoding=st.sampled_from(sorted(ENCODINGS) + ['yuv422', '', 'BGR8']),
+       step=st.integers(-4, 60), encoding=st.sampled_from(sorted(ENCODINGS) + ['yuv420', '', 'BGR8']),
        bigendian=st.booleans())
 def test_arbitrary_messages_decode_or_raise_image_encoding_error(data, width, height, step, encoding,
                                                                  bigendian):
@@ -241,3 +245,35 @@ def test_arbitrary_messages_decode_or_raise_image_encoding_error(data, width, he
         return
     assert out.gray.shape == (height, width) and out.gray.dtype == np.uint8
     assert out.color_bgr is None or out.color_bgr.shape == (height, width, 3)
+
+
+@pytest.mark.parametrize('padding', [0, 3])
+@pytest.mark.parametrize('encoding', sorted(YUV422))
+def test_yuv422_round_trip_and_grey_is_the_luma(encoding, padding):
+    img = _smooth_colour_image(seed=3, h=60, w=80)
+    data, step = encode_image(img, encoding, padding=padding)
+    assert step == 2 * 80 + padding and len(data) == step * 60
+    out = decode_image(data, 80, 60, step, encoding)
+    rows = np.frombuffer(data, np.uint8).reshape(60, step)[:, :160].reshape(60, 80, 2)
+    np.testing.assert_array_equal(out.gray, rows[:, :, YUV422[encoding]])
+    assert out.mosaic is None and _psnr(out.color_bgr, img) > 35.0
+    # limited-range luma: within 2 levels of 16 + 219/255 of the BT.601 grey
+    expected = 16 + cv2.cvtColor(img, cv2.COLOR_BGR2GRAY).astype(float) * 219 / 255
+    assert np.abs(out.gray - expected).max() <= 2.0
+
+
+def test_yuv422_byte_orders_differ_as_named():
+    grey = np.tile(np.arange(0, 256, 64, dtype=np.uint8), (2, 1))  # 2 x 4, neutral: U = V = 128
+    uyvy, _ = encode_image(grey, 'uyvy')
+    yuyv, _ = encode_image(grey, 'yuyv')
+    assert uyvy[0::2] == bytes([128]) * 8 and yuyv[1::2] == bytes([128]) * 8
+    assert uyvy[1::2] == yuyv[0::2]
+    assert encode_image(grey, 'yuv422') == encode_image(grey, 'uyvy')
+
+
+@pytest.mark.parametrize('encoding', sorted(YUV422))
+def test_yuv422_needs_an_even_width(encoding):
+    with pytest.raises(ImageEncodingError, match='even width'):
+        decode_image(bytes(2 * 5 * 4), 5, 4, 10, encoding)
+    with pytest.raises(ImageEncodingError, match='even width'):
+        encode_image(np.zeros((4, 5, 3), np.uint8), encoding)
