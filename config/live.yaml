@@ -30,6 +30,9 @@
     max_image_lag: 1.0              # s: older images are skipped while a newer one waits (bounded lag)
     queue_size: 100                 # images waiting for the worker; the oldest is dropped beyond
     odom_wait: 1.0                  # s an image waits for odometry covering its stamp
+    image_qos: sensor_data          # best effort: any camera connects; reliable: reliable cameras, no loss
+    rectified: false                # true for image_rect remapped onto image_raw (P used, no distortion)
+    compressed: false               # true: CompressedImage (jpeg, png) on image_raw/compressed instead
 
 /**/source_localizer:
   ros__parameters:

@@ -15,6 +15,7 @@
   ros__parameters:
     max_image_lag: 0.0              # never skip an image however late: results independent of speed
     queue_size: 1000                # the largest image backlog allowed
+    image_qos: reliable             # a fast replay's image bursts arrive without loss (reliable publishers)
 
 /**/source_localizer:
   ros__parameters:

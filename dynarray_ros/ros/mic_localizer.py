@@ -3,26 +3,24 @@
 """
 The visual microphone localizer: camera images of fiducials -> world positions of wireless microphones.
 
-Subscribes ``image_raw`` + ``camera_info`` (sensor-data QoS, so best-effort and reliable cameras both
-connect) and ``odom`` (world<-base, `ros.pose_input`: its frame is the world frame); runs the core
-`MicLocalizer` (detection, marker pose with covariance, microphone offset, camera->base->world at the image
-stamp, tracking); publishes ``microphones`` (`ros.codecs.microphones`: per microphone seen in an image one
-sphere stamped with the image stamp, a DELETE once it has not been seen for ``tracker.mic_timeout_s``).
-After every image it has finished (used or skipped) it publishes ``microphones_progress``
-(`ros.codecs.progress`) so a fusion node can wait for the microphones of a packet's time before using it.
+Subscribes ``image_raw`` (or ``image_raw/compressed``) + ``camera_info`` (`ros.image_input`: QoS, type and
+rectified images by parameter) and ``odom`` (world<-base, `ros.pose_input`: its frame is the world frame);
+runs the core `MicLocalizer` (detection, marker pose with covariance, microphone offset, camera->base->world
+at the image stamp, tracking); publishes ``microphones`` (`ros.codecs.microphones`: per microphone seen in an
+image one sphere stamped with the image stamp, a DELETE once it has not been seen for
+``tracker.mic_timeout_s``). After every image it has finished (used or skipped) it publishes
+``microphones_progress`` (`ros.codecs.progress`) so a fusion node can wait for the microphones of a packet's
+time before using it.
 
-A message arriving through both subscriptions is taken once and images that come before the first
-camera_info are held (`vision.image_intake`). Images wait in a `vision.image_work_queue.ImageWorkQueue`
-for the odometry that covers their stamp; the worker thread processes them so the subscriptions never
-block, and publishes what `vision.localization_report` picks from each result.
+A message that arrives twice (same stamp and frame) is taken once, counted, and images that come before the
+first camera_info are held (`vision.image_intake`). Images wait in a `vision.image_work_queue.ImageWorkQueue`
+for the odometry that covers their stamp; the worker thread processes them so the subscriptions never block,
+and publishes what `vision.localization_report` picks from each result.
 """
 
 import sys
 import time
 
-from rclpy.qos import HistoryPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
-
-from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Header
 from visualization_msgs.msg import MarkerArray
 
@@ -31,17 +29,18 @@ from dynarray_ros.core.geometry import PoseBuffer
 from dynarray_ros.core.microphone import isotropic_sigma
 from dynarray_ros.core.odometry_intake import OdometryIntake
 from dynarray_ros.ros.codecs.camera_info import camera_info_to_dict
-from dynarray_ros.ros.codecs.image import image_to_gray
+from dynarray_ros.ros.codecs.image import message_to_gray
 from dynarray_ros.ros.codecs.microphones import lost_marker, microphone_marker
 from dynarray_ros.ros.codecs.progress import progress_header
 from dynarray_ros.ros.codecs.stamps import time_to_ns, time_to_seconds
+from dynarray_ros.ros.image_input import subscribe_camera
 from dynarray_ros.ros.node_base import declare_parameters, declare_settings, NodeBase
 from dynarray_ros.ros.node_parameters import MIC_LOCALIZER
 from dynarray_ros.ros.node_runner import run_node
 from dynarray_ros.ros.pose_input import PoseSubscription
 from dynarray_ros.vision.camera_model import CameraModel
 from dynarray_ros.vision.fiducial_detection import DetectorSettings
-from dynarray_ros.vision.image_intake import ImageIntake
+from dynarray_ros.vision.image_intake import camera_info_intrinsics, ImageIntake
 from dynarray_ros.vision.image_work_queue import ExpireTracks, ImageWork, ImageWorkQueue, SkippedImage
 from dynarray_ros.vision.localization_report import event_report, id_warnings, published_tracks
 from dynarray_ros.vision.marker_pose import MarkerPoseSettings
@@ -68,18 +67,8 @@ class MicLocalizerNode(NodeBase):
         self.intake = ImageIntake()
         self._queue = ImageWorkQueue()
         self._promised = None  # stamp of the image whose microphones were just published
-        # sensor-data QoS (best effort: best-effort and reliable cameras both connect), with a deeper
-        # history than its 5 so a burst of a faster-than-real-time replay is not dropped; plus a reliable
-        # twin that only reliable publishers match, so their images arrive without loss (copies that come
-        # twice are recognised by their stamp)
-        sensor = QoSProfile(reliability=qos_profile_sensor_data.reliability,
-                            durability=qos_profile_sensor_data.durability, history=HistoryPolicy.KEEP_LAST,
-                            depth=20)
-        reliable = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
-                              depth=20)
-        for qos in (sensor, reliable):
-            self.create_subscription(Image, 'image_raw', self._on_image, qos)
-            self.create_subscription(CameraInfo, 'camera_info', self._on_camera_info, qos)
+        self.rectified = bool(self.param('rectified'))
+        subscribe_camera(self, self._on_image, self._on_camera_info)
         PoseSubscription(self, self._on_pose, self._warn, 500)  # deep: bursts of fast replays
         self.pub = self.create_publisher(MarkerArray, 'microphones', 10)
         self.pub_progress = self.create_publisher(Header, 'microphones_progress', 10)
@@ -91,11 +80,14 @@ class MicLocalizerNode(NodeBase):
 
     # ----------------------------------------------------------------- inputs (executor thread)
     def _on_camera_info(self, msg):
-        key = (msg.width, msg.height, tuple(msg.k), tuple(msg.d), msg.distortion_model)
-        if not self.intake.new_camera_info((time_to_ns(msg.header.stamp), msg.header.frame_id), key):
-            return  # the same message through the other subscription, or the intrinsics in use
         try:
-            camera = CameraModel.from_camera_info(camera_info_to_dict(msg))
+            info, key, distorted = camera_info_intrinsics(camera_info_to_dict(msg), self.rectified)
+            if distorted:
+                self._warn('rectified but distorted camera_info', 'rectified is set but camera_info has '
+                           'non-zero distortion D: taken as rectified (P, no distortion)')
+            if not self.intake.new_camera_info((time_to_ns(msg.header.stamp), msg.header.frame_id), key):
+                return  # a copy of a camera_info taken, or the intrinsics in use
+            camera = CameraModel.from_camera_info(info)
         except ValueError as exc:
             self._warn('bad camera_info', f'camera_info refused: {exc}')
             return
@@ -119,7 +111,8 @@ class MicLocalizerNode(NodeBase):
 
     def _on_image(self, msg):
         if not self.intake.images.first_time((time_to_ns(msg.header.stamp), msg.header.frame_id)):
-            return  # the same image through the other subscription
+            self.diag.count('images duplicated')  # a republished copy: dropped before decoding
+            return
         self.diag.count('images received')
         self.diag.tick('images', time.monotonic())
         with self._cv:
@@ -136,7 +129,7 @@ class MicLocalizerNode(NodeBase):
 
     def _accept_image(self, msg, camera):
         try:
-            decoded = image_to_gray(msg)
+            decoded = message_to_gray(msg)
         except ValueError as exc:  # ImageEncodingError is a ValueError
             self._warn('bad images', f'image refused: {exc}')
             self._skip(msg.header.stamp)

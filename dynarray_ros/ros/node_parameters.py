@@ -11,6 +11,7 @@ core stages are not listed here: each node declares them from their settings dat
 
 from dynarray_ros.core.microphone import ROBOT_MIC_SIGMA_M
 from dynarray_ros.ros.codecs.evidence_grid import INTENSITY_MODES
+from dynarray_ros.ros.image_input import CAMERA_PARAMETERS
 from dynarray_ros.ros.node_base import ARRAY_FILE, ParameterSpec as P
 from dynarray_ros.ros.pose_input import POSE_TYPE
 
@@ -64,6 +65,7 @@ SOURCE_LOCALIZER = (
 MIC_LOCALIZER = (
     ARRAY_FILE,
     POSE_TYPE,
+    *CAMERA_PARAMETERS,
     P('odom_tolerance', 0.1, 'An image stamp may lie this far outside the buffered odometry and still take '
       'the nearest pose (s).', 0.0, 10.0, True),
     P('odom_wait', 1.0, 'Wall time an image waits for odometry covering its stamp (s).', 0.0, 30.0),

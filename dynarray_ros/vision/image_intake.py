@@ -3,21 +3,46 @@
 """
 Which received images and camera_infos a mic_localizer takes: copies dropped, images held for intrinsics.
 
-A camera may reach the node through two subscriptions (best-effort and reliable), so the same message can
-arrive twice: a copy is recognised by its key (stamp in ns and frame) among the `SEEN_COPIES` most recent
-ones and dropped. A camera_info with the intrinsics already in use changes nothing. Images that arrive
-before the first usable camera model wait (at most `HELD_IMAGES`, the oldest is given up beyond that) and
-are handed back when the camera model is set. Not thread-safe by itself: the node sets the camera and
-holds images under its own lock.
+A camera that republishes (or two publishers of one camera on the topic) can deliver the same message twice: a
+copy is recognised by its key (stamp in ns and frame) among the `SEEN_COPIES` most recent ones and dropped
+before it is decoded. `camera_info_intrinsics` picks the intrinsics of a camera_info: K and D for raw images,
+P's left 3x3 and no distortion for rectified ones. A camera_info with the intrinsics already in use changes
+nothing. Images that arrive before the first usable camera model wait (at most `HELD_IMAGES`, the oldest is
+given up beyond that) and are handed back when the camera model is set. Not thread-safe by itself: the node
+sets the camera and holds images under its own lock.
 """
 
 from collections import deque
 from typing import Any, Hashable, List, Optional, Tuple
 
-#: recent image / camera_info keys remembered to drop the copy from the other subscription
+import numpy as np
+
+#: recent image / camera_info keys remembered to drop a copy of a message already taken
 SEEN_COPIES = 200
 #: images held while no camera_info has arrived yet
 HELD_IMAGES = 10
+
+
+def camera_info_intrinsics(info: dict, rectified: bool) -> Tuple[dict, Hashable, bool]:
+    """
+    Pick the intrinsics of a camera_info dict (`ros.codecs.camera_info.camera_info_to_dict` keys).
+
+    Returns ``(info for CameraModel.from_camera_info, key of the intrinsics, distorted)``. Raw images
+    (``rectified`` False) use ``k`` and ``d`` as given. Rectified images use P's left 3x3 as ``k`` and no
+    distortion; ``distorted`` then tells that the camera_info's ``d`` has a non-zero coefficient, which
+    a rectified image no longer has (the caller warns). Raises ValueError for a P that is not 12 values
+    with a positive focal length.
+    """
+    if not rectified:
+        key = (info['width'], info['height'], tuple(info['k']), tuple(info['d']), info['distortion_model'])
+        return info, key, False
+    p = np.asarray(info['p'], dtype=float)
+    if p.shape != (12,) or not (p[0] > 0 and p[5] > 0):
+        raise ValueError(f'rectified images need a projection matrix P (12 values, fx, fy > 0), got {p}')
+    k = p.reshape(3, 4)[:, :3].ravel().tolist()
+    rect = dict(info, k=k, d=[], distortion_model='plumb_bob')
+    distorted = bool(np.any(np.asarray(info['d'], dtype=float) != 0.0))
+    return rect, (info['width'], info['height'], tuple(k)), distorted
 
 
 class RecentKeys:

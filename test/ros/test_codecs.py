@@ -144,7 +144,8 @@ def _image(encoding='bgr8', w=16, h=12, padding=0):
 
 
 @pytest.mark.parametrize('encoding', ['mono8', 'mono16', 'bgr8', 'rgb8', 'bgra8', 'rgba8', 'bayer_rggb8',
-                                      'bayer_bggr8', 'bayer_gbrg8', 'bayer_grbg8'])
+                                      'bayer_bggr8', 'bayer_gbrg8', 'bayer_grbg8', 'yuv422', 'uyvy',
+                                      'yuv422_yuy2', 'yuyv'])
 def test_every_contract_encoding_decodes_to_gray(encoding):
     msg, bgr = _image(encoding, w=32, h=24, padding=3)
     gray = image_to_gray(msg).gray
@@ -155,7 +156,7 @@ def test_every_contract_encoding_decodes_to_gray(encoding):
 
 
 IMAGE_ERRORS = {
-    'unknown_encoding': ('yuv422', 'unknown image encoding'),
+    'unknown_encoding': ('yuv420', 'unknown image encoding'),
     'zero_size': ('zero', 'image size must be positive'),
     'wrong_step': ('step', 'is smaller than width'),
     'truncated': ('trunc', 'truncated image data'),
@@ -166,7 +167,7 @@ IMAGE_ERRORS = {
 def test_bad_image_raises_encoding_error(case):
     msg, _ = _image()
     if case == 'unknown_encoding':
-        msg.encoding = 'yuv422'
+        msg.encoding = 'yuv420'
     elif case == 'zero_size':
         msg.width = 0
     elif case == 'wrong_step':

@@ -99,7 +99,8 @@ class Rig:
         # can trail the worker by more than the default 1 s (CI once skipped an image for that)
         # max_image_lag 0: every image is processed, which the tests count on (one test sets a lag)
         self.ml = self.start(ML, {'diagnostics_period': 0.2, 'warning_period': 0.0,
-                                  'odom_wait': ML_ODOM_WAIT, 'max_image_lag': 0.0}, ns='/cam')
+                                  'odom_wait': ML_ODOM_WAIT, 'max_image_lag': 0.0,
+                                  'image_qos': 'reliable'}, ns='/cam')
         assert self.spin_until(lambda: SL in self.diag and ML in self.diag
                                and self.pub_audio.get_subscription_count() > 0
                                and self.pub_mics.get_subscription_count() > 0

@@ -1,0 +1,59 @@
+# Copyright 2026 dynarray_ros developers
+# Licensed under the Apache License, Version 2.0
+"""
+The camera input of mic_localizer: one image and one camera_info subscription, QoS and type by parameter.
+
+``image_qos`` (read-only) is ``sensor_data`` (best effort, the default: best-effort and reliable cameras
+both connect, a lost image is not resent) or ``reliable`` (only reliable cameras connect, without loss);
+either keeps a history of `IMAGE_DEPTH` so a burst of a faster-than-real-time replay is not dropped.
+``compressed`` (read-only) subscribes sensor_msgs/CompressedImage on ``image_raw/compressed`` (jpeg, png)
+instead of sensor_msgs/Image on ``image_raw``. ``rectified`` (read-only) says the images are already
+rectified (an ``image_rect`` topic remapped onto the input): the camera model is then camera_info's P
+without distortion (`vision.image_intake.camera_info_intrinsics`).
+"""
+
+from typing import Callable
+
+from rclpy.qos import HistoryPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image
+
+from dynarray_ros.ros.node_base import ParameterSpec
+
+#: images and camera_infos the subscriptions keep: a replay's burst fits, a live camera is read at once
+IMAGE_DEPTH = 20
+#: image_qos -> reliability of the image and camera_info subscriptions
+IMAGE_QOS = {'sensor_data': qos_profile_sensor_data.reliability, 'reliable': ReliabilityPolicy.RELIABLE}
+
+#: the parameters of the camera input (mic_localizer's table)
+CAMERA_PARAMETERS = (
+    ParameterSpec('image_qos', 'sensor_data', 'QoS of the `image_raw` and `camera_info` subscriptions: '
+                  'sensor_data (best effort: best-effort and reliable cameras connect) or reliable '
+                  '(reliable cameras only, no image lost).', read_only=True, choices=tuple(IMAGE_QOS)),
+    ParameterSpec('rectified', False, 'The images are rectified (`image_rect` remapped onto `image_raw`): '
+                  'the camera model is camera_info\'s P with no distortion; a camera_info with non-zero D '
+                  'is warned (`rectified but distorted camera_info`).', read_only=True),
+    ParameterSpec('compressed', False, 'Subscribe sensor_msgs/CompressedImage (jpeg, png) on '
+                  '`image_raw/compressed` instead of sensor_msgs/Image on `image_raw`.', read_only=True),
+)
+
+
+def image_qos(name: str, depth: int = IMAGE_DEPTH) -> QoSProfile:
+    """Return the QoS profile an ``image_qos`` value names (volatile, keep last ``depth``)."""
+    return QoSProfile(reliability=IMAGE_QOS[name], durability=qos_profile_sensor_data.durability,
+                      history=HistoryPolicy.KEEP_LAST, depth=depth)
+
+
+def subscribe_camera(node, on_image: Callable, on_camera_info: Callable) -> QoSProfile:
+    """
+    Subscribe the image input and ``camera_info`` of ``node`` as its parameters say (module docstring).
+
+    ``on_image`` gets each sensor_msgs/Image or CompressedImage, ``on_camera_info`` each CameraInfo, on
+    the executor thread; returns the QoS used.
+    """
+    qos = image_qos(node.get_parameter('image_qos').value)
+    if node.get_parameter('compressed').value:
+        node.create_subscription(CompressedImage, 'image_raw/compressed', on_image, qos)
+    else:
+        node.create_subscription(Image, 'image_raw', on_image, qos)
+    node.create_subscription(CameraInfo, 'camera_info', on_camera_info, qos)
+    return qos
