@@ -3,8 +3,8 @@
 """
 The mic_localizer's work queue: images to locate microphones in, refused images, track expiries.
 
-Every image the node receives becomes one item, in stamp order (two subscriptions may deliver out of
-order), so its ``microphones_progress`` is announced in order after the images before it: an
+Every image the node receives becomes one item, in stamp order (a replay or a camera driver may
+deliver out of order), so its ``microphones_progress`` is announced in order after the images before it: an
 `ImageWork` (decoded, to process) or a `SkippedImage` (refused or stale: only its progress is
 announced). An `ExpireTracks` is queued when odometry arrives more than the tracker's timeout after the
 last image's stamp while tracks exist (the camera went quiet: tracks must still time out, in the data's
