@@ -255,3 +255,17 @@ def pytest_unconfigure(config):
     if _domain_lock is not None:
         _domain_lock.close()
         _domain_lock = None
+
+
+@pytest.fixture(scope='module')
+def world():
+    """Build the default scenario with the robot standing at the first tour stop (both markers in view)."""
+    from dynarray_ros.core.array_config import load_array_config
+    from dynarray_ros.simulation.simulation_scenario import (default_scenario_file, load_scenario,
+                                                             SimulatedWorld)
+    cfg = load_array_config(ROOT / 'config' / 'array.yaml')
+    sc = load_scenario(default_scenario_file(), cfg)
+    w = SimulatedWorld(sc, cfg, run_tour=False)
+    stop = sc.tour[0]
+    w.robot.x, w.robot.y, w.robot.yaw = float(stop.position[0]), float(stop.position[1]), float(stop.yaw)
+    return w

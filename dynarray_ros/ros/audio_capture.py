@@ -30,8 +30,9 @@ from dynarray_ros.core.diagnostics import Diagnostics
 from dynarray_ros.core.tunables import check_settings, settings_with, tunable, tunables_of
 from dynarray_ros.ros.codecs.audio import audio_to_pointcloud2
 from dynarray_ros.ros.codecs.diagnostics import diagnostic_array
-from dynarray_ros.ros.node_base import NodeBase, tunable_descriptor
+from dynarray_ros.ros.node_base import NodeBase
 from dynarray_ros.ros.node_runner import run_node
+from dynarray_ros.ros.settings_parameters import tunable_descriptor
 
 # name, default, description of the parameters that are not numbers
 TEXT_PARAMETERS = (

@@ -34,10 +34,11 @@ from dynarray_ros.ros.codecs.microphones import lost_marker, microphone_marker
 from dynarray_ros.ros.codecs.progress import progress_header
 from dynarray_ros.ros.codecs.stamps import time_to_ns, time_to_seconds
 from dynarray_ros.ros.image_input import subscribe_camera
-from dynarray_ros.ros.node_base import declare_parameters, declare_settings, NodeBase
+from dynarray_ros.ros.node_base import declare_parameters, NodeBase
 from dynarray_ros.ros.node_parameters import MIC_LOCALIZER
 from dynarray_ros.ros.node_runner import run_node
 from dynarray_ros.ros.pose_input import PoseSubscription
+from dynarray_ros.ros.settings_parameters import declare_settings
 from dynarray_ros.vision.camera_model import CameraModel
 from dynarray_ros.vision.fiducial_detection import DetectorSettings
 from dynarray_ros.vision.image_intake import camera_info_intrinsics, ImageIntake

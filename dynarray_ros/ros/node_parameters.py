@@ -6,7 +6,7 @@ The parameter tables of the fusion and microphone-localizer nodes: name, default
 Each node declares its table with ``node_base.declare_parameters``; ``read_only`` parameters are read once
 at start-up, the others may be changed while the node runs (read where they are used).  The tunables of the
 core stages are not listed here: each node declares them from their settings dataclasses
-(``node_base.declare_settings``) as ``<section>.<field>``.
+(``settings_parameters.declare_settings``) as ``<section>.<field>``.
 """
 
 from dynarray_ros.core.microphone import ROBOT_MIC_SIGMA_M

@@ -49,10 +49,11 @@ from dynarray_ros.ros.codecs.microphones import decode_microphone_marker, microp
 from dynarray_ros.ros.codecs.progress import promises_microphones
 from dynarray_ros.ros.codecs.sources import point_stamped, sources_marker_array
 from dynarray_ros.ros.codecs.stamps import time_to_ns, time_to_seconds
-from dynarray_ros.ros.node_base import declare_parameters, declare_settings, NodeBase
+from dynarray_ros.ros.node_base import declare_parameters, NodeBase
 from dynarray_ros.ros.node_parameters import SOURCE_LOCALIZER
 from dynarray_ros.ros.node_runner import run_node
 from dynarray_ros.ros.pose_input import PoseSubscription
+from dynarray_ros.ros.settings_parameters import declare_settings
 
 
 class SourceLocalizerNode(NodeBase):

@@ -12,8 +12,6 @@ warned and counted), a ``yuv422`` image, and a jpeg CompressedImage on ``image_r
 (``compressed``). A republished copy of an image is dropped before decoding and counted.
 """
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -26,13 +24,10 @@ from nav_msgs.msg import Odometry  # noqa: E402
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image  # noqa: E402
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
-from dynarray_ros.core.array_config import load_array_config  # noqa: E402
 from dynarray_ros.ros.codecs.camera_info import camera_to_camera_info  # noqa: E402
 from dynarray_ros.ros.codecs.diagnostics import diagnostic_values  # noqa: E402
 from dynarray_ros.ros.codecs.image import pixels_to_compressed, pixels_to_image  # noqa: E402
 from dynarray_ros.ros.codecs.odometry import transform_to_odometry  # noqa: E402
-from dynarray_ros.simulation.simulation_scenario import (default_scenario_file, load_scenario,  # noqa: E402
-                                                         SimulatedWorld)
 from dynarray_ros.vision.image_encoding import encode_image  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -43,17 +38,6 @@ RELIABLE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
 BEST_EFFORT = QoSProfile(depth=50, reliability=ReliabilityPolicy.BEST_EFFORT)
 #: m: a located microphone lies this close to its true position (one image, marker pose noise)
 POSITION_TOLERANCE_M = 0.1
-
-
-@pytest.fixture(scope='module')
-def world():
-    """The default scenario with the robot standing at the first tour stop."""
-    cfg = load_array_config(Path(__file__).resolve().parents[2] / 'config' / 'array.yaml')
-    sc = load_scenario(default_scenario_file(), cfg)
-    w = SimulatedWorld(sc, cfg, run_tour=False)
-    stop = sc.tour[0]
-    w.robot.x, w.robot.y, w.robot.yaw = float(stop.position[0]), float(stop.position[1]), float(stop.yaw)
-    return w
 
 
 def _mono(world, stamp):

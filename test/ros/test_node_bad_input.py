@@ -24,7 +24,6 @@ from sensor_msgs.msg import CameraInfo, Image, PointCloud2  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
-from dynarray_ros.core.array_config import load_array_config  # noqa: E402
 from dynarray_ros.ros.codecs.audio import audio_to_pointcloud2  # noqa: E402
 from dynarray_ros.ros.codecs.camera_info import camera_to_camera_info  # noqa: E402
 from dynarray_ros.ros.codecs.diagnostics import diagnostic_values  # noqa: E402
@@ -34,25 +33,11 @@ from dynarray_ros.ros.codecs.odometry import transform_to_odometry  # noqa: E402
 from dynarray_ros.ros.codecs.stamps import (  # noqa: E402
     ns_to_time, seconds_to_time, time_to_ns, time_to_seconds)
 from dynarray_ros.ros.simulated_sensors import ODOMETRY_POSE_VARIANCES  # noqa: E402
-from dynarray_ros.simulation.simulation_scenario import (default_scenario_file, load_scenario,  # noqa: E402
-                                                         SimulatedWorld)
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 T0 = 1_000_000.0  # s: an old recording's stamps, far from the wall clock
 RELIABLE = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
-
-
-@pytest.fixture(scope='module')
-def world():
-    """The default scenario with the robot standing at the first tour stop (both markers in view)."""
-    from pathlib import Path
-    cfg = load_array_config(Path(__file__).resolve().parents[2] / 'config' / 'array.yaml')
-    sc = load_scenario(default_scenario_file(), cfg)
-    w = SimulatedWorld(sc, cfg, run_tour=False)
-    stop = sc.tour[0]
-    w.robot.x, w.robot.y, w.robot.yaw = float(stop.position[0]), float(stop.position[1]), float(stop.yaw)
-    return w
 
 
 class Diag:

@@ -18,8 +18,8 @@ from rclpy.parameter import Parameter  # noqa: E402
 from dynarray_ros.core.array_config import load_array_config  # noqa: E402
 from dynarray_ros.core.diagnostics import ERROR  # noqa: E402
 from dynarray_ros.core.tunables import tunable, TunableError  # noqa: E402
-from dynarray_ros.ros.node_base import (  # noqa: E402
-    declare_parameters, declare_settings, NodeBase, ParameterSpec)
+from dynarray_ros.ros.node_base import declare_parameters, NodeBase, ParameterSpec  # noqa: E402
+from dynarray_ros.ros.settings_parameters import declare_settings  # noqa: E402
 
 pytestmark = pytest.mark.ros
 

@@ -12,8 +12,6 @@ with the reason when the node is restarted on odometry in ``odom``. The installe
 ``amcl_pose`` in ``map`` locates the wireless microphones in ``map``.
 """
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -28,7 +26,6 @@ from sensor_msgs.msg import CameraInfo, Image, PointCloud2  # noqa: E402
 from std_msgs.msg import Header  # noqa: E402
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
-from dynarray_ros.core.array_config import load_array_config  # noqa: E402
 from dynarray_ros.ros.codecs.audio import audio_to_pointcloud2  # noqa: E402
 from dynarray_ros.ros.codecs.camera_info import camera_to_camera_info  # noqa: E402
 from dynarray_ros.ros.codecs.diagnostics import diagnostic_values  # noqa: E402
@@ -37,8 +34,6 @@ from dynarray_ros.ros.codecs.microphones import microphones_marker_array  # noqa
 from dynarray_ros.ros.codecs.odometry import transform_to_odometry  # noqa: E402
 from dynarray_ros.ros.codecs.pose import pose_stamped, pose_with_covariance_stamped  # noqa: E402
 from dynarray_ros.ros.codecs.stamps import seconds_to_time, time_to_ns  # noqa: E402
-from dynarray_ros.simulation.simulation_scenario import (default_scenario_file, load_scenario,  # noqa: E402
-                                                         SimulatedWorld)
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -52,17 +47,6 @@ AMCL = ('pose_with_covariance', 'amcl_pose', PoseWithCovarianceStamped,
 POSE = ('pose', 'odom', PoseStamped, pose_stamped)
 ODOMETRY = ('odometry', 'odom', Odometry, lambda T, frame, t: transform_to_odometry(T, 0.0, 0.0, frame,
                                                                                     'base_link', t))
-
-
-@pytest.fixture(scope='module')
-def world():
-    """The default scenario with the robot standing at the first tour stop."""
-    cfg = load_array_config(Path(__file__).resolve().parents[2] / 'config' / 'array.yaml')
-    sc = load_scenario(default_scenario_file(), cfg)
-    w = SimulatedWorld(sc, cfg, run_tour=False)
-    stop = sc.tour[0]
-    w.robot.x, w.robot.y, w.robot.yaw = float(stop.position[0]), float(stop.position[1]), float(stop.yaw)
-    return w
 
 
 class Feed:
