@@ -33,6 +33,11 @@ fi
 # shellcheck disable=SC1091
 source .venv/bin/activate
 echo "[setup] installing Python dependencies"
+# a venv made by an older set-up holds the contrib build; two OpenCV wheels share one cv2 folder, so both go
+# before requirements.txt installs opencv-python-headless again
+if python -m pip show -q opencv-contrib-python-headless >/dev/null 2>&1; then
+  python -m pip uninstall -q -y opencv-contrib-python-headless opencv-python-headless >/dev/null 2>&1 || true
+fi
 python -m pip install -q --upgrade pip >/dev/null 2>&1 || true
 python -m pip install -q -r requirements.txt 2>&1 | grep -v "^WARNING: Location" || true
 python -c "import rclpy, numpy, scipy, cv2, yaml, sounddevice" \

@@ -153,11 +153,19 @@ def test_mic_localizer_on_amcl_pose_in_map_locates_the_microphones_in_map(ros_pr
                       30.0), proc.log()
     for t in T0 + np.arange(0.0, 3.0, 0.05):
         pub_pose.publish(build(world.base_transform(), 'map', t))
-    pub_info.publish(camera_to_camera_info(world.camera, T0 + 1.0))
-    spin_until(lambda: False, 0.3)
-    pub_img.publish(pixels_to_image(world.render_image().gray, 'mono8', world.config.camera.frame, T0 + 1.0))
-    assert spin_until(lambda: len([m for a in arrays for m in a.markers if m.action == Marker.ADD]) >= 2
-                      and progress, 30.0), proc.log()
+    gray = world.render_image().gray
+
+    def located_both():
+        return len([m for a in arrays for m in a.markers if m.action == Marker.ADD]) >= 2 and progress
+
+    # like a camera driver, camera_info with every image: one lost early message does not end the test
+    for t in T0 + 1.0 + 0.1 * np.arange(10):
+        pub_info.publish(camera_to_camera_info(world.camera, t))
+        spin_until(lambda: False, 0.2)
+        pub_img.publish(pixels_to_image(gray, 'mono8', world.config.camera.frame, t))
+        if spin_until(located_both, 3.0):
+            break
+    assert spin_until(located_both, 30.0), proc.log()
     located = [m for a in arrays for m in a.markers if m.action == Marker.ADD]
     assert {m.text for m in located} == {'wireless_a', 'wireless_b'}
     assert {m.header.frame_id for m in located} == {'map'} and progress[-1].frame_id.startswith('map')
