@@ -12,6 +12,15 @@ most likely source, the others candidate further sources.
 When the maximum log-odds is <= 0 no cell holds more evidence for a source than the 0.5 prior (an
 empty grid, or only negative evidence): nothing is extracted, so ``[]`` is returned rather than a
 cluster of "least unlikely" cells.
+
+Position covariance of a cluster (``SourceCluster.covariance``, m^2): with one source in the cluster and
+independent cells, the probability that the source is in cell ``i`` and in no other is proportional to the
+cell's odds, so the posterior of the source's cell over the cluster is ``p_i ~ exp(l_i)`` (``l_i`` its
+log-odds). Each cell is a uniform cube of edge ``r`` (the grid resolution), so the posterior's second
+moment about the reported position ``x`` is ``sum_i p_i (c_i - x)(c_i - x)^T + (r^2 / 12) I`` (``c_i`` the
+cell centres): ``spread`` (the moment about the posterior mean ``m = sum_i p_i c_i``, cell variance
+included) plus ``(m - x)(m - x)^T``. The cell term applies on every axis, in a one-layer grid too (the
+layer is one cell thick). A cluster whose evidence peaks in one cell has about ``(r^2 / 12) I``.
 """
 
 from dataclasses import dataclass
@@ -25,6 +34,8 @@ from dynarray_ros.core.spatial_grid import GridSpec
 from dynarray_ros.core.tunables import check_settings, OPEN_MARGIN, tunable
 
 _STRUCTURE_26 = np.ones((3, 3, 3), dtype=bool)
+#: variance of a uniform position across a cell of unit edge, per axis: a cell of edge r adds r^2 / 12
+CELL_VARIANCE_PER_EDGE2 = 1.0 / 12.0
 
 
 @dataclass(frozen=True)
@@ -73,6 +84,11 @@ class SourceCluster:
         the refinement's ``separation`` from ``centroid`` (another cluster, or a second intersection
         inside this one); the first cluster's is >= 0, a log-likelihood ratio (see
         ``source_refinement.refine_sources``).
+    spread : ndarray (3, 3) or None
+        Second moment of the posterior of the source's cell about ``posterior_mean``, cell variance
+        included, m^2 (module docstring; None for a cluster built without it).
+    posterior_mean : ndarray (3,) or None
+        Mean of that posterior, m (world frame).
 
     """
 
@@ -84,6 +100,40 @@ class SourceCluster:
     weighted_centroid: Optional[np.ndarray] = None
     score: float = math.nan
     margin: float = math.nan
+    spread: Optional[np.ndarray] = None
+    posterior_mean: Optional[np.ndarray] = None
+
+    @property
+    def covariance(self) -> Optional[np.ndarray]:
+        """
+        Position covariance (3, 3) m^2 about ``centroid`` (module docstring), or None without ``spread``.
+
+        ``spread`` plus the outer product of the offset from ``posterior_mean`` to ``centroid``.
+        """
+        if self.spread is None or self.posterior_mean is None:
+            return None
+        d = np.asarray(self.centroid, dtype=float) - self.posterior_mean
+        return self.spread + np.outer(d, d)
+
+
+def _posteriors(lab, w, centers, peak_lo, n, resolution):
+    """
+    Per-cluster posterior of the source's cell, ``p ~ exp(log-odds)``: means (n, 3) m, moments (n, 3, 3) m^2.
+
+    ``lab`` (k,) cluster of each cell, ``w`` (k,) its log-odds, ``centers`` (k, 3); the moments are taken
+    about the means and include the cell variance ``r^2 / 12`` on each axis.
+    """
+    p = np.exp(w - peak_lo[lab])  # <= 1: the cluster's peak cell has weight 1, no overflow
+    total = np.bincount(lab, weights=p, minlength=n)
+    mean = np.stack([np.bincount(lab, weights=p * centers[:, i], minlength=n) for i in range(3)], axis=1)
+    mean /= total[:, None]
+    d = centers - mean[lab]
+    moments = np.empty((n, 3, 3))
+    for i in range(3):
+        for j in range(i, 3):
+            moments[:, i, j] = moments[:, j, i] = np.bincount(lab, weights=p * d[:, i] * d[:, j], minlength=n)
+    moments /= total[:, None, None]
+    return mean, moments + np.eye(3) * (CELL_VARIANCE_PER_EDGE2 * resolution ** 2)
 
 
 def extract_sources(grid: GridSpec, log_odds, fraction=0.9, min_log_likelihood=None):
@@ -126,6 +176,7 @@ def extract_sources(grid: GridSpec, log_odds, fraction=0.9, min_log_likelihood=N
     centroid /= total[:, None]
     peak_lo = np.full(n, -np.inf)
     np.maximum.at(peak_lo, lab, w)
+    means, spreads = _posteriors(lab, w, centers, peak_lo, n, grid.resolution)
     order = np.argsort(lab, kind='stable')
     split = np.split(cells[order], np.cumsum(counts)[:-1])
     out = []
@@ -134,5 +185,6 @@ def extract_sources(grid: GridSpec, log_odds, fraction=0.9, min_log_likelihood=N
             continue
         out.append(SourceCluster(centroid=centroid[c], log_likelihood=float(total[c]), n_cells=int(counts[c]),
                                  peak_probability=float(0.5 * (1.0 + np.tanh(0.5 * peak_lo[c]))),
-                                 cell_indices=split[c]))
+                                 cell_indices=split[c], spread=spreads[c],
+                                 posterior_mean=means[c]))
     return out

@@ -2,10 +2,12 @@
 # Licensed under the Apache License, Version 2.0
 """Source extraction on synthetic evidence: clusters, ranking by L_c, weighted centroids."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
-from dynarray_ros.acoustics.source_extraction import extract_sources
+from dynarray_ros.acoustics.source_extraction import extract_sources, SourceCluster
 from dynarray_ros.core.spatial_grid import GridSpec
 
 GRID = GridSpec([0.0, 0.0, 0.0], [4.0, 4.0, 2.0], 0.1)
@@ -80,3 +82,38 @@ def test_bad_input():
         extract_sources(GRID, bad)
     with pytest.raises(ValueError, match='fraction'):
         extract_sources(GRID, np.zeros(GRID.n_cells), fraction=0.0)
+
+
+def _direct_covariance(cluster, lo, about):
+    """The documented covariance, by a plain sum over the cluster's cells: p ~ exp(log-odds)."""
+    p = np.exp(lo[cluster.cell_indices])
+    x = GRID.centers_of(cluster.cell_indices) - about
+    return (p[:, None, None] * x[:, :, None] * x[:, None, :]).sum(axis=0) / p.sum() + \
+        np.eye(3) * GRID.resolution ** 2 / 12.0
+
+
+def test_covariance_is_the_weighted_second_moment_plus_the_cell_variance():
+    c = np.array([2.02, 1.97, 1.01])
+    # anisotropic blob: wider along x than along z
+    d = GRID.centers() - c
+    lo = 3.0 * np.exp(-0.5 * (d[:, 0] ** 2 / 0.3 ** 2 + d[:, 1] ** 2 / 0.15 ** 2 + d[:, 2] ** 2 / 0.08 ** 2))
+    lo = lo - 0.5
+    (cluster,) = extract_sources(GRID, lo, fraction=0.3)
+    np.testing.assert_allclose(cluster.covariance, _direct_covariance(cluster, lo, cluster.centroid),
+                               atol=1e-12)
+    cov = cluster.covariance
+    assert cov[0, 0] > cov[1, 1] > cov[2, 2] > GRID.resolution ** 2 / 12.0
+    np.testing.assert_allclose(cov, cov.T)
+
+
+def test_one_cell_cluster_has_the_cell_variance_and_a_refined_point_adds_its_offset():
+    lo = np.full(GRID.n_cells, -1.0)
+    cell = int(np.argmin(np.linalg.norm(GRID.centers() - [1.05, 1.05, 0.95], axis=1)))
+    lo[cell] = 5.0
+    (cluster,) = extract_sources(GRID, lo)
+    np.testing.assert_allclose(cluster.covariance, np.eye(3) * 0.01 / 12.0, atol=1e-15)
+    np.testing.assert_allclose(cluster.posterior_mean, cluster.centroid, atol=1e-12)
+    moved = replace(cluster, centroid=cluster.centroid + [0.03, 0.0, -0.04], weighted_centroid=cluster.centroid)
+    expected = np.eye(3) * 0.01 / 12.0 + np.outer([0.03, 0.0, -0.04], [0.03, 0.0, -0.04])
+    np.testing.assert_allclose(moved.covariance, expected, atol=1e-15)
+    assert SourceCluster(np.zeros(3), 1.0, 1, 0.9, np.zeros(1, dtype=int)).covariance is None
