@@ -49,6 +49,11 @@ class ExtractionSettings:
                                              "every cluster: a cluster's L_c is always positive)",
                                         lo=0, hi=1e12)
     every_packet: bool = tunable(True, 'extract the sources after every used packet (else on request)')
+    identity_gate: float = tunable(3.0, 'Mahalanobis gate within which a source keeps the id of one of the '
+                                        'previous extraction (acoustics.source_identity)', 'sigmas',
+                                   lo=OPEN_MARGIN, hi=100)
+    identity_keep: int = tunable(10, 'extractions a source that is not extracted keeps its id',
+                                 'extractions', lo=0, hi=100000)
 
     def __post_init__(self):
         """Check every field against its declaration (the fields have no relations to check)."""
