@@ -271,6 +271,8 @@ class SourceLocalizer:
                               f'too few microphones with known positions ({len(usable)}: {usable})'
                               + (f'; {notes[0]}' if notes else ''), mic_ids=usable)
         idx, mic_ids, positions, sigmas = selection
+        if any(known_microphones[m].covariance is not None for m in mic_ids):  # full covariances weigh pairs
+            sigmas = np.array([known_microphones[m].position_covariance() for m in mic_ids])
         pairs, dropped = microphone_pairs(mic_ids, positions, self.min_separation)
         if dropped:
             self._counters['dropped_pairs'] += len(dropped)

@@ -47,7 +47,14 @@ A microphone that moves more than ``move_tolerance`` metres from where a pair's 
 invalidates the lookups of the pairs it belongs to, and only those.
 
 Pair weights (optional): a microphone position error ``sigma`` (m) shifts the predicted delay by up
-to ``sigma / c``; for a pair the delay error is ``sigma_tau = sqrt(sa^2 + sb^2) / c``.  This is
+to ``sigma / c``; for a pair the delay error is ``sigma_tau = sqrt(sa^2 + sb^2) / c``.  With a full
+position covariance ``C`` (m^2) per microphone the error depends on the direction: toward a cell along
+the unit vector ``u`` from the microphone it is ``sigma_tau^2 = (u_a^T C_a u_a + u_b^T C_b u_b) / c^2``.
+A pair has one weight for all cells, so the per-cell variance is averaged over the cells: ``u^T C u``
+averaged over a coarse subsample of the grid's cells (at most ``DIRECTION_SAMPLES_PER_AXIS`` per axis,
+evenly strided) is ``trace(C M)`` with ``M`` the mean of ``u u^T`` over those cells, computed per
+microphone per packet (``delay_variances``).  With ``C = sigma^2 I`` that is ``sigma^2`` (``trace(M) =
+1``), so an isotropic microphone weighs the same either way.  This is
 compared with the half width of the GCC-PHAT main lobe, ``tau_res = 1 / (2 f_high)`` (``f_high`` the
 upper band edge, Nyquist by default): ``w = 1 / (1 + (sigma_tau / tau_res)^2)``.  A pair whose delay
 error is small against its resolution keeps weight ~1, one whose error spans the main lobe gets
@@ -81,6 +88,9 @@ _UINT16_ENTRIES = 65535
 _SLAB_CELLS = 32768
 # distances below this (m) are clamped when forming unit vectors (a microphone at a cell centre)
 _MIN_UNIT_DISTANCE = 1e-6
+#: cells per axis of the subsample over which a covariance's delay variance is averaged: 8^3 = 512 cells
+#: give the mean of u u^T to about 1 % on the project's grids, at a few microseconds per microphone
+DIRECTION_SAMPLES_PER_AXIS = 8
 WINDOWS = ('hann', 'hamming', 'blackman', 'boxcar')
 
 
@@ -233,6 +243,14 @@ class SpatialLikelihood:
     def _cell_axes(self):
         g = self.grid
         return [i for i in range(3) if g.shape[i] > 1 or g.max[i] > g.min[i]]
+
+    def _direction_cells(self):
+        """Cell centres (k, 3) m over which a covariance's delay variance is averaged (cached)."""
+        if getattr(self, '_direction_sample', None) is None:
+            axes = [self.grid.axis_centers(i) for i in range(3)]
+            axes = [a[::max(1, -(-len(a) // DIRECTION_SAMPLES_PER_AXIS))] for a in axes]
+            self._direction_sample = np.stack(np.meshgrid(*axes, indexing='ij'), axis=-1).reshape(-1, 3)
+        return self._direction_sample
 
     def _build_lookups(self, requests):
         """
@@ -403,12 +421,7 @@ class SpatialLikelihood:
         positions = np.asarray(positions, dtype=float)
         if positions.shape != (n, 3) or not np.all(np.isfinite(positions)):
             raise ValueError(f'positions must be finite with shape ({n}, 3), got shape {positions.shape}')
-        if position_sigmas is None:
-            sigmas = np.zeros(n)
-        else:
-            sigmas = np.asarray(position_sigmas, dtype=float).reshape(-1)
-            if sigmas.shape != (n,) or not np.all(np.isfinite(sigmas)) or np.any(sigmas < 0):
-                raise ValueError(f'position_sigmas must be ({n},) finite values >= 0 m')
+        variances = delay_variances(positions, position_sigmas, self._direction_cells())
         if pairs is None:
             pairs, dropped = microphone_pairs(mic_ids, positions, self.settings.min_separation)
         else:
@@ -420,7 +433,7 @@ class SpatialLikelihood:
         # orient every pair by id so the cache key and the delay sign do not depend on channel order
         oriented = np.array([(a, b) if mic_ids[a] < mic_ids[b] else (b, a) for a, b in pairs], dtype=np.intp)
         keys = [(mic_ids[a], mic_ids[b]) for a, b in oriented]
-        sig_tau = np.sqrt(sigmas[oriented[:, 0]] ** 2 + sigmas[oriented[:, 1]] ** 2) / self.speed_of_sound
+        sig_tau = np.sqrt(variances[oriented[:, 0]] + variances[oriented[:, 1]]) / self.speed_of_sound
         weights = 1.0 / (1.0 + (sig_tau / self.tau_resolution) ** 2)
         weights *= np.array([self.pair_weights.get(k, 1.0) for k in keys])
         if not weights.sum() > 0:
@@ -474,8 +487,9 @@ class SpatialLikelihood:
             Unique id of each row (the lookup cache key).
         positions : ndarray (n_mics, 3)
             World-frame microphone positions, metres.
-        position_sigmas : ndarray (n_mics,) or None
-            1-sigma position uncertainty, metres (pair weights; None = all exact).
+        position_sigmas : ndarray (n_mics,), ndarray (n_mics, 3, 3) or None
+            1-sigma position uncertainty, metres, or full position covariances, m^2 (pair weights,
+            ``delay_variances``; None = all exact).
         pairs : ndarray (n_pairs, 2) int or None
             Row pairs to use; None = every pair farther apart than ``min_separation`` (the dropped
             degenerate pairs are in ``last_dropped_pairs``).
@@ -536,6 +550,37 @@ class SpatialLikelihood:
                    - np.linalg.norm(centers - positions[a], axis=1)) / self.speed_of_sound
             out += weights[p] * direct_energy(cross[p], omegas, tau)
         return out
+
+
+def delay_variances(positions, uncertainty, cells) -> np.ndarray:
+    """
+    Per-microphone position variance along the directions to ``cells``, m^2 (n,): the pair weights' input.
+
+    ``positions`` (n, 3) m; ``uncertainty`` None (all exact: zeros), (n,) 1-sigma m (``sigma^2``) or (n, 3, 3)
+    covariances m^2 (``u^T C u`` averaged over the unit vectors ``u`` from the microphone to ``cells``
+    (k, 3) m, i.e. ``trace(C M)`` with ``M`` the mean of ``u u^T``; cells closer than 1 um are left out).
+    Raises ``ValueError`` for a wrong shape, a non-finite or negative sigma, or a non-finite covariance.
+    """
+    positions = np.asarray(positions, dtype=float).reshape(-1, 3)
+    n = positions.shape[0]
+    if uncertainty is None:
+        return np.zeros(n)
+    u = np.asarray(uncertainty, dtype=float)
+    if u.shape == (n, 3, 3):
+        if not np.all(np.isfinite(u)):
+            raise ValueError('position covariances must be finite')
+        out = np.empty(n)
+        for i in range(n):
+            d = cells - positions[i]
+            r = np.linalg.norm(d, axis=1)
+            d = d[r > _MIN_UNIT_DISTANCE] / r[r > _MIN_UNIT_DISTANCE, None]
+            m = d.T @ d / max(len(d), 1)
+            out[i] = max(float(np.sum(u[i] * m)), 0.0)
+        return out
+    u = u.reshape(-1)
+    if u.shape != (n,) or not np.all(np.isfinite(u)) or np.any(u < 0):
+        raise ValueError(f'position_sigmas must be ({n},) finite values >= 0 m or ({n}, 3, 3) covariances')
+    return u ** 2
 
 
 def _stack_levels(raw, step, n_levels):

@@ -23,12 +23,17 @@ LOCATED, LOST, CLEAR, BAD = 'located', 'lost', 'clear', 'bad'
 
 @dataclass(frozen=True)
 class Sighting:
-    """One entry of a microphone's history: ``stamp`` s; ``position`` (3,) m and ``sigma`` m, or lost."""
+    """
+    One entry of a microphone's history: ``stamp`` s; ``position`` (3,) m and ``sigma`` m, or lost.
+
+    ``covariance`` (3, 3) m^2: the full position covariance when the sender gave one (None: ``sigma^2 I``).
+    """
 
     stamp: float
     position: Optional[np.ndarray]
     sigma: float = 0.0
     channel: int = -1
+    covariance: Optional[np.ndarray] = None
 
     @property
     def lost(self) -> bool:
@@ -67,11 +72,12 @@ class WirelessMicrophoneStore:
         else:
             obs.append(entry)
 
-    def add(self, name: str, channel: int, stamp: float, position, sigma: float):
-        """Record one sighting (stamp s, position (3,) m, isotropic 1-sigma m)."""
+    def add(self, name: str, channel: int, stamp: float, position, sigma: float, covariance=None):
+        """Record one sighting (stamp s, position (3,) m, isotropic 1-sigma m, optional (3, 3) m^2)."""
+        cov = None if covariance is None else np.asarray(covariance, dtype=float).reshape(3, 3)
         with self._lock:
             self._insert(name, Sighting(float(stamp), np.asarray(position, dtype=float), float(sigma),
-                                        int(channel)))
+                                        int(channel), cov))
 
     def remove(self, name: str, stamp: float):
         """Mark a microphone lost from ``stamp`` (s) on (ignored for a microphone never seen)."""
@@ -102,17 +108,18 @@ class WirelessMicrophoneStore:
                 for e in reversed(obs):
                     if e.stamp <= stamp:
                         if not e.lost and stamp - e.stamp <= timeout:
-                            out[name] = KnownMicrophone(name, e.channel, e.position, e.sigma)
+                            out[name] = KnownMicrophone(name, e.channel, e.position, e.sigma, e.covariance)
                         break
         return out
 
     def take(self, kind: str, text: str, channel: int, stamp: float, frame_id: str = '', position=None,
-             sigma: float = 0.0) -> Tuple[str, Optional[str]]:
+             sigma: float = 0.0, covariance=None) -> Tuple[str, Optional[str]]:
         """
         Take one received entry, checked against the array file's microphones and the world frame.
 
         ``kind`` is LOCATED, LOST, CLEAR or BAD; ``text`` the name ('' for the microphone of
-        ``channel``); ``stamp`` s; ``position`` (3,) m and ``sigma`` m for LOCATED.
+        ``channel``); ``stamp`` s; ``position`` (3,) m, ``sigma`` m and optionally ``covariance`` (3, 3) m^2
+        for LOCATED.
 
         Returns ``(key, message)``: a counter ``key`` and None when taken, or a warning ``key`` and the
         ``message`` saying why the entry is ignored ('', None: nothing to report).
@@ -134,5 +141,5 @@ class WirelessMicrophoneStore:
                                                   f'frame {self.world_frame!r}; ignored')
         if kind == BAD:
             return 'bad microphone markers', f'microphone {name}: non-finite position or scale; ignored'
-        self.add(name, self.channel_of[name], stamp, position, sigma)
+        self.add(name, self.channel_of[name], stamp, position, sigma, covariance)
         return 'microphone observations', None

@@ -10,7 +10,7 @@ ones).
 
 from dataclasses import dataclass
 import math
-from typing import Dict, Iterable, Sequence, Tuple
+from typing import Dict, Iterable, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -33,6 +33,9 @@ class KnownMicrophone:
         World-frame position in metres.
     sigma : float
         Isotropic 1-sigma position uncertainty in metres (0 for perfectly known).
+    covariance : ndarray (3, 3) or None
+        Full world-frame position covariance, m^2, when known (then ``sigma`` is its
+        :func:`isotropic_sigma`); None: ``sigma^2 I``.
 
     """
 
@@ -40,6 +43,7 @@ class KnownMicrophone:
     channel: int
     position: np.ndarray
     sigma: float = 0.0
+    covariance: Optional[np.ndarray] = None
 
     def __post_init__(self):
         p = np.asarray(self.position, dtype=float)
@@ -50,11 +54,20 @@ class KnownMicrophone:
             raise ValueError(f'microphone {self.name!r}: sigma must be >= 0 m, got {self.sigma}')
         object.__setattr__(self, 'position', p)
         object.__setattr__(self, 'sigma', sigma)
+        if self.covariance is not None:
+            C = np.asarray(self.covariance, dtype=float)
+            if C.shape != (3, 3) or not np.all(np.isfinite(C)):
+                raise ValueError(f'microphone {self.name!r}: covariance must be a finite (3, 3) matrix of m^2')
+            object.__setattr__(self, 'covariance', C)
 
     @classmethod
     def from_covariance(cls, name: str, channel: int, position, covariance) -> 'KnownMicrophone':
-        """Build one at ``position`` (3,) m with the :func:`isotropic_sigma` of ``covariance`` (3, 3) m^2."""
-        return cls(name, channel, position, isotropic_sigma(covariance))
+        """Build one at ``position`` (3,) m with ``covariance`` (3, 3) m^2 and its :func:`isotropic_sigma`."""
+        return cls(name, channel, position, isotropic_sigma(covariance), np.asarray(covariance, dtype=float))
+
+    def position_covariance(self) -> np.ndarray:
+        """Return the (3, 3) position covariance, m^2: ``covariance``, else ``sigma^2 I``."""
+        return np.eye(3) * self.sigma ** 2 if self.covariance is None else self.covariance
 
 
 def isotropic_sigma(covariance) -> float:

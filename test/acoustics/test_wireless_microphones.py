@@ -4,7 +4,7 @@
 
 import numpy as np
 
-from dynarray_ros.acoustics.wireless_microphones import WirelessMicrophoneStore
+from dynarray_ros.acoustics.wireless_microphones import LOCATED, WirelessMicrophoneStore
 
 
 def test_latest_sighting_at_or_before_the_stamp_within_the_timeout():
@@ -52,3 +52,15 @@ def test_take_checks_entries_against_the_array_file():
     assert s.take(LOST, '', 2, 3.0) == ('microphones lost', None)
     assert s.names() == ['wb'] and s.take(LOST, '', 7, 3.0) == ('', None)
     assert s.take(CLEAR, '', 0, 4.0) == ('', None) and s.names() == []
+
+
+def test_a_full_covariance_is_stored_and_returned():
+    store = WirelessMicrophoneStore(channel_of={'wireless_a': 2}, world_frame='odom')
+    cov = np.array([[4e-4, 1e-4, 0.0], [1e-4, 1e-4, 0.0], [0.0, 0.0, 9e-6]])
+    assert store.take(LOCATED, '', 2, 1.0, 'odom', [1.0, 2.0, 0.5], 0.02, cov)[1] is None
+    store.add('wireless_a', 2, 2.0, [1.0, 2.0, 0.6], 0.01)   # no covariance: sigma^2 I
+    first, second = store.at(1.5, 5.0)['wireless_a'], store.at(2.5, 5.0)['wireless_a']
+    np.testing.assert_array_equal(first.covariance, cov)
+    np.testing.assert_array_equal(first.position_covariance(), cov)
+    assert second.covariance is None
+    np.testing.assert_allclose(second.position_covariance(), np.eye(3) * 1e-4)
