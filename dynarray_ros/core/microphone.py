@@ -57,7 +57,8 @@ class KnownMicrophone:
         if self.covariance is not None:
             C = np.asarray(self.covariance, dtype=float)
             if C.shape != (3, 3) or not np.all(np.isfinite(C)):
-                raise ValueError(f'microphone {self.name!r}: covariance must be a finite (3, 3) matrix of m^2')
+                raise ValueError(f'microphone {self.name!r}: covariance must be a finite (3, 3) matrix '
+                                 '(m^2)')
             object.__setattr__(self, 'covariance', C)
 
     @classmethod

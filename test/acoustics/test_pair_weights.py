@@ -65,7 +65,8 @@ def test_the_localizer_passes_full_covariances_to_the_pair_weights():
     loc = SourceLocalizer(GRID, FS, C)
     result = loc.process_packet(frames, IDS[:3], 0.0, known)
     ref = SpatialLikelihood(GRID, FS, C)
-    ref.compute(frames, IDS[:3], MICS[:3], position_sigmas=np.stack([np.zeros((3, 3)), np.zeros((3, 3)), flat]))
+    exact = np.zeros((3, 3))
+    ref.compute(frames, IDS[:3], MICS[:3], position_sigmas=np.stack([exact, exact, flat]))
     assert result.stats['pair_weights'] == pytest.approx(_weights(ref), rel=1e-12)
     iso = {n: KnownMicrophone(n, i, MICS[i], 0.05 if i == 2 else 0.0) for i, n in enumerate(IDS[:3])}
     assert loc.process_packet(frames, IDS[:3], 1.0, iso).stats['pair_weights'][('mic0', 'mic2')] < \

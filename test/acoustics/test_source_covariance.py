@@ -1,6 +1,6 @@
 # Copyright 2026 dynarray_ros developers
 # Licensed under the Apache License, Version 2.0
-"""The source covariance against the spread of the estimates over repeated scenes (same geometry, new noise)."""
+"""The source covariance against the spread of estimates over repeated scenes (same geometry, new noise)."""
 
 import numpy as np
 import pytest

@@ -113,7 +113,8 @@ def test_one_cell_cluster_has_the_cell_variance_and_a_refined_point_adds_its_off
     (cluster,) = extract_sources(GRID, lo)
     np.testing.assert_allclose(cluster.covariance, np.eye(3) * 0.01 / 12.0, atol=1e-15)
     np.testing.assert_allclose(cluster.posterior_mean, cluster.centroid, atol=1e-12)
-    moved = replace(cluster, centroid=cluster.centroid + [0.03, 0.0, -0.04], weighted_centroid=cluster.centroid)
+    moved = replace(cluster, centroid=cluster.centroid + [0.03, 0.0, -0.04],
+                    weighted_centroid=cluster.centroid)
     expected = np.eye(3) * 0.01 / 12.0 + np.outer([0.03, 0.0, -0.04], [0.03, 0.0, -0.04])
     np.testing.assert_allclose(moved.covariance, expected, atol=1e-15)
     assert SourceCluster(np.zeros(3), 1.0, 1, 0.9, np.zeros(1, dtype=int)).covariance is None

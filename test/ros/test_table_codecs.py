@@ -36,7 +36,7 @@ def test_source_table_round_trip_with_the_documented_fields():
     msg = source_table(clusters, [7, 2], 'map', 3.5)
     assert [(f.name, f.datatype, f.count) for f in msg.fields] == [(n, t, 1) for n, t in SOURCE_TABLE_FIELDS]
     assert [f.name for f in msg.fields] == ['x', 'y', 'z', 'id', 'log_likelihood', 'margin', 'n_cells',
-                                           'cov_xx', 'cov_xy', 'cov_xz', 'cov_yy', 'cov_yz', 'cov_zz']
+                                            'cov_xx', 'cov_xy', 'cov_xz', 'cov_yy', 'cov_yz', 'cov_zz']
     types = {f.name: f.datatype for f in msg.fields}
     assert types['id'] == types['n_cells'] == PointField.UINT32 and types['margin'] == PointField.FLOAT32
     assert msg.header.frame_id == 'map' and time_to_ns(msg.header.stamp) == 3_500_000_000

@@ -8,12 +8,11 @@ import numpy as np
 from sensor_msgs.msg import PointCloud2, PointField
 
 from dynarray_ros.acoustics.evidence_grid import logit, sigmoid
-from dynarray_ros.ros.codecs.stamps import ConversionError, header
+from dynarray_ros.ros.codecs.point_records import cloud_records, records_cloud
+from dynarray_ros.ros.codecs.stamps import ConversionError
 
-_XYZI = [PointField(name=n, offset=4 * i, datatype=PointField.FLOAT32, count=1)
-         for i, n in enumerate(('x', 'y', 'z', 'intensity'))]
-# numpy structured dtypes hold their itemsize in a C int
-_MAX_POINT_STEP = 2**31 - 1
+#: the cloud's fields, in order
+EVIDENCE_FIELDS = ('x', 'y', 'z', 'intensity')
 
 
 def evidence_cloud(points, intensity, frame_id: str, stamp) -> PointCloud2:
@@ -36,44 +35,21 @@ def evidence_cloud(points, intensity, frame_id: str, stamp) -> PointCloud2:
     val = np.asarray(intensity, dtype=np.float32).reshape(-1)
     if len(val) != len(pts):
         raise ConversionError(f'{len(pts)} points but {len(val)} intensities')
-    rec = np.empty(len(pts), dtype=[('x', '<f4'), ('y', '<f4'), ('z', '<f4'), ('intensity', '<f4')])
+    rec = np.empty(len(pts), dtype=[(n, '<f4') for n in EVIDENCE_FIELDS])
     rec['x'], rec['y'], rec['z'] = pts[:, 0], pts[:, 1], pts[:, 2]
     rec['intensity'] = val
-    msg = PointCloud2(header=header(stamp, frame_id), height=1, width=len(pts), is_bigendian=False,
-                      point_step=16, row_step=16 * len(pts),
-                      is_dense=bool(np.isfinite(pts).all() and np.isfinite(val).all()))
-    msg.fields = [PointField(name=f.name, offset=f.offset, datatype=f.datatype, count=f.count)
-                  for f in _XYZI]
-    msg.data = rec.tobytes()
-    return msg
+    return records_cloud(rec, frame_id, stamp)
 
 
 def cloud_fields(msg: PointCloud2, names: Sequence[str]) -> np.ndarray:
     """
     Read FLOAT32 fields ``names`` of a one-row (or unordered) PointCloud2 as an (n_points, len(names)) array.
 
-    Raises :class:`ConversionError` when a field is missing, not FLOAT32, or the data is truncated.
+    Raises :class:`ConversionError` when a field is missing, not FLOAT32, or the data is truncated
+    (``point_records.cloud_records``).
     """
-    by_name = {f.name: f for f in msg.fields}
-    offsets = []
-    for n in names:
-        f = by_name.get(n)
-        if f is None:
-            raise ConversionError(f'point cloud has no field {n!r} (fields: {sorted(by_name)})')
-        if f.datatype != PointField.FLOAT32 or f.offset + 4 > msg.point_step:
-            raise ConversionError(f'point cloud field {n!r} is not a FLOAT32 inside point_step')
-        offsets.append(f.offset)
-    count = int(msg.width) * int(msg.height)
-    if msg.point_step > _MAX_POINT_STEP:
-        raise ConversionError(f'point cloud point_step {msg.point_step} bytes is implausibly large '
-                              f'(limit {_MAX_POINT_STEP})')
-    if msg.point_step <= 0 or len(msg.data) < count * msg.point_step:
-        raise ConversionError(f'point cloud data truncated: {len(msg.data)} bytes for {count} points')
-    fmt = ('>' if msg.is_bigendian else '<') + 'f4'
-    dtype = np.dtype({'names': list(names), 'formats': [fmt] * len(names), 'offsets': offsets,
-                      'itemsize': msg.point_step})
-    rec = np.frombuffer(memoryview(msg.data).cast('B'), dtype=dtype, count=count)
-    if not count:
+    rec = cloud_records(msg, [(n, PointField.FLOAT32) for n in names])
+    if not len(rec):
         return np.zeros((0, len(names)))
     return np.stack([rec[n].astype(np.float64) for n in names], axis=1)
 

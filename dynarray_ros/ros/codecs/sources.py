@@ -1,15 +1,24 @@
 # Copyright 2026 dynarray_ros developers
 # Licensed under the Apache License, Version 2.0
-"""The fusion node's outputs ``sources`` (visualization_msgs/MarkerArray) and ``source`` (PointStamped)."""
+"""
+The fusion node's best-source outputs: ``sources`` (MarkerArray), ``source`` (PointStamped), ``source_pose``.
+
+``source_pose`` (geometry_msgs/PoseWithCovarianceStamped): the best source's position with its position
+covariance (m^2, ``SourceCluster.covariance``) in the upper-left 3 x 3 block of the 6 x 6 covariance;
+a source has no heading, so the orientation is the identity with variance ``ORIENTATION_VARIANCE``
+(rad^2) on roll, pitch and yaw, and no correlation between position and orientation.
+"""
 
 import math
 from typing import Sequence, Tuple
 
-from geometry_msgs.msg import Point, PointStamped
+from geometry_msgs.msg import Point, PointStamped, PoseWithCovarianceStamped
 import numpy as np
 from visualization_msgs.msg import Marker, MarkerArray
 
+from dynarray_ros.core.geometry import Transform
 from dynarray_ros.ros.codecs.markers import color, sphere_marker
+from dynarray_ros.ros.codecs.pose import pose_to_transform, pose_with_covariance_stamped
 from dynarray_ros.ros.codecs.stamps import ConversionError, header, time_to_ns
 
 #: colours (r, g, b, a) of the best cluster and of the others
@@ -20,6 +29,10 @@ BASE_DIAMETER = 0.1
 DIAMETER_PER_SQRT_CELL = 0.02
 #: height (m) of the L_c label text
 LABEL_HEIGHT = 0.12
+#: roll, pitch and yaw variance of ``source_pose``, rad^2: a sound source has no orientation; 1e6 rad^2 (a
+#: 1000 rad sigma) is the large-variance convention for an unknown angle that consumers (e.g.
+#: robot_localization) treat as "not measured"
+ORIENTATION_VARIANCE = 1e6
 
 
 def sources_marker_array(clusters: Sequence, frame_id: str, stamp, max_diameter: float = 1.0) -> MarkerArray:
@@ -64,3 +77,27 @@ def point_stamped_to_position(msg: PointStamped) -> Tuple[int, np.ndarray]:
     if not np.all(np.isfinite(position)):
         raise ConversionError(f'point is not finite: {position.tolist()}')
     return time_to_ns(msg.header.stamp), position
+
+
+def source_pose(position, covariance, frame_id: str, stamp) -> PoseWithCovarianceStamped:
+    """Build ``source_pose``: ``position`` (3,) m with ``covariance`` (3, 3) m^2 (module docstring)."""
+    msg = pose_with_covariance_stamped(Transform.from_pose(np.asarray(position, dtype=float), [0, 0, 0, 1]),
+                                       frame_id, stamp)
+    full = np.zeros((6, 6))
+    full[:3, :3] = np.asarray(covariance, dtype=float).reshape(3, 3)
+    full[3:, 3:] = np.eye(3) * ORIENTATION_VARIANCE
+    msg.pose.covariance = full.ravel().tolist()
+    return msg
+
+
+def source_pose_to_position(msg: PoseWithCovarianceStamped) -> Tuple[int, np.ndarray, np.ndarray]:
+    """
+    Read ``source_pose``: ``(stamp_ns, position (3,) m, position covariance (3, 3) m^2)``.
+
+    Raises :class:`ConversionError` for a non-finite position or covariance.
+    """
+    position = pose_to_transform(msg.pose.pose, 'source pose').translation
+    cov = np.asarray(msg.pose.covariance, dtype=float).reshape(6, 6)[:3, :3]
+    if not np.all(np.isfinite(cov)):
+        raise ConversionError('source pose covariance is not finite')
+    return time_to_ns(msg.header.stamp), np.array(position, dtype=float), cov.copy()
