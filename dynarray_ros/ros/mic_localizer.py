@@ -8,9 +8,10 @@ rectified images by parameter) and ``odom`` (world<-base, `ros.pose_input`: its 
 runs the core `MicLocalizer` (detection, marker pose with covariance, microphone offset, camera->base->world
 at the image stamp, tracking); publishes ``microphones`` (`ros.codecs.microphones`: per microphone seen in an
 image one sphere stamped with the image stamp, a DELETE once it has not been seen for
-``tracker.mic_timeout_s``). After every image it has finished (used or skipped) it publishes
-``microphones_progress`` (`ros.codecs.progress`) so a fusion node can wait for the microphones of a packet's
-time before using it.
+``tracker.mic_timeout_s``) and, before it, ``microphone_table`` (`ros.codecs.microphone_table`: every
+microphone the tracker holds, full covariance and age, `vision.located_microphones`). After every image
+it has finished (used or skipped) it publishes ``microphones_progress`` (`ros.codecs.progress`) so a fusion
+node can wait for the microphones of a packet's time before using it.
 
 A message that arrives twice (same stamp and frame) is taken once, counted, and images that come before the
 first camera_info are held (`vision.image_intake`). Images wait in a `vision.image_work_queue.ImageWorkQueue`
@@ -21,6 +22,7 @@ and publishes what `vision.localization_report` picks from each result.
 import sys
 import time
 
+from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Header
 from visualization_msgs.msg import MarkerArray
 
@@ -30,9 +32,10 @@ from dynarray_ros.core.microphone import isotropic_sigma
 from dynarray_ros.core.odometry_intake import OdometryIntake
 from dynarray_ros.ros.codecs.camera_info import camera_info_to_dict
 from dynarray_ros.ros.codecs.image import message_to_gray
+from dynarray_ros.ros.codecs.microphone_table import microphone_table, MicrophoneRow
 from dynarray_ros.ros.codecs.microphones import lost_marker, microphone_marker
 from dynarray_ros.ros.codecs.progress import progress_header
-from dynarray_ros.ros.codecs.stamps import time_to_ns, time_to_seconds
+from dynarray_ros.ros.codecs.stamps import time_to_ns, time_to_seconds, to_time
 from dynarray_ros.ros.image_input import subscribe_camera
 from dynarray_ros.ros.node_base import declare_parameters, NodeBase
 from dynarray_ros.ros.node_parameters import MIC_LOCALIZER
@@ -44,6 +47,7 @@ from dynarray_ros.vision.fiducial_detection import DetectorSettings
 from dynarray_ros.vision.image_intake import camera_info_intrinsics, ImageIntake
 from dynarray_ros.vision.image_work_queue import ExpireTracks, ImageWork, ImageWorkQueue, SkippedImage
 from dynarray_ros.vision.localization_report import event_report, id_warnings, published_tracks
+from dynarray_ros.vision.located_microphones import located_microphones
 from dynarray_ros.vision.marker_pose import MarkerPoseSettings
 from dynarray_ros.vision.mic_localization import MicLocalizer
 from dynarray_ros.vision.mic_tracking import TrackerSettings
@@ -72,6 +76,7 @@ class MicLocalizerNode(NodeBase):
         subscribe_camera(self, self._on_image, self._on_camera_info)
         PoseSubscription(self, self._on_pose, self._warn, 500)  # deep: bursts of fast replays
         self.pub = self.create_publisher(MarkerArray, 'microphones', 10)
+        self.pub_table = self.create_publisher(PointCloud2, 'microphone_table', 10)
         self.pub_progress = self.create_publisher(Header, 'microphones_progress', 10)
         self.start_diagnostics(float(self.param('diagnostics_period')))
         self.start_worker(self._work, 'mic_localizer_worker')
@@ -207,7 +212,10 @@ class MicLocalizerNode(NodeBase):
             self._promised = item.stamp  # the progress of this image promises these markers
 
     def _publish(self, markers, events, stamp):
-        """Publish ``markers`` and a DELETE per lost microphone, count and log ``events``; True if sent."""
+        """Publish the table, ``markers`` and a DELETE per lost microphone, count and log ``events``."""
+        rows = [MicrophoneRow(m.channel, m.position, m.covariance, m.age)
+                for m in located_microphones(self.localizer.tracker, time_to_seconds(to_time(stamp)))]
+        self.pub_table.publish(microphone_table(rows, self.world_frame, stamp))
         report = event_report(events, self.localizer.tracker.channels)
         out = MarkerArray(markers=markers + [lost_marker(name, channel, self.world_frame, stamp)
                                              for name, channel in report.lost])

@@ -4,9 +4,10 @@
 The fusion node: audio packets + microphone positions -> evidence grid -> most likely sound source.
 
 Subscribes ``audio`` (sensor_msgs/PointCloud2, reliable), ``odom`` (world<-base, `ros.pose_input`: its
-frame is the world frame), ``microphones`` (`ros.codecs.microphones`), ``microphones_progress``; publishes
-``source`` (geometry_msgs/PointStamped), ``sources`` (MarkerArray), ``evidence_grid`` (PointCloud2 x, y, z,
-intensity) and ``/diagnostics``; offers ``~/reset`` (std_srvs/Trigger).
+frame is the world frame), ``microphone_table`` (full covariances; once one has arrived the ``microphones``
+markers are ignored: `acoustics.microphone_table_intake`), ``microphones``, ``microphones_progress``;
+publishes ``source``, ``source_pose``, ``sources``, ``source_table``, ``evidence_grid`` (`ros.source_outputs`)
+and ``/diagnostics``; offers ``~/reset`` (std_srvs/Trigger: clears the evidence and the source ids).
 
 Everything works from message stamps: robot microphone positions come from the odometry interpolated at
 the packet stamp, wireless ones from the latest ``microphones`` sighting at or before it, within
@@ -22,9 +23,8 @@ from dynarray_ros.core import blas_threads  # noqa: F401,I100 - before numpy: on
 import sys
 import time
 
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from geometry_msgs.msg import PointStamped
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Header
 from std_srvs.srv import Trigger
@@ -33,6 +33,7 @@ from visualization_msgs.msg import MarkerArray
 from dynarray_ros.acoustics.evidence_autosave import EvidenceAutosave
 from dynarray_ros.acoustics.geometry_monitor import FAILED
 from dynarray_ros.acoustics.image_progress import ImageProgress
+from dynarray_ros.acoustics.microphone_table_intake import MicrophoneTableIntake
 from dynarray_ros.acoustics.packet_fusion import PacketFusion
 from dynarray_ros.acoustics.packet_queue import PacketQueue, QueuedPacket
 from dynarray_ros.acoustics.source_localization import SETTINGS_CLASSES, SourceLocalizer
@@ -44,16 +45,16 @@ from dynarray_ros.core.geometry import PoseBuffer
 from dynarray_ros.core.odometry_intake import JUMP, OdometryIntake
 from dynarray_ros.core.spatial_grid import GridTooLargeError
 from dynarray_ros.ros.codecs.audio import pointcloud2_to_audio
-from dynarray_ros.ros.codecs.evidence_grid import evidence_cloud, evidence_points
+from dynarray_ros.ros.codecs.microphone_table import microphone_table_rows
 from dynarray_ros.ros.codecs.microphones import decode_microphone_marker, microphone_markers
 from dynarray_ros.ros.codecs.progress import promises_microphones
-from dynarray_ros.ros.codecs.sources import point_stamped, sources_marker_array
 from dynarray_ros.ros.codecs.stamps import time_to_ns, time_to_seconds
 from dynarray_ros.ros.node_base import declare_parameters, NodeBase
 from dynarray_ros.ros.node_parameters import SOURCE_LOCALIZER
 from dynarray_ros.ros.node_runner import run_node
 from dynarray_ros.ros.pose_input import PoseSubscription
 from dynarray_ros.ros.settings_parameters import declare_settings
+from dynarray_ros.ros.source_outputs import SourceOutputs
 
 
 class SourceLocalizerNode(NodeBase):
@@ -85,19 +86,17 @@ class SourceLocalizerNode(NodeBase):
                                          self._log, self.fusion.lock)
         if not self.fusion.needs_odometry:  # no robot microphones: no packet waits for a pose
             self.odometry.check_frame('')   # so frames.world is fixed as the world frame at once
+        self.tables = MicrophoneTableIntake(self.fusion.sighting, self.diag.count)
         self.progress = ImageProgress()
         self._queue = PacketQueue(self._cv, self.progress)
         qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                          depth=int(self.param('audio_qos_depth')))
         self.create_subscription(PointCloud2, 'audio', self._on_audio, qos)
         PoseSubscription(self, self._on_pose, self._warn, 500)  # deep: bursts of fast replays
+        self.create_subscription(PointCloud2, 'microphone_table', self._on_microphone_table, 50)
         self.create_subscription(MarkerArray, 'microphones', self._on_microphones, 50)
         self.create_subscription(Header, 'microphones_progress', self._on_mic_progress, 50)
-        self.pub_source = self.create_publisher(PointStamped, 'source', 10)
-        self.pub_sources = self.create_publisher(MarkerArray, 'sources', 10)
-        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
-                             reliability=ReliabilityPolicy.RELIABLE)
-        self.pub_evidence = self.create_publisher(PointCloud2, 'evidence_grid', latched)
+        self.outputs = SourceOutputs(self, self.config.grid, settings['extraction'])
         self.create_service(Trigger, '~/reset', self._on_reset)
         self._progress_topic = self.resolve_topic_name('microphones_progress')
         self.start_diagnostics(self.param('diagnostics_period'))
@@ -133,11 +132,25 @@ class SourceLocalizerNode(NodeBase):
         self.world_frame = self.fusion.wireless.world_frame = self.odometry.world_frame
         self.autosave.restore(self.world_frame)
 
+    def _on_microphone_table(self, msg):
+        try:
+            rows = microphone_table_rows(msg)
+        except ValueError as exc:  # ConversionError
+            self._warn('bad microphone tables', f'microphone_table refused: {exc}')
+            return
+        self.tables.take(time_to_seconds(msg.header.stamp), msg.header.frame_id, rows)
+        self._microphones_arrived({time_to_ns(msg.header.stamp)})
+
     def _on_microphones(self, msg):
+        if self.tables.markers_ignored():  # positions come from microphone_table
+            return
         stamps = set()
         for m in microphone_markers(msg):
             stamps.add(time_to_ns(m.header.stamp))
             self._take_marker(m)
+        self._microphones_arrived(stamps)
+
+    def _microphones_arrived(self, stamps):
         with self._cv:
             self._warn_missed(self.progress.on_microphones(stamps, time.monotonic(), self.param('mic_wait')))
             self._cv.notify_all()
@@ -182,6 +195,7 @@ class SourceLocalizerNode(NodeBase):
 
     def _on_reset(self, request, response):
         self.fusion.reset()
+        self.outputs.identities.reset()
         response.success, response.message = True, 'evidence grid cleared'
         self.get_logger().info('evidence grid cleared on request')
         return response
@@ -207,23 +221,11 @@ class SourceLocalizerNode(NodeBase):
         out = self.fusion.process(packet, float(self.param('robot_mic_sigma')),
                                   float(self.param('mic_timeout')), float(self.param('evidence_period')))
         if out is not None:
-            self._publish(out, packet.header_stamp)
+            best = self.outputs.publish(out, self.world_frame, packet.header_stamp)
+            if best is not None:
+                self.fusion.source_published(best)
             self.diag.latency('packet to source (wall)', time.monotonic() - packet.arrival)
         self.autosave.save_when_due(float(self.param('persist_period')))
-
-    def _publish(self, out, header_stamp):
-        """Publish ``source`` (when the best cluster passes), ``sources`` and a due ``evidence_grid``."""
-        best = out.source(float(self.param('min_log_likelihood')))
-        if best is not None:
-            self.pub_source.publish(point_stamped(best.centroid, self.world_frame, header_stamp))
-            self.fusion.source_published(best)
-        n_max = int(self.param('max_sources'))
-        self.pub_sources.publish(sources_marker_array(out.clusters[:n_max], self.world_frame, header_stamp))
-        if out.evidence is not None:
-            points, values = evidence_points(out.evidence, self.config.grid,
-                                             float(self.param('evidence_threshold')),
-                                             self.param('evidence_intensity'))
-            self.pub_evidence.publish(evidence_cloud(points, values, self.world_frame, header_stamp))
 
     def update_diagnostics(self, now):
         """Sample the queue, the wireless microphones, the evidence and the image-progress publishers."""
