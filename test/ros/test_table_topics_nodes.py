@@ -141,7 +141,7 @@ def test_table_alone_localizes_and_the_outputs_follow_their_contract(ros_process
     assert all(t.header.frame_id == 'odom' for t in tables)
     assert [time_to_ns(t.header.stamp) for t in tables] == stamps
     rows = [source_table_rows(t) for t in tables]
-    assert all(1 <= len(r) <= 5 for r in rows)    # max_sources 5 (node default)
+    assert all(1 <= len(r) <= 10 for r in rows)   # max_sources 10 (node default)
     np.testing.assert_allclose(rows[-1][0].position, position, atol=1e-5)
     np.testing.assert_allclose(rows[-1][0].covariance, cov, rtol=1e-5)
     # the best source keeps its id from update to update
