@@ -111,7 +111,7 @@ class SourceCluster:
     @property
     def covariance(self) -> Optional[np.ndarray]:
         """
-        Position covariance (3, 3) m^2 about ``centroid`` (module docstring), or None without ``spread``.
+        The position covariance, m^2 (3, 3), about ``centroid`` (module docstring); None without ``spread``.
 
         ``spread`` plus the outer product of the offset from ``posterior_mean`` to ``centroid``.
         """
