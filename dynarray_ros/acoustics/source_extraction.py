@@ -20,7 +20,10 @@ log-odds). Each cell is a uniform cube of edge ``r`` (the grid resolution), so t
 moment about the reported position ``x`` is ``sum_i p_i (c_i - x)(c_i - x)^T + (r^2 / 12) I`` (``c_i`` the
 cell centres): ``spread`` (the moment about the posterior mean ``m = sum_i p_i c_i``, cell variance
 included) plus ``(m - x)(m - x)^T``. The cell term applies on every axis, in a one-layer grid too (the
-layer is one cell thick). A cluster whose evidence peaks in one cell has about ``(r^2 / 12) I``.
+layer is one cell thick). A cluster whose evidence peaks in one cell has about ``(r^2 / 12) I``. It is
+conservative: its trace was 2.7-4.4 times the mean squared error of repeated free-field scenes
+(``test/acoustics/test_source_covariance.py``) and 2.4-44 times on reverberant ones
+(``bench/source_covariance.py``), where the sub-cell refinement places the source well inside its cluster.
 """
 
 from dataclasses import dataclass
