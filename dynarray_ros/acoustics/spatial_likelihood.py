@@ -51,10 +51,11 @@ to ``sigma / c``; for a pair the delay error is ``sigma_tau = sqrt(sa^2 + sb^2) 
 position covariance ``C`` (m^2) per microphone the error depends on the direction: toward a cell along
 the unit vector ``u`` from the microphone it is ``sigma_tau^2 = (u_a^T C_a u_a + u_b^T C_b u_b) / c^2``.
 A pair has one weight for all cells, so the per-cell variance is averaged over the cells: ``u^T C u``
-averaged over a coarse subsample of the grid's cells (at most ``DIRECTION_SAMPLES_PER_AXIS`` per axis,
-evenly strided) is ``trace(C M)`` with ``M`` the mean of ``u u^T`` over those cells, computed per
-microphone per packet (``delay_variances``).  With ``C = sigma^2 I`` that is ``sigma^2`` (``trace(M) =
-1``), so an isotropic microphone weighs the same either way.  This is
+averaged over a coarse subsample of the grid's cells (the centre cell of each of at most
+``DIRECTION_SAMPLES_PER_AXIS`` equal blocks per axis) is ``trace(C M)`` with ``M`` the mean of ``u u^T``
+over those cells, computed per microphone per packet (``delay_variances``).  With ``C = sigma^2 I`` that is
+``sigma^2`` (``trace(M) = 1``), taken as such, so an isotropic microphone weighs exactly the same either
+way.  This is
 compared with the half width of the GCC-PHAT main lobe, ``tau_res = 1 / (2 f_high)`` (``f_high`` the
 upper band edge, Nyquist by default): ``w = 1 / (1 + (sigma_tau / tau_res)^2)``.  A pair whose delay
 error is small against its resolution keeps weight ~1, one whose error spans the main lobe gets
@@ -88,9 +89,10 @@ _UINT16_ENTRIES = 65535
 _SLAB_CELLS = 32768
 # distances below this (m) are clamped when forming unit vectors (a microphone at a cell centre)
 _MIN_UNIT_DISTANCE = 1e-6
-#: cells per axis of the subsample over which a covariance's delay variance is averaged: 8^3 = 512 cells
-#: give the mean of u u^T to about 1 % on the project's grids, at a few microseconds per microphone
-DIRECTION_SAMPLES_PER_AXIS = 8
+#: blocks per axis of the subsample over which a covariance's delay variance is averaged: on the default
+#: 60 x 60 x 30 grid the 1728 cells give it within 0.4-0.8 % of the all-cell mean (random microphones and
+#: covariances, worst of 300; 2.3 % on a 120 x 120 layer), at 0.3-0.7 ms per microphone
+DIRECTION_SAMPLES_PER_AXIS = 12
 WINDOWS = ('hann', 'hamming', 'blackman', 'boxcar')
 
 
@@ -247,8 +249,11 @@ class SpatialLikelihood:
     def _direction_cells(self):
         """Cell centres (k, 3) m over which a covariance's delay variance is averaged (cached)."""
         if getattr(self, '_direction_sample', None) is None:
-            axes = [self.grid.axis_centers(i) for i in range(3)]
-            axes = [a[::max(1, -(-len(a) // DIRECTION_SAMPLES_PER_AXIS))] for a in axes]
+            axes = []
+            for i in range(3):
+                a = self.grid.axis_centers(i)
+                k = min(DIRECTION_SAMPLES_PER_AXIS, len(a))
+                axes.append(a[np.arange(k) * len(a) // k + len(a) // k // 2])  # each block's centre cell
             self._direction_sample = np.stack(np.meshgrid(*axes, indexing='ij'), axis=-1).reshape(-1, 3)
         return self._direction_sample
 
@@ -558,7 +563,8 @@ def delay_variances(positions, uncertainty, cells) -> np.ndarray:
 
     ``positions`` (n, 3) m; ``uncertainty`` None (all exact: zeros), (n,) 1-sigma m (``sigma^2``) or (n, 3, 3)
     covariances m^2 (``u^T C u`` averaged over the unit vectors ``u`` from the microphone to ``cells``
-    (k, 3) m, i.e. ``trace(C M)`` with ``M`` the mean of ``u u^T``; cells closer than 1 um are left out).
+    (k, 3) m, i.e. ``trace(C M)`` with ``M`` the mean of ``u u^T``; cells closer than 1 um are left out;
+    ``C = s I`` gives ``s``, as ``trace(M) = 1``).
     Raises ``ValueError`` for a wrong shape, a non-finite or negative sigma, or a non-finite covariance.
     """
     positions = np.asarray(positions, dtype=float).reshape(-1, 3)
@@ -571,6 +577,9 @@ def delay_variances(positions, uncertainty, cells) -> np.ndarray:
             raise ValueError('position covariances must be finite')
         out = np.empty(n)
         for i in range(n):
+            if np.array_equal(u[i], np.eye(3) * u[i, 0, 0]):  # isotropic: the variance of every direction
+                out[i] = max(float(u[i, 0, 0]), 0.0)
+                continue
             d = cells - positions[i]
             r = np.linalg.norm(d, axis=1)
             d = d[r > _MIN_UNIT_DISTANCE] / r[r > _MIN_UNIT_DISTANCE, None]

@@ -76,8 +76,9 @@ def isotropic_sigma(covariance) -> float:
     Return the one isotropic 1-sigma (m) that stands for a (3, 3) position covariance (m^2) everywhere.
 
     The square root of the largest eigenvalue: the uncertainty along the worst direction, so a pair weight
-    never treats a microphone as better known than it is along any axis. The ROS-free path (tracker) and
-    the ``microphones`` topic (writer and reader) all use it, so both weight microphone pairs identically.
+    from it never treats a microphone as better known than it is along any axis. The ``microphones`` topic
+    (writer and reader) carries it; where the full covariance travels (the tracker's ``KnownMicrophone``,
+    the ``microphone_table``) the pair weights use that instead (``spatial_likelihood.delay_variances``).
     """
     C = np.asarray(covariance, dtype=float)
     if C.shape != (3, 3):

@@ -22,8 +22,8 @@ def test_isotropic_covariances_give_the_numbers_of_the_sigmas():
     a, b = SpatialLikelihood(GRID, FS, C), SpatialLikelihood(GRID, FS, C)
     la = a.compute(frames, IDS[:4], MICS[:4], position_sigmas=sigmas)
     lb = b.compute(frames, IDS[:4], MICS[:4], position_sigmas=np.eye(3) * sigmas[:, None, None] ** 2)
-    np.testing.assert_allclose(a.last_pair_weights, b.last_pair_weights, rtol=1e-12, atol=0)
-    np.testing.assert_allclose(la, lb, rtol=1e-6, atol=1e-7)
+    np.testing.assert_array_equal(a.last_pair_weights, b.last_pair_weights)
+    np.testing.assert_array_equal(la, lb)
 
 
 def test_delay_variance_is_the_covariance_along_the_cell_directions():
@@ -39,6 +39,9 @@ def test_delay_variance_is_the_covariance_along_the_cell_directions():
     u = (cells - mic[0]) / np.linalg.norm(cells - mic[0], axis=1)[:, None]
     assert v_along == pytest.approx(np.mean(np.einsum('ni,ij,nj->n', u, along, u)), rel=1e-12)
     assert delay_variances(mic, None, cells).tolist() == [0.0]
+    # a covariance almost isotropic gives almost its variance through the cell average too
+    nearly = np.eye(3) * 4e-4 + np.diag([1e-12, 0.0, 0.0])
+    assert delay_variances(mic, nearly[None], cells)[0] == pytest.approx(4e-4, rel=1e-6)
     with pytest.raises(ValueError):
         delay_variances(mic, [-0.1], cells)
     with pytest.raises(ValueError):
