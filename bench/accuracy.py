@@ -15,10 +15,15 @@ Further conditions (``--conditions``), on the same scenes:
   ``sigma1cm`` / ``sigma2cm``: wireless positions reported with 1 / 2 cm Gaussian error per axis;
   ``ego``: robot ego-noise at the robot microphones 2 dB above the ambient (the paper: 51 vs 49 dBA).
 
+Rooms (``--room``): ``ours`` (``simulation.room_acoustics``) or ``pra``, the same rooms rendered by the
+independent image-source simulator pyroomacoustics (``bench/pra_rooms.py``; needs
+``python -m pip install pyroomacoustics==0.10.1``).
+
 Usage::
 
     python bench/accuracy.py                 # 20 scenes, all conditions (about 5 minutes on 2 cores)
     python bench/accuracy.py --scenes 10 --conditions base
+    python bench/accuracy.py --scenes 60 --conditions base --room pra
 """
 
 import argparse
@@ -33,6 +38,16 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from dynarray_ros.evaluation import scenes  # noqa: E402
 
 CONDITIONS = ('base', 'sigma1cm', 'sigma2cm', 'ego')
+ROOMS = ('ours', 'pra')
+
+
+def _recorder(room):
+    """``scene -> recordings`` for the room simulator ``room`` (one of ROOMS)."""
+    if room == 'ours':
+        return scenes.record_scene
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import pra_rooms
+    return pra_rooms.record_pra_scene
 
 
 def _summary(name, wireless, robot):
@@ -49,7 +64,9 @@ def main(argv=None):
     ap.add_argument('--first', type=int, default=0, help='first seed (default 0)')
     ap.add_argument('--conditions', default=','.join(CONDITIONS),
                     help='comma-separated subset of %s' % (', '.join(CONDITIONS),))
+    ap.add_argument('--room', choices=ROOMS, default='ours', help='room simulator (default ours)')
     args = ap.parse_args(argv)
+    record = _recorder(args.room)
     conditions = [c for c in args.conditions.split(',') if c]
     bad = set(conditions) - set(CONDITIONS)
     if bad:
@@ -65,7 +82,7 @@ def main(argv=None):
             ego = 2.0 if cond == 'ego' else None
             scene = scenes.random_scene(seed, ego_to_ambient_db=ego)
             t0 = time.perf_counter()
-            rec = scenes.record_scene(scene)
+            rec = record(scene)
             t_render = time.perf_counter() - t0
             variants = [(cond, scene)]
             if cond == 'base':
@@ -85,8 +102,8 @@ def main(argv=None):
                          t_render, w.seconds + r.seconds), flush=True)
             render_s.append(t_render)
     print()
-    print('%d scenes (seeds %d..%d), 3D errors of the best cluster centroid:'
-          % (len(seeds), seeds[0], seeds[-1]))
+    print('%d scenes (seeds %d..%d), %s rooms, 3D errors of the best cluster centroid:'
+          % (len(seeds), seeds[0], seeds[-1], args.room))
     for c in conditions:
         print(_summary(c, results[c][0], results[c][1]))
         print('%-9s 2D:       mean %.3f m  median %.3f m            | robot only 2D: mean %.3f m  '

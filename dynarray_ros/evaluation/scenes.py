@@ -315,9 +315,13 @@ def scene_signal(scene):
     return source_signal(scene.source_kind, duration, scene.sample_rate, rng)
 
 
-def build_acoustic_scene(scene, sensor_to_ambient_db=-30.0):
+def build_acoustic_scene(scene, sensor_to_ambient_db=-30.0, room=None):
     """
     Build the acoustic model of a scene, with its noise calibrated.
+
+    ``room``: the room model (default ``scene_room(scene)``); any object with ``ShoeboxRoom``'s
+    ``speed_of_sound``, ``contains`` and ``impulse_response``, e.g. another simulator's
+    (``bench/pra_rooms.py``).
 
     Ambient noise is diffuse 'ventilation' noise; the robot's ego-noise (when
     ``scene.ego_to_ambient_db`` is set) that many dB above the ambient level at the robot microphones;
@@ -330,7 +334,8 @@ def build_acoustic_scene(scene, sensor_to_ambient_db=-30.0):
         In room coordinates (use ``scene.to_room``).
 
     """
-    acoustic = AcousticScene(scene_room(scene), scene.to_room(scene.source_position), scene.sample_rate,
+    room = scene_room(scene) if room is None else room
+    acoustic = AcousticScene(room, scene.to_room(scene.source_position), scene.sample_rate,
                              scene_signal(scene), ambient_noise_db=0.0, speed_of_sound=scene.speed_of_sound,
                              seed=scene.seed)
     mics = scene.to_room(scene.mic_positions(0))

@@ -78,6 +78,9 @@ keys:
   portaudio19-dev: {file: rosdep/base.yaml, noble: [portaudio19-dev], needed_by: [python3-sounddevice-pip]}
 
 not_keys:
+  python3-pyroomacoustics-pip: 'no such key in rosdep/python.yaml (python3-pyqtgraph is followed by
+    python3-pyrr-pip; no pyroomacoustics key elsewhere): bench/pra_rooms.py imports it, requirements.txt
+    installs it, test/evaluation/test_pra_rooms.py skips without it'
   python3-sounddevice: 'no such key in rosdep/python.yaml: python3-sortedcollections-pip is followed by
     python3-sounddevice-pip'
   libportaudio2: 'no such key in rosdep/base.yaml: libpopt-dev is followed by libpq-dev'
