@@ -14,8 +14,10 @@ intersection does not reproduce).  Its sum is the score of a source model with o
 each packet's GCC-PHAT energy at a delay taken as a log-likelihood, the score is the log-likelihood of
 a source at the point, summed over packets.
 
-For every cluster (the first ``max_clusters`` by ``L_c``; of each, its ``max_cells`` highest cells) the
-energy ``E = E_direct + image_weight * E_image`` is evaluated on ``subdivisions ** 3`` points per cell;
+For every cluster (the first ``max_clusters`` by ``L_c``), its cells and the cells around it at or above
+``search_fraction`` of the peak log-odds (within ``search_reach``, nearer to it than to another refined
+cluster; of all these its ``max_cells`` highest), the energy ``E = E_direct + image_weight * E_image`` is
+evaluated on ``subdivisions ** 3`` points per cell;
 up to ``per_cluster`` maxima at least ``separation`` apart are taken and each is refined on a cube of
 +-``search_radius`` at ``search_step``.  Each cluster is then placed at its best point (``centroid``; the
 weighted centroid is kept in ``weighted_centroid``), scored with ``E`` (``score``) and given ``margin``:
@@ -28,6 +30,7 @@ from dataclasses import dataclass, replace
 from typing import ClassVar, List, Optional
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from dynarray_ros.acoustics.floor_reflection import EnergyCache, FloorReflection
 from dynarray_ros.acoustics.source_extraction import SourceCluster
@@ -36,6 +39,8 @@ from dynarray_ros.core.tunables import check_settings, tunable
 
 #: weight of a hypothesis's floor-image energy against its direct-path energy
 DEFAULT_IMAGE_WEIGHT = 0.5
+# m: a cell exactly ``search_reach`` from a cluster's cell counts as within it despite rounding
+_EPS = 1e-9
 
 
 @dataclass(frozen=True)
@@ -58,6 +63,11 @@ class RefinementSettings:
     max_clusters: int = tunable(8, 'clusters refined (the first by L_c; the rest follow unrefined)',
                                 lo=1, hi=1000)
     max_cells: int = tunable(256, 'highest cells of a cluster scored', lo=1, hi=1000000)
+    search_fraction: float = tunable(0.7, "cells at or above this fraction of the peak log-odds that lie "
+                                          "within search_reach of a cluster (and nearer to it than to any "
+                                          "other) are scored with it (1: the cluster's own cells only)",
+                                     lo=0, hi=1)
+    search_reach: float = tunable(0.3, "how far from a cluster's cells its search extends", 'm', lo=0, hi=100)
     search_radius: float = tunable(0.02, 'half width of the local search around each candidate', 'm',
                                    lo=0, hi=1)
     search_step: float = tunable(0.01, 'spacing of the local search points', 'm', lo=1e-4, hi=1)
@@ -132,9 +142,42 @@ class _CandidatePoints:
         return [self.cells([(None, key[1])])[0][key[2]] + self.fine for key in keys]
 
 
-def _cluster_candidates(k, cluster, log_odds, points, cache, settings):
-    """Up to ``per_cluster`` refined maxima ``(score, point (3,), k)`` of one cluster, best first."""
-    cells = cluster.cell_indices
+def _search_cells(grid, log_odds, head, settings):
+    """
+    Cells (flat indices) scored for each cluster of ``head``: its own plus its share of the cells around.
+
+    Why: the log-odds of a cell count how often packets put the source there, the summed energies how
+    strongly they did; in a reverberant room with the source far from every microphone the source's own
+    cell can fall just below the extraction's cut (0.8 of the peak, say) while a neighbouring cell one to
+    three cells away stays above it. A cell at or above ``search_fraction`` of the peak within
+    ``search_reach`` of a refined cluster's cells, and nearer to it than to any other refined cluster, is
+    scored with it; so are the cells of the clusters beyond ``max_clusters`` (which stay listed, unrefined).
+    """
+    own = [c.cell_indices for c in head]
+    if settings.search_fraction >= 1.0 or settings.search_reach <= 0.0:
+        return own
+    head_cells = np.concatenate(own)
+    owner_of = np.repeat(np.arange(len(own)), [len(c) for c in own])
+    extra = np.flatnonzero(log_odds >= settings.search_fraction * log_odds.max())
+    extra = extra[~np.isin(extra, head_cells)]
+    if not extra.size:
+        return own
+    centres = grid.centers_of(extra)
+    head_centres = grid.centers_of(head_cells)
+    near = np.all((centres >= head_centres.min(axis=0) - settings.search_reach)
+                  & (centres <= head_centres.max(axis=0) + settings.search_reach), axis=1)
+    extra, centres = extra[near], centres[near]
+    if not extra.size:
+        return own
+    dist, nearest = cKDTree(head_centres).query(centres, distance_upper_bound=settings.search_reach + _EPS)
+    ok = np.isfinite(dist)
+    owner = owner_of[nearest[ok]]
+    extra = extra[ok]
+    return [np.concatenate([cells, extra[owner == k]]) for k, cells in enumerate(own)]
+
+
+def _cluster_candidates(k, cells, log_odds, points, cache, settings):
+    """Up to ``per_cluster`` refined maxima ``(score, point (3,), k)`` among ``cells``, best first."""
     if cells.size > settings.max_cells:
         cells = cells[np.argsort(-log_odds[cells], kind='stable')[:settings.max_cells]]
     pts, e = cache.energy([(points.cell_key, int(i)) for i in cells], points.cells)
@@ -210,6 +253,6 @@ def refine_sources(grid: GridSpec, log_odds, clusters, floor: FloorReflection,
     points = _CandidatePoints(grid, settings)
     head, tail = clusters[:settings.max_clusters], clusters[settings.max_clusters:]
     candidates = []      # (score, point (3,), cluster index)
-    for k, c in enumerate(head):
-        candidates += _cluster_candidates(k, c, lo, points, cache, settings)
+    for k, cells in enumerate(_search_cells(grid, lo, head, settings)):
+        candidates += _cluster_candidates(k, cells, lo, points, cache, settings)
     return _placed(head, candidates, settings.separation) + tail

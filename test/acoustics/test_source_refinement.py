@@ -102,3 +102,49 @@ def test_refinement_without_stored_tables_returns_the_clusters_unchanged():
     lo[grid.index_of(np.array([[0.2, 0.1, 0.5]]))[0]] = 5.0
     clusters = extract_sources(grid, lo)
     assert refine_sources(grid, lo, clusters, FloorReflection()) == clusters
+
+
+def _source_store(source, rng, n_pairs=4):
+    """Pairs at random positions hearing ``source`` (3,) m with its floor reflection."""
+    store = FloorReflection(0.0, 343.0)
+    for _ in range(n_pairs):
+        a, b = rng.uniform([-1.8, -1.8, 0.3], [1.8, 1.8, 1.8], (2, 3))
+        store.extend(_pair_store(a, b, [(source, 1.0, 0.4)]))
+    return store
+
+
+def test_the_search_reaches_the_source_cell_just_below_the_cut():
+    """The source's cell at 0.8 of the peak, a cell 0.2 m away at the peak: the refinement finds it."""
+    grid = GridSpec([-2.0, -2.0, 0.0], [2.0, 2.0, 2.0], 0.1)
+    source = np.array([0.52, -0.33, 1.23])
+    store = _source_store(source, np.random.default_rng(5))
+    lo = np.zeros(grid.n_cells)
+    lo[grid.index_of((source + [0.2, 0.0, 0.0])[None])[0]] = 10.0
+    lo[grid.index_of(source[None])[0]] = 8.0
+    clusters = extract_sources(grid, lo, 0.9)
+    assert len(clusters) == 1 and np.linalg.norm(clusters[0].centroid - source) > 0.15
+    out = refine_sources(grid, lo, clusters, store)
+    assert np.linalg.norm(out[0].centroid - source) < 0.05
+    # confined to the cluster's own cell, the estimate stays there
+    own = refine_sources(grid, lo, clusters, store, RefinementSettings(search_fraction=1.0))
+    assert np.linalg.norm(own[0].centroid - source) > 0.1
+    # beyond the reach, or below the fraction, the cell is not searched
+    far = refine_sources(grid, lo, clusters, store, RefinementSettings(search_reach=0.1))
+    assert np.linalg.norm(far[0].centroid - source) > 0.1
+    low = refine_sources(grid, lo, clusters, store, RefinementSettings(search_fraction=0.85))
+    assert np.linalg.norm(low[0].centroid - source) > 0.1
+
+
+def test_cells_of_clusters_beyond_max_clusters_are_searched_by_the_nearest_refined_one():
+    grid = GridSpec([-2.0, -2.0, 0.0], [2.0, 2.0, 2.0], 0.1)
+    source = np.array([-0.61, 0.44, 0.87])
+    store = _source_store(source, np.random.default_rng(8))
+    lo = np.zeros(grid.n_cells)
+    first = grid.index_of((source + [0.0, 0.25, 0.0])[None])[0]
+    lo[first:first + 3] = 10.0                         # the larger cluster, 0.25 m from the source
+    lo[grid.index_of(source[None])[0]] = 9.5           # the source's own cluster, ranked second by L_c
+    clusters = extract_sources(grid, lo, 0.9)
+    assert len(clusters) == 2 and np.linalg.norm(clusters[1].centroid - source) < 0.1
+    out = refine_sources(grid, lo, clusters, store, RefinementSettings(max_clusters=1))
+    assert np.linalg.norm(out[0].centroid - source) < 0.05
+    assert np.isnan(out[1].score)                      # the second stays listed, unrefined
