@@ -24,6 +24,7 @@ Usage::
     python bench/accuracy.py                 # 20 scenes, all conditions (about 5 minutes on 2 cores)
     python bench/accuracy.py --scenes 10 --conditions base
     python bench/accuracy.py --scenes 60 --conditions base --room pra
+    python bench/accuracy.py --scenes 30 --conditions base --room pra --floor-reflection 0.5
 """
 
 import argparse
@@ -41,13 +42,22 @@ CONDITIONS = ('base', 'sigma1cm', 'sigma2cm', 'ego')
 ROOMS = ('ours', 'pra')
 
 
-def _recorder(room):
-    """``scene -> recordings`` for the room simulator ``room`` (one of ROOMS)."""
+def _floor(text):
+    """``--floor-reflection``: a coefficient, or a pyroomacoustics material name."""
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
+def _recorder(room, floor_reflection=None):
+    """``scene -> recordings`` for the room simulator ``room`` (one of ROOMS), floor R (None: the walls')."""
     if room == 'ours':
-        return scenes.record_scene
+        return lambda scene: scenes.record_scene(scene, scenes.build_acoustic_scene(
+            scene, room=scenes.scene_room(scene, floor_reflection)))
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     import pra_rooms
-    return pra_rooms.record_pra_scene
+    return lambda scene: pra_rooms.record_pra_scene(scene, floor_reflection=floor_reflection)
 
 
 def _summary(name, wireless, robot):
@@ -65,8 +75,11 @@ def main(argv=None):
     ap.add_argument('--conditions', default=','.join(CONDITIONS),
                     help='comma-separated subset of %s' % (', '.join(CONDITIONS),))
     ap.add_argument('--room', choices=ROOMS, default='ours', help='room simulator (default ours)')
+    ap.add_argument('--floor-reflection', type=_floor, default=None,
+                    help="the floor's pressure reflection coefficient (default: the walls'; 0.5: a carpet); "
+                         "with --room pra also a pyroomacoustics material name, e.g. carpet_cotton")
     args = ap.parse_args(argv)
-    record = _recorder(args.room)
+    record = _recorder(args.room, args.floor_reflection)
     conditions = [c for c in args.conditions.split(',') if c]
     bad = set(conditions) - set(CONDITIONS)
     if bad:
@@ -102,8 +115,8 @@ def main(argv=None):
                          t_render, w.seconds + r.seconds), flush=True)
             render_s.append(t_render)
     print()
-    print('%d scenes (seeds %d..%d), %s rooms, 3D errors of the best cluster centroid:'
-          % (len(seeds), seeds[0], seeds[-1], args.room))
+    print('%d scenes (seeds %d..%d), %s rooms, floor R %s, 3D errors of the best cluster centroid:'
+          % (len(seeds), seeds[0], seeds[-1], args.room, args.floor_reflection or "as the walls"))
     for c in conditions:
         print(_summary(c, results[c][0], results[c][1]))
         print('%-9s 2D:       mean %.3f m  median %.3f m            | robot only 2D: mean %.3f m  '

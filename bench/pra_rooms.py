@@ -66,8 +66,10 @@ class PraRoom:
         Highest reflection order of the images.
     speed_of_sound : float
         m/s (set on each pyroomacoustics room, not in its global constants).
-    floor_reflection : float or None
-        Pressure reflection coefficient of the floor (None: the walls'), as ``ShoeboxRoom``'s.
+    floor_reflection : float, str or None
+        Pressure reflection coefficient of the floor (None: the walls'), as ``ShoeboxRoom``'s; or the name
+        of a pyroomacoustics material (e.g. 'carpet_cotton': absorption rising with frequency, by octave
+        band), which ours cannot model.
 
     """
 
@@ -77,7 +79,8 @@ class PraRoom:
         self.reflection = math.sqrt(1.0 - self.absorption)
         self.max_order = int(max_order)
         self.speed_of_sound = float(speed_of_sound)
-        self.floor_reflection = None if floor_reflection is None else float(floor_reflection)
+        named = floor_reflection is None or isinstance(floor_reflection, str)
+        self.floor_reflection = floor_reflection if named else float(floor_reflection)
         self._cache = {}
 
     def contains(self, points, margin=0.0):
@@ -91,7 +94,10 @@ class PraRoom:
         if self.floor_reflection is None:
             return wall
         mats = {name: wall for name in ('east', 'west', 'north', 'south', 'ceiling')}
-        mats['floor'] = lib.Material(1.0 - self.floor_reflection ** 2)
+        if isinstance(self.floor_reflection, str):
+            mats['floor'] = lib.Material(self.floor_reflection)
+        else:
+            mats['floor'] = lib.Material(1.0 - self.floor_reflection ** 2)
         return mats
 
     def room(self, source, mics, sample_rate, max_order=None):

@@ -23,7 +23,10 @@ up to ``per_cluster`` maxima at least ``separation`` apart are taken and each is
 weighted centroid is kept in ``weighted_centroid``), scored with ``E`` (``score``) and given ``margin``:
 ``E`` minus the best ``E`` of every candidate point farther than ``separation`` from it (the score
 itself when there is none), the log-likelihood ratio of the hypothesis against its strongest distinct
-competitor.
+competitor.  A cluster's other candidates scoring at least ``alternative_fraction`` of the best score are
+listed as well, as entries with the same cells: where the data cannot tell two points of one cluster apart (a
+source and its mirror image across a flat array, two exact intersections), both are reported, with small
+margins, rather than one of them with confidence.
 """
 
 from dataclasses import dataclass, replace
@@ -68,6 +71,10 @@ class RefinementSettings:
                                           "other) are scored with it (1: the cluster's own cells only)",
                                      lo=0, hi=1)
     search_reach: float = tunable(0.3, "how far from a cluster's cells its search extends", 'm', lo=0, hi=100)
+    alternative_fraction: float = tunable(0.9, "a cluster's other candidate points (farther than separation "
+                                               'from its best) scoring at least this fraction of the best '
+                                               'score of all are listed too, as clusters of the same cells '
+                                               '(1.01: never)', lo=0, hi=1.01)
     search_radius: float = tunable(0.02, 'half width of the local search around each candidate', 'm',
                                    lo=0, hi=1)
     search_step: float = tunable(0.01, 'spacing of the local search points', 'm', lo=1e-4, hi=1)
@@ -194,19 +201,31 @@ def _cluster_candidates(k, cells, log_odds, points, cache, settings):
     return out
 
 
-def _placed(head, candidates, separation):
-    """Each cluster of ``head`` at its best candidate, with ``score`` and ``margin``, best score first."""
+def _placed(head, candidates, separation, alternative_fraction):
+    """
+    Each cluster of ``head`` at its best candidate, with ``score`` and ``margin``, best score first.
+
+    A cluster's other candidates farther than ``separation`` from its best and scoring at least
+    ``alternative_fraction`` of the best score of all are further entries with the cluster's cells (e.g.
+    a source and its mirror image inside one cluster, which the data cannot tell apart: both are
+    reported, each margin small).
+    """
     scores = np.array([x[0] for x in candidates])
     points = np.array([x[1] for x in candidates])
     owner = np.array([x[2] for x in candidates])
+    listable = alternative_fraction * scores.max()
     out = []
     for k, c in enumerate(head):
         mine = np.flatnonzero(owner == k)
         best = mine[np.argmax(scores[mine])]
-        far = np.linalg.norm(points - points[best], axis=1) > separation
-        rival = float(scores[far].max()) if far.any() else 0.0
-        out.append(replace(c, centroid=points[best].copy(), weighted_centroid=c.centroid,
-                           score=float(scores[best]), margin=float(scores[best]) - rival))
+        listed = [best] + [j for j in mine[np.argsort(-scores[mine], kind='stable')]
+                           if j != best and scores[j] >= listable
+                           and np.linalg.norm(points[j] - points[best]) > separation]
+        for j in listed:
+            far = np.linalg.norm(points - points[j], axis=1) > separation
+            rival = float(scores[far].max()) if far.any() else 0.0
+            out.append(replace(c, centroid=points[j].copy(), weighted_centroid=c.centroid,
+                               score=float(scores[j]), margin=float(scores[j]) - rival))
     out.sort(key=lambda x: -x.score)
     return out
 
@@ -255,4 +274,4 @@ def refine_sources(grid: GridSpec, log_odds, clusters, floor: FloorReflection,
     candidates = []      # (score, point (3,), cluster index)
     for k, cells in enumerate(_search_cells(grid, lo, head, settings)):
         candidates += _cluster_candidates(k, cells, lo, points, cache, settings)
-    return _placed(head, candidates, settings.separation) + tail
+    return _placed(head, candidates, settings.separation, settings.alternative_fraction) + tail

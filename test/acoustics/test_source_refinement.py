@@ -148,3 +148,28 @@ def test_cells_of_clusters_beyond_max_clusters_are_searched_by_the_nearest_refin
     out = refine_sources(grid, lo, clusters, store, RefinementSettings(max_clusters=1))
     assert np.linalg.norm(out[0].centroid - source) < 0.05
     assert np.isnan(out[1].score)                      # the second stays listed, unrefined
+
+
+def test_two_equal_hypotheses_inside_one_cluster_are_both_listed():
+    """A cluster holding a source and a ghost that fit every delay alike: two entries, small margins."""
+    grid = GridSpec([-2.0, -2.0, 0.0], [2.0, 2.0, 2.0], 0.1)
+    source = np.array([0.52, -0.33, 1.23])
+    ghost = source + [0.0, 0.0, -0.4]
+    rng = np.random.default_rng(11)
+    store = FloorReflection(0.0, 343.0)
+    for _ in range(3):
+        a, b = rng.uniform([-1.8, -1.8, 0.3], [1.8, 1.8, 1.8], (2, 3))
+        store.extend(_pair_store(a, b, [(source, 1.0, 0.0), (ghost, 1.0, 0.0)]))
+    lo = np.zeros(grid.n_cells)
+    for z in np.arange(ghost[2], source[2] + 0.05, 0.1):
+        lo[grid.index_of(np.array([[source[0], source[1], z]]))[0]] = 10.0
+    clusters = extract_sources(grid, lo, 0.9)
+    assert len(clusters) == 1
+    out = refine_sources(grid, lo, clusters, store)
+    assert len(out) == 2
+    for p in (source, ghost):                           # an entry at each point (3 pairs: a few cm)
+        assert min(np.linalg.norm(c.centroid - p) for c in out) < 0.08
+    assert np.array_equal(out[0].cell_indices, out[1].cell_indices)
+    assert abs(out[0].margin) < 0.1 * out[0].score and out[1].margin <= 0
+    one = refine_sources(grid, lo, clusters, store, RefinementSettings(alternative_fraction=1.01))
+    assert len(one) == 1 and one[0].margin == pytest.approx(out[0].margin)
