@@ -12,6 +12,10 @@ Square fiducial markers (ArUco / AprilTag dictionaries) in a grey image.
 * **unbiased corners** (refinement ``'edge'``, the default): the edge fit (:mod:`.corner_refinement`), then
   on small markers the pattern fit (:mod:`.pattern_fit`).
 
+In an image sequence (``detect(..., tracked_ids=...)``) a static tracked marker keeps its last pattern fit's
+correction on its new edge fit, and failed second-pass candidates are not retried on every image (see
+:meth:`FiducialDetector.detect`).
+
 Its tunables are :class:`DetectorSettings` (array-file section ``tuning.detector``).  The dictionaries are
 :mod:`.dictionaries`.  Pixel convention: OpenCV's, the centre of the top-left pixel is (0, 0).
 """
@@ -58,6 +62,9 @@ SAME_MARKER_SIDES = 0.3
 BORDER_CONTRAST_FACTOR = 2.0
 # extra pixels around an upscaled crop beyond ``upscale_margin`` sides
 CROP_PAD_PX = 2
+# a rejected candidate whose centre and mean side are within this of a failed one is the same, px (OpenCV's
+# contour corners are whole pixels: a static candidate keeps them to about a pixel)
+SAME_CANDIDATE_PX = 1.0
 
 
 @dataclass(frozen=True)
@@ -153,6 +160,16 @@ class DetectorSettings:
     edge_offset_px: float = tunable(
         0.0, 'Outward shift of every side of the refined quad, as fitted by calibrate_camera '
         'refine-focal --fit-edge-offset for this detector', 'px', lo=-3, hi=3)
+    static_shift_px: float = tunable(
+        0.15, 'Image sequences: a tracked marker whose edge-fit corners moved at most this far since its '
+        'last pattern fit keeps that fit\'s correction instead of a new pattern fit (0: always fit)', 'px',
+        lo=0, hi=2)
+    static_max_frames: int = tunable(
+        30, 'Image sequences: a static marker gets a new pattern fit at least every this many images',
+        lo=1, hi=10000)
+    rescue_retry_frames: int = tunable(
+        15, 'Image sequences: a rejected candidate the second pass refused or failed to decode is tried '
+        'again at the same place only after this many images (1: every image)', lo=1, hi=10000)
 
     def __post_init__(self):
         """Check every field against its declaration, then that each minimum is below its maximum."""
@@ -208,6 +225,9 @@ class Detection:
     upscaled : bool
         True when the marker was decoded only by the second pass (bit-cell model fit or upscaled crop);
         its corners are then always edge-fitted.
+    static : bool
+        True when the corners are this image's edge fit plus the correction of the marker's last pattern
+        fit (a tracked marker that has not moved, see :meth:`FiducialDetector.detect`).
 
     """
 
@@ -215,6 +235,16 @@ class Detection:
     corners: np.ndarray
     perimeter_px: float
     upscaled: bool = False
+    static: bool = False
+
+
+@dataclass
+class _PatternFit:
+    """The last pattern fit of a marker in an image sequence: its edge-fit and final corners (4, 2) px."""
+
+    edge: np.ndarray
+    correction: np.ndarray
+    frame: int
 
 
 class _OpenCVAruco:
@@ -275,8 +305,15 @@ class FiducialDetector:
         self.n_skipped_candidates = 0
         self.n_model_decoded = 0
         self.n_model_refined = 0
+        self.n_static = 0
+        self.n_rescue_skipped = 0
         self._cells = {}
         self._sites = {}
+        # image sequences (detect with tracked_ids): the image count, each marker's last pattern fit and
+        # the rejected candidates the second pass failed on, [(centre (2,) px, side px, image)]
+        self._frame = 0
+        self._fits = {}
+        self._failed = []
         self.random_match_rate = random_match_rate(self.dictionary, s.error_correction_rate)
         # a second pass tries ~10 more quads per image; only where a random pattern rarely decodes
         self.second_pass = self.random_match_rate <= s.second_pass_max_match_rate
@@ -288,9 +325,18 @@ class FiducialDetector:
         else:
             self._lut_u8 = self._lut_f32 = None
 
-    def detect(self, gray, mosaic=None, bayer_pattern=None):
+    def detect(self, gray, mosaic=None, bayer_pattern=None, tracked_ids=None):
         """
         Find markers.
+
+        Every image gets OpenCV's segmentation and decoding of the whole frame, the second pass and the
+        edge fit of every marker.  With ``tracked_ids`` (the images are a sequence from one camera), two
+        things are kept from earlier images: a marker of ``tracked_ids`` seen once in this image whose
+        edge-fit corners are within ``static_shift_px`` of those of its last pattern fit, made at most
+        ``static_max_frames - 1`` images ago, gets that fit's correction (pattern - edge corners) added
+        to this image's edge fit instead of a new pattern fit (``Detection.static``); and a rejected
+        candidate at the place (within a pixel) where the second pass failed less than
+        ``rescue_retry_frames`` images ago is not decoded again.
 
         Parameters
         ----------
@@ -306,6 +352,9 @@ class FiducialDetector:
             :func:`~dynarray_ros.vision.pattern_fit.refine_corners_model`).
         bayer_pattern : str, optional
             ``'rggb'``, ``'bggr'``, ``'gbrg'`` or ``'grbg'``; required with ``mosaic``.
+        tracked_ids : collection of int, optional
+            Ids whose last pattern fit may be reused (the caller's static, certain tracks); None: the
+            images are unrelated, every one gets the whole pipeline.
 
         Returns
         -------
@@ -326,7 +375,9 @@ class FiducialDetector:
         if self._lut_u8 is not None:
             # segmentation on a uint8 linear image
             gray = cv2.LUT(gray, self._lut_u8)
-        found = self._find(gray)
+        sequence = tracked_ids is not None
+        self._frame += int(sequence)
+        found = self._find(gray, sequence)
         fine = encoded  # what the edge fit samples
         raw = sites = None  # what the pattern fit samples, when not ``fine``
         # the full-frame images of the corner refinement only when there is a marker to refine
@@ -337,39 +388,72 @@ class FiducialDetector:
                 # the edge fit on float linear light, so the dark levels are not quantised (gamma 2.2
                 # maps encoded 0..50 onto 0..5)
                 fine = cv2.LUT(encoded, self._lut_f32)
+        seen = [int(i) for i, _, _ in found]
+        reusable = set() if not sequence else {i for i in tracked_ids if seen.count(int(i)) == 1}
         out = []
         for i, c, up in found:
-            c = self._refine(gray, fine, raw, sites, c, int(i))
+            c, static = self._refine(gray, fine, raw, sites, c, int(i), sequence, int(i) in reusable)
             if not np.all(np.isfinite(c)):
                 warnings.warn('marker %d: non-finite corners dropped' % i)
                 continue
             out.append(Detection(id=int(i), corners=np.asarray(c, dtype=np.float64),
-                                 perimeter_px=quad_perimeter_px(c), upscaled=up))
+                                 perimeter_px=quad_perimeter_px(c), upscaled=up, static=static))
         return out
 
-    def _find(self, gray):
+    def _find(self, gray, sequence=False):
         """Decode markers with OpenCV, then the second pass: list of ``(id, corners (4, 2) px, upscaled)``."""
         s = self.settings
         ids, corners, rejected = self._main(gray)
         found = [(i, c, False) for i, c in zip(ids, corners)]
         if self.second_pass and (s.model_decode or (s.upscale_small and int(s.upscale_factor) > 1)):
-            found.extend(self._rescue_small(gray, rejected, [c for _, c, _ in found]))
+            found.extend(self._rescue_small(gray, rejected, [c for _, c, _ in found], sequence))
         return found
 
-    def _refine(self, gray, fine, raw, sites, corners, marker_id):
-        """Refine one marker's corners as the settings say (``fine``: edge-fit image, ``raw``: pattern)."""
+    def _refine(self, gray, fine, raw, sites, corners, marker_id, sequence=False, reusable=False):
+        """
+        Refine one marker's corners as the settings say (``fine``: edge-fit image, ``raw``: pattern).
+
+        Returns the corners (4, 2) px and whether they reuse the last pattern fit (``Detection.static``).
+        """
         s = self.settings
         c = corners
+        static = False
         if s.corner_refinement == 'subpixel':
             c = self._subpixel(gray, c)
         if s.corner_refinement == 'edge':
-            c = refine_corners_edge(fine, c, self.n_cells, iterations=s.edge_passes,
-                                    min_contrast=s.min_edge_contrast)
-            if 0 < quad_perimeter_px(c) / 4.0 <= float(s.model_refine_max_side_px):
-                c = self._model_refine(fine if raw is None else raw, c, marker_id, sites)
+            still = self._static_corners(fine, marker_id) if reusable else None
+            if still is not None:
+                c, static = still, True
+            else:
+                c = refine_corners_edge(fine, c, self.n_cells, iterations=s.edge_passes,
+                                        min_contrast=s.min_edge_contrast)
+                if 0 < quad_perimeter_px(c) / 4.0 <= float(s.model_refine_max_side_px):
+                    q = self._model_refine(fine if raw is None else raw, c, marker_id, sites)
+                    if sequence:
+                        self._fits[marker_id] = _PatternFit(c.copy(), q - c, self._frame)
+                    c = q
         if s.edge_offset_px != 0.0:
             c = offset_quad(c, float(s.edge_offset_px))
-        return c
+        return c, static
+
+    def _static_corners(self, fine, marker_id):
+        """
+        A static marker's corners (4, 2) px from its last pattern fit, or None (moved, too old, no fit).
+
+        One edge-fit pass starts at the last fit's edge corners (converged when the marker has not
+        moved); within ``static_shift_px`` of them, the fit's correction is added.
+        """
+        s = self.settings
+        last = self._fits.get(marker_id)
+        if last is None or s.static_shift_px <= 0 or self._frame - last.frame >= int(s.static_max_frames):
+            return None
+        edge = refine_corners_edge(fine, last.edge, self.n_cells, iterations=1,
+                                   min_contrast=s.min_edge_contrast)
+        # the edge fit returns its start unchanged when it fails
+        if np.array_equal(edge, last.edge) or float(np.abs(edge - last.edge).max()) > s.static_shift_px:
+            return None
+        self.n_static += 1
+        return edge + last.correction
 
     @staticmethod
     def _check_mosaic(mosaic, pattern, shape):
@@ -425,16 +509,26 @@ class FiducialDetector:
             return corners
         return out
 
-    def _rescue_small(self, gray, rejected, accepted):
+    def _rescue_small(self, gray, rejected, accepted, sequence=False):
         """Second pass over OpenCV's rejected candidates: ``(id, corners, True)`` of those that decode."""
         s = self.settings
         taken = [c.mean(axis=0) for c in accepted]
         sides = [quad_perimeter_px(c) / 4.0 for c in accepted]
+        retry = int(s.rescue_retry_frames)
+        self._failed = [f for f in self._failed if sequence and self._frame - f[2] < retry]
         out = []
         for cand in rejected:
             side = quad_perimeter_px(cand) / 4.0
             centre = cand.mean(axis=0)
-            if not self._worth_decoding(gray, cand, side, centre, taken, sides):
+            if not self._plausible(cand, side, centre, taken, sides):
+                continue
+            if any(abs(side - f[1]) <= SAME_CANDIDATE_PX and np.abs(centre - f[0]).max() <= SAME_CANDIDATE_PX
+                   for f in self._failed):
+                self.n_rescue_skipped += 1
+                continue
+            if not self._bordered(gray, cand):
+                if sequence:
+                    self._failed.append((centre, side, self._frame))
                 continue
             got = None
             if s.model_decode and side <= s.model_decode_max_side_px:
@@ -451,19 +545,22 @@ class FiducialDetector:
                 out.append((got[0], got[1], True))
                 taken.append(got[1].mean(axis=0))
                 sides.append(side)
+            elif sequence:
+                self._failed.append((centre, side, self._frame))
         return out
 
-    def _worth_decoding(self, gray, cand, side, centre, taken, sides):
-        """Whether a rejected candidate (4, 2) px may be a small marker not found yet."""
+    def _plausible(self, cand, side, centre, taken, sides):
+        """Whether a rejected candidate (4, 2) px has the size and shape of a small marker not found yet."""
         if side > self.settings.upscale_max_side_px or side < MIN_CANDIDATE_SIDE_PX:
             return False
         lengths = np.linalg.norm(cand - cand[NEXT_CORNER], axis=1)
         if lengths.min() < MIN_SIDE_RATIO * lengths.max():
             return False
-        if any(np.linalg.norm(centre - t) < SAME_MARKER_SIDES * max(side, sd)
-               for t, sd in zip(taken, sides)):
-            return False
-        # a marker has a dark border inside the quad and a bright margin outside: skip other quads
+        return not any(np.linalg.norm(centre - t) < SAME_MARKER_SIDES * max(side, sd)
+                       for t, sd in zip(taken, sides))
+
+    def _bordered(self, gray, cand):
+        """Whether a candidate (4, 2) px has a dark border inside and a bright margin outside, as a marker."""
         min_contrast = BORDER_CONTRAST_FACTOR * self.settings.min_edge_contrast
         if border_contrast(gray, cand, self.n_cells) < min_contrast:
             self.n_skipped_candidates += 1

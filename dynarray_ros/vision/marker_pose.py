@@ -44,6 +44,9 @@ LM_MIN_DAMPING = 1e-9
 LM_TRIES = 8
 LM_MIN_STEP = 1e-10
 LM_MIN_DECREASE = 1e-14
+# Levenberg-Marquardt steps from a pose whose corners were within a fraction of a pixel of these: the
+# damped first step leaves ~1 % of the move (a few um at 2 m), the second ~1e-8 m of the converged pose
+RESTART_ITERATIONS = 2
 # covariance of a pose the corners do not determine (singular information): rotation and translation
 # unknown (pi^2 rad^2, 1e6 m^2)
 UNDETERMINED_COVARIANCE = np.diag([np.pi ** 2] * 3 + [1e6] * 3)
@@ -295,7 +298,7 @@ def _covariance(problem, R, t, sigma):
 
 
 def estimate_marker_pose(corners, size, camera, corner_sigma_px=0.3, previous=None,
-                         ambiguity_weight=AMBIGUITY_WEIGHT, temporal_prior=TEMPORAL_PRIOR):
+                         ambiguity_weight=AMBIGUITY_WEIGHT, temporal_prior=TEMPORAL_PRIOR, start=None):
     """
     Pose of a square marker of side ``size`` from its image corners.
 
@@ -318,6 +321,10 @@ def estimate_marker_pose(corners, size, camera, corner_sigma_px=0.3, previous=No
     temporal_prior : float
         Prior probability (0.5..1) that the marker did not flip since ``previous``; combined with the
         likelihoods into ``alternative_weight``.
+    start : MarkerPose, optional
+        A pose of the same marker from corners within a fraction of a pixel of these (a static marker in
+        the previous image): its two solutions start the refinement instead of IPPE_SQUARE, which then
+        converges in one or two steps onto the same minima.
 
     Returns
     -------
@@ -340,7 +347,7 @@ def estimate_marker_pose(corners, size, camera, corner_sigma_px=0.3, previous=No
         raise ValueError('corner_sigma_px must be > 0, got %r' % corner_sigma_px)
     cam = _as_camera(camera)
     problem = _Problem(cam, marker_object_points(size), uv)
-    sols = _refined_solutions(problem, cam, uv)
+    sols = _refined_solutions(problem, cam, uv) if start is None else _restarted_solutions(problem, start)
     errs = [float(np.sqrt(float(r @ r) / 4.0)) for _, _, r in sols]  # RMS corner distance, px
     ssr = [float(r @ r) for _, _, r in sols]
     best = int(np.argmin(ssr))
@@ -393,6 +400,22 @@ def _refined_solutions(problem, cam, uv):
         raise ValueError('no valid marker pose in front of the camera for corners %s' % uv.tolist())
     if len(sols) == 2 and np.linalg.norm(_log_so3(sols[0][0] @ sols[1][0].T)) < SAME_SOLUTION_RAD:
         sols = sols[:1]
+    return sols
+
+
+def _restarted_solutions(problem, start):
+    """The solutions of pose ``start`` (MarkerPose) refined on the corners of ``problem``: as above."""
+    starts = [(start.rotation, start.translation)]
+    if start.alternative is not None:
+        starts.append((start.alternative.rotation, start.alternative.translation))
+    sols = []
+    for R0, t0 in starts:
+        R, t, r = problem.refine(np.asarray(R0, dtype=np.float64), np.asarray(t0, dtype=np.float64),
+                                 iterations=RESTART_ITERATIONS)
+        if np.all(np.isfinite(r)) and t[2] > 0:
+            sols.append((R, t, r))
+    if not sols:
+        raise ValueError('no valid marker pose in front of the camera for corners %s' % problem.uv.tolist())
     return sols
 
 

@@ -5,7 +5,8 @@ Wireless microphones located in one camera image: detection -> marker pose -> of
 
 This is the per-image pipeline of the ``mic_localizer`` node, free of ROS:
 
-1. ``FiducialDetector`` finds the markers of the array file's dictionary;
+1. ``FiducialDetector`` finds the markers of the array file's dictionary (the images are a sequence: see
+   "What runs on which image" below);
 2. ids not in the array file are ignored and counted; an id seen twice in one image is ambiguous (which one
    is the microphone?) and neither is used;
 3. ``estimate_marker_pose`` gives camera <- marker with a 6x6 covariance; the microphone offset (marker
@@ -16,6 +17,18 @@ This is the per-image pipeline of the ``mic_localizer`` node, free of ROS:
 5. camera -> base (array file camera mount) -> world (odometry at the image stamp) rotates the position and
    the covariance (odometry uncertainty is not modelled);
 6. ``MicrophoneTracker`` rejects jumps, accepts confirmed moves, fuses repeated sightings, times out.
+
+What runs on which image: every image gets OpenCV's segmentation and decoding of the whole frame (a new
+marker is found in the first image it is in), the edge fit of every marker, the marker pose and the
+tracker.  The expensive part, the pattern fit of a marker's corners, runs when the marker's microphones
+have no track yet, when a track has pending out-of-gate sightings (it may have moved), when the marker's
+edge-fit corners moved more than ``DetectorSettings.static_shift_px`` (0.15 px) since its last pattern fit,
+and at least every ``static_max_frames`` (30) images.  Otherwise (a static, certain track) the corners are
+this image's edge fit plus the last pattern fit's correction, and the pose refinement starts from the
+marker's pose in the image before (two steps instead of IPPE and up to 15 per solution).  Each such
+sighting is a new measurement (new pixels, the same corner noise), fused as any other.  The second pass's
+rejected candidates that failed are tried again at the same place only every ``rescue_retry_frames``
+images.
 
 The tunables of the three stages are ``DetectorSettings``, ``MarkerPoseSettings`` and ``TrackerSettings``
 (array-file sections ``tuning.detector``, ``tuning.marker_pose``, ``tuning.tracker``).
@@ -174,6 +187,7 @@ class MicLocalizer:
         self.tracker = MicrophoneTracker(_settings(tracker, TrackerSettings, config), channels=channels)
         self.camera = camera
         self._previous_world_rotation = {}
+        self._last_pose = {}  # marker id -> (its MarkerPose, the image count when it was estimated)
         self.counters = {'images': 0, 'detections': 0, 'unknown_ids': 0, 'duplicate_ids': 0,
                          'pose_failures': 0, 'sightings': 0, 'ambiguous_poses': 0, 'no_camera': 0}
 
@@ -248,10 +262,11 @@ class MicLocalizer:
         world_from_camera = world_from_base.compose(self.base_from_camera)
         Rwc = world_from_camera.rotation
         result = ImageResult(stamp=stamp)
+        tracked = self._static_ids()
         if mosaic is not None:
-            dets = self.detector.detect(img, mosaic, bayer_pattern)
+            dets = self.detector.detect(img, mosaic, bayer_pattern, tracked_ids=tracked)
         else:
-            dets = self.detector.detect(img)
+            dets = self.detector.detect(img, tracked_ids=tracked)
         result.detections = dets
         self.counters['detections'] += len(dets)
         by_id = {}
@@ -276,14 +291,24 @@ class MicLocalizer:
         result.events += self.tracker.pop_events()
         return result
 
+    def _static_ids(self):
+        """Marker ids whose every microphone has a track and no pending out-of-gate sightings."""
+        return {mid for mid, mics in self.mics_by_id.items()
+                if all(self.tracker.track(m.name) is not None and not self.tracker.track(m.name).pending
+                       for m in mics)}
+
     def _locate(self, result, det, mic, world_from_camera, Rwc, stamp):
         size = self.marker_size(mic)
         settings = self.pose_settings
         prev = self._previous_world_rotation.get(det.id)
         prev_cam = None if prev is None else Rwc.T @ prev
+        # a static marker's pose of the image before starts the refinement (same minima, fewer steps)
+        last = self._last_pose.get(det.id)
+        start = last[0] if det.static and last is not None and last[1] == self.counters['images'] - 1 \
+            and last[0].size == size else None
         try:
             pose = estimate_marker_pose(det.corners, size, self.camera, settings.corner_sigma_px,
-                                        previous=prev_cam)
+                                        previous=prev_cam, start=start)
         except ValueError as exc:
             self.counters['pose_failures'] += 1
             result.warnings.append('marker id %d: no pose (%s)' % (det.id, exc))
@@ -300,6 +325,7 @@ class MicLocalizer:
         C_world = Rwc @ C_cam @ Rwc.T
         C_world = 0.5 * (C_world + C_world.T)
         self._previous_world_rotation[det.id] = Rwc @ pose.rotation
+        self._last_pose[det.id] = (pose, self.counters['images'])
         status = self.tracker.observe(mic.name, stamp, p_world, C_world, channel=int(mic.channel))
         self.counters['sightings'] += 1
         loc = LocatedMicrophone(name=mic.name, channel=int(mic.channel), marker_id=int(det.id), stamp=stamp,
@@ -318,6 +344,8 @@ class MicLocalizer:
         out = dict(self.counters)
         out['second_pass_detections'] = self.detector.n_upscaled + self.detector.n_model_decoded
         out['model_decoded_detections'] = self.detector.n_model_decoded
+        out['static_detections'] = self.detector.n_static
+        out['second_pass_skipped_candidates'] = self.detector.n_rescue_skipped
         for k, v in self.tracker.counters.items():
             out['track_' + k] = v
         return out

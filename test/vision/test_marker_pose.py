@@ -183,3 +183,21 @@ def test_render_sweep_3_sigma_covers_the_true_error():
     assert (m2 < CHI2_3_3SIGMA).mean() >= 0.95, np.sort(m2)[-10:]
     medians = {k: np.median(v) for k, v in errs.items()}
     assert medians[1.0] < 0.005 and medians[2.0] < 0.015, medians
+
+
+def test_a_static_markers_previous_pose_starts_the_refinement_at_the_same_minimum():
+    """The localizer's static path: the pose of the image before starts the refinement of new corners."""
+    placement = MarkerPlacement(4, facing(2.0, 35.0, 0.2, -0.1), SIZE)
+    res = render_scene(CAMERA, [placement], 'DICT_4X4_50', RenderOptions(read_noise=0.0),
+                       np.random.default_rng(3))
+    (det,) = FiducialDetector('DICT_4X4_50').detect(res.gray)
+    before = estimate_marker_pose(det.corners, SIZE, CAMERA)
+    # the next image's corners, a few hundredths of a pixel away (the static threshold is 0.15 px)
+    moved = det.corners + np.random.default_rng(4).normal(0.0, 0.03, (4, 2))
+    cold = estimate_marker_pose(moved, SIZE, CAMERA)
+    warm = estimate_marker_pose(moved, SIZE, CAMERA, start=before)
+    assert np.linalg.norm(warm.translation - cold.translation) < 1e-7
+    assert rotation_error(warm.rotation, cold.rotation) < 1e-6
+    assert np.allclose(warm.covariance, cold.covariance, rtol=1e-3, atol=1e-12)
+    assert warm.alternative_weight == pytest.approx(cold.alternative_weight, abs=1e-3)
+    assert np.linalg.norm(warm.translation - before.translation) > 1e-5   # the new corners were used

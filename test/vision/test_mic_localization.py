@@ -231,3 +231,70 @@ def test_raw_bayer_mosaic_reaches_the_detector():
         assert np.linalg.norm(got[name].position - truth[name]) < 0.006, name
     with pytest.raises(ValueError, match='bayer_pattern'):
         loc.process_image(decoded.gray, 2.0, W, mosaic=decoded.mosaic, bayer_pattern='xyz')
+
+
+def _sequence(frames, world_from_base, **detector):
+    """Feed rendered frames [(gray)] at 30 fps to one MicLocalizer: (localizer, results)."""
+    loc = MicLocalizer(CONFIG, CAMERA, detector=DetectorSettings(**detector))
+    return loc, [loc.process_image(g, 10.0 + k / 30.0, world_from_base) for k, g in enumerate(frames)]
+
+
+def _sightings(results, name):
+    return [m for r in results for m in r.located if m.name == name]
+
+
+def test_static_markers_reuse_their_pattern_fit_without_bias_or_shrunk_covariances():
+    """
+    A still camera: after the first image, each marker's edge fit plus its last pattern-fit correction.
+
+    The same frames (new noise in each) through the full fit on every image (``static_shift_px`` 0) give
+    the reference: the static sightings agree with it in mean, scatter and covariance.
+    """
+    W = robot_pose(0.0, 0.0, 0.0)
+    a, b, markers = scene(W)
+    frames = [image_of(W, markers, seed=s).gray for s in range(16)]
+    fast_loc, fast = _sequence(frames, W)
+    full_loc, full = _sequence(frames, W, static_shift_px=0.0)
+    # from the second image on (the tracks exist); id 3 is not in the array file: never tracked
+    assert [sorted(d.static for d in r.detections) for r in fast[1:]] == [[False, True, True]] * 15
+    assert not any(d.static for r in fast[:1] + full for d in r.detections)
+    for name, T in (('wireless_a', a), ('wireless_b', b)):
+        s_fast, s_full = _sightings(fast, name), _sightings(full, name)
+        assert [m.status for m in s_fast] == ['new'] + ['fused'] * 15
+        p_fast = np.array([m.position for m in s_fast[1:]])
+        p_full = np.array([m.position for m in s_full[1:]])
+        sigma = max(m.sigma for m in s_full)
+        # no bias: the mean sightings agree to a small fraction of one sighting's sigma, and with the truth
+        assert np.linalg.norm(p_fast.mean(axis=0) - p_full.mean(axis=0)) < 0.1 * sigma
+        assert np.linalg.norm(p_fast.mean(axis=0) - T.apply(OFFSET)) < 0.01
+        # fresh measurements, not copies: they scatter as the full fit's do
+        ratio = np.linalg.norm(p_fast.std(axis=0)) / np.linalg.norm(p_full.std(axis=0))
+        assert 0.3 < ratio < 3.0, ratio
+        # the same covariance per sighting, and the same fused track
+        for mf, mr in zip(s_fast, s_full):
+            assert np.trace(mf.covariance) == pytest.approx(np.trace(mr.covariance), rel=0.05)
+        assert np.trace(fast_loc.tracker.track(name).covariance) == pytest.approx(
+            np.trace(full_loc.tracker.track(name).covariance), rel=0.05)
+    assert fast_loc.diagnostics()['static_detections'] == 30
+    assert full_loc.diagnostics()['static_detections'] == 0
+
+
+def test_a_microphone_moved_by_hand_gets_the_full_fit_and_is_followed():
+    W = robot_pose(0.0, 0.0, 0.0)
+    a, b, markers = scene(W)
+    shift = Transform(np.eye(3), W.rotation @ np.array([0.0, 0.03, 0.0]))   # 3 cm to the robot's left
+    a2 = shift.compose(a)
+    moved = [(7, a2, 0.12)] + markers[1:]
+    frames = [image_of(W, markers, seed=s).gray for s in range(6)]
+    frames += [image_of(W, moved, seed=s).gray for s in range(6, 12)]
+    loc, out = _sequence(frames, W)
+    static = [{d.id: d.static for d in r.detections} for r in out]
+    assert static[5][7] and static[6][8]   # both still before the move; the other marker stays still
+    assert not any(s[7] for s in static[6:9]), 'the moved marker got the full fit'
+    s_a = _sightings(out, 'wireless_a')
+    assert [m.status for m in s_a[6:9]] == ['outlier', 'outlier', 'moved']
+    for m in s_a[6:]:
+        err = m.position - a2.apply(OFFSET)
+        assert np.linalg.norm(err) < 0.01 and err @ np.linalg.solve(m.covariance, err) < CHI2_3_3SIGMA
+    assert static[9][7] and static[11][7]   # static again once the track has moved
+    assert np.linalg.norm(loc.tracker.track('wireless_a').position - a2.apply(OFFSET)) < 0.01
