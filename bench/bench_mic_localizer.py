@@ -286,7 +286,7 @@ def time_sequences(args, cfg, camera, sequences, prof):
         per_image = np.median(np.array(passes), axis=0)   # (n, 2): wall, CPU
         ref_image = np.median(np.array(ref_passes), axis=0)
         n_det = sum(len(r.detections) for r in outs)
-        n_static = sum(d.static for r in outs for d in r.detections)
+        n_static = sum(getattr(d, 'static', False) for r in outs for d in r.detections)
         n_loc = sum(len(r.located) for r in outs)
         print(f'  {name:6s} process_image per image: wall {stats_ms(per_image[:, 0])} (n={len(frames)}, '
               f'{args.repeat} passes; {n_det} detections, {n_static} static, {n_loc} sightings)')

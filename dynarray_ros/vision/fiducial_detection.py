@@ -438,7 +438,7 @@ class FiducialDetector:
 
     def _static_corners(self, fine, marker_id):
         """
-        A static marker's corners (4, 2) px from its last pattern fit, or None (moved, too old, no fit).
+        Return a static marker's corners (4, 2) px from its last pattern fit, or None (moved, too old, none).
 
         One edge-fit pass starts at the last fit's edge corners (converged when the marker has not
         moved); within ``static_shift_px`` of them, the fit's correction is added.

@@ -404,7 +404,7 @@ def _refined_solutions(problem, cam, uv):
 
 
 def _restarted_solutions(problem, start):
-    """The solutions of pose ``start`` (MarkerPose) refined on the corners of ``problem``: as above."""
+    """Refine the solutions of pose ``start`` (MarkerPose) on the corners of ``problem``: as above."""
     starts = [(start.rotation, start.translation)]
     if start.alternative is not None:
         starts.append((start.alternative.rotation, start.alternative.translation))

@@ -305,3 +305,32 @@ def test_real_photos_recall_and_corner_accuracy():
     assert wrong == 0 and base_wrong == 0
     # agreement with the AprilTag library's corners: the unbiased edge fit halves the disagreement
     assert rms < 0.75 and rms < 0.7 * base_rms, (rms, base_rms)
+
+
+def test_in_a_sequence_failed_second_pass_candidates_wait_and_small_tags_are_still_found():
+    """Rejected candidates the second pass failed on are retried every ``rescue_retry_frames`` images."""
+    opts = RenderOptions(n_clutter_shapes=300, read_noise=0.01, defocus_sigma_px=0.7, background_seed=0)
+    clutter = render_scene(CAMERA, [], 'DICT_APRILTAG_36h11', opts, np.random.default_rng(0)).gray
+    det = FiducialDetector('DICT_APRILTAG_36h11', DetectorSettings(rescue_retry_frames=3))
+    skipped = []
+    for _ in range(5):
+        assert det.detect(clutter, tracked_ids=set()) == []
+        skipped.append(det.n_rescue_skipped)
+    k = skipped[1]
+    assert skipped[0] == 0 and k > 0
+    # images 2 and 3 skip them, image 4 (3 after the failure) tries them all again, image 5 skips again
+    assert skipped[2:] == [2 * k, 2 * k, 3 * k]
+    # small tags the second pass decodes are decoded in every image of a sequence
+    rng = np.random.default_rng(7)
+    placements = [MarkerPlacement(6 * row + j, facing(4.2 + 0.4 * row, rng.uniform(-30, 30), x, y), 0.12)
+                  for row, y in enumerate((-0.9, -0.3, 0.3, 0.9))
+                  for j, x in enumerate(np.linspace(-1.4, 1.4, 6))]
+    res = render_scene(CAMERA, placements, 'DICT_APRILTAG_36h11',
+                       RenderOptions(defocus_sigma_px=0.6, read_noise=0.01, background='uniform'), rng)
+    alone = FiducialDetector('DICT_APRILTAG_36h11')
+    ids = {d.id for d in alone.detect(res.gray)}
+    second = alone.n_upscaled + alone.n_model_decoded
+    assert second > 0
+    seq = FiducialDetector('DICT_APRILTAG_36h11')
+    assert all({d.id for d in seq.detect(res.gray, tracked_ids=set())} == ids for _ in range(4))
+    assert seq.n_upscaled + seq.n_model_decoded == 4 * second
