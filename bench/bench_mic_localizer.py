@@ -515,7 +515,8 @@ def before_after(args):
             tree = args.baseline_rev if label == 'before' else 'working tree'
             print(f'round {k + 1} {label:6s} ({tree}):'
                   + ''.join(f' {p} wall median {res[p]["wall_median"] * 1e3:6.2f} ms, CPU median '
-                            f'{res[p]["cpu_median"] * 1e3:6.2f}, mean {res[p]["cpu_mean"] * 1e3:6.2f} ms;'
+                            f'{res[p]["cpu_median"] * 1e3:6.2f}, mean {res[p]["cpu_mean"] * 1e3:6.2f} ms, '
+                            f'{res[p].get("ratio_to_opencv", float("nan")):.2f}x OpenCV;'
                             for p in ('mono', 'bayer', 'stream') if p in res)
                   + f' within reference: {res["within_reference"]}; load {load:.2f}')
     print(f'medians over {args.rounds} rounds (each round: per-image medians of {args.repeat} passes; '
@@ -523,9 +524,12 @@ def before_after(args):
     for p in ('mono', 'bayer', 'stream'):
         if p not in rows['after'][0]:
             continue
-        for stat in ('wall_median', 'cpu_median', 'cpu_mean', 'cpu_best_mean'):
+        for stat in ('wall_median', 'cpu_median', 'cpu_mean', 'cpu_best_mean', 'ratio_to_opencv'):
             b = float(np.median([r[p][stat] for r in rows['before']]))
             a = float(np.median([r[p][stat] for r in rows['after']]))
+            if stat == 'ratio_to_opencv':
+                print(f'  {p:6s} process_image / OpenCV detectMarkers: before {b:.2f}x, after {a:.2f}x')
+                continue
             print(f'  {p:6s} {stat:12s}: before {b * 1e3:6.2f} ms, after {a * 1e3:6.2f} ms, '
                   f'before / after {b / a:.2f}x')
     ok = all(r['within_reference'] for r in rows['after'])

@@ -240,11 +240,19 @@ class Detection:
 
 @dataclass
 class _PatternFit:
-    """The last pattern fit of a marker in an image sequence: its edge-fit and final corners (4, 2) px."""
+    """
+    The last pattern fit of a marker in an image sequence.
+
+    ``edge`` are its edge-fit corners (4, 2) px, ``correction`` the pattern fit's moves from them (4, 2)
+    px, ``frame`` the image count, ``sigma`` the fitted blur, px (NaN when the fit was not accepted),
+    ``seen`` the last image count the marker's corners came from it (the fit's or a static one).
+    """
 
     edge: np.ndarray
     correction: np.ndarray
     frame: int
+    sigma: float = float('nan')
+    seen: int = -1
 
 
 class _OpenCVAruco:
@@ -330,11 +338,13 @@ class FiducialDetector:
         Find markers.
 
         Every image gets OpenCV's segmentation and decoding of the whole frame, the second pass and the
-        edge fit of every marker.  With ``tracked_ids`` (the images are a sequence from one camera), two
-        things are kept from earlier images: a marker of ``tracked_ids`` seen once in this image whose
+        edge fit of every marker.  With ``tracked_ids`` (the images are a sequence from one camera), what
+        earlier images fitted is used: a marker of ``tracked_ids`` seen once in this image whose
         edge-fit corners are within ``static_shift_px`` of those of its last pattern fit, made at most
         ``static_max_frames - 1`` images ago, gets that fit's correction (pattern - edge corners) added
-        to this image's edge fit instead of a new pattern fit (``Detection.static``); and a rejected
+        to this image's edge fit instead of a new pattern fit (``Detection.static``); a marker of
+        ``tracked_ids`` that moved gets the pattern fit started from the correction and blur in use in the
+        image before (fewer evaluations, the same corners to about 1e-3 px); and a rejected
         candidate at the place (within a pixel) where the second pass failed less than
         ``rescue_retry_frames`` images ago is not decoded again.
 
@@ -428,9 +438,12 @@ class FiducialDetector:
                 c = refine_corners_edge(fine, c, self.n_cells, iterations=s.edge_passes,
                                         min_contrast=s.min_edge_contrast)
                 if 0 < quad_perimeter_px(c) / 4.0 <= float(s.model_refine_max_side_px):
-                    q = self._model_refine(fine if raw is None else raw, c, marker_id, sites)
+                    last = self._fits.get(marker_id) if reusable else None
+                    if last is not None and (last.seen != self._frame - 1 or not np.isfinite(last.sigma)):
+                        last = None   # only an accepted fit in use in the image before starts this one
+                    q, sigma = self._model_refine(fine if raw is None else raw, c, marker_id, sites, last)
                     if sequence:
-                        self._fits[marker_id] = _PatternFit(c.copy(), q - c, self._frame)
+                        self._fits[marker_id] = _PatternFit(c.copy(), q - c, self._frame, sigma, self._frame)
                     c = q
         if s.edge_offset_px != 0.0:
             c = offset_quad(c, float(s.edge_offset_px))
@@ -453,6 +466,7 @@ class FiducialDetector:
         if np.array_equal(edge, last.edge) or float(np.abs(edge - last.edge).max()) > s.static_shift_px:
             return None
         self.n_static += 1
+        last.seen = self._frame
         return edge + last.correction
 
     @staticmethod
@@ -480,15 +494,20 @@ class FiducialDetector:
             self._sites = {key: sites}
         return linear, sites, cv2.cvtColor(colour, cv2.COLOR_BGR2GRAY)
 
-    def _model_refine(self, image, corners, marker_id, sites=None):
+    def _model_refine(self, image, corners, marker_id, sites=None, last=None):
+        """Pattern-fit corners (4, 2) px and the fitted blur, px (NaN when not accepted).
+
+        ``last`` (_PatternFit of the image before) starts the fit at its correction and blur.
+        """
         cells = self._cells.get(marker_id)
         if cells is None:
             cells = self._cells[marker_id] = marker_black_cells(self.dictionary, marker_id, self.n_cells)
+        warm = {} if last is None else dict(start_moves=last.correction, sigma0_px=last.sigma)
         q, info = refine_corners_model(image, corners, cells, self.settings.model_refine_margin_cells,
                                        min_contrast=self.settings.min_edge_contrast, return_info=True,
-                                       channels=sites)
+                                       channels=sites, **warm)
         self.n_model_refined += int(info['accepted'])
-        return q
+        return q, (info['sigma'] if info['accepted'] else float('nan'))
 
     def _subpixel(self, gray, corners):
         s = self.settings

@@ -25,7 +25,8 @@ have no track yet, when a track has pending out-of-gate sightings (it may have m
 edge-fit corners moved more than ``DetectorSettings.static_shift_px`` (0.15 px) since its last pattern fit,
 and at least every ``static_max_frames`` (30) images.  Otherwise (a static, certain track) the corners are
 this image's edge fit plus the last pattern fit's correction, and the pose refinement starts from the
-marker's pose in the image before (two steps instead of IPPE and up to 15 per solution).  Each such
+marker's pose in the image before (two steps instead of IPPE and up to 15 per solution).  A tracked
+marker that moved gets the full fit started from its correction and blur in the image before.  Each such
 sighting is a new measurement (new pixels, the same corner noise), fused as any other.  The second pass's
 rejected candidates that failed are tried again at the same place only every ``rescue_retry_frames``
 images.

@@ -62,7 +62,7 @@ MIN_CONTRAST_TO_RMS = 3.0
 
 
 def refine_corners_model(image, corners, black_cells, margin_cells=0.5, sigma0_px=0.8, max_move_px=1.0,
-                         min_contrast=8.0, return_info=False, channels=None):
+                         min_contrast=8.0, return_info=False, channels=None, start_moves=None):
     """
     Corners of a decoded marker from a least-squares fit of its blurred printed pattern to the pixels.
 
@@ -94,6 +94,9 @@ def refine_corners_model(image, corners, black_cells, margin_cells=0.5, sigma0_p
     channels : ndarray of int, shape (h, w), optional
         Colour filter site of every pixel of ``image`` (``image_encoding.bayer_channel_index``): one pair
         of white/black level planes per site.  ``contrast`` is then the pixel-weighted mean over sites.
+    start_moves : array_like, shape (4, 2), optional
+        Corner moves (px, from ``corners``) the fit starts from, e.g. the last fit's correction of the
+        same marker in the image before; zero when omitted.
 
     Returns
     -------
@@ -111,7 +114,7 @@ def refine_corners_model(image, corners, black_cells, margin_cells=0.5, sigma0_p
     if pixels is not None:
         model = PatternModel(pixels, cells, c0)
         try:
-            sol, coef = _fit(model, sigma0_px, max_move_px)
+            sol, coef = _fit(model, sigma0_px, max_move_px, start_moves)
         except (np.linalg.LinAlgError, ValueError):
             sol = None
         if sol is not None:
@@ -336,12 +339,15 @@ class PatternModel:
         return J
 
 
-def _fit(model, sigma0_px, max_move_px):
+def _fit(model, sigma0_px, max_move_px, start_moves=None):
     """Fit ``model`` from the start corners, then once more without outliers: (OptimizeResult, levels)."""
     p0 = np.zeros(9)
     p0[8] = math.log(sigma0_px)
     lo = np.r_[np.full(8, -max_move_px), math.log(SIGMA_BOUNDS_PX[0])]
     hi = np.r_[np.full(8, max_move_px), math.log(SIGMA_BOUNDS_PX[1])]
+    if start_moves is not None:
+        # strictly inside the bounds, as least_squares requires
+        p0[:8] = np.clip(np.ravel(start_moves), 0.5 * lo[:8], 0.5 * hi[:8])
     x_scale = np.r_[np.full(8, CORNER_SCALE_PX), LOG_SIGMA_SCALE]
     sol = least_squares(model.residuals, p0, jac=model.jacobian, bounds=(lo, hi), x_scale=x_scale,
                         **LSQ_OPTIONS)

@@ -152,3 +152,18 @@ def test_cell_model_fits_the_levels_of_a_rendered_tag():
     mse, u = model.levels(0.8)
     assert u.shape == ((N_CELLS + 2) ** 2 + 1,) and mse < 100.0
     assert CellModel.around(gray, np.zeros((4, 2)), N_CELLS, 4) is None  # a degenerate quad
+
+
+def test_a_start_from_the_last_fit_lands_on_the_same_corners(tag):
+    """The detector's warm start on a moving tracked marker: the last correction and blur as the start."""
+    gray, truth = tag
+    cells = marker_black_cells(get_dictionary(DICTIONARY), 7, N_CELLS)
+    edge = refine_corners_edge(gray, truth + 0.3, N_CELLS)
+    cold, info = refine_corners_model(gray.astype(np.float64), edge, cells, return_info=True)
+    # the image before's correction differs by a few hundredths of a pixel (the marker moved)
+    before = cold - edge + np.random.default_rng(2).normal(0.0, 0.03, (4, 2))
+    warm, info_w = refine_corners_model(gray.astype(np.float64), edge, cells, return_info=True,
+                                        start_moves=before, sigma0_px=1.1 * info['sigma'])
+    assert info['accepted'] and info_w['accepted']
+    assert np.abs(warm - cold).max() < 2e-3 and np.abs(cold - truth).max() < 0.1
+    assert info_w['sigma'] == pytest.approx(info['sigma'], rel=0.02)
