@@ -463,7 +463,9 @@ def through_node(args):
         print(f'offered {n} images at {fps:g} fps for {wall:.1f} s to the installed mic_localizer '
               f'(default parameters)')
         for key in sorted(diags):
-            if 'image' in key or 'process' in key or 'static' in key or 'queue' in key:
+            # (the node's rates are over its last window, which ends in the drain: left out)
+            if ('image' in key or 'process' in key or 'static' in key or 'queue' in key) \
+                    and 'rate' not in key:
                 print(f'  {key}: {diags[key]}')
         print(f'  processed {done} of {n} offered; node CPU {cpu:.1f} s = '
               f'{1e3 * cpu / max(done, 1):.1f} ms per processed image (all its threads, DDS included)')
