@@ -9,13 +9,22 @@ Run from the repository root::
     python bench/bench_core.py --quick    # fewer packets and sampled cells
 
 Cases (free-field broadband packets of 2048 samples at 11025 Hz, rendered before timing):
-  (a) the paper's case: 6 x 6 x 3 m at 0.1 m cells, 4 microphones (6 pairs), target <= 4 ms;
-  (b) stress case: 6 x 6 x 3 m at 0.05 m cells, 8 microphones (28 pairs), target <= 60 ms and
-      peak memory <= 500 MB.
+  (a) the paper's case: 6 x 6 x 3 m at 0.1 m cells, 4 microphones (6 pairs), target <= 2.5 ms and
+      <= 2x the plain numpy gather below;
+  (b) stress case: 6 x 6 x 3 m at 0.05 m cells, 8 microphones (28 pairs), target <= 20 ms, <= 0.25x
+      the plain numpy gather, <= 60 ms while the robot drives, evidence update <= 2 ms, and peak
+      memory <= 500 MB.
 A packet's time is GCC-PHAT of all pairs + spatial likelihood + evidence update, measured around
 ``SourceLocalizer.process_packet`` with source extraction switched off (timed separately).  The
-lookup build of the first packet is reported separately.  Everything runs on one thread: BLAS/OpenMP
-thread counts are set to 1 before numpy is imported, and no code here starts threads.
+lookup build of the first packet is reported separately.  BLAS/OpenMP run one thread (set before
+numpy is imported); the packets are timed with one likelihood gather thread (the default) and with
+one per core (``LikelihoodSettings.gather_threads``, the same likelihood bit for bit).  CPU time is
+the whole process's (every thread).
+
+References measured in the same run, between the timed packets (medians, so a busy machine shifts
+them together with the figures): reading the case's cached lookups once (the memory limit of the
+table design) and a plain numpy fancy-index gather ``table[index]`` of the same lookups (flat
+uint16/uint32 indices, one per pair and cell); every per-packet figure is printed as a ratio to them.
 
 Speed-up: the paper's baseline evaluates, for every cell and pair, the GCC-PHAT sum over all
 frequency bins at the cell's exact delay.  It is timed on a random sample of cells in the same run
@@ -30,6 +39,7 @@ for _var in ('OMP_NUM_THREADS', 'OPENBLAS_NUM_THREADS', 'MKL_NUM_THREADS', 'NUME
     os.environ[_var] = '1'
 
 import argparse  # noqa: E402
+import dataclasses  # noqa: E402
 from pathlib import Path  # noqa: E402
 import resource  # noqa: E402
 import sys  # noqa: E402
@@ -38,7 +48,9 @@ import tracemalloc  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from machine_line import machine_line  # noqa: E402
 
 from dynarray_ros.acoustics.gcc_phat import (band_bins, bin_omegas, channel_spectra,  # noqa: E402
                                              delay_table, direct_energy, gcc_phat_pairs, phat_cross_spectra)
@@ -72,7 +84,134 @@ def maxrss_mb():
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def run_case(label, grid, mics, n_packets, n_sample_cells, rng, target_ms, memory_target_mb=None):
+def reference_gathers(loc):
+    """
+    Time the references of the packet just processed by ``loc``: read once and numpy gather, wall and CPU.
+
+    Returns (read wall, read CPU, gather wall, gather CPU) seconds.
+
+    Read once: a reduction over the cached lookups' bytes (each byte read once, nothing written).
+    Numpy gather: ``table[index]`` per pair with the cached flat index of every cell (uint16, or uint32 for
+    tables beyond 65535 entries) into a float32 table of the pair's size.
+    """
+    entries = [e for e, _ in loc.likelihood.last_pair_tables]
+    if getattr(loc, '_bench_tables', None) is None:
+        loc._bench_tables = [np.zeros(e.n_table * e.n_levels, dtype=np.float32) for e in entries]
+    # the index arrays' bytes as uint64 words (the few bytes beyond a whole word are left out)
+    raw = [e.index.view(np.uint8)[:e.index.nbytes // 8 * 8].view(np.uint64) for e in entries]
+    c0, t0 = time.process_time(), time.perf_counter()
+    for r in raw:
+        np.bitwise_or.reduce(r)
+    read = (time.perf_counter() - t0, time.process_time() - c0)
+    c0, t0 = time.process_time(), time.perf_counter()
+    for table, entry in zip(loc._bench_tables, entries):
+        table[entry.index]
+    return read + (time.perf_counter() - t0, time.process_time() - c0)
+
+
+def use_gather_threads(loc, threads):
+    """Gather ``loc``'s likelihood with ``threads`` threads from now on, on the same cached lookups."""
+    sl = loc.likelihood
+    # the bench swaps the frozen settings object; a localiser would be built with the setting instead
+    sl.settings = dataclasses.replace(sl.settings, gather_threads=threads)
+
+
+def time_packets(loc, packets, names, known, threads, refs=None):
+    """
+    Median figures of ``packets[1:]`` through ``loc`` with ``threads`` gather threads.
+
+    With ``refs`` (a list) the two references are measured after every packet and appended to it.
+    """
+    use_gather_threads(loc, threads)
+    rows = []
+    for k in range(1, len(packets)):
+        c0 = time.process_time()
+        t0 = time.perf_counter()
+        r = loc.process_packet(packets[k], names, k * N / FS, known)
+        rows.append((time.perf_counter() - t0, time.process_time() - c0,
+                     r.stats['time_gcc_s'] + r.stats['time_lookup_s'], r.stats['time_gather_s'],
+                     r.stats['time_update_s']))
+        if refs is not None:
+            refs.append(reference_gathers(loc))
+    a = np.array(rows) * 1e3
+    return {'wall': a[:, 0], 'cpu': a[:, 1], 'gcc': np.median(a[:, 2]), 'gather': np.median(a[:, 3]),
+            'update': np.median(a[:, 4]), 'threads': threads}
+
+
+def driving(loc, packets, names, known, mics, n_packets):
+    """Median wall and CPU ms per packet while the robot's two microphones move 5 cm per packet."""
+    wall, cpu = [], []
+    for k in range(1, min(6, n_packets) + 1):
+        shifted = dict(known)
+        for j in (0, 1):
+            shifted[names[j]] = KnownMicrophone(names[j], j, mics[j] + [0.05 * k, 0.0, 0.0], 0.005)
+        c0 = time.process_time()
+        t0 = time.perf_counter()
+        loc.process_packet(packets[k], names, (n_packets + k) * N / FS, shifted)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return float(np.median(wall)) * 1e3, float(np.median(cpu)) * 1e3
+
+
+def rebuild_passes(loc, mics):
+    """Median CPU s of the moved pairs' lookups built in one shared pass and one pass per pair."""
+    sl = loc.likelihood
+    shift = [[0.3, 0.0, 0.0] if j < 2 else [0.0, 0.0, 0.0] for j in range(len(mics))]
+    moved = [(mics[a] + shift[a], mics[b] + shift[b])
+             for a in range(len(mics)) for b in range(a + 1, len(mics)) if a < 2]
+    together, alone = [], []
+    for _ in range(3):
+        c0 = time.process_time()
+        sl._build_lookups(moved)
+        together.append(time.process_time() - c0)
+        c0 = time.process_time()
+        for req in moved:
+            sl._build_lookups([req])
+        alone.append(time.process_time() - c0)
+    return len(moved), float(np.median(together)), float(np.median(alone))
+
+
+def memory_peak(grid, packets, names, known):
+    """Tracemalloc peak bytes of a fresh localiser's lookup build and three packets."""
+    tracemalloc.start()
+    loc_m = SourceLocalizer(grid, FS, C, extraction=ExtractionSettings(every_packet=False))
+    for k in range(3):
+        loc_m.process_packet(packets[k], names, k * N / FS, known)
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    return peak
+
+
+def met(value, target):
+    return 'MET' if value <= target else 'NOT MET'
+
+
+def print_timing(one, several, refs, targets):
+    """Print the per-packet lines: wall and CPU, breakdown, and the ratios to the same run's references."""
+    read_ms, read_cpu, numpy_ms, numpy_cpu = (float(np.median([r[i] for r in refs])) * 1e3 for i in range(4))
+    ms_target, ratio_target, update_target = targets
+    print(f'references (same run, median of {len(refs)}): reading the cached lookups once {read_ms:.2f} ms '
+          f'(CPU {read_cpu:.2f}); plain numpy fancy-index gather of the same lookups {numpy_ms:.2f} ms (CPU '
+          f'{numpy_cpu:.2f})')
+    for label, t in (('one gather thread', one), (f'{several["threads"]} gather threads', several)):
+        med, cpu = float(np.median(t['wall'])), float(np.median(t['cpu']))
+        p90 = np.percentile(t['wall'], 90)
+        print(f'time per packet, {label}: median wall {med:.2f} ms (p90 {p90:.2f}) = '
+              f'{med / numpy_ms:.2f}x numpy gather, {med / read_ms:.1f}x read once; CPU {cpu:.2f} ms = '
+              f'{cpu / numpy_cpu:.2f}x numpy gather CPU')
+        print(f'  breakdown (median wall): gcc-phat {t["gcc"]:.2f} ms, likelihood gather {t["gather"]:.2f} ms'
+              ' '
+              f'({t["gather"] / numpy_ms:.2f}x numpy gather, {t["gather"] / read_ms:.1f}x read once), '
+              f'evidence update {t["update"]:.2f} ms')
+    best = min(float(np.median(one['wall'])), float(np.median(several['wall'])))
+    print(f'targets: <= {ms_target:g} ms: {met(best, ms_target)} ({best:.2f} ms); <= {ratio_target:g}x numpy '
+          f'gather: {met(best / numpy_ms, ratio_target)} ({best / numpy_ms:.2f}x)'
+          + (f'; evidence update <= {update_target:g} ms: {met(one["update"], update_target)} '
+             f'({one["update"]:.2f} ms)' if update_target else ''))
+    return best
+
+
+def run_case(label, grid, mics, n_packets, n_sample_cells, rng, targets, memory_target_mb=None):
     names = [f'mic{i}' for i in range(len(mics))]
     known = {n: KnownMicrophone(n, i, mics[i], 0.005) for i, n in enumerate(names)}
     source = np.array([1.23, -0.77, 1.41])
@@ -81,113 +220,73 @@ def run_case(label, grid, mics, n_packets, n_sample_cells, rng, target_ms, memor
     print(f'\n=== case {label}: grid {grid.shape} = {grid.n_cells} cells at {grid.resolution:g} m, '
           f'{len(mics)} microphones ({n_pairs} pairs), {n_packets} timed packets ===')
     print(f'GridSpec.memory_bytes({n_pairs}) estimate: {grid.memory_bytes(n_pairs) / 1e6:.1f} MB')
-    print(f'machine load average (1 min) before the case: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores')
+    print(machine_line())
 
-    # timing run (no tracemalloc: it slows every allocation)
     rss0 = maxrss_mb()
     t0 = time.perf_counter()
     loc = SourceLocalizer(grid, FS, C, extraction=ExtractionSettings(every_packet=False))
     first = loc.process_packet(packets[0], names, 0.0, known)
     t_first = time.perf_counter() - t0
     assert first.used, first.reason
-    wall, cpu, gcc, gather, update = [], [], [], [], []
-    for k in range(1, n_packets + 1):
-        c0 = time.thread_time()
-        t0 = time.perf_counter()
-        r = loc.process_packet(packets[k], names, k * N / FS, known)
-        wall.append(time.perf_counter() - t0)
-        cpu.append(time.thread_time() - c0)
-        gcc.append(r.stats['time_gcc_s'] + r.stats['time_lookup_s'])
-        gather.append(r.stats['time_gather_s'])
-        update.append(r.stats['time_update_s'])
+    refs = []
+    one = time_packets(loc, packets, names, known, 1, refs)
+    several = time_packets(loc, packets, names, known, os.cpu_count() or 1)
+    use_gather_threads(loc, 1)          # the default again for what follows
     t0 = time.perf_counter()
     clusters = loc.sources()
     t_extract = time.perf_counter() - t0
-    # a driving robot: its two microphones move 5 cm per packet, so their pairs are rebuilt each time
-    moving = []
-    for k in range(1, min(6, n_packets) + 1):
-        shifted = dict(known)
-        for j in (0, 1):
-            shifted[names[j]] = KnownMicrophone(names[j], j, mics[j] + [0.05 * k, 0.0, 0.0], 0.005)
-        c0 = time.thread_time()
-        loc.process_packet(packets[k], names, (n_packets + k) * N / FS, shifted)
-        moving.append(time.thread_time() - c0)
-    rebuilt = 2 * len(mics) - 3
-    # the rebuild itself: the moved pairs' lookups in one shared pass (what process_packet does) against
-    # one pass per pair, the same indices either way (test_spatial_likelihood)
-    sl = loc.likelihood
-    shift = [[0.3, 0.0, 0.0] if j < 2 else [0.0, 0.0, 0.0] for j in range(len(mics))]
-    moved = [(mics[a] + shift[a], mics[b] + shift[b])
-             for a in range(len(mics)) for b in range(a + 1, len(mics)) if a < 2]
-    together, alone = [], []
-    for _ in range(3):
-        c0 = time.thread_time()
-        sl._build_lookups(moved)
-        together.append(time.thread_time() - c0)
-        c0 = time.thread_time()
-        for req in moved:
-            sl._build_lookups([req])
-        alone.append(time.thread_time() - c0)
+    drive_wall, drive_cpu = driving(loc, packets, names, known, mics, n_packets)
+    n_moved, together, alone = rebuild_passes(loc, mics)
     rss1 = maxrss_mb()
     del loc
-    # memory run: a fresh localiser, its lookup build and a few packets under tracemalloc
-    tracemalloc.start()
-    loc_m = SourceLocalizer(grid, FS, C, extraction=ExtractionSettings(every_packet=False))
-    for k in range(3):
-        loc_m.process_packet(packets[k], names, k * N / FS, known)
-    _, peak = tracemalloc.get_traced_memory()
-    tracemalloc.stop()
-    del loc_m
+    peak = memory_peak(grid, packets, names, known)
 
-    ms = np.array(wall) * 1e3
-    cpu_ms = np.array(cpu) * 1e3
-    med = float(np.median(ms))
     print(f'first packet (builds {first.stats["n_pairs"]} pair lookups): {t_first * 1e3:.1f} ms')
-    print(f'time per packet (wall): median {med:.2f} ms, p90 {np.percentile(ms, 90):.2f} ms  '
-          f'(target <= {target_ms:g} ms: {"MET" if med <= target_ms else "NOT MET"})')
-    print(f'CPU time of this thread per packet: median {np.median(cpu_ms):.2f} ms, p90 '
-          f'{np.percentile(cpu_ms, 90):.2f} ms (wall above CPU = waiting for a core on a busy machine)')
-    print(f'  breakdown (median wall): gcc-phat {np.median(gcc) * 1e3:.2f} ms, '
-          f'likelihood gather {np.median(gather) * 1e3:.2f} ms, '
-          f'evidence update {np.median(update) * 1e3:.2f} ms')
+    best = print_timing(one, several, refs, targets[:3])
     print(f'  source extraction (not part of the per-packet target): {t_extract * 1e3:.2f} ms')
-    print(f'  while the robot drives (its 2 microphones move 5 cm per packet, {rebuilt} pair lookups rebuilt '
-          f'per packet): median CPU {np.median(moving) * 1e3:.1f} ms per packet')
-    print(f'    of which the {len(moved)} lookups themselves: median CPU {np.median(together) * 1e3:.1f} ms '
-          f'built together, {np.median(alone) * 1e3:.1f} ms one pair at a time '
-          f'({np.median(alone) / np.median(together):.2f}x)')
-    print(f'  real-time factor: a packet lasts {N / FS * 1e3:.0f} ms -> {N / FS * 1e3 / med:.0f}x real time')
+    drive_line = (f'  while the robot drives (its 2 microphones move 5 cm per packet, {2 * len(mics) - 3} '
+                  f'pair lookups rebuilt per packet): median wall {drive_wall:.1f} ms, CPU '
+                  f'{drive_cpu:.1f} ms')
+    if targets[3]:
+        drive_line += f' (target <= {targets[3]:g} ms: {met(drive_wall, targets[3])})'
+    print(drive_line)
+    print(f'    of which the {n_moved} lookups themselves: median CPU {together * 1e3:.1f} ms built '
+          f'together, {alone * 1e3:.1f} ms one pair at a time ({alone / together:.2f}x)')
+    print(f'  real-time factor: a packet lasts {N / FS * 1e3:.0f} ms -> {N / FS * 1e3 / best:.0f}x real time')
     mem_line = (f'memory: tracemalloc peak (numpy + Python allocations) of localiser build + 3 packets '
                 f'{peak / 1e6:.1f} MB; process ru_maxrss {rss0:.0f} -> {rss1:.0f} MB over the timing run '
                 '(includes the interpreter, libraries and the rendered packets)')
     if memory_target_mb is not None:
-        met = 'MET' if peak / 1e6 <= memory_target_mb else 'NOT MET'
-        mem_line += f'; target peak <= {memory_target_mb} MB: {met}'
+        mem_line += f'; target peak <= {memory_target_mb} MB: {met(peak / 1e6, memory_target_mb)}'
     print(mem_line)
     if clusters:
         print(f'(single robot pose, free field) best cluster {np.round(clusters[0].centroid, 3).tolist()} vs '
               f'source {source.tolist()}: error {np.linalg.norm(clusters[0].centroid - source):.3f} m')
+    direct_comparison(grid, mics, names, packets[-1], n_sample_cells, n_packets, rng,
+                      float(np.median(one['cpu'])) / 1e3)
+    return best
 
-    # the paper's direct per-cell evaluation on a sample of cells, same packet and weights
+
+def direct_comparison(grid, mics, names, frames, n_sample_cells, n_packets, rng, cpu_med):
+    """Time the paper's direct per-cell evaluation on a sample of cells (same packet and weights)."""
+    n_pairs = len(mics) * (len(mics) - 1) // 2
     sample = rng.choice(grid.n_cells, n_sample_cells, replace=False)
     sigmas = np.full(len(mics), 0.005)
-    frames = packets[-1]
     centre = SpatialLikelihood(grid, FS, C, LikelihoodSettings(cell_response='center'))
     centre.compute(frames, names, mics, sigmas)
     t_centre = []
     for _ in range(max(3, n_packets // 3)):
-        c0 = time.thread_time()
+        c0 = time.process_time()
         fast = centre.compute(frames, names, mics, sigmas)
-        t_centre.append(time.thread_time() - c0)
-    c0 = time.thread_time()
+        t_centre.append(time.process_time() - c0)
+    c0 = time.process_time()
     t0 = time.perf_counter()
     direct = centre.compute_direct(frames, names, mics, sigmas, cells=sample)
     t_direct_wall = time.perf_counter() - t0
-    t_direct = time.thread_time() - c0
+    t_direct = time.process_time() - c0
     per_packet_direct = t_direct * grid.n_cells / n_sample_cells
     diff = np.abs(fast[sample] - direct)
     scale = np.max(np.abs(direct))
-    cpu_med = float(np.median(cpu_ms)) / 1e3
     print(f'direct per-cell GCC-PHAT (paper baseline, {n_sample_cells} sampled cells x {n_pairs} pairs x '
           f'{band_bins(N, FS).size} bins): CPU {t_direct * 1e3:.0f} ms (wall {t_direct_wall * 1e3:.0f} ms) '
           f'-> extrapolated to all cells {per_packet_direct:.1f} s CPU per packet')
@@ -198,7 +297,6 @@ def run_case(label, grid, mics, n_packets, n_sample_cells, rng, target_ms, memor
     print('fast (centre-sampled, nearest table entry) vs direct likelihood on sampled cells: max abs diff '
           f'{diff.max():.2e}, max relative diff {diff.max() / scale:.2e} (of max |direct| {scale:.3f}), '
           f'mean abs diff {diff.mean():.2e}')
-    return med
 
 
 def gcc_accuracy(rng):
@@ -222,17 +320,18 @@ def main(argv=None):
     n_packets = 8 if args.quick else 40
     n_sample = 500 if args.quick else 2000
     rng = np.random.default_rng(2026)
-    print(f'dynarray_ros core benchmark (numpy {np.__version__}, single thread, {os.cpu_count()} cores on '
-          f'this machine{", --quick" if args.quick else ""})')
+    print(f'dynarray_ros core benchmark (numpy {np.__version__}{", --quick" if args.quick else ""})')
+    print(machine_line())
     gcc_accuracy(rng)
     robot = [np.array([0.0, 0.15, 1.2]), np.array([0.0, -0.15, 1.2])]
     mics_a = np.array(robot + [[1.8, 1.2, 0.9], [-1.5, 2.1, 0.4]])
     grid_a = GridSpec([-3.0, -3.0, 0.0], [3.0, 3.0, 3.0], 0.1)
-    run_case('(a)', grid_a, mics_a, n_packets, n_sample, rng, 4.0)
+    run_case('(a)', grid_a, mics_a, n_packets, n_sample, rng, (2.5, 2.0, None, None))
     mics_b = np.array(robot + [[1.8, 1.2, 0.9], [-1.5, 2.1, 0.4], [2.4, -2.2, 1.7], [-2.6, -1.9, 0.8],
                                [0.7, 2.6, 2.3], [-0.4, -2.7, 2.6]])
     grid_b = GridSpec([-3.0, -3.0, 0.0], [3.0, 3.0, 3.0], 0.05)
-    run_case('(b)', grid_b, mics_b, max(5, n_packets // 2), n_sample, rng, 60.0, memory_target_mb=500)
+    run_case('(b)', grid_b, mics_b, max(5, n_packets // 2), n_sample, rng, (20.0, 0.25, 2.0, 60.0),
+             memory_target_mb=500)
 
 
 if __name__ == '__main__':

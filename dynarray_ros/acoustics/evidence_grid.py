@@ -145,8 +145,13 @@ class EvidenceGrid:
             return None
         return x + np.float32(0.5)
 
-    def _centred_probability(self, f):
-        """``p - 0.5`` (n_cells,) float32 of the sensor model (in a scratch buffer), or None when flat."""
+    def _centred_probability(self, f, scale=1.0):
+        """
+        ``scale * (p - 0.5)`` (n_cells,) float32 of the sensor model (in a scratch buffer), or None when flat.
+
+        ``scale`` a power of two: it is folded into the slopes and clip bounds, where multiplying by it is
+        exact, so the result has the bits of scaling ``p - 0.5`` afterwards, one pass fewer.
+        """
         f_max = float(f.max())
         f_min = float(f.min())
         if not math.isfinite(f_max) or not math.isfinite(f_min):
@@ -161,6 +166,7 @@ class EvidenceGrid:
             b = f_min + (0.5 - self.p_min) / (self.p_max - self.p_min) * (f_max - f_min)
         hi = (self.p_max - 0.5) / (f_max - b) if f_max > b else 0.0
         lo = (0.5 - self.p_min) / (b - f_min) if b > f_min else 0.0
+        factor = np.float32(scale)
         if self._scratch is None:
             # reused between updates: fresh multi-MB arrays would page-fault on every packet
             self._scratch = (np.empty(f.shape, np.float32), np.empty(f.shape, np.float32))
@@ -169,10 +175,10 @@ class EvidenceGrid:
         # two affine maps: slope lo below the background, hi above it
         np.maximum(d, np.float32(0.0), out=pos)
         d -= pos                                   # the negative part
-        d *= np.float32(lo)
-        pos *= np.float32(hi)
+        d *= np.float32(lo) * factor
+        pos *= np.float32(hi) * factor
         x = np.add(d, pos, out=d)
-        np.clip(x, np.float32(self.p_min - 0.5), np.float32(self.p_max - 0.5), out=x)
+        np.clip(x, np.float32(self.p_min - 0.5) * factor, np.float32(self.p_max - 0.5) * factor, out=x)
         return x
 
     def _check(self, likelihood):
@@ -189,15 +195,14 @@ class EvidenceGrid:
 
         Returns True when the measurement was informative, False when flat (nothing added).
         """
-        x = self._centred_probability(self._check(likelihood))
+        x = self._centred_probability(self._check(likelihood), scale=2.0)
         self.n_updates += 1
         if self.forgetting > 0.0:
             self.log_odds *= 1.0 - self.forgetting
         if x is None:
             self.n_flat += 1
             return False
-        # log(p / (1 - p)) with p = 0.5 + x is 2 atanh(2 x): one transcendental pass
-        x *= np.float32(2.0)
+        # log(p / (1 - p)) with p = 0.5 + x is 2 atanh(2 x): one transcendental pass (x holds 2 x already)
         np.arctanh(x, out=x)
         x *= np.float32(2.0)
         self.log_odds += x

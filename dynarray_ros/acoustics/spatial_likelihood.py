@@ -17,6 +17,12 @@ entries, so nearest-entry lookup is off by at most ``1 / (2 * table_oversampling
 samples by default): at that point nearest and interpolated values coincide to well below the
 GCC-PHAT noise (``bench/bench_core.py`` prints the measured difference from the exact per-cell sum).
 
+The gather is ``numpy.take`` per pair into a float32 running sum.  With ``gather_threads`` > 1 the
+cells are split into that many contiguous ranges gathered at once on a thread pool (numpy releases
+the GIL in ``take`` and ``add``); every cell still sums its pairs in the same order, so the
+likelihood is bit for bit the one-thread result.  One thread is the default: the nodes share a small
+robot computer, and a second thread only helps when a core is idle.
+
 Cells are volumes, not points: the GCC-PHAT peak is about one sample wide (3 cm of path at
 11025 Hz) while the delay inside a 0.1 m cell varies by up to 0.5 ms, so sampling only the cell
 centre misses the peak for sources off the centre.  With ``cell_response='max'`` (default) a cell
@@ -61,9 +67,11 @@ evaluates -- holds the corrected delays.
 """
 
 from collections import OrderedDict
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 import time
 from typing import ClassVar, Optional, Tuple
+import weakref
 
 import numpy as np
 from scipy.ndimage import maximum_filter1d
@@ -79,6 +87,8 @@ from dynarray_ros.core.tunables import check_settings, tunable
 _UINT16_ENTRIES = 65535
 # cells per slab of x planes in a lookup build: the slab's float32 temporaries stay in cache (128 kB each)
 _SLAB_CELLS = 32768
+# a gather thread gets at least this many cells: below it the hand-over costs more than it saves
+_MIN_THREAD_CELLS = 16384
 # distances below this (m) are clamped when forming unit vectors (a microphone at a cell centre)
 _MIN_UNIT_DISTANCE = 1e-6
 WINDOWS = ('hann', 'hamming', 'blackman', 'boxcar')
@@ -113,6 +123,8 @@ class LikelihoodSettings:
                                                             'degenerate', 'm', lo=0, hi=1)
     max_cached_pairs: int = tunable(64, 'least recently used pair lookups beyond this many are freed',
                                     'pairs', lo=1, hi=100000)
+    gather_threads: int = tunable(1, 'threads gathering the likelihood, each over its own range of cells '
+                                     '(same result; more only help with idle cores)', 'threads', lo=1, hi=64)
 
     def __post_init__(self):
         """Check every field against its declaration, then the relation between the band's edges."""
@@ -206,6 +218,7 @@ class SpatialLikelihood:
         self._lookups = OrderedDict()
         self._bins_cache = {}
         self._buf = None
+        self._pool = None
 
     # geometry ------------------------------------------------------------------------------------------
 
@@ -505,13 +518,27 @@ class SpatialLikelihood:
         # level 0 of each pair (its weighted GCC-PHAT energy on the table), for callers that evaluate
         # further delays of the same packet (``SourceLocalizer``'s floor-reflection check)
         self.last_pair_tables = [(e, t[:e.n_table]) for e, t in zip(entries, tables)]
-        np.take(tables[0], entries[0].index, out=acc)
-        for entry, table in zip(entries[1:], tables[1:]):
-            np.take(table, entry.index, out=buf)
-            acc += buf
+        self._gather(tables, [e.index for e in entries], acc, buf)
         t3 = time.perf_counter()
         self.last_timing = {'lookup_s': t1 - t0, 'gcc_s': t2 - t1, 'gather_s': t3 - t2}
         return acc
+
+    def _gather(self, tables, indices, acc, buf):
+        """``acc[i] = sum_p tables[p][indices[p][i]]``, pairs in order, over ``gather_threads`` ranges."""
+        threads = min(self.settings.gather_threads, max(1, acc.size // _MIN_THREAD_CELLS))
+        if threads == 1:
+            _gather_range(tables, indices, acc, buf, 0, acc.size)
+            return
+        if self._pool is None:
+            # the thread count is fixed per instance (frozen settings, fixed grid): one pool, freed with it
+            self._pool = ThreadPoolExecutor(threads - 1, thread_name_prefix='likelihood_gather')
+            weakref.finalize(self, self._pool.shutdown, wait=False)
+        edges = np.linspace(0, acc.size, threads + 1).astype(int)
+        others = [self._pool.submit(_gather_range, tables, indices, acc, buf, edges[k], edges[k + 1])
+                  for k in range(1, threads)]
+        _gather_range(tables, indices, acc, buf, edges[0], edges[1])
+        for job in others:
+            job.result()
 
     def compute_direct(self, frames, mic_ids, positions, position_sigmas=None, pairs=None, cells=None):
         """
@@ -536,6 +563,15 @@ class SpatialLikelihood:
                    - np.linalg.norm(centers - positions[a], axis=1)) / self.speed_of_sound
             out += weights[p] * direct_energy(cross[p], omegas, tau)
         return out
+
+
+def _gather_range(tables, indices, acc, buf, start, stop):
+    """Cells ``start:stop`` of ``acc`` (float32): the sum of ``tables[p][indices[p]]``, pairs in order."""
+    out, part = acc[start:stop], buf[start:stop]
+    np.take(tables[0], indices[0][start:stop], out=out)
+    for table, index in zip(tables[1:], indices[1:]):
+        np.take(table, index[start:stop], out=part)
+        np.add(out, part, out=out)
 
 
 def _stack_levels(raw, step, n_levels):

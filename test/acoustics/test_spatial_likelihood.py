@@ -205,3 +205,20 @@ def test_bad_input_is_rejected_clearly():
     # silence: a finite, all-zero likelihood
     like = sl.compute(frames, ['a', 'b'], np.eye(3)[:2])
     assert np.all(like == 0.0)
+
+
+@pytest.mark.parametrize('threads', [2, 3])
+def test_threaded_gather_is_bit_identical(threads):
+    """Cells split between gather threads sum their pairs in the same order: the same float32 bits."""
+    grid = GridSpec([-2.0, -2.0, 0.0], [2.0, 2.0, 3.3], 0.1)      # 52 800 cells: room for 3 ranges
+    rng = np.random.default_rng(21)
+    frames = free_field(np.array([0.3, -0.4, 1.2]), MICS, rng)
+    one = SpatialLikelihood(grid, FS, C).compute(frames, IDS, MICS)
+    several = SpatialLikelihood(grid, FS, C, LikelihoodSettings(gather_threads=threads))
+    out = several.compute(frames, IDS, MICS)
+    assert several._pool is not None and several._pool._max_workers == threads - 1
+    assert out.tobytes() == one.tobytes()
+    # the pool is kept between packets
+    pool = several._pool
+    np.testing.assert_array_equal(several.compute(frames, IDS, MICS), one)
+    assert several._pool is pool
