@@ -29,6 +29,8 @@ import time
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from machine_line import machine_line  # noqa: E402
 
 from dynarray_ros.evaluation import scenes  # noqa: E402
 
@@ -50,6 +52,7 @@ def main(argv=None):
     ap.add_argument('--conditions', default=','.join(CONDITIONS),
                     help='comma-separated subset of %s' % (', '.join(CONDITIONS),))
     args = ap.parse_args(argv)
+    print(machine_line())
     conditions = [c for c in args.conditions.split(',') if c]
     bad = set(conditions) - set(CONDITIONS)
     if bad:

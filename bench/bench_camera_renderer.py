@@ -11,6 +11,8 @@ import time
 import cv2
 import numpy as np
 
+from machine_line import machine_line
+
 from dynarray_ros.simulation.camera_renderer import MarkerPlacement, render_scene, RenderOptions
 from dynarray_ros.vision.camera_model import CameraModel
 from dynarray_ros.vision.image_encoding import decode_image, DEMOSAIC_METHODS, encode_image
@@ -44,6 +46,7 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument('--repeats', type=int, default=7)
     args = parser.parse_args()
+    print(machine_line())
     cam = CameraModel.from_fov(640, 480, 60.0, [-0.2, 0.08, 0.001, -0.001, -0.01])
     t0 = time.perf_counter()
     cam.pixel_rays()

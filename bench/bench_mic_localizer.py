@@ -48,6 +48,8 @@ REPO = Path(__file__).resolve().parents[1]
 # ``--repo DIR`` imports dynarray_ros from another tree (the baseline of --baseline-rev); inputs stay REPO's
 CODE = Path(sys.argv[sys.argv.index('--repo') + 1]) if '--repo' in sys.argv[:-1] else REPO
 sys.path.insert(0, str(CODE))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from machine_line import machine_line  # noqa: E402
 
 
 def _module(*names):
@@ -220,6 +222,7 @@ def main(argv=None):
     ap.add_argument('--repo', metavar='DIR', help=argparse.SUPPRESS)
     ap.add_argument('--json', metavar='PATH', help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    print(machine_line())
     if args.cv_threads is not None:
         import cv2
         cv2.setNumThreads(int(args.cv_threads))

@@ -35,6 +35,8 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from machine_line import machine_line  # noqa: E402
 
 from dynarray_ros.core.array_config import default_array_file, load_array_config  # noqa: E402
 from dynarray_ros.simulation.simulation_scenario import (default_scenario_file, load_scenario,  # noqa: E402
@@ -81,6 +83,7 @@ def main(argv=None):
     ap.add_argument('--no-vision', action='store_true', help='skip the mic_localizer core')
     ap.add_argument('--no-fusion', action='store_true', help='skip the fusion core')
     args = ap.parse_args(argv)
+    print(machine_line())
 
     cfg = load_array_config(str(default_array_file()))
     sc = load_scenario(default_scenario_file(), cfg)

@@ -27,6 +27,8 @@ import cv2
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from machine_line import machine_line  # noqa: E402
 
 from dynarray_ros.core.geometry import Transform  # noqa: E402
 from dynarray_ros.simulation.camera_renderer import MarkerPlacement, render_scene, RenderOptions  # noqa: E402
@@ -153,6 +155,7 @@ def main(argv=None):
     ap.add_argument('--quick', action='store_true')
     ap.add_argument('--repeats', type=int, default=5, help='timing repeats per image (median)')
     args = ap.parse_args(argv)
+    print(machine_line())
     photos = photo_images()
     renders = render_images()
     variants = VARIANTS[:3] if args.quick else VARIANTS

@@ -41,6 +41,8 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from machine_line import machine_line  # noqa: E402
 
 from builtin_interfaces.msg import Time  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
@@ -527,6 +529,7 @@ def main(argv=None):
     ap.add_argument('--examples', type=int, default=200, help='examples per target and round')
     ap.add_argument('--seed', type=int, default=None)
     args = ap.parse_args(argv)
+    print(machine_line())
     budget = args.seconds if args.seconds is not None else 60.0 * args.minutes
     start = time.perf_counter()
     rnd = 0

@@ -30,6 +30,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from machine_line import machine_line  # noqa: E402
 from vision_scenes import DICTIONARY, facing_pose, make_detector, realistic_options, true_camera  # noqa: E402
 from dynarray_ros.simulation.camera_renderer import MarkerPlacement, render_scene  # noqa: E402
 from dynarray_ros.vision.marker_quad import side_offsets  # noqa: E402
@@ -108,6 +109,7 @@ def main(argv=None):
                    help="detect on the camera's demosaiced grey image only (no raw mosaic)")
     p.add_argument('--timing', action='store_true', help='CPU time of detect() with and without the mosaic')
     args = p.parse_args(argv)
+    print(machine_line())
     if args.timing:
         t = timing(args.depth)
         print(f'tag at {args.depth} m, one 640x480 image, median CPU time per detect(): '

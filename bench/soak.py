@@ -47,6 +47,8 @@ import time
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from machine_line import machine_line  # noqa: E402
 
 from dynarray_ros.audio.stream_health import AudioStreamMonitor  # noqa: E402
 NODES = ('source_localizer', 'mic_localizer', 'simulator')
@@ -206,6 +208,7 @@ def main(argv=None):
                     help='OPENBLAS/OMP/MKL_NUM_THREADS of the nodes (0: leave the environment as it is); '
                          'three nodes on few cores run faster with one each')
     args = ap.parse_args(argv)
+    print(machine_line())
     if args.blas_threads > 0:
         for var in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS'):
             os.environ[var] = str(args.blas_threads)

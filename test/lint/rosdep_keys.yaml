@@ -83,3 +83,6 @@ not_keys:
   libportaudio2: 'no such key in rosdep/base.yaml: libpopt-dev is followed by libpq-dev'
   portaudio: 'rosdep/base.yaml resolves it to libportaudio-dev on ubuntu, the PortAudio v18 headers that
     no release since trusty ships; apt on noble cannot install it'
+  python3-numba: 'rosdep/python.yaml maps it for debian and for ubuntu bionic and focal only; noble has no
+    entry (and there is no python3-numba-pip key: python3-numba is followed by python3-numpy), so
+    rosdep cannot install it for Jazzy and the package cannot depend on numba'
