@@ -242,6 +242,30 @@ class DelayTablePlan:
         return (conv * self._post).real
 
 
+def evaluate_plans(plans, cross):
+    """
+    Energies of several pairs, each on its own plan: ``[plans[p].evaluate(cross[p]) for p]``, batched.
+
+    ``plans`` list of ``DelayTablePlan``; ``cross`` (n_pairs, n_used) complex.  Pairs whose plans share
+    an FFT length go through one forward and one inverse FFT of all their rows (numpy's FFT of a stack
+    transforms each row as on its own, measured bit for bit in ``test_gcc_phat``), which saves the
+    per-call overhead of the small transforms; returns the list of (n_delays_p,) float arrays.
+    """
+    groups = {}
+    for p, plan in enumerate(plans):
+        groups.setdefault(plan.fft_len, []).append(p)
+    out = [None] * len(plans)
+    for fft_len, rows in groups.items():
+        pre = np.stack([cross[p] * plans[p]._pre for p in rows])
+        a = scipy.fft.fft(pre, n=fft_len, axis=-1)
+        a *= np.stack([plans[p]._kernel_fft for p in rows])
+        conv = scipy.fft.ifft(a, axis=-1)
+        for row, p in enumerate(rows):
+            plan = plans[p]
+            out[p] = (conv[row, :plan.n_delays] * plan._post).real
+    return out
+
+
 def _check_pair_inputs(frames, sample_rate, pairs):
     frames = np.asarray(frames, dtype=float)
     if frames.ndim != 2:

@@ -78,7 +78,7 @@ from scipy.ndimage import maximum_filter1d
 
 from dynarray_ros.acoustics.gcc_phat import (advance_spectra, band_bins, bin_omegas, channel_spectra,
                                              DEFAULT_EPS, DEFAULT_N_DELAYS, DelayTablePlan, direct_energy,
-                                             phat_cross_spectra)
+                                             evaluate_plans, phat_cross_spectra)
 from dynarray_ros.acoustics.stream_inclusion import DEFAULT_MIN_SEPARATION, microphone_pairs
 from dynarray_ros.core.spatial_grid import GridSpec
 from dynarray_ros.core.tunables import check_settings, tunable
@@ -458,15 +458,15 @@ class SpatialLikelihood:
         n_fft = frames.shape[1]
         bins = self._bins(n_fft)
         cross = self._cross_spectra(frames, oriented, bins, latencies)
-        tables = []
-        for p, entry in enumerate(entries):
+        for entry in entries:
             key = (n_fft, entry.max_delay, entry.n_table)
             if entry.plan_key != key:
                 dt = 2.0 * entry.max_delay / (entry.n_table - 1)
                 entry.plan = DelayTablePlan(bins, n_fft, self.sample_rate, -entry.max_delay, dt,
                                             entry.n_table)
                 entry.plan_key = key
-            raw = entry.plan.evaluate(cross[p])
+        tables = []
+        for p, (entry, raw) in enumerate(zip(entries, evaluate_plans([e.plan for e in entries], cross))):
             if weights is not None:
                 raw = (raw * weights[p]).astype(np.float32)
             stacked = _stack_levels(raw, entry.level_step, entry.n_levels)

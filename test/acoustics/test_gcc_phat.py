@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from dynarray_ros.acoustics.gcc_phat import (band_bins, bin_omegas, channel_spectra, delay_table,
-                                             direct_energy, gcc_phat, gcc_phat_pairs, phat_cross_spectra)
+                                             DelayTablePlan, direct_energy, evaluate_plans, gcc_phat,
+                                             gcc_phat_pairs, phat_cross_spectra)
 
 FS = 11025.0
 N = 2048
@@ -124,3 +125,20 @@ def test_phat_beta_keeps_peak_and_normalisation():
         assert np.sum(np.abs(cross)) == pytest.approx(1.0)
         assert np.all(np.abs(e) <= 1.0 + 1e-9)
         assert abs(table[np.argmax(e)] * FS - 4.4) <= (table[1] - table[0]) * FS
+
+
+def test_evaluate_plans_matches_each_plan_bit_for_bit():
+    """Plans sharing an FFT length are batched; every pair's energies keep the bits of its own plan."""
+    rng = np.random.default_rng(31)
+    n_fft, fs = 2048, 11025.0
+    bins = band_bins(n_fft, fs)
+    # three tables of one FFT length (different delay ranges) and two of other lengths
+    layouts = [(0.3 / 343.0, 2000), (2.0 / 343.0, 2000), (3.1 / 343.0, 2000), (4.4 / 343.0, 2224),
+               (6.0 / 343.0, 3857)]
+    plans = [DelayTablePlan(bins, n_fft, fs, -d, 2 * d / (n - 1), n) for d, n in layouts]
+    assert len({p.fft_len for p in plans}) == 3
+    cross = rng.normal(size=(len(plans), bins.size)) + 1j * rng.normal(size=(len(plans), bins.size))
+    batched = evaluate_plans(plans, cross)
+    for plan, row, got in zip(plans, cross, batched):
+        assert got.shape == (plan.n_delays,)
+        assert got.tobytes() == plan.evaluate(row).tobytes()
