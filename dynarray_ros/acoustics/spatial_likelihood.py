@@ -17,11 +17,11 @@ entries, so nearest-entry lookup is off by at most ``1 / (2 * table_oversampling
 samples by default): at that point nearest and interpolated values coincide to well below the
 GCC-PHAT noise (``bench/bench_core.py`` prints the measured difference from the exact per-cell sum).
 
-The gather is ``numpy.take`` per pair into a float32 running sum.  With ``gather_threads`` > 1 the
-cells are split into that many contiguous ranges gathered at once on a thread pool (numpy releases
-the GIL in ``take`` and ``add``); every cell still sums its pairs in the same order, so the
-likelihood is bit for bit the one-thread result.  One thread is the default: the nodes share a small
-robot computer, and a second thread only helps when a core is idle.
+The gather of all pairs is one sparse matrix-vector product (``likelihood_gather``): a compiled loop
+over each cell's pairs in order, the same float32 sums as one ``numpy.take`` per pair, about twice as
+fast.  With ``gather_threads`` > 1 its rows are split between that many threads (same result).  One
+thread is the default: the nodes share a small robot computer, and a second thread only helps when a
+core is idle.
 
 Cells are volumes, not points: the GCC-PHAT peak is about one sample wide (3 cm of path at
 11025 Hz) while the delay inside a 0.1 m cell varies by up to 0.5 ms, so sampling only the cell
@@ -67,11 +67,9 @@ evaluates -- holds the corrected delays.
 """
 
 from collections import OrderedDict
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 import time
 from typing import ClassVar, Optional, Tuple
-import weakref
 
 import numpy as np
 from scipy.ndimage import maximum_filter1d
@@ -79,6 +77,7 @@ from scipy.ndimage import maximum_filter1d
 from dynarray_ros.acoustics.gcc_phat import (advance_spectra, band_bins, bin_omegas, channel_spectra,
                                              DEFAULT_EPS, DEFAULT_N_DELAYS, DelayTablePlan, direct_energy,
                                              evaluate_plans, phat_cross_spectra)
+from dynarray_ros.acoustics.likelihood_gather import LikelihoodGather
 from dynarray_ros.acoustics.stream_inclusion import DEFAULT_MIN_SEPARATION, microphone_pairs
 from dynarray_ros.core.spatial_grid import GridSpec
 from dynarray_ros.core.tunables import check_settings, tunable
@@ -87,8 +86,6 @@ from dynarray_ros.core.tunables import check_settings, tunable
 _UINT16_ENTRIES = 65535
 # cells per slab of x planes in a lookup build: the slab's float32 temporaries stay in cache (128 kB each)
 _SLAB_CELLS = 32768
-# a gather thread gets at least this many cells: below it the hand-over costs more than it saves
-_MIN_THREAD_CELLS = 16384
 # distances below this (m) are clamped when forming unit vectors (a microphone at a cell centre)
 _MIN_UNIT_DISTANCE = 1e-6
 WINDOWS = ('hann', 'hamming', 'blackman', 'boxcar')
@@ -217,8 +214,7 @@ class SpatialLikelihood:
         self.last_pair_tables = []
         self._lookups = OrderedDict()
         self._bins_cache = {}
-        self._buf = None
-        self._pool = None
+        self._gather = LikelihoodGather(grid.n_cells, settings.gather_threads)
 
     # geometry ------------------------------------------------------------------------------------------
 
@@ -379,7 +375,7 @@ class SpatialLikelihood:
 
     def cache_bytes(self):
         """Bytes held by the cached lookups."""
-        return int(sum(e.index.nbytes for e in self._lookups.values()))
+        return int(sum(e.index.nbytes for e in self._lookups.values())) + self._gather.nbytes()
 
     # per-packet ----------------------------------------------------------------------------------------
 
@@ -511,34 +507,14 @@ class SpatialLikelihood:
             if out.shape != (n_cells,) or out.dtype != np.float32:
                 raise ValueError(f'out must be a float32 array of shape ({n_cells},)')
             acc = out
-        if self._buf is None:
-            # reused between packets: a fresh multi-MB array would page-fault on every packet
-            self._buf = np.empty(n_cells, dtype=np.float32)
-        buf = self._buf
         # level 0 of each pair (its weighted GCC-PHAT energy on the table), for callers that evaluate
         # further delays of the same packet (``SourceLocalizer``'s floor-reflection check)
         self.last_pair_tables = [(e, t[:e.n_table]) for e, t in zip(entries, tables)]
-        self._gather(tables, [e.index for e in entries], acc, buf)
+        self._gather.use([e.index for e in entries], [t.size for t in tables])
+        self._gather(tables, acc)
         t3 = time.perf_counter()
         self.last_timing = {'lookup_s': t1 - t0, 'gcc_s': t2 - t1, 'gather_s': t3 - t2}
         return acc
-
-    def _gather(self, tables, indices, acc, buf):
-        """``acc[i] = sum_p tables[p][indices[p][i]]``, pairs in order, over ``gather_threads`` ranges."""
-        threads = min(self.settings.gather_threads, max(1, acc.size // _MIN_THREAD_CELLS))
-        if threads == 1:
-            _gather_range(tables, indices, acc, buf, 0, acc.size)
-            return
-        if self._pool is None:
-            # the thread count is fixed per instance (frozen settings, fixed grid): one pool, freed with it
-            self._pool = ThreadPoolExecutor(threads - 1, thread_name_prefix='likelihood_gather')
-            weakref.finalize(self, self._pool.shutdown, wait=False)
-        edges = np.linspace(0, acc.size, threads + 1).astype(int)
-        others = [self._pool.submit(_gather_range, tables, indices, acc, buf, edges[k], edges[k + 1])
-                  for k in range(1, threads)]
-        _gather_range(tables, indices, acc, buf, edges[0], edges[1])
-        for job in others:
-            job.result()
 
     def compute_direct(self, frames, mic_ids, positions, position_sigmas=None, pairs=None, cells=None):
         """
@@ -563,15 +539,6 @@ class SpatialLikelihood:
                    - np.linalg.norm(centers - positions[a], axis=1)) / self.speed_of_sound
             out += weights[p] * direct_energy(cross[p], omegas, tau)
         return out
-
-
-def _gather_range(tables, indices, acc, buf, start, stop):
-    """Cells ``start:stop`` of ``acc`` (float32): the sum of ``tables[p][indices[p]]``, pairs in order."""
-    out, part = acc[start:stop], buf[start:stop]
-    np.take(tables[0], indices[0][start:stop], out=out)
-    for table, index in zip(tables[1:], indices[1:]):
-        np.take(table, index[start:stop], out=part)
-        np.add(out, part, out=out)
 
 
 def _stack_levels(raw, step, n_levels):

@@ -177,12 +177,13 @@ class GridSpec:
         flat[~ok] = -1
         return flat[0] if single else flat
 
-    def memory_bytes(self, n_pairs, lookup_itemsize=2):
+    def memory_bytes(self, n_pairs, lookup_itemsize=10):
         """
         Estimated peak memory (bytes, int) of localising on this grid with ``n_pairs`` microphone pairs.
 
         Counts the cached per-pair cell -> delay-table lookups (``lookup_itemsize`` bytes per cell and
-        pair: 2 for the uint16 indices ``SpatialLikelihood`` uses), the per-cell likelihood,
+        pair: 10 for ``SpatialLikelihood``: its uint16 indices and their int32 column and float32 entry in
+        the gather matrix of ``likelihood_gather``), the per-cell likelihood,
         log-odds and scratch arrays, and the bounded transient of a lookup rebuild.  Call it before
         constructing a localiser to refuse a grid too large for memory.
         """

@@ -216,9 +216,8 @@ def test_threaded_gather_is_bit_identical(threads):
     one = SpatialLikelihood(grid, FS, C).compute(frames, IDS, MICS)
     several = SpatialLikelihood(grid, FS, C, LikelihoodSettings(gather_threads=threads))
     out = several.compute(frames, IDS, MICS)
-    assert several._pool is not None and several._pool._max_workers == threads - 1
+    assert several._gather.threads == threads
     assert out.tobytes() == one.tobytes()
-    # the pool is kept between packets
-    pool = several._pool
+    # the next packet reuses the matrix
     np.testing.assert_array_equal(several.compute(frames, IDS, MICS), one)
-    assert several._pool is pool
+    assert several._gather.n_rebuilds == 1

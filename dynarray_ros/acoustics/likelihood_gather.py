@@ -1,0 +1,127 @@
+# Copyright 2026 dynarray_ros developers
+# Licensed under the Apache License, Version 2.0
+"""
+The likelihood gather as one sparse matrix-vector product: each cell's sum of its pairs' table entries.
+
+``SpatialLikelihood`` caches, for every pair, the index of each cell's entry in the pair's stacked
+delay table.  The likelihood of a packet is ``L[i] = sum_p T_p[index_p[i]]``.  Written as ``L = A x``
+with ``x`` the pairs' tables laid end to end (pair ``p`` at ``p * stride``) and ``A`` a CSR matrix with
+one 1 per cell and pair at column ``p * stride + index_p[i]``, the whole gather is one compiled loop over
+the matrix (scipy's ``csr_matvec``) instead of one numpy ``take`` and one ``add`` per pair.  numpy spends
+most of a ``take`` on per-element work, not memory; the CSR loop measured 2.3x faster on 28 pairs x
+864 000 cells (``bench/bench_core.py`` prints both against the same run's references).
+
+Same bits: a CSR row sums ``data * x[col]`` in column order starting from 0, and the columns of a row run
+through the pairs in order, so with ``data = 1`` (exact products) and ``0 + a = a`` each cell adds the
+same float32 values in the same order as the per-pair loop (``test_likelihood_gather`` checks it).
+
+Memory: 8 bytes per cell and pair (an int32 column and a float32 one) beside the per-pair uint16 indices.
+A pair whose lookup is rebuilt (a moving microphone) rewrites only its own column; a different set of
+pairs, or a table longer than the stride, rebuilds the matrix.  With ``threads`` > 1 the cells are split
+into that many row blocks (made again after a column changes) multiplied at once on a thread pool;
+every row is the same computation, so the result is the same.
+"""
+
+from concurrent.futures import ThreadPoolExecutor
+import weakref
+
+import numpy as np
+import scipy.sparse
+
+# a row block of a threaded product gets at least this many cells: below it the hand-over costs more
+MIN_THREAD_CELLS = 16384
+
+
+class LikelihoodGather:
+    """
+    ``out[i] = sum_p tables[p][index_p[i]]`` for the pairs of the last ``use`` call, as ``A @ x``.
+
+    Parameters
+    ----------
+    n_cells : int
+        Cells of the grid (rows of the matrix).
+    threads : int
+        Row blocks multiplied at once (1: the calling thread only).
+
+    """
+
+    def __init__(self, n_cells, threads=1):
+        self.n_cells = int(n_cells)
+        self.threads = max(1, min(int(threads), self.n_cells // MIN_THREAD_CELLS))
+        self.n_rebuilds = 0
+        self._indices = []         # the per-pair index arrays the columns were written from
+        self._stride = 0
+        self._matrix = None
+        self._blocks = []
+        self._edges = None
+        self._x = None
+        self._pool = None
+
+    def nbytes(self):
+        """Bytes held by the matrix and the table vector."""
+        if self._matrix is None:
+            return 0
+        m = self._matrix
+        return int(m.data.nbytes + m.indices.nbytes + m.indptr.nbytes + self._x.nbytes)
+
+    def use(self, indices, sizes):
+        """
+        Point the matrix at these pairs: ``indices`` (n_cells,) int arrays, ``sizes`` their tables' lengths.
+
+        Columns whose index array is the one already written are kept (same object: the cache did not
+        rebuild that pair); the others are rewritten; a new pair count or a longer table rebuilds all.
+        """
+        stride = int(max(sizes))
+        if (self._matrix is None or len(indices) != len(self._indices) or stride > self._stride):
+            self._allocate(len(indices), stride)
+        columns = self._matrix.indices.reshape(self.n_cells, len(indices))
+        changed = False
+        for p, index in enumerate(indices):
+            if self._indices[p] is not index:
+                np.add(index, np.int32(p * self._stride), out=columns[:, p], dtype=np.int32)
+                self._indices[p] = index
+                changed = True
+        if changed and self.threads > 1:
+            self._blocks = self._row_blocks()
+
+    def _allocate(self, n_pairs, stride):
+        n, nnz = self.n_cells, self.n_cells * n_pairs
+        # int32 columns: n_pairs * stride stays far below 2**31 (stride <= a few 1e5 entries)
+        indptr = np.arange(0, nnz + 1, n_pairs, dtype=np.int32)
+        matrix = scipy.sparse.csr_matrix((np.ones(nnz, dtype=np.float32), np.zeros(nnz, dtype=np.int32),
+                                          indptr), shape=(n, n_pairs * stride), copy=False)
+        matrix.has_sorted_indices = True     # columns increase with the pair within each row
+        self._matrix, self._stride = matrix, stride
+        self._x = np.zeros(n_pairs * stride, dtype=np.float32)
+        self._indices = [None] * n_pairs
+        self._blocks = [matrix]
+        self.n_rebuilds += 1
+
+    def _row_blocks(self):
+        """The matrix cut into ``threads`` row blocks, built from its current arrays."""
+        m = self._matrix
+        n_pairs = len(self._indices)
+        edges = np.linspace(0, self.n_cells, self.threads + 1).astype(int)
+        self._edges = edges
+        # scipy may copy the arrays it is given, so the blocks are made after every column change
+        return [scipy.sparse.csr_matrix((m.data[a * n_pairs:b * n_pairs], m.indices[a * n_pairs:b * n_pairs],
+                                         m.indptr[a:b + 1] - m.indptr[a]), shape=(b - a, m.shape[1]))
+                for a, b in zip(edges[:-1], edges[1:])]
+
+    def __call__(self, tables, out):
+        """Write the gather of ``tables`` (float32, one per pair of ``use``) into ``out`` (n_cells,)."""
+        x, stride = self._x, self._stride
+        for p, table in enumerate(tables):
+            x[p * stride:p * stride + table.size] = table
+        if len(self._blocks) == 1:
+            np.copyto(out, self._matrix @ x)
+            return out
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(len(self._blocks) - 1, thread_name_prefix='likelihood_gather')
+            weakref.finalize(self, self._pool.shutdown, wait=False)
+        jobs = [self._pool.submit(block.dot, x) for block in self._blocks[1:]]
+        e = self._edges
+        np.copyto(out[e[0]:e[1]], self._blocks[0] @ x)
+        for k, job in enumerate(jobs, start=1):
+            np.copyto(out[e[k]:e[k + 1]], job.result())
+        return out
