@@ -204,8 +204,10 @@ def print_timing(one, several, refs, targets):
               f'({t["gather"] / numpy_ms:.2f}x numpy gather, {t["gather"] / read_ms:.1f}x read once), '
               f'evidence update {t["update"]:.2f} ms')
     best = min(float(np.median(one['wall'])), float(np.median(several['wall'])))
-    print(f'targets: <= {ms_target:g} ms: {met(best, ms_target)} ({best:.2f} ms); <= {ratio_target:g}x numpy '
-          f'gather: {met(best / numpy_ms, ratio_target)} ({best / numpy_ms:.2f}x)'
+    cpu_ratio = float(np.median(one['cpu'])) / numpy_cpu
+    print(f'targets: <= {ms_target:g} ms: {met(best, ms_target)} ({best:.2f} ms wall); <= {ratio_target:g}x '
+          f'numpy gather: by wall {met(best / numpy_ms, ratio_target)} ({best / numpy_ms:.2f}x), by CPU (one '
+          f'thread) {met(cpu_ratio, ratio_target)} ({cpu_ratio:.2f}x)'
           + (f'; evidence update <= {update_target:g} ms: {met(one["update"], update_target)} '
              f'({one["update"]:.2f} ms)' if update_target else ''))
     return best
