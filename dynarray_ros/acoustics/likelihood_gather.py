@@ -16,10 +16,16 @@ through the pairs in order, so with ``data = 1`` (exact products) and ``0 + a = 
 same float32 values in the same order as the per-pair loop (``test_likelihood_gather`` checks it).
 
 Memory: 8 bytes per cell and pair (an int32 column and a float32 one) beside the per-pair uint16 indices.
-A pair whose lookup is rebuilt (a moving microphone) rewrites only its own column; a different set of
-pairs, or a table longer than the stride, rebuilds the matrix.  With ``threads`` > 1 the cells are split
-into that many row blocks (made again after a column changes) multiplied at once on a thread pool;
-every row is the same computation, so the result is the same.
+Moving microphones: writing a pair's column touches one int32 in every row of the matrix (a strided
+write, 16 ms per pair for 864 000 cells on a loaded 2-core machine), more than the per-pair gather of
+one packet.  So the matrix holds the lookups of the last set that stayed unchanged for two packets:
+while a pair's lookup is new (rebuilt for this packet), the packet is gathered pair by pair (``take``
+and ``add``, the same bits), and the columns are written when the same lookups come a second time.  A
+driving robot, whose microphones' pairs are rebuilt every packet, stays on the per-pair gather; once it
+stands, the second packet writes the changed columns and the matrix takes over.  ``last_path`` says
+which way the last packet went.  A new number of pairs, or a table longer than the stride, allocates
+the matrix afresh.  With ``threads`` > 1 the matrix's cells are split into that many row blocks
+multiplied at once on a thread pool; every row is the same computation, so the result is the same.
 """
 
 from concurrent.futures import ThreadPoolExecutor
@@ -49,7 +55,11 @@ class LikelihoodGather:
         self.n_cells = int(n_cells)
         self.threads = max(1, min(int(threads), self.n_cells // MIN_THREAD_CELLS))
         self.n_rebuilds = 0
-        self._indices = []         # the per-pair index arrays the columns were written from
+        self._written = []         # the per-pair index arrays the columns were written from
+        self._previous = []        # the index arrays of the last call
+        self._pairwise = False
+        self._buf = None
+        self.last_path = None
         self._stride = 0
         self._matrix = None
         self._blocks = []
@@ -66,22 +76,31 @@ class LikelihoodGather:
 
     def use(self, indices, sizes):
         """
-        Point the matrix at these pairs: ``indices`` (n_cells,) int arrays, ``sizes`` their tables' lengths.
+        Gather these pairs next: ``indices`` (n_cells,) int arrays, ``sizes`` their tables' lengths.
 
-        Columns whose index array is the one already written are kept (same object: the cache did not
-        rebuild that pair); the others are rewritten; a new pair count or a longer table rebuilds all.
+        Index arrays are compared by identity (the lookup cache makes a new array when it rebuilds a
+        pair).  The matrix is used when every column holds its pair's array; columns that differ are
+        written when the same arrays were also given the call before (module docstring), else this
+        packet is gathered pair by pair.
         """
+        indices = list(indices)
         stride = int(max(sizes))
-        if (self._matrix is None or len(indices) != len(self._indices) or stride > self._stride):
+        if self._matrix is None or len(indices) != len(self._written) or stride > self._stride:
             self._allocate(len(indices), stride)
+        stale = [p for p, index in enumerate(indices) if self._written[p] is not index]
+        stable = len(indices) == len(self._previous) and all(a is b for a, b in zip(indices, self._previous))
+        self._previous = indices
+        if stale and stable:
+            self._write_columns(indices, stale)
+            stale = []
+        self._pairwise = bool(stale)
+
+    def _write_columns(self, indices, stale):
         columns = self._matrix.indices.reshape(self.n_cells, len(indices))
-        changed = False
-        for p, index in enumerate(indices):
-            if self._indices[p] is not index:
-                np.add(index, np.int32(p * self._stride), out=columns[:, p], dtype=np.int32)
-                self._indices[p] = index
-                changed = True
-        if changed and self.threads > 1:
+        for p in stale:
+            np.add(indices[p], np.int32(p * self._stride), out=columns[:, p], dtype=np.int32)
+            self._written[p] = indices[p]
+        if self.threads > 1:
             self._blocks = self._row_blocks()
 
     def _allocate(self, n_pairs, stride):
@@ -93,14 +112,14 @@ class LikelihoodGather:
         matrix.has_sorted_indices = True     # columns increase with the pair within each row
         self._matrix, self._stride = matrix, stride
         self._x = np.zeros(n_pairs * stride, dtype=np.float32)
-        self._indices = [None] * n_pairs
+        self._written = [None] * n_pairs
         self._blocks = [matrix]
         self.n_rebuilds += 1
 
     def _row_blocks(self):
         """The matrix cut into ``threads`` row blocks, built from its current arrays."""
         m = self._matrix
-        n_pairs = len(self._indices)
+        n_pairs = len(self._written)
         edges = np.linspace(0, self.n_cells, self.threads + 1).astype(int)
         self._edges = edges
         # scipy may copy the arrays it is given, so the blocks are made after every column change
@@ -110,6 +129,10 @@ class LikelihoodGather:
 
     def __call__(self, tables, out):
         """Write the gather of ``tables`` (float32, one per pair of ``use``) into ``out`` (n_cells,)."""
+        if self._pairwise:
+            self.last_path = 'pairs'
+            return self._pair_by_pair(tables, out)
+        self.last_path = 'matrix'
         x, stride = self._x, self._stride
         for p, table in enumerate(tables):
             x[p * stride:p * stride + table.size] = table
@@ -124,4 +147,15 @@ class LikelihoodGather:
         np.copyto(out[e[0]:e[1]], self._blocks[0] @ x)
         for k, job in enumerate(jobs, start=1):
             np.copyto(out[e[k]:e[k + 1]], job.result())
+        return out
+
+    def _pair_by_pair(self, tables, out):
+        """``take`` of each pair's table into ``out``, added pair by pair (the same sums as the matrix)."""
+        if self._buf is None:
+            # reused between packets: a fresh multi-MB array would page-fault on every packet
+            self._buf = np.empty(self.n_cells, dtype=np.float32)
+        np.take(tables[0], self._previous[0], out=out)
+        for table, index in zip(tables[1:], self._previous[1:]):
+            np.take(table, index, out=self._buf)
+            np.add(out, self._buf, out=out)
         return out

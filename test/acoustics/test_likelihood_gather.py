@@ -24,45 +24,48 @@ def _reference(tables, indices):
     return acc
 
 
+def _packet(gather, tables, indices):
+    out = np.empty(N_CELLS, dtype=np.float32)
+    gather.use(indices, [t.size for t in tables])
+    assert gather(tables, out) is out
+    assert out.tobytes() == _reference(tables, indices).tobytes()
+    return gather.last_path
+
+
 @pytest.mark.parametrize('threads', [1, 2, 3])
 def test_gather_has_the_bits_of_the_per_pair_loop(threads):
     rng = np.random.default_rng(1)
     tables, indices = _pairs(rng, [2000, 32000, 2224, 65535, 40])
     gather = LikelihoodGather(N_CELLS, threads)
     assert gather.threads == threads
-    gather.use(indices, [t.size for t in tables])
-    out = np.empty(N_CELLS, dtype=np.float32)
-    assert gather(tables, out) is out
-    assert out.tobytes() == _reference(tables, indices).tobytes()
-    # the next packet: new table values, same lookups, no rebuild
-    tables = [rng.normal(size=t.size).astype(np.float32) for t in tables]
-    gather.use(indices, [t.size for t in tables])
-    assert gather(tables, out).tobytes() == _reference(tables, indices).tobytes()
+    # new lookups: pair by pair; the same lookups again: the columns are written and the matrix used
+    assert _packet(gather, tables, indices) == 'pairs'
+    for _ in range(2):
+        tables = [rng.normal(size=t.size).astype(np.float32) for t in tables]
+        assert _packet(gather, tables, indices) == 'matrix'
     assert gather.n_rebuilds == 1
 
 
-def test_rebuilt_pair_rewrites_its_column_and_new_sets_rebuild():
+def test_rebuilt_pair_waits_for_a_second_packet_and_new_sets_rebuild():
     rng = np.random.default_rng(2)
     tables, indices = _pairs(rng, [3000, 3000, 2500])
     gather = LikelihoodGather(N_CELLS, threads=2)
-    out = np.empty(N_CELLS, dtype=np.float32)
-    gather.use(indices, [t.size for t in tables])
-    gather(tables, out)
-    # pair 1 rebuilt (a new index array, a shorter table): only its column changes, in every row block
-    indices[1] = rng.integers(0, 1800, N_CELLS).astype(np.uint16)
-    tables[1] = rng.normal(size=1800).astype(np.float32)
-    gather.use(indices, [t.size for t in tables])
+    assert [_packet(gather, tables, indices) for _ in range(2)] == ['pairs', 'matrix']
+    # pair 1 rebuilt (a new index array, a shorter table) in two packets running: a moving microphone
+    for _ in range(2):
+        indices[1] = rng.integers(0, 1800, N_CELLS).astype(np.uint16)
+        tables[1] = rng.normal(size=1800).astype(np.float32)
+        assert _packet(gather, tables, indices) == 'pairs'
+    # it stays: its column is written, in every row block
+    assert _packet(gather, tables, indices) == 'matrix'
     assert gather.n_rebuilds == 1
-    assert gather(tables, out).tobytes() == _reference(tables, indices).tobytes()
-    # a longer table than the stride, then another number of pairs: the matrix is rebuilt
+    # a longer table than the stride, then another number of pairs: the matrix is allocated afresh
     indices[0] = rng.integers(0, 9000, N_CELLS).astype(np.uint32)
     tables[0] = rng.normal(size=9000).astype(np.float32)
-    gather.use(indices, [t.size for t in tables])
+    assert [_packet(gather, tables, indices) for _ in range(2)] == ['pairs', 'matrix']
     assert gather.n_rebuilds == 2
-    assert gather(tables, out).tobytes() == _reference(tables, indices).tobytes()
-    gather.use(indices[:2], [t.size for t in tables[:2]])
+    assert [_packet(gather, tables[:2], indices[:2]) for _ in range(2)] == ['pairs', 'matrix']
     assert gather.n_rebuilds == 3
-    assert gather(tables[:2], out).tobytes() == _reference(tables[:2], indices[:2]).tobytes()
     assert gather.nbytes() >= N_CELLS * 2 * 8
 
 
