@@ -117,7 +117,7 @@ class LikelihoodGather:
         self.n_rebuilds += 1
 
     def _row_blocks(self):
-        """The matrix cut into ``threads`` row blocks, built from its current arrays."""
+        """Cut the matrix into ``threads`` row blocks, built from its current arrays."""
         m = self._matrix
         n_pairs = len(self._written)
         edges = np.linspace(0, self.n_cells, self.threads + 1).astype(int)

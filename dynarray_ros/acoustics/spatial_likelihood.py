@@ -374,7 +374,7 @@ class SpatialLikelihood:
         return list(self._lookups.keys())
 
     def cache_bytes(self):
-        """Bytes held by the cached lookups."""
+        """Bytes held by the cached lookups and the gather matrix built from them."""
         return int(sum(e.index.nbytes for e in self._lookups.values())) + self._gather.nbytes()
 
     # per-packet ----------------------------------------------------------------------------------------
