@@ -16,16 +16,18 @@ through the pairs in order, so with ``data = 1`` (exact products) and ``0 + a = 
 same float32 values in the same order as the per-pair loop (``test_likelihood_gather`` checks it).
 
 Memory: 8 bytes per cell and pair (an int32 column and a float32 one) beside the per-pair uint16 indices.
-Moving microphones: writing a pair's column touches one int32 in every row of the matrix (a strided
-write, 16 ms per pair for 864 000 cells on a loaded 2-core machine), more than the per-pair gather of
-one packet.  So the matrix holds the lookups of the last set that stayed unchanged for two packets:
-while a pair's lookup is new (rebuilt for this packet), the packet is gathered pair by pair (``take``
-and ``add``, the same bits), and the columns are written when the same lookups come a second time.  A
-driving robot, whose microphones' pairs are rebuilt every packet, stays on the per-pair gather; once it
-stands, the second packet writes the changed columns and the matrix takes over.  ``last_path`` says
-which way the last packet went.  A new number of pairs, or a table longer than the stride, allocates
-the matrix afresh.  With ``threads`` > 1 the matrix's cells are split into that many row blocks
-multiplied at once on a thread pool; every row is the same computation, so the result is the same.
+Moving microphones: a pair's column holds one int32 in every row of the matrix, so rewriting it is a
+strided write; even copied a block of cells at a time, 13 pairs' columns of 864 000 cells take about
+25 ms here, which a driving robot would pay on every packet.  So the matrix holds the lookups of the
+last set that stayed unchanged for two packets: while a pair's lookup is new (rebuilt for this packet),
+the packet is gathered pair by pair (``take`` and ``add``, the same bits), and the columns are written
+when the same lookups come a second time.  A driving robot, whose microphones' pairs are rebuilt every
+packet, stays on the per-pair gather; once it stands, the second packet writes the changed columns and
+the matrix takes over.  ``last_path`` says which way the last packet went.  A new number of pairs, or a
+table longer than the stride, allocates the matrix afresh (its first filling also faults its pages in:
+about 1 s for 28 pairs x 864 000 cells on a loaded machine, once).  With ``threads`` > 1 the matrix's
+cells are split into that many row blocks multiplied at once on a thread pool; every row is the same
+computation, so the result is the same.
 """
 
 from concurrent.futures import ThreadPoolExecutor
@@ -36,6 +38,8 @@ import scipy.sparse
 
 # a row block of a threaded product gets at least this many cells: below it the hand-over costs more
 MIN_THREAD_CELLS = 16384
+# cells per block when columns are copied into the matrix: the block's rows stay in cache meanwhile
+_TRANSPOSE_CELLS = 8192
 
 
 class LikelihoodGather:
@@ -97,9 +101,21 @@ class LikelihoodGather:
 
     def _write_columns(self, indices, stale):
         columns = self._matrix.indices.reshape(self.n_cells, len(indices))
-        for p in stale:
-            np.add(indices[p], np.int32(p * self._stride), out=columns[:, p], dtype=np.int32)
+        # the stale columns as contiguous rows first, then copied into the matrix a block of cells at a
+        # time: a column written on its own is a strided write through every row, several times slower
+        rows = np.empty((len(stale), self.n_cells), dtype=np.int32)
+        for k, p in enumerate(stale):
+            np.add(indices[p], np.int32(p * self._stride), out=rows[k], dtype=np.int32)
             self._written[p] = indices[p]
+        k = 0
+        while k < len(stale):
+            run = 1                                # stale[k:k + run] are consecutive pairs
+            while k + run < len(stale) and stale[k + run] == stale[k] + run:
+                run += 1
+            lo = stale[k]
+            for a in range(0, self.n_cells, _TRANSPOSE_CELLS):
+                columns[a:a + _TRANSPOSE_CELLS, lo:lo + run] = rows[k:k + run, a:a + _TRANSPOSE_CELLS].T
+            k += run
         if self.threads > 1:
             self._blocks = self._row_blocks()
 

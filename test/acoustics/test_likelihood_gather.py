@@ -58,6 +58,10 @@ def test_rebuilt_pair_waits_for_a_second_packet_and_new_sets_rebuild():
         assert _packet(gather, tables, indices) == 'pairs'
     # it stays: its column is written, in every row block
     assert _packet(gather, tables, indices) == 'matrix'
+    # two pairs apart rebuilt at once (two runs of columns), then staying
+    for p in (0, 2):
+        indices[p] = rng.integers(0, tables[p].size, N_CELLS).astype(np.uint16)
+    assert [_packet(gather, tables, indices) for _ in range(3)] == ['pairs', 'matrix', 'matrix']
     assert gather.n_rebuilds == 1
     # a longer table than the stride, then another number of pairs: the matrix is allocated afresh
     indices[0] = rng.integers(0, 9000, N_CELLS).astype(np.uint32)
