@@ -101,21 +101,26 @@ class LikelihoodGather:
 
     def _write_columns(self, indices, stale):
         columns = self._matrix.indices.reshape(self.n_cells, len(indices))
-        # the stale columns as contiguous rows first, then copied into the matrix a block of cells at a
-        # time: a column written on its own is a strided write through every row, several times slower
-        rows = np.empty((len(stale), self.n_cells), dtype=np.int32)
-        for k, p in enumerate(stale):
-            np.add(indices[p], np.int32(p * self._stride), out=rows[k], dtype=np.int32)
-            self._written[p] = indices[p]
-        k = 0
+        # a block of cells at a time: the stale columns' values as contiguous rows, then copied in
+        # transposed (a column written on its own is a strided write through every row, several times
+        # slower); the block keeps the transient small
+        runs, k = [], 0
         while k < len(stale):
             run = 1                                # stale[k:k + run] are consecutive pairs
             while k + run < len(stale) and stale[k + run] == stale[k] + run:
                 run += 1
-            lo = stale[k]
-            for a in range(0, self.n_cells, _TRANSPOSE_CELLS):
-                columns[a:a + _TRANSPOSE_CELLS, lo:lo + run] = rows[k:k + run, a:a + _TRANSPOSE_CELLS].T
+            runs.append((k, run, stale[k]))
             k += run
+        offsets = [np.int32(p * self._stride) for p in stale]
+        rows = np.empty((len(stale), _TRANSPOSE_CELLS), dtype=np.int32)
+        for a in range(0, self.n_cells, _TRANSPOSE_CELLS):
+            b = min(self.n_cells, a + _TRANSPOSE_CELLS)
+            for k, p in enumerate(stale):
+                np.add(indices[p][a:b], offsets[k], out=rows[k, :b - a], dtype=np.int32)
+            for k, run, lo in runs:
+                columns[a:b, lo:lo + run] = rows[k:k + run, :b - a].T
+        for p in stale:
+            self._written[p] = indices[p]
         if self.threads > 1:
             self._blocks = self._row_blocks()
 
