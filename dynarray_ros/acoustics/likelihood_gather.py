@@ -25,7 +25,7 @@ when the same lookups come a second time.  A driving robot, whose microphones' p
 packet, stays on the per-pair gather; once it stands, the second packet writes the changed columns and
 the matrix takes over.  ``last_path`` says which way the last packet went.  A new number of pairs, or a
 table longer than the stride, allocates the matrix afresh (its first filling also faults its pages in:
-about 1 s for 28 pairs x 864 000 cells on a loaded machine, once).  With ``threads`` > 1 the matrix's
+about 0.4 s for 28 pairs x 864 000 cells on a loaded machine, once).  With ``threads`` > 1 the matrix's
 cells are split into that many row blocks multiplied at once on a thread pool; every row is the same
 computation, so the result is the same.
 """
