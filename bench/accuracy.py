@@ -35,6 +35,8 @@ import time
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from machine_line import machine_line  # noqa: E402
 
 from dynarray_ros.evaluation import scenes  # noqa: E402
 
@@ -79,6 +81,7 @@ def main(argv=None):
                     help="the floor's pressure reflection coefficient (default: the walls'; 0.5: a carpet); "
                          "with --room pra also a pyroomacoustics material name, e.g. carpet_cotton")
     args = ap.parse_args(argv)
+    print(machine_line())
     record = _recorder(args.room, args.floor_reflection)
     conditions = [c for c in args.conditions.split(',') if c]
     bad = set(conditions) - set(CONDITIONS)

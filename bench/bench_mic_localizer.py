@@ -64,6 +64,8 @@ REPO = Path(__file__).resolve().parents[1]
 # ``--repo DIR`` imports dynarray_ros from another tree (the baseline of --baseline-rev); inputs stay REPO's
 CODE = Path(sys.argv[sys.argv.index('--repo') + 1]) if '--repo' in sys.argv[:-1] else REPO
 sys.path.insert(0, str(CODE))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from machine_line import machine_line  # noqa: E402
 
 
 def _module(*names):
@@ -132,23 +134,6 @@ def render_stream(n_images, fps, start_s):
         pose = world.base_transform()
         frames.append((world.render_image(pose).gray.copy(), t, pose.as_matrix()))
     return frames
-
-
-def machine_line():
-    """CPU model, core count and the 1-minute load average of this machine, one line."""
-    model = 'unknown CPU'
-    try:
-        for line in Path('/proc/cpuinfo').read_text().splitlines():
-            if line.startswith('model name'):
-                model = line.split(':', 1)[1].strip()
-                break
-    except OSError:
-        pass
-    try:
-        load = '%.2f' % os.getloadavg()[0]
-    except OSError:
-        load = 'unknown'
-    return f'machine: {model}, {os.cpu_count()} cores, load average (1 min) {load}'
 
 
 class OpenCVReference:
@@ -338,6 +323,7 @@ def main(argv=None):
     ap.add_argument('--repo', metavar='DIR', help=argparse.SUPPRESS)
     ap.add_argument('--json', metavar='PATH', help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    print(machine_line())
     if args.cv_threads is not None:
         import cv2
         cv2.setNumThreads(int(args.cv_threads))

@@ -17,6 +17,12 @@ entries, so nearest-entry lookup is off by at most ``1 / (2 * table_oversampling
 samples by default): at that point nearest and interpolated values coincide to well below the
 GCC-PHAT noise (``bench/bench_core.py`` prints the measured difference from the exact per-cell sum).
 
+The gather of all pairs is one sparse matrix-vector product (``likelihood_gather``): a compiled loop
+over each cell's pairs in order, the same float32 sums as one ``numpy.take`` per pair, about twice as
+fast.  With ``gather_threads`` > 1 its rows are split between that many threads (same result).  One
+thread is the default: the nodes share a small robot computer, and a second thread only helps when a
+core is idle.
+
 Cells are volumes, not points: the GCC-PHAT peak is about one sample wide (3 cm of path at
 11025 Hz) while the delay inside a 0.1 m cell varies by up to 0.5 ms, so sampling only the cell
 centre misses the peak for sources off the centre.  With ``cell_response='max'`` (default) a cell
@@ -78,7 +84,8 @@ from scipy.ndimage import maximum_filter1d
 
 from dynarray_ros.acoustics.gcc_phat import (advance_spectra, band_bins, bin_omegas, channel_spectra,
                                              DEFAULT_EPS, DEFAULT_N_DELAYS, DelayTablePlan, direct_energy,
-                                             phat_cross_spectra)
+                                             evaluate_plans, phat_cross_spectra)
+from dynarray_ros.acoustics.likelihood_gather import LikelihoodGather
 from dynarray_ros.acoustics.stream_inclusion import DEFAULT_MIN_SEPARATION, microphone_pairs
 from dynarray_ros.core.spatial_grid import GridSpec
 from dynarray_ros.core.tunables import check_settings, tunable
@@ -125,6 +132,8 @@ class LikelihoodSettings:
                                                             'degenerate', 'm', lo=0, hi=1)
     max_cached_pairs: int = tunable(64, 'least recently used pair lookups beyond this many are freed',
                                     'pairs', lo=1, hi=100000)
+    gather_threads: int = tunable(1, 'threads gathering the likelihood, each over its own range of cells '
+                                     '(same result; more only help with idle cores)', 'threads', lo=1, hi=64)
 
     def __post_init__(self):
         """Check every field against its declaration, then the relation between the band's edges."""
@@ -217,7 +226,7 @@ class SpatialLikelihood:
         self.last_pair_tables = []
         self._lookups = OrderedDict()
         self._bins_cache = {}
-        self._buf = None
+        self._gather = LikelihoodGather(grid.n_cells, settings.gather_threads)
 
     # geometry ------------------------------------------------------------------------------------------
 
@@ -388,8 +397,8 @@ class SpatialLikelihood:
         return list(self._lookups.keys())
 
     def cache_bytes(self):
-        """Bytes held by the cached lookups."""
-        return int(sum(e.index.nbytes for e in self._lookups.values()))
+        """Bytes held by the cached lookups and the gather matrix built from them."""
+        return int(sum(e.index.nbytes for e in self._lookups.values())) + self._gather.nbytes()
 
     # per-packet ----------------------------------------------------------------------------------------
 
@@ -463,15 +472,15 @@ class SpatialLikelihood:
         n_fft = frames.shape[1]
         bins = self._bins(n_fft)
         cross = self._cross_spectra(frames, oriented, bins, latencies)
-        tables = []
-        for p, entry in enumerate(entries):
+        for entry in entries:
             key = (n_fft, entry.max_delay, entry.n_table)
             if entry.plan_key != key:
                 dt = 2.0 * entry.max_delay / (entry.n_table - 1)
                 entry.plan = DelayTablePlan(bins, n_fft, self.sample_rate, -entry.max_delay, dt,
                                             entry.n_table)
                 entry.plan_key = key
-            raw = entry.plan.evaluate(cross[p])
+        tables = []
+        for p, (entry, raw) in enumerate(zip(entries, evaluate_plans([e.plan for e in entries], cross))):
             if weights is not None:
                 raw = (raw * weights[p]).astype(np.float32)
             stacked = _stack_levels(raw, entry.level_step, entry.n_levels)
@@ -517,17 +526,11 @@ class SpatialLikelihood:
             if out.shape != (n_cells,) or out.dtype != np.float32:
                 raise ValueError(f'out must be a float32 array of shape ({n_cells},)')
             acc = out
-        if self._buf is None:
-            # reused between packets: a fresh multi-MB array would page-fault on every packet
-            self._buf = np.empty(n_cells, dtype=np.float32)
-        buf = self._buf
         # level 0 of each pair (its weighted GCC-PHAT energy on the table), for callers that evaluate
         # further delays of the same packet (``SourceLocalizer``'s floor-reflection check)
         self.last_pair_tables = [(e, t[:e.n_table]) for e, t in zip(entries, tables)]
-        np.take(tables[0], entries[0].index, out=acc)
-        for entry, table in zip(entries[1:], tables[1:]):
-            np.take(table, entry.index, out=buf)
-            acc += buf
+        self._gather.use([e.index for e in entries], [t.size for t in tables])
+        self._gather(tables, acc)
         t3 = time.perf_counter()
         self.last_timing = {'lookup_s': t1 - t0, 'gcc_s': t2 - t1, 'gather_s': t3 - t2}
         return acc

@@ -205,3 +205,21 @@ def test_bad_input_is_rejected_clearly():
     # silence: a finite, all-zero likelihood
     like = sl.compute(frames, ['a', 'b'], np.eye(3)[:2])
     assert np.all(like == 0.0)
+
+
+@pytest.mark.parametrize('threads', [2, 3])
+def test_threaded_gather_is_bit_identical(threads):
+    """Cells split between gather threads sum their pairs in the same order: the same float32 bits."""
+    grid = GridSpec([-2.0, -2.0, 0.0], [2.0, 2.0, 3.3], 0.1)      # 52 800 cells: room for 3 ranges
+    rng = np.random.default_rng(21)
+    frames = free_field(np.array([0.3, -0.4, 1.2]), MICS, rng)
+    one = SpatialLikelihood(grid, FS, C).compute(frames, IDS, MICS)
+    several = SpatialLikelihood(grid, FS, C, LikelihoodSettings(gather_threads=threads))
+    out = several.compute(frames, IDS, MICS)
+    assert several._gather.threads == threads
+    assert out.tobytes() == one.tobytes()
+    # the next packets use the matrix, split between the threads
+    for _ in range(2):
+        assert several.compute(frames, IDS, MICS).tobytes() == one.tobytes()
+        assert several._gather.last_path == 'matrix'
+    assert several._gather.n_rebuilds == 1
