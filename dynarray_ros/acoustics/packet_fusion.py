@@ -97,7 +97,8 @@ class PacketFusion:
         self.poses_lock = poses_lock
         self.robot = [(m.name, m.channel, m.position) for m in config.microphones if m.mount == 'robot']
         channels = {m.name: m.channel for m in config.microphones}
-        self.wireless = WirelessMicrophoneStore(history, channels, config.world_frame)
+        self.wireless = WirelessMicrophoneStore(history, channels, config.world_frame,
+                                                robot=(name for name, _, _ in self.robot))
         self.geometry = GeometryMonitor(config.grid, localizer.min_separation)
         self.diag = diag
         self.log = log

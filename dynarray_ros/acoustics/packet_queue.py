@@ -5,8 +5,10 @@ The fusion node's packet queue: packets wait here until the inputs of their stam
 
 A packet leaves the queue, oldest first, once odometry covers its stamp (or ``odom_wait`` wall seconds
 after its arrival) and, while an image stream reports its progress, once the images up to its stamp are
-done or that stream stopped advancing (``acoustics.image_progress``, ``mic_wait``). Beyond
-``max_len`` packets the oldest is dropped. Thread-safe through the condition the node shares with its
+done or that stream stopped advancing (``acoustics.image_progress``, ``mic_wait``), at most
+``progress_timeout`` wall seconds (then it goes, reported). Beyond ``max_len`` packets or ``max_bytes``
+bytes of samples the oldest are dropped. Odometry that re-anchored on an earlier timeline (a replay
+that looped) moves the odometry coverage back. Thread-safe through the condition the node shares with its
 other callbacks; times: stamps in s, wall times in monotonic s.
 """
 
@@ -19,7 +21,8 @@ from typing import Any, Callable, List, Optional, Tuple
 
 import numpy as np
 
-from dynarray_ros.acoustics.image_progress import ImageProgress
+from dynarray_ros.acoustics.image_progress import ImageProgress, TIMEOUT, WAIT
+from dynarray_ros.core.odometry_intake import REANCHORED, REFUSED
 
 #: wall seconds between two checks while a packet waits (bounds the reaction to a stop or a timeout)
 POLL_S = 0.05
@@ -36,6 +39,11 @@ class QueuedPacket:
     names: List[str]
     arrival: float
     header_stamp: Any = None   # the stamp as received, put on the results exactly
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of samples the packet holds."""
+        return int(self.frames.nbytes)
 
 
 class PacketQueue:
@@ -55,17 +63,27 @@ class PacketQueue:
         self.cv = cv
         self.progress = progress
         self.odometry_until = -math.inf   # newest accepted odometry stamp, s
+        self.nbytes = 0                   # bytes of samples queued
+        self.waiting_for = ''             # what the head packet waits for ('' when none waits)
         self._items = deque()
 
     def __len__(self):
         return len(self._items)
 
-    def put(self, packet: QueuedPacket, max_len: int) -> bool:
-        """Queue a packet (under ``cv``); return True when the oldest was dropped to make room."""
-        dropped = len(self._items) >= max_len
-        if dropped:
-            self._items.popleft()
+    def put(self, packet: QueuedPacket, max_len: int, max_bytes: float = math.inf) -> int:
+        """
+        Queue a packet (under ``cv``); return how many of the oldest were dropped to make room.
+
+        Room: at most ``max_len`` packets and ``max_bytes`` bytes of samples (a packet larger than the
+        whole budget is the caller's to refuse before it gets here; it would empty the queue).
+        """
+        dropped = 0
+        while self._items and (len(self._items) >= max_len or self.nbytes + packet.nbytes > max_bytes):
+            self.nbytes -= self._items.popleft().nbytes
+            dropped += 1
         self._items.append(packet)
+        self.nbytes += packet.nbytes
+        self.progress.note_audio(packet.stamp)
         self.cv.notify_all()
         return dropped
 
@@ -74,16 +92,31 @@ class PacketQueue:
         self.odometry_until = max(self.odometry_until, stamp)
         self.cv.notify_all()
 
+    def on_odometry(self, outcome: str, stamp: float, span: Optional[Tuple[float, float]]):
+        """
+        Take a `core.odometry_intake` outcome of a pose at ``stamp`` s (under ``cv``).
+
+        A refused pose covers nothing; one that re-anchored the buffer (``span``: its (oldest, newest)
+        stamps) sets the coverage to the new timeline's newest stamp, even when that is earlier.
+        """
+        if outcome == REANCHORED and span is not None:
+            self.odometry_until = span[1]
+        elif outcome not in REFUSED:
+            self.odometry_until = max(self.odometry_until, stamp)
+        self.cv.notify_all()
+
     def next(self, running: Callable[[], bool], odom_wait: float, needs_odometry: bool,
-             images: Callable[[], bool],
-             mic_wait: float, missed: Callable[[list], None]) -> Tuple[Optional[QueuedPacket], bool]:
+             images: Callable[[], bool], mic_wait: float, missed: Callable[[list], None],
+             progress_timeout: float = math.inf,
+             timed_out: Optional[Callable[[str], None]] = None) -> Tuple[Optional[QueuedPacket], bool]:
         """
         Block (under ``cv``) until the oldest packet may go: ``(packet, ahead of the images)``.
 
         ``needs_odometry``: wait up to ``odom_wait`` s for odometry covering it; then, when ``images()``
-        (an image stream reports its progress), wait for it (``mic_wait``). ``ahead``: the packet goes
-        before the images of its stamp are done. ``missed(notes)`` gets the promises that timed out
-        meanwhile. The packet is None once ``running()`` is False.
+        (an image stream reports its progress), wait for it (``mic_wait``, at most ``progress_timeout`` s:
+        then ``timed_out(message)``). ``ahead``: the packet goes before the images of its stamp are done.
+        ``missed(notes)`` gets the promises that timed out meanwhile. The packet is None once
+        ``running()`` is False.
         """
         while running() and not self._items:
             self.cv.wait(IDLE_POLL_S)
@@ -91,16 +124,27 @@ class PacketQueue:
             return None, False
         head = self._items[0]
         deadline = head.arrival + odom_wait
+        self.waiting_for = 'odometry'
         while (running() and needs_odometry and self.odometry_until < head.stamp
                and time.monotonic() < deadline):
             self.cv.wait(min(POLL_S, max(1e-3, deadline - time.monotonic())))
         ahead = False
         if images():
+            self.waiting_for = 'image progress'
+            since = time.monotonic()
             while running():
                 now = time.monotonic()
                 missed(self.progress.apply(now, mic_wait))  # a held promise may have timed out
-                if self.progress.covers(head.stamp) or not self.progress.alive(now, head.arrival, mic_wait):
+                verdict = self.progress.gate(head.stamp, now, head.arrival, since, mic_wait, progress_timeout)
+                if verdict == TIMEOUT and timed_out is not None:
+                    timed_out(self.progress.timeout_message(head.stamp, progress_timeout))
+                if verdict != WAIT:
                     break
                 self.cv.wait(POLL_S)
             ahead = not self.progress.covers(head.stamp)
-        return (self._items.popleft() if running() else None), ahead
+        self.waiting_for = ''
+        if not running():
+            return None, ahead
+        item = self._items.popleft()  # the head, unless a put dropped it meanwhile
+        self.nbytes -= item.nbytes
+        return item, ahead

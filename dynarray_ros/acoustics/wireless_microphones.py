@@ -48,11 +48,16 @@ class WirelessMicrophoneStore:
         The array file's microphones, name -> channel (for :meth:`take`).
     world_frame : str
         The frame positions must be in (for :meth:`take`; '' accepts any).
+    robot : iterable of str
+        Robot-mounted microphones: their positions come from the robot pose, never from an entry
+        (:meth:`take` refuses entries naming one).
 
     """
 
-    def __init__(self, history: int = 64, channel_of: Optional[Dict[str, int]] = None, world_frame: str = ''):
+    def __init__(self, history: int = 64, channel_of: Optional[Dict[str, int]] = None, world_frame: str = '',
+                 robot=()):
         self.channel_of = dict(channel_of or {})
+        self.robot = frozenset(robot)
         self.world_frame = world_frame
         self._obs: Dict[str, deque] = {}
         self._history = int(history)
@@ -115,12 +120,20 @@ class WirelessMicrophoneStore:
         ``channel``); ``stamp`` s; ``position`` (3,) m and ``sigma`` m for LOCATED.
 
         Returns ``(key, message)``: a counter ``key`` and None when taken, or a warning ``key`` and the
-        ``message`` saying why the entry is ignored ('', None: nothing to report).
+        ``message`` saying why the entry is ignored ('', None: nothing to report). Refused: an entry naming
+        a robot-mounted microphone, and one with id 0 and no text (what an unset marker carries).
         """
         if kind == CLEAR:
             self.clear()
             return '', None
+        if not text and channel == 0:
+            return 'unnamed microphone markers', ('microphone marker with id 0 and empty text (an unset '
+                                                  'marker): names no microphone; refused')
         name = text or next((n for n, c in self.channel_of.items() if c == channel), None)
+        if name in self.robot:
+            return 'robot microphone markers', (f'microphone marker id {channel} text {text!r} names the '
+                                                f'robot-mounted microphone {name}, placed by the robot pose: '
+                                                'refused')
         if kind == LOST:
             if not name:
                 return '', None

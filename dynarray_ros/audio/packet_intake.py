@@ -21,7 +21,7 @@ from dynarray_ros.audio.stream_health import AudioStreamMonitor
 MAX_PACKET_SAMPLES = 1 << 20
 #: stream_health event kind -> warning key (diagnostics counter)
 STREAM_COUNTERS = {'gap': 'audio gaps', 'overlap': 'overlapping packets', 'duplicate': 'duplicate stamps',
-                   'backwards': 'stamps backwards', 'resync': 'stream resyncs',
+                   'backwards': 'stamps backwards', 'ahead': 'stamps ahead', 'resync': 'stream resyncs',
                    'rate_mismatch': 'sample rate mismatches'}
 
 
@@ -49,6 +49,13 @@ class PacketIntake:
         """Count a packet received at wall ``arrival`` (monotonic s), before it is decoded."""
         self.diag.tick('audio packets', arrival)
         self.diag.count('audio packets received')
+
+    def oversize(self, stamp: float, width: int, nbytes: int, limit: int) -> bool:
+        """Refuse (report, True) a packet of ``nbytes`` data bytes above ``limit``, before it is decoded."""
+        if nbytes <= limit:
+            return False
+        self.refused(stamp, width, f'{nbytes} bytes of data, more than max_packet_bytes ({limit})')
+        return True
 
     def refused(self, stamp: float, width: int, reason: str):
         """Report a packet that could not be decoded (``reason``) and keep the stream check in step."""

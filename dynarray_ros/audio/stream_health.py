@@ -8,14 +8,17 @@ packet ``k`` ends: ``t_{k+1} = t_k + n_k / sample_rate``.  ``AudioStreamMonitor.
 packet against that expectation:
 
 - ``ok``: within half a packet of the expected start (jitter and slow clock drift are fine);
-- ``gap``: later than expected by more than half a packet; ``dropped`` = the whole packets missing
-  (rounded); the packet itself is good and is used;
+- ``gap``: later than expected by more than half a packet (and at most ``jump_s``); ``dropped`` = the
+  whole packets missing (rounded); the packet itself is good and is used;
+- ``ahead``: later than expected by more than ``jump_s``: a jump of the source's clock (one absurd
+  stamp), refused, so it neither adds to the packets missed nor moves the stream;
 - ``overlap``: earlier than expected by more than half a packet but after the previous stamp (the packets
   overlap in time); used, counted;
 - ``duplicate``: the same stamp as the previous packet (a re-sent packet): refused;
-- ``backwards``: before the previous stamp: refused.  When ``resync_after`` consecutive refused packets
-  are consistent with each other (a restarted source or a looping replay), the stream is re-anchored on
-  them and the packet is classed ``resync`` (used);
+- ``backwards``: before the previous stamp: refused.  When ``resync_after`` consecutive packets refused
+  ``backwards`` or ``ahead`` are consistent with each other (a restarted source, a looping replay, a
+  long outage), the stream is re-anchored on them and the packet is classed ``resync`` (used): the
+  stream recovers on the ``resync_after``-th packet of the new timeline;
 - ``rate_mismatch``: an otherwise ok packet when, over the last ``rate_window_s`` seconds of gap-free
   stream, the samples per second of stamp time differ from ``sample_rate`` by more than
   ``rate_tolerance`` (relative); ``measured_rate`` says what the stamps imply.  Used, counted, reported
@@ -34,11 +37,15 @@ GAP = 'gap'
 OVERLAP = 'overlap'
 DUPLICATE = 'duplicate'
 BACKWARDS = 'backwards'
+AHEAD = 'ahead'
 RESYNC = 'resync'
 RATE_MISMATCH = 'rate_mismatch'
-KINDS = (OK, GAP, OVERLAP, DUPLICATE, BACKWARDS, RESYNC, RATE_MISMATCH)
+KINDS = (OK, GAP, OVERLAP, DUPLICATE, BACKWARDS, AHEAD, RESYNC, RATE_MISMATCH)
 #: kinds whose packet should not be used
-REFUSED = (DUPLICATE, BACKWARDS)
+REFUSED = (DUPLICATE, BACKWARDS, AHEAD)
+#: s of stamps a packet may start after the expected time and still be a gap: an audio stream that
+#: paused longer than this re-anchors after ``resync_after`` packets instead of counting packets missed
+AUDIO_TIME_JUMP_S = 5.0
 
 
 @dataclass(frozen=True)
@@ -87,6 +94,8 @@ class AudioStreamMonitor:
         Relative deviation of the measured rate that is reported.
     resync_after : int
         Consecutive refused but mutually consistent packets after which the stream is re-anchored.
+    jump_s : float
+        s after the expected stamp beyond which a packet is ``ahead`` (a clock jump), not a gap.
 
     Attributes
     ----------
@@ -96,7 +105,7 @@ class AudioStreamMonitor:
     """
 
     def __init__(self, sample_rate, packet_samples=None, rate_window_s=10.0, rate_tolerance=0.005,
-                 resync_after=3):
+                 resync_after=3, jump_s=AUDIO_TIME_JUMP_S):
         self.sample_rate = float(sample_rate)
         if not (math.isfinite(self.sample_rate) and self.sample_rate > 0):
             raise ValueError(f'sample_rate must be a positive number of Hz, got {sample_rate}')
@@ -107,6 +116,9 @@ class AudioStreamMonitor:
             raise ValueError('rate_window_s and rate_tolerance must be > 0')
         if int(resync_after) < 1:
             raise ValueError(f'resync_after must be >= 1, got {resync_after}')
+        if not jump_s > 0:
+            raise ValueError(f'jump_s must be > 0, got {jump_s}')
+        self.jump_s = float(jump_s)
         self.rate_window_s = float(rate_window_s)
         self.rate_tolerance = float(rate_tolerance)
         self.resync_after = int(resync_after)
@@ -141,6 +153,34 @@ class AudioStreamMonitor:
             return None
         return (s_now - s0) / (t_now - t0)
 
+    def _refuse(self, stamp, n, half):
+        """Class a packet before the previous one or a jump ahead; re-anchor on a consistent run of them."""
+        kind = (DUPLICATE if stamp == self._last_stamp else BACKWARDS if stamp < self._last_stamp
+                else AHEAD)
+        refused = self._refused
+        if refused and not abs(stamp - refused[-1][0] - refused[-1][1] / self.sample_rate) <= half:
+            refused.clear()
+        refused.append((stamp, n))
+        if kind != DUPLICATE and len(refused) >= self.resync_after:
+            first, step = refused[0][0], refused[0][0] - self._last_stamp
+            self._anchor(stamp, n)
+            self._refused = []
+            self.counts[RESYNC] += 1
+            return StreamEvent(RESYNC, f'audio stream re-anchored at {stamp:.6f} s after {len(refused)} '
+                                       f'consistent packets starting {first:.6f} s ({step:+.3f} s from '
+                                       f'the stream): the source restarted or a replay looped')
+        self.counts[kind] += 1
+        if kind == DUPLICATE:
+            return StreamEvent(kind, f'audio stamp {stamp:.6f} s repeats the previous packet\'s: refused '
+                                     f'as a duplicate')
+        if kind == AHEAD:
+            return StreamEvent(kind, f'audio stamp {stamp:.6f} s is {stamp - self._expected:.3f} s after the '
+                                     f'expected {self._expected:.6f} s (more than jump_s {self.jump_s:g} s): '
+                                     f'a clock jump, refused until {self.resync_after} consistent packets '
+                                     f'follow')
+        return StreamEvent(kind, f'audio stamp {stamp:.6f} s is {self._last_stamp - stamp:.6f} s before '
+                                 f'the previous packet\'s ({self._last_stamp:.6f} s): refused')
+
     def check(self, stamp, n_samples):
         """
         Classify a packet starting at ``stamp`` (s) with ``n_samples`` samples; returns a ``StreamEvent``.
@@ -158,26 +198,8 @@ class AudioStreamMonitor:
             self.counts[OK] += 1
             return StreamEvent(OK)
         half = 0.5 * duration
-        if stamp <= self._last_stamp:
-            kind = DUPLICATE if stamp == self._last_stamp else BACKWARDS
-            refused = self._refused
-            if refused and not abs(stamp - refused[-1][0] - refused[-1][1] / self.sample_rate) <= half:
-                refused.clear()
-            refused.append((stamp, n))
-            if kind == BACKWARDS and len(refused) >= self.resync_after:
-                first = refused[0][0]
-                self._anchor(stamp, n)
-                self._refused = []
-                self.counts[RESYNC] += 1
-                return StreamEvent(RESYNC, f'audio stream re-anchored at {stamp:.6f} s after {len(refused)} '
-                                           f'consistent packets starting {first:.6f} s (before the previous '
-                                           f'stamps): the source restarted or a replay looped')
-            self.counts[kind] += 1
-            if kind == DUPLICATE:
-                return StreamEvent(kind, f'audio stamp {stamp:.6f} s repeats the previous packet\'s: refused '
-                                         f'as a duplicate')
-            return StreamEvent(kind, f'audio stamp {stamp:.6f} s is {self._last_stamp - stamp:.6f} s before '
-                                     f'the previous packet\'s ({self._last_stamp:.6f} s): refused')
+        if stamp <= self._last_stamp or stamp - self._expected > self.jump_s:
+            return self._refuse(stamp, n, half)
         self._refused = []
         offset = stamp - self._expected
         if offset > 0.5 * duration:

@@ -15,9 +15,14 @@ from typing import Optional
 
 import numpy as np
 
+from dynarray_ros.core.timeline import DEFAULT_CONFIRM, REANCHOR, Timeline
+
 # A quaternion whose norm is within this of 1 is renormalised silently (float32 round trips,
 # ROS message rounding); anything further away is a caller bug and is rejected.
 QUATERNION_NORM_TOLERANCE = 1e-2
+#: s of stamps a pose may lie ahead of the newest one before it is a clock jump held for confirmation:
+#: odometry comes at 1 Hz or faster, so a longer gap of stamps is a jump until later poses agree
+POSE_TIME_JUMP_S = 5.0
 
 
 def normalize_quaternion(q, tolerance=QUATERNION_NORM_TOLERANCE):
@@ -214,6 +219,15 @@ class PoseBuffer:
         poses are consistent with each other (within the same limits), they are accepted, counted in
         ``n_relocalizations``, and the buffer is not interpolated across the jump (a query between the
         last pose before it and the first after it is answered like one outside the span).
+    max_time_jump_s : float
+        A stamp more than this ahead of the newest pose, or older than the span kept (``max_span_s``
+        behind the newest), is a jump of the clock (`core.timeline`): the pose is held and refused
+        (``n_time_jumps``) unless ``time_confirm`` consecutive consistent poses confirm the new timeline;
+        then the buffer re-anchors on them (``n_reanchors``): a timeline behind the old one replaces it
+        (replay loop, restarted simulator), one ahead continues it without interpolation across the gap.
+        Recovery: the ``time_confirm``-th pose of the new timeline is used.
+    time_confirm : int
+        Consecutive consistent poses that confirm a new timeline.
 
     Attributes
     ----------
@@ -223,11 +237,14 @@ class PoseBuffer:
         Jumps accepted because they persisted.
     last_rejection : str
         Why the latest pose was refused ('' if none yet).
+    n_time_jumps, n_reanchors : int
+        Poses refused for their stamp; re-anchors on a confirmed new timeline.
 
     """
 
     def __init__(self, max_poses=2000, max_span_s=30.0, tolerance_s=0.02, max_speed=5.0,
-                 max_angular_speed=10.0, position_slack=0.1, angle_slack=0.2, jump_persist=3):
+                 max_angular_speed=10.0, position_slack=0.1, angle_slack=0.2, jump_persist=3,
+                 max_time_jump_s=POSE_TIME_JUMP_S, time_confirm=DEFAULT_CONFIRM):
         if max_poses < 1:
             raise ValueError(f'max_poses must be >= 1, got {max_poses}')
         if not max_span_s > 0:
@@ -252,6 +269,8 @@ class PoseBuffer:
         self.n_jumps = 0
         self.n_relocalizations = 0
         self.last_rejection = ''
+        self.timeline = Timeline('odometry', max_time_jump_s, self.max_span_s, time_confirm)
+        self._time_held = []  # poses refused for their stamp that may start a new timeline
         self._stamps = []
         self._positions = []
         self._quaternions = []
@@ -275,14 +294,27 @@ class PoseBuffer:
         self._quaternions.clear()
         self._breaks.clear()
         self._pending.clear()
+        self._time_held.clear()
+        self.timeline.reset()
+
+    @property
+    def n_time_jumps(self) -> int:
+        """Poses refused because their stamp jumped ahead or behind (`max_time_jump_s`)."""
+        return self.timeline.counts['ahead'] + self.timeline.counts['behind']
+
+    @property
+    def n_reanchors(self) -> int:
+        """Times the buffer re-anchored on a confirmed new timeline."""
+        return self.timeline.counts[REANCHOR]
 
     def add(self, stamp, transform):
         """
         Insert ``transform`` (a ``Transform``) at ``stamp`` (s); a pose at an equal stamp is replaced.
 
         Out-of-order stamps are inserted in order.  Raises ``ValueError`` for a non-finite stamp.
-        Returns ``'ok'``, ``'jump'`` (refused as an implausible jump, see ``last_rejection``) or
-        ``'relocalized'`` (a persisting jump accepted).
+        Returns ``'ok'``, ``'jump'`` (refused as an implausible jump, see ``last_rejection``),
+        ``'relocalized'`` (a persisting jump accepted), ``'time_jump'`` (refused for its stamp) or
+        ``'reanchored'`` (a confirmed new timeline taken).
         """
         if not isinstance(transform, Transform):
             raise TypeError(f'transform must be a Transform, got {type(transform).__name__}')
@@ -315,10 +347,36 @@ class PoseBuffer:
                         f'rad/s + {self.angle_slack:g} rad)')
         return ''
 
+    def _check_time(self, stamp, position, quaternion):
+        """Judge the stamp on the timeline: None to go on, else the outcome (pose held or re-anchored)."""
+        verdict = self.timeline.judge(stamp)
+        if verdict.kind == 'ok':
+            self._time_held.clear()
+            return None
+        self._time_held.append((stamp, np.array(position, dtype=float), np.array(quaternion, dtype=float)))
+        self.last_rejection = verdict.message
+        if verdict.kind != REANCHOR:
+            del self._time_held[:-self.timeline.n_held]
+            return 'time_jump'
+        held, self._time_held = self._time_held[-len(verdict.held):], []
+        first = min(t for t, _, _ in held)
+        if self._stamps and first < self._stamps[-1]:
+            self.clear()        # a timeline behind the old one replaces it
+            self.timeline.judge(max(t for t, _, _ in held))
+        elif self._stamps:
+            self._breaks.add(first)   # one ahead continues it, never interpolated across the gap
+        self._pending.clear()
+        for t, p, q in sorted(held, key=lambda e: e[0]):
+            self._store(t, p, q)
+        return 'reanchored'
+
     def _insert(self, stamp, position, quaternion):
         stamp = float(stamp)
         if not math.isfinite(stamp):
             raise ValueError(f'pose stamp is not finite: {stamp}')
+        timed = self._check_time(stamp, position, quaternion)
+        if timed is not None:
+            return timed
         if self._stamps and (self.max_speed is not None or self.max_angular_speed is not None):
             i = bisect_left(self._stamps, stamp)
             same = i < len(self._stamps) and self._stamps[i] == stamp

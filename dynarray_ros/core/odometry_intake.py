@@ -13,7 +13,9 @@ frame of a pose with an empty ``frame_id``; a pose frame that differs from it is
 one fixed is refused (``odometry in wrong frame``): one buffer never mixes two frames.
 
 Poses go into a `core.geometry.PoseBuffer`, which refuses an implausible jump and accepts one that
-persisted as a re-localisation. `OdometryIntake` reports the frames above, a refused jump and a
+persisted as a re-localisation, and refuses a stamp that jumped far ahead or behind until later poses
+confirm the new timeline (then re-anchors: ``odometry re-anchors``). `OdometryIntake` reports the frames
+above, a refused jump and a
 re-localisation through ``warn(key, message)`` (the node's throttled, counted warning) and counts the poses
 taken in a ``core.diagnostics.Diagnostics``. Adding runs under the node's lock
 (:meth:`OdometryIntake.add`), reporting after it (:meth:`OdometryIntake.report`), so no log is written
@@ -25,7 +27,9 @@ from typing import Callable, Optional
 from dynarray_ros.core.geometry import PoseBuffer
 
 #: `PoseBuffer.add` outcomes
-OK, JUMP, RELOCALIZED = 'ok', 'jump', 'relocalized'
+OK, JUMP, RELOCALIZED, TIME_JUMP, REANCHORED = 'ok', 'jump', 'relocalized', 'time_jump', 'reanchored'
+#: outcomes whose pose was refused (it covers no stamp)
+REFUSED = (JUMP, TIME_JUMP)
 
 
 class OdometryIntake:
@@ -94,6 +98,11 @@ class OdometryIntake:
         if outcome == JUMP:
             self.warn('odometry jumps', f'odometry refused: {self._rejection} at stamp {stamp:.6f} s')
             return
+        if outcome == TIME_JUMP:
+            self.warn('odometry time jumps', f'odometry refused: {self._rejection}')
+            return
+        if outcome == REANCHORED:
+            self.warn('odometry re-anchors', f'odometry accepted: {self._rejection}')
         if outcome == RELOCALIZED:
             self.warn('odometry relocalizations', f'odometry re-localised: the jump persisted '
                       f'({self._rejection}); accepted, no pose is interpolated across it')

@@ -14,7 +14,12 @@ What every long-running node shares: worker thread, diagnostics timer, warnings,
   of ending the thread;
 - reports a bad input with ``self._warn(key, message)``: counted under ``key`` in the diagnostics, status
   raised to WARN, logged at most once per ``warning_period`` parameter (if the node declares one, else
-  `DEFAULT_WARNING_PERIOD`) with the number held back.
+  `DEFAULT_WARNING_PERIOD`) with the number held back;
+- may set ``self.stall`` to a `core.stall_watch.StallWatch` it feeds: every status then checks it against
+  the ``stall_timeout`` parameter and raises the status to ERROR with the reason
+  (:meth:`NodeBase.stall_detail` adds what the node waits for);
+- warns (``duplicate node name``, status WARN, value ``nodes with this name``) while another node with its
+  fully qualified name is in the graph, checked every `NAME_CHECK_PERIOD` s.
 
 :func:`declare_parameters` declares a node's own parameters from a table of `ParameterSpec` (a string
 parameter with ``choices`` is refused at start-up and at runtime when its value is not one of them).
@@ -33,6 +38,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
 from dynarray_ros.core.diagnostics import Diagnostics, ERROR, WARN, WarningThrottle
+from dynarray_ros.core.stall_watch import DEFAULT_STALL_TIMEOUT_S
 from dynarray_ros.ros.codecs.diagnostics import diagnostic_array
 from dynarray_ros.ros.node_runner import describe
 
@@ -42,6 +48,8 @@ DEFAULT_WARNING_PERIOD = 5.0
 WORKER_JOIN_TIMEOUT = 5.0
 #: wall seconds between two log lines of a failing unit of work (a bug repeats with every input)
 FAILURE_LOG_PERIOD = 5.0
+#: wall seconds between two looks for another node with this node's name (a graph query is cheap)
+NAME_CHECK_PERIOD = 2.0
 
 
 class NodeBase(Node):
@@ -68,6 +76,8 @@ class NodeBase(Node):
         self._worker = None
         self._warnings = WarningThrottle()
         self.pub_diag = None
+        self.stall = None  # a StallWatch the node feeds, checked with every status
+        self._stall_message = ''
 
     @property
     def running(self) -> bool:
@@ -86,17 +96,49 @@ class NodeBase(Node):
     def start_diagnostics(self, period_s: float, wall_clock: bool = True):
         """Publish ``/diagnostics`` every ``period_s`` s (steady wall time, or the node clock)."""
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        clock = Clock(clock_type=ClockType.STEADY_TIME) if wall_clock else None
-        return self.create_timer(float(period_s), self.publish_diagnostics, clock=clock)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(NAME_CHECK_PERIOD, self.check_duplicate_name, clock=steady)
+        return self.create_timer(float(period_s), self.publish_diagnostics,
+                                 clock=steady if wall_clock else None)
 
     def update_diagnostics(self, now: float):
         """Set values that are sampled, not counted, before a status is taken (``now``: monotonic s)."""
+
+    def stall_detail(self) -> str:
+        """What the node's input waits for, for a stall message ('' when nothing in particular)."""
+        return ''
 
     def publish_diagnostics(self):
         """Publish the node's status now (the timer's callback)."""
         now = time.monotonic()
         self.update_diagnostics(now)
+        if self.stall is not None:
+            timeout = (float(self.param('stall_timeout')) if self.has_parameter('stall_timeout')
+                       else DEFAULT_STALL_TIMEOUT_S)
+            self._check_stall(now, timeout)
         self.pub_diag.publish(diagnostic_array([self.diag.status(now)], self.get_clock().now().to_msg()))
+
+    def _check_stall(self, now: float, timeout: float):
+        stalled = self.stall.check(now, timeout, self.stall_detail())
+        self.diag.set_value('stalls', self.stall.n_stalls)
+        self.diag.set_value('input waiting unused', self.stall.amount(now) or 'none')
+        if stalled:
+            self.diag.report(ERROR, stalled, now)
+            self.get_logger().error(f'{stalled} ({self.stall.amount(now)})',
+                                    throttle_duration_sec=DEFAULT_WARNING_PERIOD)
+        elif self._stall_message:
+            self.diag.clear(self._stall_message)
+        self._stall_message = stalled or ''
+
+    def check_duplicate_name(self):
+        """Warn while another node with this node's fully qualified name is in the graph (a timer)."""
+        me = (self.get_name(), self.get_namespace())
+        n = sum(1 for entry in self.get_node_names_and_namespaces() if tuple(entry) == me)
+        self.diag.set_value('nodes with this name', n)
+        if n > 1:
+            self._warn('duplicate node name', f'{n} nodes named {self.get_fully_qualified_name()} are in the '
+                       'graph: their outputs mix and their parameters and services are ambiguous; give each '
+                       'its own name or namespace')
 
     def _warn(self, key: str, message: str):
         """Count ``key``, raise the status to WARN and log ``message`` (at most every warning period)."""

@@ -9,7 +9,10 @@ core stages are not listed here: each node declares them from their settings dat
 (``settings_parameters.declare_settings``) as ``<section>.<field>``.
 """
 
+from dynarray_ros.core.geometry import POSE_TIME_JUMP_S
 from dynarray_ros.core.microphone import ROBOT_MIC_SIGMA_M
+from dynarray_ros.core.stall_watch import DEFAULT_STALL_TIMEOUT_S
+from dynarray_ros.core.timeline import DEFAULT_CONFIRM
 from dynarray_ros.ros.codecs.evidence_grid import INTENSITY_MODES
 from dynarray_ros.ros.image_input import CAMERA_PARAMETERS
 from dynarray_ros.ros.node_base import ARRAY_FILE, ParameterSpec as P
@@ -20,6 +23,32 @@ from dynarray_ros.ros.pose_input import POSE_TYPE
 LIVE_PACKET_QUEUE = 200
 #: wall s an image may wait for the corner fits by default: a live robot uses recent images, not a backlog
 LIVE_IMAGE_LAG_S = 1.0
+#: bytes of samples the fusion queue holds by default: 2000 packets of the shipped array (32 KiB each),
+#: 4 of the largest packets the codec takes (2**20 samples x 4 channels x 4 bytes)
+LIVE_PACKET_QUEUE_BYTES = 64 << 20
+#: bytes of data an audio packet may carry: 1 s of 64 float32 channels at 16 kHz
+MAX_PACKET_BYTES = 4 << 20
+#: wall s a packet waits for an image progress that does not reach its stamp (a camera clock behind)
+LIVE_PROGRESS_TIMEOUT_S = 5.0
+#: markers read from one ``microphones`` MarkerArray: far more than any array has microphones
+MAX_MARKERS = 256
+#: bytes of decoded images the mic_localizer queue holds by default: 20 frames of 1920x1080 mono8
+LIVE_IMAGE_QUEUE_BYTES = 40 << 20
+#: bytes of data an image may carry: a 4K UHD rgb8 frame (3840 x 2160 x 3) is 24.9 MB
+MAX_IMAGE_BYTES = 32 << 20
+
+#: the rules on time and stalls every node that takes stamped input shares
+TIME_PARAMETERS = (
+    P('time_jump', POSE_TIME_JUMP_S, 'A stamp more than this ahead of (or, for odometry, older than the '
+      'buffered span behind) its input\'s newest one is a clock jump: refused and counted until '
+      '`time_confirm` consistent ones confirm a new timeline, then the input re-anchors on it (s).',
+      0.1, 3600.0, True),
+    P('time_confirm', DEFAULT_CONFIRM, 'Consecutive consistent stamps that confirm a new timeline (a '
+      'replay that looped, a restarted simulator); a single absurd stamp never moves an input.', 1, 100,
+      True),
+    P('stall_timeout', DEFAULT_STALL_TIMEOUT_S, 'Input received but none used for this wall time raises '
+      'the status to ERROR with the reason (s).', 0.5, 3600.0),
+)
 
 #: the ``evidence_intensity`` values (`ros.codecs.evidence_grid.INTENSITY_MODES`), listed for the text
 _INTENSITY_TEXT = ('What `evidence_grid` carries in its intensity field: "probability" (the occupancy '
@@ -60,6 +89,16 @@ SOURCE_LOCALIZER = (
       'compared with the array file\'s (s).', 0.5, 3600.0, True),
     P('evidence_intensity', 'probability', _INTENSITY_TEXT, choices=INTENSITY_MODES),
     P('max_sources', 10, 'Clusters shown in `sources`.', 1, 1000),
+    *TIME_PARAMETERS,
+    P('queue_bytes', LIVE_PACKET_QUEUE_BYTES, 'Bytes of samples the packet queue holds; beyond, the oldest '
+      'packets are dropped and counted (`queue drops`).', 1 << 16, 1 << 40),
+    P('max_packet_bytes', MAX_PACKET_BYTES, 'An `audio` packet with more data bytes than this is refused '
+      'before it is decoded (`bad audio packets`).', 1 << 10, 1 << 31),
+    P('progress_timeout', LIVE_PROGRESS_TIMEOUT_S, 'Wall time a packet waits for a live '
+      '`microphones_progress` that does not reach its stamp; then packets go on without waiting until the '
+      'progress covers one again (`image progress timeouts`).', 0.0, 3600.0),
+    P('max_markers', MAX_MARKERS, 'Markers read from one `microphones` MarkerArray; the rest are ignored '
+      'and counted (`markers truncated`).', 1, 100000),
 )
 
 MIC_LOCALIZER = (
@@ -78,4 +117,10 @@ MIC_LOCALIZER = (
     P('diagnostics_period', 1.0, 'Wall time between two /diagnostics messages (s).', 0.05, 60.0, True),
     P('warning_period', 5.0, 'A warning of one kind is logged at most this often (wall s); the number '
       'suppressed in between is given with the next one.', 0.0, 3600.0),
+    *TIME_PARAMETERS,
+    P('queue_bytes', LIVE_IMAGE_QUEUE_BYTES, 'Bytes of decoded images waiting for processing (and of images '
+      'held before the first camera_info); beyond, the oldest are dropped and counted.', 1 << 20, 1 << 40),
+    P('max_image_bytes', MAX_IMAGE_BYTES, 'An image with more data bytes than this (or more pixels than '
+      'this at one byte each) is refused before it is held or decoded (`oversize images`).', 1 << 10,
+      1 << 32),
 )

@@ -36,16 +36,16 @@ from dynarray_ros.acoustics.image_progress import ImageProgress
 from dynarray_ros.acoustics.packet_fusion import PacketFusion
 from dynarray_ros.acoustics.packet_queue import PacketQueue, QueuedPacket
 from dynarray_ros.acoustics.source_localization import SETTINGS_CLASSES, SourceLocalizer
-from dynarray_ros.acoustics.wireless_microphones import BAD
 from dynarray_ros.audio.packet_intake import PacketIntake
 from dynarray_ros.audio.stream_health import AudioStreamMonitor
 from dynarray_ros.core.array_config import ArrayConfigError, default_array_file, load_array_config
 from dynarray_ros.core.geometry import PoseBuffer
-from dynarray_ros.core.odometry_intake import JUMP, OdometryIntake
+from dynarray_ros.core.odometry_intake import OdometryIntake
 from dynarray_ros.core.spatial_grid import GridTooLargeError
+from dynarray_ros.core.stall_watch import StallWatch
 from dynarray_ros.ros.codecs.audio import pointcloud2_to_audio
 from dynarray_ros.ros.codecs.evidence_grid import evidence_cloud, evidence_points
-from dynarray_ros.ros.codecs.microphones import decode_microphone_marker, microphone_markers
+from dynarray_ros.ros.codecs.microphones import microphone_entries
 from dynarray_ros.ros.codecs.progress import promises_microphones
 from dynarray_ros.ros.codecs.sources import point_stamped, sources_marker_array
 from dynarray_ros.ros.codecs.stamps import time_to_ns, time_to_seconds
@@ -74,18 +74,23 @@ class SourceLocalizerNode(NodeBase):
             raise
         self.world_frame = self.config.world_frame  # until the first pose fixes it (core.odometry_intake)
         self.names = self.config.names
-        self.odometry = OdometryIntake(PoseBuffer(tolerance_s=self.param('odom_tolerance')),
-                                       self.config.world_frame, self.diag, self._warn, self._fix_world_frame)
+        jump, confirm = float(self.param('time_jump')), int(self.param('time_confirm'))
+        poses = PoseBuffer(tolerance_s=self.param('odom_tolerance'), max_time_jump_s=jump,
+                           time_confirm=confirm)
+        self.odometry = OdometryIntake(poses, self.config.world_frame, self.diag, self._warn,
+                                       self._fix_world_frame)
         self.fusion = PacketFusion(self.localizer, self.config, self.odometry.poses, self._cv, self.diag,
                                    self._log, self._warn)
         self.intake = PacketIntake(AudioStreamMonitor(self.config.sample_rate, self.config.packet_samples,
-                                                      rate_window_s=float(self.param('rate_window'))),
+                                                      rate_window_s=float(self.param('rate_window')),
+                                                      resync_after=confirm, jump_s=jump),
                                    self.diag, self._warn)
         self.autosave = EvidenceAutosave(self.param('persist_path'), self.localizer.evidence, self.diag,
                                          self._log, self.fusion.lock)
         if not self.fusion.needs_odometry:  # no robot microphones: no packet waits for a pose
             self.odometry.check_frame('')   # so frames.world is fixed as the world frame at once
-        self.progress = ImageProgress()
+        self.progress = ImageProgress(jump, confirm)
+        self.stall = StallWatch('audio packets')
         self._queue = PacketQueue(self._cv, self.progress)
         qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                          depth=int(self.param('audio_qos_depth')))
@@ -125,8 +130,7 @@ class SourceLocalizerNode(NodeBase):
         stamp = stamp_ns * 1e-9
         with self._cv:
             outcome = self.odometry.add(stamp, transform)
-            if outcome != JUMP:
-                self._queue.covered_by_odometry(stamp)
+            self._queue.on_odometry(outcome, stamp, self.odometry.poses.span)
         self.odometry.report(stamp, outcome)
 
     def _fix_world_frame(self):  # once, before a packet is processed: microphones and saved grid in it
@@ -134,22 +138,14 @@ class SourceLocalizerNode(NodeBase):
         self.autosave.restore(self.world_frame)
 
     def _on_microphones(self, msg):
-        stamps = set()
-        for m in microphone_markers(msg):
-            stamps.add(time_to_ns(m.header.stamp))
-            self._take_marker(m)
+        entries, stamps, ignored = microphone_entries(msg, int(self.param('max_markers')))
+        if ignored:
+            self._warn('markers truncated', f'microphones: {ignored} markers beyond max_markers ignored')
+        for entry in entries:
+            self.fusion.sighting(*entry)
         with self._cv:
             self._warn_missed(self.progress.on_microphones(stamps, time.monotonic(), self.param('mic_wait')))
             self._cv.notify_all()
-
-    def _take_marker(self, m):
-        """Record one ``microphones`` marker in the store (or warn why it is ignored)."""
-        try:
-            d = decode_microphone_marker(m)
-        except ValueError:  # a non-finite sphere: the store says so after its other checks
-            d = None
-        self.fusion.sighting(BAD if d is None else d.kind, m.text, int(m.id), time_to_seconds(m.header.stamp),
-                             m.header.frame_id, *(() if d is None else (d.position, d.sigma)))
 
     def _on_mic_progress(self, msg):
         with self._cv:
@@ -160,13 +156,18 @@ class SourceLocalizerNode(NodeBase):
             self._cv.notify_all()
 
     def _warn_missed(self, notes):
+        for key, message in self.progress.take_reports():
+            self._warn(key, message)
         for n in notes:
             self._warn('promised microphones missing', n.missed_message(self.param('mic_wait')))
 
     def _on_audio(self, msg):
         arrival = time.monotonic()
         self.intake.received(arrival)
+        self.stall.received(arrival)
         stamp = time_to_seconds(msg.header.stamp)
+        if self.intake.oversize(stamp, msg.width, len(msg.data), int(self.param('max_packet_bytes'))):
+            return
         try:
             packet = pointcloud2_to_audio(msg, expected_names=self.names)
         except ValueError as exc:  # AudioPacketError is a ValueError
@@ -176,9 +177,11 @@ class SourceLocalizerNode(NodeBase):
         if usable is None:
             return
         with self._cv:
-            if self._queue.put(QueuedPacket(stamp, *usable, arrival, msg.header.stamp),
-                               int(self.param('queue_size'))):
-                self._warn('queue drops', 'processing cannot keep up: oldest queued packet dropped')
+            dropped = self._queue.put(QueuedPacket(stamp, *usable, arrival, msg.header.stamp),
+                                      int(self.param('queue_size')), int(self.param('queue_bytes')))
+        if dropped:
+            self._warn('queue drops', f'processing cannot keep up: {dropped} oldest queued packet(s) dropped '
+                       '(queue_size, queue_bytes)')
 
     def _on_reset(self, request, response):
         self.fusion.reset()
@@ -192,12 +195,17 @@ class SourceLocalizerNode(NodeBase):
             with self._cv:
                 packet, ahead = self._queue.next(
                     self.is_running, float(self.param('odom_wait')), self.fusion.needs_odometry,
-                    self._images_reported, float(self.param('mic_wait')), self._warn_missed)
+                    self._images_reported, float(self.param('mic_wait')), self._warn_missed,
+                    float(self.param('progress_timeout')), lambda m: self._warn('image progress timeouts', m))
             if packet is None:
                 return
             if ahead:
                 self.diag.count('packets ahead of the image stream')
             self.run_guarded(self._process, 'packet', packet)
+
+    def stall_detail(self):
+        """What the head packet waits for (odometry or image progress), for a stall report."""
+        return f'the head packet waits for {self._queue.waiting_for}' if self._queue.waiting_for else ''
 
     def _images_reported(self):
         return self.count_publishers(self._progress_topic) > 0
@@ -206,6 +214,7 @@ class SourceLocalizerNode(NodeBase):
         """Localize one packet, publish what it gave, then save the evidence when a save is due."""
         out = self.fusion.process(packet, float(self.param('robot_mic_sigma')),
                                   float(self.param('mic_timeout')), float(self.param('evidence_period')))
+        self.stall.used(time.monotonic())
         if out is not None:
             self._publish(out, packet.header_stamp)
             self.diag.latency('packet to source (wall)', time.monotonic() - packet.arrival)
@@ -229,6 +238,8 @@ class SourceLocalizerNode(NodeBase):
         """Sample the queue, the wireless microphones, the evidence and the image-progress publishers."""
         with self._cv:
             self.diag.set_value('queue length', len(self._queue))
+            self.diag.set_value('queue bytes', self._queue.nbytes)
+            self.diag.set_value('audio ahead of image progress (s)', self.progress.clock_offset())
         self.fusion.sample_diagnostics()
         # whether packets are held for the image stream: this node's own view of the graph, which may
         # lag another node's after a start-up

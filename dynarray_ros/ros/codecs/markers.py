@@ -1,6 +1,6 @@
 # Copyright 2026 dynarray_ros developers
 # Licensed under the Apache License, Version 2.0
-"""Marker primitives the marker-array codecs build on: a coloured SPHERE and a DELETE."""
+"""Marker primitives the marker-array codecs build on: a coloured SPHERE, a DELETE, a capped read."""
 
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker
@@ -30,3 +30,10 @@ def sphere_marker(ns: str, marker_id: int, frame_id: str, stamp, position, diame
 def delete_marker(ns: str, marker_id: int, frame_id: str, stamp, text: str = '') -> Marker:
     """Build a DELETE marker for ``(ns, marker_id)``; ``text`` names what it deletes."""
     return Marker(header=header(stamp, frame_id), ns=ns, id=int(marker_id), action=Marker.DELETE, text=text)
+
+
+def capped(msg, limit: int):
+    """Return ``(the first limit markers of a MarkerArray, how many more it has)``: the read's cost bound."""
+    markers = msg.markers
+    n = len(markers)
+    return (list(markers[:limit]) if n > limit else list(markers)), max(0, n - int(limit))

@@ -16,9 +16,9 @@ from typing import Iterable, Iterator, List, Optional, Tuple
 import numpy as np
 from visualization_msgs.msg import Marker, MarkerArray
 
-from dynarray_ros.acoustics.wireless_microphones import CLEAR, LOCATED, LOST
-from dynarray_ros.ros.codecs.markers import delete_marker, sphere_marker
-from dynarray_ros.ros.codecs.stamps import ConversionError, time_to_ns
+from dynarray_ros.acoustics.wireless_microphones import BAD, CLEAR, LOCATED, LOST
+from dynarray_ros.ros.codecs.markers import capped, delete_marker, sphere_marker
+from dynarray_ros.ros.codecs.stamps import ConversionError, time_to_ns, time_to_seconds
 
 MICROPHONE_NS = 'microphones'
 #: a sphere's diameter is this many sigmas (the 3-sigma sphere a viewer shows)
@@ -116,6 +116,30 @@ def decode_microphone_marker(m: Marker) -> MicrophoneMarker:
 def microphone_markers(msg: MarkerArray, ns: str = MICROPHONE_NS) -> Iterator[Marker]:
     """Iterate over the markers of namespace ``ns`` in a MarkerArray, in order (others are skipped)."""
     return (m for m in msg.markers if m.ns == ns)
+
+
+def microphone_entries(msg: MarkerArray, limit: int, ns: str = MICROPHONE_NS) -> Tuple[list, set, int]:
+    """
+    Read the first ``limit`` markers of a ``microphones`` message leniently, one entry per marker.
+
+    Returns ``(entries, stamps_ns, ignored)``: ``entries`` are the arguments of
+    `acoustics.wireless_microphones.WirelessMicrophoneStore.take` (kind, text, channel, stamp s, frame and,
+    when located, position (3,) m and sigma m; a marker that cannot be read is kind BAD), ``stamps_ns`` the
+    set of their header stamps, ``ignored`` the markers beyond ``limit`` (not read at all: a huge array
+    costs no more than ``limit`` markers).
+    """
+    markers, ignored = capped(msg, limit)
+    entries, stamps = [], set()
+    for m in microphone_markers(MarkerArray(markers=markers), ns):
+        stamps.add(time_to_ns(m.header.stamp))
+        try:
+            d = decode_microphone_marker(m)
+        except ValueError:  # a non-finite sphere: the store says so after its other checks
+            entries.append((BAD, m.text, int(m.id), time_to_seconds(m.header.stamp), m.header.frame_id))
+            continue
+        entries.append((d.kind, m.text, int(m.id), time_to_seconds(m.header.stamp), m.header.frame_id)
+                       + (() if d.position is None else (d.position, d.sigma)))
+    return entries, stamps, ignored
 
 
 def marker_array_to_microphones(msg: MarkerArray, ns: str = MICROPHONE_NS) -> Tuple[list, List[int]]:
