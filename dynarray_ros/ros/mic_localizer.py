@@ -28,6 +28,7 @@ from dynarray_ros.core.array_config import default_array_file, load_array_config
 from dynarray_ros.core.geometry import PoseBuffer
 from dynarray_ros.core.microphone import isotropic_sigma
 from dynarray_ros.core.odometry_intake import OdometryIntake
+from dynarray_ros.core.stall_watch import StallWatch
 from dynarray_ros.ros.codecs.camera_info import camera_info_to_dict
 from dynarray_ros.ros.codecs.image import message_to_gray
 from dynarray_ros.ros.codecs.microphones import lost_marker, microphone_marker
@@ -63,9 +64,12 @@ class MicLocalizerNode(NodeBase):
                     for cls in (DetectorSettings, MarkerPoseSettings, TrackerSettings)}
         self.localizer = MicLocalizer(self.config, detector=settings['detector'],
                                       pose=settings['marker_pose'], tracker=settings['tracker'])
-        self.poses = PoseBuffer(tolerance_s=float(self.param('odom_tolerance')))
+        jump, confirm = float(self.param('time_jump')), int(self.param('time_confirm'))
+        self.poses = PoseBuffer(tolerance_s=float(self.param('odom_tolerance')), max_time_jump_s=jump,
+                                time_confirm=confirm)
         self.odometry = OdometryIntake(self.poses, self.config.world_frame, self.diag, self._warn)
-        self.intake = ImageIntake()
+        self.intake = ImageIntake(jump_s=jump, confirm=confirm)
+        self.stall = StallWatch('images')
         self._queue = ImageWorkQueue()
         self._promised = None  # stamp of the image whose microphones were just published
         self.rectified = bool(self.param('rectified'))
@@ -86,8 +90,8 @@ class MicLocalizerNode(NodeBase):
             if distorted:
                 self._warn('rectified but distorted camera_info', 'rectified is set but camera_info has '
                            'non-zero distortion D: taken as rectified (P, no distortion)')
-            if not self.intake.new_camera_info((time_to_ns(msg.header.stamp), msg.header.frame_id), key):
-                return  # a copy of a camera_info taken, or the intrinsics in use
+            if not self.intake.new_camera_info(key):
+                return  # the intrinsics in use (a copy, or the camera's next camera_info)
             camera = CameraModel.from_camera_info(info)
         except ValueError as exc:
             self._warn('bad camera_info', f'camera_info refused: {exc}')
@@ -105,22 +109,29 @@ class MicLocalizerNode(NodeBase):
         stamp = stamp_ns * 1e-9
         tracker = self.localizer.tracker
         with self._cv:
-            self.poses.add(stamp, transform)
-            self._queue.covered_by_odometry(stamp, bool(tracker.tracks), tracker.mic_timeout_s,
-                                            time.monotonic())
+            outcome = self.odometry.add(stamp, transform)
+            self._queue.on_odometry(outcome, stamp, self.poses.span, bool(tracker.tracks),
+                                    tracker.mic_timeout_s, time.monotonic())
             self._cv.notify_all()
+        self.odometry.report(stamp, outcome)
 
     def _on_image(self, msg):
-        if not self.intake.images.first_time((time_to_ns(msg.header.stamp), msg.header.frame_id)):
-            self.diag.count('images duplicated')  # a republished copy: dropped before decoding
-            return
+        stamp = msg.header.stamp
+        self.stall.received(time.monotonic())
+        arrival = self.intake.arrive(time_to_seconds(stamp), time_to_ns(stamp), msg.header.frame_id, msg.data,
+                                     getattr(msg, 'width', 0), getattr(msg, 'height', 0),
+                                     int(self.param('max_image_bytes')))
+        if arrival.key:
+            self._warn(arrival.key, arrival.message)
+        if not arrival.take:
+            return  # refused before it is held or decoded
         self.diag.count('images received')
         self.diag.tick('images', time.monotonic())
         with self._cv:
-            self._queue.image_received(time_to_seconds(msg.header.stamp))
-            camera, given_up = self.intake.hold(msg)
-            if given_up is not None:
-                self._skip(given_up.header.stamp)
+            self._queue.image_received(time_to_seconds(stamp))
+            camera, given_up = self.intake.hold(msg, len(msg.data), int(self.param('queue_bytes')))
+            for old in given_up:
+                self._skip(old.header.stamp)
         if camera is None:
             self._warn('images without camera_info', 'image received before any valid camera_info: '
                        'cannot locate markers without intrinsics; held until camera_info arrives '
@@ -141,13 +152,14 @@ class MicLocalizerNode(NodeBase):
                        f'says {camera.width}x{camera.height}; image skipped')
             self._skip(msg.header.stamp)
             return
+        # the decoded image: a Bayer image keeps its raw mosaic for the corner refinement
+        work = ImageWork(time_to_seconds(msg.header.stamp), decoded, camera, time.monotonic(),
+                         msg.header.stamp)
         with self._cv:
-            if len(self._queue) >= int(self.param('queue_size')):
-                self._queue.drop_oldest()
-                self._warn('image queue drops', 'image processing cannot keep up: oldest image dropped')
-            # the decoded image: a Bayer image keeps its raw mosaic for the corner refinement
-            self._queue.add(ImageWork(time_to_seconds(msg.header.stamp), decoded, camera, time.monotonic(),
-                                      msg.header.stamp))
+            if self._queue.make_room(int(self.param('queue_size')), int(self.param('queue_bytes')),
+                                     work.nbytes):
+                self._warn('image queue drops', 'image processing cannot keep up: oldest image(s) dropped')
+            self._queue.add(work)
             self._cv.notify_all()
 
     def _skip(self, header_stamp):
@@ -177,6 +189,7 @@ class MicLocalizerNode(NodeBase):
             if isinstance(item, ExpireTracks):
                 self._expire(item.stamp)
                 continue
+            self.stall.used(time.monotonic())
             if isinstance(item, ImageWork):
                 self.run_guarded(self._process, 'image', item, pose)
             if self.running:
@@ -231,6 +244,10 @@ class MicLocalizerNode(NodeBase):
             self.diag.set_value(k, v)
         with self._cv:
             self.diag.set_value('queue length', len(self._queue))
+            self.diag.set_value('queue bytes', self._queue.nbytes + self.intake.held_bytes)
+
+    def stall_detail(self):  # why images wait, for a stall report
+        return 'no valid camera_info yet: images are held' if self.intake.camera is None else ''
 
 
 def main(args=None):

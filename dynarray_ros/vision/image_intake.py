@@ -3,24 +3,48 @@
 """
 Which received images and camera_infos a mic_localizer takes: copies dropped, images held for intrinsics.
 
-A camera that republishes (or two publishers of one camera on the topic) can deliver the same message twice: a
-copy is recognised by its key (stamp in ns and frame) among the `SEEN_COPIES` most recent ones and dropped
-before it is decoded. `camera_info_intrinsics` picks the intrinsics of a camera_info: K and D for raw images,
-P's left 3x3 and no distortion for rectified ones. A camera_info with the intrinsics already in use changes
-nothing. Images that arrive before the first usable camera model wait (at most `HELD_IMAGES`, the oldest is
-given up beyond that) and are handed back when the camera model is set. Not thread-safe by itself: the node
-sets the camera and holds images under its own lock.
+Each arriving image is screened (:meth:`ImageIntake.arrive`), in this order: more data than
+``max_bytes`` (or more pixels than that) is refused before anything holds or decodes it (``oversize
+images``); a stamp that jumps more than ``jump_s`` ahead of or behind the newest image is refused until
+``confirm`` consistent ones re-anchor the stream (`core.timeline`; a looped replay: the copy memory is then
+cleared, so the replayed images are no "copies"); a copy (the same stamp, frame and content, e.g. a camera
+that republishes, or two publishers of one camera) among the `SEEN_COPIES` most recent images is dropped
+(``images duplicated``); another image with a stamp already seen is taken and counted (``images with a
+repeated stamp``). Content is compared by a CRC-32 of the data.
+
+`camera_info_intrinsics` picks the intrinsics of a camera_info: K and D for raw images, P's left 3x3 and no
+distortion for rectified ones. A camera_info is keyed by its content (those intrinsics), not its stamp: one
+with the intrinsics in use changes nothing, any other is parsed (a refused one never hides a later valid
+one with the same stamp). Images that arrive before the first usable camera model wait (at most
+`HELD_IMAGES` and ``max_bytes`` bytes, the oldest are given up beyond that) and are handed back when the
+camera model is set. Not thread-safe by itself: the node sets the camera and holds images under its own
+lock.
 """
 
 from collections import deque
-from typing import Any, Hashable, List, Optional, Tuple
+from dataclasses import dataclass
+from typing import Any, Hashable, List, Tuple
+import zlib
 
 import numpy as np
+
+from dynarray_ros.core.timeline import DEFAULT_CONFIRM, REANCHOR, Timeline
 
 #: recent image / camera_info keys remembered to drop a copy of a message already taken
 SEEN_COPIES = 200
 #: images held while no camera_info has arrived yet
 HELD_IMAGES = 10
+#: s of stamps an image may jump ahead of or behind the newest one before it is held for confirmation
+IMAGE_TIME_JUMP_S = 5.0
+
+
+@dataclass(frozen=True)
+class Arrival:
+    """What the intake says of an arriving image: ``take`` it; ``key`` and ``message`` to report."""
+
+    take: bool
+    key: str = ''
+    message: str = ''
 
 
 def camera_info_intrinsics(info: dict, rectified: bool) -> Tuple[dict, Hashable, bool]:
@@ -66,44 +90,81 @@ class ImageIntake:
     Parameters
     ----------
     seen : int
-        Keys remembered per kind of message (images, camera_infos).
+        Image keys remembered.
     held : int
         Images held at most while there is no camera model.
+    jump_s : float
+        s an image stamp may jump ahead or back before it is held for confirmation.
+    confirm : int
+        Consecutive consistent stamps that re-anchor the image stream.
 
     """
 
-    def __init__(self, seen: int = SEEN_COPIES, held: int = HELD_IMAGES):
-        self.images = RecentKeys(seen)
-        self.infos = RecentKeys(seen)
+    def __init__(self, seen: int = SEEN_COPIES, held: int = HELD_IMAGES, jump_s: float = IMAGE_TIME_JUMP_S,
+                 confirm: int = DEFAULT_CONFIRM):
+        self._seen = int(seen)
+        self.images = RecentKeys(seen)       # (stamp ns, frame, crc): copies
+        self.stamps = RecentKeys(seen)       # (stamp ns, frame): repeated stamps
+        self.timeline = Timeline('image', jump_s, jump_s, confirm)
         self.camera = None        # the camera model in use (None: no usable camera_info yet)
         self.camera_key = None    # what identifies its intrinsics (compared with each new camera_info)
-        self._held = deque(maxlen=held)
+        self._held = deque(maxlen=held)      # (image, bytes)
+        self.held_bytes = 0
 
     @property
     def max_held(self) -> int:
         """Images held at most while there is no camera model."""
         return self._held.maxlen
 
-    def new_camera_info(self, key: Hashable, intrinsics: Hashable) -> bool:
-        """Tell whether a camera_info (``key``: stamp ns, frame) is no copy and brings new ``intrinsics``."""
-        return self.infos.first_time(key) and intrinsics != self.camera_key
+    def new_camera_info(self, intrinsics: Hashable) -> bool:
+        """Tell whether a camera_info brings ``intrinsics`` other than those in use (content is the key)."""
+        return intrinsics != self.camera_key
+
+    def arrive(self, stamp: float, stamp_ns: int, frame: str, data, width: int, height: int,
+               max_bytes: int) -> Arrival:
+        """Screen an image (stamp s and ns, frame, its data buffer, size in pixels; module docstring)."""
+        nbytes = len(data)
+        if nbytes > max_bytes or int(width) * int(height) > max_bytes:
+            return Arrival(False, 'oversize images', f'image of {width}x{height} pixels and {nbytes} bytes '
+                                                     f'refused: more than max_image_bytes ({max_bytes})')
+        verdict = self.timeline.judge(stamp)
+        if not verdict.take:
+            return Arrival(False, 'image time jumps', f'image refused: {verdict.message}')
+        if verdict.kind == REANCHOR:  # a replay looped: its images are no copies of the last round's
+            self.images, self.stamps = RecentKeys(self._seen), RecentKeys(self._seen)
+        crc = zlib.crc32(data)
+        if not self.images.first_time((stamp_ns, frame, crc)):
+            return Arrival(False, 'images duplicated', f'image at {stamp:.6f} s is a copy of one taken '
+                           '(same stamp, frame and content): dropped')
+        if not self.stamps.first_time((stamp_ns, frame)):
+            return Arrival(True, 'images with a repeated stamp', f'image at {stamp:.6f} s has the stamp of '
+                           'an earlier image but other content: taken (is the camera\'s clock stuck?)')
+        if verdict.kind == REANCHOR:
+            return Arrival(True, 'image re-anchors', verdict.message)
+        return Arrival(True)
 
     def set_camera(self, camera: Any, intrinsics: Hashable) -> List[Any]:
         """Use ``camera`` from now on; return the images held until now (oldest first), no longer held."""
         self.camera, self.camera_key = camera, intrinsics
-        held = list(self._held)
+        held = [image for image, _ in self._held]
         self._held.clear()
+        self.held_bytes = 0
         return held
 
-    def hold(self, image: Any) -> Tuple[Any, Optional[Any]]:
+    def hold(self, image: Any, nbytes: int = 0, max_bytes: float = float('inf')) -> Tuple[Any, List[Any]]:
         """
-        Take an image under the camera model in use: ``(camera, given up)``.
+        Take an image of ``nbytes`` under the camera model in use: ``(camera, given up)``.
 
-        With no camera model yet the image is held and ``camera`` is None; ``given up`` is the oldest
-        held image dropped to make room for it (else None).
+        With no camera model yet the image is held and ``camera`` is None; ``given up`` lists the oldest
+        held images dropped to make room for it (`HELD_IMAGES` images, ``max_bytes`` bytes).
         """
         if self.camera is not None:
-            return self.camera, None
-        dropped = self._held[0] if len(self._held) == self._held.maxlen else None
-        self._held.append(image)
-        return None, dropped
+            return self.camera, []
+        given_up = []
+        while self._held and (len(self._held) == self._held.maxlen or self.held_bytes + nbytes > max_bytes):
+            old, size = self._held.popleft()
+            self.held_bytes -= size
+            given_up.append(old)
+        self._held.append((image, int(nbytes)))
+        self.held_bytes += int(nbytes)
+        return None, given_up

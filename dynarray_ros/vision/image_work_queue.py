@@ -10,7 +10,8 @@ announced). An `ExpireTracks` is queued when odometry arrives more than the trac
 last image's stamp while tracks exist (the camera went quiet: tracks must still time out, in the data's
 own time), one at a time: the next only after the worker took it. It is processed where it was queued:
 images that arrive after it are not sorted in front of it. An image leaves once odometry covers its stamp
-or ``odom_wait`` wall seconds after its arrival. Not thread-safe by itself: the node calls it
+or ``odom_wait`` wall seconds after its arrival. The queue counts the bytes of its decoded images
+(:meth:`ImageWorkQueue.make_room` keeps them within a budget). Not thread-safe by itself: the node calls it
 under its own condition, which :meth:`ImageWorkQueue.next` waits on. Times: stamps in s, arrival in
 monotonic wall s.
 """
@@ -20,6 +21,8 @@ from dataclasses import dataclass
 import math
 import time
 from typing import Any, Callable, List, Tuple, Union
+
+from dynarray_ros.core.odometry_intake import REANCHORED, REFUSED
 
 
 @dataclass(frozen=True)
@@ -31,6 +34,12 @@ class ImageWork:
     camera: Any
     arrival: float
     header_stamp: Any = None   # the stamp as received (published with its results, exactly)
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the decoded image (grey image and, for a Bayer image, its raw mosaic)."""
+        arrays = (getattr(self.decoded, 'gray', None), getattr(self.decoded, 'mosaic', None))
+        return sum(int(getattr(a, 'nbytes', 0)) for a in arrays)
 
 
 @dataclass(frozen=True)
@@ -65,12 +74,36 @@ class ImageWorkQueue:
         self.odometry_until = -math.inf   # newest odometry stamp, s
         self.last_image_stamp = math.inf  # stamp (s) of the latest image received (none yet: no expiry)
         self._expiry_queued = False
+        self.nbytes = 0                   # bytes of the decoded images queued
 
     def __len__(self):
         return len(self._items)
 
+    def make_room(self, max_len: int, max_bytes: float, nbytes: int) -> int:
+        """Drop the oldest items until one more of ``nbytes`` fits ``max_len`` and ``max_bytes``; how many."""
+        dropped = 0
+        while self._items and (len(self._items) >= max_len or self.nbytes + nbytes > max_bytes):
+            self.drop_oldest()
+            dropped += 1
+        return dropped
+
+    def on_odometry(self, outcome: str, stamp: float, span, tracking: bool, timeout_s: float,
+                    now: float) -> bool:
+        """
+        Take a `core.odometry_intake` outcome of a pose at ``stamp`` s: a refused pose covers nothing.
+
+        A pose that re-anchored the buffer (``span``: its (oldest, newest) stamps) sets the coverage to the
+        new timeline's newest stamp, even an earlier one; the rest is :meth:`covered_by_odometry`.
+        """
+        if outcome in REFUSED:
+            return False
+        if outcome == REANCHORED and span is not None:
+            self.odometry_until = float(span[1])
+        return self.covered_by_odometry(stamp, tracking, timeout_s, now)
+
     def add(self, item: WorkItem):
         """Queue an image item in stamp order (never in front of an expiry), an expiry at the end."""
+        self.nbytes += item.nbytes if isinstance(item, ImageWork) else 0
         if isinstance(item, ExpireTracks):
             self._items.append(item)
             return
@@ -100,7 +133,13 @@ class ImageWorkQueue:
 
     def drop_oldest(self) -> WorkItem:
         """Remove and return the oldest item (the queue is full)."""
-        return self._items.popleft()
+        return self._taken(self._items.popleft())
+
+    def _taken(self, item: WorkItem) -> WorkItem:
+        self.nbytes -= item.nbytes if isinstance(item, ImageWork) else 0
+        if isinstance(item, ExpireTracks):
+            self._expiry_queued = False
+        return item
 
     def head(self) -> WorkItem:
         """Return the next item, left in the queue."""
@@ -108,10 +147,7 @@ class ImageWorkQueue:
 
     def pop(self) -> WorkItem:
         """Remove and return the next item (an expiry taken lets the next one be queued)."""
-        item = self._items.popleft()
-        if isinstance(item, ExpireTracks):
-            self._expiry_queued = False
-        return item
+        return self._taken(self._items.popleft())
 
     def skip_stale(self, now: float, max_lag: float) -> int:
         """
@@ -128,6 +164,7 @@ class ImageWorkQueue:
             if now - it.arrival <= max_lag:
                 break
             self._items[i] = SkippedImage(it.stamp, it.arrival, it.header_stamp)
+            self.nbytes -= it.nbytes
             n += 1
         return n
 

@@ -58,3 +58,46 @@ def test_a_stalled_image_stream_does_not_hold_packets():
     assert packet.stamp == 5.0 and ahead and [n.stamp for n in notes] == [4.0]
     with q.cv:
         assert q.next(lambda: False, 0.0, False, lambda: False, 0.0, notes.extend) == (None, False)
+
+
+def _big(stamp, nbytes):
+    return QueuedPacket(stamp, np.zeros((1, nbytes // 8)), ['a'], time.monotonic())
+
+
+def test_put_drops_the_oldest_beyond_the_byte_budget_and_counts_bytes():
+    q = PacketQueue(threading.Condition(), ImageProgress())
+    with q.cv:
+        assert q.put(_big(1.0, 4000), 100, max_bytes=10000) == 0
+        assert q.put(_big(2.0, 4000), 100, max_bytes=10000) == 0
+        assert q.put(_big(3.0, 4000), 100, max_bytes=10000) == 1 and q.nbytes == 8000
+    assert _next(q)[0].stamp == 2.0 and q.nbytes == 4000
+    assert _next(q)[0].stamp == 3.0 and q.nbytes == 0
+
+
+def test_refused_odometry_covers_nothing_and_a_re_anchor_moves_the_coverage_back():
+    q = PacketQueue(threading.Condition(), ImageProgress())
+    with q.cv:
+        q.on_odometry('ok', 50.0, (40.0, 50.0))
+        q.on_odometry('time_jump', 1e9, (40.0, 50.0))
+        assert q.odometry_until == 50.0
+        q.on_odometry('reanchored', 3.0, (2.9, 3.0))
+        assert q.odometry_until == 3.0
+
+
+def test_a_packet_stops_waiting_for_an_image_stream_that_cannot_catch_up():
+    progress = ImageProgress()
+    q = PacketQueue(threading.Condition(), progress)
+    timeouts = []
+    with q.cv:
+        progress.on_progress(1.0, 1_000_000_000, False, now=time.monotonic(), mic_wait=60.0)
+        q.put(_packet(5.0), 10)
+        q.put(_packet(5.2), 10)
+        start = time.monotonic()
+        packet, ahead = q.next(lambda: True, 0.0, False, lambda: True, 60.0, lambda notes: None,
+                               progress_timeout=0.3, timed_out=timeouts.append)
+        assert packet.stamp == 5.0 and ahead and 0.25 <= time.monotonic() - start < 5.0
+        assert len(timeouts) == 1 and 'did not reach the packet stamp' in timeouts[0]
+        start = time.monotonic()
+        packet, ahead = q.next(lambda: True, 0.0, False, lambda: True, 60.0, lambda notes: None,
+                               progress_timeout=0.3, timed_out=timeouts.append)
+        assert packet.stamp == 5.2 and time.monotonic() - start < 0.2 and len(timeouts) == 1

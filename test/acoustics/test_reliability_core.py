@@ -215,3 +215,24 @@ def test_fuzz_conversions_short_run():
                          capture_output=True, text=True, timeout=120, env=env, cwd=REPO)
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     assert 'undocumented exceptions: 0' in out.stdout
+
+
+def test_a_far_future_packet_is_refused_without_adding_packets_missed():
+    mon = AudioStreamMonitor(FS, N, resync_after=3, jump_s=5.0)
+    for k in range(10):
+        mon.check(100.0 + k * DUR, N)
+    ev = mon.check(1e9, N)
+    assert ev.kind == 'ahead' and not ev.use and 'clock jump' in ev.message
+    assert _kinds(mon, [100.0 + k * DUR for k in range(10, 13)]) == ['ok'] * 3
+    assert mon.counts['dropped_packets'] == 0 and mon.counts['gap'] == 0
+
+
+def test_a_long_outage_re_anchors_after_consistent_packets_and_counts_no_missed_packets():
+    mon = AudioStreamMonitor(FS, N, resync_after=3, jump_s=5.0)
+    for k in range(10):
+        mon.check(100.0 + k * DUR, N)
+    kinds = _kinds(mon, [5000.0 + k * DUR for k in range(5)])
+    assert kinds == ['ahead', 'ahead', 'resync', 'ok', 'ok'] and mon.counts['dropped_packets'] == 0
+    # a short gap is still a gap with its missed packets
+    events = [mon.check(5000.0 + k * DUR, N) for k in range(8, 10)]
+    assert events[0].kind == 'gap' and events[0].dropped == 3

@@ -52,3 +52,40 @@ def test_take_checks_entries_against_the_array_file():
     assert s.take(LOST, '', 2, 3.0) == ('microphones lost', None)
     assert s.names() == ['wb'] and s.take(LOST, '', 7, 3.0) == ('', None)
     assert s.take(CLEAR, '', 0, 4.0) == ('', None) and s.names() == []
+
+
+def test_robot_microphones_and_unset_markers_are_refused():
+    from dynarray_ros.acoustics.wireless_microphones import LOCATED, LOST
+    s = WirelessMicrophoneStore(channel_of={'rl': 0, 'rr': 1, 'wa': 2}, world_frame='odom',
+                                robot=['rl', 'rr'])
+    key, why = s.take(LOCATED, 'rr', 1, 1.0, 'odom', [5, 5, 5], 0.01)
+    assert key == 'robot microphone markers' and 'robot-mounted microphone rr' in why
+    key, why = s.take(LOCATED, '', 1, 1.0, 'odom', [5, 5, 5], 0.01)   # by channel: the same refusal
+    assert key == 'robot microphone markers'
+    key, why = s.take(LOCATED, '', 0, 1.0, 'odom', [5, 5, 5], 0.01)   # an unset marker
+    assert key == 'unnamed microphone markers' and 'id 0 and empty text' in why
+    assert s.take(LOST, 'rl', 0, 2.0)[0] == 'robot microphone markers'
+    assert s.names() == [] and s.at(1.0, 10.0) == {}
+    assert s.take(LOCATED, 'wa', 2, 1.0, 'odom', [1, 2, 3], 0.01)[0] == 'microphone observations'
+
+
+def test_a_fusion_never_lets_a_marker_move_a_robot_microphone():
+    from pathlib import Path
+    from dynarray_ros.acoustics.packet_fusion import PacketFusion
+    from dynarray_ros.acoustics.source_localization import SourceLocalizer
+    from dynarray_ros.core.array_config import load_array_config
+    from dynarray_ros.core.diagnostics import Diagnostics
+    from dynarray_ros.core.geometry import PoseBuffer, Transform
+    import threading
+    cfg = load_array_config(Path(__file__).resolve().parents[2] / 'config' / 'array.yaml')
+    poses = PoseBuffer()
+    poses.add(1.0, Transform.identity())
+    warnings = []
+    fusion = PacketFusion(SourceLocalizer.from_config(cfg), cfg, poses, threading.Lock(), Diagnostics('t'),
+                          lambda *a: None, lambda *w: warnings.append(w))
+    robot = next(m for m in cfg.microphones if m.mount == 'robot')
+    fusion.sighting('located', robot.name, robot.channel, 1.0, cfg.world_frame, np.array([9.0, 9.0, 9.0]),
+                    0.01)
+    assert warnings[-1][0] == 'robot microphone markers'
+    known = fusion.known(1.0, poses.at(1.0), 0.005, 2.0)
+    assert np.allclose(known[robot.name].position, robot.position)

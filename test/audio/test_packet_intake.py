@@ -59,3 +59,23 @@ def test_received_packets_are_counted_and_ticked_before_decoding():
     intake.received(100.5)
     assert intake.diag.counters['audio packets received'] == 2 and warnings == []
     assert intake.diag.rate('audio packets', 101.0) > 0.0
+
+
+def test_an_oversize_packet_is_refused_before_decoding_and_the_stream_kept_in_step():
+    intake, warnings = _intake()
+    assert not intake.oversize(0.0, N, 1000, limit=1000)
+    assert intake.oversize(N / FS, N, 1001, limit=1000)
+    assert warnings[-1][0] == 'bad audio packets' and 'max_packet_bytes (1000)' in warnings[-1][1]
+    frames = 0.1 * np.random.default_rng(1).normal(size=(3, N))
+    assert intake.accept(2 * N / FS, _packet(frames, NAMES)) is not None    # no false gap after it
+    assert not any(w[0] == 'audio gaps' for w in warnings)
+
+
+def test_a_far_future_packet_is_warned_as_stamps_ahead_and_not_counted_missed():
+    intake, warnings = _intake()
+    frames = 0.1 * np.random.default_rng(2).normal(size=(3, N))
+    for k in range(3):
+        intake.accept(k * N / FS, _packet(frames, NAMES))
+    assert intake.accept(1e9, _packet(frames, NAMES)) is None
+    assert warnings[-1][0] == 'stamps ahead' and intake.diag.get('packets missed (estimated)') == 0
+    assert intake.accept(3 * N / FS, _packet(frames, NAMES)) is not None

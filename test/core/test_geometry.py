@@ -117,3 +117,30 @@ def test_speed_of_sound():
     assert speed_of_sound(20.0) == pytest.approx(343.2, abs=0.1)
     with pytest.raises(ValueError):
         speed_of_sound(-300.0)
+
+
+def _still(buf, stamps):
+    return [buf.add_pose(t, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]) for t in stamps]
+
+
+def test_pose_buffer_refuses_a_far_future_pose_and_keeps_taking_good_ones():
+    buf = PoseBuffer(max_span_s=30.0, max_time_jump_s=5.0, time_confirm=3)
+    _still(buf, np.arange(0.0, 10.0, 0.05))
+    assert _still(buf, [1e6]) == ['time_jump'] and 'ahead' in buf.last_rejection
+    assert set(_still(buf, np.arange(10.0, 12.0, 0.05))) == {'ok'}
+    assert buf.span[0] == 0.0 and buf.at(11.0) is not None and buf.n_time_jumps == 1
+    assert _still(buf, [-100.0]) == ['time_jump']           # older than the span kept: refused too
+    assert buf.n_reanchors == 0 and buf.at(5.0) is not None
+
+
+def test_pose_buffer_re_anchors_on_a_timeline_behind_and_continues_one_ahead_without_interpolating():
+    buf = PoseBuffer(max_span_s=30.0, max_time_jump_s=5.0, time_confirm=3)
+    _still(buf, np.arange(100.0, 110.0, 0.05))
+    assert _still(buf, [1.0, 1.05, 1.1, 1.15]) == ['time_jump', 'time_jump', 'reanchored', 'ok']
+    assert buf.span == (1.0, 1.15) and buf.n_reanchors == 1            # the old timeline is gone
+    # ahead by 20 s (a restarted simulator with a later clock): the old poses stay, no lerp across
+    buf.add_pose(1.2, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0])
+    assert buf.add_pose(21.2, [1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]) == 'time_jump'
+    buf.add_pose(21.25, [1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0])
+    assert buf.add_pose(21.3, [1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]) == 'reanchored'
+    assert buf.span == (1.0, 21.3) and buf.at(11.0) is None and buf.at(21.27) is not None

@@ -62,3 +62,21 @@ def test_a_jump_is_refused_and_a_persisting_one_accepted_with_warnings():
     assert warnings[-1][0] == 'odometry relocalizations' and 'the jump persisted (odometry jump' in \
         warnings[-1][1]
     assert intake.diag.counters['odometry messages'] == 2
+
+
+def test_a_far_future_pose_is_refused_warned_and_a_looped_timeline_re_anchors():
+    from dynarray_ros.core.odometry_intake import REANCHORED, TIME_JUMP
+    intake, warnings = _intake()
+    for k in range(20):
+        assert intake.add(100.0 + 0.05 * k, _at(0.0)) == OK
+    outcome = intake.add(1e9, _at(0.0))
+    intake.report(1e9, outcome)
+    assert outcome == TIME_JUMP and warnings[-1][0] == 'odometry time jumps'
+    assert 'ahead' in warnings[-1][1] and intake.poses.n_time_jumps == 1
+    assert intake.add(101.0, _at(0.0)) == OK and intake.poses.at(100.5) is not None  # good poses still used
+    # a replay that loops back 100 s: refused twice, then re-anchored on the third pose
+    outcomes = [intake.add(1.0 + 0.05 * k, _at(0.0)) for k in range(4)]
+    assert outcomes == [TIME_JUMP, TIME_JUMP, REANCHORED, OK]
+    intake.report(1.1, REANCHORED)
+    assert warnings[-1][0] == 'odometry re-anchors' and intake.diag.get('odometry messages') == 1
+    assert intake.poses.span == (1.0, 1.15) and intake.poses.at(1.07) is not None

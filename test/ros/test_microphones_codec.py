@@ -82,3 +82,27 @@ def test_markers_carry_one_isotropic_sigma_and_deletions():
     assert decode_microphone_marker(Marker(ns='microphones', action=Marker.DELETEALL)).kind == CLEAR
     other = MarkerArray(markers=[Marker(ns='sources'), m])
     assert list(microphone_markers(other)) == [m]
+
+
+def test_microphone_entries_read_at_most_the_limit_and_count_the_rest():
+    from dynarray_ros.ros.codecs.microphones import microphone_entries
+    msg = MarkerArray(markers=[microphone_marker(f'm{i}', i, [float(i), 0.0, 1.0], 0.01, 'odom', 0.0)
+                               for i in range(10)])
+    bad = microphone_marker('nan', 99, [0.0, 0.0, 0.0], 0.01, 'odom', 0.0)
+    bad.pose.position.x = float('nan')
+    msg.markers.insert(1, bad)
+    entries, stamps, ignored = microphone_entries(msg, 4)
+    assert ignored == 7 and len(entries) == 4 and stamps == {0}
+    assert entries[0][:5] == (LOCATED, 'm0', 0, 0.0, 'odom') and np.allclose(entries[0][5], [0, 0, 1])
+    assert entries[1] == ('bad', 'nan', 99, 0.0, 'odom')
+    assert microphone_entries(msg, 100)[2] == 0
+
+
+def test_a_huge_marker_array_is_read_in_bounded_time():
+    import time
+    from dynarray_ros.ros.codecs.microphones import microphone_entries
+    msg = MarkerArray(markers=[microphone_marker('m', 2, [0.0, 0.0, 1.0], 0.01, 'odom', 0.0)
+                               for _ in range(10000)])
+    start = time.perf_counter()
+    entries, _, ignored = microphone_entries(msg, 256)
+    assert len(entries) == 256 and ignored == 9744 and time.perf_counter() - start < 0.5

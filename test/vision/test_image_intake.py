@@ -16,26 +16,71 @@ def test_recent_keys_recognise_a_copy_among_the_last_ones():
     assert keys.first_time((1, 'cam'))
 
 
-def test_camera_infos_count_once_and_only_with_new_intrinsics():
+def test_camera_infos_are_keyed_by_content_not_stamp():
     intake = ImageIntake()
-    assert intake.new_camera_info((1, 'cam'), 'K1')
-    assert not intake.new_camera_info((1, 'cam'), 'K1')      # the copy from the other subscription
+    assert intake.new_camera_info('K0')                     # e.g. a K = 0 copy: parsed (and refused)
+    assert intake.new_camera_info('K1')                     # the same stamp, valid: still new
     intake.set_camera('model1', 'K1')
-    assert not intake.new_camera_info((2, 'cam'), 'K1')      # the intrinsics in use
-    assert intake.new_camera_info((3, 'cam'), 'K2')
+    assert not intake.new_camera_info('K1')                 # the intrinsics in use, whatever the stamp
+    assert intake.new_camera_info('K2')
     assert intake.camera == 'model1' and intake.camera_key == 'K1'
 
 
 def test_images_wait_for_the_first_camera_model_and_the_oldest_is_given_up():
     intake = ImageIntake(held=2)
     assert intake.max_held == 2
-    assert intake.hold('img1') == (None, None)
-    assert intake.hold('img2') == (None, None)
-    assert intake.hold('img3') == (None, 'img1')            # full: the oldest is given up
+    assert intake.hold('img1') == (None, [])
+    assert intake.hold('img2') == (None, [])
+    assert intake.hold('img3') == (None, ['img1'])          # full: the oldest is given up
     assert intake.set_camera('model', 'K') == ['img2', 'img3']
-    assert intake.hold('img4') == ('model', None)           # with a camera model: not held
+    assert intake.hold('img4') == ('model', [])             # with a camera model: not held
     assert intake.set_camera('model2', 'K2') == []
-    assert intake.images.first_time((5, 'cam')) and not intake.images.first_time((5, 'cam'))
+
+
+def test_held_images_stay_within_the_byte_budget():
+    intake = ImageIntake(held=10)
+    assert intake.hold('a', 400, max_bytes=1000) == (None, [])
+    assert intake.hold('b', 400, max_bytes=1000) == (None, [])
+    assert intake.hold('c', 700, max_bytes=1000) == (None, ['a', 'b'])
+    assert intake.held_bytes == 700
+    assert intake.set_camera('model', 'K') == ['c'] and intake.held_bytes == 0
+
+
+def _arrive(intake, stamp, data=b'abc', frame='cam', size=(2, 2), max_bytes=1 << 20):
+    return intake.arrive(stamp, int(round(stamp * 1e9)), frame, data, *size, max_bytes)
+
+
+def test_oversize_images_are_refused_before_anything_else():
+    intake = ImageIntake()
+    a = _arrive(intake, 1.0, data=bytes(2000), size=(40, 50), max_bytes=1000)
+    assert not a.take and a.key == 'oversize images' and '40x50' in a.message
+    a = _arrive(intake, 1.0, data=b'x', size=(8000, 8000), max_bytes=1000)  # pixels count too
+    assert not a.take and a.key == 'oversize images'
+    assert _arrive(intake, 1.0).take                          # the stamp was not taken by the refusals
+
+
+def test_copies_dropped_but_other_images_with_the_same_stamp_taken_and_counted():
+    intake = ImageIntake()
+    assert _arrive(intake, 1.0) == (a := _arrive(ImageIntake(), 1.0)) and a.take and not a.key
+    copy = _arrive(intake, 1.0)
+    assert not copy.take and copy.key == 'images duplicated'
+    assert _arrive(intake, 1.0, frame='other').take           # the frame is part of the key
+    same_stamp = _arrive(intake, 1.0, data=b'another image')
+    assert same_stamp.take and same_stamp.key == 'images with a repeated stamp'
+
+
+def test_an_image_stamp_jump_is_refused_and_a_looped_replay_re_anchors_without_copies():
+    intake = ImageIntake(jump_s=5.0, confirm=3)
+    for k in range(5):
+        assert _arrive(intake, 100.0 + 2 * k, data=bytes([k])).take
+    far = _arrive(intake, 1e9)
+    assert not far.take and far.key == 'image time jumps' and 'ahead' in far.message
+    assert _arrive(intake, 110.0, data=b'next').take         # good images go on at once
+    # the replay loops back (10 s) to its first images: the same stamps and content as before
+    outcomes = [_arrive(intake, 100.0 + 2 * k, data=bytes([k])) for k in range(3)]
+    assert [o.take for o in outcomes] == [False, False, True]
+    assert outcomes[2].key == 'image re-anchors' and 'behind' in outcomes[0].message
+    assert _arrive(intake, 106.0, data=bytes([3])).take       # no longer a "copy" of the last round
 
 
 def _info(d=(0.0, 0.0, 0.0, 0.0, 0.0)):

@@ -90,3 +90,33 @@ class _NoWait:
 
     def wait(self, timeout):
         raise AssertionError('next() waited although an item was queued')
+
+
+class _Decoded:
+    def __init__(self, nbytes):
+        import numpy as np
+        self.gray = np.zeros(nbytes, dtype=np.uint8)
+        self.mosaic = None
+
+
+def test_the_queue_counts_bytes_and_makes_room_by_count_and_bytes():
+    q = ImageWorkQueue()
+    for k in range(3):
+        q.add(ImageWork(float(k), _Decoded(1000), 'cam', 0.0))
+    q.add(SkippedImage(5.0, 0.0))
+    assert q.nbytes == 3000
+    assert q.make_room(max_len=10, max_bytes=2500, nbytes=1000) == 2   # two oldest images leave
+    assert q.nbytes == 1000 and len(q) == 2
+    assert q.make_room(max_len=2, max_bytes=1e9, nbytes=10) == 1       # by count
+    assert q.skip_stale(now=100.0, max_lag=0.5) == 0 and q.nbytes == 0
+    assert q.pop().stamp == 5.0 and q.nbytes == 0
+
+
+def test_refused_odometry_covers_nothing_and_a_re_anchor_moves_the_coverage_back():
+    q = ImageWorkQueue()
+    assert not q.on_odometry('ok', 50.0, (0.0, 50.0), False, 2.0, 0.0)
+    assert q.odometry_until == 50.0
+    q.on_odometry('time_jump', 1e9, (0.0, 50.0), False, 2.0, 0.0)
+    assert q.odometry_until == 50.0
+    q.on_odometry('reanchored', 3.0, (2.9, 3.0), False, 2.0, 0.0)    # a replay looped back
+    assert q.odometry_until == 3.0
