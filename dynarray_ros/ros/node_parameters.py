@@ -97,8 +97,9 @@ SOURCE_LOCALIZER = (
     P('progress_timeout', LIVE_PROGRESS_TIMEOUT_S, 'Wall time a packet waits for a live '
       '`microphones_progress` that does not reach its stamp; then packets go on without waiting until the '
       'progress covers one again (`image progress timeouts`).', 0.0, 3600.0),
-    P('max_markers', MAX_MARKERS, 'Markers read from one `microphones` MarkerArray; the rest are ignored '
-      'and counted (`markers truncated`).', 1, 100000),
+    P('max_markers', MAX_MARKERS, 'Markers read from one `microphones` MarkerArray (the rest ignored); an '
+      'array of more than 1024 serialised bytes per allowed marker is refused unread (`marker arrays '
+      'capped`).', 1, 100000),
 )
 
 MIC_LOCALIZER = (

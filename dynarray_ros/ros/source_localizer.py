@@ -45,7 +45,7 @@ from dynarray_ros.core.spatial_grid import GridTooLargeError
 from dynarray_ros.core.stall_watch import StallWatch
 from dynarray_ros.ros.codecs.audio import pointcloud2_to_audio
 from dynarray_ros.ros.codecs.evidence_grid import evidence_cloud, evidence_points
-from dynarray_ros.ros.codecs.microphones import microphone_entries
+from dynarray_ros.ros.codecs.microphones import read_microphones
 from dynarray_ros.ros.codecs.progress import promises_microphones
 from dynarray_ros.ros.codecs.sources import point_stamped, sources_marker_array
 from dynarray_ros.ros.codecs.stamps import time_to_ns, time_to_seconds
@@ -96,7 +96,7 @@ class SourceLocalizerNode(NodeBase):
                          depth=int(self.param('audio_qos_depth')))
         self.create_subscription(PointCloud2, 'audio', self._on_audio, qos)
         PoseSubscription(self, self._on_pose, self._warn, 500)  # deep: bursts of fast replays
-        self.create_subscription(MarkerArray, 'microphones', self._on_microphones, 50)
+        self.create_subscription(MarkerArray, 'microphones', self._on_microphones, 50, raw=True)
         self.create_subscription(Header, 'microphones_progress', self._on_mic_progress, 50)
         self.pub_source = self.create_publisher(PointStamped, 'source', 10)
         self.pub_sources = self.create_publisher(MarkerArray, 'sources', 10)
@@ -137,10 +137,10 @@ class SourceLocalizerNode(NodeBase):
         self.world_frame = self.fusion.wireless.world_frame = self.odometry.world_frame
         self.autosave.restore(self.world_frame)
 
-    def _on_microphones(self, msg):
-        entries, stamps, ignored = microphone_entries(msg, int(self.param('max_markers')))
-        if ignored:
-            self._warn('markers truncated', f'microphones: {ignored} markers beyond max_markers ignored')
+    def _on_microphones(self, data):  # serialised: a huge array is refused before it is deserialised
+        entries, stamps, problem = read_microphones(data, int(self.param('max_markers')))
+        if problem:
+            self._warn('marker arrays capped', problem)
         for entry in entries:
             self.fusion.sighting(*entry)
         with self._cv:

@@ -98,11 +98,19 @@ def test_microphone_entries_read_at_most_the_limit_and_count_the_rest():
     assert microphone_entries(msg, 100)[2] == 0
 
 
-def test_a_huge_marker_array_is_read_in_bounded_time():
+def test_a_huge_marker_array_is_refused_unread_and_a_small_one_read_in_bounded_time():
     import time
-    from dynarray_ros.ros.codecs.microphones import microphone_entries
-    msg = MarkerArray(markers=[microphone_marker('m', 2, [0.0, 0.0, 1.0], 0.01, 'odom', 0.0)
-                               for _ in range(10000)])
+    from rclpy.serialization import serialize_message
+    from dynarray_ros.ros.codecs.microphones import read_microphones
+    huge = MarkerArray(markers=[microphone_marker('m', 2, [0.0, 0.0, 1.0], 0.01, 'odom', 0.0)
+                                for _ in range(10000)])
+    data = serialize_message(huge)
     start = time.perf_counter()
-    entries, _, ignored = microphone_entries(msg, 256)
-    assert len(entries) == 256 and ignored == 9744 and time.perf_counter() - start < 0.5
+    entries, stamps, problem = read_microphones(data, 256)
+    assert entries == [] and 'refused unread' in problem and time.perf_counter() - start < 0.1
+    small = MarkerArray(markers=huge.markers[:300])
+    entries, _, problem = read_microphones(serialize_message(small), 256)
+    assert len(entries) == 256
+    assert problem == 'microphones MarkerArray: 44 markers beyond max_markers (256) ignored'
+    entries, _, problem = read_microphones(serialize_message(MarkerArray(markers=huge.markers[:3])), 256)
+    assert len(entries) == 3 and problem == ''

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from typing import Iterable, Iterator, List, Optional, Tuple
 
 import numpy as np
+from rclpy.serialization import deserialize_message
 from visualization_msgs.msg import Marker, MarkerArray
 
 from dynarray_ros.acoustics.wireless_microphones import BAD, CLEAR, LOCATED, LOST
@@ -23,6 +24,9 @@ from dynarray_ros.ros.codecs.stamps import ConversionError, time_to_ns, time_to_
 MICROPHONE_NS = 'microphones'
 #: a sphere's diameter is this many sigmas (the 3-sigma sphere a viewer shows)
 SIGMAS_PER_DIAMETER = 3.0
+#: serialised bytes allowed per marker when an array's size is capped: a ``microphones`` sphere takes about
+#: 250 bytes, this leaves room for long names and other publishers' fields
+MARKER_BYTES = 1024
 
 
 @dataclass(frozen=True)
@@ -116,6 +120,22 @@ def decode_microphone_marker(m: Marker) -> MicrophoneMarker:
 def microphone_markers(msg: MarkerArray, ns: str = MICROPHONE_NS) -> Iterator[Marker]:
     """Iterate over the markers of namespace ``ns`` in a MarkerArray, in order (others are skipped)."""
     return (m for m in msg.markers if m.ns == ns)
+
+
+def read_microphones(data: bytes, limit: int) -> Tuple[list, set, str]:
+    """
+    Read a serialised ``microphones`` MarkerArray (a raw subscription's bytes) at a bounded cost.
+
+    An array of more than ``limit * MARKER_BYTES`` bytes is refused unread (deserialising 10 000 markers
+    takes seconds); of a smaller one the first ``limit`` markers are read (`microphone_entries`). Returns
+    ``(entries, stamps_ns, problem)``: ``problem`` says what was refused or ignored ('' when nothing).
+    """
+    if len(data) > int(limit) * MARKER_BYTES:
+        return [], set(), (f'microphones MarkerArray of {len(data)} bytes refused unread: more than '
+                           f'max_markers ({limit}) x {MARKER_BYTES} bytes')
+    entries, stamps, ignored = microphone_entries(deserialize_message(data, MarkerArray), limit)
+    return entries, stamps, (f'microphones MarkerArray: {ignored} markers beyond max_markers ({limit}) '
+                             'ignored' if ignored else '')
 
 
 def microphone_entries(msg: MarkerArray, limit: int, ns: str = MICROPHONE_NS) -> Tuple[list, set, int]:
