@@ -124,7 +124,7 @@ class PacketQueue:
             return None, False
         head = self._items[0]
         deadline = head.arrival + odom_wait
-        self.waiting_for = 'odometry'
+        self.waiting_for = 'odometry' if needs_odometry else ''
         while (running() and needs_odometry and self.odometry_until < head.stamp
                and time.monotonic() < deadline):
             self.cv.wait(min(POLL_S, max(1e-3, deadline - time.monotonic())))

@@ -10,17 +10,24 @@ either keeps a history of `IMAGE_DEPTH` so a burst of a faster-than-real-time re
 instead of sensor_msgs/Image on ``image_raw``. ``rectified`` (read-only) says the images are already
 rectified (an ``image_rect`` topic remapped onto the input): the camera model is then camera_info's P
 without distortion (`vision.image_intake.camera_info_intrinsics`).
+
+Images are taken serialised: one with more bytes than the node's ``max_image_bytes`` (plus the header's
+share) is refused before it is deserialised, warned and counted (``oversize images``); the others are
+deserialised and handed on.
 """
 
 from typing import Callable
 
 from rclpy.qos import HistoryPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 
 from dynarray_ros.ros.node_base import ParameterSpec
 
 #: images and camera_infos the subscriptions keep: a replay's burst fits, a live camera is read at once
 IMAGE_DEPTH = 20
+#: serialised bytes of an image message besides its pixel data (header, encoding, sizes)
+IMAGE_OVERHEAD_BYTES = 4096
 #: image_qos -> reliability of the image and camera_info subscriptions
 IMAGE_QOS = {'sensor_data': qos_profile_sensor_data.reliability, 'reliable': ReliabilityPolicy.RELIABLE}
 
@@ -43,17 +50,35 @@ def image_qos(name: str, depth: int = IMAGE_DEPTH) -> QoSProfile:
                       history=HistoryPolicy.KEEP_LAST, depth=depth)
 
 
-def subscribe_camera(node, on_image: Callable, on_camera_info: Callable) -> QoSProfile:
+class SerializedImages:
+    """The image callback: refuse an oversize message unread, deserialise the others (module docstring)."""
+
+    def __init__(self, node, message_class, on_image: Callable, warn: Callable[[str, str], None]):
+        self.node, self.message_class, self.on_image, self.warn = node, message_class, on_image, warn
+
+    def __call__(self, data: bytes):
+        """Take one serialised image message."""
+        limit = int(self.node.get_parameter('max_image_bytes').value)
+        if len(data) > limit + IMAGE_OVERHEAD_BYTES:
+            self.warn('oversize images', f'image message of {len(data)} bytes refused unread: more than '
+                      f'max_image_bytes ({limit})')
+            self.node.note_burst(len(data))
+            return
+        self.on_image(deserialize_message(data, self.message_class))
+
+
+def subscribe_camera(node, on_image: Callable, on_camera_info: Callable,
+                     warn: Callable[[str, str], None]) -> QoSProfile:
     """
     Subscribe the image input and ``camera_info`` of ``node`` as its parameters say (module docstring).
 
-    ``on_image`` gets each sensor_msgs/Image or CompressedImage, ``on_camera_info`` each CameraInfo, on
-    the executor thread; returns the QoS used.
+    ``on_image`` gets each sensor_msgs/Image or CompressedImage that is not oversize (``warn`` says why
+    one is), ``on_camera_info`` each CameraInfo, on the executor thread; returns the QoS used.
     """
     qos = image_qos(node.get_parameter('image_qos').value)
-    if node.get_parameter('compressed').value:
-        node.create_subscription(CompressedImage, 'image_raw/compressed', on_image, qos)
-    else:
-        node.create_subscription(Image, 'image_raw', on_image, qos)
+    compressed = node.get_parameter('compressed').value
+    message_class = CompressedImage if compressed else Image
+    node.create_subscription(message_class, 'image_raw/compressed' if compressed else 'image_raw',
+                             SerializedImages(node, message_class, on_image, warn), qos, raw=True)
     node.create_subscription(CameraInfo, 'camera_info', on_camera_info, qos)
     return qos

@@ -73,7 +73,7 @@ class MicLocalizerNode(NodeBase):
         self._queue = ImageWorkQueue()
         self._promised = None  # stamp of the image whose microphones were just published
         self.rectified = bool(self.param('rectified'))
-        subscribe_camera(self, self._on_image, self._on_camera_info)
+        subscribe_camera(self, self._on_image, self._on_camera_info, self._warn)
         PoseSubscription(self, self._on_pose, self._warn, 500)  # deep: bursts of fast replays
         self.pub = self.create_publisher(MarkerArray, 'microphones', 10)
         self.pub_progress = self.create_publisher(Header, 'microphones_progress', 10)
@@ -244,7 +244,9 @@ class MicLocalizerNode(NodeBase):
             self.diag.set_value(k, v)
         with self._cv:
             self.diag.set_value('queue length', len(self._queue))
-            self.diag.set_value('queue bytes', self._queue.nbytes + self.intake.held_bytes)
+
+    def held_bytes(self):  # decoded images queued, raw ones held for a camera_info
+        return self._queue.nbytes + self.intake.held_bytes
 
     def stall_detail(self):  # why images wait, for a stall report
         return 'no valid camera_info yet: images are held' if self.intake.camera is None else ''

@@ -18,6 +18,8 @@ What every long-running node shares: worker thread, diagnostics timer, warnings,
 - may set ``self.stall`` to a `core.stall_watch.StallWatch` it feeds: every status then checks it against
   the ``stall_timeout`` parameter and raises the status to ERROR with the reason
   (:meth:`NodeBase.stall_detail` adds what the node waits for);
+- reports the bytes its queues hold (:meth:`NodeBase.held_bytes`, value ``queue bytes``) and gives freed
+  memory back to the system once they drained after a burst (`core.memory_release`);
 - warns (``duplicate node name``, status WARN, value ``nodes with this name``) while another node with its
   fully qualified name is in the graph, checked every `NAME_CHECK_PERIOD` s.
 
@@ -38,6 +40,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
 from dynarray_ros.core.diagnostics import Diagnostics, ERROR, WARN, WarningThrottle
+from dynarray_ros.core.memory_release import BurstRelease
 from dynarray_ros.core.stall_watch import DEFAULT_STALL_TIMEOUT_S
 from dynarray_ros.ros.codecs.diagnostics import diagnostic_array
 from dynarray_ros.ros.node_runner import describe
@@ -78,6 +81,7 @@ class NodeBase(Node):
         self.pub_diag = None
         self.stall = None  # a StallWatch the node feeds, checked with every status
         self._stall_message = ''
+        self._release = BurstRelease()
 
     @property
     def running(self) -> bool:
@@ -104,6 +108,14 @@ class NodeBase(Node):
     def update_diagnostics(self, now: float):
         """Set values that are sampled, not counted, before a status is taken (``now``: monotonic s)."""
 
+    def note_burst(self, nbytes: int):
+        """A message of ``nbytes`` was refused unheld: its memory is given back with the next status."""
+        self._release.spike(nbytes)
+
+    def held_bytes(self) -> int:
+        """Bytes of input the node's queues hold now (0 when it has none)."""
+        return 0
+
     def stall_detail(self) -> str:
         """What the node's input waits for, for a stall message ('' when nothing in particular)."""
         return ''
@@ -112,6 +124,10 @@ class NodeBase(Node):
         """Publish the node's status now (the timer's callback)."""
         now = time.monotonic()
         self.update_diagnostics(now)
+        held = self.held_bytes()
+        self.diag.set_value('queue bytes', held)
+        if self._release.update(held) is not None:
+            self.diag.set_value('memory releases', self._release.n_releases)
         if self.stall is not None:
             timeout = (float(self.param('stall_timeout')) if self.has_parameter('stall_timeout')
                        else DEFAULT_STALL_TIMEOUT_S)
@@ -122,12 +138,12 @@ class NodeBase(Node):
         stalled = self.stall.check(now, timeout, self.stall_detail())
         self.diag.set_value('stalls', self.stall.n_stalls)
         self.diag.set_value('input waiting unused', self.stall.amount(now) or 'none')
+        if self._stall_message and stalled != self._stall_message:
+            self.diag.clear(self._stall_message)  # ended, or what it waits for changed
         if stalled:
             self.diag.report(ERROR, stalled, now)
             self.get_logger().error(f'{stalled} ({self.stall.amount(now)})',
                                     throttle_duration_sec=DEFAULT_WARNING_PERIOD)
-        elif self._stall_message:
-            self.diag.clear(self._stall_message)
         self._stall_message = stalled or ''
 
     def check_duplicate_name(self):

@@ -203,6 +203,9 @@ class SourceLocalizerNode(NodeBase):
                 self.diag.count('packets ahead of the image stream')
             self.run_guarded(self._process, 'packet', packet)
 
+    def held_bytes(self):  # the queued packets' samples
+        return self._queue.nbytes
+
     def stall_detail(self):
         """What the head packet waits for (odometry or image progress), for a stall report."""
         return f'the head packet waits for {self._queue.waiting_for}' if self._queue.waiting_for else ''
@@ -238,7 +241,6 @@ class SourceLocalizerNode(NodeBase):
         """Sample the queue, the wireless microphones, the evidence and the image-progress publishers."""
         with self._cv:
             self.diag.set_value('queue length', len(self._queue))
-            self.diag.set_value('queue bytes', self._queue.nbytes)
             self.diag.set_value('audio ahead of image progress (s)', self.progress.clock_offset())
         self.fusion.sample_diagnostics()
         # whether packets are held for the image stream: this node's own view of the graph, which may
