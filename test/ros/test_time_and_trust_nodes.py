@@ -375,3 +375,27 @@ def test_a_second_node_with_the_same_name_is_warned_about(ros_process, ros_node)
     spin_until(lambda: False, 1.0)
     for p in (first, second):
         assert '2 nodes named /mic_localizer are in the graph' in p.log()
+
+
+def test_sigint_and_sigterm_under_load_exit_0_without_a_traceback_several_times(ros_process, ros_node):
+    import os
+    import signal
+    # the simulator keeps running (the tour, then standing) and loads both nodes with audio and images
+    ros_process('simulator', params={'rate_factor': 2.0, 'wait_for_subscribers': 0.0, 'max_duration': 0.0})
+    node, spin_until = ros_node('signal_watcher')
+    status = Status(node)
+    for round_, sig in enumerate((signal.SIGINT, signal.SIGTERM, signal.SIGINT, signal.SIGTERM)):
+        status.values.pop(SL, None)
+        status.values.pop(ML, None)
+        procs = [ros_process(SL, params={'diagnostics_period': 0.3}),
+                 ros_process(ML, params={'diagnostics_period': 0.3})]
+        assert spin_until(lambda: status.count(SL, 'audio packets received') >= 5
+                          and status.count(ML, 'images received') >= 2, 60.0), (round_, status.values)
+        for p in procs:
+            os.killpg(p.pid, sig)
+        for p in procs:
+            code = p.wait(20.0)
+            log = p.log()
+            assert code == 0, (round_, sig, p.name, log[-2000:])
+            for bad in ('Traceback', 'processing failed', 'Failed to publish', 'context is invalid'):
+                assert bad not in log, (round_, sig, p.name, log[-2000:])
