@@ -92,15 +92,17 @@ class Rig:
         self.pub_img = n.create_publisher(Image, '/cam/image_raw', RELIABLE)
         self.pub_info = n.create_publisher(CameraInfo, '/cam/camera_info', RELIABLE)
         self.pub_cam_odom = n.create_publisher(Odometry, '/cam/odom', RELIABLE)
+        # time_jump 3600: the cases here jump their stamps ahead by minutes between tests (stamp jumps
+        # themselves: test_time_and_trust_nodes.py)
         self.sl = self.start(SL, {'persist_path': str(self.persist), 'persist_period': 0.5,
                                   'diagnostics_period': 0.2, 'evidence_period': 100.0, 'rate_window': 1.0,
-                                  'warning_period': 0.0})
+                                  'warning_period': 0.0, 'time_jump': 3600.0})
         # odom_wait: the odometry is published before the images, but on a loaded machine its callbacks
         # can trail the worker by more than the default 1 s (CI once skipped an image for that)
         # max_image_lag 0: every image is processed, which the tests count on (one test sets a lag)
         self.ml = self.start(ML, {'diagnostics_period': 0.2, 'warning_period': 0.0,
                                   'odom_wait': ML_ODOM_WAIT, 'max_image_lag': 0.0,
-                                  'image_qos': 'reliable'}, ns='/cam')
+                                  'image_qos': 'reliable', 'time_jump': 3600.0}, ns='/cam')
         assert self.spin_until(lambda: SL in self.diag and ML in self.diag
                                and self.pub_audio.get_subscription_count() > 0
                                and self.pub_mics.get_subscription_count() > 0
