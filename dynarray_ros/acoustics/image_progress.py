@@ -100,14 +100,14 @@ class ImageProgress:
         return out
 
     def note_audio(self, stamp: float):
-        """The fusion node queued an audio packet stamped ``stamp`` s (for `clock_offset`)."""
+        """Note an audio packet stamped ``stamp`` s that the fusion node queued (for `clock_offset`)."""
         stamp = float(stamp)
         # a stamp far behind is a looped audio stream (the stream check re-anchored it): follow it
         if stamp > self.newest_audio or self.newest_audio - stamp > self.timeline.max_behind_s:
             self.newest_audio = stamp
 
     def clock_offset(self) -> float:
-        """s the newest audio stamp is ahead of the image progress (nan before both are known)."""
+        """Return how far (s) the newest audio stamp is ahead of the image progress (nan before both)."""
         if self.progress == -math.inf or self.newest_audio == -math.inf:
             return math.nan
         return self.newest_audio - self.progress

@@ -21,7 +21,7 @@ DEFAULT_THRESHOLD = 16 << 20
 
 
 def _malloc_trim():
-    """The C library's ``malloc_trim`` (int -> int), or None where it has none (not glibc)."""
+    """Return the C library's ``malloc_trim`` (int -> int), or None where it has none (not glibc)."""
     try:
         libc = ctypes.CDLL(ctypes.util.find_library('c') or None)
         trim = libc.malloc_trim
@@ -55,7 +55,7 @@ class BurstRelease:
         return self._trim is not None
 
     def spike(self, nbytes: int):
-        """A message of ``nbytes`` passed through without being held (e.g. refused as oversize)."""
+        """Note a message of ``nbytes`` that passed through without being held (e.g. refused as oversize)."""
         self._peak = max(self._peak, int(nbytes))
 
     def update(self, held_bytes: int) -> Optional[bool]:

@@ -38,14 +38,14 @@ class StallWatch:
         self._stalled = False
 
     def received(self, now: float):
-        """An input arrived at wall ``now``."""
+        """Note an input that arrived at wall ``now``."""
         with self._lock:
             if self._waiting_since is None:
                 self._waiting_since = float(now)
             self._received += 1
 
     def used(self, now: float):
-        """An input was used at wall ``now``: input received before it is no longer waiting."""
+        """Note an input used at wall ``now``: input received before it is no longer waiting."""
         with self._lock:
             self._waiting_since = None
             self._received = 0

@@ -109,7 +109,7 @@ class NodeBase(Node):
         """Set values that are sampled, not counted, before a status is taken (``now``: monotonic s)."""
 
     def note_burst(self, nbytes: int):
-        """A message of ``nbytes`` was refused unheld: its memory is given back with the next status."""
+        """Note a message of ``nbytes`` refused unheld: its memory is given back with the next status."""
         self._release.spike(nbytes)
 
     def held_bytes(self) -> int:
@@ -117,7 +117,7 @@ class NodeBase(Node):
         return 0
 
     def stall_detail(self) -> str:
-        """What the node's input waits for, for a stall message ('' when nothing in particular)."""
+        """Say what the node's input waits for, for a stall message ('' when nothing in particular)."""
         return ''
 
     def publish_diagnostics(self):

@@ -207,7 +207,7 @@ class SourceLocalizerNode(NodeBase):
         return self._queue.nbytes
 
     def stall_detail(self):
-        """What the head packet waits for (odometry or image progress), for a stall report."""
+        """Say what the head packet waits for (odometry or image progress), for a stall report."""
         return f'the head packet waits for {self._queue.waiting_for}' if self._queue.waiting_for else ''
 
     def _images_reported(self):
