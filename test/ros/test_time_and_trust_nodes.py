@@ -372,9 +372,9 @@ def test_a_second_node_with_the_same_name_is_warned_about(ros_process, ros_node)
     assert spin_until(lambda: status.count(ML, 'duplicate node name') >= 1
                       and status.values[ML].get('nodes with this name') == '2', 40.0), status.values.get(ML)
     assert spin_until(lambda: 'duplicate node name' in status.messages.get(ML, ''), 10.0)
-    spin_until(lambda: False, 1.0)
-    for p in (first, second):
-        assert '2 nodes named /mic_localizer are in the graph' in p.log()
+    # both say so (each in its own time: the graph reaches the second node later)
+    phrase = '2 nodes named /mic_localizer are in the graph'
+    assert spin_until(lambda: all(phrase in p.log() for p in (first, second)), 30.0)
 
 
 def test_sigint_and_sigterm_under_load_exit_0_without_a_traceback_several_times(ros_process, ros_node):
