@@ -25,7 +25,6 @@ from std_msgs.msg import Header
 from visualization_msgs.msg import MarkerArray
 
 from dynarray_ros.core.array_config import default_array_file, load_array_config
-from dynarray_ros.core.geometry import PoseBuffer
 from dynarray_ros.core.microphone import isotropic_sigma
 from dynarray_ros.core.odometry_intake import OdometryIntake
 from dynarray_ros.core.stall_watch import StallWatch
@@ -38,7 +37,7 @@ from dynarray_ros.ros.image_input import subscribe_camera
 from dynarray_ros.ros.node_base import declare_parameters, NodeBase
 from dynarray_ros.ros.node_parameters import MIC_LOCALIZER
 from dynarray_ros.ros.node_runner import run_node
-from dynarray_ros.ros.pose_input import PoseSubscription
+from dynarray_ros.ros.pose_input import pose_buffer, PoseSubscription
 from dynarray_ros.ros.settings_parameters import declare_settings
 from dynarray_ros.vision.camera_model import CameraModel
 from dynarray_ros.vision.fiducial_detection import DetectorSettings
@@ -65,8 +64,7 @@ class MicLocalizerNode(NodeBase):
         self.localizer = MicLocalizer(self.config, detector=settings['detector'],
                                       pose=settings['marker_pose'], tracker=settings['tracker'])
         jump, confirm = float(self.param('time_jump')), int(self.param('time_confirm'))
-        self.poses = PoseBuffer(tolerance_s=float(self.param('odom_tolerance')), max_time_jump_s=jump,
-                                time_confirm=confirm)
+        self.poses = pose_buffer(self)
         self.odometry = OdometryIntake(self.poses, self.config.world_frame, self.diag, self._warn)
         self.intake = ImageIntake(jump_s=jump, confirm=confirm)
         self.stall = StallWatch('images')

@@ -16,6 +16,7 @@ from typing import Callable
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
 from nav_msgs.msg import Odometry
 
+from dynarray_ros.core.geometry import PoseBuffer
 from dynarray_ros.ros.codecs.odometry import odometry_to_pose
 from dynarray_ros.ros.codecs.pose import pose_stamped_to_transform, pose_with_covariance_to_transform
 from dynarray_ros.ros.node_base import ParameterSpec
@@ -33,6 +34,13 @@ POSE_TYPE = ParameterSpec('pose_type', 'odometry', 'Message type of the robot po
                           '(geometry_msgs/PoseWithCovarianceStamped, e.g. remapped to amcl_pose) or pose '
                           '(geometry_msgs/PoseStamped); its frame is the world frame.', read_only=True,
                           choices=tuple(POSE_TYPES))
+
+
+def pose_buffer(node) -> PoseBuffer:
+    """Return the pose buffer of ``node``'s ``odom_tolerance``, ``time_jump`` and ``time_confirm``."""
+    return PoseBuffer(tolerance_s=float(node.get_parameter('odom_tolerance').value),
+                      max_time_jump_s=float(node.get_parameter('time_jump').value),
+                      time_confirm=int(node.get_parameter('time_confirm').value))
 
 
 class PoseSubscription:

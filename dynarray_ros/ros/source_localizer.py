@@ -39,7 +39,6 @@ from dynarray_ros.acoustics.source_localization import SETTINGS_CLASSES, SourceL
 from dynarray_ros.audio.packet_intake import PacketIntake
 from dynarray_ros.audio.stream_health import AudioStreamMonitor
 from dynarray_ros.core.array_config import ArrayConfigError, default_array_file, load_array_config
-from dynarray_ros.core.geometry import PoseBuffer
 from dynarray_ros.core.odometry_intake import OdometryIntake
 from dynarray_ros.core.spatial_grid import GridTooLargeError
 from dynarray_ros.core.stall_watch import StallWatch
@@ -52,7 +51,7 @@ from dynarray_ros.ros.codecs.stamps import time_to_ns, time_to_seconds
 from dynarray_ros.ros.node_base import declare_parameters, NodeBase
 from dynarray_ros.ros.node_parameters import SOURCE_LOCALIZER
 from dynarray_ros.ros.node_runner import run_node
-from dynarray_ros.ros.pose_input import PoseSubscription
+from dynarray_ros.ros.pose_input import pose_buffer, PoseSubscription
 from dynarray_ros.ros.settings_parameters import declare_settings
 
 
@@ -75,9 +74,7 @@ class SourceLocalizerNode(NodeBase):
         self.world_frame = self.config.world_frame  # until the first pose fixes it (core.odometry_intake)
         self.names = self.config.names
         jump, confirm = float(self.param('time_jump')), int(self.param('time_confirm'))
-        poses = PoseBuffer(tolerance_s=self.param('odom_tolerance'), max_time_jump_s=jump,
-                           time_confirm=confirm)
-        self.odometry = OdometryIntake(poses, self.config.world_frame, self.diag, self._warn,
+        self.odometry = OdometryIntake(pose_buffer(self), self.config.world_frame, self.diag, self._warn,
                                        self._fix_world_frame)
         self.fusion = PacketFusion(self.localizer, self.config, self.odometry.poses, self._cv, self.diag,
                                    self._log, self._warn)
