@@ -150,7 +150,8 @@ def test_one_far_future_odometry_and_audio_stamp_do_not_stop_the_fusion_and_a_lo
     looped = d.inputs(T0 - 100.0, 8)
     sent = [d.packet(t, k) for k, t in enumerate(looped)]
     assert d.used(sent[2:]), (d.status.values.get(SL), proc.log()[-3000:])
-    assert d.status.count(SL, 'odometry re-anchors') == 1 and d.status.count(SL, 'stream resyncs') == 1
+    assert d.spin_until(lambda: d.status.count(SL, 'odometry re-anchors') == 1
+                        and d.status.count(SL, 'stream resyncs') == 1, 10.0), d.status.values.get(SL)
     assert d.status.count(SL, 'packets missed (estimated)') == 0
     log = proc.log()
     assert 'odometry refused: odometry stamp' in log and 'a clock jump' in log and 're-anchored' in log
