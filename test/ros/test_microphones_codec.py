@@ -82,3 +82,35 @@ def test_markers_carry_one_isotropic_sigma_and_deletions():
     assert decode_microphone_marker(Marker(ns='microphones', action=Marker.DELETEALL)).kind == CLEAR
     other = MarkerArray(markers=[Marker(ns='sources'), m])
     assert list(microphone_markers(other)) == [m]
+
+
+def test_microphone_entries_read_at_most_the_limit_and_count_the_rest():
+    from dynarray_ros.ros.codecs.microphones import microphone_entries
+    msg = MarkerArray(markers=[microphone_marker(f'm{i}', i, [float(i), 0.0, 1.0], 0.01, 'odom', 0.0)
+                               for i in range(10)])
+    bad = microphone_marker('nan', 99, [0.0, 0.0, 0.0], 0.01, 'odom', 0.0)
+    bad.pose.position.x = float('nan')
+    msg.markers.insert(1, bad)
+    entries, stamps, ignored = microphone_entries(msg, 4)
+    assert ignored == 7 and len(entries) == 4 and stamps == {0}
+    assert entries[0][:5] == (LOCATED, 'm0', 0, 0.0, 'odom') and np.allclose(entries[0][5], [0, 0, 1])
+    assert entries[1] == ('bad', 'nan', 99, 0.0, 'odom')
+    assert microphone_entries(msg, 100)[2] == 0
+
+
+def test_a_huge_marker_array_is_refused_unread_and_a_small_one_read_in_bounded_time():
+    import time
+    from rclpy.serialization import serialize_message
+    from dynarray_ros.ros.codecs.microphones import read_microphones
+    huge = MarkerArray(markers=[microphone_marker('m', 2, [0.0, 0.0, 1.0], 0.01, 'odom', 0.0)
+                                for _ in range(10000)])
+    data = serialize_message(huge)
+    start = time.perf_counter()
+    entries, stamps, problem = read_microphones(data, 256)
+    assert entries == [] and 'refused unread' in problem and time.perf_counter() - start < 0.1
+    small = MarkerArray(markers=huge.markers[:300])
+    entries, _, problem = read_microphones(serialize_message(small), 256)
+    assert len(entries) == 256
+    assert problem == 'microphones MarkerArray: 44 markers beyond max_markers (256) ignored'
+    entries, _, problem = read_microphones(serialize_message(MarkerArray(markers=huge.markers[:3])), 256)
+    assert len(entries) == 3 and problem == ''
