@@ -170,9 +170,12 @@ class SourceLocalizer:
         if self.floor is not None:
             self.floor.reset()
 
-    def sources(self):
+    def sources(self, log_odds=None, floor=None, cache=None):
         """
         Ranked source clusters of the current evidence (list[SourceCluster]).
+
+        ``log_odds`` (n_cells,), ``floor`` (FloorReflection) and its ``cache`` (EnergyCache): extract from
+        and score with these instead of the own evidence and store (a team's: ``acoustics.team_member``).
 
         With refinement (default) and a floor: ``refine_sources`` (sub-cell positions, ranked by direct +
         floor-image energy, with ``score`` and ``margin``).  Otherwise by ``L_c``, except that the clusters
@@ -181,27 +184,26 @@ class SourceLocalizer:
         ``last_mirror_check`` records that decision.
         """
         ex = self.extraction
-        clusters = extract_sources(self.grid, self.evidence.log_odds, ex.cluster_fraction,
-                                   ex.min_log_likelihood)
+        log_odds = self.evidence.log_odds if log_odds is None else log_odds
+        floor, cache = (self.floor, self._energy_cache) if floor is None else (floor, cache)
+        clusters = extract_sources(self.grid, log_odds, ex.cluster_fraction, ex.min_log_likelihood)
         self.last_mirror_check = None
-        if self.floor is None or not clusters or self.floor.n_geometries == 0:
+        if floor is None or not clusters or floor.n_geometries == 0:
             return clusters
         if self.refinement.enabled:
-            return refine_sources(self.grid, self.evidence.log_odds, clusters, self.floor, self.refinement,
-                                  cache=self._energy_cache)
-        return self._mirror_ranked(clusters)
+            return refine_sources(self.grid, log_odds, clusters, floor, self.refinement, cache=cache)
+        return self._mirror_ranked(clusters, log_odds, floor)
 
-    def _mirror_ranked(self, clusters):
-        """``clusters`` with the ones tied with the first (``mirror_tie``) put first by floor evidence."""
+    def _mirror_ranked(self, clusters, lo, floor):
+        """Put the clusters tied with the first (``mirror_tie``, peaks in ``lo``) first by floor evidence."""
         if len(clusters) < 2:
             return clusters
-        lo = self.evidence.log_odds
         peaks = np.array([lo[c.cell_indices].max() for c in clusters])
         tol = self.refinement.mirror_tie * abs(peaks[0])
         tied = [i for i in range(len(clusters)) if abs(peaks[i] - peaks[0]) <= tol]
         if len(tied) < 2:
             return clusters
-        scores = {i: self.floor.score(clusters[i].centroid) for i in tied}
+        scores = {i: floor.score(clusters[i].centroid) for i in tied}
         order = sorted(tied, key=lambda i: -scores[i])
         self.last_mirror_check = {'tied': [clusters[i].centroid for i in tied],
                                   'peak_log_odds': [float(peaks[i]) for i in tied],
