@@ -54,6 +54,7 @@ from dynarray_ros.ros.node_parameters import SOURCE_LOCALIZER
 from dynarray_ros.ros.node_runner import run_node
 from dynarray_ros.ros.pose_input import PoseSubscription
 from dynarray_ros.ros.settings_parameters import declare_settings
+from dynarray_ros.ros.team_link import TeamLink
 
 
 class SourceLocalizerNode(NodeBase):
@@ -87,6 +88,7 @@ class SourceLocalizerNode(NodeBase):
             self.odometry.check_frame('')   # so frames.world is fixed as the world frame at once
         self.progress = ImageProgress()
         self._queue = PacketQueue(self._cv, self.progress)
+        self.team = TeamLink.create(self, self.fusion.lock)  # None without robot_id (ros.team_link)
         qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                          depth=int(self.param('audio_qos_depth')))
         self.create_subscription(PointCloud2, 'audio', self._on_audio, qos)
@@ -182,6 +184,8 @@ class SourceLocalizerNode(NodeBase):
 
     def _on_reset(self, request, response):
         self.fusion.reset()
+        if self.team is not None:
+            self.team.own_reset()
         response.success, response.message = True, 'evidence grid cleared'
         self.get_logger().info('evidence grid cleared on request')
         return response
@@ -207,6 +211,8 @@ class SourceLocalizerNode(NodeBase):
         out = self.fusion.process(packet, float(self.param('robot_mic_sigma')),
                                   float(self.param('mic_timeout')), float(self.param('evidence_period')))
         if out is not None:
+            if self.team is not None:  # the outputs come from the team grid
+                out = self.team.after_packet(packet.stamp, out, packet.header_stamp)
             self._publish(out, packet.header_stamp)
             self.diag.latency('packet to source (wall)', time.monotonic() - packet.arrival)
         self.autosave.save_when_due(float(self.param('persist_period')))
@@ -237,6 +243,8 @@ class SourceLocalizerNode(NodeBase):
     def destroy_node(self):
         """Stop the worker thread, save the evidence grid, then destroy the node."""
         self.stop_worker()
+        if self.team is not None:
+            self.team.close()
         self.autosave.save(final=True)
         return super().destroy_node()
 
