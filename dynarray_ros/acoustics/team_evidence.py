@@ -32,12 +32,16 @@ from typing import Dict, List, Optional, Set, Tuple
 
 import numpy as np
 
-from dynarray_ros.acoustics.team_packet import (FloorTable, floor_groups, GridSignature, INCREMENT, quantized,
-                                                SNAPSHOT, TeamEntry, TeamMessage)
+from dynarray_ros.acoustics.team_packet import (dequantize, FloorTable, floor_groups, GridSignature,
+                                                INCREMENT, quantize, SNAPSHOT, TeamEntry, TeamMessage)
 
 #: increments kept individually per session so a later snapshot can replace the older ones (about a
 #: minute at 1 s intervals); older ones are folded into the session's base
 MAX_RECENT = 64
+#: default quantization step of the increments and snapshots (log-odds): the published sum stays within
+#: half of it of the own grid; a source cell gains up to 4.6 per packet, so it costs no accuracy, and at
+#: the default grid it halves the bytes of a peak-scaled 8-bit increment (docs/team.md)
+DEFAULT_STEP = 0.5
 #: floor-reflection geometries kept per session for snapshots and relays (the store's own default bound)
 MAX_FLOOR_GROUPS = 64
 COUNTER_NAMES = ('increments applied', 'duplicates', 'out of order', 'own echoes', 'refused grid',
@@ -65,15 +69,18 @@ class ContributionBuilder:
         None: a new random session.
     bits : int
         Integer width of the increments (``team_packet.BITS``).
+    step : float
+        Quantization step (log-odds) of the increments and snapshots; 0: from each one's peak.
 
     """
 
     def __init__(self, robot_id: str, signature: GridSignature, baseline=None, session: Optional[int] = None,
-                 bits: int = 8):
+                 bits: int = 8, step: float = DEFAULT_STEP):
         self.robot_id = str(robot_id)
         self.signature = signature
         self.session = new_session() if session is None else int(session)
         self.bits = int(bits)
+        self.step = float(step)
         n = signature.n_cells
         self.baseline = np.zeros(n) if baseline is None else np.array(baseline, dtype=np.float64)
         self.published = np.zeros(n)     # sum of the published increments as receivers decode them
@@ -112,13 +119,14 @@ class ContributionBuilder:
         ``stamp_start``, ``stamp_end`` s: the packets it covers. The increment counts as published.
         """
         delta = np.asarray(log_odds, dtype=np.float64) - self.baseline - self.published
-        values = quantized(delta, self.bits)
+        q, scale = quantize(delta, self.bits, self.step)
+        values = dequantize(q, scale)
         self.published += values
         floor = tuple(t for g in self._floor for t in g)
         self.floor_history.extend(self._floor)
         self._floor = []
         entry = TeamEntry(self.robot_id, self.session, self.next_seq, 1, float(stamp_start), float(stamp_end),
-                          values, self.bits, floor)
+                          values, self.bits, floor, scale)
         self.next_seq += 1
         return TeamMessage(INCREMENT, self.signature, [entry])
 
@@ -128,7 +136,7 @@ class ContributionBuilder:
             return None
         return TeamEntry(self.robot_id, self.session, self.next_seq - 1, self.next_seq, float('nan'),
                          float(stamp), self.published.astype(np.float32), 16,
-                         tuple(t for g in self.floor_history for t in g))
+                         tuple(t for g in self.floor_history for t in g), self.step)
 
 
 @dataclass

@@ -18,7 +18,7 @@ from typing import List, Optional
 
 from dynarray_ros.acoustics.floor_reflection import EnergyCache
 from dynarray_ros.acoustics.source_localization import SourceLocalizer
-from dynarray_ros.acoustics.team_evidence import ContributionBuilder, MAX_RECENT, TeamLedger
+from dynarray_ros.acoustics.team_evidence import ContributionBuilder, DEFAULT_STEP, MAX_RECENT, TeamLedger
 from dynarray_ros.acoustics.team_packet import GridSignature, TeamMessage
 
 #: default stamp time one increment covers, s: about 5 packets of 2048 samples at 11025 Hz
@@ -40,17 +40,20 @@ class TeamMember:
         Packet-stamp time between two increments, s.
     bits : int
         Integer width of the increments.
+    step : float
+        Their quantization step (log-odds; 0: from each one's peak).
     max_recent : int
         Increments the ledger keeps individually per team-mate session.
 
     """
 
     def __init__(self, localizer: SourceLocalizer, robot_id: str, frame: str,
-                 interval_s: float = DEFAULT_INTERVAL_S, bits: int = 8, max_recent: int = MAX_RECENT):
+                 interval_s: float = DEFAULT_INTERVAL_S, bits: int = 8, step: float = DEFAULT_STEP,
+                 max_recent: int = MAX_RECENT):
         self.localizer = localizer
         self.signature = GridSignature.of(localizer.grid, frame)
         self.builder = ContributionBuilder(robot_id, self.signature, baseline=localizer.evidence.log_odds,
-                                           bits=bits)
+                                           bits=bits, step=step)
         self.ledger = TeamLedger(self.signature, (self.builder.robot_id, self.builder.session), max_recent)
         self.interval_s = float(interval_s)
         refinement = localizer.refinement

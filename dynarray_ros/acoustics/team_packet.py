@@ -21,9 +21,11 @@ The floor-reflection tables are a pair's GCC-PHAT energy summed over the packets
 geometry (``acoustics.floor_reflection``), which the receivers add to their own floor store: they score
 sub-cell positions and floor images, and a team-mate's geometries are what a single robot lacks.
 
-The values are quantized with a per-entry scale (the largest magnitude maps to the largest integer), so
-the error per cell is at most ``scale / 2``; ``quantize`` is what the sender applies before it counts a
-contribution as published, so sender and receivers hold the same numbers. This module has no ROS import
+The values are quantized with a per-entry scale: the sender's fixed step, or more when the largest
+magnitude needs it (it maps to the largest integer), so the error per cell is at most ``scale / 2``.
+``quantized`` is what the sender applies before it counts a contribution as published, so sender and
+receivers hold the same numbers, and ``encode`` keeps such values exactly (their scale is kept when it
+is at least the peak's). This module has no ROS import
 (the ``ros.codecs.team_evidence`` codec carries the bytes in a std_msgs/UInt8MultiArray).
 """
 
@@ -144,6 +146,8 @@ class TeamEntry:
         Integer width in the payload (8 or 16).
     floor : tuple of FloorTable
         Floor-reflection tables of the geometries the values were measured with.
+    scale : float
+        Quantization step of the values (``quantize``'s ``step``; 0: from their peak).
 
     """
 
@@ -156,6 +160,7 @@ class TeamEntry:
     values: np.ndarray
     bits: int = 8
     floor: tuple = ()
+    scale: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -167,11 +172,12 @@ class TeamMessage:
     entries: List[TeamEntry]
 
 
-def quantize(values, bits: int):
+def quantize(values, bits: int, step: float = 0.0):
     """
     Integers (n,) int8/int16 and the scale of ``values`` (n,) with ``bits`` 8 or 16: ``values ~ q * scale``.
 
-    The largest magnitude maps to the largest integer; all-zero values get scale 0.
+    The scale is ``step`` (> 0) unless the largest magnitude needs more (it maps to the largest integer);
+    ``step`` 0: always that. All-zero values get scale ``step``.
     """
     if bits not in BITS:
         raise ValueError(f'bits must be one of {BITS}, got {bits}')
@@ -181,9 +187,9 @@ def quantize(values, bits: int):
     if not math.isfinite(peak):
         raise ValueError('values contain NaN or Inf')
     dtype = np.int8 if bits == 8 else np.int16
-    if peak == 0.0:
+    scale = max(float(step), peak / top)
+    if scale == 0.0:
         return np.zeros(v.shape, dtype), 0.0
-    scale = peak / top
     return np.clip(np.rint(v / scale), -top, top).astype(dtype), scale
 
 
@@ -192,9 +198,9 @@ def dequantize(q, scale: float) -> np.ndarray:
     return (np.asarray(q, dtype=np.float32) * np.float32(scale)).astype(np.float32)
 
 
-def quantized(values, bits: int) -> np.ndarray:
-    """``values`` (n,) as a receiver decodes them: float32 multiples of their scale."""
-    return dequantize(*quantize(values, bits))
+def quantized(values, bits: int, step: float = 0.0) -> np.ndarray:
+    """``values`` (n,) as a receiver decodes them (``quantize`` arguments): float32 multiples of a scale."""
+    return dequantize(*quantize(values, bits, step))
 
 
 def _text(s: str) -> bytes:
@@ -227,7 +233,7 @@ def encode(message: TeamMessage) -> bytes:
     for e in message.entries:
         if np.shape(e.values) != (sig.n_cells,):
             raise ValueError(f'entry of {e.robot_id!r}: {np.size(e.values)} values for {sig.n_cells} cells')
-        q, scale = quantize(e.values, e.bits)
+        q, scale = quantize(e.values, e.bits, e.scale)
         payload = zlib.compress(q.astype(q.dtype.newbyteorder('<')).tobytes(), _ZLIB_LEVEL)
         parts += [_text(e.robot_id), _ENTRY.pack(e.session, e.seq, e.n_included, e.stamp_start, e.stamp_end,
                                                  e.bits, scale, len(payload)), payload]
@@ -302,7 +308,7 @@ def _entry(r: _Reader, n_cells: int) -> TeamEntry:
                               f'expected {expected}')
     q = np.frombuffer(raw, dtype='<i1' if bits == 8 else '<i2')
     floor = tuple(_floor_table(r, robot) for _ in range(r.unpack(_COUNT, 'floor table count')[0]))
-    return TeamEntry(robot, session, seq, n_included, t0, t1, dequantize(q, scale), bits, floor)
+    return TeamEntry(robot, session, seq, n_included, t0, t1, dequantize(q, scale), bits, floor, scale)
 
 
 def _floor_table(r: _Reader, robot: str) -> FloorTable:

@@ -26,8 +26,9 @@ import numpy as np
 
 from dynarray_ros.acoustics.source_extraction import ExtractionSettings
 from dynarray_ros.acoustics.source_localization import SourceLocalizer
+from dynarray_ros.acoustics.team_evidence import DEFAULT_STEP
 from dynarray_ros.acoustics.team_member import TeamMember
-from dynarray_ros.acoustics.team_packet import decode, encode
+from dynarray_ros.acoustics.team_packet import decode, encode, SNAPSHOT, TeamMessage
 from dynarray_ros.evaluation.scenes import build_acoustic_scene, random_scene, record_scene
 
 #: robot locations are this far from the walls, the source and each other (m), as ``scenes.random_scene``
@@ -41,13 +42,14 @@ INTERVAL_PACKETS = 5
 
 @dataclass
 class RobotOutcome:
-    """One robot of a team scene: its errors alone and with the team (m), its bytes published."""
+    """One robot of a team scene: errors alone and with the team (m), bytes of its increments and snapshot."""
 
     alone_error: float
     team_error: float
     alone_estimate: object
     team_estimate: object
     increment_bytes: List[int]
+    snapshot_bytes: int = 0
 
 
 @dataclass
@@ -148,12 +150,13 @@ def record_team(seed, n_robots=3, n_locations=4):
 
 
 def run_team_scene(per_robot, recordings, wireless=True, interval_packets=INTERVAL_PACKETS, bits=8,
-                   serialized=None, **settings):
+                   step=DEFAULT_STEP, serialized=None, **settings):
     """
     Localize a team scene (``record_team`` output) alone and as a team; returns a ``TeamOutcome``.
 
-    ``wireless``: robot 0 also knows the scene's 2 wireless microphones. ``bits``: the increments' integer
-    width. ``serialized``: callable(TeamMessage) -> bytes on the wire (None: the layout's bytes).
+    ``wireless``: robot 0 also knows the scene's 2 wireless microphones. ``bits``, ``step``: the
+    increments' integer width and quantization step (``team_evidence.ContributionBuilder``).
+    ``serialized``: callable(TeamMessage) -> bytes on the wire (None: the layout's bytes).
     ``settings``: ``SourceLocalizer`` settings dataclasses by keyword.
     """
     grid = per_robot[0].grid
@@ -162,7 +165,7 @@ def run_team_scene(per_robot, recordings, wireless=True, interval_packets=INTERV
         loc = SourceLocalizer(grid, scene.sample_rate, speed_of_sound=scene.speed_of_sound,
                               extraction=ExtractionSettings(every_packet=False), **settings)
         # the interval is counted in packets here (``flush``), not in stamps
-        members.append(TeamMember(loc, f'robot{r + 1}', 'map', interval_s=math.inf, bits=bits))
+        members.append(TeamMember(loc, f'robot{r + 1}', 'map', interval_s=math.inf, bits=bits, step=step))
         sizes.append([])
     for r, scene in enumerate(per_robot):
         for data in _increment_messages(members[r], scene, recordings[r], interval_packets, wireless):
@@ -176,6 +179,8 @@ def run_team_scene(per_robot, recordings, wireless=True, interval_packets=INTERV
     for r, member in enumerate(members):
         alone, e_alone = _error(member.localizer.sources(), truth)
         team, e_team = _error(member.sources(), truth)
-        robots.append(RobotOutcome(e_alone, e_team, alone, team, sizes[r]))
+        snapshot = TeamMessage(SNAPSHOT, member.signature, [member.builder.own_entry(0.0)])
+        n_snapshot = len(encode(snapshot)) if serialized is None else serialized(snapshot)
+        robots.append(RobotOutcome(e_alone, e_team, alone, team, sizes[r], n_snapshot))
     return TeamOutcome(per_robot[0].seed, robots, truth, np.array([s.robot_poses for s in per_robot]),
                        members[0].team_log_odds())

@@ -32,8 +32,9 @@ def _ledger(robot_id='me'):
 def test_published_sum_tracks_the_own_grid_within_half_a_step():
     """Error feedback: quantization errors do not pile up over many increments."""
     builder, own, msgs = _robot_run('a', 50, 0)
-    last_step = np.abs(msgs[-1].entries[0].values).max() / 127
-    assert np.abs(builder.published - own).max() <= last_step / 2 * 1.001
+    step = msgs[-1].entries[0].scale
+    assert step >= builder.step
+    assert np.abs(builder.published - own).max() <= step / 2 * 1.001
     total = sum(m.entries[0].values.astype(np.float64) for m in msgs)
     np.testing.assert_allclose(total, builder.published, atol=1e-4)
 
@@ -75,7 +76,7 @@ def test_a_restarted_robot_is_a_new_session_and_its_old_evidence_stays():
     for m in first + second:
         ledger.receive(m, 0.0)
     assert len(ledger.sessions) == 2 and ledger.counters['duplicates'] == 0
-    np.testing.assert_allclose(ledger.team_sum, own_1 + own_2, atol=0.3)
+    np.testing.assert_allclose(ledger.team_sum, own_1 + own_2, atol=0.5)   # two half steps
 
 
 def test_a_late_joiner_gets_everything_once_from_a_snapshot():
@@ -89,7 +90,7 @@ def test_a_late_joiner_gets_everything_once_from_a_snapshot():
     assert late.counters['snapshots applied'] == 1
     assert late.counters['increments applied'] == 1
     assert late.counters['duplicates'] == 10
-    np.testing.assert_allclose(late.team_sum, own, atol=0.3)
+    np.testing.assert_allclose(late.team_sum, own, atol=0.5)   # 2 half steps
     late.receive(snap, 0.0)
     assert late.counters['snapshots redundant'] == 1
 
@@ -108,7 +109,7 @@ def test_a_snapshot_keeps_the_increments_after_it():
     for m in msgs[3:]:                 # increments 3..5 first, increments 0..2 lost
         ledger.receive(m, 0.0)
     ledger.receive(snap, 0.0)          # snapshot through seq 2 fills the gap
-    np.testing.assert_allclose(ledger.team_sum, own, atol=0.3)
+    np.testing.assert_allclose(ledger.team_sum, own, atol=0.5)   # 2 half steps
     ledger.receive(msgs[1], 0.0)
     assert ledger.counters['duplicates'] == 1
 
@@ -131,7 +132,7 @@ def test_folded_increments_bound_memory_and_refuse_an_older_snapshot():
     assert ledger.counters['snapshots older than folded'] == 1 and 'folded' in notes[0]
     late = decode(encode(TeamMessage(SNAPSHOT, SIG, [builder.own_entry(10.0)])))
     ledger.receive(late, 0.0)          # through seq 9: the lost seq 0 is back
-    np.testing.assert_allclose(ledger.team_sum, own, atol=0.3)
+    np.testing.assert_allclose(ledger.team_sum, own, atol=0.5)   # 2 half steps
 
 
 def test_silent_sessions_are_relayed_and_applied_once():
@@ -148,7 +149,18 @@ def test_silent_sessions_are_relayed_and_applied_once():
     late.receive(msg, 0.0)
     late.receive(msg, 0.0)
     assert late.counters['snapshots applied'] == 1 and late.counters['snapshots redundant'] == 1
-    np.testing.assert_allclose(late.team_sum, own_a, atol=0.3)
+    np.testing.assert_allclose(late.team_sum, own_a, atol=0.5)   # 2 half steps
+
+
+def test_a_fixed_step_survives_the_layout_exactly_and_a_large_peak_widens_it():
+    builder = ContributionBuilder('a', SIG, step=0.5)
+    m = builder.increment(np.linspace(-3.0, 3.0, SIG.n_cells), 0, 1)
+    assert m.entries[0].scale == 0.5
+    np.testing.assert_array_equal(decode(encode(m)).entries[0].values, m.entries[0].values)
+    big = builder.increment(np.linspace(-300.0, 300.0, SIG.n_cells), 1, 2)
+    assert big.entries[0].scale == pytest.approx(297.0 / 127, rel=1e-3)   # no clipping
+    np.testing.assert_allclose(builder.published, np.linspace(-300.0, 300.0, SIG.n_cells),
+                               atol=big.entries[0].scale / 2 * 1.001)
 
 
 def test_team_log_odds_add_the_own_grid_without_its_baseline():
