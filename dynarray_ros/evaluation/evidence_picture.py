@@ -5,8 +5,8 @@ A picture of an evidence grid: top (x-y) and side (x-z) maximum projections, as 
 
 The colour is each cell's log-odds relative to the grid's maximum (clipped to [0, 1]): after many updates
 the probabilities of a whole region saturate at 1, the log-odds keep their contrast. The microphones, the
-robot's path, the true source and the estimate are drawn on both views. matplotlib is imported only when
-a picture is drawn (with the non-interactive Agg backend).
+robot's path (or each team robot's), the true source and the estimate are drawn on both views.
+matplotlib is imported only when a picture is drawn (with the non-interactive Agg backend).
 """
 
 from pathlib import Path
@@ -19,6 +19,8 @@ FIGURE_DPI = 110
 # the two panels: (axis index across, axis index up, title, label of the vertical axis), max over the third
 VIEWS = (((0, 1), 2, 'top view (max over z)', 'y (m)'),
          ((0, 2), 1, 'side view (max over y)', 'z (m)'))
+# colours of the robot paths, in turn (the first: the single robot's)
+PATH_COLOURS = ['deepskyblue', 'orange', 'springgreen', 'violet', 'gold', 'tomato']
 
 
 def evidence_from_cells(grid, points, values) -> np.ndarray:
@@ -59,8 +61,8 @@ def save_evidence_picture(path, grid, log_odds, truth=None, estimate=None, micro
         True and estimated source positions, m.
     microphones : dict[str, array_like (3,)], optional
         Microphone positions to mark (e.g. the wireless ones), m.
-    robot_path : array_like (n, 2 or 3), optional
-        Robot base positions over the run, m.
+    robot_path : array_like (n, 2 or 3) or dict[str, array_like], optional
+        Robot base positions over the run, m; a team's: robot name -> its path (one colour each).
     title : str
         Figure title.
 
@@ -71,7 +73,8 @@ def save_evidence_picture(path, grid, log_odds, truth=None, estimate=None, micro
 
     vol = relative_evidence(grid, log_odds)
     lo, hi = np.asarray(grid.min, dtype=float), np.asarray(grid.max, dtype=float)
-    rp = _path_3d(robot_path)
+    paths = robot_path if isinstance(robot_path, dict) else {'robot path': robot_path}
+    rp = {name: p for name, p in ((n, _path_3d(p)) for n, p in paths.items()) if p is not None}
     fig, axes = plt.subplots(1, 2, figsize=FIGURE_SIZE_IN, gridspec_kw={'width_ratios': [1, 1]})
     for ax, ((a, b), hidden, name, ylabel) in zip(axes, VIEWS):
         im = ax.imshow(vol.max(axis=hidden).T, origin='lower', extent=(lo[a], hi[a], lo[b], hi[b]),
@@ -100,9 +103,9 @@ def _path_3d(robot_path):
 
 
 def _draw_marks(ax, a, b, truth, estimate, microphones, robot_path):
-    """Draw the path, microphones, truth and estimate on one panel (axes ``a`` across, ``b`` up)."""
-    if robot_path is not None:
-        ax.plot(robot_path[:, a], robot_path[:, b], '-', color='deepskyblue', lw=1.2, label='robot path')
+    """Draw the paths (dict name -> (n, 3)), microphones, truth, estimate on one panel (axes ``a``, ``b``)."""
+    for (name, path), colour in zip(robot_path.items(), PATH_COLOURS * len(robot_path)):
+        ax.plot(path[:, a], path[:, b], '-', color=colour, lw=1.2, label=name)
     for i, (n, p) in enumerate(sorted((microphones or {}).items())):
         p = np.asarray(p, dtype=float)
         ax.plot(p[a], p[b], '^', color='lime', ms=8, mec='k', label='microphones' if i == 0 else None)

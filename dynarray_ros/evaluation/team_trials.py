@@ -184,3 +184,30 @@ def run_team_scene(per_robot, recordings, wireless=True, interval_packets=INTERV
         robots.append(RobotOutcome(e_alone, e_team, alone, team, sizes[r], n_snapshot))
     return TeamOutcome(per_robot[0].seed, robots, truth, np.array([s.robot_poses for s in per_robot]),
                        members[0].team_log_odds())
+
+
+def report_team_scene(seed, n_robots, output, wireless=False):
+    """
+    Run team scene ``seed`` with ``n_robots`` and print each robot's error alone and the team's.
+
+    Saves the team grid's picture (every robot's path) to ``output``/team_evidence.png; returns the
+    ``TeamOutcome``.
+    """
+    from pathlib import Path
+
+    from dynarray_ros.evaluation.evidence_picture import save_evidence_picture
+    per_robot, recordings = record_team(seed, n_robots)
+    out = run_team_scene(per_robot, recordings, wireless=wireless)
+    print('team scene %d: source at [%.2f, %.2f, %.2f] m, %d robots, 2 microphones each%s'
+          % (seed, *out.source, n_robots, ', robot1 also 2 wireless' if wireless else ''))
+    for r, robot in enumerate(out.robots):
+        print('robot%d alone: error %.3f m; with the team: %.3f m'
+              % (r + 1, robot.alone_error, robot.team_error))
+    print('team estimate: [%.2f, %.2f, %.2f] m, error %.3f m'
+          % (*out.robots[0].team_estimate, out.team_error))
+    path = Path(output) / 'team_evidence.png'
+    save_evidence_picture(path, per_robot[0].grid, out.team_log_odds, out.source, out.robots[0].team_estimate,
+                          None, {f'robot{r + 1} path': p[:, :2] for r, p in enumerate(out.paths)},
+                          'dynarray_ros team of %d robots: error %.3f m' % (n_robots, out.team_error))
+    print('picture: %s' % path)
+    return out

@@ -12,6 +12,9 @@ evidence grid (top and side max projections with the microphones, the robot's pa
 to ``--output`` (default ``out/demo``). Exit status 0 when the final estimate is within ``--tolerance``.
 
 ``demo --core-only`` runs the same scene through the ROS-free core in this process (no ROS needed).
+``demo --robots N`` runs a team of N robots in one reverberant room through the team core
+(``evaluation.team_trials``, in this process): each robot's error alone and the team's, and the team
+grid's picture with every robot's path.
 """
 
 import argparse
@@ -114,6 +117,13 @@ def run_core_only(args, config, scenario):
     return 0 if err <= args.tolerance else 3
 
 
+def run_team(args):
+    """A team of ``args.robots`` robots through the team core (module docstring); the exit status."""
+    from dynarray_ros.evaluation.team_trials import report_team_scene
+    out = report_team_scene(args.seed, args.robots, args.output)
+    return 0 if out.team_error <= args.tolerance else 3
+
+
 # --------------------------------------------------------------------------------------------- ROS
 
 def node_arguments(args, array_file, scenario_file):
@@ -212,10 +222,14 @@ def main(args=None):
     parser.add_argument('--array-file', default=None, help='array description YAML (default: installed)')
     parser.add_argument('--tolerance', type=float, default=0.25, help='success if the 3D error is below (m)')
     parser.add_argument('--timeout', type=float, default=300.0, help='give up after this many seconds')
+    parser.add_argument('--robots', type=int, default=1, help='N > 1: a team of N robots sharing evidence')
+    parser.add_argument('--seed', type=int, default=0, help='scene of the team run (--robots)')
     argv = sys.argv[1:] if args is None else list(args)
     if '--ros-args' in argv:  # started through ros2 run / launch: ROS arguments are not ours
         argv = argv[:argv.index('--ros-args')]
     opts = parser.parse_args(argv)
+    if opts.robots > 1:
+        return run_team(opts)
     array_file = opts.array_file or str(default_array_file())
     scenario_file = opts.scenario or default_scenario_file()
     try:
