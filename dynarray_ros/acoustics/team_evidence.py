@@ -50,7 +50,7 @@ SessionKey = Tuple[str, int]
 
 
 def new_session() -> int:
-    """A random 63-bit session id (a restarted robot is a new session)."""
+    """Return a random 63-bit session id (a restarted robot is a new session)."""
     return secrets.randbits(63)
 
 
@@ -114,7 +114,7 @@ class ContributionBuilder:
 
     def increment(self, log_odds, stamp_start: float, stamp_end: float) -> TeamMessage:
         """
-        The next increment: own ``log_odds`` (n_cells,) minus baseline minus what was published.
+        Return the next increment: own ``log_odds`` (n_cells,) minus baseline minus what was published.
 
         ``stamp_start``, ``stamp_end`` s: the packets it covers. The increment counts as published.
         """
@@ -131,7 +131,7 @@ class ContributionBuilder:
         return TeamMessage(INCREMENT, self.signature, [entry])
 
     def own_entry(self, stamp: float) -> Optional[TeamEntry]:
-        """This session's cumulative (16-bit) through the last increment, or None before the first."""
+        """Return this session's cumulative (16-bit) through the last increment, or None before the first."""
         if self.next_seq == 0:
             return None
         return TeamEntry(self.robot_id, self.session, self.next_seq - 1, self.next_seq, float('nan'),
@@ -221,7 +221,7 @@ class TeamLedger:
 
     def take_floor(self):
         """
-        The floor geometries received since the last call, each once: lists of FloorTable.
+        Return the floor geometries received since the last call, each once: lists of FloorTable.
 
         Each list is one geometry's pairs, as ``FloorReflection.add`` takes them:
         ``store.add([(t, t.table) for t in group])``.
@@ -291,14 +291,14 @@ class TeamLedger:
         return out
 
     def team_log_odds(self, own_log_odds, baseline=None) -> np.ndarray:
-        """The team grid (n_cells,) float64: own log-odds (minus ``baseline``) plus the team-mates' sum."""
+        """Return the team grid (n_cells,) float64: own log-odds (minus ``baseline``) + the team sum."""
         out = np.asarray(own_log_odds, dtype=np.float64) + self.team_sum
         if baseline is not None:
             out -= baseline
         return out
 
     def snapshot_message(self, builder: ContributionBuilder, now: float, silent_after: float):
-        """The snapshot to publish: the own cumulative plus the relayed silent sessions (None: nothing)."""
+        """Return the snapshot to publish: own cumulative + the relayed silent sessions (or None)."""
         entries = [e for e in [builder.own_entry(now)] if e is not None]
         entries += self.relay_entries(now, silent_after)
         return TeamMessage(SNAPSHOT, self.signature, entries) if entries else None

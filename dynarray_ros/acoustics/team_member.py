@@ -78,7 +78,7 @@ class TeamMember:
         return self.builder.baseline
 
     def own_reset(self):
-        """The localizer's evidence was cleared: the next increment takes all own evidence back."""
+        """Note that the localizer's evidence was cleared: the next increment takes it all back."""
         self.builder.baseline[:] = 0.0
 
     def after_packet(self, stamp: float) -> Optional[TeamMessage]:
@@ -101,7 +101,7 @@ class TeamMember:
         return self.flush(stamp)
 
     def flush(self, stamp: float) -> TeamMessage:
-        """The increment of everything not yet published (e.g. at shutdown), through ``stamp`` s."""
+        """Return the increment of everything not yet published (e.g. at shutdown), through ``stamp`` s."""
         start = self._first_stamp if self._first_stamp is not None else float(stamp)
         self._first_stamp = None
         return self.builder.increment(self.localizer.evidence.log_odds, start, stamp)
@@ -115,7 +115,7 @@ class TeamMember:
         return notes
 
     def team_log_odds(self):
-        """The team grid (n_cells,) float64: own evidence since the start plus the team-mates'."""
+        """Return the team grid (n_cells,) float64: own evidence since the start plus the team-mates'."""
         return self.ledger.team_log_odds(self.localizer.evidence.log_odds, self.baseline)
 
     def sources(self):
@@ -123,5 +123,5 @@ class TeamMember:
         return self.localizer.sources(self.team_log_odds(), self.floor, self.cache)
 
     def snapshot(self, now: float, silent_after: float) -> Optional[TeamMessage]:
-        """The snapshot to publish at ``now`` (monotonic s): own cumulative and silent sessions (or None)."""
+        """Return the snapshot due at ``now`` (monotonic s): own cumulative and silent sessions, or None."""
         return self.ledger.snapshot_message(self.builder, now, silent_after)

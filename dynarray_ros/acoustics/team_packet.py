@@ -211,7 +211,7 @@ def _text(s: str) -> bytes:
 
 
 def floor_groups(tables):
-    """The tables of an entry split into geometries: list of lists of FloorTable (by ``seq``, ``group``)."""
+    """Split the tables of an entry into geometries: list of lists of FloorTable (by ``seq``, ``group``)."""
     out = []
     for t in tables:
         if out and (out[-1][0].seq, out[-1][0].group) == (t.seq, t.group):
@@ -290,6 +290,18 @@ def _signature(r: _Reader) -> GridSignature:
     return sig
 
 
+def _inflate(payload: bytes, expected: int, what: str) -> bytes:
+    """Decompress ``payload`` to exactly ``expected`` bytes, never inflating more than one byte beyond."""
+    z = zlib.decompressobj()
+    try:
+        raw = z.decompress(payload, expected + 1)
+    except zlib.error as err:
+        raise TeamPacketError(f'{what}: payload does not decompress ({err})') from None
+    if len(raw) != expected or z.unconsumed_tail:
+        raise TeamPacketError(f'{what}: payload holds {len(raw)} bytes or more, expected {expected}')
+    return raw
+
+
 def _entry(r: _Reader, n_cells: int) -> TeamEntry:
     robot = r.text('robot id')
     session, seq, n_included, t0, t1, bits, scale, n_payload = r.unpack(_ENTRY, 'entry')
@@ -297,15 +309,7 @@ def _entry(r: _Reader, n_cells: int) -> TeamEntry:
         raise TeamPacketError(f'entry of {robot!r}: {bits}-bit values (known: {BITS})')
     if not (math.isfinite(scale) and scale >= 0):
         raise TeamPacketError(f'entry of {robot!r}: scale {scale} is not finite and >= 0')
-    expected = n_cells * bits // 8
-    z = zlib.decompressobj()
-    try:
-        raw = z.decompress(r.take(n_payload, 'payload'), expected + 1)
-    except zlib.error as err:
-        raise TeamPacketError(f'entry of {robot!r}: payload does not decompress ({err})') from None
-    if len(raw) != expected or z.unconsumed_tail:
-        raise TeamPacketError(f'entry of {robot!r}: payload holds {len(raw)} bytes or more, '
-                              f'expected {expected}')
+    raw = _inflate(r.take(n_payload, 'payload'), n_cells * bits // 8, f'entry of {robot!r}')
     q = np.frombuffer(raw, dtype='<i1' if bits == 8 else '<i2')
     floor = tuple(_floor_table(r, robot) for _ in range(r.unpack(_COUNT, 'floor table count')[0]))
     return TeamEntry(robot, session, seq, n_included, t0, t1, dequantize(q, scale), bits, floor, scale)
@@ -318,14 +322,7 @@ def _floor_table(r: _Reader, robot: str) -> FloorTable:
         raise TeamPacketError(f'floor table of {robot!r}: positions, max_delay or scale not finite')
     if not 2 <= n_table <= MAX_TABLE:
         raise TeamPacketError(f'floor table of {robot!r}: {n_table} entries (2 .. {MAX_TABLE} accepted)')
-    z = zlib.decompressobj()
-    try:
-        raw = z.decompress(r.take(n_payload, 'floor table payload'), n_table + 1)
-    except zlib.error as err:
-        raise TeamPacketError(f'floor table of {robot!r}: payload does not decompress ({err})') from None
-    if len(raw) != n_table or z.unconsumed_tail:
-        raise TeamPacketError(f'floor table of {robot!r}: payload holds {len(raw)} bytes or more, '
-                              f'expected {n_table}')
+    raw = _inflate(r.take(n_payload, 'floor table payload'), n_table, f'floor table of {robot!r}')
     return FloorTable(seq, group, values[:3], values[3:6], float(values[6]),
                       dequantize(np.frombuffer(raw, dtype='<i1'), scale))
 

@@ -144,7 +144,7 @@ def _error(clusters, truth):
 
 
 def record_team(seed, n_robots=3, n_locations=4):
-    """The robots' scenes (``robot_scenes``) and each one's recordings (``scenes.record_scene``)."""
+    """Return the robots' scenes (``robot_scenes``) and each one's recordings (``scenes.record_scene``)."""
     per_robot = robot_scenes(seed, n_robots, n_locations)
     return per_robot, [record_scene(scene, build_acoustic_scene(scene)) for scene in per_robot]
 

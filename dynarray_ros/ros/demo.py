@@ -118,7 +118,7 @@ def run_core_only(args, config, scenario):
 
 
 def run_team(args):
-    """A team of ``args.robots`` robots through the team core (module docstring); the exit status."""
+    """Run a team of ``args.robots`` robots through the team core (module docstring); the exit status."""
     from dynarray_ros.evaluation.team_trials import report_team_scene
     out = report_team_scene(args.seed, args.robots, args.output)
     return 0 if out.team_error <= args.tolerance else 3

@@ -39,7 +39,7 @@ TEAM_PARAMETERS = (
       'local).', read_only=True),
     P('team_interval', 1.0, 'Packet-stamp time one evidence increment covers (s).', 0.05, 3600.0,
       True),
-    P('team_snapshot_period', 5.0, 'Wall time between two snapshots (s).', 0.1, 3600.0, True),
+    P('team_snapshot_period', 10.0, 'Wall time between two snapshots (s).', 0.1, 3600.0, True),
     P('team_silent_after', 15.0, 'A team-mate session silent this long is relayed in the snapshots, so a '
       'robot joining later still gets its evidence (wall s).', 0.1, 86400.0, True),
     P('team_depth', 100, 'Depth of the reliable increment publisher and subscription.', 1, 100000, True),
@@ -147,7 +147,7 @@ class TeamLink:
         self._early.clear()
 
     def own_reset(self):
-        """The node cleared its evidence: the next increment takes the own evidence back from the team."""
+        """Note that the node cleared its evidence: the next increment takes it back from the team."""
         with self.lock:
             if self.member is not None:
                 self.member.own_reset()

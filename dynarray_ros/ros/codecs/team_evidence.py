@@ -16,7 +16,7 @@ from dynarray_ros.acoustics.team_packet import decode, encode, TeamMessage
 
 
 def team_message(message: TeamMessage) -> UInt8MultiArray:
-    """The UInt8MultiArray carrying ``message`` (``team_packet.encode``)."""
+    """Return the UInt8MultiArray carrying ``message`` (``team_packet.encode``)."""
     out = UInt8MultiArray()
     out.data = array.array('B', encode(message))
     return out
