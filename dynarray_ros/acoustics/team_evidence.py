@@ -152,6 +152,7 @@ class _Session:
     applied: Set[int] = field(default_factory=set)   # applied seqs > base_seq
     last_arrival: float = 0.0
     top_seq: int = -1
+    step: float = 0.0                # largest quantization step of its contributions: relays keep it
     floor_seqs: Set[int] = field(default_factory=set)   # seqs whose floor tables were taken
     floor_history: deque = field(default_factory=lambda: deque(maxlen=MAX_FLOOR_GROUPS))
 
@@ -242,6 +243,7 @@ class TeamLedger:
         if e.seq < s.top_seq:
             self.counters['out of order'] += 1
         s.top_seq = max(s.top_seq, e.seq)
+        s.step = max(s.step, e.scale)
         s.applied.add(e.seq)
         s.recent[e.seq] = e.values
         s.total += e.values
@@ -266,6 +268,7 @@ class TeamLedger:
         s.applied = {q for q in s.applied if q > e.seq}
         s.base = np.array(e.values, dtype=np.float64)
         s.base_seq, s.base_count = e.seq, e.n_included
+        s.step = max(s.step, e.scale)
         s.top_seq = max(s.top_seq, e.seq)
         total = s.base.copy()
         for v in s.recent.values():
@@ -280,14 +283,15 @@ class TeamLedger:
         Cumulative entries (16-bit) of the sessions silent for ``silent_after`` s at ``now`` (monotonic s).
 
         Their robots no longer publish snapshots, so every robot relays them: a robot that joins later
-        still gets their evidence, and the ledgers (which apply a session once) keep it once.
+        still gets their evidence, and the ledgers (which apply a session once) keep it once. The values
+        keep the session's quantization step, so a session of one step is relayed exactly.
         """
         out = []
         for (robot, session), s in sorted(self.sessions.items()):
             if now - s.last_arrival >= silent_after and s.top_seq >= 0:
                 out.append(TeamEntry(robot, session, s.top_seq, s.accounted_through(s.top_seq), float('nan'),
                                      float('nan'), s.total.astype(np.float32), 16,
-                                     tuple(t for g in s.floor_history for t in g)))
+                                     tuple(t for g in s.floor_history for t in g), s.step))
         return out
 
     def team_log_odds(self, own_log_odds, baseline=None) -> np.ndarray:

@@ -153,7 +153,14 @@ class TeamLink:
                 self.member.own_reset()
 
     def close(self):
-        """Publish what is not yet published (an increment, then a snapshot) before the node goes."""
+        """
+        Publish what is not yet published (an increment, then a snapshot) before the node goes.
+
+        Only while the node's context is up: after a signal has shut it down nothing can be sent, and the
+        last interval's evidence stays with the robot (its team-mates have everything before it).
+        """
+        if not self.node.context.ok():
+            return
         with self.lock:
             if self.member is None or self.node.localizer.last_stamp is None:
                 return

@@ -149,7 +149,9 @@ def test_silent_sessions_are_relayed_and_applied_once():
     late.receive(msg, 0.0)
     late.receive(msg, 0.0)
     assert late.counters['snapshots applied'] == 1 and late.counters['snapshots redundant'] == 1
-    np.testing.assert_allclose(late.team_sum, own_a, atol=0.5)   # 2 half steps
+    # relayed at the session's step: exactly what the relaying ledger holds
+    np.testing.assert_allclose(late.team_sum, relay.team_sum, atol=1e-9)
+    np.testing.assert_allclose(late.team_sum, own_a, atol=0.25)
 
 
 def test_a_fixed_step_survives_the_layout_exactly_and_a_large_peak_widens_it():

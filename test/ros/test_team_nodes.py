@@ -137,6 +137,8 @@ def test_team_grid_stays_consistent_through_faults(ros_process, ros_node, tmp_pa
     # a robot that joins late (the ghost silent): every session once, from robot1's relayed snapshot
     time.sleep(2.5)
     nodes['robot3'] = _start(ros_process, 'robot3', path)
-    assert team.wait_sum(['robot1', 'robot3'], expected, 60.0), (team.values, nodes['robot3'].log())
+    assert team.wait_sum(['robot1', 'robot3'], expected, 60.0), (
+        expected, {r: {k: v for k, v in team.values.get(f'/{r}/{SL}', {}).items() if k.startswith('team')}
+                   for r in ('robot1', 'robot3')})
     assert int(team.value('robot3', 'team: sessions')) == 2
     assert int(team.value('robot3', 'team: snapshots applied')) >= 2
