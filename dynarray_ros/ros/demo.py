@@ -12,9 +12,9 @@ evidence grid (top and side max projections with the microphones, the robot's pa
 to ``--output`` (default ``out/demo``). Exit status 0 when the final estimate is within ``--tolerance``.
 
 ``demo --core-only`` runs the same scene through the ROS-free core in this process (no ROS needed).
-``demo --robots N`` runs a team of N robots in one reverberant room through the team core
-(``evaluation.team_trials``, in this process): each robot's error alone and the team's, and the team
-grid's picture with every robot's path.
+``demo --robots N`` starts a team of N fusion nodes in namespaces ``/robot1 ..`` and plays a team scene to
+them (`ros.team_demo`; with ``--core-only`` through the team core in this process): each robot's error
+alone and the team's, and the team grid's picture with every robot's path.
 """
 
 import argparse
@@ -117,8 +117,11 @@ def run_core_only(args, config, scenario):
     return 0 if err <= args.tolerance else 3
 
 
-def run_team(args):
-    """Run a team of ``args.robots`` robots through the team core (module docstring); the exit status."""
+def run_team(args, config, array_file):
+    """Run a team of ``args.robots`` robots (module docstring); return the exit status."""
+    if not args.core_only:
+        from dynarray_ros.ros.team_demo import run_team_ros
+        return run_team_ros(args, config, array_file)
     from dynarray_ros.evaluation.team_trials import report_team_scene
     out = report_team_scene(args.seed, args.robots, args.output)
     return 0 if out.team_error <= args.tolerance else 3
@@ -228,8 +231,6 @@ def main(args=None):
     if '--ros-args' in argv:  # started through ros2 run / launch: ROS arguments are not ours
         argv = argv[:argv.index('--ros-args')]
     opts = parser.parse_args(argv)
-    if opts.robots > 1:
-        return run_team(opts)
     array_file = opts.array_file or str(default_array_file())
     scenario_file = opts.scenario or default_scenario_file()
     try:
@@ -238,6 +239,8 @@ def main(args=None):
     except (ArrayConfigError, ScenarioError) as exc:
         print(f'demo: {exc}', file=sys.stderr)
         return 2
+    if opts.robots > 1:
+        return run_team(opts, config, array_file)
     print('scenario %s: source at %s m, %d wireless microphones, %d tour stops'
           % (scenario_file, scenario.source.position.tolist(), len(scenario.wireless), len(scenario.tour)))
     if opts.core_only:

@@ -67,11 +67,12 @@ class NodeProcesses:
         self.log_dir.mkdir(parents=True, exist_ok=True)
         self.procs = {}
 
-    def start(self, name, ros_args=()):
-        """Start executable ``name`` with ``ros_args``; return its command line."""
+    def start(self, name, ros_args=(), label=None):
+        """Start executable ``name`` with ``ros_args`` as ``label`` (default: the name); its command line."""
         cmd = node_command(name, ros_args)
-        log = open(self.log_dir / f'{name}.log', 'w')
-        self.procs[name] = subprocess.Popen(cmd, env=self.env, stdout=log, stderr=subprocess.STDOUT)
+        label = label or name
+        log = open(self.log_dir / f'{label}.log', 'w')
+        self.procs[label] = subprocess.Popen(cmd, env=self.env, stdout=log, stderr=subprocess.STDOUT)
         return cmd
 
     def failed(self):
