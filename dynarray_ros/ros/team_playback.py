@@ -60,7 +60,7 @@ class RobotPlayback:
         self.evidence = msg
 
     def evidence_values(self, grid):
-        """The latest ``evidence_grid`` cloud as values (n_cells,) of ``grid`` (None before one came)."""
+        """Return the latest ``evidence_grid`` as values (n_cells,) of ``grid`` (None before one came)."""
         if self.evidence is None:
             return None
         cloud = cloud_fields(self.evidence, ('x', 'y', 'z', 'intensity'))
@@ -84,7 +84,7 @@ class RobotPlayback:
                                                     float(t + self.offset), 'base_link'))
 
     def errors(self, truth):
-        """3D errors (m) of the last team and alone estimates against ``truth`` (3,) (inf: none)."""
+        """Return how far (m) the last team and alone estimates are from ``truth`` (3,); inf: none yet."""
         def err(p):
             return float(np.linalg.norm(p - truth)) if p is not None else float('inf')
         return err(self.source), err(self.alone)
