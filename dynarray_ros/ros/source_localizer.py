@@ -54,6 +54,7 @@ from dynarray_ros.ros.node_runner import run_node
 from dynarray_ros.ros.pose_input import pose_buffer, PoseSubscription
 from dynarray_ros.ros.settings_parameters import declare_settings
 from dynarray_ros.ros.source_outputs import SourceOutputs
+from dynarray_ros.ros.team_link import TeamLink
 
 
 class SourceLocalizerNode(NodeBase):
@@ -91,6 +92,7 @@ class SourceLocalizerNode(NodeBase):
         self.progress = ImageProgress(jump, confirm)
         self.stall = StallWatch('audio packets')
         self._queue = PacketQueue(self._cv, self.progress)
+        self.team = TeamLink.create(self, self.fusion.lock)  # None without robot_id (ros.team_link)
         qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                          depth=int(self.param('audio_qos_depth')))
         self.create_subscription(PointCloud2, 'audio', self._on_audio, qos)
@@ -196,6 +198,8 @@ class SourceLocalizerNode(NodeBase):
     def _on_reset(self, request, response):
         self.fusion.reset()
         self.outputs.identities.reset()
+        if self.team is not None:
+            self.team.own_reset()
         response.success, response.message = True, 'evidence grid cleared'
         self.get_logger().info('evidence grid cleared on request')
         return response
@@ -230,6 +234,8 @@ class SourceLocalizerNode(NodeBase):
                                   float(self.param('mic_timeout')), float(self.param('evidence_period')))
         self.stall.used(time.monotonic())
         if out is not None:
+            if self.team is not None:  # the outputs come from the team grid
+                out = self.team.after_packet(packet.stamp, out, packet.header_stamp)
             best = self.outputs.publish(out, self.world_frame, packet.header_stamp)
             if best is not None:
                 self.fusion.source_published(best)
@@ -249,6 +255,8 @@ class SourceLocalizerNode(NodeBase):
     def destroy_node(self):
         """Stop the worker thread, save the evidence grid, then destroy the node."""
         self.stop_worker()
+        if self.team is not None:
+            self.team.close()
         self.autosave.save(final=True)
         return super().destroy_node()
 
