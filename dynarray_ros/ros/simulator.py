@@ -11,7 +11,12 @@ time), ``image_raw`` + ``camera_info`` (the robot camera's view of the wireless 
 (TwistStamped, or Twist with ``cmd_vel_stamped`` false: `ros.codecs.twist`) while commands keep coming.
 ``~/tour_done`` (std_msgs/Bool, latched) turns true when the tour is over.
 
-Stamps: simulated time t maps to ``start_time + t``; the clock runs ``rate_factor`` times faster than the
+Team scenarios (a ``team`` section: one room, source and set of wireless microphones, a start pose and tour
+per robot): ``robot_index`` picks the robot this process plays, started in that robot's namespace
+(``-r __ns:=/robot2``: its topics become ``/robot2/audio``, ...); one process per robot, so a team's
+rendering spreads over the cores. Each robot's camera sees whichever wireless microphones its tour passes.
+
+Stamps: simulated time t maps to ``start_time + clock_offset + t``; the clock runs ``rate_factor`` times faster than the
 wall clock (if rendering cannot keep up, the simulated clock slows down instead of skipping: stamps stay
 consistent and the achieved rate is reported in /diagnostics).
 """
@@ -63,6 +68,10 @@ PARAMETERS = (
                   read_only=True),
     ParameterSpec('start_time', -1.0, 'Stamp of simulated t = 0 (s since the epoch); negative: the wall '
                   'clock when the simulation starts.', -1.0, 2.0 ** 31, read_only=True),
+    ParameterSpec('robot_index', 0, 'Which robot of the scenario\'s team to play (0-based; 0 without a '
+                  'team section).', 0, 1000, read_only=True),
+    ParameterSpec('clock_offset', 0.0, 'Added to every stamp (s): this robot\'s clock error against the '
+                  'team\'s.', -3600.0, 3600.0, read_only=True),
     ParameterSpec('run_tour', True, 'Drive the scenario\'s tour (cmd_vel still overrides it).',
                   read_only=True),
     ParameterSpec('stop_after_tour', False, 'Exit once the tour is over and end_delay has passed.'),
@@ -95,8 +104,10 @@ class SimulatorNode(NodeBase):
         gp = self.get_parameter
         self.config = load_array_config(gp('array_file').value or str(default_array_file()))
         scenario_path = gp('scenario_file').value or default_scenario_file()
-        self.scenario = load_scenario(scenario_path, self.config)
-        self.world = SimulatedWorld(self.scenario, self.config, run_tour=bool(gp('run_tour').value))
+        index = int(gp('robot_index').value)
+        self.scenario = load_scenario(scenario_path, self.config).for_robot(index)
+        self.world = SimulatedWorld(self.scenario, self.config, run_tour=bool(gp('run_tour').value),
+                                    robot_index=index)
         self.encoding = self.scenario.camera.encoding
         self.world_lock = threading.Lock()
 
@@ -156,7 +167,7 @@ class SimulatorNode(NodeBase):
         self._wait_for_subscribers()
         gp = self.get_parameter
         start = float(gp('start_time').value)
-        t0 = time.time() if start < 0 else start
+        t0 = (time.time() if start < 0 else start) + float(gp('clock_offset').value)
         cfg = self.config
         image_rate = float(gp('image_rate').value) or self.scenario.camera.rate_hz
         schedule = SensorSchedule(cfg.packet_samples / cfg.sample_rate, 1.0 / float(gp('odom_rate').value),

@@ -9,6 +9,10 @@ where each fiducial stands in the world, the array file gives the microphone's o
 frame. All positions are in the array file's world frame (REP 105 ``odom``), metres; yaw in radians
 about +z; durations in seconds.
 
+A scenario may describe a robot team (``team``: a start pose and a tour per robot, in one room with the
+same source and wireless microphones): `Scenario.for_robot` gives robot k's own scenario, which one
+simulator plays.
+
 Also here: the ROS-free robot kinematics (a unicycle integrating ``cmd_vel``-style commands) and the
 scripted tour controller that drives it from stop to stop and dwells at each.
 """
@@ -24,7 +28,7 @@ from dynarray_ros.core.package_files import config_file
 
 __all__ = [
     'ScenarioError', 'RoomSpec', 'SourceSpec', 'NoiseSpec', 'SimCameraSpec', 'WirelessMicrophonePose',
-    'TourStop', 'RobotSpec', 'Scenario', 'parse_scenario', 'load_scenario', 'default_scenario_file',
+    'TourStop', 'RobotSpec', 'TeamRobot', 'Scenario', 'parse_scenario', 'load_scenario', 'default_scenario_file',
     'marker_rotation_facing', 'yaw_to_quaternion', 'RobotKinematics', 'TourController', 'wrap_angle',
     'SimulatedWorld',
 ]
@@ -158,8 +162,17 @@ class RobotSpec:
 
 
 @dataclass
+class TeamRobot:
+    """One robot of a team scenario: start position (x, y) m, start yaw rad and its own tour."""
+
+    start_position: np.ndarray
+    start_yaw: float
+    tour: List[TourStop]
+
+
+@dataclass
 class Scenario:
-    """A whole simulated scene (see the module docstring)."""
+    """A whole simulated scene (see the module docstring); ``team`` is empty for a single robot."""
 
     room: RoomSpec
     source: SourceSpec
@@ -169,6 +182,25 @@ class Scenario:
     wireless: List[WirelessMicrophonePose]
     tour: List[TourStop]
     seed: int = 0
+    team: List[TeamRobot] = field(default_factory=list)
+
+    @property
+    def team_size(self):
+        """Number of robots the scenario describes (1 without a ``team`` section)."""
+        return max(1, len(self.team))
+
+    def for_robot(self, index):
+        """
+        Return robot ``index``'s scenario (0-based): its start pose and tour, the room, source and wireless
+        microphones shared. A scenario without ``team`` is its own robot 0.
+        """
+        if not 0 <= index < self.team_size:
+            raise ScenarioError(f'robot index {index}: the scenario has {self.team_size} robot(s)')
+        if not self.team:
+            return self
+        member = self.team[index]
+        robot = replace(self.robot, start_position=member.start_position, start_yaw=member.start_yaw)
+        return replace(self, robot=robot, tour=list(member.tour))
 
     def wireless_positions(self):
         """Return {name: world position (3,) m} of the wireless microphones."""
@@ -178,6 +210,11 @@ class Scenario:
         """Return the tour's base positions (n_stops, 2) m (start pose first)."""
         pts = [self.robot.start_position] + [s.position for s in self.tour]
         return np.array(pts, dtype=float)
+
+
+# team robot k's noise seeds are the scenario seed's plus k times this: far apart from the scenario seeds
+# people write, and from seed + 1 (the image noise)
+NOISE_SEED_STRIDE = 100003
 
 
 def default_scenario_file():
@@ -375,6 +412,23 @@ def _parse_tour_stop(s, key, room):
                     _number(s.get('dwell', 2.0), f'{key}.dwell', 0.0))
 
 
+def _parse_team(data, room):
+    """The ``team`` entries as `TeamRobot`s ([] when absent); speed limits stay the ``robot`` section's."""
+    team = []
+    for i, entry in enumerate(_listed(data, 'team', 'a list of robots')):
+        key = f'team[{i}]'
+        if not isinstance(entry, dict):
+            raise ScenarioError(f'{key}: expected a mapping with start and tour')
+        start_d = _section(entry, 'start', f'{key}.start')
+        start = _vector(start_d.get('position'), f'{key}.start.position', 2)
+        if not room.contains(np.array([start[0], start[1], 0.0]))[0]:
+            raise ScenarioError(f'{key}.start.position: {start.tolist()} is outside the room')
+        tour = [_parse_tour_stop(s, f'{key}.tour[{j}]', room)
+                for j, s in enumerate(_listed(entry, 'tour', 'a list of stops'))]
+        team.append(TeamRobot(start, _number(start_d.get('yaw', 0.0), f'{key}.start.yaw'), tour))
+    return team
+
+
 def _listed(data, k, what):
     """Return the list under ``data[k]`` ([] when absent); anything else raises, expecting ``what``."""
     v = data.get(k, [])
@@ -413,7 +467,7 @@ def parse_scenario(data, array_config=None):
     tour = [_parse_tour_stop(s, f'tour[{i}]', room)
             for i, s in enumerate(_listed(data, 'tour', 'a list of stops'))]
     seed = int(_number(data.get('seed', 0), 'seed', 0))
-    return Scenario(room, source, noise, cam, robot, wireless, tour, seed)
+    return Scenario(room, source, noise, cam, robot, wireless, tour, seed, _parse_team(data, room))
 
 
 def load_scenario(path, array_config=None):
@@ -581,10 +635,14 @@ class SimulatedWorld:
     render_options : camera_renderer.RenderOptions, optional
         Camera rendering settings (default: clutter background, 4 samples per pixel, sensor noise from
         ``scenario.camera.pixel_noise``).
+    robot_index : int
+        Which robot of a team this world is (0-based): the room, source signal and camera background are
+        the scenario's for every robot; robot k > 0 draws its own ambient, ego and sensor noise and image
+        noise (robot 0 those of a single-robot scenario).
 
     """
 
-    def __init__(self, scenario, array_config, run_tour=True, render_options=None):
+    def __init__(self, scenario, array_config, run_tour=True, render_options=None, robot_index=0):
         # the heavy core modules are only needed once a scene is actually played
         from dynarray_ros.simulation.acoustic_simulator import AcousticScene
         from dynarray_ros.simulation.room_acoustics import ShoeboxRoom
@@ -617,7 +675,8 @@ class SimulatedWorld:
                                    ambient_noise_db=rel(sc.noise.ambient_db),
                                    ego_noise_db=rel(sc.noise.ego_db),
                                    sensor_noise_db=rel(sc.noise.sensor_db), speed_of_sound=c,
-                                   n_diffuse_directions=sc.noise.diffuse_directions, seed=sc.seed)
+                                   n_diffuse_directions=sc.noise.diffuse_directions,
+                                   seed=sc.seed + NOISE_SEED_STRIDE * int(robot_index))
         # digital gain: source level at 1 m relative to full scale, over the signal's RMS
         self.gain = 10.0 ** ((ref - sc.noise.full_scale_db) / 20.0) / math.sqrt(self.scene.signal_power)
         placed = {w.name: w for w in sc.wireless}
@@ -634,7 +693,7 @@ class SimulatedWorld:
         self.render_options = render_options or RenderOptions(
             samples_per_pixel=4, read_noise=cam.pixel_noise / 255.0, background_seed=sc.seed,
             bayer_pattern=bayer_pattern_of(cam.encoding))
-        self._image_rng = np.random.default_rng(sc.seed + 1)
+        self._image_rng = np.random.default_rng(sc.seed + 1 + NOISE_SEED_STRIDE * int(robot_index))
         # an unchanged view (robot standing, markers fixed) re-uses its noise-free render and only draws
         # new sensor noise (about a tenth of a full render); False renders every frame in full
         self.reuse_static_render = True
