@@ -12,9 +12,11 @@ evidence grid (top and side max projections with the microphones, the robot's pa
 to ``--output`` (default ``out/demo``). Exit status 0 when the final estimate is within ``--tolerance``.
 
 ``demo --core-only`` runs the same scene through the ROS-free core in this process (no ROS needed).
-``demo --robots N`` starts a team of N fusion nodes in namespaces ``/robot1 ..`` and plays a team scene to
-them (`ros.team_demo`; with ``--core-only`` through the team core in this process): each robot's error
-alone and the team's, and the team grid's picture with every robot's path.
+``demo --robots N`` runs N simulated robots in one room (the team scenario, default
+``config/scenario_team.yaml``), each with its own simulator, mic_localizer and source_localizer in
+``/robot1 ..`` (`ros.team_demo`; with ``--core-only`` the evaluation team scene ``--seed`` through the team
+core in this process): each robot's error alone and the team's, and the team grid's picture with every
+robot's path.
 """
 
 import argparse
@@ -35,6 +37,8 @@ from dynarray_ros.simulation.simulation_scenario import (default_scenario_file, 
 NODES = ('mic_localizer', 'source_localizer', 'simulator')
 # the parameters file of the localizers (every image and packet processed)
 REPLAY_PARAMETERS = 'replay.yaml'
+# the scene of `demo --robots N` without --scenario: one room, a start pose and a tour per robot
+TEAM_SCENARIO = 'scenario_team.yaml'
 # wall s between progress lines while the tour runs
 PROGRESS_PERIOD_S = 5.0
 # wall s without a new estimate after the simulator exits before the run counts as complete
@@ -121,7 +125,16 @@ def run_team(args, config, array_file):
     """Run a team of ``args.robots`` robots (module docstring); return the exit status."""
     if not args.core_only:
         from dynarray_ros.ros.team_demo import run_team_ros
-        return run_team_ros(args, config, array_file)
+        scenario_file = args.scenario or str(config_file(TEAM_SCENARIO))
+        try:
+            team_size = load_scenario(scenario_file, config).team_size
+        except ScenarioError as exc:
+            print(f'demo: {exc}', file=sys.stderr)
+            return 2
+        if team_size < args.robots:
+            print(f'demo: {scenario_file} describes {team_size} robot(s), not {args.robots}', file=sys.stderr)
+            return 2
+        return run_team_ros(args, config, array_file, scenario_file)
     from dynarray_ros.evaluation.team_trials import report_team_scene
     out = report_team_scene(args.seed, args.robots, args.output)
     return 0 if out.team_error <= args.tolerance else 3
@@ -226,7 +239,9 @@ def main(args=None):
     parser.add_argument('--tolerance', type=float, default=0.25, help='success if the 3D error is below (m)')
     parser.add_argument('--timeout', type=float, default=300.0, help='give up after this many seconds')
     parser.add_argument('--robots', type=int, default=1, help='N > 1: a team of N robots sharing evidence')
-    parser.add_argument('--seed', type=int, default=0, help='scene of the team run (--robots)')
+    parser.add_argument('--seed', type=int, default=0, help='scene of the core-only team run (--robots)')
+    parser.add_argument('--clock-offset', type=float, default=0.0,
+                        help='team run (--robots): robot 2\'s clock is this far ahead (s)')
     argv = sys.argv[1:] if args is None else list(args)
     if '--ros-args' in argv:  # started through ros2 run / launch: ROS arguments are not ours
         argv = argv[:argv.index('--ros-args')]

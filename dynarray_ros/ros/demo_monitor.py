@@ -5,7 +5,8 @@ What the demo follows over topics while its nodes run: estimates, truth, microph
 
 :class:`DemoMonitor` subscribes to ``source``, ``ground_truth/source``, ``microphones``, ``odom``,
 ``evidence_grid`` and ``/diagnostics`` and keeps the latest of each (the robot path thinned to points
-`PATH_STEP_M` apart), for the demo's progress lines and its final report and picture.
+`PATH_STEP_M` apart), for the demo's progress lines and its final report and picture; with a
+``namespace`` (a team robot's), those of that namespace (``/diagnostics`` stays global).
 """
 
 import time
@@ -36,8 +37,8 @@ PATH_STEP_M = 0.02
 class DemoMonitor(Node):
     """Listens to a demo run (see the module docstring); the latest values are attributes."""
 
-    def __init__(self, node_name='dynarray_demo'):
-        super().__init__(node_name)
+    def __init__(self, node_name='dynarray_demo', namespace=None):
+        super().__init__(node_name, namespace=namespace)
         self.source = None
         self.n_source = 0
         self.truth = None

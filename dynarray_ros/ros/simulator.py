@@ -16,9 +16,9 @@ per robot): ``robot_index`` picks the robot this process plays, started in that 
 (``-r __ns:=/robot2``: its topics become ``/robot2/audio``, ...); one process per robot, so a team's
 rendering spreads over the cores. Each robot's camera sees whichever wireless microphones its tour passes.
 
-Stamps: simulated time t maps to ``start_time + clock_offset + t``; the clock runs ``rate_factor`` times faster than the
-wall clock (if rendering cannot keep up, the simulated clock slows down instead of skipping: stamps stay
-consistent and the achieved rate is reported in /diagnostics).
+Stamps: simulated time t maps to ``start_time + clock_offset + t``; the clock runs ``rate_factor`` times
+faster than the wall clock (if rendering cannot keep up, the simulated clock slows down instead of skipping:
+stamps stay consistent and the achieved rate is reported in /diagnostics).
 """
 
 from dynarray_ros.core import blas_threads  # noqa: F401,I100 - before numpy: one BLAS thread

@@ -1,98 +1,180 @@
 # Copyright 2026 dynarray_ros developers
 # Licensed under the Apache License, Version 2.0
 """
-``demo --robots N``: a team of N fusion nodes, one per namespace ``/robot1 .. /robotN``, over DDS.
+``demo --robots N``: N simulated robots in one room, each with its own nodes in ``/robot1 .. /robotN``.
 
-Team scene ``--seed`` (``evaluation.team_trials``: one reverberant room and source, each robot with its own
-2 microphones touring its own part of the room) is rendered in this process and played to the nodes
-(`ros.team_playback`: audio and odometry per namespace); each ``source_localizer`` runs in team mode
-(``robot_id``), shares its evidence on the team topics and publishes its team estimate (``source``) and its
-own (``source_alone``). The demo prints each robot's error alone and with the team, and saves robot 1's
-team grid (its ``evidence_grid``) with every robot's path to ``<output>/team_evidence.png``. With
-``--core-only`` the same scene runs through the team core in this process.
+Robot k plays entry k - 1 of the team scenario's ``team`` section (default ``config/scenario_team.yaml``:
+one room, source and pair of wireless microphones, each robot touring its own part of the room). Per robot
+three processes in its namespace, as in the single-robot demo: a ``simulator`` (``robot_index`` k - 1;
+``audio``, ``odom``, ``image_raw``, ``camera_info`` of that robot alone), a ``mic_localizer`` (the wireless
+microphones that robot's camera sees) and a ``source_localizer`` in team mode (``robot_id``), sharing its
+evidence on the team topics. One simulator process per robot: a robot's rendering is independent of the
+others' (only the scene is shared), so the team's rendering spreads over the cores and a robot can stop
+or restart alone. ``--clock-offset S`` runs robot 2's clock S seconds ahead.
+
+Once every tour is over the demo prints each robot's error alone (``source_alone``) and with the team
+(``source``), and saves robot 1's team grid (``evidence_grid``) with every robot's path to
+``<output>/team_evidence.png``. With ``--core-only`` the evaluation team scene ``--seed`` runs through the
+team core in this process.
 """
 
 import os
 from pathlib import Path
+import sys
 import time
 
-# wall s to wait for the nodes' subscriptions, and between two robots' locations
-CONNECT_TIMEOUT_S = 60.0
-LOCATION_PAUSE_S = 0.2
-# wall s without a new estimate once every packet is in before the run counts as complete
+import numpy as np
+
+# wall s between progress lines, and without a new estimate once the simulators are done
+PROGRESS_PERIOD_S = 5.0
 QUIET_S = 3.0
+# wall s each simulator waits for its robot's nodes before its clock starts (slow starts under load)
+SUBSCRIBER_WAIT_S = 60.0
 
 
-def _spin_until(node, predicate, timeout):
-    import rclpy
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():
-            return True
-        rclpy.spin_once(node, timeout_sec=0.05)
-    return predicate()
+def robot_names(n):
+    """Namespaces of a team of ``n`` robots: robot1 .. robotN."""
+    return [f'robot{r + 1}' for r in range(n)]
 
 
-def _start_nodes(procs, args, array_file, names):
-    for r in names:
-        ros_args = ['-r', f'__ns:=/{r}', '-p', f'array_file:={array_file}', '-p', f'robot_id:={r}',
-                    '-p', 'queue_size:=100000', '-p', 'evidence_threshold:=0.5',
-                    '-p', 'evidence_intensity:=log_odds', '-p', 'evidence_period:=2.0']
-        cmd = procs.start('source_localizer', ros_args, label=f'{r}_source_localizer')
-        print('started %s: %s' % (r, ' '.join(cmd)), flush=True)
+def team_node_arguments(args, array_file, scenario_file):
+    """
+    ROS arguments of every robot's nodes: {(robot, node): arguments}, the single-robot demo's plus the
+    robot's namespace, its index in the scenario's team and (robot 2) the clock offset.
+    """
+    from dynarray_ros.ros.demo import node_arguments
+    base = node_arguments(args, array_file, scenario_file)
+    out = {}
+    for k, name in enumerate(robot_names(args.robots)):
+        offset = args.clock_offset if k == 1 else 0.0
+        extra = {'simulator': ['-p', f'robot_index:={k}', '-p', f'clock_offset:={offset}',
+                               '-p', f'wait_for_subscribers:={SUBSCRIBER_WAIT_S}'],
+                 'source_localizer': ['-p', f'robot_id:={name}'],
+                 'mic_localizer': []}
+        for node, ros_args in base.items():
+            out[(name, node)] = ['-r', f'__ns:=/{name}'] + ros_args + extra[node]
+    return out
 
 
-def _report(config, per_robot, robots, out):
+class _Team:
+    """One `DemoMonitor` per robot namespace (plus its ``source_alone``), spun by one executor."""
+
+    def __init__(self, names):
+        from rclpy.executors import SingleThreadedExecutor
+        from geometry_msgs.msg import PointStamped
+        from dynarray_ros.ros.demo_monitor import DemoMonitor
+        self.monitors = {n: DemoMonitor(f'dynarray_team_demo_{n}', namespace=f'/{n}') for n in names}
+        self.alone = dict.fromkeys(names)
+        self.executor = SingleThreadedExecutor()
+        for n, m in self.monitors.items():
+            m.create_subscription(PointStamped, 'source_alone', self._alone_callback(n), 10)
+            self.executor.add_node(m)
+
+    def _alone_callback(self, name):
+        from dynarray_ros.ros.codecs.sources import point_stamped_to_position
+        from dynarray_ros.ros.codecs.stamps import ConversionError
+
+        def on_alone(msg):
+            try:
+                self.alone[name] = point_stamped_to_position(msg)[1]
+            except ConversionError:
+                return
+        return on_alone
+
+    def spin(self, seconds):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=min(0.05, max(0.0, end - time.monotonic())))
+
+    def n_source(self):
+        return sum(m.n_source for m in self.monitors.values())
+
+    def spin_until_quiet(self, quiet_s):
+        quiet, before = time.monotonic(), self.n_source()
+        while time.monotonic() - quiet < quiet_s:
+            self.spin(0.1)
+            if self.n_source() != before:
+                quiet, before = time.monotonic(), self.n_source()
+
+    def destroy(self):
+        for m in self.monitors.values():
+            self.executor.remove_node(m)
+            m.destroy_node()
+
+
+def _follow(team, procs, args):
+    """Spin until every simulator exits; None then, else the exit status of a failed or timed-out run."""
+    t0 = last = time.monotonic()
+    sims = [label for label in procs.procs if label.endswith('_simulator')]
+    while time.monotonic() - t0 < args.timeout:
+        team.spin(0.2)
+        bad = procs.failed()
+        if bad:
+            print('process failed: %s (logs in %s)' % (', '.join(bad), procs.log_dir), file=sys.stderr)
+            return 1
+        if time.monotonic() - last > PROGRESS_PERIOD_S:
+            last = time.monotonic()
+            print('%5.1f s: estimates %s' % (last - t0, ', '.join(
+                '%s %d' % (n, m.n_source) for n, m in team.monitors.items())), flush=True)
+        if all(procs.exited(s) for s in sims):
+            return None
+    print('timed out after %.0f s' % args.timeout, file=sys.stderr)
+    return 1
+
+
+def _error(p, truth):
+    return float(np.linalg.norm(np.asarray(p) - truth)) if p is not None else float('inf')
+
+
+def _report(team, config, out):
+    """Print each robot's errors, save robot 1's team grid with every path; return robot 1's team error."""
     from dynarray_ros.evaluation.evidence_picture import save_evidence_picture
-    truth = per_robot[0].source_position
-    for rb in robots:
-        team, alone = rb.errors(truth)
-        print('%s alone: error %.3f m; with the team: %.3f m' % (rb.name, alone, team))
-    team_error = robots[0].errors(truth)[0]
-    values = robots[0].evidence_values(config.grid)
+    first = next(iter(team.monitors.values()))
+    if first.truth is None:
+        print('no ground truth received (logs in %s)' % (out / 'logs'), file=sys.stderr)
+        return float('inf')
+    truth = np.asarray(first.truth)
+    print('true source: [%6.3f, %6.3f, %6.3f] m' % tuple(truth))
+    for n, m in team.monitors.items():
+        print('%s alone: error %.3f m; with the team: %.3f m; wireless microphones its camera located: %s'
+              % (n, _error(team.alone[n], truth), _error(m.source, truth), ', '.join(sorted(m.wireless))
+                 or 'none'))
+    team_error = _error(first.source, truth)
+    print('team estimate (robot1): error %.3f m' % team_error)
+    values = first.evidence_log_odds(config.grid)
     if values is not None:
-        paths = {f'{rb.name} path': rb.scene.robot_poses[:, :2] for rb in robots}
-        save_evidence_picture(out / 'team_evidence.png', config.grid, values, truth, robots[0].source, None,
-                              paths, 'dynarray_ros team of %d ROS nodes: error %.3f m'
-                              % (len(robots), team_error))
+        paths = {f'{n} path': np.array(m.path)[:, :2] for n, m in team.monitors.items() if m.path}
+        wireless = {k: v for m in team.monitors.values() for k, v in m.wireless.items()}
+        save_evidence_picture(out / 'team_evidence.png', config.grid, values, truth, first.source, wireless,
+                              paths, 'dynarray_ros team of %d simulated robots (%d ROS nodes): error %.3f m'
+                              % (len(team.monitors), 3 * len(team.monitors), team_error))
         print('picture: %s' % (out / 'team_evidence.png'))
     return team_error
 
 
-def run_team_ros(args, config, array_file):
-    """Start one fusion node per robot, play the team scene to them, report; return the exit status."""
-    from dynarray_ros.evaluation.team_trials import record_team
+def run_team_ros(args, config, array_file, scenario_file):
+    """Start every robot's three nodes, follow the tours, report; return the exit status."""
     from dynarray_ros.ros.node_processes import NodeProcesses, private_environment
     env = private_environment()
     os.environ.update({k: env[k] for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID')})
     import rclpy
-    from dynarray_ros.ros.team_playback import RobotPlayback
 
     out = Path(args.output)
-    per_robot, recordings = record_team(args.seed, args.robots)
-    names = [f'robot{r + 1}' for r in range(args.robots)]
-    print('team scene %d: source at [%.2f, %.2f, %.2f] m, %d robots with their own 2 microphones'
-          % (args.seed, *per_robot[0].source_position, args.robots), flush=True)
+    print('ROS_DOMAIN_ID=%s: a team of %d simulated robots from %s'
+          % (env['ROS_DOMAIN_ID'], args.robots, scenario_file), flush=True)
     rclpy.init()
-    node = rclpy.create_node('dynarray_team_demo')
+    team = _Team(robot_names(args.robots))
     procs = NodeProcesses(env, out / 'logs')
     try:
-        _start_nodes(procs, args, array_file, names)
-        robots = [RobotPlayback(node, n, s, rec, frame=config.world_frame)
-                  for n, s, rec in zip(names, per_robot, recordings)]
-        if not _spin_until(node, lambda: all(rb.connected() for rb in robots), CONNECT_TIMEOUT_S):
-            print('the fusion nodes did not come up (logs in %s)' % (out / 'logs'))
-            return 1
-        for k in range(per_robot[0].n_locations):
-            for rb in robots:
-                rb.play(k)
-                _spin_until(node, lambda: False, LOCATION_PAUSE_S)
-        # every packet but a stream's first gives an estimate
-        n_packets = per_robot[0].n_locations * per_robot[0].packets_per_location - 1
-        _spin_until(node, lambda: all(rb.n_source >= n_packets for rb in robots), args.timeout)
-        _spin_until(node, lambda: False, QUIET_S)
-        return 0 if _report(config, per_robot, robots, out) <= args.tolerance else 3
+        for (name, node), ros_args in team_node_arguments(args, array_file, scenario_file).items():
+            cmd = procs.start(node, ros_args, label=f'{name}_{node}')
+            print('started %s: %s' % (name, ' '.join(cmd)), flush=True)
+        status = _follow(team, procs, args)
+        if status is not None:
+            return status
+        team.spin_until_quiet(QUIET_S)
+        return 0 if _report(team, config, out) <= args.tolerance else 3
     finally:
         procs.stop()
-        node.destroy_node()
+        team.destroy()
         rclpy.try_shutdown()

@@ -28,7 +28,8 @@ from dynarray_ros.core.package_files import config_file
 
 __all__ = [
     'ScenarioError', 'RoomSpec', 'SourceSpec', 'NoiseSpec', 'SimCameraSpec', 'WirelessMicrophonePose',
-    'TourStop', 'RobotSpec', 'TeamRobot', 'Scenario', 'parse_scenario', 'load_scenario', 'default_scenario_file',
+    'TourStop', 'RobotSpec', 'TeamRobot', 'Scenario', 'parse_scenario', 'load_scenario',
+    'default_scenario_file',
     'marker_rotation_facing', 'yaw_to_quaternion', 'RobotKinematics', 'TourController', 'wrap_angle',
     'SimulatedWorld',
 ]
