@@ -38,13 +38,13 @@ team:                              # robot k of the demo is entry k - 1 (simulat
       - {position: [-0.2, -1.2], yaw: 0.62, dwell: 2.5}
       - {position: [-1.1, -0.9], yaw: 0.38, dwell: 2.5}
       - {position: [-1.3, 0.6], yaw: -0.09, dwell: 2.5}
-  - start: {position: [3.0, -2.6], yaw: 2.0}          # robot 2: south-east, behind the markers
+  - start: {position: [2.7, -2.6], yaw: 2.0}          # robot 2: south-east, sees wireless_b
     tour:
-      - {position: [3.2, -1.6], yaw: 2.3, dwell: 2.5}
-      - {position: [2.4, -2.7], yaw: 1.9, dwell: 2.5}
+      - {position: [2.8, -1.6], yaw: 2.3, dwell: 2.5}
+      - {position: [2.2, -2.7], yaw: 1.9, dwell: 2.5}
       - {position: [1.4, -2.6], yaw: 1.5, dwell: 2.5}
-  - start: {position: [3.0, 2.6], yaw: -2.2}          # robot 3: north-east, behind the markers
+  - start: {position: [2.7, 2.6], yaw: -2.2}          # robot 3: north-east, sees wireless_a
     tour:
-      - {position: [3.2, 1.8], yaw: -2.6, dwell: 2.5}
-      - {position: [2.4, 2.8], yaw: -2.0, dwell: 2.5}
+      - {position: [2.8, 1.9], yaw: -2.6, dwell: 2.5}
+      - {position: [2.2, 2.7], yaw: -2.0, dwell: 2.5}
       - {position: [1.2, 2.7], yaw: -1.6, dwell: 2.5}
