@@ -39,8 +39,10 @@ def robot_names(n):
 
 def team_node_arguments(args, array_file, scenario_file):
     """
-    ROS arguments of every robot's nodes: {(robot, node): arguments}, the single-robot demo's plus the
-    robot's namespace, its index in the scenario's team and (robot 2) the clock offset.
+    Return the ROS arguments of every robot's nodes: {(robot, node): arguments}.
+
+    They are the single-robot demo's plus the robot's namespace, its index in the scenario's team and
+    (robot 2) the clock offset.
     """
     from dynarray_ros.ros.demo import node_arguments
     base = node_arguments(args, array_file, scenario_file)

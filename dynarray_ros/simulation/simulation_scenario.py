@@ -192,8 +192,10 @@ class Scenario:
 
     def for_robot(self, index):
         """
-        Return robot ``index``'s scenario (0-based): its start pose and tour, the room, source and wireless
-        microphones shared. A scenario without ``team`` is its own robot 0.
+        Return robot ``index``'s scenario (0-based).
+
+        It has the robot's own start pose and tour and shares the room, source and wireless microphones.
+        A scenario without ``team`` is its own robot 0.
         """
         if not 0 <= index < self.team_size:
             raise ScenarioError(f'robot index {index}: the scenario has {self.team_size} robot(s)')
@@ -414,7 +416,7 @@ def _parse_tour_stop(s, key, room):
 
 
 def _parse_team(data, room):
-    """The ``team`` entries as `TeamRobot`s ([] when absent); speed limits stay the ``robot`` section's."""
+    """Return the ``team`` entries as `TeamRobot`s ([] when absent); speed limits are ``robot``'s."""
     team = []
     for i, entry in enumerate(_listed(data, 'team', 'a list of robots')):
         key = f'team[{i}]'
