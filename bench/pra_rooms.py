@@ -70,10 +70,14 @@ class PraRoom:
         Pressure reflection coefficient of the floor (None: the walls'), as ``ShoeboxRoom``'s; or the name
         of a pyroomacoustics material (e.g. 'carpet_cotton': absorption rising with frequency, by octave
         band), which ours cannot model.
+    mic_orientation : callable or None
+        As ``ShoeboxRoom``'s: None for omnidirectional microphones, else ``mic -> unit vector`` the
+        microphone at ``mic`` faces, rendered by pyroomacoustics' own ``directivities.Cardioid``.
 
     """
 
-    def __init__(self, dimensions, energy_absorption, max_order, speed_of_sound=343.0, floor_reflection=None):
+    def __init__(self, dimensions, energy_absorption, max_order, speed_of_sound=343.0, floor_reflection=None,
+                 mic_orientation=None):
         self.dimensions = np.asarray(dimensions, float).reshape(3)
         self.absorption = float(energy_absorption)
         self.reflection = math.sqrt(1.0 - self.absorption)
@@ -81,7 +85,21 @@ class PraRoom:
         self.speed_of_sound = float(speed_of_sound)
         named = floor_reflection is None or isinstance(floor_reflection, str)
         self.floor_reflection = floor_reflection if named else float(floor_reflection)
+        self.mic_orientation = mic_orientation
         self._cache = {}
+
+    def _directivities(self, mics):
+        """pyroomacoustics cardioids facing ``mic_orientation`` of each of ``mics`` (n, 3), or None."""
+        if self.mic_orientation is None:
+            return None
+        from pyroomacoustics.directivities import Cardioid, DirectionVector
+        out = []
+        for m in mics:
+            o = np.asarray(self.mic_orientation(m), float)
+            o = o / np.linalg.norm(o)
+            out.append(Cardioid(DirectionVector(math.atan2(o[1], o[0]), math.acos(np.clip(o[2], -1.0, 1.0)),
+                                                degrees=False)))
+        return out
 
     def contains(self, points, margin=0.0):
         """Tell whether points (n, 3) m lie inside the room, ``margin`` m from every wall: (n,) bool."""
@@ -108,7 +126,8 @@ class PraRoom:
                            max_order=order, air_absorption=False)
         room.set_sound_speed(self.speed_of_sound)
         room.add_source(np.asarray(source, float).reshape(3))
-        room.add_microphone(np.asarray(mics, float).reshape(-1, 3).T)
+        mics = np.asarray(mics, float).reshape(-1, 3)
+        room.add_microphone(mics.T, directivity=self._directivities(mics))
         room.compute_rir()
         return room
 
@@ -154,7 +173,7 @@ class PraRoom:
         return dist[order] / self.speed_of_sound, gains[order], np.asarray(src.orders)[order]
 
 
-def scene_pra_room(scene, absorption='ours', floor_reflection=None):
+def scene_pra_room(scene, absorption='ours', floor_reflection=None, mic_orientation=None):
     """
     Return the scene's room for pyroomacoustics (room coordinates, see ``scenes``).
 
@@ -165,7 +184,8 @@ def scene_pra_room(scene, absorption='ours', floor_reflection=None):
         raise ValueError('absorption must be one of %s, got %r' % (ABSORPTION_MODES, absorption))
     alpha_sabine, order = pra().inverse_sabine(scene.rt60_s, scene.room_dimensions, scene.speed_of_sound)
     alpha = scenes.scene_room(scene).absorption if absorption == 'ours' else alpha_sabine
-    return PraRoom(scene.room_dimensions, alpha, order, scene.speed_of_sound, floor_reflection)
+    return PraRoom(scene.room_dimensions, alpha, order, scene.speed_of_sound, floor_reflection,
+                   mic_orientation)
 
 
 def record_pra_scene(scene, absorption='ours', floor_reflection=None):

@@ -145,12 +145,18 @@ class ShoeboxRoom:
         ``f`` of its ``order`` times by the floor has the gain
         ``reflection ** (order - f) * floor_reflection ** f``.
         RT60 still sets the walls' absorption: a more absorbing floor shortens the actual reverberation.
+    mic_orientation : callable or None
+        None (default): omnidirectional microphones. Otherwise cardioid microphones: ``mic_orientation(mic)``
+        maps a microphone position (3,) m to the unit vector (3,) it faces, and a path arriving from the
+        unit direction ``u`` (from the microphone towards the image) is weighted by ``(1 + u . o) / 2``;
+        the late tail's plane waves are weighted alike (its level still follows the weighted early part).
+        The estimator assumes omnidirectional microphones: this is a model mismatch for robustness tests.
 
     """
 
     def __init__(self, dimensions, rt60_s, absorption_model='fitted', max_images=6000, max_order=None,
                  late_tail=True, max_rir_s=1.0, speed_of_sound=343.0, seed=0, n_tail_directions=64,
-                 floor_reflection=None):
+                 floor_reflection=None, mic_orientation=None):
         dims = np.asarray(dimensions, dtype=float).reshape(-1)
         if dims.shape != (3,) or not np.all(np.isfinite(dims)) or np.any(dims <= 0):
             raise ValueError('room dimensions must be three positive lengths in m, got %r' % (dimensions,))
@@ -195,6 +201,12 @@ class ShoeboxRoom:
             if not 0.0 <= floor_reflection <= 1.0:
                 raise ValueError(f'floor_reflection must be in [0, 1], got {floor_reflection}')
         self.floor_reflection = floor_reflection
+        self.mic_orientation = mic_orientation
+
+    def _cardioid(self, mic, directions):
+        """Cardioid gains (k,) of the microphone at ``mic`` for arrivals from unit ``directions`` (k, 3)."""
+        o = np.asarray(self.mic_orientation(mic), float).reshape(3)
+        return 0.5 * (1.0 + directions @ (o / np.linalg.norm(o)))
 
     def _fit_absorption(self, alpha_eyring):
         """Alpha at which the Schroeder T20 of a typical response (energies of the images, tail) is rt60_s."""
@@ -366,6 +378,8 @@ class ShoeboxRoom:
         else:
             f = floor[keep]
             gains = self.reflection ** (order[keep] - f) * self.floor_reflection ** f / dist[keep]
+        if self.mic_orientation is not None:
+            gains = gains * self._cardioid(mic, (pos[keep] - mic) / dist[keep][:, None])
         taps = paths_response(dist[keep] / c, gains, fs, length, fast=fast)
         # frequency-independent positive reflections pile up a large DC/infrasonic component (Allen and
         # Berkley's remark); the same causal high-pass on every response keeps all relative delays exact
@@ -398,20 +412,27 @@ class ShoeboxRoom:
         pad = int(math.ceil(float(np.linalg.norm(self.dimensions)) / self.speed_of_sound * fs)) + 2 * w
         tau = -(dirs @ mic) / self.speed_of_sound * fs   # plane-wave delays in samples
         n0 = np.floor(tau).astype(int)
+        # a plane wave travelling along d arrives from -d
+        weights = None if self.mic_orientation is None else self._cardioid(mic, -dirs)
         if fast:
             noise = self._tail_noise(src, len(dirs), n_t + 2 * pad)
-            field = delay_and_sum(noise, pad - n0 - w, fast_taps(tau - n0), n_t)
+            ftaps = fast_taps(tau - n0)
+            if weights is not None:
+                ftaps = ftaps * weights[:, None]
+            field = delay_and_sum(noise, pad - n0 - w, ftaps, n_t)
         else:
             rng = np.random.default_rng(seed_from(self.seed, 'tail', np.round(src, 6)))
             noise = rng.standard_normal((len(dirs), n_t + 2 * pad))
             ftaps = fractional_delay_taps(tau - n0)
+            if weights is not None:
+                ftaps = ftaps * weights[:, None]
             field = np.zeros(n_t)
             for k in range(len(dirs)):
                 # field[t] = sum_j ftaps[k, j] * noise_k[t - n0 - (j - w + 1)]
                 start = pad - n0[k] - w
                 seg = noise[k, start:start + n_t + 2 * w - 1]
                 field += np.convolve(seg, ftaps[k], mode='valid')
-        field /= math.sqrt(len(dirs))
+        field /= math.sqrt(len(dirs) if weights is None else float(np.sum(weights ** 2)))
         t = (i_cross + np.arange(n_t)) / fs
         env = np.sqrt(e0) * np.exp(-3.0 * math.log(10.0) * (t - t_ref) / self.rt60_s)
         out = np.zeros(length)

@@ -106,6 +106,31 @@ def test_floor_reflection_coefficient_scales_only_the_floor_images(floor):
         room_acoustics.ShoeboxRoom([5.0, 4.0, 3.0], 0.4, floor_reflection=1.5)
 
 
+def test_cardioid_microphones_weight_each_path_by_its_arrival_direction():
+    src, mic = np.array([1.0, 2.0, 1.5]), np.array([3.0, 2.0, 1.5])
+    facing = np.array([-1.0, 0.0, 0.0])                  # towards the source
+    omni = room_acoustics.ShoeboxRoom([5.0, 4.0, 3.0], 0.4)
+    card = room_acoustics.ShoeboxRoom([5.0, 4.0, 3.0], 0.4, mic_orientation=lambda m: facing)
+    h_omni, h_card = omni.impulse_response(src, mic, FS), card.impulse_response(src, mic, FS)
+
+    def peak(ir, image):
+        k = int(round(np.linalg.norm(mic - image) / C * FS)) + ir.lead
+        return np.max(np.abs(ir.taps[k - 2:k + 3]))
+
+    # direct path from the front: gain 1; the east wall's image (x = 2 L - s) from behind: gain 0
+    assert peak(h_card, src) == pytest.approx(peak(h_omni, src), rel=0.02)
+    behind = np.array([9.0, 2.0, 1.5])
+    assert peak(h_card, behind) < 0.25 * peak(h_omni, behind)
+    # the floor image arrives 45-60 deg off axis: (1 + cos) / 2 of the omni gain, within the sinc skirts
+    floor = np.array([1.0, 2.0, -1.5])
+    u = (floor - mic) / np.linalg.norm(floor - mic)
+    assert peak(h_card, floor) == pytest.approx(0.5 * (1 + u @ facing) * peak(h_omni, floor), rel=0.3)
+    # the late tail stays, at the level the weighted early part sets
+    tail = slice(int(0.3 * FS), int(0.4 * FS))
+    assert 0.05 < np.std(h_card.taps[tail]) / np.std(h_omni.taps[tail]) < 1.0
+    np.testing.assert_allclose(card.reference_impulse_response(src, mic, FS).taps, h_card.taps, atol=1e-9)
+
+
 @pytest.mark.parametrize('rt60', [0.3, 0.4, 0.5])
 def test_measured_rt60_matches_parameter(rt60):
     rng = np.random.default_rng(int(rt60 * 100))

@@ -1,0 +1,232 @@
+# Copyright 2026 dynarray_ros developers
+# Licensed under the Apache License, Version 2.0
+"""
+Robustness to a mismatched model: scenes rendered with a physics the estimator does not assume.
+
+Each condition changes only the rendering of ``bench/accuracy.py``'s base scenes
+(``scenes.random_scene(seed)``); the localizer keeps its nominal model (c = 343 m/s, the microphones at
+their nominal positions, omnidirectional and equally sensitive, one point source):
+
+  ``nominal``     the base scenes;
+  ``c+1.5%``, ``c-1.5%``   rendered with a speed of sound 1.5 % above / below 343 m/s;
+  ``mic1cm``      every microphone 1 cm (in a random direction) from where the localizer puts it (the robot
+                  microphones in the base frame, so the same offset at every stop);
+  ``gain6dB``     each channel scaled by a gain uniform in [-6, +6] dB;
+  ``cardioid``    cardioid microphones, each facing a random direction (the diffuse ambient stays omni);
+  ``extent10cm``  the source 7 coherent points: the centre and +-5 cm along each axis (10 cm extent);
+  ``snr0dB``      ambient noise at 0 dB SNR (the scene drawn with ``snr_db=0``);
+  ``second``      a second source (another signal) 6 dB weaker, 1.5 m or more from the first; errors are
+                  against the first.
+
+Remedies, where the localizer is told what differs (no longer nominal):
+
+  ``c+1.5%told``, ``c-1.5%told``  the speed of sound rendered, given to the localizer (a robot sets the
+                  array file's ``speed_of_sound`` from the air temperature, ``core.geometry.speed_of_sound``);
+  ``mic1cm-sigma``  ``mic1cm`` with the localizer claiming the 1 cm as every microphone's uncertainty.
+
+Rooms (``--room``): ``ours`` (``simulation.room_acoustics``) or ``pra`` (pyroomacoustics,
+``bench/pra_rooms.py``; the cardioids are its own ``directivities.Cardioid``).
+
+Usage::
+
+    python bench/model_mismatch.py --scenes 10                       # every condition, our rooms
+    python bench/model_mismatch.py --scenes 10 --room pra --conditions nominal,cardioid
+"""
+
+import argparse
+import dataclasses
+import math
+from pathlib import Path
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from machine_line import machine_line  # noqa: E402
+
+from dynarray_ros.evaluation import scenes  # noqa: E402
+from dynarray_ros.simulation.acoustic_simulator import AcousticScene  # noqa: E402
+from dynarray_ros.simulation.noise_signals import seed_from  # noqa: E402
+from dynarray_ros.simulation.room_acoustics import ImpulseResponse  # noqa: E402
+from dynarray_ros.simulation.source_signals import source_signal  # noqa: E402
+
+CONDITIONS = ('nominal', 'c+1.5%', 'c-1.5%', 'mic1cm', 'gain6dB', 'cardioid', 'extent10cm', 'snr0dB',
+              'second', 'c+1.5%told', 'c-1.5%told', 'mic1cm-sigma')
+#: the conditions rendered at another speed of sound: name -> relative change
+SPEED_CONDITIONS = {'c+1.5%': 1.0, 'c-1.5%': -1.0, 'c+1.5%told': 1.0, 'c-1.5%told': -1.0}
+ROOMS = ('ours', 'pra')
+#: relative speed-of-sound error of the 'c+-1.5%' rows
+SPEED_ERROR = 0.015
+#: microphone position error of 'mic1cm', m
+MIC_OFFSET_M = 0.01
+#: channel gains of 'gain6dB' are uniform in +-this, dB
+GAIN_SPREAD_DB = 6.0
+#: half the source's extent in 'extent10cm', m
+EXTENT_HALF_M = 0.05
+#: level of the second source re the first, dB (at 1 m), and its least distance from the first, m
+SECOND_SOURCE_DB = -6.0
+SECOND_SOURCE_MIN_DISTANCE_M = 1.5
+
+
+def _unit(rng):
+    v = rng.standard_normal(3)
+    return v / np.linalg.norm(v)
+
+
+def cardioid_orientation(seed):
+    """``mic -> unit vector (3,)``: a random facing per microphone position (room frame, m), from ``seed``."""
+    return lambda mic: _unit(np.random.default_rng(seed_from(seed, 'cardioid', np.round(mic, 6))))
+
+
+class ExtendedSourceRoom:
+    """A room whose point source is the coherent points ``offsets`` (k, 3) m around it (mean response)."""
+
+    def __init__(self, room, offsets):
+        self.room = room
+        self.offsets = np.asarray(offsets, float).reshape(-1, 3)
+        self.speed_of_sound = room.speed_of_sound
+        self.contains = room.contains
+
+    def impulse_response(self, source, mic, sample_rate):
+        """Mean of the room's responses from every point of the source to ``mic``: ``ImpulseResponse``."""
+        src = np.asarray(source, float)
+        irs = [self.room.impulse_response(src + o, mic, sample_rate) for o in self.offsets]
+        lead = max(ir.lead for ir in irs)
+        length = max(len(ir.taps) - ir.lead for ir in irs) + lead
+        taps = np.zeros(length)
+        for ir in irs:
+            taps[lead - ir.lead:lead - ir.lead + len(ir.taps)] += ir.taps
+        return ImpulseResponse(taps / len(irs), lead, float(sample_rate))
+
+    reference_impulse_response = impulse_response
+
+
+def extent_offsets():
+    """The centre and +-EXTENT_HALF_M along each axis: (7, 3) m."""
+    return np.vstack([np.zeros(3), EXTENT_HALF_M * np.eye(3), -EXTENT_HALF_M * np.eye(3)])
+
+
+def _offset_scene(scene, rng):
+    """The scene with every microphone MIC_OFFSET_M from its nominal position (for rendering)."""
+    robot = {name: tuple(np.asarray(p, float) + MIC_OFFSET_M * _unit(rng))
+             for name, p in scene.robot_microphones.items()}
+    wireless = scene.wireless_positions + MIC_OFFSET_M * np.array([_unit(rng) for _ in scene.wireless_names])
+    return dataclasses.replace(scene, robot_microphones=robot, wireless_positions=wireless)
+
+
+def _second_source(scene, acoustic, rng):
+    """A second ``AcousticScene`` (source only), SECOND_SOURCE_DB re the first, in the same room."""
+    half = scene.room_dimensions[:2] / 2
+    lo = np.maximum(scene.grid.min[:2] + 0.3, -half + 0.5)
+    hi = np.minimum(scene.grid.max[:2] - 0.3, half - 0.5)
+    for _ in range(scenes.PLACEMENT_TRIES):
+        pos = np.array([rng.uniform(lo[0], hi[0]), rng.uniform(lo[1], hi[1]), rng.uniform(0.5, 2.0)])
+        if np.linalg.norm(pos - scene.source_position) >= SECOND_SOURCE_MIN_DISTANCE_M:
+            break
+    kind = 'speech' if scene.source_kind == 'radio' else 'radio'
+    duration = scene.n_locations * scene.location_period_s + scenes.RECORDING_TAIL_S
+    sig = source_signal(kind, duration, scene.sample_rate, rng)
+    sig *= math.sqrt(acoustic.signal_power / np.mean(sig ** 2)) * 10 ** (SECOND_SOURCE_DB / 20)
+    return AcousticScene(acoustic.room, scene.to_room(pos), scene.sample_rate, sig,
+                         speed_of_sound=acoustic.speed_of_sound, seed=scene.seed + 1), pos
+
+
+def _room(render, room_kind, condition):
+    orient = cardioid_orientation(render.seed) if condition == 'cardioid' else None
+    if room_kind == 'ours':
+        room = scenes.scene_room(render)
+        room.mic_orientation = orient
+    else:
+        import pra_rooms
+        room = pra_rooms.scene_pra_room(render, mic_orientation=orient)
+        src = render.to_room(render.source_position)
+        mics = np.vstack([render.to_room(render.mic_positions(k)) for k in range(render.n_locations)])
+        points = extent_offsets() if condition == 'extent10cm' else np.zeros((1, 3))
+        for o in points:                     # one image-source run per source point for all microphones
+            room.impulse_responses(src + o, mics, render.sample_rate)
+    return ExtendedSourceRoom(room, extent_offsets()) if condition == 'extent10cm' else room
+
+
+def record_mismatched(scene, condition, room_kind='ours'):
+    """
+    Render ``scene`` under ``condition`` (one of CONDITIONS) in ``room_kind`` rooms.
+
+    Returns ``(recordings, localization scene)``: ``scenes.record_scene``-style recordings and the scene the
+    localizer is to be given (nominal, but for the remedies of the module docstring).
+    """
+    if condition not in CONDITIONS:
+        raise ValueError('unknown condition %r; expected one of %s' % (condition, CONDITIONS))
+    rng = np.random.default_rng([scene.seed, 0x313, CONDITIONS.index(condition)])
+    nominal = scenes.random_scene(scene.seed, snr_db=0.0) if condition == 'snr0dB' else scene
+    render = nominal
+    if condition in SPEED_CONDITIONS:
+        render = dataclasses.replace(nominal, speed_of_sound=nominal.speed_of_sound
+                                     * (1 + SPEED_CONDITIONS[condition] * SPEED_ERROR))
+    elif condition in ('mic1cm', 'mic1cm-sigma'):
+        same = np.random.default_rng([scene.seed, 0x313, CONDITIONS.index('mic1cm')])   # both rows alike
+        render = _offset_scene(nominal, same)
+    if condition.endswith('told'):
+        nominal = render
+    elif condition == 'mic1cm-sigma':
+        nominal = dataclasses.replace(nominal, wireless_sigma=MIC_OFFSET_M, robot_sigma=MIC_OFFSET_M)
+    acoustic = scenes.build_acoustic_scene(render, room=_room(render, room_kind, condition))
+    recordings = scenes.record_scene(render, acoustic)
+    if condition == 'gain6dB':
+        gains = 10 ** (rng.uniform(-GAIN_SPREAD_DB, GAIN_SPREAD_DB, len(render.channel_names)) / 20)
+        recordings = [(k, t, (p * gains[None, :, None].astype(np.float32))) for k, t, p in recordings]
+    elif condition == 'second':
+        second, _ = _second_source(render, acoustic, rng)
+        n = render.packet_samples * render.packets_per_location
+        out = []
+        for k, stamps, packets in recordings:
+            extra = second.render_components(render.to_room(render.mic_positions(k)),
+                                             k * render.location_period_s, n, include=('source',))['source']
+            extra = extra.reshape(extra.shape[0], render.packets_per_location, -1).transpose(1, 0, 2)
+            out.append((k, stamps, (packets + extra).astype(np.float32)))
+        recordings = out
+    return recordings, nominal
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[1])
+    ap.add_argument('--scenes', type=int, default=10, help='number of scenes (default 10)')
+    ap.add_argument('--first', type=int, default=0, help='first seed (default 0)')
+    ap.add_argument('--conditions', default=','.join(CONDITIONS),
+                    help='comma-separated subset of %s' % (', '.join(CONDITIONS),))
+    ap.add_argument('--room', choices=ROOMS, default='ours', help='room simulator (default ours)')
+    args = ap.parse_args(argv)
+    conditions = [c for c in args.conditions.split(',') if c]
+    bad = set(conditions) - set(CONDITIONS)
+    if bad:
+        ap.error('unknown conditions %s' % sorted(bad))
+    print(machine_line())
+    seeds = list(range(args.first, args.first + args.scenes))
+    results = {c: ([], []) for c in conditions}
+    print('seed cond        | wireless 3D | robot-only 3D | s')
+    for seed in seeds:
+        scene = scenes.random_scene(seed)
+        for cond in conditions:
+            t0 = time.perf_counter()
+            rec, nominal = record_mismatched(scene, cond, args.room)
+            w = scenes.localize_scene(nominal, rec, use_wireless=True)
+            r = scenes.localize_scene(nominal, rec, use_wireless=False)
+            results[cond][0].append(w.error)
+            results[cond][1].append(r.error)
+            print('%4d %-11s | %6.3f      | %6.3f        | %5.1f'
+                  % (seed, cond, w.error, r.error, time.perf_counter() - t0), flush=True)
+    print()
+    print('%d scenes (seeds %d..%d), %s rooms; mean (median, max) 3D error of the best cluster, m; '
+          'ratio to nominal' % (len(seeds), seeds[0], seeds[-1], args.room))
+    ref = results.get('nominal')
+    for c in conditions:
+        w, r = np.array(results[c][0]), np.array(results[c][1])
+        ratio = ('  x%.2f  x%.2f' % (w.mean() / np.mean(ref[0]), r.mean() / np.mean(ref[1]))) if ref else ''
+        print('%-11s wireless %.3f (%.3f, %.3f) | robot only %.3f (%.3f, %.3f)%s'
+              % (c, w.mean(), np.median(w), w.max(), r.mean(), np.median(r), r.max(), ratio))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

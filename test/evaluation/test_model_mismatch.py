@@ -1,0 +1,51 @@
+# Copyright 2026 dynarray_ros developers
+# Licensed under the Apache License, Version 2.0
+"""
+Quick form of the robustness table (``bench/model_mismatch.py``; the full table in docs/evaluation.md).
+
+Two base scenes of ``bench/accuracy.py`` rendered in our rooms with a physics the localizer does not
+assume, localized with the wireless microphones:
+
+- channel gains of +-6 dB leave the error as it is (PHAT whitens every channel);
+- a speed of sound 1.5 % off (the largest error of the table) at least doubles the mean error, and giving
+  the localizer the speed rendered (what the array file's ``speed_of_sound`` from the air temperature does)
+  brings each scene back within 1 cm of its nominal error.
+"""
+
+from pathlib import Path
+import sys
+
+import numpy as np
+
+from dynarray_ros.evaluation import scenes
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / 'bench'))
+
+import model_mismatch  # noqa: E402
+
+SEEDS = (0, 1)
+
+
+def _errors(condition):
+    out = []
+    for seed in SEEDS:
+        rec, scene = model_mismatch.record_mismatched(scenes.random_scene(seed), condition)
+        out.append(scenes.localize_scene(scene, rec, use_wireless=True).error)
+    return np.array(out)
+
+
+def test_gains_speed_of_sound_and_its_remedy():
+    nominal = _errors('nominal')
+    assert np.all(nominal < 0.05), nominal
+    np.testing.assert_allclose(_errors('gain6dB'), nominal, atol=0.005)
+    assert np.mean(_errors('c+1.5%')) > 2.0 * np.mean(nominal)
+    np.testing.assert_allclose(_errors('c+1.5%told'), nominal, atol=0.01)
+
+
+def test_unknown_condition_is_refused():
+    try:
+        model_mismatch.record_mismatched(scenes.random_scene(0), 'c+3%')
+    except ValueError as exc:
+        assert 'c+3%' in str(exc)
+    else:
+        raise AssertionError('an unknown condition was accepted')
