@@ -104,12 +104,12 @@ class ExtendedSourceRoom:
 
 
 def extent_offsets():
-    """The centre and +-EXTENT_HALF_M along each axis: (7, 3) m."""
+    """Return the source points: the centre and +-EXTENT_HALF_M along each axis, (7, 3) m."""
     return np.vstack([np.zeros(3), EXTENT_HALF_M * np.eye(3), -EXTENT_HALF_M * np.eye(3)])
 
 
 def _offset_scene(scene, rng):
-    """The scene with every microphone MIC_OFFSET_M from its nominal position (for rendering)."""
+    """Return the scene with every microphone MIC_OFFSET_M from its nominal position (for rendering)."""
     robot = {name: tuple(np.asarray(p, float) + MIC_OFFSET_M * _unit(rng))
              for name, p in scene.robot_microphones.items()}
     wireless = scene.wireless_positions + MIC_OFFSET_M * np.array([_unit(rng) for _ in scene.wireless_names])
@@ -117,7 +117,7 @@ def _offset_scene(scene, rng):
 
 
 def _second_source(scene, acoustic, rng):
-    """A second ``AcousticScene`` (source only), SECOND_SOURCE_DB re the first, in the same room."""
+    """Return a second ``AcousticScene`` (source only, SECOND_SOURCE_DB re the first) and its position."""
     half = scene.room_dimensions[:2] / 2
     lo = np.maximum(scene.grid.min[:2] + 0.3, -half + 0.5)
     hi = np.minimum(scene.grid.max[:2] - 0.3, half - 0.5)

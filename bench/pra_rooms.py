@@ -89,7 +89,7 @@ class PraRoom:
         self._cache = {}
 
     def _directivities(self, mics):
-        """pyroomacoustics cardioids facing ``mic_orientation`` of each of ``mics`` (n, 3), or None."""
+        """Return pyroomacoustics cardioids facing ``mic_orientation`` of each of ``mics`` (n, 3), or None."""
         if self.mic_orientation is None:
             return None
         from pyroomacoustics.directivities import Cardioid, DirectionVector
