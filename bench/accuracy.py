@@ -14,6 +14,8 @@ timings.
 Further conditions (``--conditions``), on the same scenes:
   ``sigma1cm`` / ``sigma2cm``: wireless positions reported with 1 / 2 cm Gaussian error per axis;
   ``ego``: robot ego-noise at the robot microphones 2 dB above the ambient (the paper: 51 vs 49 dBA).
+Conditions that render a physics the localizer does not assume (speed of sound, microphone offsets, gains,
+cardioids, an extended or a second source, 0 dB SNR): ``bench/model_mismatch.py``.
 
 Rooms (``--room``): ``ours`` (``simulation.room_acoustics``) or ``pra``, the same rooms rendered by the
 independent image-source simulator pyroomacoustics (``bench/pra_rooms.py``; needs
