@@ -274,7 +274,7 @@ def _stamp_of(msg):
 
 
 def _restamped(msg, msg_type, t):
-    """A copy of ``msg`` stamped ``t`` s (every marker of a MarkerArray)."""
+    """Return a copy of ``msg`` stamped ``t`` s (every marker of a MarkerArray)."""
     from dynarray_ros.ros.codecs.stamps import seconds_to_time
     out = _copy(msg, msg_type)
     stamp = seconds_to_time(t)
@@ -289,12 +289,12 @@ def _restamped(msg, msg_type, t):
 
 
 def _period(topic, cfg):
-    """s of stamps between two consecutive messages of ``topic`` (a loop's spacing)."""
+    """Return the stamp time (s) between two consecutive messages of ``topic`` (a loop's spacing)."""
     return {'audio': cfg.packet_samples / cfg.sample_rate, 'odom': 1.0 / 30.0}.get(topic, 1.0 / 3.0)
 
 
 def _faulty_messages(template, topic, fault, cfg, msg_type):
-    """The messages of one injection (empty when no template of ``topic`` has arrived yet)."""
+    """Return the messages of one injection (none when no template of ``topic`` has arrived yet)."""
     if template is None:
         return []
     t = _stamp_of(template)
@@ -311,7 +311,7 @@ def _faulty_messages(template, topic, fault, cfg, msg_type):
 
 
 def _hostile(template, topic, fault, cfg, msg_type, t):
-    """One hostile message of ``fault`` built from ``template`` (stamped ``t`` s)."""
+    """Return one hostile message of ``fault`` built from ``template`` (stamped ``t`` s)."""
     from sensor_msgs.msg import Image
     from visualization_msgs.msg import Marker, MarkerArray
 
@@ -353,7 +353,7 @@ def _hostile(template, topic, fault, cfg, msg_type, t):
 
 
 def _hostile_table(template, fault, robot, cfg, t):
-    """The newest real table with one hostile row: a robot channel added, or one row made NaN / age < 0."""
+    """Return the newest real table with one hostile row: a robot channel added, a row made NaN or age < 0."""
     from dynarray_ros.ros.codecs.microphone_table import (microphone_table, microphone_table_rows,
                                                           MicrophoneRow)
     from dynarray_ros.ros.codecs.stamps import seconds_to_time
