@@ -11,6 +11,7 @@ resident memory stayed within the clean peak plus its allowance.
 """
 
 import os
+import random
 from pathlib import Path
 import sys
 
@@ -57,3 +58,15 @@ def test_every_fault_is_survived_within_the_bound(tmp_path):
         peak = max(v for v in hit['rss_kib'][n] if v) / 1024.0
         assert peak <= peak_clean + chaos.RSS_ALLOWANCE_MIB[n], (n, peak_clean, peak)
     assert passed
+
+
+def test_recovery_is_the_first_good_source_of_a_newer_packet_and_none_without_one():
+    truth = (1.0, 0.0, 1.0)
+    sources = [(10.5, 100, truth),                 # received after the injection, but an older packet
+               (11.0, 300, (5.0, 5.0, 1.0)),       # newer, but far from the truth
+               (12.0, 400, (1.1, 0.0, 1.0))]       # the recovery
+    injections = [(10.0, 200, 'audio future stamp'), (13.0, 400, 'odom stamp loop')]
+    assert chaos.recovery_times(injections, sources, 0.75, truth) == [2.0, None]
+    assert chaos.final_error(sources, truth, 0.2) == pytest.approx(0.1)
+    order = chaos.schedule(['a', 'b', 'c'], 2, random.Random(1))
+    assert sorted(order[:3]) == sorted(order[3:]) == ['a', 'b', 'c']
