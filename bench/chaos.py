@@ -74,6 +74,8 @@ HUGE_MARKERS = 10000
 FINAL_FRACTION = 0.2
 #: s since the epoch: the simulator's stamp of simulated t = 0 (fixed: both runs see the same stamps)
 START_TIME_S = 1.8e9
+#: s: wall time after the simulator's start of the first RSS sample (every node is up and subscribed)
+RSS_START_S = 5.0
 #: s: wall time between two RSS samples
 RSS_PERIOD_S = 1.0
 #: MiB over the clean run's peak a node may reach under chaos: the fusion queue's byte budget
@@ -438,7 +440,8 @@ def run_once(args, chaos, logs):
             time.sleep(0.5)
         nodes.start('simulator')
         order = schedule(list(KINDS), args.rounds or 10 ** 6, rng)
-        next_inject, next_rss, wall_start = None, 0.0, time.monotonic()
+        wall_start = time.monotonic()
+        next_inject, next_rss = None, wall_start + RSS_START_S
         limit = wall_start + 60.0 * args.minutes * args.max_slowdown + 120.0
         while 'simulator' not in nodes.exited() and time.monotonic() < limit:
             now = time.monotonic()
