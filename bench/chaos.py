@@ -51,6 +51,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from machine_line import machine_line  # noqa: E402
+from soak import rss_kib  # noqa: E402
 
 NODES = ('source_localizer', 'mic_localizer', 'simulator')
 #: m: a ``source`` this close to the true source is a good one (the standing robot's error is ~0.1 m, a
@@ -111,18 +112,6 @@ KINDS = {
     'microphones_progress stamp loop': ('microphones_progress', 'loop'),
     'microphones_progress duplicate stamp': ('microphones_progress', 'duplicate'),
 }
-
-
-def rss_kib(pid):
-    """Return the resident memory (VmRSS) of a process in KiB, or None when it is gone."""
-    try:
-        with open(f'/proc/{pid}/status') as f:
-            for line in f:
-                if line.startswith('VmRSS:'):
-                    return int(line.split()[1])
-    except OSError:
-        return None
-    return None
 
 
 def schedule(kinds, n_rounds, rng):
