@@ -22,3 +22,4 @@
     queue_size: 100000              # never drop a packet (about 5 h of the shipped array's audio)
     audio_qos_depth: 1000           # a fast replay bursts packets faster than one spin takes them
     progress_timeout: 3600.0        # wait for every image however late: results independent of speed
+    extraction.period: 0.0          # extract after every packet: one source per packet at any speed

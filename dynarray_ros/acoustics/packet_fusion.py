@@ -6,9 +6,12 @@ One audio packet through the fusion: microphone positions at its stamp -> `Sourc
 `PacketFusion` gathers the microphones known at a packet's stamp (the robot ones from the robot pose
 interpolated there, the wireless ones from the latest sighting within ``mic_timeout``,
 `acoustics.wireless_microphones`), has the `acoustics.geometry_monitor.GeometryMonitor` judge them, runs
-the localizer and counts the outcome and its wall times (queue wait, processing) in a
-``core.diagnostics.Diagnostics``. Its `FusionOutput` says what a node publishes: the clusters, the best one
-as *the* source when its combined log-likelihood ``L_c`` reaches ``min_log_likelihood``, and a copy of the
+the localizer's core (likelihood and evidence update) and counts the outcome and its wall times (queue
+wait, processing, extraction) in a ``core.diagnostics.Diagnostics``. Sources are extracted by wall time
+(`acoustics.extraction_schedule`, ``extraction.period``): after a used packet when the period is over, or
+later through `PacketFusion.extract_pending` (the trailing extraction of the newest packet's evidence).
+A `FusionOutput` says what a node publishes: the clusters when an extraction ran (the best one as *the*
+source when its combined log-likelihood ``L_c`` reaches ``min_log_likelihood``), and a copy of the
 evidence log-odds at most once per ``evidence_period`` seconds of packet stamps (counted again from the
 first packet used after a reset). Stamps in s; the localizer is guarded by `PacketFusion.lock`, which the
 node shares with whatever else reads or resets the evidence (its autosave).
@@ -19,10 +22,11 @@ import math
 import re
 import threading
 import time
-from typing import Callable, List, Optional
+from typing import Any, Callable, List, Optional
 
 import numpy as np
 
+from dynarray_ros.acoustics.extraction_schedule import ExtractionSchedule
 from dynarray_ros.acoustics.geometry_monitor import GeometryMonitor
 from dynarray_ros.acoustics.source_localization import SourceLocalizer
 from dynarray_ros.acoustics.wireless_microphones import WirelessMicrophoneStore
@@ -43,19 +47,27 @@ def reason_kind(reason: str) -> str:
 @dataclass(frozen=True)
 class FusionOutput:
     """
-    What one used packet gives a node to publish.
+    What one used packet, or one trailing extraction, gives a node to publish.
 
     Attributes
     ----------
-    clusters : list of SourceCluster
-        The ranked clusters of the evidence after the packet, best first.
+    clusters : list of SourceCluster or None
+        The ranked clusters of the evidence, best first, when an extraction ran (None: none ran).
     evidence : numpy.ndarray or None
         A copy of the evidence log-odds, (n_cells,) in grid order, when an evidence cloud is due, else None.
+    packet : acoustics.packet_queue.QueuedPacket or None
+        The newest used packet the output covers (its stamp goes on the messages).
 
     """
 
-    clusters: List
+    clusters: Optional[List]
     evidence: Optional[np.ndarray] = None
+    packet: Any = None
+
+    @property
+    def extracted(self) -> bool:
+        """Whether the output carries an extraction's clusters."""
+        return self.clusters is not None
 
     def source(self, min_log_likelihood: float):
         """Return the best cluster when its ``log_likelihood`` reaches ``min_log_likelihood``, else None."""
@@ -86,12 +98,14 @@ class PacketFusion:
         The node's warning for a wireless sighting the store ignores.
     history : int
         Sightings kept per wireless microphone.
+    period : float or None
+        Wall seconds between two extractions (None: the localizer's ``extraction.period``; 0: every packet).
 
     """
 
     def __init__(self, localizer: SourceLocalizer, config, poses: PoseBuffer, poses_lock, diag,
                  log: Callable[[str, str], None], warn: Callable[[str, str], None],
-                 history: int = WIRELESS_HISTORY):
+                 history: int = WIRELESS_HISTORY, period: Optional[float] = None):
         self.localizer = localizer
         self.poses = poses
         self.poses_lock = poses_lock
@@ -105,6 +119,8 @@ class PacketFusion:
         self.warn = warn
         self.lock = threading.Lock()  # held around the localizer: no reset or save during a packet
         self._last_evidence_stamp = -math.inf
+        self.schedule = ExtractionSchedule(localizer.extraction.period if period is None else period)
+        self._newest = None  # the newest used packet (its stamp goes on a trailing extraction's outputs)
 
     @property
     def needs_odometry(self) -> bool:
@@ -138,7 +154,8 @@ class PacketFusion:
 
         ``robot_sigma`` m: the robot microphones' position uncertainty; ``mic_timeout`` s: how old a
         wireless sighting may be; ``evidence_period`` s of stamps between two evidence copies. Returns
-        None when the packet was not used (counted with its reason).
+        None when the packet was not used (counted with its reason); the output's clusters are None when
+        no extraction was due after it.
         """
         start = time.monotonic()
         self.diag.latency('queue wait', start - packet.arrival)
@@ -149,11 +166,14 @@ class PacketFusion:
         if log is not None:
             self.log(*log)
         with self.lock:
-            result = self.localizer.process_packet(packet.frames, packet.names, packet.stamp, known)
-            clusters = list(result.clusters) if result.used else []
+            result = self.localizer.process_packet(packet.frames, packet.names, packet.stamp, known,
+                                                   extract=False)
             evidence = None
             if result.used and packet.stamp - self._last_evidence_stamp >= evidence_period:
                 evidence, self._last_evidence_stamp = self.localizer.evidence.log_odds.copy(), packet.stamp
+            if result.used:
+                self._newest = packet
+                self.schedule.packet_used()
         done = time.monotonic()
         self.diag.latency('processing', done - start)
         self.diag.tick('processed packets', done)
@@ -162,7 +182,24 @@ class PacketFusion:
             return None
         self.diag.count('packets used')
         self.diag.set_value('microphones in use', ', '.join(result.mic_ids))
-        return FusionOutput(clusters, evidence)
+        return FusionOutput(self._extract_if_due(done), evidence, packet)
+
+    def extract_pending(self, now: float) -> Optional[FusionOutput]:
+        """Run the trailing extraction when one is due at wall ``now``: its output, else None."""
+        clusters = self._extract_if_due(now)
+        return None if clusters is None else FusionOutput(clusters, None, self._newest)
+
+    def _extract_if_due(self, now: float) -> Optional[List]:
+        """Extract the sources when the schedule says so (counted, timed); the clusters or None."""
+        with self.lock:
+            if not self.schedule.due(now):
+                return None
+            start = time.monotonic()
+            self.schedule.extracted(start)
+            clusters = list(self.localizer.sources())
+        self.diag.latency('extraction', time.monotonic() - start)
+        self.diag.count('extractions')
+        return clusters
 
     def _count_not_used(self, reason: str):
         self.diag.count('packets not used')
@@ -189,4 +226,5 @@ class PacketFusion:
         with self.lock:
             self.localizer.reset()
             self._last_evidence_stamp = -math.inf
+            self.schedule.reset()
         self.diag.count('resets')

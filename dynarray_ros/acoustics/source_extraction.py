@@ -51,7 +51,12 @@ class ExtractionSettings:
     min_log_likelihood: float = tunable(0.0, "clusters whose L_c is below this are left out (0 keeps "
                                              "every cluster: a cluster's L_c is always positive)",
                                         lo=0, hi=1e12)
-    every_packet: bool = tunable(True, 'extract the sources after every used packet (else on request)')
+    every_packet: bool = tunable(True, 'SourceLocalizer.process_packet extracts the sources after every used '
+                                       'packet (else on request); the fusion node extracts by period')
+    period: float = tunable(0.15, 'fusion node: wall time between two extractions, at most one per period '
+                                  'and at the latest one period after the newest used packet (0: after '
+                                  'every used packet, as a replay needs for one source per packet)', 's',
+                            lo=0, hi=3600)
     identity_gate: float = tunable(3.0, 'Mahalanobis gate within which a source keeps the id of one of the '
                                         'previous extraction (acoustics.source_identity)', 'sigmas',
                                    lo=OPEN_MARGIN, hi=100)

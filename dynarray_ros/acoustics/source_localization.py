@@ -236,7 +236,7 @@ class SourceLocalizer:
             return f'bad_input: packet stamp {stamp!r} is not finite'
         return frames, names, stamp
 
-    def process_packet(self, frames, channel_names, stamp, known_microphones):
+    def process_packet(self, frames, channel_names, stamp, known_microphones, extract=None):
         """
         Process one packet.
 
@@ -250,6 +250,9 @@ class SourceLocalizer:
             Packet time in seconds (the caller's ``known_microphones`` must be valid at it).
         known_microphones : dict[str, KnownMicrophone]
             Microphones whose world positions are known at ``stamp``.
+        extract : bool or None
+            Extract the sources after the packet (None: ``extraction.every_packet``; a caller that
+            schedules extractions itself passes False and calls ``sources()``).
 
         Returns a ``PacketResult``; never raises for bad packet content (it is counted instead).
 
@@ -283,9 +286,10 @@ class SourceLocalizer:
         if pairs.shape[0] == 0:
             return self._skip('skipped_no_valid_pair', 'no valid microphone pair; ' + '; '.join(notes),
                               mic_ids=mic_ids)
-        return self._fuse(frames[idx], mic_ids, positions, sigmas, pairs, dropped, bad, notes, t0)
+        extract = self.extraction.every_packet if extract is None else bool(extract)
+        return self._fuse(frames[idx], mic_ids, positions, sigmas, pairs, dropped, bad, notes, t0, extract)
 
-    def _fuse(self, frames, mic_ids, positions, sigmas, pairs, dropped, bad, notes, t0):
+    def _fuse(self, frames, mic_ids, positions, sigmas, pairs, dropped, bad, notes, t0, extract):
         """Likelihood of the selected channels into the evidence (and floor store); the ``PacketResult``."""
         if self._likelihood_buffer is None:
             self._likelihood_buffer = np.empty(self.grid.n_cells, dtype=np.float32)
@@ -300,7 +304,7 @@ class SourceLocalizer:
             self._counters['flat_measurements'] += 1
             notes.append('flat likelihood (no evidence added)')
         self._counters['packets_used'] += 1
-        clusters = self.sources() if self.extraction.every_packet else []
+        clusters = self.sources() if extract else []
         t3 = time.perf_counter()
         stats = {
             'n_pairs': int(pairs.shape[0]),

@@ -207,13 +207,22 @@ class SourceLocalizerNode(NodeBase):
     # ----------------------------------------------------------------- worker thread
     def _work(self):
         while self.running:
-            with self._cv:
-                packet, ahead = self._queue.next(
-                    self.is_running, float(self.param('odom_wait')), self.fusion.needs_odometry,
-                    self._images_reported, float(self.param('mic_wait')), self._warn_missed,
-                    float(self.param('progress_timeout')), lambda m: self._warn('image progress timeouts', m))
+            with self._cv:  # idle with evidence not yet extracted: wait for a packet or the extraction
+                packet = ahead = None
+                wait = self.fusion.schedule.wait_s(time.monotonic())
+                if wait is not None and not len(self._queue):
+                    self._cv.wait(wait)
+                if wait is None or len(self._queue):
+                    packet, ahead = self._queue.next(
+                        self.is_running, float(self.param('odom_wait')), self.fusion.needs_odometry,
+                        self._images_reported, float(self.param('mic_wait')), self._warn_missed,
+                        float(self.param('progress_timeout')),
+                        lambda m: self._warn('image progress timeouts', m))
+                    if packet is None:
+                        return
             if packet is None:
-                return
+                self.run_guarded(self._publish, 'extraction', self.fusion.extract_pending(time.monotonic()))
+                continue
             if ahead:
                 self.diag.count('packets ahead of the image stream')
             self.run_guarded(self._process, 'packet', packet)
@@ -233,14 +242,22 @@ class SourceLocalizerNode(NodeBase):
         out = self.fusion.process(packet, float(self.param('robot_mic_sigma')),
                                   float(self.param('mic_timeout')), float(self.param('evidence_period')))
         self.stall.used(time.monotonic())
-        if out is not None:
-            if self.team is not None:  # the outputs come from the team grid
-                out = self.team.after_packet(packet.stamp, out, packet.header_stamp)
-            best = self.outputs.publish(out, self.world_frame, packet.header_stamp)
-            if best is not None:
-                self.fusion.source_published(best)
-            self.diag.latency('packet to source (wall)', time.monotonic() - packet.arrival)
+        if out is not None and self.team is not None:  # increments; the outputs come from the team grid
+            out = self.team.after_packet(packet.stamp, out, packet.header_stamp)
+        self._publish(out, team_done=True)
         self.autosave.save_when_due(float(self.param('persist_period')))
+
+    def _publish(self, out, team_done=False):
+        """Publish a `FusionOutput` (None: nothing); ``team_done``: the team link has made it already."""
+        if out is None:
+            return
+        if self.team is not None and not team_done:
+            out = self.team.team_output(out, out.packet.header_stamp)
+        best = self.outputs.publish(out, self.world_frame, out.packet.header_stamp)
+        if best is not None:
+            self.fusion.source_published(best)
+        if out.extracted:
+            self.diag.latency('packet to source (wall)', time.monotonic() - out.packet.arrival)
 
     def update_diagnostics(self, now):
         """Sample the queue, the wireless microphones, the evidence and the image-progress publishers."""

@@ -1,14 +1,16 @@
 # Copyright 2026 dynarray_ros developers
 # Licensed under the Apache License, Version 2.0
 """
-What the fusion node publishes after each used packet: the best source and the table of all sources.
+What the fusion node publishes after each extraction: the best source and the table of all sources.
 
 ``source`` (geometry_msgs/PointStamped) and ``source_pose`` (geometry_msgs/PoseWithCovarianceStamped,
 `ros.codecs.sources`) carry the best cluster when its ``L_c`` reaches ``min_log_likelihood``; ``sources``
 (MarkerArray, for rviz) and ``source_table`` (PointCloud2, `ros.codecs.source_table`) the first
 ``max_sources`` clusters, each with its persistent id (`acoustics.source_identity`, associated at every
-extraction); ``evidence_grid`` (latched PointCloud2) the evidence copy when one is due. All are stamped
-with the packet's stamp, in the world frame.
+extraction); ``evidence_grid`` (latched PointCloud2) the evidence copy when one is due. The first four
+are published per extraction (``extraction.period``: `acoustics.extraction_schedule`), the evidence
+after the packet that made its copy. All are stamped with the stamp of the newest packet used, in the
+world frame.
 """
 
 from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
@@ -53,6 +55,12 @@ class SourceOutputs:
     def publish(self, out, world_frame: str, header_stamp):
         """Publish one ``acoustics.packet_fusion.FusionOutput``; return the best cluster published or None."""
         param = self.node.param
+        if out.evidence is not None:
+            points, values = evidence_points(out.evidence, self.grid, float(param('evidence_threshold')),
+                                             param('evidence_intensity'))
+            self.pub_evidence.publish(evidence_cloud(points, values, world_frame, header_stamp))
+        if not out.extracted:
+            return None
         best = out.source(float(param('min_log_likelihood')))
         if best is not None:
             self.pub_source.publish(point_stamped(best.centroid, world_frame, header_stamp))
@@ -62,8 +70,4 @@ class SourceOutputs:
         ids = self.identities.assign([c.centroid for c in shown], [c.covariance for c in shown])
         self.pub_sources.publish(sources_marker_array(shown, world_frame, header_stamp))
         self.pub_table.publish(source_table(shown, ids, world_frame, header_stamp))
-        if out.evidence is not None:
-            points, values = evidence_points(out.evidence, self.grid, float(param('evidence_threshold')),
-                                             param('evidence_intensity'))
-            self.pub_evidence.publish(evidence_cloud(points, values, world_frame, header_stamp))
         return best

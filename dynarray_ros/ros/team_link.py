@@ -7,9 +7,9 @@ When the ``robot_id`` parameter is set, `TeamLink` publishes the node's `acousti
 increments on ``team_topic`` (std_msgs/UInt8MultiArray, `ros.codecs.team_evidence`; reliable, volatile)
 and, every ``team_snapshot_period`` wall seconds, a snapshot (its own cumulative plus the sessions silent
 for ``team_silent_after``) on ``team_snapshot_topic`` (reliable, transient local, depth 1: a robot that
-joins later gets it at once). It subscribes to both and adds every team-mate's contribution once. After
-each packet the node's ``source``/``sources``/``evidence_grid`` come from the team grid, and
-``source_alone`` carries the best source of the robot's own evidence.
+joins later gets it at once). It subscribes to both and adds every team-mate's contribution once. The
+node's ``source``/``sources``/``evidence_grid`` come from the team grid (extracted when the node's own
+extraction is due), and ``source_alone`` carries the best source of the robot's own evidence.
 
 Nothing waits on a team-mate: messages apply on arrival, in the executor thread, under the lock the node
 holds around its localizer. The team member is made once the first pose has fixed the world frame (the
@@ -129,14 +129,21 @@ class TeamLink:
             if self.member is None:
                 self._start()
             increment = self.member.after_packet(stamp)
-            clusters = self.member.sources()
-            evidence = self.member.team_log_odds() if out.evidence is not None else None
         if increment is not None:
             self.pub.publish(team_message(increment))
+        return self.team_output(out, header_stamp)
+
+    def team_output(self, out: FusionOutput, header_stamp) -> FusionOutput:
+        """``out`` with the team grid's clusters when it has an extraction's, and its evidence copy."""
+        with self.lock:
+            if self.member is None:
+                self._start()
+            clusters = self.member.sources() if out.extracted else None
+            evidence = self.member.team_log_odds() if out.evidence is not None else None
         alone = out.clusters[0].centroid if out.clusters else None
         if alone is not None:
             self.pub_alone.publish(point_stamped(alone, self.node.world_frame, header_stamp))
-        return FusionOutput(clusters, evidence)
+        return FusionOutput(clusters, evidence, out.packet)
 
     def _start(self):
         """Make the team member (the lock held) and apply the messages that came before it."""

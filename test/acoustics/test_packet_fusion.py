@@ -32,14 +32,22 @@ class Recorder:
         self.warnings.append((key, message))
 
 
-def _fusion():
+def _fusion(period=None):
     cfg = load_array_config()
     poses = PoseBuffer(tolerance_s=0.05)
     rec = Recorder()
     diag = Diagnostics('test')
     fusion = PacketFusion(SourceLocalizer.from_config(cfg), cfg, poses, threading.Condition(), diag,
-                          rec.log, rec.warn)
+                          rec.log, rec.warn, period=period)
     return fusion, cfg, poses, diag, rec
+
+
+def _located(fusion, cfg, poses):
+    for t in (0.0, 5.0):
+        poses.add(t, Transform.identity())
+    channels = {m.name: m.channel for m in cfg.microphones}
+    for name, position in WIRELESS.items():
+        fusion.sighting(LOCATED, name, channels[name], 0.5, 'odom', np.array(position), 0.01)
 
 
 def _packet(cfg, stamp, rng):
@@ -64,11 +72,7 @@ def test_a_packet_without_known_microphones_is_counted_not_used():
 def test_evidence_copies_follow_the_packet_stamps_and_restart_after_a_reset():
     fusion, cfg, poses, diag, rec = _fusion()
     rng = np.random.default_rng(1)
-    for t in (0.0, 5.0):
-        poses.add(t, Transform.identity())
-    channels = {m.name: m.channel for m in cfg.microphones}
-    for name, position in WIRELESS.items():
-        fusion.sighting(LOCATED, name, channels[name], 0.5, 'odom', np.array(position), 0.01)
+    _located(fusion, cfg, poses)
     out = _fused(fusion, cfg, 1.0, rng)
     assert out is not None and out.evidence.shape == (cfg.grid.n_cells,)
     np.testing.assert_array_equal(out.evidence, fusion.localizer.evidence.log_odds)
@@ -85,6 +89,32 @@ def test_evidence_copies_follow_the_packet_stamps_and_restart_after_a_reset():
     assert diag.values['evidence updates'] == '1'
 
 
+def test_sources_are_extracted_by_wall_time_and_the_newest_evidence_at_last():
+    fusion, cfg, poses, diag, _ = _fusion(period=3600.0)
+    rng = np.random.default_rng(2)
+    _located(fusion, cfg, poses)
+    first = _fused(fusion, cfg, 1.0, rng)
+    assert first.extracted and first.clusters and first.packet.stamp == 1.0   # the first packet: at once
+    later = [_fused(fusion, cfg, 1.0 + 0.186 * k, rng) for k in range(1, 4)]
+    assert [o.extracted for o in later] == [False] * 3 and all(o.clusters is None for o in later)
+    assert diag.get('packets used') == 4 and diag.get('extractions') == 1
+    assert fusion.extract_pending(time.monotonic()) is None                  # within the period
+    trailing = fusion.extract_pending(time.monotonic() + 3600.0)
+    assert trailing.extracted and trailing.packet is later[-1].packet and trailing.evidence is None
+    np.testing.assert_allclose(trailing.clusters[0].centroid, fusion.localizer.sources()[0].centroid)
+    assert fusion.extract_pending(time.monotonic() + 7200.0) is None        # nothing new since
+    assert diag.get('extractions') == 2 and diag.latencies['extraction'].count == 2
+
+
+def test_period_zero_extracts_after_every_used_packet():
+    fusion, cfg, poses, diag, _ = _fusion(period=0.0)
+    rng = np.random.default_rng(3)
+    _located(fusion, cfg, poses)
+    outs = [_fused(fusion, cfg, 1.0 + 0.186 * k, rng) for k in range(3)]
+    assert all(o.extracted and o.clusters for o in outs) and diag.get('extractions') == 3
+    assert fusion.extract_pending(time.monotonic() + 1.0) is None
+
+
 def test_sightings_are_counted_or_warned_about():
     fusion, _, _, diag, rec = _fusion()
     fusion.sighting(LOCATED, 'stranger', 42, 1.0, 'odom', np.zeros(3), 0.01)
@@ -99,7 +129,8 @@ def test_the_source_is_the_best_cluster_when_it_passes_the_threshold():
     best = SimpleNamespace(log_likelihood=3.0, centroid=np.array([1.0, 2.0, 0.5]))
     out = FusionOutput([best, SimpleNamespace(log_likelihood=1.0)])
     assert out.source(3.0) is best and out.source(3.5) is None
-    assert FusionOutput([]).source(-1e9) is None
+    assert FusionOutput([]).source(-1e9) is None and FusionOutput([]).extracted
+    assert FusionOutput(None).source(-1e9) is None and not FusionOutput(None).extracted
     fusion, _, _, diag, _ = _fusion()
     fusion.source_published(best)
     assert diag.get('sources published') == 1 and diag.values['best source'] == '[1.00, 2.00, 0.50] L_c=3.0'

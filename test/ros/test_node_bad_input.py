@@ -63,7 +63,8 @@ def _publish_odom(pub, world, stamps):
 
 
 def test_source_localizer_survives_bad_audio(ros_process, ros_node, world):
-    proc = ros_process('source_localizer', params={'evidence_period': 0.0})
+    # a source per packet used: the packets used are told by their stamps
+    proc = ros_process('source_localizer', params={'evidence_period': 0.0, 'extraction.period': 0.0})
     node, spin_until = ros_node('bad_audio_sender')
     diag = Diag(node)
     estimates = []

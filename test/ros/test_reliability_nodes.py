@@ -96,7 +96,8 @@ class Rig:
         # themselves: test_time_and_trust_nodes.py)
         self.sl = self.start(SL, {'persist_path': str(self.persist), 'persist_period': 0.5,
                                   'diagnostics_period': 0.2, 'evidence_period': 100.0, 'rate_window': 1.0,
-                                  'warning_period': 0.0, 'time_jump': 3600.0})
+                                  'warning_period': 0.0, 'time_jump': 3600.0,
+                                  'extraction.period': 0.0})  # a source per packet: used packets by stamp
         # odom_wait: the odometry is published before the images, but on a loaded machine its callbacks
         # can trail the worker by more than the default 1 s (CI once skipped an image for that)
         # max_image_lag 0: every image is processed, which the tests count on (one test sets a lag)
@@ -662,7 +663,8 @@ def test_camera_stops_microphones_leave(rig):
 def test_camera_stops_fusion_counts_packets_with_too_few_microphones(rig):
     """mic_localizer -> a second fusion node without odometry (only the wireless pair); the camera stops."""
     fusion = rig.start(SL, {'odom_wait': 0.0, 'mic_wait': 5.0, 'diagnostics_period': 0.2,
-                            'warning_period': 0.0, 'evidence_period': 100.0}, ns='/cam',
+                            'warning_period': 0.0, 'evidence_period': 100.0, 'extraction.period': 0.0},
+                       ns='/cam',
                        args=['-r', '__node:=fusion_cam', '-r', 'odom:=/cam/no_odom'])
 
     def count_of(k):

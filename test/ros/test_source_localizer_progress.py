@@ -62,7 +62,8 @@ class Driver:
         self.w, self.cfg = world
         self.T = self.cfg.packet_samples / self.cfg.sample_rate
         self.fusion = ros_process(SL, {'odom_wait': 0.0, 'mic_wait': mic_wait, 'diagnostics_period': 0.2,
-                                       'warning_period': 0.0, 'evidence_period': 100.0})
+                                       'warning_period': 0.0, 'evidence_period': 100.0,
+                                       'extraction.period': 0.0})  # a source per packet used
         self.node, self.spin_until = ros_node('progress_race_driver')
         self.diag = {}
         self.estimates = set()

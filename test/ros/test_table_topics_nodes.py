@@ -75,8 +75,9 @@ def _connected(pubs):
 
 
 def _fusion(ros_process, graph):
+    # extraction after every packet: the outputs of each packet are checked by its stamp
     proc = ros_process(SL, {'odom_wait': 5.0, 'diagnostics_period': 0.2, 'warning_period': 0.0,
-                            'evidence_period': 100.0})
+                            'evidence_period': 100.0, 'extraction.period': 0.0})
     for topic, typ in (('source', PointStamped), ('source_pose', PoseWithCovarianceStamped),
                        ('source_table', PointCloud2)):
         graph.listen(topic, typ)

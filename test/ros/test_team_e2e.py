@@ -42,7 +42,7 @@ def test_three_nodes_localize_together_with_a_clock_offset_and_a_killed_robot(ro
     truth = per_robot[0].source_position
     path = _array_file(tmp_path)
     procs = {r: ros_process('source_localizer', {'array_file': str(path), 'robot_id': r, 'queue_size': 1000,
-                                                 'team_snapshot_period': 1.0},
+                                                 'team_snapshot_period': 1.0, 'extraction.period': 0.0},
                             args=['--ros-args', '-r', f'__ns:=/{r}']) for r in ROBOTS}
     node, spin_until = ros_node('team_driver')
     robots = {r: RobotPlayback(node, r, per_robot[i], recordings[i], CLOCK_OFFSET_S[r])

@@ -43,6 +43,8 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 T0 = 3_000_000.0  # s: an old recording's stamps
 FAR = 1e9         # s: an absurd stamp (years ahead)
 RELIABLE = QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE)
+#: extraction after every packet: the tests tell the packets used by the stamps of their sources
+EVERY_PACKET = {'extraction.period': 0.0}
 SL, ML = 'source_localizer', 'mic_localizer'
 
 
@@ -132,7 +134,8 @@ def driver(ros_node, world):
 
 def test_one_far_future_odometry_and_audio_stamp_do_not_stop_the_fusion_and_a_loop_re_anchors(
         ros_process, driver):
-    proc = ros_process(SL, params={'diagnostics_period': 0.2, 'warning_period': 0.0, 'evidence_period': 0.0})
+    proc = ros_process(SL, params={**EVERY_PACKET, 'diagnostics_period': 0.2, 'warning_period': 0.0,
+                                   'evidence_period': 0.0})
     d = driver
     d.wait_ready()
     stamps = d.inputs(T0, 10)
@@ -164,7 +167,8 @@ def _progress(pub, stamp):
 
 def test_an_image_stream_behind_the_audio_clock_is_a_stall_then_a_timeout_never_a_hold_for_good(
         ros_process, driver):
-    proc = ros_process(SL, params={'diagnostics_period': 0.2, 'warning_period': 0.0, 'evidence_period': 0.0,
+    proc = ros_process(SL, params={**EVERY_PACKET, 'diagnostics_period': 0.2, 'warning_period': 0.0,
+                                   'evidence_period': 0.0,
                                    'progress_timeout': 4.0, 'stall_timeout': 1.5, 'mic_wait': 2.0})
     d = driver
     pub_progress = d.node.create_publisher(Header, 'microphones_progress', RELIABLE)
@@ -205,7 +209,7 @@ def test_an_image_stream_behind_the_audio_clock_is_a_stall_then_a_timeout_never_
 def test_audio_queue_stays_within_its_byte_budget_oversize_packets_refused_memory_given_back(
         ros_process, driver):
     budget_mib = 32
-    proc = ros_process(SL, params={'diagnostics_period': 0.2, 'warning_period': 0.0,
+    proc = ros_process(SL, params={**EVERY_PACKET, 'diagnostics_period': 0.2, 'warning_period': 0.0,
                                    'queue_bytes': budget_mib << 20, 'max_packet_bytes': 8 << 20,
                                    'progress_timeout': 3600.0, 'mic_wait': 3.0, 'odom_wait': 0.2})
     d = driver
@@ -250,7 +254,8 @@ def test_audio_queue_stays_within_its_byte_budget_oversize_packets_refused_memor
 
 
 def test_markers_cannot_move_robot_microphones_and_a_huge_array_is_refused_unread(ros_process, driver, world):
-    proc = ros_process(SL, params={'diagnostics_period': 0.2, 'warning_period': 0.0, 'evidence_period': 0.0})
+    proc = ros_process(SL, params={**EVERY_PACKET, 'diagnostics_period': 0.2, 'warning_period': 0.0,
+                                   'evidence_period': 0.0})
     d = driver
     d.wait_ready()
     stamps = d.inputs(T0, 12)

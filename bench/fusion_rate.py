@@ -1,0 +1,159 @@
+# Copyright 2026 dynarray_ros developers
+# Licensed under the Apache License, Version 2.0
+"""
+The installed fusion node offered the paper's case at N x real time over DDS: packets processed, source rate.
+
+Starts ``<install>/dynarray_ros/lib/dynarray_ros/source_localizer`` as its own process (default
+parameters unless ``-p name:=value`` are given) with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and the
+caller's ``ROS_DOMAIN_ID``; plays the paper's case (`paper_case`: 4 microphones, 108 000 cells) at
+``--rate`` x real time (20: 107.7 packets/s) with its odometry (30 Hz simulated) and a
+``microphone_table`` of the wireless microphones (3 Hz simulated), then prints:
+
+- packets offered, and processed (``packets used`` + ``packets not used`` of the node's /diagnostics) at
+  the end of the offering and after a drain of ``--drain`` s, dropped from its queue;
+- ``source`` messages received while the packets were offered, their rate (count over the time from the
+  first to the last packet published) and the longest gap between two;
+- the node's median processing, extraction and queue-wait times, extractions, and its CPU per packet
+  (user + system of the process, all threads: decoding, DDS, core, extraction);
+- the machine line (`machine_line`).
+
+Exit status 0 when >= 95 % of the offered packets were processed by the end of the offering + drain and
+``source`` came at >= 5 Hz; 1 otherwise. Usage: ``python bench/fusion_rate.py [--rate 20] [--packets 1000]
+[--unique 40] [--drain 3] [-p extraction.period:=0.0]``.
+"""
+
+import argparse
+import os
+from pathlib import Path
+import subprocess
+import sys
+import time
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from machine_line import machine_line  # noqa: E402
+from paper_case import CaseFeed, render_case, REPO  # noqa: E402
+
+#: the issue's targets: share of the offered packets processed, and the source rate, Hz
+MIN_PROCESSED = 0.95
+MIN_SOURCE_HZ = 5.0
+
+
+def cpu_s(pid):
+    """User + system CPU seconds of process ``pid`` so far."""
+    fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+class Diagnostics:
+    """The latest /diagnostics values of the fusion node."""
+
+    def __init__(self, node):
+        from diagnostic_msgs.msg import DiagnosticArray
+        self.values = {}
+        node.create_subscription(DiagnosticArray, '/diagnostics', self._on, 100)
+
+    def _on(self, msg):
+        from dynarray_ros.ros.codecs.diagnostics import diagnostic_values
+        for s in msg.status:
+            if s.name.endswith('source_localizer'):
+                self.values = diagnostic_values(s)
+
+    def num(self, key, default=0.0):
+        """Return the value of ``key`` as a float (``default`` when missing)."""
+        try:
+            return float(self.values.get(key, default))
+        except ValueError:
+            return default
+
+    def processed(self):
+        """Return the number of packets processed by the node, used or not."""
+        return int(self.num('packets used') + self.num('packets not used'))
+
+
+def start_node(install, params):
+    """Start the installed source_localizer with ``params`` (['name:=value', ...]); the process."""
+    exe = Path(install) / 'dynarray_ros' / 'lib' / 'dynarray_ros' / 'source_localizer'
+    argv = [str(exe), '--ros-args', '-p', 'diagnostics_period:=0.25']
+    for p in params:
+        argv += ['-p', p]
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
+    return subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
+def report(args, feed, diag, wall, processed_end, cpu):
+    """Print the figures; return the exit status."""
+    n = feed.n_audio
+    sent = [t for t in feed.published.values()]
+    t_first, t_last = min(sent), max(sent)
+    during = sorted(t for _, t in feed.sources if t <= t_last)
+    rate = len(during) / (t_last - t_first) if t_last > t_first else 0.0
+    gaps = [b - a for a, b in zip(during, during[1:])]
+    processed = diag.processed()
+    ms = {k: 1e3 * diag.num(f'{k} latency median (s)', float('nan'))
+          for k in ('processing', 'extraction', 'queue wait', 'packet to source (wall)')}
+    print(f'offered {n} packets at {args.rate:g}x real time ({n / wall:.1f} packets/s over {wall:.1f} s) '
+          f'with odometry and microphone_table; node parameters: {" ".join(args.param) or "defaults"}')
+    print(f'  processed {processed_end} by the end of the offering ({100.0 * processed_end / n:.1f} %), '
+          f'{processed} after {args.drain:g} s more ({100.0 * processed / n:.1f} %); '
+          f'dropped {int(diag.num("queue drops"))}, used {int(diag.num("packets used"))}')
+    print(f'  source: {len(during)} messages while offered = {rate:.2f} Hz, longest gap '
+          f'{1e3 * max(gaps, default=float("nan")):.0f} ms; extractions {int(diag.num("extractions"))}')
+    print('  node medians: ' + ', '.join(f'{k} {v:.1f} ms' for k, v in ms.items()))
+    per = 1e3 * cpu / max(processed, 1)
+    print(f'  node CPU {cpu:.1f} s = {per:.1f} ms per processed packet (all threads)')
+    print('  ' + machine_line())
+    ok = processed >= MIN_PROCESSED * n and rate >= MIN_SOURCE_HZ
+    print(f'  targets (>= {100 * MIN_PROCESSED:.0f} % processed, source >= {MIN_SOURCE_HZ:g} Hz): '
+          f'{"met" if ok else "NOT met"}')
+    return 0 if ok else 1
+
+
+def main(argv=None):
+    """Run the bench (module docstring)."""
+    ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[1])
+    ap.add_argument('--rate', type=float, default=20.0, help='x real time')
+    ap.add_argument('--packets', type=int, default=1000, help='packets offered')
+    ap.add_argument('--unique', type=int, default=40, help='packets rendered (cycled)')
+    ap.add_argument('--drain', type=float, default=3.0, help='s after the offering before the count')
+    ap.add_argument('--install', type=Path, default=REPO / 'install')
+    ap.add_argument('-p', dest='param', action='append', default=[], help='node parameter name:=value')
+    args = ap.parse_args(argv)
+    import rclpy
+    print(machine_line())
+    case = render_case(args.unique)
+    proc = start_node(args.install, args.param)
+    rclpy.init()
+    node = rclpy.create_node('bench_fusion_rate')
+    try:
+        feed, diag = CaseFeed(node, case, args.rate), Diagnostics(node)
+
+        def spin(timeout):
+            rclpy.spin_once(node, timeout_sec=timeout)
+        deadline = time.monotonic() + 60.0
+        while not (feed.connected() and diag.values):
+            spin(0.1)
+            if time.monotonic() > deadline or proc.poll() is not None:
+                print('source_localizer did not connect')
+                return 1
+        cpu0 = cpu_s(proc.pid)
+        wall = feed.play(args.packets, spin)
+        end = time.monotonic() + 0.3  # one diagnostics period: the count as of the end of the offering
+        while time.monotonic() < end:
+            spin(0.05)
+        processed_end = diag.processed()
+        end = time.monotonic() + args.drain
+        while time.monotonic() < end:
+            spin(0.05)
+        return report(args, feed, diag, wall, processed_end, cpu_s(proc.pid) - cpu0)
+    finally:
+        node.destroy_node()
+        rclpy.shutdown()
+        proc.send_signal(subprocess.signal.SIGINT)
+        try:
+            proc.wait(10.0)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+
+
+if __name__ == '__main__':
+    sys.exit(main())
