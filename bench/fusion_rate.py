@@ -45,11 +45,12 @@ def cpu_s(pid):
 
 
 class Diagnostics:
-    """The latest /diagnostics values of the fusion node."""
+    """The latest /diagnostics values of the fusion node (and of ``others``: node name -> values)."""
 
-    def __init__(self, node):
+    def __init__(self, node, others=()):
         from diagnostic_msgs.msg import DiagnosticArray
         self.values = {}
+        self.others = {name: {} for name in others}
         node.create_subscription(DiagnosticArray, '/diagnostics', self._on, 100)
 
     def _on(self, msg):
@@ -57,6 +58,9 @@ class Diagnostics:
         for s in msg.status:
             if s.name.endswith('source_localizer'):
                 self.values = diagnostic_values(s)
+            for name in self.others:
+                if s.name.endswith(name):
+                    self.others[name] = diagnostic_values(s)
 
     def num(self, key, default=0.0):
         """Return the value of ``key`` as a float (``default`` when missing)."""
