@@ -19,7 +19,7 @@ caller's ``ROS_DOMAIN_ID``; plays the paper's case (`paper_case`: 4 microphones,
 
 Exit status 0 when >= 95 % of the offered packets were processed by the end of the offering + drain and
 ``source`` came at >= 5 Hz; 1 otherwise. Usage: ``python bench/fusion_rate.py [--rate 20] [--packets 1000]
-[--unique 40] [--drain 3] [-p extraction.period:=0.0]``.
+[--unique 40] [--drain 3] [--odom-hz 30] [-p extraction.period:=0.0]``.
 """
 
 import argparse
@@ -29,9 +29,11 @@ import subprocess
 import sys
 import time
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from machine_line import machine_line  # noqa: E402
-from paper_case import CaseFeed, render_case, REPO  # noqa: E402
+from paper_case import CaseFeed, packet_latencies, render_case, REPO  # noqa: E402
 
 #: the issue's targets: share of the offered packets processed, and the source rate, Hz
 MIN_PROCESSED = 0.95
@@ -96,13 +98,20 @@ def report(args, feed, diag, wall, processed_end, cpu):
     ms = {k: 1e3 * diag.num(f'{k} latency median (s)', float('nan'))
           for k in ('processing', 'extraction', 'queue wait', 'packet to source (wall)')}
     print(f'offered {n} packets at {args.rate:g}x real time ({n / wall:.1f} packets/s over {wall:.1f} s) '
-          f'with odometry and microphone_table; node parameters: {" ".join(args.param) or "defaults"}')
+          f'with odometry ({args.odom_hz:g} Hz simulated) and microphone_table; '
+          f'node parameters: {" ".join(args.param) or "defaults"}')
     print(f'  processed {processed_end} by the end of the offering ({100.0 * processed_end / n:.1f} %), '
           f'{processed} after {args.drain:g} s more ({100.0 * processed / n:.1f} %); '
           f'dropped {int(diag.num("queue drops"))}, used {int(diag.num("packets used"))}')
     print(f'  source: {len(during)} messages while offered = {rate:.2f} Hz, longest gap '
           f'{1e3 * max(gaps, default=float("nan")):.0f} ms; extractions {int(diag.num("extractions"))}')
     print('  node medians: ' + ', '.join(f'{k} {v:.1f} ms' for k, v in ms.items()))
+    lat, unmatched = packet_latencies(feed, t_first + args.warmup)
+    if lat.size:
+        q = np.percentile(lat, [50, 90, 99]) * 1e3
+        print(f'  packet published -> first source including it ({lat.size} packets after {args.warmup:g} s, '
+              f'{unmatched} without): p50 {q[0]:.1f}, p90 {q[1]:.1f}, p99 {q[2]:.1f}, '
+              f'max {1e3 * lat.max():.1f} ms')
     per = 1e3 * cpu / max(processed, 1)
     print(f'  node CPU {cpu:.1f} s = {per:.1f} ms per processed packet (all threads)')
     print('  ' + machine_line())
@@ -119,6 +128,8 @@ def main(argv=None):
     ap.add_argument('--packets', type=int, default=1000, help='packets offered')
     ap.add_argument('--unique', type=int, default=40, help='packets rendered (cycled)')
     ap.add_argument('--drain', type=float, default=3.0, help='s after the offering before the count')
+    ap.add_argument('--warmup', type=float, default=2.0, help='s of the offering left out of the latencies')
+    ap.add_argument('--odom-hz', type=float, default=30.0, help='odometry rate, simulated Hz')
     ap.add_argument('--install', type=Path, default=REPO / 'install')
     ap.add_argument('-p', dest='param', action='append', default=[], help='node parameter name:=value')
     args = ap.parse_args(argv)
@@ -129,7 +140,7 @@ def main(argv=None):
     rclpy.init()
     node = rclpy.create_node('bench_fusion_rate')
     try:
-        feed, diag = CaseFeed(node, case, args.rate), Diagnostics(node)
+        feed, diag = CaseFeed(node, case, args.rate, odom_hz=args.odom_hz), Diagnostics(node)
 
         def spin(timeout):
             rclpy.spin_once(node, timeout_sec=timeout)

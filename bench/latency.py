@@ -37,7 +37,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from fusion_rate import cpu_s, Diagnostics  # noqa: E402
 from machine_line import machine_line  # noqa: E402
-from paper_case import CaseFeed, render_case, REPO  # noqa: E402
+from paper_case import CaseFeed, packet_latencies, render_case, REPO  # noqa: E402
 
 #: the issue's targets, s
 P99_TARGET_S = 0.100
@@ -56,21 +56,6 @@ def start(install, name, params):
         argv += ['-p', p]
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
     return subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-
-
-def packet_latencies(feed, after):
-    """Per packet published after monotonic ``after``: s to the first ``source`` of its stamp or later."""
-    sources = sorted(feed.sources, key=lambda s: s[1])
-    out, unmatched = [], 0
-    for stamp, published in sorted(feed.published.items()):
-        if published < after:
-            continue
-        first = next((t for s, t in sources if s >= stamp and t >= published), None)
-        if first is None:
-            unmatched += 1
-        else:
-            out.append(first - published)
-    return np.array(out), unmatched
 
 
 def report(args, feed, lat, unmatched, diag, cpu):

@@ -136,3 +136,18 @@ class CaseFeed:
                          (self._n_img + 0.5) * self.img_dt if self.img_dt else np.inf)
             spin(max(0.0, start + next_t / self.rate - time.monotonic()))
         return time.monotonic() - start
+
+
+def packet_latencies(feed, after):
+    """Per packet published after monotonic ``after``: s to the first ``source`` of its stamp or later."""
+    sources = sorted(feed.sources, key=lambda s: s[1])
+    out, unmatched = [], 0
+    for stamp, published in sorted(feed.published.items()):
+        if published < after:
+            continue
+        first = next((t for s, t in sources if s >= stamp and t >= published), None)
+        if first is None:
+            unmatched += 1
+        else:
+            out.append(first - published)
+    return np.array(out), unmatched
