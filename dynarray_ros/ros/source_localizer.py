@@ -221,7 +221,8 @@ class SourceLocalizerNode(NodeBase):
                     if packet is None:
                         return
             if packet is None:
-                self.run_guarded(self._publish, 'extraction', self.fusion.extract_pending(time.monotonic()))
+                self.run_guarded(lambda: self._publish(self.fusion.extract_pending(time.monotonic())),
+                                 'extraction')
                 continue
             if ahead:
                 self.diag.count('packets ahead of the image stream')
