@@ -610,14 +610,15 @@ def test_images_that_waited_longer_than_max_image_lag_are_skipped_and_counted(ri
     rig.image_t += 10.0
     rig.odom(t - 0.5, t + 5.0, pub=rig.pub_cam_odom)
     _ensure_camera_info(rig)
-    assert rig.set_params('/cam/' + ML, max_image_lag=0.3)[0].successful
+    # still markers cost a few ms an image (the static-track shortcut), so the burst must outrun that
+    assert rig.set_params('/cam/' + ML, max_image_lag=0.02)[0].successful
     try:
         before = rig.count(ML, 'images skipped (stale)')
         gray = rig.world.render_image().gray
-        n = 40   # about 2 s of corner fitting arrives in 0.4 s
+        n = 40   # a burst: 40 images of processing (>= 40 x 5 ms) arrive within about 0.1 s
         for i in range(n):
             rig.pub_img.publish(_image(rig, t + 0.1 * i, gray))
-            rig.spin(0.01)
+            rig.spin(0.001)
         all_mics = {w.name for w in rig.world.scenario.wireless}
         last = t + 0.1 * (n - 1)
         ok = rig.spin_until(lambda: _seen(rig, last) == all_mics
