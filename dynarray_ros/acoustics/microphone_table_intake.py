@@ -15,7 +15,7 @@ mic_localizer; the table carries the full covariance): each marker message recei
 'microphones markers ignored'. Until then the markers are used, so graphs without a table still work.
 """
 
-from typing import Callable, Iterable, Set
+from typing import Callable, Iterable, Mapping, Optional, Set
 
 import numpy as np
 
@@ -45,12 +45,18 @@ class MicrophoneTableIntake:
         ``(position, sigma, covariance)`` for LOCATED.
     count : callable(key)
         The node's diagnostics counter.
+    names : mapping channel -> name, optional
+        The array file's microphone names by channel. Each entry carries its row's name, so the store
+        judges it by name: a robot channel is refused as a robot microphone, and channel 0 is a
+        microphone like any other (not an unset marker's id 0).
 
     """
 
-    def __init__(self, sighting: Callable, count: Callable[[str], None]):
+    def __init__(self, sighting: Callable, count: Callable[[str], None],
+                 names: Optional[Mapping[int, str]] = None):
         self.sighting = sighting
         self.count = count
+        self.names = dict(names or {})
         self.tables = 0
         self._channels: Set[int] = set()
 
@@ -67,14 +73,15 @@ class MicrophoneTableIntake:
         for row in rows:
             channel, position, covariance, age = int(row.channel), row.position, row.covariance, row.age
             seen.add(channel)
+            name = self.names.get(channel, '')
             if not _usable(position, covariance, age):
-                self.sighting(BAD, '', channel, stamp, frame_id)
+                self.sighting(BAD, name, channel, stamp, frame_id)
                 continue
             cov = np.asarray(covariance, dtype=float)
-            self.sighting(LOCATED, '', channel, float(stamp) - float(age), frame_id,
+            self.sighting(LOCATED, name, channel, float(stamp) - float(age), frame_id,
                           np.asarray(position, dtype=float), isotropic_sigma(cov), cov)
         for channel in sorted(self._channels - seen):
-            self.sighting(LOST, '', channel, stamp, frame_id)
+            self.sighting(LOST, self.names.get(channel, ''), channel, stamp, frame_id)
         self._channels = seen
 
     def markers_ignored(self) -> bool:

@@ -88,7 +88,8 @@ class SourceLocalizerNode(NodeBase):
                                          self._log, self.fusion.lock)
         if not self.fusion.needs_odometry:  # no robot microphones: no packet waits for a pose
             self.odometry.check_frame('')   # so frames.world is fixed as the world frame at once
-        self.tables = MicrophoneTableIntake(self.fusion.sighting, self.diag.count)
+        self.tables = MicrophoneTableIntake(self.fusion.sighting, self.diag.count,
+                                            {m.channel: m.name for m in self.config.microphones})
         self.progress = ImageProgress(jump, confirm)
         self.stall = StallWatch('audio packets')
         self._queue = PacketQueue(self._cv, self.progress)

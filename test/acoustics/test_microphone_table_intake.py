@@ -64,3 +64,21 @@ def test_bad_rows_are_refused_with_a_warning_and_the_good_ones_used():
     assert len(warnings) == 4     # two BAD wireless_b, one BAD wireless_a, channel 7 unknown
     intake.take(10.1, 'other_frame', [_row(3, [-1.0, 1.0, 0.4])])
     assert 'wireless_b' not in store.at(10.1, 2.0) and 'frame' in warnings[-1]
+
+
+def test_rows_are_named_by_channel_so_channel_0_is_a_microphone_and_robot_channels_are_refused():
+    store = WirelessMicrophoneStore(channel_of={'robot_left': 1, 'wireless_z': 0}, world_frame='odom',
+                                    robot=['robot_left'])
+    counts, warnings = Counter(), []
+
+    def sighting(*args):
+        key, problem = store.take(*args)
+        counts[key] += 1
+        if problem:
+            warnings.append(problem)
+    intake = MicrophoneTableIntake(sighting, lambda key: counts.update([key]),
+                                   {1: 'robot_left', 0: 'wireless_z'})
+    intake.take(5.0, 'odom', [_row(0, [1.0, 0.5, 0.8]), _row(1, [4.0, -3.0, 0.2])])
+    assert sorted(store.at(5.0, 2.0)) == ['wireless_z']
+    assert counts['robot microphone markers'] == 1 and counts['unnamed microphone markers'] == 0
+    assert counts['microphone observations'] == 1 and len(warnings) == 1

@@ -4,8 +4,8 @@
 A ``microphone_table`` row naming a robot-mounted channel cannot move that microphone (installed node).
 
 The table carries the wireless rows and, in addition, every robot microphone's channel at a wrong place; the
-source_localizer refuses and counts the robot rows (``robot microphone markers``; channel 0, read like an
-unset marker's id, as ``unnamed microphone markers``), takes the wireless ones,
+source_localizer refuses and counts the robot rows (``robot microphone markers``, channel 0 included: a
+table names each row by its channel, so channel 0 is not an unset marker's id), takes the wireless ones,
 and localizes the source with the robot microphones where the odometry puts them.
 """
 
@@ -14,7 +14,7 @@ import pytest
 
 pytest.importorskip('rclpy')
 
-from test_time_and_trust_nodes import Driver, SL, T0  # noqa: E402
+from test_time_and_trust_nodes import Driver, EVERY_PACKET, SL, T0  # noqa: E402
 
 from sensor_msgs.msg import PointCloud2  # noqa: E402
 
@@ -32,7 +32,8 @@ TOLERANCE_M = 0.6
 
 
 def test_a_table_row_naming_a_robot_channel_is_refused_and_counted(ros_process, ros_node, world):
-    proc = ros_process(SL, params={'diagnostics_period': 0.2, 'warning_period': 0.0, 'evidence_period': 0.0})
+    proc = ros_process(SL, params={**EVERY_PACKET, 'diagnostics_period': 0.2, 'warning_period': 0.0,
+                                   'evidence_period': 0.0})
     node, spin_until = ros_node('table_trust_driver')
     d = Driver(node, spin_until, world)
     pub_table = node.create_publisher(PointCloud2, 'microphone_table', 10)
@@ -45,11 +46,10 @@ def test_a_table_row_naming_a_robot_channel_is_refused_and_counted(ros_process, 
             for w in world.scenario.wireless]
     rows += [MicrophoneRow(m.channel, WRONG_PLACE, ROW_COV, 0.0) for m in robot]
     pub_table.publish(microphone_table(rows, d.cfg.world_frame, T0 - 0.05))
-    # a row of channel 0 reads like an unset marker (id 0, no text) and is refused as that
-    n_zero = sum(m.channel == 0 for m in robot)
-    assert spin_until(lambda: d.status.count(SL, 'robot microphone markers') == len(robot) - n_zero
-                      and d.status.count(SL, 'unnamed microphone markers') == n_zero
+    assert any(m.channel == 0 for m in robot)     # the default array: channel 0 is a robot microphone
+    assert spin_until(lambda: d.status.count(SL, 'robot microphone markers') == len(robot)
                       and d.status.count(SL, 'microphone tables') == 1, 10.0), d.status.values.get(SL)
+    assert d.status.count(SL, 'unnamed microphone markers') == 0
     assert d.status.count(SL, 'microphone observations') == len(world.scenario.wireless)
     sent = [d.packet(t, k) for k, t in enumerate(stamps)]
     assert d.used(sent), (d.status.values.get(SL), proc.log()[-3000:])
