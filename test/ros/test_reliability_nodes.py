@@ -781,8 +781,9 @@ def test_slow_consumer_reports_queue_drops(rig):
     k = rig.take(60)
     rig.prepare(k, k + 60)
     drops, gaps = rig.count(SL, 'queue drops'), rig.count(SL, 'audio gaps')
-    for j in range(60):
-        rig.send(rig.packet(k + j))
+    burst = [rig.packet(k + j) for j in range(60)]   # built first: they arrive faster than one is fused
+    for msg in burst:
+        rig.send(msg)
     assert rig.spin_until(lambda: rig.count(SL, 'queue drops') > drops and rig.used(k + 59) and rig.idle(),
                           40.0), rig.diag.get(SL)
     assert rig.set_params(SL, queue_size=LIVE_PACKET_QUEUE)[0].successful
@@ -856,8 +857,10 @@ def test_persistence_reload_and_corrupt_file(rig):
     rig.spin(0.3)
     n = int(rig.value(SL, 'evidence updates'))
     assert n >= 3
+    saves = {key: v for key, v in rig.diag.get(SL, {}).items() if 'save' in key or 'persist' in key}
+    old_log = rig.sl.log()[-2000:]
     _restart_sl(rig)
-    assert rig.value(SL, 'persistence') == 'loaded', rig.diag[SL]
+    assert rig.value(SL, 'persistence') == 'loaded', (saves, rig.persist.exists(), old_log, rig.diag[SL])
     assert int(rig.value(SL, 'evidence updates')) == n
     k = rig.take(1)
     rig.prepare(k, k + 1)
