@@ -33,7 +33,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from machine_line import machine_line  # noqa: E402
-from paper_case import CaseFeed, packet_latencies, render_case, REPO  # noqa: E402
+from paper_case import CaseFeed, packet_latencies, render_case, REPO, stop_nodes  # noqa: E402
 
 #: the issue's targets: share of the offered packets processed, and the source rate, Hz
 MIN_PROCESSED = 0.95
@@ -163,11 +163,7 @@ def main(argv=None):
     finally:
         node.destroy_node()
         rclpy.shutdown()
-        proc.send_signal(subprocess.signal.SIGINT)
-        try:
-            proc.wait(10.0)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        stop_nodes([proc])
 
 
 if __name__ == '__main__':

@@ -37,7 +37,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from fusion_rate import cpu_s, Diagnostics  # noqa: E402
 from machine_line import machine_line  # noqa: E402
-from paper_case import CaseFeed, packet_latencies, render_case, REPO  # noqa: E402
+from paper_case import CaseFeed, packet_latencies, render_case, REPO, stop_nodes  # noqa: E402
 
 #: the issue's targets, s
 P99_TARGET_S = 0.100
@@ -127,13 +127,7 @@ def main(argv=None):
     finally:
         node.destroy_node()
         rclpy.shutdown()
-        for p in procs.values():
-            p.send_signal(subprocess.signal.SIGINT)
-        for p in procs.values():
-            try:
-                p.wait(10.0)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        stop_nodes(list(procs.values()))
 
 
 if __name__ == '__main__':

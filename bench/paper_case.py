@@ -15,6 +15,7 @@ cycled when more are offered than were rendered; stamps keep running. `CaseFeed.
 """
 
 from pathlib import Path
+import subprocess
 
 import numpy as np
 
@@ -151,3 +152,14 @@ def packet_latencies(feed, after):
         else:
             out.append(first - published)
     return np.array(out), unmatched
+
+
+def stop_nodes(procs, timeout_s=10.0):
+    """Stop node processes: SIGINT to all, then wait ``timeout_s`` s for each, killing one that stays."""
+    for p in procs:
+        p.send_signal(subprocess.signal.SIGINT)
+    for p in procs:
+        try:
+            p.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            p.kill()
