@@ -778,14 +778,20 @@ def test_parameter_sets(rig):
 
 def test_slow_consumer_reports_queue_drops(rig):
     assert rig.set_params(SL, queue_size=1)[0].successful
-    k = rig.take(60)
-    rig.prepare(k, k + 60)
     drops, gaps = rig.count(SL, 'queue drops'), rig.count(SL, 'audio gaps')
-    burst = [rig.packet(k + j) for j in range(60)]   # built first: they arrive faster than one is fused
-    for msg in burst:
-        rig.send(msg)
-    assert rig.spin_until(lambda: rig.count(SL, 'queue drops') > drops and rig.used(k + 59) and rig.idle(),
-                          40.0), rig.diag.get(SL)
+    # a burst arrives faster than packets are fused, but how much faster depends on the machine's load:
+    # up to 3 bursts, each ending with its newest packet used
+    for _ in range(3):
+        k = rig.take(60)
+        rig.prepare(k, k + 60)
+        burst = [rig.packet(k + j) for j in range(60)]   # built first, then sent back to back
+        for msg in burst:
+            rig.send(msg)
+        assert rig.spin_until(lambda: rig.used(k + 59) and rig.idle(), 40.0), rig.diag.get(SL)
+        rig.spin(0.5)  # the diagnostics after the burst
+        if rig.count(SL, 'queue drops') > drops:
+            break
+    assert rig.count(SL, 'queue drops') > drops, rig.diag.get(SL)
     assert rig.set_params(SL, queue_size=LIVE_PACKET_QUEUE)[0].successful
     assert any('queue wait' in key for key in rig.diag[SL]), rig.diag[SL]
     assert 'cannot keep up' in rig.sl.log()
@@ -834,6 +840,9 @@ def test_invalid_start_up_values_exit_2(rig, tmp_path):
 # ------------------------------------------------------------------------------------------ persistence
 def _restart_sl(rig):
     assert rig.sl.stop() == 0, rig.sl.log()
+    # the old node's last diagnostics can still be in flight: take them in before forgetting its values,
+    # or they pass for the new node's (CI once read the old 'persistence' value after a restart)
+    rig.spin(0.5)
     rig.diag.pop(SL, None)
     rig.sl = rig.start(SL, {'persist_path': str(rig.persist), 'persist_period': 0.5,
                             'diagnostics_period': 0.2, 'evidence_period': 100.0, 'rate_window': 1.0,
@@ -843,7 +852,9 @@ def _restart_sl(rig):
     rig.spin(0.5)  # the driver's publishers reach the new subscriptions
     # the grid is restored when the first pose fixes the world frame
     rig.odom(rig.stamp(rig.k) - 0.3, rig.stamp(rig.k) - 0.29)
-    assert rig.spin_until(lambda: rig.value(SL, 'persistence') is not None, 20.0), rig.diag.get(SL)
+    # a new node has received no audio: values with packets counted are a late message of the old one
+    assert rig.spin_until(lambda: rig.value(SL, 'persistence') is not None
+                          and rig.value(SL, 'audio packets received') in (None, '0'), 20.0), rig.diag.get(SL)
 
 
 def test_persistence_reload_and_corrupt_file(rig):
