@@ -120,7 +120,7 @@ class EvidenceGrid:
         self.n_flat = 0
         stride = max(1, grid.n_cells // _BACKGROUND_SAMPLE)
         self._sample = slice(0, None, stride)
-        self._scratch = None
+        self._scratch = {}
 
     @classmethod
     def from_settings(cls, grid: GridSpec, settings: EvidenceSettings):
@@ -140,37 +140,56 @@ class EvidenceGrid:
 
         ``likelihood`` (n_cells,) finite values (any scale).  Returns None for a flat measurement.
         """
-        x = self._centred_probability(self._check(likelihood))
-        if x is None:
+        f = self._check(likelihood)
+        model = self.sensor_model(float(f.max()), float(f.min()), self._background(f))
+        if model is None:
             return None
-        return x + np.float32(0.5)
+        return self._centred_probability(f, model) + np.float32(0.5)
 
-    def _centred_probability(self, f, scale=1.0):
-        """
-        ``scale * (p - 0.5)`` (n_cells,) float32 of the sensor model (in a scratch buffer), or None when flat.
+    @property
+    def background_cells(self):
+        """The cells (a slice of flat indices) whose median is a measurement's background level."""
+        return self._sample
 
-        ``scale`` a power of two: it is folded into the slopes and clip bounds, where multiplying by it is
-        exact, so the result has the bits of scaling ``p - 0.5`` afterwards, one pass fewer.
+    def _background(self, f):
+        return float(np.median(f[self._sample])) if self.scaling == 'median' else math.nan
+
+    def sensor_model(self, f_max, f_min, background):
         """
-        f_max = float(f.max())
-        f_min = float(f.min())
+        The inverse sensor model ``(b, lo, hi)`` of a measurement with these statistics, or None when flat.
+
+        ``f_max``, ``f_min``: the measurement's extremes; ``background``: the median of its values on
+        ``background_cells`` (read with ``scaling='median'`` only).  ``b`` is the level mapped to 0.5,
+        ``lo`` and ``hi`` the slopes (probability per likelihood unit) below and above it.
+        Raises ``ValueError`` when an extreme is NaN or Inf.
+        """
         if not math.isfinite(f_max) or not math.isfinite(f_min):
             raise ValueError('likelihood contains NaN or Inf')
         if not f_max - f_min > self.flat_tolerance:
             return None
         if self.scaling == 'median':
-            b = float(np.median(f[self._sample]))
-            b = min(max(b, f_min), f_max)
+            b = min(max(background, f_min), f_max)
         else:
             # the paper's linear min-max map: the 0.5 level sits where it falls
             b = f_min + (0.5 - self.p_min) / (self.p_max - self.p_min) * (f_max - f_min)
         hi = (self.p_max - 0.5) / (f_max - b) if f_max > b else 0.0
         lo = (0.5 - self.p_min) / (b - f_min) if b > f_min else 0.0
+        return b, lo, hi
+
+    def _centred_probability(self, f, model, scale=1.0):
+        """
+        ``scale * (p - 0.5)`` float32 of the sensor ``model`` for values ``f`` (1-D), in a scratch buffer.
+
+        ``scale`` a power of two: it is folded into the slopes and clip bounds, where multiplying by it is
+        exact, so the result has the bits of scaling ``p - 0.5`` afterwards, one pass fewer.
+        """
+        b, lo, hi = model
         factor = np.float32(scale)
-        if self._scratch is None:
+        scratch = self._scratch.get(f.shape)
+        if scratch is None:
             # reused between updates: fresh multi-MB arrays would page-fault on every packet
-            self._scratch = (np.empty(f.shape, np.float32), np.empty(f.shape, np.float32))
-        d, pos = self._scratch
+            scratch = self._scratch[f.shape] = (np.empty(f.shape, np.float32), np.empty(f.shape, np.float32))
+        d, pos = scratch
         np.subtract(f, np.float32(b), out=d, dtype=np.float32)
         # two affine maps: slope lo below the background, hi above it
         np.maximum(d, np.float32(0.0), out=pos)
@@ -180,6 +199,31 @@ class EvidenceGrid:
         x = np.add(d, pos, out=d)
         np.clip(x, np.float32(self.p_min - 0.5) * factor, np.float32(self.p_max - 0.5) * factor, out=x)
         return x
+
+    def log_odds_increment(self, values, model):
+        """
+        The log-odds (float32, shaped as ``values``, a scratch buffer) the sensor ``model`` adds for ``values``.
+
+        Valid until the next call with values of the same shape.
+        """
+        x = self._centred_probability(values, model, scale=2.0)
+        # log(p / (1 - p)) with p = 0.5 + x is 2 atanh(2 x): one transcendental pass (x holds 2 x already)
+        np.arctanh(x, out=x)
+        x *= np.float32(2.0)
+        return x
+
+    def begin_update(self, model):
+        """
+        Count one measurement and forget: the first step of every update.  ``model`` None (flat): counted as
+        such; returns whether the measurement's log-odds are to be added.
+        """
+        self.n_updates += 1
+        if self.forgetting > 0.0:
+            self.log_odds *= 1.0 - self.forgetting
+        if model is None:
+            self.n_flat += 1
+            return False
+        return True
 
     def _check(self, likelihood):
         f = np.asarray(likelihood)
@@ -195,17 +239,11 @@ class EvidenceGrid:
 
         Returns True when the measurement was informative, False when flat (nothing added).
         """
-        x = self._centred_probability(self._check(likelihood), scale=2.0)
-        self.n_updates += 1
-        if self.forgetting > 0.0:
-            self.log_odds *= 1.0 - self.forgetting
-        if x is None:
-            self.n_flat += 1
+        f = self._check(likelihood)
+        model = self.sensor_model(float(f.max()), float(f.min()), self._background(f))
+        if not self.begin_update(model):
             return False
-        # log(p / (1 - p)) with p = 0.5 + x is 2 atanh(2 x): one transcendental pass (x holds 2 x already)
-        np.arctanh(x, out=x)
-        x *= np.float32(2.0)
-        self.log_odds += x
+        self.log_odds += self.log_odds_increment(f, model)
         return True
 
     def add_probability(self, p):

@@ -15,6 +15,7 @@ from typing import Mapping, Optional
 
 import numpy as np
 
+from dynarray_ros.acoustics.coarse_to_fine import BlockMeasurement, fuse_blocks, likelihood_for
 from dynarray_ros.acoustics.evidence_grid import EvidenceGrid, EvidenceSettings
 from dynarray_ros.acoustics.floor_reflection import EnergyCache
 from dynarray_ros.acoustics.source_extraction import extract_sources, ExtractionSettings, SourceCluster
@@ -119,8 +120,8 @@ class SourceLocalizer:
         self.extraction = extraction
         self.refinement = refinement
         self.min_separation = float(likelihood.min_separation)
-        self.likelihood = SpatialLikelihood(grid, sample_rate, speed_of_sound, likelihood,
-                                            latencies=latencies)
+        # full resolution, or coarse to fine (``likelihood.coarse_to_fine`` on a large enough grid)
+        self.likelihood = likelihood_for(grid, sample_rate, speed_of_sound, likelihood, latencies=latencies)
         self.evidence = EvidenceGrid.from_settings(grid, evidence)
         self.floor = refinement.floor_store(speed_of_sound)
         # the node asks for sources after every packet: keep the scored points' energies between calls
@@ -289,14 +290,28 @@ class SourceLocalizer:
         extract = self.extraction.every_packet if extract is None else bool(extract)
         return self._fuse(frames[idx], mic_ids, positions, sigmas, pairs, dropped, bad, notes, t0, extract)
 
-    def _fuse(self, frames, mic_ids, positions, sigmas, pairs, dropped, bad, notes, t0, extract):
-        """Likelihood of the selected channels into the evidence (and floor store); the ``PacketResult``."""
+    def _measure(self, frames, mic_ids, positions, sigmas, pairs):
+        """The packet's likelihood (n_cells,) float32, or its ``BlockMeasurement`` when coarse to fine."""
+        if not isinstance(self.likelihood, SpatialLikelihood):
+            return self.likelihood.compute(frames, mic_ids, positions, sigmas, pairs=pairs,
+                                           log_odds=self.evidence.log_odds)
         if self._likelihood_buffer is None:
             self._likelihood_buffer = np.empty(self.grid.n_cells, dtype=np.float32)
-        likelihood = self.likelihood.compute(frames, mic_ids, positions, sigmas, pairs=pairs,
-                                             out=self._likelihood_buffer)
+        return self.likelihood.compute(frames, mic_ids, positions, sigmas, pairs=pairs,
+                                       out=self._likelihood_buffer)
+
+    def _fuse(self, frames, mic_ids, positions, sigmas, pairs, dropped, bad, notes, t0, extract):
+        """Likelihood of the selected channels into the evidence (and floor store); the ``PacketResult``."""
+        measured = self._measure(frames, mic_ids, positions, sigmas, pairs)
         t1 = time.perf_counter()
-        informative = self.evidence.update(likelihood)
+        if isinstance(measured, BlockMeasurement):
+            informative = fuse_blocks(self.evidence, measured)
+            extremes = (measured.max, measured.min)
+            median = measured.median(slice(0, None, max(1, self.grid.n_cells // _STATS_SAMPLE)))
+        else:
+            informative = self.evidence.update(measured)
+            extremes = (float(measured.max()), float(measured.min()))
+            median = float(np.median(measured[::max(1, measured.size // _STATS_SAMPLE)]))
         if self.floor is not None and informative:
             self.floor.add(self.likelihood.last_pair_tables)
         t2 = time.perf_counter()
@@ -308,13 +323,14 @@ class SourceLocalizer:
         t3 = time.perf_counter()
         stats = {
             'n_pairs': int(pairs.shape[0]),
-            'likelihood_max': float(likelihood.max()),
-            'likelihood_min': float(likelihood.min()),
-            'likelihood_median': float(np.median(likelihood[::max(1, likelihood.size // _STATS_SAMPLE)])),
+            'likelihood_max': extremes[0],
+            'likelihood_min': extremes[1],
+            'likelihood_median': median,
             'excluded_channels': bad,
             'dropped_pairs': dropped,
             'pair_weights': dict(zip(self.likelihood.last_pair_ids,
                                      self.likelihood.last_pair_weights.tolist())),
+            'refined_cells': int(measured.cells.size) if isinstance(measured, BlockMeasurement) else None,
             'time_likelihood_s': t1 - t0,
             'time_update_s': t2 - t1,
             'time_extract_s': t3 - t2,

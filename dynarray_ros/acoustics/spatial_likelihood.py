@@ -134,6 +134,15 @@ class LikelihoodSettings:
                                     'pairs', lo=1, hi=100000)
     gather_threads: int = tunable(1, 'threads gathering the likelihood, each over its own range of cells '
                                      '(same result; more only help with idle cores)', 'threads', lo=1, hi=64)
+    coarse_to_fine: bool = tunable(True, 'likelihood on blocks of 2 x 2 x 2 cells, full resolution only in '
+                                         'the refined blocks (acoustics.coarse_to_fine); off: every cell at '
+                                         'full resolution')
+    coarse_min_cells: int = tunable(200000, 'grids of fewer cells are computed at full resolution whatever '
+                                            'coarse_to_fine says', 'cells', lo=0, hi=10 ** 12)
+    refine_fraction: float = tunable(0.03, "fraction of the blocks, those of a packet's highest coarse "
+                                           'likelihood, refined to full resolution', lo=0, hi=1)
+    refine_evidence: float = tunable(0.5, 'blocks holding a cell at or above this fraction of the peak '
+                                          'log-odds are refined too (1: none for the evidence)', lo=0, hi=1)
 
     def __post_init__(self):
         """Check every field against its declaration, then the relation between the band's edges."""
@@ -366,6 +375,48 @@ class SpatialLikelihood:
             l1 *= f32(n_table)
             entry += l1
         return entry
+
+    def cell_indices(self, requests, cells):
+        """
+        Stacked-table index of each of ``cells`` for every pair of ``requests``, computed directly.
+
+        ``requests``: list of (pos_a, pos_b), each (3,) m; ``cells`` (k,) flat indices of this grid.  Returns
+        ``(layouts, indices)``: each pair's table layout (as ``pair_layout``) and (n_requests, k) intp
+        indices.  The arithmetic is that of a cached lookup (``_build_lookups``), so an index equals the
+        cell's entry in a lookup built at the same positions, without building one for the whole grid.
+        """
+        f32 = np.float32
+        layouts, rel = self._pair_slots(requests)
+        per_axis = np.unravel_index(np.asarray(cells, dtype=np.intp), self.grid.shape)
+        axes = self._cell_axes()
+        dist, unit = {}, {}
+        for slot, (r, yz, needs) in rel.items():
+            d = np.sqrt(r[0][per_axis[0]] ** 2 + yz[per_axis[1], per_axis[2]])
+            dist[slot] = d
+            if needs:
+                inv = np.reciprocal(np.maximum(d, f32(_MIN_UNIT_DISTANCE)))
+                unit[slot] = [r[i][per_axis[i]] * inv for i in axes]
+        scratch = tuple(np.empty(per_axis[0].shape, dtype=np.float32) for _ in range(3))
+        out = np.empty((len(requests), per_axis[0].size), dtype=np.intp)
+        for p, (layout, (sa, sb)) in enumerate(layouts):
+            out[p] = self._slab_entries(layout, dist[sa], dist[sb], unit.get(sa), unit.get(sb), scratch)
+        return [layout for layout, _ in layouts], out
+
+    def level_tables(self, level0, layouts):
+        """
+        Stacked (level, delay) tables of pairs from their weighted level-0 tables, for this grid's cells.
+
+        ``level0``: list of (n_table_p,) float32 weighted GCC-PHAT tables (``last_pair_tables`` of any grid:
+        level 0 does not depend on the cells); ``layouts``: the pairs' layouts on this grid
+        (``cell_indices``).  Returns the tables ``pair_energies`` would give on this grid (the same bits).
+        """
+        out = []
+        for raw, layout in zip(level0, layouts):
+            stacked = _stack_levels(raw, layout[3], layout[4])
+            if self.settings.level_background and len(level0) > 1:
+                _subtract_level_background(stacked, layout[4], layout[1])
+            out.append(stacked)
+        return out
 
     def _stale(self, key, pos_a, pos_b):
         entry = self._lookups.get(key)

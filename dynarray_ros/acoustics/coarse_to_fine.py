@@ -1,0 +1,353 @@
+# Copyright 2026 dynarray_ros developers
+# Licensed under the Apache License, Version 2.0
+"""
+Coarse-to-fine likelihood: every pair on cells twice as wide, full resolution only where it matters.
+
+The per-packet cost of the table likelihood is one lookup per cell and pair, and on a fine grid
+(0.05 m cells: 864 000 cells, 28 pairs) those lookups are most of a packet's time and memory.  Most cells
+are far from any source and change nothing that is read: extraction keeps the cells near the peak
+log-odds, and the sensor model maps a cell by its likelihood alone.  So the likelihood is computed in two
+steps:
+
+1. *coarse*: a ``SpatialLikelihood`` on the grid of blocks of 2 x 2 x 2 cells (2 x 2 in a single layer),
+   with its own cached lookups (8 times fewer: moved microphones rebuild 8 times smaller lookups).  With
+   ``cell_response='max'`` a block scores each pair's largest energy over the delays the block spans, which
+   contain the delays of each of its cells: a block's value bounds its cells' from above (to the first
+   order of the span, and up to the level background, which brings every level to the same median).
+2. *fine*: the blocks whose coarse value is among the packet's highest ``refine_fraction`` and the blocks
+   holding a cell at or above ``refine_evidence`` of the peak log-odds are refined: each of their cells
+   gets its full-resolution likelihood, its lookups computed directly from the microphone positions
+   (``SpatialLikelihood.cell_indices``: the arithmetic of a full lookup, so the same index) and kept for
+   the next packet while the block stays refined and its pairs' microphones stay put.
+
+A cell of a block that is not refined takes the block's value.  The measurement (``BlockMeasurement``)
+is then a full-resolution likelihood: refined cells exact, the others their block's upper bound.  Its
+evidence update (``fuse_blocks``) applies the sensor model of that measurement (its extremes and the
+median on the evidence grid's own background cells) to the blocks and to the refined cells, and adds
+each block's log-odds to its cells in one pass over the grid.  With every block refined the log-odds are
+those of the full-resolution path, bit for bit (``test_coarse_to_fine``).
+
+What changes elsewhere: cells far below the peak get their block's (higher) log-odds, so the evidence
+outside the refined region is an upper bound; the refined region follows the likelihood and the
+evidence, so the cells extraction and refinement read are exact.  Accuracy on the evaluation scenes:
+``bench/coarse_to_fine_accuracy.py``.  The floor-reflection store gets the same pair tables (level 0 does
+not depend on the cells).
+
+A grid is refined this way when every axis of more than one cell has an even number of cells and no axis
+is a single cell of non-zero extent; ``likelihood_for`` returns the full-resolution likelihood otherwise.
+"""
+
+import math
+import time
+
+import numpy as np
+
+from dynarray_ros.acoustics.evidence_grid import EvidenceGrid
+from dynarray_ros.acoustics.spatial_likelihood import LikelihoodSettings, SpatialLikelihood
+from dynarray_ros.core.spatial_grid import GridSpec
+
+#: cells per block along an axis of more than one cell
+BLOCK_EDGE = 2
+#: a refined block stays refined while its coarse value is among the highest KEEP_FACTOR * refine_fraction:
+#: the blocks near the threshold do not come and go with every packet (each new one costs its lookups)
+KEEP_FACTOR = 2.0
+#: refined blocks no longer wanted are dropped once they are this share of the refined blocks
+COMPACT_SHARE = 0.25
+# cells sampled to place the refine_fraction threshold: its quantile, not an exact rank, is needed
+_THRESHOLD_SAMPLE = 4096
+
+
+def coarse_grid(grid: GridSpec):
+    """
+    The grid of blocks of ``grid`` and the cells per block along each axis, or None when it has none.
+
+    Blocks are ``BLOCK_EDGE`` cells wide along every axis of more than one cell (one along a zero-extent
+    axis); ``grid`` needs an even number of cells along those axes.
+    """
+    factors = []
+    for axis, n in enumerate(grid.shape):
+        extent = grid.max[axis] - grid.min[axis]
+        if n == 1 and extent > 0:
+            return None
+        factors.append(BLOCK_EDGE if n > 1 else 1)
+        if n % factors[-1]:
+            return None
+    if factors == [1, 1, 1]:
+        return None
+    return GridSpec(grid.min, grid.max, BLOCK_EDGE * grid.resolution), tuple(factors)
+
+
+class BlockMeasurement:
+    """
+    One packet's full-resolution likelihood as blocks plus refined cells.
+
+    Attributes
+    ----------
+    coarse : ndarray (n_blocks,) float32
+        Each block's likelihood (its cells' value where the block is not refined).
+    blocks : ndarray (m,) intp
+        The refined blocks.
+    cells : ndarray (m * c,) intp
+        Their cells (``c`` per block, block by block).
+    values : ndarray (m * c,) float32
+        The cells' full-resolution likelihood.
+
+    """
+
+    def __init__(self, coarse, blocks, cells, values, layout):
+        self.coarse, self.blocks, self.cells, self.values = coarse, blocks, cells, values
+        self._layout = layout
+        free = coarse.copy()
+        free[blocks] = np.nan                    # blocks whose value no cell takes
+        extremes = [np.nanmax(free), np.nanmin(free)] if blocks.size < coarse.size else [-np.inf, np.inf]
+        if values.size:
+            extremes = [max(extremes[0], float(values.max())), min(extremes[1], float(values.min()))]
+        self.max, self.min = float(extremes[0]), float(extremes[1])
+
+    @property
+    def n_cells(self):
+        """Cells of the full-resolution grid."""
+        return self._layout.n_cells
+
+    def at(self, cells):
+        """The measurement (k,) float32 at flat cell indices ``cells`` (k,) (or a slice)."""
+        if isinstance(cells, slice):
+            block, child = self._layout.sample_of(cells)
+        else:
+            block, child = self._layout.block_of(np.asarray(cells))
+        out = self.coarse[block]
+        slot = self._layout.slots[block]
+        refined = slot >= 0
+        out[refined] = self.values[slot[refined] * self._layout.children + child[refined]]
+        return out
+
+    def median(self, cells):
+        """Median of the measurement on ``cells``."""
+        return float(np.median(self.at(cells)))
+
+
+class _BlockLayout:
+    """Which cells form which block: the fine and coarse shapes, and the cache slot of each block."""
+
+    def __init__(self, grid, coarse, factors):
+        self.shape, self.coarse_shape, self.factors = grid.shape, coarse.shape, factors
+        self.n_cells = grid.n_cells
+        self.children = int(np.prod(factors))
+        offsets = np.stack(np.meshgrid(*[np.arange(f) for f in factors], indexing='ij'), -1).reshape(-1, 3)
+        self._offsets = offsets                  # (children, 3) cell offsets inside a block
+        self.slots = np.full(coarse.n_cells, -1, dtype=np.intp)
+        self._samples = {}
+
+    def sample_of(self, cells):
+        """``block_of`` a slice of flat cell indices (e.g. the evidence grid's background cells), cached."""
+        key = (cells.start, cells.stop, cells.step)
+        if key not in self._samples:
+            self._samples[key] = self.block_of(np.arange(self.n_cells)[cells])
+        return self._samples[key]
+
+    def block_of(self, cells):
+        """Block (k,) and child number (k,) of flat cell indices ``cells`` (k,)."""
+        ijk = np.unravel_index(cells, self.shape)
+        f = self.factors
+        block = np.ravel_multi_index(tuple(ijk[i] // f[i] for i in range(3)), self.coarse_shape)
+        child = ((ijk[0] % f[0]) * f[1] + ijk[1] % f[1]) * f[2] + ijk[2] % f[2]
+        return block, child
+
+    def cells_of(self, blocks):
+        """Flat cell indices (m * children,) of ``blocks`` (m,), block by block, children in C order."""
+        bijk = np.unravel_index(blocks, self.coarse_shape)
+        ijk = [(bijk[i][:, None] * self.factors[i] + self._offsets[None, :, i]).ravel() for i in range(3)]
+        return np.ravel_multi_index(tuple(ijk), self.shape)
+
+    def add_blocks(self, fine, coarse):
+        """Add ``coarse`` (n_blocks,) to every cell of its block in ``fine`` (n_cells,), in place."""
+        (bx, by, bz), (fx, fy, fz) = self.coarse_shape, self.factors
+        c3 = coarse.reshape(self.coarse_shape)
+        # repeated along z first, so the one broadcast add runs along whole contiguous z rows (a strided
+        # add per child was 15 times slower)
+        rows = np.repeat(c3, fz, axis=2) if fz > 1 else c3
+        fine.reshape(bx, fx, by, fy, bz * fz)[...] += rows[:, None, :, None, :]
+
+
+class CoarseToFineLikelihood:
+    """
+    The spatial likelihood of ``grid`` computed coarse to fine (module docstring).
+
+    Same parameters as ``SpatialLikelihood``; ``grid`` must have blocks (``coarse_grid``).  ``compute``
+    returns a ``BlockMeasurement``; the attributes the pipeline reads of a ``SpatialLikelihood``
+    (``last_pair_tables``, ``last_pair_ids``, ``last_pair_weights``, ``n_lookup_rebuilds``, ``settings``,
+    ``band``, ``latencies``, ``speed_of_sound``) are the coarse likelihood's.
+    """
+
+    def __init__(self, grid: GridSpec, sample_rate, speed_of_sound=343.0,
+                 settings: LikelihoodSettings = LikelihoodSettings(), latencies=None):
+        made = coarse_grid(grid)
+        if made is None:
+            raise ValueError(f'{grid} has no blocks of {BLOCK_EDGE} cells (an odd number of cells on an '
+                             'axis)')
+        self.grid = grid
+        self.coarse_grid, factors = made
+        self.coarse = SpatialLikelihood(self.coarse_grid, sample_rate, speed_of_sound, settings,
+                                        latencies=latencies)
+        # the fine likelihood only lays out tables and computes the refined cells' indices: no lookups
+        self.fine = SpatialLikelihood(grid, sample_rate, speed_of_sound, settings, latencies=latencies)
+        self.layout = _BlockLayout(grid, self.coarse_grid, factors)
+        self.last_timing = {}
+        self._buffer = np.empty(self.coarse_grid.n_cells, dtype=np.float32)
+        self._clear_refined([])
+
+    def __getattr__(self, name):
+        if name in ('last_pair_tables', 'last_pair_ids', 'last_pair_weights', 'n_lookup_rebuilds', 'settings',
+                    'band', 'latencies', 'speed_of_sound', 'sample_rate', 'cached_pairs'):
+            return getattr(self.coarse, name)
+        raise AttributeError(name)
+
+    def _clear_refined(self, keys):
+        self._keys = list(keys)
+        self._entries = [None] * len(keys)   # the coarse lookups the rows were computed for
+        self._layouts = [None] * len(keys)
+        self._blocks = np.zeros(0, dtype=np.intp)
+        self._cell_buf = np.zeros(0, dtype=np.intp)
+        self._row_buf = np.zeros((len(keys), 0), dtype=np.intp)
+        self._cells, self._rows = self._cell_buf, self._row_buf
+
+    def cache_bytes(self):
+        """Bytes of the coarse lookups and the refined cells' indices."""
+        return self.coarse.cache_bytes() + int(self._row_buf.nbytes + self._cell_buf.nbytes)
+
+    def clear_cache(self):
+        """Drop every cached lookup and refined index (rebuilt on demand)."""
+        self.coarse.clear_cache()
+        self._clear_refined([])
+
+    def select(self, coarse, log_odds):
+        """
+        Blocks to refine (sorted, intp): the highest ``refine_fraction`` of ``coarse`` (n_blocks,) and those
+        holding a cell of ``log_odds`` (n_cells,) at or above ``refine_evidence`` of its positive peak.
+        """
+        st = self.settings
+        wanted = np.zeros(coarse.size, dtype=bool)
+        if st.refine_fraction >= 1.0:
+            wanted[:] = True
+        elif st.refine_fraction > 0:
+            sample = np.sort(coarse[::max(1, coarse.size // _THRESHOLD_SAMPLE)])
+            rank = min(sample.size - 1, int(sample.size * (1.0 - st.refine_fraction)))
+            wanted |= coarse >= sample[rank]
+            # hysteresis: a refined block stays so while among the highest KEEP_FACTOR * refine_fraction
+            keep = self._blocks[coarse[self._blocks] >= sample[max(0, int(sample.size * (
+                1.0 - KEEP_FACTOR * st.refine_fraction)))]]
+            wanted[keep] = True
+        if log_odds is not None and st.refine_evidence < 1.0:
+            peak = float(log_odds.max())
+            if peak > 0:
+                hot = np.flatnonzero(log_odds >= st.refine_evidence * peak)
+                wanted[self.layout.block_of(hot)[0]] = True
+        return wanted
+
+    def _refresh(self, entries, wanted):
+        """
+        Hold the refined cells' indices for the ``wanted`` blocks (bool (n_blocks,)) and these lookups.
+
+        Blocks no longer wanted stay refined until they are ``COMPACT_SHARE`` of the refined ones (then
+        they are dropped at once): dropping copies every row, keeping one costs only its cells' gather.
+        """
+        keys = self.coarse.last_pair_ids
+        if keys != self._keys:
+            self._clear_refined(keys)
+        keep = wanted[self._blocks]
+        if keep.size - np.count_nonzero(keep) > COMPACT_SHARE * keep.size:
+            self._store(np.repeat(keep, self.layout.children))
+            self._blocks = self._blocks[keep]
+        stale = [p for p, e in enumerate(entries) if self._entries[p] is not e]
+        if stale and self._cells.size:
+            moved = [(entries[p].pos_a, entries[p].pos_b) for p in stale]
+            self._rows[stale] = self.fine.cell_indices(moved, self._cells)[1]
+        new = wanted.copy()
+        new[self._blocks] = False
+        new = np.flatnonzero(new)
+        self.last_new_blocks = int(new.size)
+        if new.size or stale:
+            cells = self.layout.cells_of(new)
+            self._layouts, rows = self.fine.cell_indices([(e.pos_a, e.pos_b) for e in entries], cells)
+            self._entries = list(entries)
+            self._store(None, cells, rows)
+            self._blocks = np.concatenate([self._blocks, new])
+        if new.size or keep.size != self._blocks.size:
+            self.layout.slots[:] = -1
+            self.layout.slots[self._blocks] = np.arange(self._blocks.size)
+
+    def _store(self, kept=None, cells=None, rows=None):
+        """Keep the ``kept`` (bool) refined cells, or append ``cells`` (k,) with ``rows`` (n_pairs, k)."""
+        n = self._cells.size
+        if kept is not None:
+            m = int(np.count_nonzero(kept))
+            self._cell_buf[:m] = self._cells[kept]
+            self._row_buf[:, :m] = self._rows[:, kept]
+        else:
+            m = n + cells.size
+            if m > self._cell_buf.size:      # grown by doubling: appending copies nothing as a rule
+                cap = max(2 * self._cell_buf.size, m)
+                cell_buf = np.empty(cap, dtype=np.intp)
+                row_buf = np.empty((rows.shape[0], cap), dtype=np.intp)
+                cell_buf[:n], row_buf[:, :n] = self._cells, self._rows
+                self._cell_buf, self._row_buf = cell_buf, row_buf
+            self._cell_buf[n:m], self._row_buf[:, n:m] = cells, rows
+        self._cells, self._rows = self._cell_buf[:m], self._row_buf[:, :m]
+        return m
+
+    def compute(self, frames, mic_ids, positions, position_sigmas=None, pairs=None, log_odds=None):
+        """
+        One packet's ``BlockMeasurement``; arguments as ``SpatialLikelihood.compute``.
+
+        ``log_odds`` (n_cells,) the evidence so far (its high cells are refined; None: by likelihood only).
+        """
+        coarse = self.coarse.compute(frames, mic_ids, positions, position_sigmas, pairs, out=self._buffer)
+        t0 = time.perf_counter()
+        entries = [e for e, _ in self.coarse.last_pair_tables]
+        self._refresh(entries, self.select(coarse, log_odds))
+        t1 = time.perf_counter()
+        tables = self.fine.level_tables([t for _, t in self.coarse.last_pair_tables], self._layouts)
+        t2 = time.perf_counter()
+        values = np.empty(self._cells.size, dtype=np.float32)
+        if self._cells.size:
+            # pair by pair in pair order: the float32 sums of the full-resolution gather
+            np.take(tables[0], self._rows[0], out=values)
+            buf = np.empty_like(values)
+            for table, row in zip(tables[1:], self._rows[1:]):
+                np.take(table, row, out=buf)
+                values += buf
+        t3 = time.perf_counter()
+        timing = dict(self.coarse.last_timing)
+        timing['lookup_s'] += t1 - t0
+        timing['gcc_s'] += t2 - t1
+        timing['gather_s'] += t3 - t2
+        self.last_timing = timing
+        return BlockMeasurement(coarse, self._blocks, self._cells, values, self.layout)
+
+
+def fuse_blocks(evidence: EvidenceGrid, measurement: BlockMeasurement):
+    """
+    Fuse a ``BlockMeasurement`` into ``evidence`` as ``EvidenceGrid.update`` fuses a likelihood.
+
+    The sensor model is the measurement's (its extremes, its median on ``evidence.background_cells``); the
+    blocks' log-odds are added to their cells, the refined cells' to those cells.  Returns True when the
+    measurement was informative.
+    """
+    background = measurement.median(evidence.background_cells) if evidence.scaling == 'median' else math.nan
+    model = evidence.sensor_model(measurement.max, measurement.min, background)
+    if not evidence.begin_update(model):
+        return False
+    blocks = evidence.log_odds_increment(measurement.coarse, model)
+    blocks[measurement.blocks] = 0.0         # the refined cells get their own
+    measurement._layout.add_blocks(evidence.log_odds, blocks)
+    evidence.log_odds[measurement.cells] += evidence.log_odds_increment(measurement.values, model)
+    return True
+
+
+def likelihood_for(grid: GridSpec, sample_rate, speed_of_sound=343.0,
+                   settings: LikelihoodSettings = LikelihoodSettings(), latencies=None):
+    """The coarse-to-fine likelihood of ``grid`` when ``settings`` ask for it and it has blocks, else the full."""
+    if (settings.coarse_to_fine and grid.n_cells >= settings.coarse_min_cells
+            and coarse_grid(grid) is not None):
+        return CoarseToFineLikelihood(grid, sample_rate, speed_of_sound, settings, latencies)
+    return SpatialLikelihood(grid, sample_rate, speed_of_sound, settings, latencies=latencies)
