@@ -39,7 +39,6 @@ for _var in ('OMP_NUM_THREADS', 'OPENBLAS_NUM_THREADS', 'MKL_NUM_THREADS', 'NUME
     os.environ[_var] = '1'
 
 import argparse  # noqa: E402
-import dataclasses  # noqa: E402
 from pathlib import Path  # noqa: E402
 import resource  # noqa: E402
 import sys  # noqa: E402
@@ -109,20 +108,13 @@ def reference_gathers(loc):
     return read + (time.perf_counter() - t0, time.process_time() - c0)
 
 
-def use_gather_threads(loc, threads):
-    """Gather ``loc``'s likelihood with ``threads`` threads from now on, on the same cached lookups."""
-    sl = loc.likelihood
-    # the bench swaps the frozen settings object; a localiser would be built with the setting instead
-    sl.settings = dataclasses.replace(sl.settings, gather_threads=threads)
-
-
-def time_packets(loc, packets, names, known, threads, refs=None):
+def time_packets(loc, packets, names, known, threads, refs=None, refs_from=None):
     """
-    Median figures of ``packets[1:]`` through ``loc`` with ``threads`` gather threads.
+    Median figures of ``packets[1:]`` through ``loc`` (built with ``threads`` gather threads).
 
-    With ``refs`` (a list) the two references are measured after every packet and appended to it.
+    With ``refs`` (a list) the two references are measured on the full-resolution lookups of ``refs_from``
+    (a localiser) after every packet and appended to it.
     """
-    use_gather_threads(loc, threads)
     rows = []
     for k in range(1, len(packets)):
         c0 = time.process_time()
@@ -130,12 +122,13 @@ def time_packets(loc, packets, names, known, threads, refs=None):
         r = loc.process_packet(packets[k], names, k * N / FS, known)
         rows.append((time.perf_counter() - t0, time.process_time() - c0,
                      r.stats['time_gcc_s'] + r.stats['time_lookup_s'], r.stats['time_gather_s'],
-                     r.stats['time_update_s']))
+                     r.stats['time_update_s'], r.stats['refined_cells'] or 0))
         if refs is not None:
-            refs.append(reference_gathers(loc))
-    a = np.array(rows) * 1e3
-    return {'wall': a[:, 0], 'cpu': a[:, 1], 'gcc': np.median(a[:, 2]), 'gather': np.median(a[:, 3]),
-            'update': np.median(a[:, 4]), 'threads': threads}
+            refs.append(reference_gathers(refs_from))
+    a = np.array(rows)
+    t = a[:, :5] * 1e3
+    return {'wall': t[:, 0], 'cpu': t[:, 1], 'gcc': np.median(t[:, 2]), 'gather': np.median(t[:, 3]),
+            'update': np.median(t[:, 4]), 'threads': threads, 'refined': float(np.median(a[:, 5]))}
 
 
 def driving(loc, packets, names, known, mics, n_packets):
@@ -155,7 +148,7 @@ def driving(loc, packets, names, known, mics, n_packets):
 
 def rebuild_passes(loc, mics):
     """Median CPU s of the moved pairs' lookups built in one shared pass and one pass per pair."""
-    sl = loc.likelihood
+    sl = getattr(loc.likelihood, 'coarse', loc.likelihood)     # coarse to fine: the blocks' lookups
     shift = [[0.3, 0.0, 0.0] if j < 2 else [0.0, 0.0, 0.0] for j in range(len(mics))]
     moved = [(mics[a] + shift[a], mics[b] + shift[b])
              for a in range(len(mics)) for b in range(a + 1, len(mics)) if a < 2]
@@ -186,31 +179,103 @@ def met(value, target):
     return 'MET' if value <= target else 'NOT MET'
 
 
-def print_timing(one, several, refs, targets):
-    """Print the per-packet lines: wall and CPU, breakdown, and the ratios to the same run's references."""
-    read_ms, read_cpu, numpy_ms, numpy_cpu = (float(np.median([r[i] for r in refs])) * 1e3 for i in range(4))
+def gather_bandwidth(full, gather_ms):
+    """The line on what bounds the full-resolution gather: its matrix's bytes per packet and their rate."""
+    sl = full.likelihood
+    # the private gather is read for its size only (one CSR matrix: int32 column + float32 one per nonzero)
+    matrix_bytes = sl._gather.nbytes()
+    return (f'  full-resolution gather: its CSR matrix holds {matrix_bytes / 1e6:.0f} MB (8 bytes per cell '
+            f'and pair), read once per packet: {matrix_bytes / gather_ms / 1e6:.1f} GB/s at the one-thread '
+            'gather time, next to the machine line\'s copy bandwidth; a second thread only divides the '
+            'rows, not the bytes')
+
+
+def timing_lines(label, t, refs_ms):
+    """Print one path's per-packet lines (wall, CPU, breakdown) with the ratios to the references."""
+    read_ms, read_cpu, numpy_ms, numpy_cpu = refs_ms
+    med, cpu = float(np.median(t['wall'])), float(np.median(t['cpu']))
+    p90 = np.percentile(t['wall'], 90)
+    print(f'time per packet, {label}, {t["threads"]} gather thread{"s" if t["threads"] > 1 else ""}: median '
+          f'wall {med:.2f} ms (p90 {p90:.2f}) = {med / numpy_ms:.2f}x numpy gather, {med / read_ms:.1f}x '
+          f'read once; CPU {cpu:.2f} ms = {cpu / numpy_cpu:.2f}x numpy gather CPU')
+    refined = f', {t["refined"]:.0f} cells refined' if t['refined'] else ''
+    print(f'  breakdown (median wall): gcc-phat + lookups {t["gcc"]:.2f} ms, likelihood gather '
+          f'{t["gather"]:.2f} ms ({t["gather"] / numpy_ms:.2f}x numpy gather, {t["gather"] / read_ms:.1f}x '
+          f'read once{refined}), evidence update {t["update"]:.2f} ms')
+
+
+def print_timing(default, full, refs, targets):
+    """
+    Print the per-packet lines of both paths (one and two gather threads), the ratios, the targets.
+
+    ``default`` and ``full``: ``time_packets`` results for one thread and one per core; ``refs``: the
+    reference tuples of ``reference_gathers``.  Returns the best median wall ms of the default path.
+    """
+    refs_ms = tuple(float(np.median([r[i] for r in refs])) * 1e3 for i in range(4))
+    read_ms, _, numpy_ms, numpy_cpu = refs_ms
     ms_target, ratio_target, update_target = targets
-    print(f'references (same run, median of {len(refs)}): reading the cached lookups once {read_ms:.2f} ms '
-          f'(CPU {read_cpu:.2f}); plain numpy fancy-index gather of the same lookups {numpy_ms:.2f} ms (CPU '
-          f'{numpy_cpu:.2f})')
-    for label, t in (('one gather thread', one), (f'{several["threads"]} gather threads', several)):
-        med, cpu = float(np.median(t['wall'])), float(np.median(t['cpu']))
-        p90 = np.percentile(t['wall'], 90)
-        print(f'time per packet, {label}: median wall {med:.2f} ms (p90 {p90:.2f}) = '
-              f'{med / numpy_ms:.2f}x numpy gather, {med / read_ms:.1f}x read once; CPU {cpu:.2f} ms = '
-              f'{cpu / numpy_cpu:.2f}x numpy gather CPU')
-        print(f'  breakdown (median wall): gcc-phat {t["gcc"]:.2f} ms, likelihood gather {t["gather"]:.2f} ms'
-              ' '
-              f'({t["gather"] / numpy_ms:.2f}x numpy gather, {t["gather"] / read_ms:.1f}x read once), '
-              f'evidence update {t["update"]:.2f} ms')
+    print(f'references (same run, median of {len(refs)}, on the full-resolution lookups): reading them once '
+          f'{read_ms:.2f} ms (CPU {refs_ms[1]:.2f}); plain numpy fancy-index gather of them {numpy_ms:.2f} '
+          f'ms (CPU {numpy_cpu:.2f})')
+    for label, runs in (('default', default), ('full resolution', full)):
+        for t in runs:
+            timing_lines(label, t, refs_ms)
+    one, several = default
     best = min(float(np.median(one['wall'])), float(np.median(several['wall'])))
+    full_best = min(float(np.median(t['wall'])) for t in full)
     cpu_ratio = float(np.median(one['cpu'])) / numpy_cpu
+    print(f'default vs full resolution (same run): {best:.2f} vs {full_best:.2f} ms = '
+          f'{best / full_best:.2f}x')
     print(f'targets: <= {ms_target:g} ms: {met(best, ms_target)} ({best:.2f} ms wall); <= {ratio_target:g}x '
           f'numpy gather: by wall {met(best / numpy_ms, ratio_target)} ({best / numpy_ms:.2f}x), by CPU (one '
           f'thread) {met(cpu_ratio, ratio_target)} ({cpu_ratio:.2f}x)'
           + (f'; evidence update <= {update_target:g} ms: {met(one["update"], update_target)} '
              f'({one["update"]:.2f} ms)' if update_target else ''))
+    parts = {'gcc-phat + lookups': one['gcc'], 'likelihood gather': one['gather'],
+             'evidence update': one['update']}
+    top = max(parts, key=parts.get)
+    print(f'what limits the default figure (one thread): {top} ({parts[top]:.2f} of '
+          f'{float(np.median(one["wall"])):.2f} ms)')
     return best
+
+
+def localizer(grid, full=False, threads=1):
+    """A localiser as the node builds it (extraction on request); ``full``: the full-resolution path."""
+    settings = LikelihoodSettings(coarse_to_fine=not full, gather_threads=threads)
+    return SourceLocalizer(grid, FS, C, likelihood=settings,
+                           extraction=ExtractionSettings(every_packet=False))
+
+
+def path_of(loc):
+    """What the localiser computes per packet, in words."""
+    sl = loc.likelihood
+    if isinstance(sl, SpatialLikelihood):
+        return 'full resolution (every cell and pair looked up)'
+    return (f'coarse to fine ({sl.coarse_grid.n_cells} blocks of {sl.layout.children} cells at '
+            f'{sl.coarse_grid.resolution:g} m, refined where the packet or the evidence is high)')
+
+
+def timed_paths(grid, packets, names, known):
+    """Time the default path and the full-resolution one, each with one and two gather threads."""
+    out, refs = {}, []
+    threads = os.cpu_count() or 1
+    full = localizer(grid, full=True)
+    first = full.process_packet(packets[0], names, 0.0, known)
+    assert first.used, first.reason
+    for label, is_full in (('default', False), ('full', True)):
+        runs = []
+        for n in (1, threads):
+            loc = full if (is_full and n == 1) else localizer(grid, full=is_full, threads=n)
+            if loc is not full:
+                loc.process_packet(packets[0], names, 0.0, known)
+            runs.append(time_packets(loc, packets, names, known, n, refs if label == 'default' and n == 1
+                                     else None, full))
+            if n == 1:
+                out[label + '_loc'] = loc
+            else:
+                del loc
+        out[label] = runs
+    return out, refs
 
 
 def run_case(label, grid, mics, n_packets, n_sample_cells, rng, targets, memory_target_mb=None):
@@ -221,30 +286,36 @@ def run_case(label, grid, mics, n_packets, n_sample_cells, rng, targets, memory_
     n_pairs = len(mics) * (len(mics) - 1) // 2
     print(f'\n=== case {label}: grid {grid.shape} = {grid.n_cells} cells at {grid.resolution:g} m, '
           f'{len(mics)} microphones ({n_pairs} pairs), {n_packets} timed packets ===')
-    print(f'GridSpec.memory_bytes({n_pairs}) estimate: {grid.memory_bytes(n_pairs) / 1e6:.1f} MB')
+    print(f'GridSpec.memory_bytes({n_pairs}) estimate (full-resolution lookups): '
+          f'{grid.memory_bytes(n_pairs) / 1e6:.1f} MB')
     print(machine_line())
 
     rss0 = maxrss_mb()
     t0 = time.perf_counter()
-    loc = SourceLocalizer(grid, FS, C, extraction=ExtractionSettings(every_packet=False))
+    loc = localizer(grid)
     first = loc.process_packet(packets[0], names, 0.0, known)
     t_first = time.perf_counter() - t0
     assert first.used, first.reason
-    refs = []
-    one = time_packets(loc, packets, names, known, 1, refs)
-    several = time_packets(loc, packets, names, known, os.cpu_count() or 1)
-    use_gather_threads(loc, 1)          # the default again for what follows
+    del loc
+    runs, refs = timed_paths(grid, packets, names, known)
+    loc, full = runs['default_loc'], runs['full_loc']
+    path = path_of(loc)
     t0 = time.perf_counter()
     clusters = loc.sources()
     t_extract = time.perf_counter() - t0
+    full_clusters = full.sources()
+    bandwidth = gather_bandwidth(full, runs['full'][0]['gather'])
+    del full, runs['full_loc']
     drive_wall, drive_cpu = driving(loc, packets, names, known, mics, n_packets)
     n_moved, together, alone = rebuild_passes(loc, mics)
     rss1 = maxrss_mb()
-    del loc
+    del loc, runs['default_loc']
     peak = memory_peak(grid, packets, names, known)
 
     print(f'first packet (builds {first.stats["n_pairs"]} pair lookups): {t_first * 1e3:.1f} ms')
-    best = print_timing(one, several, refs, targets[:3])
+    print(f'per-packet path (default settings): {path}')
+    best = print_timing(runs['default'], runs['full'], refs, targets[:3])
+    print(bandwidth)
     print(f'  source extraction (not part of the per-packet target): {t_extract * 1e3:.2f} ms')
     drive_line = (f'  while the robot drives (its 2 microphones move 5 cm per packet, {2 * len(mics) - 3} '
                   f'pair lookups rebuilt per packet): median wall {drive_wall:.1f} ms, CPU '
@@ -257,15 +328,17 @@ def run_case(label, grid, mics, n_packets, n_sample_cells, rng, targets, memory_
     print(f'  real-time factor: a packet lasts {N / FS * 1e3:.0f} ms -> {N / FS * 1e3 / best:.0f}x real time')
     mem_line = (f'memory: tracemalloc peak (numpy + Python allocations) of localiser build + 3 packets '
                 f'{peak / 1e6:.1f} MB; process ru_maxrss {rss0:.0f} -> {rss1:.0f} MB over the timing run '
-                '(includes the interpreter, libraries and the rendered packets)')
+                '(includes the interpreter, libraries, the rendered packets and the full-resolution path)')
     if memory_target_mb is not None:
         mem_line += f'; target peak <= {memory_target_mb} MB: {met(peak / 1e6, memory_target_mb)}'
     print(mem_line)
-    if clusters:
-        print(f'(single robot pose, free field) best cluster {np.round(clusters[0].centroid, 3).tolist()} vs '
-              f'source {source.tolist()}: error {np.linalg.norm(clusters[0].centroid - source):.3f} m')
+    for name, found in (('default', clusters), ('full resolution', full_clusters)):
+        if found:
+            print(f'(single robot pose, free field) {name}: best cluster '
+                  f'{np.round(found[0].centroid, 3).tolist()} vs source {source.tolist()}: error '
+                  f'{np.linalg.norm(found[0].centroid - source):.3f} m')
     direct_comparison(grid, mics, names, packets[-1], n_sample_cells, n_packets, rng,
-                      float(np.median(one['cpu'])) / 1e3)
+                      float(np.median(runs['default'][0]['cpu'])) / 1e3)
     return best
 
 

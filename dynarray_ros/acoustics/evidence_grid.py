@@ -202,7 +202,7 @@ class EvidenceGrid:
 
     def log_odds_increment(self, values, model):
         """
-        The log-odds (float32, shaped as ``values``, a scratch buffer) the sensor ``model`` adds for ``values``.
+        The log-odds (float32, shaped as ``values``, a scratch buffer) the sensor ``model`` adds to them.
 
         Valid until the next call with values of the same shape.
         """

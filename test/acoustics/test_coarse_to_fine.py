@@ -1,0 +1,147 @@
+# Copyright 2026 dynarray_ros developers
+# Licensed under the Apache License, Version 2.0
+"""Coarse-to-fine likelihood: block layout, exact refined cells, the full path's bits when all is refined."""
+
+import numpy as np
+import pytest
+
+from dynarray_ros.acoustics.coarse_to_fine import (BlockMeasurement, coarse_grid, CoarseToFineLikelihood,
+                                                   fuse_blocks, likelihood_for)
+from dynarray_ros.acoustics.evidence_grid import EvidenceGrid
+from dynarray_ros.acoustics.source_extraction import ExtractionSettings
+from dynarray_ros.acoustics.source_localization import SourceLocalizer
+from dynarray_ros.acoustics.spatial_likelihood import LikelihoodSettings, SpatialLikelihood
+from dynarray_ros.core.microphone import KnownMicrophone
+from dynarray_ros.core.spatial_grid import GridSpec
+
+FS = 11025.0
+C = 343.0
+N = 2048
+# 20 x 20 x 14 cells: blocks of 2 x 2 x 2
+GRID = GridSpec([-2.0, -2.0, 0.0], [2.0, 2.0, 2.8], 0.2)
+MICS = np.array([[-1.8, -1.5, 0.3], [1.7, -1.6, 1.6], [1.5, 1.8, 0.4], [-1.6, 1.7, 1.8], [0.1, 0.2, 1.9]])
+IDS = [f'mic{i}' for i in range(len(MICS))]
+SOURCE = np.array([0.43, -0.61, 1.12])
+
+
+def free_field(source, mics, rng, n=N, noise=0.05):
+    """Broadband noise from ``source`` at ``mics`` (k, 3): exact fractional delays and 1/r, (k, n)."""
+    long = 4 * n
+    spec = np.fft.rfft(rng.normal(size=long))
+    f = np.fft.rfftfreq(long, 1.0 / FS)
+    out = np.array([np.fft.irfft(spec * np.exp(-2j * np.pi * f * np.linalg.norm(source - m) / C),
+                                 long)[long // 2:long // 2 + n] / np.linalg.norm(source - m) for m in mics])
+    return out + noise * out.std() * rng.normal(size=out.shape)
+
+
+def localizer(**settings):
+    return SourceLocalizer(GRID, FS, C, likelihood=LikelihoodSettings(**settings),
+                           extraction=ExtractionSettings(every_packet=False))
+
+
+def known(mics):
+    return {n: KnownMicrophone(n, i, mics[i], 0.005) for i, n in enumerate(IDS)}
+
+
+def test_block_grid_of_even_grids_only():
+    coarse, factors = coarse_grid(GRID)
+    assert factors == (2, 2, 2) and coarse.shape == (10, 10, 7) and coarse.resolution == 0.4
+    # a block's centre is the mean of its cells' centres
+    np.testing.assert_allclose(coarse.axis_centers(2)[:2], GRID.axis_centers(2)[:4].reshape(2, 2).mean(1))
+    layer = GridSpec([-2.0, -2.0, 1.0], [2.0, 2.0, 1.0], 0.2)
+    assert coarse_grid(layer)[1] == (2, 2, 1) and coarse_grid(layer)[0].is_2d
+    assert coarse_grid(GridSpec([-2.0, -2.0, 0.0], [2.0, 2.0, 3.0], 0.2)) is None     # 15 z cells
+    assert coarse_grid(GridSpec([-2.0, -2.0, 0.0], [2.0, 2.0, 0.2], 0.2)) is None     # one thick cell
+    assert isinstance(likelihood_for(GRID, FS, C, LikelihoodSettings(coarse_min_cells=0)),
+                      CoarseToFineLikelihood)
+    assert isinstance(likelihood_for(GRID, FS, C, LikelihoodSettings()), SpatialLikelihood)   # small grid
+    assert isinstance(likelihood_for(GRID, FS, C, LikelihoodSettings(coarse_to_fine=False,
+                                                                     coarse_min_cells=0)), SpatialLikelihood)
+    with pytest.raises(ValueError, match='no blocks'):
+        CoarseToFineLikelihood(GridSpec([-2.0, -2.0, 0.0], [2.0, 2.0, 3.0], 0.2), FS)
+
+
+def test_every_block_refined_gives_the_full_paths_log_odds_bit_for_bit():
+    rng = np.random.default_rng(3)
+    full = localizer(coarse_to_fine=False)
+    blocks = localizer(coarse_min_cells=0, refine_fraction=1.0)
+    assert isinstance(blocks.likelihood, CoarseToFineLikelihood)
+    mics = MICS.copy()
+    for k in range(6):
+        if k == 3:
+            mics[0] += [0.05, 0.0, 0.0]        # a moved microphone: its pairs' lookups and rows rebuilt
+        frames = free_field(SOURCE, mics, rng)
+        a = full.process_packet(frames, IDS, 0.1 * k, known(mics))
+        b = blocks.process_packet(frames, IDS, 0.1 * k, known(mics))
+        assert b.stats['refined_cells'] == GRID.n_cells
+        assert a.stats['likelihood_median'] == b.stats['likelihood_median']
+        np.testing.assert_array_equal(full.evidence.log_odds, blocks.evidence.log_odds)
+    assert blocks.counters['lookup_rebuilds'] == full.counters['lookup_rebuilds']
+
+
+def test_refined_cells_are_exact_and_the_others_take_their_blocks_value():
+    rng = np.random.default_rng(5)
+    frames = free_field(SOURCE, MICS, rng)
+    sl = CoarseToFineLikelihood(GRID, FS, C, LikelihoodSettings(refine_fraction=0.1, coarse_min_cells=0))
+    exact = SpatialLikelihood(GRID, FS, C).compute(frames, IDS, MICS)
+    m = sl.compute(frames, IDS, MICS)
+    assert isinstance(m, BlockMeasurement) and 0 < m.cells.size < GRID.n_cells
+    np.testing.assert_array_equal(m.values, exact[m.cells])
+    everywhere = m.at(np.arange(GRID.n_cells))
+    np.testing.assert_array_equal(everywhere[m.cells], exact[m.cells])
+    others = np.setdiff1d(np.arange(GRID.n_cells), m.cells)
+    block, _ = sl.layout.block_of(others)
+    np.testing.assert_array_equal(everywhere[others], m.coarse[block])
+    assert m.max == everywhere.max() and m.min == everywhere.min()
+    # the source's cell is refined and holds the measurement's peak
+    assert GRID.index_of(SOURCE) in m.cells
+    assert np.linalg.norm(GRID.centers_of([np.argmax(everywhere)])[0] - SOURCE) < 1.5 * GRID.resolution
+
+
+def test_refined_blocks_follow_the_packet_and_the_evidence():
+    sl = CoarseToFineLikelihood(GRID, FS, C, LikelihoodSettings(refine_fraction=0.05, coarse_min_cells=0))
+    coarse = np.linspace(0.0, 1.0, sl.coarse_grid.n_cells, dtype=np.float32)
+    wanted = sl.select(coarse, None)
+    assert wanted[-1] and not wanted[0]
+    assert abs(wanted.mean() - 0.05) < 0.01
+    log_odds = np.zeros(GRID.n_cells)
+    log_odds[7] = 10.0                          # one hot cell in block 0 (the lowest coarse value)
+    log_odds[GRID.n_cells // 2] = 4.0           # below refine_evidence (0.5) of the peak
+    wanted = sl.select(coarse, log_odds)
+    assert wanted[sl.layout.block_of(np.array([7]))[0][0]]
+    assert not wanted[sl.layout.block_of(np.array([GRID.n_cells // 2]))[0][0]]
+
+
+def test_block_update_equals_the_update_of_the_measurement_it_stands_for():
+    rng = np.random.default_rng(8)
+    frames = free_field(SOURCE, MICS, rng)
+    sl = CoarseToFineLikelihood(GRID, FS, C, LikelihoodSettings(refine_fraction=0.2, coarse_min_cells=0))
+    a, b = EvidenceGrid(GRID, forgetting=0.1), EvidenceGrid(GRID, forgetting=0.1)
+    for _ in range(3):
+        m = sl.compute(frames, IDS, MICS, log_odds=a.log_odds)
+        assert fuse_blocks(a, m)
+        assert b.update(m.at(np.arange(GRID.n_cells)))
+        np.testing.assert_array_equal(a.log_odds, b.log_odds)
+    assert a.n_updates == b.n_updates == 3
+
+
+def test_flat_block_measurement_adds_nothing():
+    sl = CoarseToFineLikelihood(GRID, FS, C, LikelihoodSettings(coarse_min_cells=0))
+    flat = BlockMeasurement(np.full(sl.coarse_grid.n_cells, 0.25, dtype=np.float32), np.zeros(0, np.intp),
+                            np.zeros(0, np.intp), np.zeros(0, np.float32), sl.layout)
+    ev = EvidenceGrid(GRID)
+    assert not fuse_blocks(ev, flat)
+    assert ev.n_flat == 1 and not ev.log_odds.any()
+
+
+def test_one_layer_grid_localizes_with_blocks():
+    layer = GridSpec([-2.0, -2.0, 1.1], [2.0, 2.0, 1.1], 0.1)
+    rng = np.random.default_rng(2)
+    source = np.array([0.52, -0.47, 1.1])
+    loc = SourceLocalizer(layer, FS, C, likelihood=LikelihoodSettings(coarse_min_cells=0),
+                          extraction=ExtractionSettings(every_packet=False))
+    for k in range(4):
+        r = loc.process_packet(free_field(source, MICS, rng), IDS, 0.1 * k, known(MICS))
+        assert r.used and 0 < r.stats['refined_cells'] < layer.n_cells
+    best = loc.sources()[0]
+    assert np.linalg.norm(best.centroid[:2] - source[:2]) < 2 * layer.resolution
