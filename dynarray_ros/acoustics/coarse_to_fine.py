@@ -346,7 +346,7 @@ def fuse_blocks(evidence: EvidenceGrid, measurement: BlockMeasurement):
 
 def likelihood_for(grid: GridSpec, sample_rate, speed_of_sound=343.0,
                    settings: LikelihoodSettings = LikelihoodSettings(), latencies=None):
-    """The coarse-to-fine likelihood of ``grid`` if ``settings`` ask for it and it has blocks, else the full."""
+    """The coarse-to-fine likelihood of ``grid`` if ``settings`` ask for it and it has blocks, else full."""
     if (settings.coarse_to_fine and grid.n_cells >= settings.coarse_min_cells
             and coarse_grid(grid) is not None):
         return CoarseToFineLikelihood(grid, sample_rate, speed_of_sound, settings, latencies)
