@@ -14,6 +14,10 @@ steps:
    ``cell_response='max'`` a block scores each pair's largest energy over the delays the block spans, which
    contain the delays of each of its cells: a block's value bounds its cells' from above (to the first
    order of the span, and up to the level background, which brings every level to the same median).
+   A packet of fewer than ``coarse_min_pairs`` pairs is computed at full resolution instead: one pair's
+   likelihood is a wide shell (a hyperboloid), not a compact peak, so a fixed share of blocks misses most
+   of its high cells, and few pairs cost little at full resolution.  (Measured: robot-only scenes, one
+   pair per packet, moved by up to 1 m at 0.1 m cells with blocks; ``bench/coarse_to_fine_accuracy.py``.)
 2. *fine*: the blocks whose coarse value is among the packet's highest ``refine_fraction`` and the blocks
    holding a cell at or above ``refine_evidence`` of the peak log-odds are refined: each of their cells
    gets its full-resolution likelihood, its lookups computed directly from the microphone positions
@@ -94,9 +98,9 @@ class BlockMeasurement:
 
     """
 
-    def __init__(self, coarse, blocks, cells, values, layout):
+    def __init__(self, coarse, blocks, cells, values, layout, peaks=None):
         self.coarse, self.blocks, self.cells, self.values = coarse, blocks, cells, values
-        self._layout = layout
+        self._layout, self._peaks = layout, peaks
         free = coarse.copy()
         free[blocks] = np.nan                    # blocks whose value no cell takes
         extremes = [np.nanmax(free), np.nanmin(free)] if blocks.size < coarse.size else [-np.inf, np.inf]
@@ -169,14 +173,54 @@ class _BlockLayout:
         fine.reshape(bx, fx, by, fy, bz * fz)[...] += rows[:, None, :, None, :]
 
 
+class BlockPeaks:
+    """
+    The largest log-odds of each block's cells, followed through ``fuse_blocks`` without a pass over the grid.
+
+    A block that is not refined adds one value to all its cells, so its maximum moves by that value (and
+    scales with forgetting): rounding is monotonic, so the followed maxima are exact.  A refined block's is
+    taken from its cells.  When the evidence changed otherwise (its array or update count is not the one
+    last followed: a reset, a reload, a full-resolution packet) the maxima are taken from the grid again.
+    """
+
+    def __init__(self, layout):
+        self.layout = layout
+        self.values = None
+        self._seen = None
+
+    def of(self, evidence: EvidenceGrid):
+        """The block maxima (n_blocks,) float64 of ``evidence.log_odds``."""
+        if self.values is None or self._seen != (id(evidence.log_odds), evidence.n_updates):
+            f, b = self.layout.factors, self.layout.coarse_shape
+            lo = evidence.log_odds.reshape(b[0], f[0], b[1], f[1], b[2], f[2])
+            self.values = lo.max(axis=(1, 3, 5)).ravel()
+            self._seen = (id(evidence.log_odds), evidence.n_updates)
+        return self.values
+
+    def follow(self, evidence: EvidenceGrid, before, increments=None, measurement=None):
+        """
+        Follow one update of ``evidence`` from the maxima ``before`` it (``of``, changed in place):
+        forgetting, then block ``increments`` (n_blocks,) added, the refined cells of ``measurement`` taken.
+        """
+        if evidence.forgetting > 0.0:
+            before *= 1.0 - evidence.forgetting
+        if increments is not None:
+            before += increments
+            m = measurement.blocks.size
+            if m:
+                before[measurement.blocks] = evidence.log_odds[measurement.cells].reshape(m, -1).max(axis=1)
+        self._seen = (id(evidence.log_odds), evidence.n_updates)
+
+
 class CoarseToFineLikelihood:
     """
     The spatial likelihood of ``grid`` computed coarse to fine (module docstring).
 
     Same parameters as ``SpatialLikelihood``; ``grid`` must have blocks (``coarse_grid``).  ``compute``
-    returns a ``BlockMeasurement``; the attributes the pipeline reads of a ``SpatialLikelihood``
-    (``last_pair_tables``, ``last_pair_ids``, ``last_pair_weights``, ``n_lookup_rebuilds``, ``settings``,
-    ``band``, ``latencies``, ``speed_of_sound``) are the coarse likelihood's.
+    returns a ``BlockMeasurement`` (a full-resolution likelihood for a packet of few pairs); the attributes
+    the pipeline reads of a ``SpatialLikelihood`` are there too: ``last_pair_tables``, ``last_pair_ids``,
+    ``last_pair_weights``, ``last_dropped_pairs`` of the last packet, ``n_lookup_rebuilds`` of both
+    grids, ``settings``, ``band``, ``latencies``, ``speed_of_sound``, ``sample_rate``.
     """
 
     def __init__(self, grid: GridSpec, sample_rate, speed_of_sound=343.0,
@@ -189,16 +233,22 @@ class CoarseToFineLikelihood:
         self.coarse_grid, factors = made
         self.coarse = SpatialLikelihood(self.coarse_grid, sample_rate, speed_of_sound, settings,
                                         latencies=latencies)
-        # the fine likelihood only lays out tables and computes the refined cells' indices: no lookups
+        # the fine likelihood lays out tables and computes the refined cells' indices; it caches lookups only
+        # for packets of fewer than coarse_min_pairs pairs
         self.fine = SpatialLikelihood(grid, sample_rate, speed_of_sound, settings, latencies=latencies)
         self.layout = _BlockLayout(grid, self.coarse_grid, factors)
+        self.peaks = BlockPeaks(self.layout)
         self.last_timing = {}
         self._buffer = np.empty(self.coarse_grid.n_cells, dtype=np.float32)
+        self._last = self.coarse
         self._clear_refined([])
 
     def __getattr__(self, name):
-        if name in ('last_pair_tables', 'last_pair_ids', 'last_pair_weights', 'n_lookup_rebuilds', 'settings',
-                    'band', 'latencies', 'speed_of_sound', 'sample_rate', 'cached_pairs'):
+        if name in ('last_pair_tables', 'last_pair_ids', 'last_pair_weights', 'last_dropped_pairs'):
+            return getattr(self._last, name)      # of the last packet (full resolution for few pairs)
+        if name == 'n_lookup_rebuilds':
+            return self.coarse.n_lookup_rebuilds + self.fine.n_lookup_rebuilds
+        if name in ('settings', 'band', 'latencies', 'speed_of_sound', 'sample_rate', 'tau_resolution'):
             return getattr(self.coarse, name)
         raise AttributeError(name)
 
@@ -206,24 +256,33 @@ class CoarseToFineLikelihood:
         self._keys = list(keys)
         self._entries = [None] * len(keys)   # the coarse lookups the rows were computed for
         self._layouts = [None] * len(keys)
+        self._used_layouts = [None] * len(keys)
         self._blocks = np.zeros(0, dtype=np.intp)
         self._cell_buf = np.zeros(0, dtype=np.intp)
         self._row_buf = np.zeros((len(keys), 0), dtype=np.intp)
         self._cells, self._rows = self._cell_buf, self._row_buf
 
+    @property
+    def cached_pairs(self):
+        """Ids of the pairs whose coarse lookups are cached, least recently used first."""
+        return self.coarse.cached_pairs
+
     def cache_bytes(self):
-        """Bytes of the coarse lookups and the refined cells' indices."""
-        return self.coarse.cache_bytes() + int(self._row_buf.nbytes + self._cell_buf.nbytes)
+        """Bytes of the cached lookups (coarse, and full-resolution ones of few-pair packets) and indices."""
+        return (self.coarse.cache_bytes() + self.fine.cache_bytes()
+                + int(self._row_buf.nbytes + self._cell_buf.nbytes))
 
     def clear_cache(self):
         """Drop every cached lookup and refined index (rebuilt on demand)."""
         self.coarse.clear_cache()
+        self.fine.clear_cache()
         self._clear_refined([])
 
-    def select(self, coarse, log_odds):
+    def select(self, coarse, evidence=None):
         """
-        Blocks to refine (sorted, intp): the highest ``refine_fraction`` of ``coarse`` (n_blocks,) and those
-        holding a cell of ``log_odds`` (n_cells,) at or above ``refine_evidence`` of its positive peak.
+        Blocks to refine (bool (n_blocks,)): the highest ``refine_fraction`` of ``coarse`` (n_blocks,) and
+        those holding a cell of ``evidence`` (``EvidenceGrid``) at or above ``refine_evidence`` of its
+        positive peak log-odds.
         """
         st = self.settings
         wanted = np.zeros(coarse.size, dtype=bool)
@@ -237,11 +296,11 @@ class CoarseToFineLikelihood:
             keep = self._blocks[coarse[self._blocks] >= sample[max(0, int(sample.size * (
                 1.0 - KEEP_FACTOR * st.refine_fraction)))]]
             wanted[keep] = True
-        if log_odds is not None and st.refine_evidence < 1.0:
-            peak = float(log_odds.max())
+        if evidence is not None and st.refine_evidence < 1.0:
+            peaks = self.peaks.of(evidence)
+            peak = float(peaks.max())
             if peak > 0:
-                hot = np.flatnonzero(log_odds >= st.refine_evidence * peak)
-                wanted[self.layout.block_of(hot)[0]] = True
+                wanted |= peaks >= st.refine_evidence * peak
         return wanted
 
     def _refresh(self, entries, wanted):
@@ -275,6 +334,12 @@ class CoarseToFineLikelihood:
         if new.size or keep.size != self._blocks.size:
             self.layout.slots[:] = -1
             self.layout.slots[self._blocks] = np.arange(self._blocks.size)
+        if new.size or stale:
+            # the levels the refined cells use: only those are stacked per packet (dropped cells can only
+            # lower it, so it stays an upper bound until the next change)
+            used = self._rows.max(axis=1) // np.array([lay[1] for lay in self._layouts]) + 1 \
+                if self._cells.size else np.ones(len(self._layouts), dtype=int)
+            self._used_layouts = [lay[:4] + (int(min(lay[4], u)),) for lay, u in zip(self._layouts, used)]
 
     def _store(self, kept=None, cells=None, rows=None):
         """Keep the ``kept`` (bool) refined cells, or append ``cells`` (k,) with ``rows`` (n_pairs, k)."""
@@ -295,18 +360,26 @@ class CoarseToFineLikelihood:
         self._cells, self._rows = self._cell_buf[:m], self._row_buf[:, :m]
         return m
 
-    def compute(self, frames, mic_ids, positions, position_sigmas=None, pairs=None, log_odds=None):
+    def compute(self, frames, mic_ids, positions, position_sigmas=None, pairs=None, evidence=None):
         """
         One packet's ``BlockMeasurement``; arguments as ``SpatialLikelihood.compute``.
 
-        ``log_odds`` (n_cells,) the evidence so far (its high cells are refined; None: by likelihood only).
+        ``evidence``: the ``EvidenceGrid`` so far (its high cells are refined; None: by likelihood only).
+        A packet of fewer than ``coarse_min_pairs`` pairs gets its full-resolution likelihood (n_cells,)
+        float32 instead (``SpatialLikelihood.compute``, with its own cached lookups).
         """
+        n = len(mic_ids)
+        if (n * (n - 1) // 2 if pairs is None else len(pairs)) < self.settings.coarse_min_pairs:
+            out = self.fine.compute(frames, mic_ids, positions, position_sigmas, pairs)
+            self.last_timing, self._last = self.fine.last_timing, self.fine
+            return out
+        self._last = self.coarse
         coarse = self.coarse.compute(frames, mic_ids, positions, position_sigmas, pairs, out=self._buffer)
         t0 = time.perf_counter()
         entries = [e for e, _ in self.coarse.last_pair_tables]
-        self._refresh(entries, self.select(coarse, log_odds))
+        self._refresh(entries, self.select(coarse, evidence))
         t1 = time.perf_counter()
-        tables = self.fine.level_tables([t for _, t in self.coarse.last_pair_tables], self._layouts)
+        tables = self.fine.level_tables([t for _, t in self.coarse.last_pair_tables], self._used_layouts)
         t2 = time.perf_counter()
         values = np.empty(self._cells.size, dtype=np.float32)
         if self._cells.size:
@@ -322,7 +395,7 @@ class CoarseToFineLikelihood:
         timing['gcc_s'] += t2 - t1
         timing['gather_s'] += t3 - t2
         self.last_timing = timing
-        return BlockMeasurement(coarse, self._blocks, self._cells, values, self.layout)
+        return BlockMeasurement(coarse, self._blocks, self._cells, values, self.layout, self.peaks)
 
 
 def fuse_blocks(evidence: EvidenceGrid, measurement: BlockMeasurement):
@@ -335,12 +408,18 @@ def fuse_blocks(evidence: EvidenceGrid, measurement: BlockMeasurement):
     """
     background = measurement.median(evidence.background_cells) if evidence.scaling == 'median' else math.nan
     model = evidence.sensor_model(measurement.max, measurement.min, background)
+    peaks = measurement._peaks
+    before = None if peaks is None else peaks.of(evidence)
     if not evidence.begin_update(model):
+        if peaks is not None:
+            peaks.follow(evidence, before)
         return False
     blocks = evidence.log_odds_increment(measurement.coarse, model)
     blocks[measurement.blocks] = 0.0         # the refined cells get their own
     measurement._layout.add_blocks(evidence.log_odds, blocks)
     evidence.log_odds[measurement.cells] += evidence.log_odds_increment(measurement.values, model)
+    if peaks is not None:
+        peaks.follow(evidence, before, blocks, measurement)
     return True
 
 

@@ -294,7 +294,7 @@ class SourceLocalizer:
         """The packet's likelihood (n_cells,) float32, or its ``BlockMeasurement`` when coarse to fine."""
         if not isinstance(self.likelihood, SpatialLikelihood):
             return self.likelihood.compute(frames, mic_ids, positions, sigmas, pairs=pairs,
-                                           log_odds=self.evidence.log_odds)
+                                           evidence=self.evidence)
         if self._likelihood_buffer is None:
             self._likelihood_buffer = np.empty(self.grid.n_cells, dtype=np.float32)
         return self.likelihood.compute(frames, mic_ids, positions, sigmas, pairs=pairs,

@@ -139,6 +139,9 @@ class LikelihoodSettings:
                                          'full resolution')
     coarse_min_cells: int = tunable(200000, 'grids of fewer cells are computed at full resolution whatever '
                                             'coarse_to_fine says', 'cells', lo=0, hi=10 ** 12)
+    coarse_min_pairs: int = tunable(3, 'packets of fewer microphone pairs are computed at full resolution '
+                                       '(their likelihood is a wide shell, not a compact peak, and few pairs '
+                                       'are cheap at full resolution)', 'pairs', lo=1, hi=100000)
     refine_fraction: float = tunable(0.03, "fraction of the blocks, those of a packet's highest coarse "
                                            'likelihood, refined to full resolution', lo=0, hi=1)
     refine_evidence: float = tunable(0.5, 'blocks holding a cell at or above this fraction of the peak '

@@ -104,10 +104,10 @@ def test_refined_blocks_follow_the_packet_and_the_evidence():
     wanted = sl.select(coarse, None)
     assert wanted[-1] and not wanted[0]
     assert abs(wanted.mean() - 0.05) < 0.01
-    log_odds = np.zeros(GRID.n_cells)
-    log_odds[7] = 10.0                          # one hot cell in block 0 (the lowest coarse value)
-    log_odds[GRID.n_cells // 2] = 4.0           # below refine_evidence (0.5) of the peak
-    wanted = sl.select(coarse, log_odds)
+    evidence = EvidenceGrid(GRID)
+    evidence.log_odds[7] = 10.0                 # one hot cell in block 0 (the lowest coarse value)
+    evidence.log_odds[GRID.n_cells // 2] = 4.0  # below refine_evidence (0.5) of the peak
+    wanted = sl.select(coarse, evidence)
     assert wanted[sl.layout.block_of(np.array([7]))[0][0]]
     assert not wanted[sl.layout.block_of(np.array([GRID.n_cells // 2]))[0][0]]
 
@@ -118,7 +118,10 @@ def test_block_update_equals_the_update_of_the_measurement_it_stands_for():
     sl = CoarseToFineLikelihood(GRID, FS, C, LikelihoodSettings(refine_fraction=0.2, coarse_min_cells=0))
     a, b = EvidenceGrid(GRID, forgetting=0.1), EvidenceGrid(GRID, forgetting=0.1)
     for _ in range(3):
-        m = sl.compute(frames, IDS, MICS, log_odds=a.log_odds)
+        m = sl.compute(frames, IDS, MICS, evidence=a)
+        # the block maxima followed through the updates are those of the grid
+        truth = a.log_odds.reshape(10, 2, 10, 2, 7, 2).max(axis=(1, 3, 5)).ravel()
+        np.testing.assert_array_equal(sl.peaks.values, truth)
         assert fuse_blocks(a, m)
         assert b.update(m.at(np.arange(GRID.n_cells)))
         np.testing.assert_array_equal(a.log_odds, b.log_odds)
@@ -145,3 +148,16 @@ def test_one_layer_grid_localizes_with_blocks():
         assert r.used and 0 < r.stats['refined_cells'] < layer.n_cells
     best = loc.sources()[0]
     assert np.linalg.norm(best.centroid[:2] - source[:2]) < 2 * layer.resolution
+
+
+def test_packets_of_few_pairs_are_computed_at_full_resolution():
+    rng = np.random.default_rng(4)
+    full, blocks = localizer(coarse_to_fine=False), localizer(coarse_min_cells=0)
+    two = {n: m for n, m in known(MICS).items() if n in IDS[:2]}
+    for k in range(3):
+        frames = free_field(SOURCE, MICS, rng)
+        a = full.process_packet(frames, IDS, 0.1 * k, two)
+        b = blocks.process_packet(frames, IDS, 0.1 * k, two)
+        assert a.stats['n_pairs'] == b.stats['n_pairs'] == 1 and b.stats['refined_cells'] is None
+    np.testing.assert_array_equal(full.evidence.log_odds, blocks.evidence.log_odds)
+    assert blocks.likelihood.last_pair_ids == [('mic0', 'mic1')]
