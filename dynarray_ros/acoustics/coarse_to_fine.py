@@ -101,9 +101,13 @@ class BlockMeasurement:
     def __init__(self, coarse, blocks, cells, values, layout, peaks=None):
         self.coarse, self.blocks, self.cells, self.values = coarse, blocks, cells, values
         self._layout, self._peaks = layout, peaks
-        free = coarse.copy()
-        free[blocks] = np.nan                    # blocks whose value no cell takes
-        extremes = [np.nanmax(free), np.nanmin(free)] if blocks.size < coarse.size else [-np.inf, np.inf]
+        extremes = [-np.inf, np.inf]
+        if blocks.size < coarse.size:
+            free = coarse.copy()
+            free[blocks] = -np.inf               # blocks whose value no cell takes
+            extremes[0] = free.max()
+            free[blocks] = np.inf
+            extremes[1] = free.min()
         if values.size:
             extremes = [max(extremes[0], float(values.max())), min(extremes[1], float(values.min()))]
         self.max, self.min = float(extremes[0]), float(extremes[1])
