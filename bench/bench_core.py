@@ -180,7 +180,7 @@ def met(value, target):
 
 
 def gather_bandwidth(full, gather_ms):
-    """The line on what bounds the full-resolution gather: its matrix's bytes per packet and their rate."""
+    """Return the line on what bounds the full-resolution gather: its matrix's bytes and their rate."""
     sl = full.likelihood
     # the private gather is read for its size only (one CSR matrix: int32 column + float32 one per nonzero)
     matrix_bytes = sl._gather.nbytes()
@@ -240,14 +240,14 @@ def print_timing(default, full, refs, targets):
 
 
 def localizer(grid, full=False, threads=1):
-    """A localiser as the node builds it (extraction on request); ``full``: the full-resolution path."""
+    """Return a localiser as the node builds it (extraction on request); ``full``: full resolution."""
     settings = LikelihoodSettings(coarse_to_fine=not full, gather_threads=threads)
     return SourceLocalizer(grid, FS, C, likelihood=settings,
                            extraction=ExtractionSettings(every_packet=False))
 
 
 def path_of(loc):
-    """What the localiser computes per packet, in words."""
+    """Describe what the localiser computes per packet."""
     sl = loc.likelihood
     if isinstance(sl, SpatialLikelihood):
         return 'full resolution (every cell and pair looked up)'

@@ -63,7 +63,7 @@ _THRESHOLD_SAMPLE = 4096
 
 def coarse_grid(grid: GridSpec):
     """
-    The grid of blocks of ``grid`` and the cells per block along each axis, or None when it has none.
+    Return the grid of blocks of ``grid`` and the cells per block along each axis (None: it has none).
 
     Blocks are ``BLOCK_EDGE`` cells wide along every axis of more than one cell (one along a zero-extent
     axis); ``grid`` needs an even number of cells along those axes.
@@ -118,7 +118,7 @@ class BlockMeasurement:
         return self._layout.n_cells
 
     def at(self, cells):
-        """The measurement (k,) float32 at flat cell indices ``cells`` (k,) (or a slice)."""
+        """Return the measurement (k,) float32 at flat cell indices ``cells`` (k,) (or a slice)."""
         if isinstance(cells, slice):
             block, child = self._layout.sample_of(cells)
         else:
@@ -193,7 +193,7 @@ class BlockPeaks:
         self._seen = None
 
     def of(self, evidence: EvidenceGrid):
-        """The block maxima (n_blocks,) float64 of ``evidence.log_odds``."""
+        """Return the block maxima (n_blocks,) float64 of ``evidence.log_odds``."""
         if self.values is None or self._seen != (id(evidence.log_odds), evidence.n_updates):
             f, b = self.layout.factors, self.layout.coarse_shape
             lo = evidence.log_odds.reshape(b[0], f[0], b[1], f[1], b[2], f[2])
@@ -203,8 +203,9 @@ class BlockPeaks:
 
     def follow(self, evidence: EvidenceGrid, before, increments=None, measurement=None):
         """
-        Follow one update of ``evidence`` from the maxima ``before`` it (``of``, changed in place):
-        forgetting, then block ``increments`` (n_blocks,) added, the refined cells of ``measurement`` taken.
+        Follow one update of ``evidence`` from the maxima ``before`` it (``of``, changed in place).
+
+        Forgetting, then block ``increments`` (n_blocks,) added, the refined cells of ``measurement`` taken.
         """
         if evidence.forgetting > 0.0:
             before *= 1.0 - evidence.forgetting
@@ -284,9 +285,10 @@ class CoarseToFineLikelihood:
 
     def select(self, coarse, evidence=None):
         """
-        Blocks to refine (bool (n_blocks,)): the highest ``refine_fraction`` of ``coarse`` (n_blocks,) and
-        those holding a cell of ``evidence`` (``EvidenceGrid``) at or above ``refine_evidence`` of its
-        positive peak log-odds.
+        Return the blocks to refine, bool (n_blocks,).
+
+        The highest ``refine_fraction`` of ``coarse`` (n_blocks,) and those holding a cell of ``evidence``
+        (``EvidenceGrid``) at or above ``refine_evidence`` of its positive peak log-odds.
         """
         st = self.settings
         wanted = np.zeros(coarse.size, dtype=bool)
@@ -429,7 +431,7 @@ def fuse_blocks(evidence: EvidenceGrid, measurement: BlockMeasurement):
 
 def likelihood_for(grid: GridSpec, sample_rate, speed_of_sound=343.0,
                    settings: LikelihoodSettings = LikelihoodSettings(), latencies=None):
-    """The coarse-to-fine likelihood of ``grid`` if ``settings`` ask for it and it has blocks, else full."""
+    """Return the coarse-to-fine likelihood of ``grid`` if ``settings`` ask for it and it can, else full."""
     if (settings.coarse_to_fine and grid.n_cells >= settings.coarse_min_cells
             and coarse_grid(grid) is not None):
         return CoarseToFineLikelihood(grid, sample_rate, speed_of_sound, settings, latencies)

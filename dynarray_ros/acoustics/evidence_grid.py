@@ -156,7 +156,7 @@ class EvidenceGrid:
 
     def sensor_model(self, f_max, f_min, background):
         """
-        The inverse sensor model ``(b, lo, hi)`` of a measurement with these statistics, or None when flat.
+        Return the inverse sensor model ``(b, lo, hi)`` of a measurement of these statistics (None: flat).
 
         ``f_max``, ``f_min``: the measurement's extremes; ``background``: the median of its values on
         ``background_cells`` (read with ``scaling='median'`` only).  ``b`` is the level mapped to 0.5,
@@ -202,7 +202,7 @@ class EvidenceGrid:
 
     def log_odds_increment(self, values, model):
         """
-        The log-odds (float32, shaped as ``values``, a scratch buffer) the sensor ``model`` adds to them.
+        Return the log-odds (float32, shaped as ``values``, a scratch buffer) the sensor ``model`` adds.
 
         Valid until the next call with values of the same shape.
         """
@@ -214,8 +214,9 @@ class EvidenceGrid:
 
     def begin_update(self, model):
         """
-        Count one measurement and forget: the first step of every update.  ``model`` None (flat): counted as
-        such; returns whether the measurement's log-odds are to be added.
+        Count one measurement and forget: the first step of every update.
+
+        ``model`` None (flat): counted as such; returns whether the measurement's log-odds are to be added.
         """
         self.n_updates += 1
         if self.forgetting > 0.0:

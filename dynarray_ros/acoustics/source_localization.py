@@ -291,7 +291,7 @@ class SourceLocalizer:
         return self._fuse(frames[idx], mic_ids, positions, sigmas, pairs, dropped, bad, notes, t0, extract)
 
     def _measure(self, frames, mic_ids, positions, sigmas, pairs):
-        """The packet's likelihood (n_cells,) float32, or its ``BlockMeasurement`` when coarse to fine."""
+        """Return the packet's likelihood (n_cells,) float32, or its ``BlockMeasurement`` (coarse to fine)."""
         if not isinstance(self.likelihood, SpatialLikelihood):
             return self.likelihood.compute(frames, mic_ids, positions, sigmas, pairs=pairs,
                                            evidence=self.evidence)
