@@ -224,8 +224,9 @@ def print_timing(default, full, refs, targets):
     best = min(float(np.median(one['wall'])), float(np.median(several['wall'])))
     full_best = min(float(np.median(t['wall'])) for t in full)
     cpu_ratio = float(np.median(one['cpu'])) / numpy_cpu
+    same = ' (the same path on this grid: the difference is the load)' if default[0]['refined'] == 0 else ''
     print(f'default vs full resolution (same run): {best:.2f} vs {full_best:.2f} ms = '
-          f'{best / full_best:.2f}x')
+          f'{best / full_best:.2f}x{same}')
     print(f'targets: <= {ms_target:g} ms: {met(best, ms_target)} ({best:.2f} ms wall); <= {ratio_target:g}x '
           f'numpy gather: by wall {met(best / numpy_ms, ratio_target)} ({best / numpy_ms:.2f}x), by CPU (one '
           f'thread) {met(cpu_ratio, ratio_target)} ({cpu_ratio:.2f}x)'
