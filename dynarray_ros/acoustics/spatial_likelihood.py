@@ -654,22 +654,28 @@ def _stack_levels(raw, step, n_levels):
     n = raw.size
     if n_levels == 1:
         return raw
-    out = np.empty((n_levels, n), dtype=raw.dtype)
-    out[0] = raw
-    maximum_filter1d(raw, 2 * step + 1, output=out[1], mode='nearest')
     if n < 2 * step:
-        for j in range(2, n_levels):
+        out = np.empty((n_levels, n), dtype=raw.dtype)
+        out[0] = raw
+        for j in range(1, n_levels):
             maximum_filter1d(raw, 2 * j * step + 1, output=out[j], mode='nearest')
         return out.ravel()
-    s2 = 2 * step
+    # the table extended by its end values on both sides (a window clamped to the table, as
+    # mode='nearest', has the maximum of the extended window), far enough for the widest level: each
+    # level is then one maximum of two shifted copies of the previous one, over the part still exact
+    pad = (n_levels - 1) * step
+    m = n + 2 * pad
+    buf = np.empty((n_levels, m), dtype=raw.dtype)
+    buf[0, pad:pad + n] = raw
+    buf[0, :pad] = raw[0]
+    buf[0, pad + n:] = raw[-1]
+    maximum_filter1d(buf[0], 2 * step + 1, output=buf[1], mode='nearest')
     for j in range(2, n_levels):
-        # widening +-(j-1)*step by +-step: the two shifted windows overlap, so two maxima suffice;
-        # at the ends the window is clamped to the table, like mode='nearest'
-        prev, cur = out[j - 1], out[j]
-        np.maximum(prev[:n - s2], prev[s2:], out=cur[step:n - step])
-        np.maximum(prev[step:s2], prev[0], out=cur[:step])
-        np.maximum(prev[n - s2:n - step], prev[n - 1], out=cur[n - step:])
-    return out.ravel()
+        # widening +-(j-1)*step by +-step: the two shifted windows overlap, so two maxima suffice
+        lo = (j - 1) * step
+        np.maximum(buf[j - 1, lo - step:m - lo - step], buf[j - 1, lo + step:m - lo + step],
+                   out=buf[j, lo:m - lo])
+    return buf[:, pad:pad + n].ravel()
 
 
 def _subtract_level_background(stacked, n_levels, n_table, max_sample=128):

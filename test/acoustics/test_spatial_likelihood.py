@@ -4,6 +4,7 @@
 
 import numpy as np
 import pytest
+from scipy.ndimage import maximum_filter1d
 
 from dynarray_ros.acoustics.spatial_likelihood import LikelihoodSettings, SpatialLikelihood
 from dynarray_ros.core.spatial_grid import GridSpec
@@ -223,3 +224,13 @@ def test_threaded_gather_is_bit_identical(threads):
         assert several.compute(frames, IDS, MICS).tobytes() == one.tobytes()
         assert several._gather.last_path == 'matrix'
     assert several._gather.n_rebuilds == 1
+
+
+@pytest.mark.parametrize('n, step, n_levels', [(2000, 9, 16), (3826, 14, 15), (30, 39, 4), (7, 1, 1)])
+def test_level_tables_are_the_max_filters_of_level_zero(n, step, n_levels):
+    raw = np.random.default_rng(n).normal(size=n).astype(np.float32)
+    sl = SpatialLikelihood(GRID, FS, C, LikelihoodSettings(level_background=False))
+    (stacked,) = sl.level_tables([raw], [(0.01, n, 1.0, step, n_levels)])
+    levels = stacked.reshape(n_levels, n)
+    for j in range(n_levels):
+        np.testing.assert_array_equal(levels[j], maximum_filter1d(raw, 2 * j * step + 1, mode='nearest'))
