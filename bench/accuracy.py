@@ -17,6 +17,9 @@ Further conditions (``--conditions``), on the same scenes:
 Conditions that render a physics the localizer does not assume (speed of sound, microphone offsets, gains,
 cardioids, an extended or a second source, 0 dB SNR): ``bench/model_mismatch.py``.
 
+Turning at the stops (``--stop-headings N``, ``--stop-turn RAD``): the robot records each stop's packets
+at ``N`` headings ``RAD`` apart (``acoustics.stop_turns``; default 1 heading, the paper's protocol).
+
 Rooms (``--room``): ``ours`` (``simulation.room_acoustics``) or ``pra``, the same rooms rendered by the
 independent image-source simulator pyroomacoustics (``bench/pra_rooms.py``; needs
 ``python -m pip install pyroomacoustics==0.10.1``).
@@ -27,6 +30,7 @@ Usage::
     python bench/accuracy.py --scenes 10 --conditions base
     python bench/accuracy.py --scenes 60 --conditions base --room pra
     python bench/accuracy.py --scenes 30 --conditions base --room pra --floor-reflection 0.5
+    python bench/accuracy.py --conditions base --stop-headings 2     # turning 90 degrees at each stop
 """
 
 import argparse
@@ -40,6 +44,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from machine_line import machine_line  # noqa: E402
 
+from dynarray_ros.acoustics.stop_turns import StopTurns, StopTurnSettings  # noqa: E402
 from dynarray_ros.evaluation import scenes  # noqa: E402
 
 CONDITIONS = ('base', 'sigma1cm', 'sigma2cm', 'ego')
@@ -82,7 +87,12 @@ def main(argv=None):
     ap.add_argument('--floor-reflection', type=_floor, default=None,
                     help="the floor's pressure reflection coefficient (default: the walls'; 0.5: a carpet); "
                          "with --room pra also a pyroomacoustics material name, e.g. carpet_cotton")
+    ap.add_argument('--stop-headings', type=int, default=1,
+                    help='headings the robot records at at each stop (default 1: no turn)')
+    ap.add_argument('--stop-turn', type=float, default=StopTurnSettings.turn,
+                    help='turn between those headings, rad (default pi/2)')
     args = ap.parse_args(argv)
+    turns = StopTurns(StopTurnSettings(headings=args.stop_headings, turn=args.stop_turn))
     print(machine_line())
     record = _recorder(args.room, args.floor_reflection)
     conditions = [c for c in args.conditions.split(',') if c]
@@ -98,7 +108,7 @@ def main(argv=None):
             if cond in ('sigma1cm', 'sigma2cm'):
                 continue
             ego = 2.0 if cond == 'ego' else None
-            scene = scenes.random_scene(seed, ego_to_ambient_db=ego)
+            scene = scenes.with_stop_turns(scenes.random_scene(seed, ego_to_ambient_db=ego), turns)
             t0 = time.perf_counter()
             rec = record(scene)
             t_render = time.perf_counter() - t0
@@ -106,7 +116,7 @@ def main(argv=None):
             if cond == 'base':
                 for c, sigma in (('sigma1cm', 0.01), ('sigma2cm', 0.02)):
                     if c in conditions:
-                        s2 = scenes.random_scene(seed, wireless_sigma=sigma)
+                        s2 = scenes.with_stop_turns(scenes.random_scene(seed, wireless_sigma=sigma), turns)
                         variants.append((c, s2))
             for c, sc in variants:
                 w = scenes.localize_scene(sc, rec, use_wireless=True)
@@ -120,8 +130,10 @@ def main(argv=None):
                          t_render, w.seconds + r.seconds), flush=True)
             render_s.append(t_render)
     print()
-    print('%d scenes (seeds %d..%d), %s rooms, floor R %s, 3D errors of the best cluster centroid:'
-          % (len(seeds), seeds[0], seeds[-1], args.room, args.floor_reflection or "as the walls"))
+    print('%d scenes (seeds %d..%d), %s rooms, floor R %s, %d heading(s) per stop %.3f rad apart, '
+          '3D errors of the best source:'
+          % (len(seeds), seeds[0], seeds[-1], args.room, args.floor_reflection or "as the walls",
+             args.stop_headings, args.stop_turn))
     for c in conditions:
         print(_summary(c, results[c][0], results[c][1]))
         print('%-9s 2D:       mean %.3f m  median %.3f m            | robot only 2D: mean %.3f m  '

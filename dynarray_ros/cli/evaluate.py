@@ -43,20 +43,25 @@ COST = {'A': 30.0, 'B': 12.0, 'F3': 1.5}
 _config = None
 _source_reference = 'microphones'
 _floor_reflection = None
+_stop_turns = None
 
 
-def _init_worker(array_file, source_reference='microphones', floor_reflection=None):
-    global _config, _source_reference, _floor_reflection
+def _init_worker(array_file, source_reference='microphones', floor_reflection=None, stop_turns=None):
+    global _config, _source_reference, _floor_reflection, _stop_turns
     from dynarray_ros.core.array_config import load_array_config
     _config = load_array_config(array_file)
     _source_reference = source_reference
     _floor_reflection = floor_reflection
+    _stop_turns = stop_turns
 
 
 def _run_task(task):
     """Run one task in a worker: ('A', seed) | ('B', seed) | ('F3', (theta_deg, baseline_m))."""
     from dynarray_ros.evaluation import error_analysis
-    from dynarray_ros.evaluation.discovery_trials import make_discovery_trial, run_discovery_trial
+    from dynarray_ros.acoustics.stop_turns import StopTurns
+    from dynarray_ros.evaluation.discovery_trials import (make_discovery_trial, run_discovery_trial,
+                                                          turning_trial)
+    from dynarray_ros.evaluation.experiments import CameraRig
     from dynarray_ros.evaluation.hand_trials import make_hand_trial, run_hand_trial
     kind, arg = task
     t0 = time.perf_counter()
@@ -65,7 +70,10 @@ def _run_task(task):
         levels = Levels(ego_dba=None, source_reference=_source_reference)
         res = run_hand_trial(trial, _config, levels=levels, floor_reflection=_floor_reflection)
     elif kind == 'B':
-        trial = make_discovery_trial(arg, _config)
+        rig = CameraRig(_config, seed=arg)
+        trial = make_discovery_trial(arg, _config, rig=rig)
+        if _stop_turns is not None:
+            trial = turning_trial(trial, StopTurns(_stop_turns), rig)
         levels = Levels(source_reference=_source_reference)
         res = run_discovery_trial(trial, _config, levels=levels, floor_reflection=_floor_reflection)
     elif kind == 'F3':
@@ -106,20 +114,21 @@ def _describe(task, res, secs):
             f'{res["closed_form_m"] * 1000:.2f} mm ({secs:.1f} s)')
 
 
-def run_tasks(tasks, array_file, workers, log=print, source_reference='microphones', floor_reflection=None):
+def run_tasks(tasks, array_file, workers, log=print, source_reference='microphones', floor_reflection=None,
+              stop_turns=None):
     """Run ``tasks`` on ``workers`` processes; log one line per finished task with elapsed time and ETA."""
     total_cost = sum(COST[k] for k, _ in tasks)
     done_cost, results = 0.0, []
     start = time.monotonic()
     if workers <= 1:
-        _init_worker(array_file, source_reference, floor_reflection)
+        _init_worker(array_file, source_reference, floor_reflection, stop_turns)
         iterator = (_run_task(t) for t in tasks)
         pool = None
     else:
         methods = multiprocessing.get_all_start_methods()
         ctx = multiprocessing.get_context('fork' if 'fork' in methods else None)
         pool = ctx.Pool(workers, initializer=_init_worker,
-                        initargs=(array_file, source_reference, floor_reflection))
+                        initargs=(array_file, source_reference, floor_reflection, stop_turns))
         iterator = pool.imap_unordered(_run_task, tasks)
     try:
         for i, (task, res, secs) in enumerate(iterator, 1):
@@ -333,7 +342,7 @@ def _figure3_outputs(f3, out, summary):
 
 
 def write_outputs(results, out, mode, seconds, workers, source_reference='microphones',
-                  floor_reflection=None):
+                  floor_reflection=None, stop_turns=None):
     """Tables (markdown + CSV), figures and summary.json from the task results."""
     out.mkdir(parents=True, exist_ok=True)
     a = [r for (k, _), r, _ in results if k == 'A']
@@ -341,12 +350,17 @@ def write_outputs(results, out, mode, seconds, workers, source_reference='microp
     f3 = sorted([r for (k, _), r, _ in results if k == 'F3'],
                 key=lambda r: (r['baseline_m'], r['theta_deg']))
     summary = {'mode': mode, 'seconds': seconds, 'workers': workers, 'source_reference': source_reference,
-               'floor_reflection': floor_reflection}
+               'floor_reflection': floor_reflection,
+               'stop_headings': 1 if stop_turns is None else stop_turns.headings,
+               'stop_turn_rad': None if stop_turns is None else stop_turns.turn}
     where = 'at the microphones' if source_reference == 'microphones' else '1 m from the source'
     floor = ('the floor reflects like the walls' if floor_reflection is None else
              f'floor pressure reflection coefficient {floor_reflection:g} (the walls\' from RT60)')
     lines = [f'# Evaluation results ({mode} run, {seconds:.0f} s wall on {workers} worker(s))', '',
              f'Source 65 dBA {where}, ambient 49 dBA, robot ego-noise 51 dBA (A-weighted); {floor}.', '']
+    if stop_turns is not None:
+        lines += [f'Experiment B: the robot records each stop at {stop_turns.headings} headings '
+                  f'{stop_turns.turn:.3f} rad apart.', '']
     if a:
         lines += _experiment_a_outputs(a, out, summary)
     if b:
@@ -401,7 +415,13 @@ def main(argv=None):
     parser.add_argument('--floor-reflection', type=float, default=None,
                         help='pressure reflection coefficient of the floor in [0, 1] (e.g. 0.5 for a '
                              'carpet); default: the same as the walls')
+    parser.add_argument('--stop-headings', type=int, default=1,
+                        help='experiment B: headings the robot records at at each stop, turning in place '
+                             '(default 1: the paper\'s protocol)')
+    parser.add_argument('--stop-turn', type=float, default=math.pi / 2,
+                        help='experiment B: turn between those headings, rad (default pi/2)')
     args = parser.parse_args(argv)
+    from dynarray_ros.acoustics.stop_turns import StopTurnSettings
     from dynarray_ros.core.array_config import default_array_file
     array_file = args.array_file or str(default_array_file())
     bad = set(args.experiments.split(',')) - {'A', 'B', 'fig3'}
@@ -411,17 +431,23 @@ def main(argv=None):
         parser.error('--workers must be >= 1')
     if args.floor_reflection is not None and not 0.0 <= args.floor_reflection <= 1.0:
         parser.error(f'--floor-reflection must be in [0, 1], got {args.floor_reflection}')
+    try:
+        stop_turns = (None if args.stop_headings == 1 else
+                      StopTurnSettings(headings=args.stop_headings, turn=args.stop_turn))
+    except ValueError as e:
+        parser.error(f'--stop-headings / --stop-turn: {e}')
     tasks = build_tasks(args)
     mode_name = 'quick' if args.quick else 'full'
     print(f'evaluate ({mode_name}): {len(tasks)} tasks on {args.workers} worker(s), array {array_file}, '
           f'output {args.output}', flush=True)
     t0 = time.monotonic()
     results = run_tasks(tasks, array_file, args.workers, log=lambda s: print(s, flush=True),
-                        source_reference=args.source_reference, floor_reflection=args.floor_reflection)
+                        source_reference=args.source_reference, floor_reflection=args.floor_reflection,
+                        stop_turns=stop_turns)
     seconds = time.monotonic() - t0
     out = Path(args.output)
     write_outputs(results, out, mode_name, seconds, args.workers, args.source_reference,
-                  args.floor_reflection)
+                  args.floor_reflection, stop_turns)
     print((out / 'results.md').read_text())
     print(f'evaluate: done in {_fmt_s(seconds)} ({seconds:.0f} s); wrote {out.resolve()}', flush=True)
     return 0

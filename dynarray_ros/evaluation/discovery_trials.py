@@ -21,7 +21,7 @@ from dynarray_ros.acoustics.source_extraction import ExtractionSettings
 from dynarray_ros.acoustics.source_localization import SourceLocalizer
 from dynarray_ros.evaluation.experiments import bearing, CameraRig, VARIANTS
 from dynarray_ros.evaluation.scenes import (DEFAULT_GRID, EvaluationScene, location_packets, random_scene,
-                                            robot_pose, scene_room, scene_signal)
+                                            robot_pose, scene_room, scene_signal, with_stop_turns)
 from dynarray_ros.evaluation.sound_levels import build_acoustics, Levels
 from dynarray_ros.vision.discovery import DiscoveryController
 
@@ -130,6 +130,20 @@ def make_discovery_trial(seed, config, rig=None, rt60_range=(0.35, 0.45), max_dr
         return DiscoveryTrial(scene=replace(scene, robot_poses=poses), markers=markers, start_yaw=start_yaw,
                               in_view=in_view, draws=draw + 1)
     raise RuntimeError(f'no experiment-B scene fitted in {max_draws} draws from seed {seed}')
+
+
+def turning_trial(trial, turns, rig):
+    """
+    Return ``trial`` with the robot turning in place at each stop as ``turns`` (``StopTurns``) plans it.
+
+    The stops become ``scenes.with_stop_turns`` locations; ``in_view`` is that of each heading (``rig``:
+    a ``CameraRig`` of the trial's array). With one heading per stop the trial itself is returned.
+    """
+    scene = with_stop_turns(trial.scene, turns)
+    if scene is trial.scene:
+        return trial
+    in_view = [rig.in_view(scene.robot_pose(k), trial.markers) for k in range(scene.n_locations)]
+    return replace(trial, scene=scene, in_view=in_view)
 
 
 def _robot_mics(config):

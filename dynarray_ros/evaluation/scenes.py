@@ -13,7 +13,7 @@ grid ``[-3, 3] x [-3, 3] x [0, 3]`` m covers the middle of the room; the acousti
 coordinates (minimum corner at 0), ``EvaluationScene.to_room`` converts.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import math
 import time
 from typing import Dict, List, Optional
@@ -22,6 +22,7 @@ import numpy as np
 
 from dynarray_ros.acoustics.source_extraction import ExtractionSettings
 from dynarray_ros.acoustics.source_localization import SourceLocalizer
+from dynarray_ros.acoustics.stop_turns import StopTurns
 from dynarray_ros.core.geometry import Transform
 from dynarray_ros.core.microphone import KnownMicrophone, robot_and_wireless
 from dynarray_ros.core.spatial_grid import GridSpec
@@ -300,6 +301,27 @@ def _place_wireless(rng, seed, half, src, poses, n_wireless, radius):
         if len(wireless) == n_wireless:
             return np.array(wireless).reshape(-1, 3)
     raise RuntimeError('could not place %d wireless microphones in scene %d' % (n_wireless, seed))
+
+
+def with_stop_turns(scene, turns: StopTurns):
+    """
+    Return ``scene`` with the robot turning in place at each stop as ``turns`` plans it.
+
+    Each stop becomes ``turns.settings.headings`` consecutive locations at the same place, at the
+    headings ``turns.headings(yaw)`` of the stop's own heading, sharing the stop's packets and
+    recording time (``turns.packets_per_heading``; the split must be even, one
+    ``packets_per_location`` serves every location). Everything else (room, source, microphones) is
+    the same scene; with one heading the scene itself is returned.
+    """
+    if turns.settings.headings == 1:
+        return scene
+    split = turns.packets_per_heading(scene.packets_per_location)
+    if len(set(split)) != 1:
+        raise ValueError(f'{scene.packets_per_location} packets per stop do not split evenly between '
+                         f'{turns.settings.headings} headings')
+    poses = [(x, y, yaw) for x, y, stop_yaw in scene.robot_poses for yaw in turns.headings(stop_yaw)]
+    return replace(scene, robot_poses=np.array(poses, float), packets_per_location=split[0],
+                   location_period_s=scene.location_period_s / turns.settings.headings)
 
 
 def scene_room(scene, floor_reflection=None):

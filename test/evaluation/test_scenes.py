@@ -5,9 +5,11 @@
 import math
 
 import numpy as np
+import pytest
 
+from dynarray_ros.acoustics.stop_turns import StopTurns, StopTurnSettings
 from dynarray_ros.core.microphone import KnownMicrophone
-from dynarray_ros.evaluation.scenes import random_scene, robot_pose
+from dynarray_ros.evaluation.scenes import random_scene, robot_pose, with_stop_turns
 
 
 def test_robot_pose_turns_by_the_yaw_and_stands_on_the_floor():
@@ -49,3 +51,26 @@ def test_known_with_wireless_adds_the_given_microphones_after_the_robot_ones():
     robot_only = scene.known_microphones(3, use_wireless=False)
     for name in scene.robot_microphones:
         np.testing.assert_array_equal(known[name].position, robot_only[name].position)
+
+
+def test_stop_turns_split_each_stop_into_headings_at_the_same_place():
+    scene = random_scene(3)
+    turned = with_stop_turns(scene, StopTurns(StopTurnSettings(headings=2)))
+    assert turned.n_locations == 2 * scene.n_locations
+    assert turned.packets_per_location * 2 == scene.packets_per_location
+    # the recording time and so the source signal are the same
+    assert turned.n_locations * turned.location_period_s == pytest.approx(
+        scene.n_locations * scene.location_period_s)
+    for k in range(scene.n_locations):
+        a, b = turned.robot_poses[2 * k], turned.robot_poses[2 * k + 1]
+        np.testing.assert_array_equal(a[:2], scene.robot_poses[k, :2])
+        np.testing.assert_array_equal(b[:2], scene.robot_poses[k, :2])
+        assert math.cos(b[2] - a[2]) == pytest.approx(0.0, abs=1e-12)
+        # the pair's axis (base y) turned square: the two axes are orthogonal
+        axis_a = np.diff(turned.robot_mic_positions(2 * k), axis=0)[0]
+        axis_b = np.diff(turned.robot_mic_positions(2 * k + 1), axis=0)[0]
+        assert float(axis_a @ axis_b) == pytest.approx(0.0, abs=1e-12)
+    np.testing.assert_array_equal(turned.source_position, scene.source_position)
+    assert with_stop_turns(scene, StopTurns()) is scene
+    with pytest.raises(ValueError, match='evenly'):
+        with_stop_turns(scene, StopTurns(StopTurnSettings(headings=3)))
