@@ -17,9 +17,8 @@ from typing import Dict
 
 import numpy as np
 
-from dynarray_ros.acoustics.source_extraction import ExtractionSettings
 from dynarray_ros.acoustics.source_localization import SourceLocalizer
-from dynarray_ros.evaluation.experiments import bearing, CameraRig, VARIANTS
+from dynarray_ros.evaluation.experiments import bearing, CameraRig, localizer_settings, VARIANTS
 from dynarray_ros.evaluation.scenes import (DEFAULT_GRID, EvaluationScene, location_packets, random_scene,
                                             robot_pose, scene_room, scene_signal, with_stop_turns)
 from dynarray_ros.evaluation.sound_levels import build_acoustics, Levels
@@ -273,6 +272,7 @@ def run_discovery_trial(trial, config, variants=VARIANTS, grid=DEFAULT_GRID, lev
     tracker's timeout is longer than the trial); ``'robot_only'``: the two robot microphones alone.
     Robot microphone positions come from the (exact) robot pose with ``scene.robot_sigma``.
     ``floor_reflection``: the floor's pressure reflection coefficient (`ShoeboxRoom`; None = the walls').
+    The localizers take the array file's ``tuning`` (``experiments.localizer_settings(config)``).
 
     Returns
     -------
@@ -285,8 +285,9 @@ def run_discovery_trial(trial, config, variants=VARIANTS, grid=DEFAULT_GRID, lev
     timings = {'render_audio': 0.0, 'camera': 0.0, 'localize': 0.0}
     out = DiscoveryTrialResult(seed=scene.seed, in_view=trial.in_view)
     configs = [v for v in variants] + (['robot_only'] if robot_only else [])
+    settings = localizer_settings(config)
     locs = {v: SourceLocalizer(grid, float(scene.sample_rate), speed_of_sound=scene.speed_of_sound,
-                               extraction=ExtractionSettings(every_packet=False)) for v in configs}
+                               **settings) for v in configs}
     rig = None
     t_offset = 0.0
     if 'camera' in variants:

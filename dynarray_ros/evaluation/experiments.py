@@ -8,6 +8,8 @@ Experiment A (``hand_trials``: two wireless microphones moved by hand), experime
 (``sound_levels``) and statistics (``trial_statistics``) have their own modules; this one holds what they
 share: the robot camera that renders the fiducials and the visual localizer that reads them.
 
+The localizers of both take the array file's ``tuning`` (``localizer_settings``), as the node does.
+
 Microphone positions come either from the camera (``variant='camera'``: images rendered by
 ``camera_renderer`` and processed by ``mic_localization.MicLocalizer``, the ``mic_localizer`` node's
 core, with odometry-exact robot poses) or are known perfectly (``variant='known'``).
@@ -15,11 +17,13 @@ core, with odometry-exact robot poses) or are known perfectly (``variant='known'
 All positions are in the world frame (the room's floor centre at the origin, z up), m.
 """
 
+from dataclasses import replace
 import math
 import time
 
 import numpy as np
 
+from dynarray_ros.acoustics.source_localization import SETTINGS_CLASSES
 from dynarray_ros.core.geometry import Transform
 
 #: where the wireless microphones' positions come from: the truth, or the camera
@@ -28,6 +32,19 @@ VARIANTS = ('known', 'camera')
 _MIN_VIEW_DEPTH = 0.2
 #: a marker's footprint is enlarged by this factor for the quiet zone around it
 QUIET_ZONE_FACTOR = 1.5
+
+
+def localizer_settings(config):
+    """
+    The ``SourceLocalizer`` settings a user's array file gives: keyword -> settings dataclass.
+
+    Each section comes from the file's ``tuning`` (``config.settings``; the defaults without one), so a
+    trial localizes as the node would with that file; extraction runs once, when a trial asks for the
+    sources (``every_packet`` off), which does not change what ``sources()`` returns.
+    """
+    out = {name: config.settings(cls) for name, cls in SETTINGS_CLASSES.items()}
+    out['extraction'] = replace(out['extraction'], every_packet=False)
+    return out
 
 
 class CameraRig:

@@ -26,12 +26,12 @@ from typing import Dict, List, Optional
 import numpy as np
 
 from dynarray_ros.acoustics.floor_reflection import FloorReflection
-from dynarray_ros.acoustics.source_extraction import extract_sources, ExtractionSettings
+from dynarray_ros.acoustics.source_extraction import extract_sources
 from dynarray_ros.acoustics.source_localization import SourceLocalizer
 from dynarray_ros.acoustics.source_refinement import refine_sources
 from dynarray_ros.core.microphone import KnownMicrophone
 from dynarray_ros.core.spatial_grid import GridSpec
-from dynarray_ros.evaluation.experiments import CameraRig, markers_overlap, VARIANTS
+from dynarray_ros.evaluation.experiments import CameraRig, localizer_settings, markers_overlap, VARIANTS
 from dynarray_ros.evaluation.scenes import DEFAULT_GRID, draw_room, robot_pose, room_origin
 from dynarray_ros.evaluation.sound_levels import build_acoustics, Levels
 from dynarray_ros.simulation.room_acoustics import ShoeboxRoom
@@ -243,10 +243,9 @@ class _PositionEvidence:
     its log-odds and floor-reflection tables are kept, so that any combination of positions is their sum.
     """
 
-    def __init__(self, grid, plane, fs, c):
-        quiet = ExtractionSettings(every_packet=False)
-        self.loc = SourceLocalizer(grid, fs, speed_of_sound=c, extraction=quiet)
-        self.plane_loc = SourceLocalizer(plane, fs, speed_of_sound=c, extraction=quiet)
+    def __init__(self, grid, plane, fs, c, settings):
+        self.loc = SourceLocalizer(grid, fs, speed_of_sound=c, **settings)
+        self.plane_loc = SourceLocalizer(plane, fs, speed_of_sound=c, **settings)
         self.log_odds, self.plane_log_odds, self.floors, self.plane_floors = [], [], [], []
         self.counters = {'packets_used': 0, 'packets_skipped': 0}
 
@@ -360,6 +359,8 @@ def run_hand_trial(trial, config, variants=VARIANTS, sizes=COMBINATION_SIZES, gr
     every packet is not recorded (the paper: "when one microphone was poorly visible to the camera, audio
     was not recorded") and is left out of both variants. ``floor_reflection``: the floor's pressure
     reflection coefficient (`ShoeboxRoom`; None = the walls', an ideal mirror of the room's absorption).
+    The localizers take the array file's ``tuning`` (``experiments.localizer_settings(config)``): a
+    user who sets, e.g., ``refinement.image_weight`` for a carpet is evaluated with it.
 
     Returns
     -------
@@ -372,7 +373,9 @@ def run_hand_trial(trial, config, variants=VARIANTS, sizes=COMBINATION_SIZES, gr
     names = list(trial.names)
     rig = CameraRig(config, seed=trial.seed) if 'camera' in variants else None
     plane = _source_plane(grid, trial)
-    evidence = {v: _PositionEvidence(grid, plane, float(config.sample_rate), float(config.speed_of_sound))
+    settings = localizer_settings(config)
+    evidence = {v: _PositionEvidence(grid, plane, float(config.sample_rate), float(config.speed_of_sound),
+                                     settings)
                 for v in variants}
     recorded, cam_err = [], []
     for k, mics in enumerate(trial.positions):
