@@ -20,7 +20,8 @@ def test_without_tuning_the_trials_use_the_defaults_extracting_once():
 
 
 def test_the_array_files_tuning_reaches_the_trials_localizers(tmp_path):
-    text = ARRAY.read_text() + '\ntuning:\n  refinement: {image_weight: 0.75}\n  extraction: {cluster_fraction: 0.8}\n'
+    text = (ARRAY.read_text()
+            + '\ntuning:\n  refinement: {image_weight: 0.75}\n  extraction: {cluster_fraction: 0.8}\n')
     path = tmp_path / 'carpet.yaml'
     path.write_text(text)
     settings = localizer_settings(load_array_config(str(path)))
