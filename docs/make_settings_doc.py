@@ -15,6 +15,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from dynarray_ros.acoustics.source_localization import SETTINGS_CLASSES  # noqa: E402
+from dynarray_ros.acoustics.stop_turns import StopTurnSettings  # noqa: E402
 from dynarray_ros.core.tunables import tunables_of  # noqa: E402
 from dynarray_ros.vision.fiducial_detection import DetectorSettings  # noqa: E402
 from dynarray_ros.vision.marker_pose import MarkerPoseSettings  # noqa: E402
@@ -25,6 +26,11 @@ OUTPUT = ROOT / 'docs' / 'settings.md'
 NODES = {
     'source_localizer': list(SETTINGS_CLASSES.values()),
     'mic_localizer': [DetectorSettings, MarkerPoseSettings, TrackerSettings],
+}
+# settings no node reads (no ROS parameters, no array-file section): what they are for -> classes
+LIBRARY = {
+    'the recording plan a robot follows (`StopTurns`; `evaluate --stop-headings`, `bench/accuracy.py '
+    '--stop-headings`)': [StopTurnSettings],
 }
 
 HEAD = """# Settings of the processing stages
@@ -98,6 +104,9 @@ def render():
     for node, classes in NODES.items():
         sections = ', '.join(f'`{c.SECTION}`' for c in classes)
         parts.append(f'## `{node}`: {sections}\n')
+        parts.extend(section_table(c) + '\n' for c in classes)
+    for purpose, classes in LIBRARY.items():
+        parts.append(f'## Not read by a node: {purpose}\n')
         parts.extend(section_table(c) + '\n' for c in classes)
     return '\n'.join(parts)
 

@@ -32,7 +32,7 @@ def _wrap(angle):
 
 @dataclass(frozen=True)
 class StopTurnSettings:
-    """How a robot turns in place at each recording stop (``tuning.stop_turns``)."""
+    """How a robot turns in place at each recording stop (``StopTurns``; set in code, read by no node)."""
 
     SECTION: ClassVar[str] = 'stop_turns'
     headings: int = tunable(1, 'headings recorded at each stop, the first the arrival heading (1: no turn)',
