@@ -36,7 +36,7 @@ QUIET_ZONE_FACTOR = 1.5
 
 def localizer_settings(config):
     """
-    The ``SourceLocalizer`` settings a user's array file gives: keyword -> settings dataclass.
+    Return the ``SourceLocalizer`` settings a user's array file gives: keyword -> settings dataclass.
 
     Each section comes from the file's ``tuning`` (``config.settings``; the defaults without one), so a
     trial localizes as the node would with that file; extraction runs once, when a trial asks for the
