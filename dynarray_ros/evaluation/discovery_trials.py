@@ -17,11 +17,10 @@ from typing import Dict
 
 import numpy as np
 
-from dynarray_ros.acoustics.source_extraction import ExtractionSettings
 from dynarray_ros.acoustics.source_localization import SourceLocalizer
-from dynarray_ros.evaluation.experiments import bearing, CameraRig, VARIANTS
+from dynarray_ros.evaluation.experiments import bearing, CameraRig, localizer_settings, VARIANTS
 from dynarray_ros.evaluation.scenes import (DEFAULT_GRID, EvaluationScene, location_packets, random_scene,
-                                            robot_pose, scene_room, scene_signal)
+                                            robot_pose, scene_room, scene_signal, with_stop_turns)
 from dynarray_ros.evaluation.sound_levels import build_acoustics, Levels
 from dynarray_ros.vision.discovery import DiscoveryController
 
@@ -130,6 +129,20 @@ def make_discovery_trial(seed, config, rig=None, rt60_range=(0.35, 0.45), max_dr
         return DiscoveryTrial(scene=replace(scene, robot_poses=poses), markers=markers, start_yaw=start_yaw,
                               in_view=in_view, draws=draw + 1)
     raise RuntimeError(f'no experiment-B scene fitted in {max_draws} draws from seed {seed}')
+
+
+def turning_trial(trial, turns, rig):
+    """
+    Return ``trial`` with the robot turning in place at each stop as ``turns`` (``StopTurns``) plans it.
+
+    The stops become ``scenes.with_stop_turns`` locations; ``in_view`` is that of each heading (``rig``:
+    a ``CameraRig`` of the trial's array). With one heading per stop the trial itself is returned.
+    """
+    scene = with_stop_turns(trial.scene, turns)
+    if scene is trial.scene:
+        return trial
+    in_view = [rig.in_view(scene.robot_pose(k), trial.markers) for k in range(scene.n_locations)]
+    return replace(trial, scene=scene, in_view=in_view)
 
 
 def _robot_mics(config):
@@ -259,6 +272,7 @@ def run_discovery_trial(trial, config, variants=VARIANTS, grid=DEFAULT_GRID, lev
     tracker's timeout is longer than the trial); ``'robot_only'``: the two robot microphones alone.
     Robot microphone positions come from the (exact) robot pose with ``scene.robot_sigma``.
     ``floor_reflection``: the floor's pressure reflection coefficient (`ShoeboxRoom`; None = the walls').
+    The localizers take the array file's ``tuning`` (``experiments.localizer_settings(config)``).
 
     Returns
     -------
@@ -271,8 +285,9 @@ def run_discovery_trial(trial, config, variants=VARIANTS, grid=DEFAULT_GRID, lev
     timings = {'render_audio': 0.0, 'camera': 0.0, 'localize': 0.0}
     out = DiscoveryTrialResult(seed=scene.seed, in_view=trial.in_view)
     configs = [v for v in variants] + (['robot_only'] if robot_only else [])
+    settings = localizer_settings(config)
     locs = {v: SourceLocalizer(grid, float(scene.sample_rate), speed_of_sound=scene.speed_of_sound,
-                               extraction=ExtractionSettings(every_packet=False)) for v in configs}
+                               **settings) for v in configs}
     rig = None
     t_offset = 0.0
     if 'camera' in variants:
