@@ -16,6 +16,7 @@ the node sends zero commands, logs what was found and publishes it as a JSON std
 state, the found and missing microphones and the rotation so far.
 """
 
+from dynarray_ros.core import blas_threads  # noqa: F401,I100 - before numpy and cv2: one thread each
 import json
 import math
 import sys

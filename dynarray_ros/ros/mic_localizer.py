@@ -9,16 +9,16 @@ runs the core `MicLocalizer` (detection, marker pose with covariance, microphone
 at the image stamp, tracking); publishes ``microphones`` (`ros.codecs.microphones`: per microphone seen in an
 image one sphere stamped with the image stamp, a DELETE once it has not been seen for
 ``tracker.mic_timeout_s``) and, before it, ``microphone_table`` (`ros.codecs.microphone_table`: every
-microphone the tracker holds, full covariance and age, `vision.located_microphones`). After every image
-it has finished (used or skipped) it publishes ``microphones_progress`` (`ros.codecs.progress`) so a fusion
-node can wait for the microphones of a packet's time before using it.
+microphone the tracker holds, full covariance and age, `vision.located_microphones`), and after every
+image it finished (used or skipped) ``microphones_progress`` (`ros.codecs.progress`), which a fusion node
+waits for before it uses a packet.
 
-A message that arrives twice (same stamp and frame) is taken once, counted, and images that come before the
-first camera_info are held (`vision.image_intake`). Images wait in a `vision.image_work_queue.ImageWorkQueue`
-for the odometry that covers their stamp; the worker thread processes them so the subscriptions never block,
-and publishes what `vision.localization_report` picks from each result.
+A message that arrives twice (same stamp and frame) is taken once, counted; images before the first
+camera_info are held (`vision.image_intake`). Images wait for their odometry in a `vision.image_work_queue`;
+the worker thread processes them and publishes what `vision.localization_report` picks from each result.
 """
 
+from dynarray_ros.core import blas_threads  # noqa: F401,I100 - before numpy and cv2: one thread each
 import sys
 import time
 
