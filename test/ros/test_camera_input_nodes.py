@@ -9,8 +9,12 @@ robot at its first tour stop, both wireless microphones in view) and waits for b
 ``image_qos`` reliable and sensor_data; a best-effort publisher does not connect to a reliable
 subscription), an ``image_rect`` with a camera_info that has only P (``rectified``; its non-zero D is
 warned and counted), a ``yuv422`` image, and a jpeg CompressedImage on ``image_raw/compressed``
-(``compressed``). A republished copy of an image is dropped before decoding and counted.
+(``compressed``). A republished copy of an image is dropped before decoding and counted. The node
+processes images without helper threads of BLAS or OpenCV unless the environment asks for them
+(`core.blas_threads`).
 """
+
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -72,8 +76,9 @@ class Camera:
     """One mic_localizer process and a test node publishing the pose, a camera_info and images to it."""
 
     def __init__(self, ros_process, ros_node, world, params, image_topic='image_raw', image_class=Image,
-                 qos=RELIABLE, name='camera', args=()):
-        self.proc = ros_process(ML, dict(params, warning_period=0.0, diagnostics_period=0.2), args=args)
+                 qos=RELIABLE, name='camera', args=(), env=None):
+        self.proc = ros_process(ML, dict(params, warning_period=0.0, diagnostics_period=0.2), args=args,
+                                env=env)
         self.world = world
         self.node, self.spin_until = ros_node(f'camera_input_{name}')
         self.arrays, self.diag = [], {}
@@ -175,3 +180,23 @@ def test_jpeg_compressed_image_locates_the_markers(ros_process, ros_node, world)
     cam.show(_jpeg)
     cam.assert_located()
     assert cam.count('bad images') == 0
+
+
+def own_threads(pid):
+    """The threads of process ``pid`` that carry its name (a thread pool's do; DDS names its own)."""
+    tasks = Path(f'/proc/{pid}/task')
+    main = (tasks / str(pid) / 'comm').read_text().strip()
+    return sum(1 for t in tasks.iterdir() if (t / 'comm').read_text().strip() == main)
+
+
+def test_images_are_processed_without_blas_or_opencv_helper_threads(ros_process, ros_node, world):
+    """Helper threads appear only when the environment asks for two BLAS and two OpenCV threads."""
+    counts = {}
+    for name, env in (('default', {}), ('two', {'OPENBLAS_NUM_THREADS': '2', 'OPENCV_FOR_THREADS_NUM': '2'})):
+        cam = Camera(ros_process, ros_node, world, {}, name=f'threads_{name}', env=env)
+        assert cam.connected(), cam.proc.log()
+        cam.show(_mono)
+        cam.assert_located()
+        counts[name] = own_threads(cam.proc.pid)
+        cam.proc.stop()
+    assert counts['two'] > counts['default'], counts  # by default: fewer than the libraries' own two
