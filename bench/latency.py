@@ -22,7 +22,8 @@ is this plus the packet's duration. Printed: p50, p90, p99, max, the machine lin
 p99 <= 100 ms and the median <= 40 ms.
 
 Usage: ``python bench/latency.py [--seconds 60] [--fps 30] [--rate 1] [--warmup 5]
-[-p extraction.period:=0.0]`` (``-p`` goes to source_localizer).
+[-p extraction.period:=0.0] [-m max_image_lag:=0.15] [--env OPENCV_FOR_THREADS_NUM=2]`` (``-p`` goes to
+source_localizer, ``-m`` to mic_localizer, ``--env`` into both nodes' environment).
 """
 
 import argparse
@@ -48,13 +49,14 @@ IMAGES = 8
 PACKETS = 40
 
 
-def start(install, name, params):
-    """Start installed node ``name`` with ``params`` (['k:=v', ...]); the process."""
+def start(install, name, params, env=()):
+    """Start installed node ``name`` with ``params`` (['k:=v', ...]) and ``env`` (['NAME=value'])."""
     exe = Path(install) / 'dynarray_ros' / 'lib' / 'dynarray_ros' / name
     argv = [str(exe), '--ros-args', '-p', 'diagnostics_period:=0.5']
     for p in params:
         argv += ['-p', p]
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1',
+               **dict(e.split('=', 1) for e in env))
     return subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
@@ -63,7 +65,9 @@ def report(args, feed, lat, unmatched, diag, cpu):
     q = {p: 1e3 * float(np.percentile(lat, p)) for p in (50, 90, 99)} if lat.size else {}
     period = feed.case.period
     print(f'played {args.seconds:g} s at {args.rate:g}x real time, camera {args.fps:g} fps, '
-          f'{feed.n_audio} packets; source_localizer parameters: {" ".join(args.param) or "defaults"}')
+          f'{feed.n_audio} packets; source_localizer parameters: {" ".join(args.param) or "defaults"}, '
+          f'mic_localizer parameters: {" ".join(args.mic_param) or "defaults"}; environment: '
+          f'{" ".join(args.env) or "as given"}')
     if lat.size:
         print(f'  packet published (its last sample) -> first source including it, {lat.size} packets: '
               f'p50 {q[50]:.1f} ms, p90 {q[90]:.1f} ms, p99 {q[99]:.1f} ms, max {1e3 * lat.max():.1f} ms'
@@ -74,6 +78,11 @@ def report(args, feed, lat, unmatched, diag, cpu):
           for k in ('queue wait', 'processing', 'extraction', 'packet to source (wall)')}
     print('  fusion node medians: ' + ', '.join(f'{k} {v:.1f} ms' for k, v in ms.items())
           + f'; extractions {int(diag.num("extractions"))}, packets used {int(diag.num("packets used"))}')
+    mic = diag.others['mic_localizer']
+    print('  mic_localizer: ' + ', '.join(f'{k} {1e3 * float(mic.get(f"{k} latency {q} (s)", "nan")):.1f} ms'
+                                          for k in ('processing', 'image to microphones (wall)')
+                                          for q in ('median', 'p99'))
+          + f'; images {mic.get("images", 0)}, skipped as stale {mic.get("images skipped (stale)", 0)}')
     print('  CPU s per played s: ' + ', '.join(f'{k} {v / args.seconds:.2f}' for k, v in cpu.items()))
     if args.diagnostics:
         for name, values in (('source_localizer', diag.values),
@@ -96,12 +105,15 @@ def main(argv=None):
     ap.add_argument('--install', type=Path, default=REPO / 'install')
     ap.add_argument('--diagnostics', action='store_true', help="print the fusion node's last diagnostics")
     ap.add_argument('-p', dest='param', action='append', default=[], help='source_localizer name:=value')
+    ap.add_argument('--env', action='append', default=[],
+                    help="NAME=value in both nodes' environment (e.g. OPENCV_FOR_THREADS_NUM=2)")
+    ap.add_argument('-m', dest='mic_param', action='append', default=[], help='mic_localizer name:=value')
     args = ap.parse_args(argv)
     import rclpy
     print(machine_line())
     case = render_case(PACKETS, IMAGES)
-    procs = {'mic_localizer': start(args.install, 'mic_localizer', []),
-             'source_localizer': start(args.install, 'source_localizer', args.param)}
+    procs = {'mic_localizer': start(args.install, 'mic_localizer', args.mic_param, args.env),
+             'source_localizer': start(args.install, 'source_localizer', args.param, args.env)}
     rclpy.init()
     node = rclpy.create_node('bench_latency')
     try:
