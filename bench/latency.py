@@ -79,9 +79,9 @@ def report(args, feed, lat, unmatched, diag, cpu):
     print('  fusion node medians: ' + ', '.join(f'{k} {v:.1f} ms' for k, v in ms.items())
           + f'; extractions {int(diag.num("extractions"))}, packets used {int(diag.num("packets used"))}')
     mic = diag.others['mic_localizer']
-    print('  mic_localizer: ' + ', '.join(f'{k} {1e3 * float(mic.get(f"{k} latency {q} (s)", "nan")):.1f} ms'
-                                          for k in ('processing', 'image to microphones (wall)')
-                                          for q in ('median', 'p99'))
+    times = {f'{k} {q}': 1e3 * float(mic.get(f'{k} latency {q} (s)', 'nan'))
+             for k in ('processing', 'image to microphones (wall)') for q in ('median', 'p99')}
+    print('  mic_localizer: ' + ', '.join(f'{k} {v:.1f} ms' for k, v in times.items())
           + f'; images {mic.get("images", 0)}, skipped as stale {mic.get("images skipped (stale)", 0)}')
     print('  CPU s per played s: ' + ', '.join(f'{k} {v / args.seconds:.2f}' for k, v in cpu.items()))
     if args.diagnostics:
