@@ -26,7 +26,7 @@ PUBLISH_PERIOD_S = 1e-3
 
 
 def qos():
-    """The reliable profile of both ends."""
+    """Return the reliable QoS profile of both ends."""
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     return QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
