@@ -9,9 +9,9 @@ cores the other nodes need: measured on a 2-core machine, a (32 x 64) @ (64 x 18
 with the default threads and 0.17 ms with one. OpenCV's thread pool (``parallel_for``, a thread per core)
 does the same in the marker detection: on a loaded 2-core machine each parallel call waits for a helper
 thread another process holds the core of. Measured through the installed mic_localizer and
-source_localizer with a 30 fps camera at a load of 11 (bench/latency.py): the mic_localizer took 0.52 CPU
-s per s with the default threads and 0.31 with one each, and the packet latency p99 fell from 185 to
-26 ms. Setting ``OPENBLAS_NUM_THREADS``, ``OMP_NUM_THREADS``, ``MKL_NUM_THREADS`` or
+source_localizer with a 30 fps camera at a load of 15-18 (bench/latency.py, one run after the other): the
+mic_localizer took 0.51 CPU s per s with two threads each and 0.38 with one, and the packet latency p99
+was 1046 and 240 ms. Setting ``OPENBLAS_NUM_THREADS``, ``OMP_NUM_THREADS``, ``MKL_NUM_THREADS`` or
 ``OPENCV_FOR_THREADS_NUM`` in the environment before starting a node overrides this default.
 """
 
