@@ -30,9 +30,14 @@ steps:
 A cell of a block that is not refined takes the block's value.  The measurement (``BlockMeasurement``)
 is then a full-resolution likelihood: refined cells exact, the others their block's upper bound.  Its
 evidence update (``fuse_blocks``) applies the sensor model of that measurement (its extremes and the
-median on the evidence grid's own background cells) to the blocks and to the refined cells, and adds
-each block's log-odds to its cells in one pass over the grid.  With every block refined the log-odds are
-those of the full-resolution path, bit for bit (``test_coarse_to_fine``).
+median on the evidence grid's own background cells) to the blocks and to the refined cells.  The
+blocks' log-odds are summed per block (``DeferredBlocks``, registered with ``EvidenceGrid.defer``) and
+added to their cells in one pass over the grid only when the evidence is read (extraction, persistence,
+a team increment): a packet itself touches the blocks and the refined cells, not the 864 000 float64
+cells (that pass was most of the update: the grid does not stay in cache between packets).  The result
+is that of adding every packet at once up to float64 rounding (the sums are grouped otherwise); with
+every block refined the log-odds are those of the full-resolution path, bit for bit
+(``test_coarse_to_fine``).
 
 What changes elsewhere: cells far below the peak get their block's (higher) log-odds, so the evidence
 outside the refined region is an upper bound; the refined region follows the likelihood and the
@@ -104,9 +109,9 @@ class BlockMeasurement:
 
     """
 
-    def __init__(self, coarse, blocks, cells, values, layout, peaks=None):
+    def __init__(self, coarse, blocks, cells, values, layout, peaks=None, deferred=None):
         self.coarse, self.blocks, self.cells, self.values = coarse, blocks, cells, values
-        self._layout, self._peaks = layout, peaks
+        self._layout, self._peaks, self._deferred = layout, peaks, deferred
         extremes = [-np.inf, np.inf]
         if blocks.size < coarse.size:
             free = coarse.copy()
@@ -183,6 +188,50 @@ class _BlockLayout:
         fine.reshape(bx, fx, by, fy, bz * fz)[...] += rows[:, None, :, None, :]
 
 
+class DeferredBlocks:
+    """
+    Log-odds added per block and not yet to its cells: ``EvidenceGrid.defer``'s addition of ``fuse_blocks``.
+
+    A packet's blocks' log-odds are summed here (n_blocks,) float64 and added to the cells of the grid
+    (``_BlockLayout.add_blocks``, a pass over every cell) only when the grid is read: a packet then costs
+    a pass over the blocks.  A cell's evidence is its stored value plus its block's deferred sum (the same
+    sum, grouped otherwise: equal to adding each packet at once up to float64 rounding).
+    """
+
+    def __init__(self, layout):
+        self.layout = layout
+        self.values = np.zeros(int(np.prod(layout.coarse_shape)))
+        self.pending = False
+        self._owner = None
+
+    def add(self, evidence: EvidenceGrid, increments):
+        """Add ``increments`` (n_blocks,) to the deferred sums of ``evidence`` (one grid's at a time)."""
+        if self._owner is not evidence:
+            if self._owner is not None:
+                self._owner.release(self)     # the sums so far are the other grid's
+            self._owner = evidence
+        evidence.defer(self)
+        self.values += increments
+        self.pending = True
+
+    def apply(self, log_odds):
+        """Add the deferred sums to the cells of ``log_odds`` (n_cells,) in place; nothing stays deferred."""
+        if self.pending:
+            self.layout.add_blocks(log_odds, self.values)
+            self.discard()
+
+    def discard(self):
+        """Drop the deferred sums."""
+        if self.pending:
+            self.values[:] = 0.0
+            self.pending = False
+
+    def scale(self, factor):
+        """Forget: scale the deferred sums by ``factor``."""
+        if self.pending:
+            self.values *= factor
+
+
 class BlockPeaks:
     """
     The largest log-odds of each block's cells, followed through ``fuse_blocks`` without a pass over the grid.
@@ -200,18 +249,19 @@ class BlockPeaks:
 
     def of(self, evidence: EvidenceGrid):
         """Return the block maxima (n_blocks,) float64 of ``evidence.log_odds``."""
-        if self.values is None or self._seen != (id(evidence.log_odds), evidence.n_updates):
+        if self.values is None or self._seen != (id(evidence.stored_log_odds), evidence.n_updates):
             f, b = self.layout.factors, self.layout.coarse_shape
             lo = evidence.log_odds.reshape(b[0], f[0], b[1], f[1], b[2], f[2])
             self.values = lo.max(axis=(1, 3, 5)).ravel()
-            self._seen = (id(evidence.log_odds), evidence.n_updates)
+            self._seen = (id(evidence.stored_log_odds), evidence.n_updates)
         return self.values
 
-    def follow(self, evidence: EvidenceGrid, before, increments=None, measurement=None):
+    def follow(self, evidence: EvidenceGrid, before, increments=None, measurement=None, deferred=None):
         """
         Follow one update of ``evidence`` from the maxima ``before`` it (``of``, changed in place).
 
-        Forgetting, then block ``increments`` (n_blocks,) added, the refined cells of ``measurement`` taken.
+        Forgetting, then block ``increments`` (n_blocks,) added, the refined cells of ``measurement`` taken
+        (their stored log-odds plus their block's sum in ``deferred``, a ``DeferredBlocks``, if given).
         """
         if evidence.forgetting > 0.0:
             before *= 1.0 - evidence.forgetting
@@ -219,8 +269,11 @@ class BlockPeaks:
             before += increments
             m = measurement.blocks.size
             if m:
-                before[measurement.blocks] = evidence.log_odds[measurement.cells].reshape(m, -1).max(axis=1)
-        self._seen = (id(evidence.log_odds), evidence.n_updates)
+                cells = evidence.stored_log_odds[measurement.cells].reshape(m, -1).max(axis=1)
+                if deferred is not None and deferred.pending:
+                    cells += deferred.values[measurement.blocks]
+                before[measurement.blocks] = cells
+        self._seen = (id(evidence.stored_log_odds), evidence.n_updates)
 
 
 class CoarseToFineLikelihood:
@@ -249,6 +302,7 @@ class CoarseToFineLikelihood:
         self.fine = SpatialLikelihood(grid, sample_rate, speed_of_sound, settings, latencies=latencies)
         self.layout = _BlockLayout(grid, self.coarse_grid, factors)
         self.peaks = BlockPeaks(self.layout)
+        self.deferred = DeferredBlocks(self.layout)
         self.last_timing = {}
         self._buffer = np.empty(self.coarse_grid.n_cells, dtype=np.float32)
         self._last = self.coarse
@@ -407,7 +461,8 @@ class CoarseToFineLikelihood:
         timing['gcc_s'] += t2 - t1
         timing['gather_s'] += t3 - t2
         self.last_timing = timing
-        return BlockMeasurement(coarse, self._blocks, self._cells, values, self.layout, self.peaks)
+        return BlockMeasurement(coarse, self._blocks, self._cells, values, self.layout, self.peaks,
+                                self.deferred)
 
 
 def fuse_blocks(evidence: EvidenceGrid, measurement: BlockMeasurement):
@@ -415,8 +470,9 @@ def fuse_blocks(evidence: EvidenceGrid, measurement: BlockMeasurement):
     Fuse a ``BlockMeasurement`` into ``evidence`` as ``EvidenceGrid.update`` fuses a likelihood.
 
     The sensor model is the measurement's (its extremes, its median on ``evidence.background_cells``); the
-    blocks' log-odds are added to their cells, the refined cells' to those cells.  Returns True when the
-    measurement was informative.
+    blocks' log-odds are added to the measurement's ``DeferredBlocks`` (to their cells when the evidence
+    is read; at once without one), the refined cells' to those cells.  Returns True when the measurement
+    was informative.
     """
     background = measurement.median(evidence.background_cells) if evidence.scaling == 'median' else math.nan
     model = evidence.sensor_model(measurement.max, measurement.min, background)
@@ -428,10 +484,14 @@ def fuse_blocks(evidence: EvidenceGrid, measurement: BlockMeasurement):
         return False
     blocks = evidence.log_odds_increment(measurement.coarse, model)
     blocks[measurement.blocks] = 0.0         # the refined cells get their own
-    measurement._layout.add_blocks(evidence.log_odds, blocks)
-    evidence.log_odds[measurement.cells] += evidence.log_odds_increment(measurement.values, model)
+    deferred = measurement._deferred
+    if deferred is None:
+        measurement._layout.add_blocks(evidence.log_odds, blocks)
+    else:
+        deferred.add(evidence, blocks)
+    evidence.stored_log_odds[measurement.cells] += evidence.log_odds_increment(measurement.values, model)
     if peaks is not None:
-        peaks.follow(evidence, before, blocks, measurement)
+        peaks.follow(evidence, before, blocks, measurement, deferred)
     return True
 
 

@@ -90,7 +90,8 @@ class EvidenceGrid:
     Attributes
     ----------
     log_odds : ndarray (n_cells,) float64
-        Accumulated evidence (0 = prior 0.5).
+        Accumulated evidence (0 = prior 0.5); reading it applies any deferred addition first (``defer``),
+        so it is always the whole evidence.
     n_updates : int
         Measurements applied (flat ones included).
     n_flat : int
@@ -115,7 +116,8 @@ class EvidenceGrid:
         if scaling not in SCALINGS:
             raise ValueError(f"scaling must be 'median' or 'minmax', got {scaling!r}")
         self.scaling = scaling
-        self.log_odds = np.zeros(grid.n_cells)
+        self._log_odds = np.zeros(grid.n_cells)
+        self._deferred = None
         self.n_updates = 0
         self.n_flat = 0
         stride = max(1, grid.n_cells // _BACKGROUND_SAMPLE)
@@ -128,9 +130,48 @@ class EvidenceGrid:
         return cls(grid, p_min=settings.p_min, p_max=settings.p_max, forgetting=settings.forgetting,
                    flat_tolerance=settings.flat_tolerance, scaling=settings.scaling)
 
+    @property
+    def log_odds(self):
+        """The log-odds (n_cells,) float64, with the deferred addition applied (see ``defer``)."""
+        if self._deferred is not None:
+            self._deferred.apply(self._log_odds)
+        return self._log_odds
+
+    @log_odds.setter
+    def log_odds(self, values):
+        self._log_odds = values
+        if self._deferred is not None:
+            self._deferred.discard()
+
+    @property
+    def stored_log_odds(self):
+        """The log-odds array without the deferred addition (for the owner of that addition)."""
+        return self._log_odds
+
+    def defer(self, addition):
+        """
+        Register ``addition``, an addition to the log-odds kept aside until they are read.
+
+        ``addition`` has ``apply(log_odds)`` (add itself to the array in place and become zero),
+        ``discard()`` (become zero) and ``scale(factor)`` (forgetting); a previous one is applied first.
+        A per-packet addition that is cheaper to hold in a smaller form (one value per block of cells)
+        then costs a pass over the grid only when the grid is read, not on every packet.
+        """
+        if self._deferred is not None and self._deferred is not addition:
+            self._deferred.apply(self._log_odds)
+        self._deferred = addition
+
+    def release(self, addition):
+        """Apply ``addition`` if it is the registered one (``defer``) and unregister it."""
+        if self._deferred is addition:
+            addition.apply(self._log_odds)
+            self._deferred = None
+
     def reset(self):
         """Forget all evidence (every cell back to the 0.5 prior)."""
-        self.log_odds[:] = 0.0
+        if self._deferred is not None:
+            self._deferred.discard()
+        self._log_odds[:] = 0.0
         self.n_updates = 0
         self.n_flat = 0
 
@@ -220,7 +261,9 @@ class EvidenceGrid:
         """
         self.n_updates += 1
         if self.forgetting > 0.0:
-            self.log_odds *= 1.0 - self.forgetting
+            self._log_odds *= 1.0 - self.forgetting
+            if self._deferred is not None:
+                self._deferred.scale(1.0 - self.forgetting)
         if model is None:
             self.n_flat += 1
             return False

@@ -161,3 +161,32 @@ def test_packets_of_few_pairs_are_computed_at_full_resolution():
         assert a.stats['n_pairs'] == b.stats['n_pairs'] == 1 and b.stats['refined_cells'] is None
     np.testing.assert_array_equal(full.evidence.log_odds, blocks.evidence.log_odds)
     assert blocks.likelihood.last_pair_ids == [('mic0', 'mic1')]
+
+
+def test_deferred_block_log_odds_equal_adding_each_packet_at_once():
+    """Blocks' log-odds held per block until read: the eager sums up to float64 rounding, peaks too."""
+    rng = np.random.default_rng(9)
+    settings = LikelihoodSettings(refine_fraction=0.1, coarse_min_cells=0)
+    sl, eager_sl = (CoarseToFineLikelihood(GRID, FS, C, settings) for _ in range(2))
+    lazy, eager = EvidenceGrid(GRID, forgetting=0.05), EvidenceGrid(GRID, forgetting=0.05)
+    other, reference = EvidenceGrid(GRID), EvidenceGrid(GRID)
+    for k in range(6):
+        frames = free_field(SOURCE + 0.2 * rng.normal(size=3), MICS, rng)
+        m = sl.compute(frames, IDS, MICS, evidence=lazy)
+        e = eager_sl.compute(frames, IDS, MICS, evidence=eager)
+        e._deferred = None                        # the eager path: every block added to its cells at once
+        assert fuse_blocks(lazy, m) and fuse_blocks(eager, e)
+        assert sl.deferred.pending
+        if k == 3:                                # the same likelihood fuses into another grid once
+            o = sl.compute(frames, IDS, MICS, evidence=other)
+            alone = BlockMeasurement(o.coarse.copy(), o.blocks.copy(), o.cells.copy(), o.values.copy(),
+                                     sl.layout)
+            assert fuse_blocks(other, o) and fuse_blocks(reference, alone)
+    assert not np.array_equal(lazy.stored_log_odds, eager.stored_log_odds)   # something was deferred
+    scale = np.abs(eager.log_odds).max()
+    np.testing.assert_allclose(lazy.log_odds, eager.log_odds, rtol=0, atol=1e-12 * scale)
+    truth = lazy.log_odds.reshape(10, 2, 10, 2, 7, 2).max(axis=(1, 3, 5)).ravel()
+    np.testing.assert_allclose(sl.peaks.values, truth, rtol=0, atol=1e-12 * scale)
+    assert not sl.deferred.pending
+    # the other grid holds only its own packet's log-odds
+    np.testing.assert_array_equal(other.log_odds, reference.log_odds)

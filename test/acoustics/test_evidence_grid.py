@@ -125,3 +125,44 @@ def test_minmax_scaling_is_the_papers_linear_map():
     np.testing.assert_allclose(p, expected, atol=1e-6)
     with pytest.raises(ValueError, match='scaling'):
         EvidenceGrid(GRID, scaling='rank')
+
+
+class _Offset:
+    """A deferred addition of one value to every cell (what ``EvidenceGrid.defer`` is given)."""
+
+    def __init__(self, value):
+        self.value, self.applied = value, 0
+
+    def apply(self, log_odds):
+        if self.value:
+            log_odds += self.value
+            self.applied += 1
+        self.value = 0.0
+
+    def discard(self):
+        self.value = 0.0
+
+    def scale(self, factor):
+        self.value *= factor
+
+
+def test_deferred_addition_is_applied_when_read_scaled_by_forgetting_and_dropped_by_reset():
+    grid = GridSpec([0.0, 0.0, 0.0], [1.0, 1.0, 0.0], 0.5)
+    ev = EvidenceGrid(grid, forgetting=0.5)
+    add = _Offset(2.0)
+    ev.defer(add)
+    assert not ev.stored_log_odds.any()           # nothing added yet
+    assert ev.begin_update((0.0, 1.0, 1.0))       # forgetting halves the deferred value too
+    np.testing.assert_array_equal(ev.log_odds, 1.0)
+    assert add.applied == 1 and add.value == 0.0
+    add.value = 3.0
+    ev.reset()
+    assert not ev.log_odds.any() and add.applied == 1
+    other = _Offset(1.0)
+    add.value = 4.0
+    ev.defer(other)                               # the previous addition is applied first
+    np.testing.assert_array_equal(ev.stored_log_odds, 4.0)
+    ev.release(other)
+    np.testing.assert_array_equal(ev.log_odds, 5.0)
+    ev.release(other)                             # no longer registered: nothing twice
+    np.testing.assert_array_equal(ev.log_odds, 5.0)
