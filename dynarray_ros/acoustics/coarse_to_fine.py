@@ -112,6 +112,7 @@ class BlockMeasurement:
     def __init__(self, coarse, blocks, cells, values, layout, peaks=None, deferred=None):
         self.coarse, self.blocks, self.cells, self.values = coarse, blocks, cells, values
         self._layout, self._peaks, self._deferred = layout, peaks, deferred
+        self._medians = {}
         extremes = [-np.inf, np.inf]
         if blocks.size < coarse.size:
             free = coarse.copy()
@@ -141,8 +142,13 @@ class BlockMeasurement:
         return out
 
     def median(self, cells):
-        """Median of the measurement on ``cells``."""
-        return float(np.median(self.at(cells)))
+        """Median of the measurement on ``cells``; a slice's is kept (the update and the stats ask for it)."""
+        if not isinstance(cells, slice):
+            return float(np.median(self.at(cells)))
+        key = (cells.start, cells.stop, cells.step)
+        if key not in self._medians:
+            self._medians[key] = float(np.median(self.at(cells)))
+        return self._medians[key]
 
 
 class _BlockLayout:

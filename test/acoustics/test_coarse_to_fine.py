@@ -93,6 +93,8 @@ def test_refined_cells_are_exact_and_the_others_take_their_blocks_value():
     block, _ = sl.layout.block_of(others)
     np.testing.assert_array_equal(everywhere[others], m.coarse[block])
     assert m.max == everywhere.max() and m.min == everywhere.min()
+    for cells in (slice(3, None, 7), slice(3, None, 7), slice(0, None, 2)):    # the second one kept
+        assert m.median(cells) == float(np.median(everywhere[cells]))
     # the source's cell is refined and holds the measurement's peak
     assert GRID.index_of(SOURCE) in m.cells
     assert np.linalg.norm(GRID.centers_of([np.argmax(everywhere)])[0] - SOURCE) < 1.5 * GRID.resolution
