@@ -72,7 +72,9 @@ class _Group:
         self.flat = np.concatenate([np.asarray(t, dtype=np.float64) for t in tables])
 
     def add(self, tables):
-        self.flat += np.concatenate([np.asarray(t, dtype=np.float64) for t in tables])
+        # one concatenation of the tables as they are (float32 to float64 is exact in the add): a float64
+        # copy of each of the 28 small tables first cost 8 times as much
+        self.flat += np.concatenate(tables)
 
     def _delays(self, pts, speed_of_sound):
         dist = np.sqrt(((pts[:, None, :] - self.mics[None, :, :]) ** 2).sum(axis=2))      # (n, m)
