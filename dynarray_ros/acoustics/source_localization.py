@@ -15,6 +15,7 @@ from typing import Mapping, Optional
 
 import numpy as np
 
+from dynarray_ros.acoustics.air import AirSettings
 from dynarray_ros.acoustics.evidence_grid import EvidenceGrid, EvidenceSettings
 from dynarray_ros.acoustics.floor_reflection import EnergyCache
 from dynarray_ros.acoustics.source_extraction import extract_sources, ExtractionSettings, SourceCluster
@@ -28,7 +29,7 @@ COUNTER_NAMES = ('packets_in', 'packets_used', 'skipped_too_few_mics', 'skipped_
                  'bad_channels', 'dropped_pairs', 'flat_measurements')
 #: the settings dataclasses of the pipeline, by their constructor keyword (and array-file section)
 SETTINGS_CLASSES = {'likelihood': LikelihoodSettings, 'evidence': EvidenceSettings,
-                    'extraction': ExtractionSettings, 'refinement': RefinementSettings}
+                    'extraction': ExtractionSettings, 'refinement': RefinementSettings, 'air': AirSettings}
 # the likelihood median in the packet statistics is taken over about this many cells
 _STATS_SAMPLE = 8192
 
@@ -76,7 +77,7 @@ class SourceLocalizer:
     sample_rate : float
         Hz.
     speed_of_sound : float
-        m/s.
+        m/s (the array file's); ``air`` may replace it.
     likelihood : LikelihoodSettings
         GCC-PHAT band, delay tables, cell response, lookup cache, degenerate-pair distance.
     evidence : EvidenceSettings
@@ -104,11 +105,11 @@ class SourceLocalizer:
                  evidence: EvidenceSettings = EvidenceSettings(),
                  extraction: ExtractionSettings = ExtractionSettings(),
                  refinement: RefinementSettings = RefinementSettings(), expected_pairs=None,
-                 memory_budget_bytes=None, latencies=None):
+                 memory_budget_bytes=None, latencies=None, air: AirSettings = AirSettings()):
         if not isinstance(grid, GridSpec):
             raise TypeError(f'grid must be a GridSpec, got {type(grid).__name__}')
         for name, value in (('likelihood', likelihood), ('evidence', evidence), ('extraction', extraction),
-                            ('refinement', refinement)):
+                            ('refinement', refinement), ('air', air)):
             if not isinstance(value, SETTINGS_CLASSES[name]):
                 raise TypeError(f'{name} must be {SETTINGS_CLASSES[name].__name__}, '
                                 f'got {type(value).__name__}')
@@ -119,6 +120,7 @@ class SourceLocalizer:
         self.extraction = extraction
         self.refinement = refinement
         self.min_separation = float(likelihood.min_separation)
+        self.speed_of_sound = speed_of_sound = air.speed_of_sound(speed_of_sound)
         self.likelihood = SpatialLikelihood(grid, sample_rate, speed_of_sound, likelihood,
                                             latencies=latencies)
         self.evidence = EvidenceGrid.from_settings(grid, evidence)
