@@ -15,14 +15,17 @@ their nominal positions, omnidirectional and equally sensitive, one point source
   ``cardioid``    cardioid microphones, each facing a random direction (the diffuse ambient stays omni);
   ``extent10cm``  the source 7 coherent points: the centre and +-5 cm along each axis (10 cm extent);
   ``snr0dB``      ambient noise at 0 dB SNR (the scene drawn with ``snr_db=0``);
-  ``second``      a second source (another signal) 6 dB weaker, 1.5 m or more from the first; errors are
-                  against the first.
+  ``second``      a second source (another signal) 6 dB weaker, 1.5 m or more from the first; the table's
+                  error is the best entry's against the first, each line also gives the error of the entry
+                  nearest to each source (``first``, ``second``) and the number of entries.
 
 Remedies, where the localizer is told what differs (no longer nominal):
 
   ``c+1.5%told``, ``c-1.5%told``  the speed of sound rendered, given to the localizer (a robot sets the
                   array file's ``speed_of_sound`` from the air temperature, ``core.geometry.speed_of_sound``);
-  ``mic1cm-sigma``  ``mic1cm`` with the localizer claiming the 1 cm as every microphone's uncertainty.
+  ``mic1cm-sigma``  ``mic1cm`` with the localizer claiming the 1 cm as every microphone's uncertainty;
+  ``c+1.5%est``, ``c-1.5%est``  rendered at the other speed, the localizer still at 343 m/s but searching
+                  the speed (``air.estimate_speed``, ``acoustics.speed_search``).
 
 Rooms (``--room``): ``ours`` (``simulation.room_acoustics``) or ``pra`` (pyroomacoustics,
 ``bench/pra_rooms.py``; the cardioids are its own ``directivities.Cardioid``).
@@ -46,6 +49,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from machine_line import machine_line  # noqa: E402
 
+from dynarray_ros.acoustics.air import AirSettings  # noqa: E402
 from dynarray_ros.evaluation import scenes  # noqa: E402
 from dynarray_ros.simulation.acoustic_simulator import AcousticScene  # noqa: E402
 from dynarray_ros.simulation.noise_signals import seed_from  # noqa: E402
@@ -53,9 +57,10 @@ from dynarray_ros.simulation.room_acoustics import ImpulseResponse  # noqa: E402
 from dynarray_ros.simulation.source_signals import source_signal  # noqa: E402
 
 CONDITIONS = ('nominal', 'c+1.5%', 'c-1.5%', 'mic1cm', 'gain6dB', 'cardioid', 'extent10cm', 'snr0dB',
-              'second', 'c+1.5%told', 'c-1.5%told', 'mic1cm-sigma')
+              'second', 'c+1.5%told', 'c-1.5%told', 'mic1cm-sigma', 'c+1.5%est', 'c-1.5%est')
 #: the conditions rendered at another speed of sound: name -> relative change
-SPEED_CONDITIONS = {'c+1.5%': 1.0, 'c-1.5%': -1.0, 'c+1.5%told': 1.0, 'c-1.5%told': -1.0}
+SPEED_CONDITIONS = {'c+1.5%': 1.0, 'c-1.5%': -1.0, 'c+1.5%told': 1.0, 'c-1.5%told': -1.0, 'c+1.5%est': 1.0,
+                    'c-1.5%est': -1.0}
 ROOMS = ('ours', 'pra')
 #: relative speed-of-sound error of the 'c+-1.5%' rows
 SPEED_ERROR = 0.015
@@ -116,8 +121,22 @@ def _offset_scene(scene, rng):
     return dataclasses.replace(scene, robot_microphones=robot, wireless_positions=wireless)
 
 
-def _second_source(scene, acoustic, rng):
-    """Return a second ``AcousticScene`` (source only, SECOND_SOURCE_DB re the first) and its position."""
+def localizer_settings(condition):
+    """``scenes.localize_scene`` settings of ``condition``: the speed search for ``est`` rows, else none."""
+    return {'air': AirSettings(estimate_speed=True)} if condition.endswith('est') else {}
+
+
+def second_source_position(scene):
+    """World position (3,) m of the ``second`` condition's second source in ``scene``."""
+    return _second_position(scene, _condition_rng(scene, 'second'))
+
+
+def _condition_rng(scene, condition):
+    return np.random.default_rng([scene.seed, 0x313, CONDITIONS.index(condition)])
+
+
+def _second_position(scene, rng):
+    """A second source position (3,) m, >= SECOND_SOURCE_MIN_DISTANCE_M from the first (drawn from rng)."""
     half = scene.room_dimensions[:2] / 2
     lo = np.maximum(scene.grid.min[:2] + 0.3, -half + 0.5)
     hi = np.minimum(scene.grid.max[:2] - 0.3, half - 0.5)
@@ -125,6 +144,12 @@ def _second_source(scene, acoustic, rng):
         pos = np.array([rng.uniform(lo[0], hi[0]), rng.uniform(lo[1], hi[1]), rng.uniform(0.5, 2.0)])
         if np.linalg.norm(pos - scene.source_position) >= SECOND_SOURCE_MIN_DISTANCE_M:
             break
+    return pos
+
+
+def _second_source(scene, acoustic, rng):
+    """Return a second ``AcousticScene`` (source only, SECOND_SOURCE_DB re the first) and its position."""
+    pos = _second_position(scene, rng)
     kind = 'speech' if scene.source_kind == 'radio' else 'radio'
     duration = scene.n_locations * scene.location_period_s + scenes.RECORDING_TAIL_S
     sig = source_signal(kind, duration, scene.sample_rate, rng)
@@ -158,14 +183,14 @@ def record_mismatched(scene, condition, room_kind='ours'):
     """
     if condition not in CONDITIONS:
         raise ValueError('unknown condition %r; expected one of %s' % (condition, CONDITIONS))
-    rng = np.random.default_rng([scene.seed, 0x313, CONDITIONS.index(condition)])
+    rng = _condition_rng(scene, condition)
     nominal = scenes.random_scene(scene.seed, snr_db=0.0) if condition == 'snr0dB' else scene
     render = nominal
     if condition in SPEED_CONDITIONS:
         render = dataclasses.replace(nominal, speed_of_sound=nominal.speed_of_sound
                                      * (1 + SPEED_CONDITIONS[condition] * SPEED_ERROR))
     elif condition in ('mic1cm', 'mic1cm-sigma'):
-        same = np.random.default_rng([scene.seed, 0x313, CONDITIONS.index('mic1cm')])   # both rows alike
+        same = _condition_rng(scene, 'mic1cm')   # both rows alike
         render = _offset_scene(nominal, same)
     if condition.endswith('told'):
         nominal = render
@@ -189,6 +214,51 @@ def record_mismatched(scene, condition, room_kind='ours'):
     return recordings, nominal
 
 
+def nearest_errors(result, points):
+    """Distance (m) from each of ``points`` (k, 3) to the nearest entry of a kept localizer's sources (k,)."""
+    entries = np.array([c.centroid for c in result.localizer.sources()]).reshape(-1, 3)
+    if not len(entries):
+        return np.full(len(points), np.inf)
+    return np.linalg.norm(np.asarray(points)[:, None, :] - entries[None, :, :], axis=2).min(axis=1)
+
+
+def _run(scene, cond, room):
+    """Errors of one scene under ``cond``: per use_wireless (True, False) the best entry's error, and for
+    ``second`` the nearest entries' errors to the first and the second source with the number of entries."""
+    rec, nominal = record_mismatched(scene, cond, room)
+    out = []
+    for use_wireless in (True, False):
+        res = scenes.localize_scene(nominal, rec, use_wireless=use_wireless, keep_localizer=cond == 'second',
+                                    **localizer_settings(cond))
+        near = None
+        if cond == 'second':
+            points = np.array([scene.source_position, second_source_position(scene)])
+            near = (nearest_errors(res, points), len(res.localizer.sources()))
+        out.append((res.error, near))
+    return out
+
+
+def _summary(results, conditions, seeds, room):
+    print()
+    print('%d scenes (seeds %d..%d), %s rooms; mean (median, max) 3D error of the best cluster, m; '
+          'ratio to nominal' % (len(seeds), seeds[0], seeds[-1], room))
+    ref = results.get('nominal')
+    for c in conditions:
+        w, r = (np.array([x[k][0] for x in results[c]]) for k in (0, 1))
+        ratio = ('  x%.2f  x%.2f' % (w.mean() / np.mean([x[0][0] for x in ref]),
+                                     r.mean() / np.mean([x[1][0] for x in ref]))) if ref else ''
+        print('%-11s wireless %.3f (%.3f, %.3f) | robot only %.3f (%.3f, %.3f)%s'
+              % (c, w.mean(), np.median(w), w.max(), r.mean(), np.median(r), r.max(), ratio))
+        if c == 'second':
+            for k, name in ((0, 'wireless'), (1, 'robot only')):
+                near = np.array([x[k][1][0] for x in results[c]])
+                print('  second, %s: nearest entry to the first source %.3f (%.3f, %.3f), to the second '
+                      '%.3f (%.3f, %.3f), %.1f entries' % (name, near[:, 0].mean(), np.median(near[:, 0]),
+                                                           near[:, 0].max(), near[:, 1].mean(),
+                                                           np.median(near[:, 1]), near[:, 1].max(),
+                                                           np.mean([x[k][1][1] for x in results[c]])))
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[1])
     ap.add_argument('--scenes', type=int, default=10, help='number of scenes (default 10)')
@@ -203,28 +273,19 @@ def main(argv=None):
         ap.error('unknown conditions %s' % sorted(bad))
     print(machine_line())
     seeds = list(range(args.first, args.first + args.scenes))
-    results = {c: ([], []) for c in conditions}
+    results = {c: [] for c in conditions}
     print('seed cond        | wireless 3D | robot-only 3D | s')
     for seed in seeds:
         scene = scenes.random_scene(seed)
         for cond in conditions:
             t0 = time.perf_counter()
-            rec, nominal = record_mismatched(scene, cond, args.room)
-            w = scenes.localize_scene(nominal, rec, use_wireless=True)
-            r = scenes.localize_scene(nominal, rec, use_wireless=False)
-            results[cond][0].append(w.error)
-            results[cond][1].append(r.error)
-            print('%4d %-11s | %6.3f      | %6.3f        | %5.1f'
-                  % (seed, cond, w.error, r.error, time.perf_counter() - t0), flush=True)
-    print()
-    print('%d scenes (seeds %d..%d), %s rooms; mean (median, max) 3D error of the best cluster, m; '
-          'ratio to nominal' % (len(seeds), seeds[0], seeds[-1], args.room))
-    ref = results.get('nominal')
-    for c in conditions:
-        w, r = np.array(results[c][0]), np.array(results[c][1])
-        ratio = ('  x%.2f  x%.2f' % (w.mean() / np.mean(ref[0]), r.mean() / np.mean(ref[1]))) if ref else ''
-        print('%-11s wireless %.3f (%.3f, %.3f) | robot only %.3f (%.3f, %.3f)%s'
-              % (c, w.mean(), np.median(w), w.max(), r.mean(), np.median(r), r.max(), ratio))
+            (w, wn), (r, rn) = _run(scene, cond, args.room)
+            results[cond].append(((w, wn), (r, rn)))
+            extra = '' if wn is None else (' | nearest first/second: wireless %.3f %.3f (%d entries), robot '
+                                           'only %.3f %.3f (%d)' % (*wn[0], wn[1], *rn[0], rn[1]))
+            print('%4d %-11s | %6.3f      | %6.3f        | %5.1f%s'
+                  % (seed, cond, w, r, time.perf_counter() - t0, extra), flush=True)
+    _summary(results, conditions, seeds, args.room)
     return 0
 
 

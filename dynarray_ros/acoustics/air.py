@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 from dynarray_ros.core.geometry import speed_of_sound
-from dynarray_ros.core.tunables import check_settings, tunable
+from dynarray_ros.core.tunables import check_settings, OPEN_MARGIN, tunable
 
 #: degC: the coldest and warmest air a room-acoustics robot is expected to work in
 TEMPERATURE_RANGE_C = (-40.0, 60.0)
@@ -31,9 +31,18 @@ class AirSettings:
     temperature: float = tunable(20.0, 'air temperature, used when use_temperature is on', 'degC',
                                  lo=TEMPERATURE_RANGE_C[0], hi=TEMPERATURE_RANGE_C[1])
 
+    estimate_speed: bool = tunable(False, 'refine the sources at several speeds of sound around that one and '
+                                          'keep the best-scoring (acoustics.speed_search)')
+    speed_range: float = tunable(0.03, 'largest relative deviation from the speed of sound searched (0.03: '
+                                       '+-3 %, about +-17 degC)', lo=OPEN_MARGIN, hi=0.2)
+    speed_step: float = tunable(0.0075, 'relative spacing of the speeds searched (the best is then refined '
+                                        'by a parabola through its neighbours)', lo=OPEN_MARGIN, hi=0.2)
+
     def __post_init__(self):
-        """Check every field against its declaration (the fields have no relations to check)."""
+        """Check every field against its declaration, then that the step fits the range."""
         check_settings(self)
+        if self.speed_step > self.speed_range:
+            raise ValueError(f'speed_step {self.speed_step:g} exceeds speed_range {self.speed_range:g}')
 
     def speed_of_sound(self, configured) -> float:
         """Speed of sound in m/s: from ``temperature`` when ``use_temperature``, else ``configured`` (m/s)."""

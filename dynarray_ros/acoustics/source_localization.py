@@ -8,7 +8,7 @@ skipped with a reason, and counted; nothing is guessed.  Channels with NaN/Inf s
 out of that packet (the packet is still used when two or more good known channels remain).
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import math
 import time
 from typing import Mapping, Optional
@@ -18,8 +18,10 @@ import numpy as np
 from dynarray_ros.acoustics.air import AirSettings
 from dynarray_ros.acoustics.evidence_grid import EvidenceGrid, EvidenceSettings
 from dynarray_ros.acoustics.floor_reflection import EnergyCache
+from dynarray_ros.acoustics.peak_candidates import peak_candidates
 from dynarray_ros.acoustics.source_extraction import extract_sources, ExtractionSettings, SourceCluster
 from dynarray_ros.acoustics.source_refinement import refine_sources, RefinementSettings
+from dynarray_ros.acoustics.speed_search import SpeedSearch
 from dynarray_ros.acoustics.spatial_likelihood import LikelihoodSettings, SpatialLikelihood
 from dynarray_ros.acoustics.stream_inclusion import microphone_pairs, select_streams
 from dynarray_ros.core.spatial_grid import check_grid_memory, GridSpec
@@ -97,6 +99,10 @@ class SourceLocalizer:
     latencies : mapping or None
         ``{microphone name: s}``: fixed channel delays removed before GCC-PHAT (``from_config``: the array
         file's ``latency`` keys); the floor-reflection store sees the corrected pair tables too.
+    air : AirSettings
+        The speed of sound from the air temperature instead of ``speed_of_sound`` (the ``speed_of_sound``
+        attribute holds the one used), and the search around it (``speed_search``: ``SpeedSearch`` or
+        None; its ``speed_of_sound`` is the speed of the last refined sources).
 
     """
 
@@ -125,6 +131,8 @@ class SourceLocalizer:
                                             latencies=latencies)
         self.evidence = EvidenceGrid.from_settings(grid, evidence)
         self.floor = refinement.floor_store(speed_of_sound)
+        self.speed_search = (SpeedSearch(speed_of_sound, air.speed_range, air.speed_step,
+                                         refinement.cache_weight) if air.estimate_speed else None)
         # the node asks for sources after every packet: keep the scored points' energies between calls
         self._energy_cache = EnergyCache(refinement.cache_weight)
         self.last_mirror_check = None
@@ -193,8 +201,29 @@ class SourceLocalizer:
         if floor is None or not clusters or floor.n_geometries == 0:
             return clusters
         if self.refinement.enabled:
-            return refine_sources(self.grid, log_odds, clusters, floor, self.refinement, cache=cache)
+            return self._refined(clusters, log_odds, floor, cache)
         return self._mirror_ranked(clusters, log_odds, floor)
+
+    def _refined(self, clusters, lo, floor, cache):
+        """``_refined_at`` the configured speed of sound, or at the best of ``speed_search``'s speeds."""
+        if self.speed_search is None:
+            return self._refined_at(clusters, lo, floor, cache)
+        return self.speed_search.best(lambda f, c: self._refined_at(clusters, lo, f, c), floor, cache)
+
+    def _refined_at(self, clusters, lo, floor, cache):
+        """``refine_sources`` of the clusters and of the ``peak_candidates`` beside them (that module)."""
+        rs = self.refinement
+        head = clusters[:rs.max_clusters]
+        extra = peak_candidates(self.grid, lo, head, rs.peak_fraction, rs.search_reach, rs.peak_candidates,
+                                searched=rs.search_fraction)
+        if not extra:
+            return refine_sources(self.grid, lo, clusters, floor, rs, cache=cache)
+        refined = refine_sources(self.grid, lo, head + extra, floor,
+                                 replace(rs, max_clusters=len(head) + len(extra)), cache=cache)
+        listable = rs.alternative_fraction * refined[0].score
+        candidate = {id(c.cell_indices) for c in extra}
+        kept = [c for c in refined if id(c.cell_indices) not in candidate or c.score >= listable]
+        return kept + clusters[rs.max_clusters:]
 
     def _mirror_ranked(self, clusters, lo, floor):
         """Put the clusters tied with the first (``mirror_tie``, peaks in ``lo``) first by floor evidence."""

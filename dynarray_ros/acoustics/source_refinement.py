@@ -38,7 +38,7 @@ from scipy.spatial import cKDTree
 from dynarray_ros.acoustics.floor_reflection import EnergyCache, FloorReflection
 from dynarray_ros.acoustics.source_extraction import SourceCluster
 from dynarray_ros.core.spatial_grid import GridSpec
-from dynarray_ros.core.tunables import check_settings, tunable
+from dynarray_ros.core.tunables import check_settings, OPEN_MARGIN, tunable
 
 #: weight of a hypothesis's floor-image energy against its direct-path energy
 DEFAULT_IMAGE_WEIGHT = 0.5
@@ -75,6 +75,11 @@ class RefinementSettings:
                                                'from its best) scoring at least this fraction of the best '
                                                'score of all are listed too, as clusters of the same cells '
                                                '(1.01: never)', lo=0, hi=1.01)
+    peak_candidates: int = tunable(8, 'local maxima of the log-odds away from the clusters also refined as '
+                                      'one-cell clusters, reported when they score alternative_fraction of '
+                                      'the best (acoustics.peak_candidates; 0: none)', lo=0, hi=1000)
+    peak_fraction: float = tunable(0.5, 'those maxima at or above this fraction of the peak log-odds',
+                                   lo=OPEN_MARGIN, hi=1)
     search_radius: float = tunable(0.02, 'half width of the local search around each candidate', 'm',
                                    lo=0, hi=1)
     search_step: float = tunable(0.01, 'spacing of the local search points', 'm', lo=1e-4, hi=1)

@@ -10,8 +10,8 @@ Because the log-odds evidence of independent packets adds (``EvidenceGrid`` with
 position's packets are fed through a ``SourceLocalizer`` once and its accumulated log-odds kept; a
 combination's grid is the sum of its positions' grids, exactly what feeding all of its packets in
 sequence would give. The positions' summed GCC-PHAT tables (``FloorReflection``) combine the same way,
-and the estimate is what ``SourceLocalizer.sources()`` returns for that evidence
-(``source_refinement.refine_sources``).
+and the estimate is what ``SourceLocalizer.sources()`` returns for that evidence and floor store
+(``source_refinement.refine_sources`` of its clusters and peak candidates).
 """
 
 # experiment A: two wireless microphones moved by hand
@@ -28,7 +28,6 @@ import numpy as np
 from dynarray_ros.acoustics.floor_reflection import FloorReflection
 from dynarray_ros.acoustics.source_extraction import extract_sources, ExtractionSettings
 from dynarray_ros.acoustics.source_localization import SourceLocalizer
-from dynarray_ros.acoustics.source_refinement import refine_sources
 from dynarray_ros.core.microphone import KnownMicrophone
 from dynarray_ros.core.spatial_grid import GridSpec
 from dynarray_ros.evaluation.experiments import CameraRig, markers_overlap, VARIANTS
@@ -265,16 +264,13 @@ class _PositionEvidence:
 
     def combination(self, trial, variant, combo, recorded):
         """Localize the positions ``combo`` (indices into the recorded ones)."""
-        grid, plane = self.loc.grid, self.plane_loc.grid
+        grid = self.loc.grid
         fraction = self.loc.extraction.cluster_fraction
         lo = np.sum([self.log_odds[i] for i in combo], axis=0)
         raw = extract_sources(grid, lo, fraction)
-        clusters = refine_sources(grid, lo, raw, _merge_floors([self.floors[i] for i in combo]),
-                                  self.loc.refinement)
+        clusters = self.loc.sources(lo, _merge_floors([self.floors[i] for i in combo]))
         plo = np.sum([self.plane_log_odds[i] for i in combo], axis=0)
-        pclusters = refine_sources(plane, plo, extract_sources(plane, plo, fraction),
-                                   _merge_floors([self.plane_floors[i] for i in combo]),
-                                   self.plane_loc.refinement)
+        pclusters = self.plane_loc.sources(plo, _merge_floors([self.plane_floors[i] for i in combo]))
         truth = trial.source_position
         if pclusters:
             ep = float(np.linalg.norm(pclusters[0].centroid[:2] - truth[:2]))

@@ -127,8 +127,9 @@ def test_from_config_reads_the_array_file_tuning():
 @pytest.mark.slow
 def test_sources_after_every_packet_match_a_fresh_refinement():
     """The node's case: ``sources()`` after each packet (cached energies) equals a from-scratch refinement."""
-    from dynarray_ros.acoustics.source_extraction import extract_sources, ExtractionSettings
-    from dynarray_ros.acoustics.source_refinement import refine_sources, RefinementSettings
+    from dynarray_ros.acoustics.floor_reflection import EnergyCache
+    from dynarray_ros.acoustics.source_extraction import ExtractionSettings
+    from dynarray_ros.acoustics.source_refinement import RefinementSettings
     from dynarray_ros.evaluation import scenes
     scene = scenes.random_scene(4)
     rec = scenes.record_scene(scene)
@@ -142,11 +143,7 @@ def test_sources_after_every_packet_match_a_fresh_refinement():
         for stamp, frames in zip(stamps, packets):
             loc.process_packet(frames, scene.channel_names, stamp, known)
             cached = loc.sources()
-            fresh = refine_sources(loc.grid, loc.evidence.log_odds,
-                                   extract_sources(loc.grid, loc.evidence.log_odds,
-                                                   loc.extraction.cluster_fraction,
-                                                   loc.extraction.min_log_likelihood), loc.floor,
-                                   loc.refinement)
+            fresh = loc.sources(loc.evidence.log_odds, loc.floor, EnergyCache(loc.refinement.cache_weight))
             assert len(cached) == len(fresh)
             for a, b in zip(cached, fresh):
                 np.testing.assert_allclose(a.centroid, b.centroid, atol=1e-9)

@@ -8,8 +8,11 @@ assume, localized with the wireless microphones:
 
 - channel gains of +-6 dB leave the error as it is (PHAT whitens every channel);
 - a speed of sound 1.5 % off (the largest error of the table) at least doubles the mean error, and giving
-  the localizer the speed rendered (what the array file's ``speed_of_sound`` from the air temperature does)
-  brings each scene back within 1 cm of its nominal error.
+  the localizer the speed rendered (what the array file's ``speed_of_sound`` or ``air.temperature`` does)
+  brings each scene back within 1 cm of its nominal error, and the speed search (``air.estimate_speed``,
+  the localizer at 343 m/s) to within 1 cm of it or below;
+- in scene 7 at c - 1.5 % with that speed given, the source's log-odds fall below the extraction's cut (0.76
+  of a ridge 1.2 m away): the peak candidates (``acoustics.peak_candidates``) put it back within 1 cm.
 """
 
 from pathlib import Path
@@ -26,11 +29,12 @@ import model_mismatch  # noqa: E402
 SEEDS = (0, 1)
 
 
-def _errors(condition):
+def _errors(condition, seeds=SEEDS):
     out = []
-    for seed in SEEDS:
+    for seed in seeds:
         rec, scene = model_mismatch.record_mismatched(scenes.random_scene(seed), condition)
-        out.append(scenes.localize_scene(scene, rec, use_wireless=True).error)
+        out.append(scenes.localize_scene(scene, rec, use_wireless=True,
+                                         **model_mismatch.localizer_settings(condition)).error)
     return np.array(out)
 
 
@@ -40,6 +44,12 @@ def test_gains_speed_of_sound_and_its_remedy():
     np.testing.assert_allclose(_errors('gain6dB'), nominal, atol=0.005)
     assert np.mean(_errors('c+1.5%')) > 2.0 * np.mean(nominal)
     np.testing.assert_allclose(_errors('c+1.5%told'), nominal, atol=0.01)
+    estimated = _errors('c+1.5%est')
+    assert np.all(estimated <= nominal + 0.01), (estimated, nominal)
+
+
+def test_a_source_below_the_extraction_cut_is_found_by_the_peak_candidates():
+    np.testing.assert_allclose(_errors('c-1.5%told', (7,)), _errors('nominal', (7,)), atol=0.01)
 
 
 def test_unknown_condition_is_refused():
