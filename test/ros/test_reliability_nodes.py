@@ -810,6 +810,7 @@ def test_invalid_start_up_values_exit_2(rig, tmp_path):
         (ML, {'detector.camera_gamma': 9.0}, 'detector.camera_gamma'),
         (SL, {'likelihood.n_delays': 1}, 'likelihood.n_delays'),
         (SL, {'refinement.image_weight': -1.0}, 'refinement.image_weight'),
+        (SL, {'air.use_temperature': True, 'air.temperature': 80.0}, 'air.temperature'),
         (ML, {'array_file': str(tmp_path / 'missing.yaml')}, 'missing.yaml'),
         ('simulator', {'rate_factor': -1.0}, 'rate_factor'),
         ('audio_capture', {'sample_rate': -5.0}, 'sample_rate'),
