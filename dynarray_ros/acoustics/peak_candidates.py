@@ -17,16 +17,13 @@ least ``alternative_fraction`` of the best.
 """
 
 import numpy as np
-from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from dynarray_ros.acoustics.source_extraction import extract_sources
+from dynarray_ros.acoustics.source_extraction import CELL_VARIANCE_PER_EDGE2, SourceCluster
 from dynarray_ros.core.spatial_grid import GridSpec
 
 #: candidates stay at least this many cells apart whatever ``reach`` (each must be its own component)
 MIN_APART_CELLS = 2.0
-# the 26-neighbourhood of a cell (8 in a single z layer: the filter's z extent of 3 clips to the one layer)
-_NEIGHBOURHOOD = (3, 3, 3)
 
 
 def peak_candidates(grid: GridSpec, log_odds, clusters, fraction, reach, limit, searched=1.0):
@@ -59,9 +56,7 @@ def peak_candidates(grid: GridSpec, log_odds, clusters, fraction, reach, limit, 
     peak = float(lo.max()) if lo.size else 0.0
     if limit <= 0 or peak <= 0.0:
         return []
-    shaped = lo.reshape(grid.shape)
-    is_max = (shaped == ndimage.maximum_filter(shaped, size=_NEIGHBOURHOOD, mode='nearest')).ravel()
-    cells = np.flatnonzero(is_max & (lo >= fraction * peak))
+    cells = _local_maxima(grid, lo, np.flatnonzero(lo >= fraction * peak))
     cells = cells[np.argsort(-lo[cells], kind='stable')]
     apart = max(float(reach), MIN_APART_CELLS * grid.resolution)
     centres = grid.centers_of(cells)
@@ -73,13 +68,31 @@ def peak_candidates(grid: GridSpec, log_odds, clusters, fraction, reach, limit, 
         cells, centres = cells[keep], centres[keep]
     chosen = []
     for cell, centre in zip(cells, centres):
-        if all(np.linalg.norm(centre - q) > apart for q in grid.centers_of(np.array(chosen, dtype=np.intp))):
-            chosen.append(int(cell))
+        if all(np.linalg.norm(centre - q) > apart for _, q in chosen):
+            chosen.append((int(cell), centre))
             if len(chosen) == limit:
                 break
-    if not chosen:
-        return []
-    only = np.zeros_like(lo)
-    only[chosen] = lo[chosen]
-    # the chosen cells are > reach apart, so each is its own one-cell component of ``only``
-    return extract_sources(grid, only, fraction=min(1.0, float(lo[chosen].min()) / float(lo[chosen].max())))
+    return [_one_cell(grid, lo, cell, centre) for cell, centre in chosen]
+
+
+def _local_maxima(grid, lo, cells):
+    """The ``cells`` (flat indices) whose log-odds are >= each of their 26 neighbours' (edges repeated)."""
+    shaped = lo.reshape(grid.shape)
+    padded = np.pad(shaped, 1, mode='edge')
+    i, j, k = np.unravel_index(cells, grid.shape)
+    value = shaped[i, j, k]
+    is_max = np.ones(len(cells), dtype=bool)
+    for di, dj, dk in np.ndindex(3, 3, 3):
+        if (di, dj, dk) != (1, 1, 1):
+            is_max &= value >= padded[i + di, j + dj, k + dk]
+    return cells[is_max]
+
+
+def _one_cell(grid, lo, cell, centre):
+    """The ``SourceCluster`` of one cell, as ``extract_sources`` builds it (covariance: the cell's own)."""
+    value = float(lo[cell])
+    return SourceCluster(centroid=centre.copy(), log_likelihood=value, n_cells=1,
+                         peak_probability=float(0.5 * (1.0 + np.tanh(0.5 * value))),
+                         cell_indices=np.array([cell], dtype=np.intp),
+                         spread=np.eye(3) * (CELL_VARIANCE_PER_EDGE2 * grid.resolution ** 2),
+                         posterior_mean=centre.copy())
