@@ -136,7 +136,7 @@ def _condition_rng(scene, condition):
 
 
 def _second_position(scene, rng):
-    """A second source position (3,) m, >= SECOND_SOURCE_MIN_DISTANCE_M from the first (drawn from rng)."""
+    """Draw a second source position (3,) m from ``rng``, >= SECOND_SOURCE_MIN_DISTANCE_M from the first."""
     half = scene.room_dimensions[:2] / 2
     lo = np.maximum(scene.grid.min[:2] + 0.3, -half + 0.5)
     hi = np.minimum(scene.grid.max[:2] - 0.3, half - 0.5)
@@ -223,8 +223,12 @@ def nearest_errors(result, points):
 
 
 def _run(scene, cond, room):
-    """Errors of one scene under ``cond``: per use_wireless (True, False) the best entry's error, and for
-    ``second`` the nearest entries' errors to the first and the second source with the number of entries."""
+    """
+    Return the errors of one scene under ``cond``: ``[(error, near), ...]`` for use_wireless True, False.
+
+    ``error``: the best entry's, m; ``near``: for ``second``, the nearest entries' errors to the first and
+    the second source (2,) m and the number of entries, else None.
+    """
     rec, nominal = record_mismatched(scene, cond, room)
     out = []
     for use_wireless in (True, False):

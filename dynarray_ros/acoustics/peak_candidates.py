@@ -76,7 +76,7 @@ def peak_candidates(grid: GridSpec, log_odds, clusters, fraction, reach, limit, 
 
 
 def _local_maxima(grid, lo, cells):
-    """The ``cells`` (flat indices) whose log-odds are >= each of their 26 neighbours' (edges repeated)."""
+    """Return the ``cells`` (flat indices) whose log-odds are >= their 26 neighbours' (edges repeated)."""
     shaped = lo.reshape(grid.shape)
     padded = np.pad(shaped, 1, mode='edge')
     i, j, k = np.unravel_index(cells, grid.shape)
@@ -89,7 +89,7 @@ def _local_maxima(grid, lo, cells):
 
 
 def _one_cell(grid, lo, cell, centre):
-    """The ``SourceCluster`` of one cell, as ``extract_sources`` builds it (covariance: the cell's own)."""
+    """Return the ``SourceCluster`` of one cell as ``extract_sources`` builds it (covariance: the cell's)."""
     value = float(lo[cell])
     return SourceCluster(centroid=centre.copy(), log_likelihood=value, n_cells=1,
                          peak_probability=float(0.5 * (1.0 + np.tanh(0.5 * value))),

@@ -79,7 +79,7 @@ class SpeedSearch:
         self.scores = {}
 
     def _view(self, floor, factor, cache):
-        """The store ``floor`` read at ``factor`` x its speed, and that view's cache (``cache`` at 1)."""
+        """Return the store ``floor`` read at ``factor`` x its speed and the view's cache (``cache`` at 1)."""
         if abs(factor - 1.0) < _SAME_FACTOR:
             return floor, cache
         held = self._views.get(factor)
