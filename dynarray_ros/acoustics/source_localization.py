@@ -223,6 +223,8 @@ class SourceLocalizer:
         listable = rs.alternative_fraction * refined[0].score
         candidate = {id(c.cell_indices) for c in extra}
         kept = [c for c in refined if id(c.cell_indices) not in candidate or c.score >= listable]
+        # a candidate holds one cell of less evidence: it displaces a cluster only by a clear lead
+        kept.sort(key=lambda c: -(c.score / rs.peak_lead if id(c.cell_indices) in candidate else c.score))
         return kept + clusters[rs.max_clusters:]
 
     def _mirror_ranked(self, clusters, lo, floor):
