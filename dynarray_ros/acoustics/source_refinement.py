@@ -80,9 +80,9 @@ class RefinementSettings:
                                       'the best (acoustics.peak_candidates; 0: none)', lo=0, hi=1000)
     peak_fraction: float = tunable(0.5, 'those maxima at or above this fraction of the peak log-odds',
                                    lo=OPEN_MARGIN, hi=1)
-    peak_lead: float = tunable(1.05, 'a peak candidate ranks above a cluster only when it scores this many '
-                                     'times the cluster (then the cluster first has a negative margin)',
-                               lo=1, hi=10)
+    peak_lead: float = tunable(1.0, 'a peak candidate ranks above a cluster only when it scores this many '
+                                    'times the cluster (1: by score alone; above 1 a cluster kept first has '
+                                    'a negative margin)', lo=1, hi=10)
     search_radius: float = tunable(0.02, 'half width of the local search around each candidate', 'm',
                                    lo=0, hi=1)
     search_step: float = tunable(0.01, 'spacing of the local search points', 'm', lo=1e-4, hi=1)
