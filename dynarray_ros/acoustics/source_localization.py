@@ -216,8 +216,13 @@ class SourceLocalizer:
         head = clusters[:rs.max_clusters]
         extra = peak_candidates(self.grid, lo, head, rs.peak_fraction, rs.search_reach, rs.peak_candidates,
                                 searched=rs.search_fraction)
-        if not extra:
-            return refine_sources(self.grid, lo, clusters, floor, rs, cache=cache)
+        if extra:
+            refined = refine_sources(self.grid, lo, head + extra, floor,
+                                     replace(rs, max_clusters=len(head) + len(extra)), cache=cache)
+            listable = rs.alternative_fraction * refined[0].score
+            extra = [c for c in extra if any(e.cell_indices is c.cell_indices and e.score >= listable
+                                             for e in refined)]
+        # only the candidates that compete are refined with the clusters (and count in their margins)
         refined = refine_sources(self.grid, lo, head + extra, floor,
                                  replace(rs, max_clusters=len(head) + len(extra)), cache=cache)
         listable = rs.alternative_fraction * refined[0].score
