@@ -34,6 +34,7 @@ Usage::
 
     python bench/model_mismatch.py --scenes 10                       # every condition, our rooms
     python bench/model_mismatch.py --scenes 10 --room pra --conditions nominal,cardioid
+    python bench/model_mismatch.py --scenes 10 --peak-candidates 8        # with the peak candidates
 """
 
 import argparse
@@ -50,6 +51,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from machine_line import machine_line  # noqa: E402
 
 from dynarray_ros.acoustics.air import AirSettings  # noqa: E402
+from dynarray_ros.acoustics.source_refinement import RefinementSettings  # noqa: E402
 from dynarray_ros.evaluation import scenes  # noqa: E402
 from dynarray_ros.simulation.acoustic_simulator import AcousticScene  # noqa: E402
 from dynarray_ros.simulation.noise_signals import seed_from  # noqa: E402
@@ -121,9 +123,16 @@ def _offset_scene(scene, rng):
     return dataclasses.replace(scene, robot_microphones=robot, wireless_positions=wireless)
 
 
-def localizer_settings(condition):
-    """``scenes.localize_scene`` settings of ``condition``: the speed search for ``est`` rows, else none."""
-    return {'air': AirSettings(estimate_speed=True)} if condition.endswith('est') else {}
+def localizer_settings(condition, peak_candidates=None):
+    """
+    Return ``scenes.localize_scene`` settings of ``condition``: the speed search for ``est`` rows.
+
+    ``peak_candidates``: ``refinement.peak_candidates`` (None: its default).
+    """
+    out = {'air': AirSettings(estimate_speed=True)} if condition.endswith('est') else {}
+    if peak_candidates is not None:
+        out['refinement'] = RefinementSettings(peak_candidates=int(peak_candidates))
+    return out
 
 
 def second_source_position(scene):
@@ -222,7 +231,7 @@ def nearest_errors(result, points):
     return np.linalg.norm(np.asarray(points)[:, None, :] - entries[None, :, :], axis=2).min(axis=1)
 
 
-def _run(scene, cond, room):
+def _run(scene, cond, room, peak_candidates=None):
     """
     Return the errors of one scene under ``cond``: ``[(error, near), ...]`` for use_wireless True, False.
 
@@ -233,7 +242,7 @@ def _run(scene, cond, room):
     out = []
     for use_wireless in (True, False):
         res = scenes.localize_scene(nominal, rec, use_wireless=use_wireless, keep_localizer=cond == 'second',
-                                    **localizer_settings(cond))
+                                    **localizer_settings(cond, peak_candidates))
         near = None
         if cond == 'second':
             points = np.array([scene.source_position, second_source_position(scene)])
@@ -270,6 +279,8 @@ def main(argv=None):
     ap.add_argument('--conditions', default=','.join(CONDITIONS),
                     help='comma-separated subset of %s' % (', '.join(CONDITIONS),))
     ap.add_argument('--room', choices=ROOMS, default='ours', help='room simulator (default ours)')
+    ap.add_argument('--peak-candidates', type=int, default=None,
+                    help="the localizer's refinement.peak_candidates (default: the setting's default)")
     args = ap.parse_args(argv)
     conditions = [c for c in args.conditions.split(',') if c]
     bad = set(conditions) - set(CONDITIONS)
@@ -283,7 +294,7 @@ def main(argv=None):
         scene = scenes.random_scene(seed)
         for cond in conditions:
             t0 = time.perf_counter()
-            (w, wn), (r, rn) = _run(scene, cond, args.room)
+            (w, wn), (r, rn) = _run(scene, cond, args.room, args.peak_candidates)
             results[cond].append(((w, wn), (r, rn)))
             extra = '' if wn is None else (' | nearest first/second: wireless %.3f %.3f (%d entries), robot '
                                            'only %.3f %.3f (%d)' % (*wn[0], wn[1], *rn[0], rn[1]))

@@ -13,7 +13,8 @@ c - 1.5 %: energy 2.15 at the source, log-odds 0.76 of the peak, against 1.87 at
 was reported). So the highest local maxima of the log-odds at or above a lower fraction of the peak
 that the refinement's search around the clusters does not reach are offered to the refinement as
 one-cell clusters; the refinement's score decides, and a candidate is reported only when it scores at
-least ``alternative_fraction`` of the best.
+least ``alternative_fraction`` of the best (``SourceLocalizer`` then refines the clusters once more with
+the reported candidates only, so that a candidate that does not compete lowers no cluster's margin).
 """
 
 import numpy as np

@@ -75,9 +75,10 @@ class RefinementSettings:
                                                'from its best) scoring at least this fraction of the best '
                                                'score of all are listed too, as clusters of the same cells '
                                                '(1.01: never)', lo=0, hi=1.01)
-    peak_candidates: int = tunable(8, 'local maxima of the log-odds away from the clusters also refined as '
+    peak_candidates: int = tunable(0, 'local maxima of the log-odds away from the clusters also refined as '
                                       'one-cell clusters, reported when they score alternative_fraction of '
-                                      'the best (acoustics.peak_candidates; 0: none)', lo=0, hi=1000)
+                                      'the best (acoustics.peak_candidates; 0: none; 8 helps a mismatched '
+                                      'model but lowers the margins of ambiguous geometries)', lo=0, hi=1000)
     peak_fraction: float = tunable(0.5, 'those maxima at or above this fraction of the peak log-odds',
                                    lo=OPEN_MARGIN, hi=1)
     peak_lead: float = tunable(1.0, 'a peak candidate ranks above a cluster only when it scores this many '

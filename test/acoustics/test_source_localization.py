@@ -136,7 +136,7 @@ def test_sources_after_every_packet_match_a_fresh_refinement():
     # fewer geometries kept than the scene's 4 locations: geometries are dropped too
     loc = SourceLocalizer(scene.grid, scene.sample_rate, speed_of_sound=scene.speed_of_sound,
                           extraction=ExtractionSettings(every_packet=False),
-                          refinement=RefinementSettings(max_geometries=3))
+                          refinement=RefinementSettings(max_geometries=3, peak_candidates=8))
     checked = 0
     for k, stamps, packets in rec:
         known = scene.known_microphones(k, True)

@@ -12,7 +12,7 @@ assume, localized with the wireless microphones:
   brings each scene back within 1 cm of its nominal error, and the speed search (``air.estimate_speed``,
   the localizer at 343 m/s) to within 1 cm of it or below;
 - in scene 7 at c - 1.5 % with that speed given, the source's log-odds fall below the extraction's cut (0.76
-  of a ridge 1.2 m away): the peak candidates (``acoustics.peak_candidates``) put it back within 1 cm.
+  of a ridge 1.2 m away): the peak candidates (``refinement.peak_candidates`` = 8) put it back within 1 cm.
 """
 
 from pathlib import Path
@@ -29,12 +29,12 @@ import model_mismatch  # noqa: E402
 SEEDS = (0, 1)
 
 
-def _errors(condition, seeds=SEEDS):
+def _errors(condition, seeds=SEEDS, peak_candidates=None):
     out = []
     for seed in seeds:
         rec, scene = model_mismatch.record_mismatched(scenes.random_scene(seed), condition)
-        out.append(scenes.localize_scene(scene, rec, use_wireless=True,
-                                         **model_mismatch.localizer_settings(condition)).error)
+        settings = model_mismatch.localizer_settings(condition, peak_candidates)
+        out.append(scenes.localize_scene(scene, rec, use_wireless=True, **settings).error)
     return np.array(out)
 
 
@@ -49,7 +49,9 @@ def test_gains_speed_of_sound_and_its_remedy():
 
 
 def test_a_source_below_the_extraction_cut_is_found_by_the_peak_candidates():
-    np.testing.assert_allclose(_errors('c-1.5%told', (7,)), _errors('nominal', (7,)), atol=0.01)
+    assert _errors('c-1.5%told', (7,))[0] > 1.0            # by default the source is not even scored
+    with_peaks = _errors('c-1.5%told', (7,), peak_candidates=8)
+    np.testing.assert_allclose(with_peaks, _errors('nominal', (7,)), atol=0.01)
 
 
 def test_unknown_condition_is_refused():
