@@ -8,18 +8,21 @@ skipped with a reason, and counted; nothing is guessed.  Channels with NaN/Inf s
 out of that packet (the packet is still used when two or more good known channels remain).
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import math
 import time
 from typing import Mapping, Optional
 
 import numpy as np
 
+from dynarray_ros.acoustics.air import AirSettings
 from dynarray_ros.acoustics.coarse_to_fine import BlockMeasurement, fuse_blocks, likelihood_for
 from dynarray_ros.acoustics.evidence_grid import EvidenceGrid, EvidenceSettings
 from dynarray_ros.acoustics.floor_reflection import EnergyCache
+from dynarray_ros.acoustics.peak_candidates import peak_candidates
 from dynarray_ros.acoustics.source_extraction import extract_sources, ExtractionSettings, SourceCluster
 from dynarray_ros.acoustics.source_refinement import refine_sources, RefinementSettings
+from dynarray_ros.acoustics.speed_search import SpeedSearch
 from dynarray_ros.acoustics.spatial_likelihood import LikelihoodSettings, SpatialLikelihood
 from dynarray_ros.acoustics.stream_inclusion import microphone_pairs, select_streams
 from dynarray_ros.core.spatial_grid import check_grid_memory, GridSpec
@@ -29,7 +32,7 @@ COUNTER_NAMES = ('packets_in', 'packets_used', 'skipped_too_few_mics', 'skipped_
                  'bad_channels', 'dropped_pairs', 'flat_measurements')
 #: the settings dataclasses of the pipeline, by their constructor keyword (and array-file section)
 SETTINGS_CLASSES = {'likelihood': LikelihoodSettings, 'evidence': EvidenceSettings,
-                    'extraction': ExtractionSettings, 'refinement': RefinementSettings}
+                    'extraction': ExtractionSettings, 'refinement': RefinementSettings, 'air': AirSettings}
 # the likelihood median in the packet statistics is taken over about this many cells
 _STATS_SAMPLE = 8192
 
@@ -77,7 +80,7 @@ class SourceLocalizer:
     sample_rate : float
         Hz.
     speed_of_sound : float
-        m/s.
+        m/s (the array file's); ``air`` may replace it.
     likelihood : LikelihoodSettings
         GCC-PHAT band, delay tables, cell response, lookup cache, degenerate-pair distance.
     evidence : EvidenceSettings
@@ -97,6 +100,10 @@ class SourceLocalizer:
     latencies : mapping or None
         ``{microphone name: s}``: fixed channel delays removed before GCC-PHAT (``from_config``: the array
         file's ``latency`` keys); the floor-reflection store sees the corrected pair tables too.
+    air : AirSettings
+        The speed of sound from the air temperature instead of ``speed_of_sound`` (the ``speed_of_sound``
+        attribute holds the one used), and the search around it (``speed_search``: ``SpeedSearch`` or
+        None; its ``speed_of_sound`` is the speed of the last refined sources).
 
     """
 
@@ -105,11 +112,11 @@ class SourceLocalizer:
                  evidence: EvidenceSettings = EvidenceSettings(),
                  extraction: ExtractionSettings = ExtractionSettings(),
                  refinement: RefinementSettings = RefinementSettings(), expected_pairs=None,
-                 memory_budget_bytes=None, latencies=None):
+                 memory_budget_bytes=None, latencies=None, air: AirSettings = AirSettings()):
         if not isinstance(grid, GridSpec):
             raise TypeError(f'grid must be a GridSpec, got {type(grid).__name__}')
         for name, value in (('likelihood', likelihood), ('evidence', evidence), ('extraction', extraction),
-                            ('refinement', refinement)):
+                            ('refinement', refinement), ('air', air)):
             if not isinstance(value, SETTINGS_CLASSES[name]):
                 raise TypeError(f'{name} must be {SETTINGS_CLASSES[name].__name__}, '
                                 f'got {type(value).__name__}')
@@ -120,10 +127,13 @@ class SourceLocalizer:
         self.extraction = extraction
         self.refinement = refinement
         self.min_separation = float(likelihood.min_separation)
+        self.speed_of_sound = speed_of_sound = air.speed_of_sound(speed_of_sound)
         # full resolution, or coarse to fine (``likelihood.coarse_to_fine`` on a large enough grid)
         self.likelihood = likelihood_for(grid, sample_rate, speed_of_sound, likelihood, latencies=latencies)
         self.evidence = EvidenceGrid.from_settings(grid, evidence)
         self.floor = refinement.floor_store(speed_of_sound)
+        self.speed_search = (SpeedSearch(speed_of_sound, air.speed_range, air.speed_step,
+                                         refinement.cache_weight) if air.estimate_speed else None)
         # the node asks for sources after every packet: keep the scored points' energies between calls
         self._energy_cache = EnergyCache(refinement.cache_weight)
         self.last_mirror_check = None
@@ -192,8 +202,36 @@ class SourceLocalizer:
         if floor is None or not clusters or floor.n_geometries == 0:
             return clusters
         if self.refinement.enabled:
-            return refine_sources(self.grid, log_odds, clusters, floor, self.refinement, cache=cache)
+            return self._refined(clusters, log_odds, floor, cache)
         return self._mirror_ranked(clusters, log_odds, floor)
+
+    def _refined(self, clusters, lo, floor, cache):
+        """``_refined_at`` the configured speed of sound, or at the best of ``speed_search``'s speeds."""
+        if self.speed_search is None:
+            return self._refined_at(clusters, lo, floor, cache)
+        return self.speed_search.best(lambda f, c: self._refined_at(clusters, lo, f, c), floor, cache)
+
+    def _refined_at(self, clusters, lo, floor, cache):
+        """``refine_sources`` of the clusters and of the ``peak_candidates`` beside them (that module)."""
+        rs = self.refinement
+        head = clusters[:rs.max_clusters]
+        extra = peak_candidates(self.grid, lo, head, rs.peak_fraction, rs.search_reach, rs.peak_candidates,
+                                searched=rs.search_fraction)
+        if extra:
+            refined = refine_sources(self.grid, lo, head + extra, floor,
+                                     replace(rs, max_clusters=len(head) + len(extra)), cache=cache)
+            listable = rs.alternative_fraction * refined[0].score
+            extra = [c for c in extra if any(e.cell_indices is c.cell_indices and e.score >= listable
+                                             for e in refined)]
+        # only the candidates that compete are refined with the clusters (and count in their margins)
+        refined = refine_sources(self.grid, lo, head + extra, floor,
+                                 replace(rs, max_clusters=len(head) + len(extra)), cache=cache)
+        listable = rs.alternative_fraction * refined[0].score
+        candidate = {id(c.cell_indices) for c in extra}
+        kept = [c for c in refined if id(c.cell_indices) not in candidate or c.score >= listable]
+        # a candidate holds one cell of less evidence: it displaces a cluster only by a clear lead
+        kept.sort(key=lambda c: -(c.score / rs.peak_lead if id(c.cell_indices) in candidate else c.score))
+        return kept + clusters[rs.max_clusters:]
 
     def _mirror_ranked(self, clusters, lo, floor):
         """Put the clusters tied with the first (``mirror_tie``, peaks in ``lo``) first by floor evidence."""

@@ -127,26 +127,23 @@ def test_from_config_reads_the_array_file_tuning():
 @pytest.mark.slow
 def test_sources_after_every_packet_match_a_fresh_refinement():
     """The node's case: ``sources()`` after each packet (cached energies) equals a from-scratch refinement."""
-    from dynarray_ros.acoustics.source_extraction import extract_sources, ExtractionSettings
-    from dynarray_ros.acoustics.source_refinement import refine_sources, RefinementSettings
+    from dynarray_ros.acoustics.floor_reflection import EnergyCache
+    from dynarray_ros.acoustics.source_extraction import ExtractionSettings
+    from dynarray_ros.acoustics.source_refinement import RefinementSettings
     from dynarray_ros.evaluation import scenes
     scene = scenes.random_scene(4)
     rec = scenes.record_scene(scene)
     # fewer geometries kept than the scene's 4 locations: geometries are dropped too
     loc = SourceLocalizer(scene.grid, scene.sample_rate, speed_of_sound=scene.speed_of_sound,
                           extraction=ExtractionSettings(every_packet=False),
-                          refinement=RefinementSettings(max_geometries=3))
+                          refinement=RefinementSettings(max_geometries=3, peak_candidates=8))
     checked = 0
     for k, stamps, packets in rec:
         known = scene.known_microphones(k, True)
         for stamp, frames in zip(stamps, packets):
             loc.process_packet(frames, scene.channel_names, stamp, known)
             cached = loc.sources()
-            fresh = refine_sources(loc.grid, loc.evidence.log_odds,
-                                   extract_sources(loc.grid, loc.evidence.log_odds,
-                                                   loc.extraction.cluster_fraction,
-                                                   loc.extraction.min_log_likelihood), loc.floor,
-                                   loc.refinement)
+            fresh = loc.sources(loc.evidence.log_odds, loc.floor, EnergyCache(loc.refinement.cache_weight))
             assert len(cached) == len(fresh)
             for a, b in zip(cached, fresh):
                 np.testing.assert_allclose(a.centroid, b.centroid, atol=1e-9)
