@@ -4,6 +4,7 @@
 
 from pathlib import Path
 
+from dynarray_ros.acoustics.air import AirSettings
 from dynarray_ros.acoustics.source_extraction import ExtractionSettings
 from dynarray_ros.acoustics.source_refinement import RefinementSettings
 from dynarray_ros.core.array_config import load_array_config
@@ -16,7 +17,8 @@ def test_without_tuning_the_trials_use_the_defaults_extracting_once():
     settings = localizer_settings(load_array_config(str(ARRAY)))
     assert settings['refinement'] == RefinementSettings()
     assert settings['extraction'] == ExtractionSettings(every_packet=False)
-    assert set(settings) == {'likelihood', 'evidence', 'extraction', 'refinement'}
+    assert settings['air'] == AirSettings()
+    assert set(settings) == {'likelihood', 'evidence', 'extraction', 'refinement', 'air'}
 
 
 def test_the_array_files_tuning_reaches_the_trials_localizers(tmp_path):
