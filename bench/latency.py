@@ -21,8 +21,15 @@ extraction is the same figure without that wait. The latency from the packet's s
 is this plus the packet's duration. Printed: p50, p90, p99, max, the machine line; exit status 0 when
 p99 <= 100 ms and the median <= 40 ms.
 
+The images are published from a DDS participant of their own (an rclpy context), as a camera driver's
+process would, apart from the odometry and the audio. ``--one-participant`` publishes everything from
+one: with Fast DDS's shared-memory transport at its default 512 KiB segment per participant, the
+307 KB images then crowd that participant's odometry out of the segment, a reliable odometry sample
+waits for its repair, and both nodes wait ``odom_wait`` (1 s) for it now and then (`docs/performance.md`).
+
 Usage: ``python bench/latency.py [--seconds 60] [--fps 30] [--rate 1] [--warmup 5]
-[-p extraction.period:=0.0] [-m max_image_lag:=0.15] [--env OPENCV_FOR_THREADS_NUM=2]`` (``-p`` goes to
+[-p extraction.period:=0.0] [-m max_image_lag:=0.15] [--env OPENCV_FOR_THREADS_NUM=2]
+[--one-participant]`` (``-p`` goes to
 source_localizer, ``-m`` to mic_localizer, ``--env`` into both nodes' environment).
 """
 
@@ -67,7 +74,9 @@ def report(args, feed, lat, unmatched, diag, cpu):
     print(f'played {args.seconds:g} s at {args.rate:g}x real time, camera {args.fps:g} fps, '
           f'{feed.n_audio} packets; source_localizer parameters: {" ".join(args.param) or "defaults"}, '
           f'mic_localizer parameters: {" ".join(args.mic_param) or "defaults"}; environment: '
-          f'{" ".join(args.env) or "as given"}')
+          f'{" ".join(args.env) or "as given"}; images from '
+          f'{"the odometry and audio participant" if args.one_participant else "a participant of their own"}'
+          f'; FASTDDS_BUILTIN_TRANSPORTS={os.environ.get("FASTDDS_BUILTIN_TRANSPORTS", "unset (default)")}')
     if lat.size:
         print(f'  packet published (its last sample) -> first source including it, {lat.size} packets: '
               f'p50 {q[50]:.1f} ms, p90 {q[90]:.1f} ms, p99 {q[99]:.1f} ms, max {1e3 * lat.max():.1f} ms'
@@ -108,6 +117,8 @@ def main(argv=None):
     ap.add_argument('--env', action='append', default=[],
                     help="NAME=value in both nodes' environment (e.g. OPENCV_FOR_THREADS_NUM=2)")
     ap.add_argument('-m', dest='mic_param', action='append', default=[], help='mic_localizer name:=value')
+    ap.add_argument('--one-participant', action='store_true',
+                    help='publish the images from the participant of the odometry and audio')
     args = ap.parse_args(argv)
     import rclpy
     print(machine_line())
@@ -116,8 +127,14 @@ def main(argv=None):
              'source_localizer': start(args.install, 'source_localizer', args.param, args.env)}
     rclpy.init()
     node = rclpy.create_node('bench_latency')
+    camera_ctx = None if args.one_participant else rclpy.context.Context()
+    camera = None
+    if camera_ctx is not None:
+        rclpy.init(context=camera_ctx)
+        camera = rclpy.create_node('bench_latency_camera', context=camera_ctx)
     try:
-        feed, diag = CaseFeed(node, case, args.rate, fps=args.fps), Diagnostics(node, ('mic_localizer',))
+        feed = CaseFeed(node, case, args.rate, fps=args.fps, camera_node=camera)
+        diag = Diagnostics(node, ('mic_localizer',))
 
         def spin(timeout):
             rclpy.spin_once(node, timeout_sec=timeout)
@@ -139,6 +156,9 @@ def main(argv=None):
     finally:
         node.destroy_node()
         rclpy.shutdown()
+        if camera_ctx is not None:
+            camera.destroy_node()
+            rclpy.shutdown(context=camera_ctx)
         stop_nodes(list(procs.values()))
 
 

@@ -9,7 +9,8 @@ renders its audio packets (and, for a camera, its images); `CaseFeed` publishes 
 timeline paced against the wall clock at ``rate`` x real time, as the simulator would: odometry at
 ``odom_hz`` simulated Hz, audio packet ``n`` (stamped with its first sample, ``t0 + n T``) once it is
 complete (``t0 + (n + 1) T``), and either ``microphone_table`` rows of the true wireless positions at
-``table_hz`` or camera images (+ camera_info) at ``fps`` for a mic_localizer. Packets and images are
+``table_hz`` or camera images (+ camera_info) at ``fps`` for a mic_localizer (from ``camera_node``, a
+node of its own DDS participant as a camera driver's would be, when given). Packets and images are
 cycled when more are offered than were rendered; stamps keep running. `CaseFeed.sources` records each
 ``source`` message: its stamp (ns) and the monotonic wall time it arrived.
 """
@@ -60,7 +61,7 @@ def render_case(n_packets, n_images=0):
 class CaseFeed:
     """Publishes a `Case` at ``rate`` x real time from an rclpy ``node`` (module docstring)."""
 
-    def __init__(self, node, case, rate, odom_hz=30.0, table_hz=3.0, fps=0.0):
+    def __init__(self, node, case, rate, odom_hz=30.0, table_hz=3.0, fps=0.0, camera_node=None):
         from geometry_msgs.msg import PointStamped
         from nav_msgs.msg import Odometry
         from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -72,8 +73,9 @@ class CaseFeed:
         self.pubs = {'audio': node.create_publisher(PointCloud2, 'audio', reliable),
                      'odom': node.create_publisher(Odometry, 'odom', reliable)}
         if fps:
-            self.pubs['image_raw'] = node.create_publisher(Image, 'image_raw', reliable)
-            self.pubs['camera_info'] = node.create_publisher(CameraInfo, 'camera_info', reliable)
+            camera = camera_node or node
+            self.pubs['image_raw'] = camera.create_publisher(Image, 'image_raw', reliable)
+            self.pubs['camera_info'] = camera.create_publisher(CameraInfo, 'camera_info', reliable)
         else:
             self.pubs['microphone_table'] = node.create_publisher(PointCloud2, 'microphone_table', reliable)
         self.sources = []   # (stamp ns, monotonic arrival s)
