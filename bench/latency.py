@@ -23,9 +23,10 @@ p99 <= 100 ms and the median <= 40 ms.
 
 The images are published from a DDS participant of their own (an rclpy context), as a camera driver's
 process would, apart from the odometry and the audio. ``--one-participant`` publishes everything from
-one: with Fast DDS's shared-memory transport at its default 512 KiB segment per participant, the
-307 KB images then crowd that participant's odometry out of the segment, a reliable odometry sample
-waits for its repair, and both nodes wait ``odom_wait`` (1 s) for it now and then (`docs/performance.md`).
+one: over Fast DDS's default transports (shared memory between processes on one host) its odometry
+then stalls now and then behind the 307 KB images, and both nodes wait ``odom_wait`` (1 s) for it;
+measured not to happen with shared memory off, with the LARGE_DATA transports or with the images from a
+participant of their own (`docs/performance.md`; which Fast DDS mechanism stalls it was not traced).
 
 Usage: ``python bench/latency.py [--seconds 60] [--fps 30] [--rate 1] [--warmup 5]
 [-p extraction.period:=0.0] [-m max_image_lag:=0.15] [--env OPENCV_FOR_THREADS_NUM=2]
