@@ -81,8 +81,10 @@ RSS_START_S = 5.0
 RSS_PERIOD_S = 1.0
 #: MiB over the clean run's peak a node may reach under chaos: the fusion queue's byte budget
 #: (queue_bytes 64 MiB) plus the middleware's receive pool grown to the largest refused message
-#: (36 MB images, 8 MiB packets) and its copy while it is read
-RSS_ALLOWANCE_MIB = {'source_localizer': 160.0, 'mic_localizer': 160.0, 'simulator': 64.0}
+#: (36 MB images, 8 MiB packets) and its copy while it is read; the simulator's own RSS swings by
+#: 40-70 MiB between one-second samples (a clean run: peak 268, end 226 MiB; a CI chaos run: peak 382,
+#: end 309 MiB against a clean peak of 312), so a single sample's swing is not taken for growth
+RSS_ALLOWANCE_MIB = {'source_localizer': 160.0, 'mic_localizer': 160.0, 'simulator': 128.0}
 
 TOPICS = ('audio', 'odom', 'image_raw', 'camera_info', 'microphones', 'microphone_table',
           'microphones_progress')
