@@ -17,7 +17,8 @@ caller's ``ROS_DOMAIN_ID``; plays the paper's case (`paper_case`: 4 microphones,
   (user + system of the process, all threads: decoding, DDS, core, extraction);
 - the machine line (`machine_line`).
 
-Exit status 0 when >= 95 % of the offered packets were processed by the end of the offering + drain and
+Exit status 0 when >= 95 % of the offered packets were processed by the end of the offering (the node
+kept pace; what a drain adds came from the queue's backlog, which a longer offering overflows) and
 ``source`` came at >= 5 Hz; 1 otherwise. Usage: ``python bench/fusion_rate.py [--rate 20] [--packets 1000]
 [--unique 40] [--drain 3] [--odom-hz 30] [-p extraction.period:=0.0]``.
 """
@@ -115,9 +116,9 @@ def report(args, feed, diag, wall, processed_end, cpu):
     per = 1e3 * cpu / max(processed, 1)
     print(f'  node CPU {cpu:.1f} s = {per:.1f} ms per processed packet (all threads)')
     print('  ' + machine_line())
-    ok = processed >= MIN_PROCESSED * n and rate >= MIN_SOURCE_HZ
-    print(f'  targets (>= {100 * MIN_PROCESSED:.0f} % processed, source >= {MIN_SOURCE_HZ:g} Hz): '
-          f'{"met" if ok else "NOT met"}')
+    ok = processed_end >= MIN_PROCESSED * n and rate >= MIN_SOURCE_HZ
+    print(f'  targets (>= {100 * MIN_PROCESSED:.0f} % processed by the end of the offering, '
+          f'source >= {MIN_SOURCE_HZ:g} Hz): {"met" if ok else "NOT met"}')
     return 0 if ok else 1
 
 

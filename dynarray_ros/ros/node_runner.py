@@ -24,9 +24,13 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
-from rclpy.experimental import EventsExecutor  # the events executor of rclpy (module docstring)
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+
+try:  # the events executor of rclpy (module docstring)
+    from rclpy.experimental import EventsExecutor as NodeExecutor
+except ImportError:  # a Jazzy rclpy older than 7.1.4: the single-threaded executor (same order, more CPU)
+    from rclpy.executors import SingleThreadedExecutor as NodeExecutor
 
 from dynarray_ros.core.array_config import ArrayConfigError
 
@@ -75,7 +79,7 @@ def run_node(name: str, factory: Callable[[], Node], args=None,
         print(f'{name}: refused at start-up: {type(exc).__name__}: {exc}', file=sys.stderr)
         rclpy.try_shutdown()
         return 2
-    executor = EventsExecutor()
+    executor = NodeExecutor()
     executor.add_node(node)
     try:
         while rclpy.ok() and not stop.is_set():
