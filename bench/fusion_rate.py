@@ -43,7 +43,28 @@ MIN_SOURCE_HZ = 5.0
 
 def cpu_s(pid):
     """User + system CPU seconds of process ``pid`` so far."""
-    fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    return _stat_cpu(Path(f'/proc/{pid}/stat'))
+
+
+def thread_cpu_s(pid):
+    """
+    User + system CPU seconds of each thread of ``pid`` so far: {label: s}.
+
+    The label is ``main`` for the main thread (the executor: callbacks, message decoding), else the
+    thread's kernel name and id (Python threads keep the process's name; DDS threads have their own).
+    """
+    out = {}
+    for task in Path(f'/proc/{pid}/task').iterdir():
+        try:
+            name = 'main' if task.name == str(pid) else f'{(task / "comm").read_text().strip()}#{task.name}'
+            out[name] = _stat_cpu(task / 'stat')
+        except OSError:   # the thread ended meanwhile
+            continue
+    return out
+
+
+def _stat_cpu(stat):
+    fields = stat.read_text().rsplit(')', 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
@@ -87,8 +108,8 @@ def start_node(install, params):
     return subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
-def report(args, feed, diag, wall, processed_end, cpu):
-    """Print the figures; return the exit status."""
+def report(args, feed, diag, wall, processed_end, cpu, threads):
+    """Print the figures (``threads``: CPU s of the node's threads by name); return the exit status."""
     n = feed.n_audio
     sent = [t for t in feed.published.values()]
     t_first, t_last = min(sent), max(sent)
@@ -115,6 +136,9 @@ def report(args, feed, diag, wall, processed_end, cpu):
               f'max {1e3 * lat.max():.1f} ms')
     per = 1e3 * cpu / max(processed, 1)
     print(f'  node CPU {cpu:.1f} s = {per:.1f} ms per processed packet (all threads)')
+    busiest = sorted(threads.items(), key=lambda kv: -kv[1])[:4]
+    print('  by thread, ms per processed packet: '
+          + ', '.join(f'{name} {1e3 * s / max(processed, 1):.1f}' for name, s in busiest))
     print('  ' + machine_line())
     ok = processed_end >= MIN_PROCESSED * n and rate >= MIN_SOURCE_HZ
     print(f'  targets (>= {100 * MIN_PROCESSED:.0f} % processed by the end of the offering, '
@@ -151,7 +175,7 @@ def main(argv=None):
             if time.monotonic() > deadline or proc.poll() is not None:
                 print('source_localizer did not connect')
                 return 1
-        cpu0 = cpu_s(proc.pid)
+        cpu0, threads0 = cpu_s(proc.pid), thread_cpu_s(proc.pid)
         wall = feed.play(args.packets, spin)
         end = time.monotonic() + 0.3  # one diagnostics period: the count as of the end of the offering
         while time.monotonic() < end:
@@ -160,7 +184,8 @@ def main(argv=None):
         end = time.monotonic() + args.drain
         while time.monotonic() < end:
             spin(0.05)
-        return report(args, feed, diag, wall, processed_end, cpu_s(proc.pid) - cpu0)
+        threads = {k: v - threads0.get(k, 0.0) for k, v in thread_cpu_s(proc.pid).items()}
+        return report(args, feed, diag, wall, processed_end, cpu_s(proc.pid) - cpu0, threads)
     finally:
         node.destroy_node()
         rclpy.shutdown()

@@ -26,6 +26,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from dynarray_ros.core.median import median
 from dynarray_ros.core.spatial_grid import GridSpec
 from dynarray_ros.core.tunables import check_settings, OPEN_MARGIN, tunable
 
@@ -193,7 +194,7 @@ class EvidenceGrid:
         return self._sample
 
     def _background(self, f):
-        return float(np.median(f[self._sample])) if self.scaling == 'median' else math.nan
+        return median(f[self._sample]) if self.scaling == 'median' else math.nan
 
     def sensor_model(self, f_max, f_min, background):
         """

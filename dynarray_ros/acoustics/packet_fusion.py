@@ -12,9 +12,11 @@ wait, processing, extraction) in a ``core.diagnostics.Diagnostics``. Sources are
 later through `PacketFusion.extract_pending` (the trailing extraction of the newest packet's evidence).
 A `FusionOutput` says what a node publishes: the clusters when an extraction ran (the best one as *the*
 source when its combined log-likelihood ``L_c`` reaches ``min_log_likelihood``), and a copy of the
-evidence log-odds at most once per ``evidence_period`` seconds of packet stamps (counted again from the
-first packet used after a reset). Stamps in s; the localizer is guarded by `PacketFusion.lock`, which the
-node shares with whatever else reads or resets the evidence (its autosave).
+evidence log-odds at most once per ``evidence_period`` seconds of packet stamps and of wall time (a
+replay faster than real time gets its clouds at that wall period: each is a copy of the grid, and rviz
+draws no more; counted again from the first packet used after a reset). Stamps in s; the localizer is
+guarded by `PacketFusion.lock`, which the node shares with whatever else reads or resets the evidence
+(its autosave).
 """
 
 from dataclasses import dataclass
@@ -100,12 +102,15 @@ class PacketFusion:
         Sightings kept per wireless microphone.
     period : float or None
         Wall seconds between two extractions (None: the localizer's ``extraction.period``; 0: every packet).
+    clock : callable
+        Wall clock, s (monotonic): the queue wait, processing time and evidence throttle read it.
 
     """
 
     def __init__(self, localizer: SourceLocalizer, config, poses: PoseBuffer, poses_lock, diag,
                  log: Callable[[str, str], None], warn: Callable[[str, str], None],
-                 history: int = WIRELESS_HISTORY, period: Optional[float] = None):
+                 history: int = WIRELESS_HISTORY, period: Optional[float] = None,
+                 clock: Callable[[], float] = time.monotonic):
         self.localizer = localizer
         self.poses = poses
         self.poses_lock = poses_lock
@@ -118,7 +123,8 @@ class PacketFusion:
         self.log = log
         self.warn = warn
         self.lock = threading.Lock()  # held around the localizer: no reset or save during a packet
-        self._last_evidence_stamp = -math.inf
+        self.clock = clock
+        self._last_evidence = (-math.inf, -math.inf)   # (packet stamp, wall time) of the last copy, s
         self.schedule = ExtractionSchedule(localizer.extraction.period if period is None else period)
         self._newest = None  # the newest used packet (its stamp goes on a trailing extraction's outputs)
 
@@ -153,11 +159,12 @@ class PacketFusion:
         Localize one ``acoustics.packet_queue.QueuedPacket`` with the microphones known at its stamp.
 
         ``robot_sigma`` m: the robot microphones' position uncertainty; ``mic_timeout`` s: how old a
-        wireless sighting may be; ``evidence_period`` s of stamps between two evidence copies. Returns
+        wireless sighting may be; ``evidence_period`` s of stamps and of wall time between two evidence
+        copies. Returns
         None when the packet was not used (counted with its reason); the output's clusters are None when
         no extraction was due after it.
         """
-        start = time.monotonic()
+        start = self.clock()
         self.diag.latency('queue wait', start - packet.arrival)
         with self.poses_lock:
             pose = self.poses.at(packet.stamp)
@@ -169,12 +176,14 @@ class PacketFusion:
             result = self.localizer.process_packet(packet.frames, packet.names, packet.stamp, known,
                                                    extract=False)
             evidence = None
-            if result.used and packet.stamp - self._last_evidence_stamp >= evidence_period:
-                evidence, self._last_evidence_stamp = self.localizer.evidence.log_odds.copy(), packet.stamp
+            last_stamp, last_wall = self._last_evidence
+            if (result.used and packet.stamp - last_stamp >= evidence_period
+                    and start - last_wall >= evidence_period):
+                evidence, self._last_evidence = self.localizer.evidence.log_odds.copy(), (packet.stamp, start)
             if result.used:
                 self._newest = packet
                 self.schedule.packet_used()
-        done = time.monotonic()
+        done = self.clock()
         self.diag.latency('processing', done - start)
         self.diag.tick('processed packets', done)
         if not result.used:
@@ -194,10 +203,10 @@ class PacketFusion:
         with self.lock:
             if not self.schedule.due(now):
                 return None
-            start = time.monotonic()
+            start = self.clock()
             self.schedule.extracted(start)
             clusters = list(self.localizer.sources())
-        self.diag.latency('extraction', time.monotonic() - start)
+        self.diag.latency('extraction', self.clock() - start)
         self.diag.count('extractions')
         return clusters
 
@@ -225,6 +234,6 @@ class PacketFusion:
         """Clear the evidence grid (counted as 'resets'); the next packet used gets an evidence copy again."""
         with self.lock:
             self.localizer.reset()
-            self._last_evidence_stamp = -math.inf
+            self._last_evidence = (-math.inf, -math.inf)
             self.schedule.reset()
         self.diag.count('resets')

@@ -103,7 +103,8 @@ class PacketQueue:
             self.odometry_until = span[1]
         elif outcome not in REFUSED:
             self.odometry_until = max(self.odometry_until, stamp)
-        self.cv.notify_all()
+        if self._items:  # only a queued packet waits for odometry: no wake-up of an idle worker
+            self.cv.notify_all()
 
     def next(self, running: Callable[[], bool], odom_wait: float, needs_odometry: bool,
              images: Callable[[], bool], mic_wait: float, missed: Callable[[list], None],

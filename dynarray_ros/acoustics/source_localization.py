@@ -25,6 +25,7 @@ from dynarray_ros.acoustics.source_refinement import refine_sources, RefinementS
 from dynarray_ros.acoustics.speed_search import SpeedSearch
 from dynarray_ros.acoustics.spatial_likelihood import LikelihoodSettings, SpatialLikelihood
 from dynarray_ros.acoustics.stream_inclusion import microphone_pairs, select_streams
+from dynarray_ros.core.median import median as sample_median
 from dynarray_ros.core.spatial_grid import check_grid_memory, GridSpec
 from dynarray_ros.core.tunables import settings_with
 
@@ -349,7 +350,7 @@ class SourceLocalizer:
         else:
             informative = self.evidence.update(measured)
             extremes = (float(measured.max()), float(measured.min()))
-            median = float(np.median(measured[::max(1, measured.size // _STATS_SAMPLE)]))
+            median = sample_median(measured[::max(1, measured.size // _STATS_SAMPLE)])
         if self.floor is not None and informative:
             self.floor.add(self.likelihood.last_pair_tables)
         t2 = time.perf_counter()

@@ -238,11 +238,15 @@ def decode_packet(fields, data, width, height, point_step, row_step, is_bigendia
         frames[i] = points[n]  # converts to native byte order
     finite = np.isfinite(frames)
     nonfinite = ~finite.all(axis=1)
+    if nonfinite.any():  # statistics of the finite samples only
+        hi = np.where(finite, frames, -np.inf).max(axis=1)
+        lo = np.where(finite, frames, np.inf).min(axis=1)
+        magnitude = np.abs(np.where(finite, frames, 0.0))
+    else:                # a good packet (nearly all) needs no masked copies
+        hi, lo, magnitude = frames.max(axis=1), frames.min(axis=1), np.abs(frames)
     # constant = no variation among the finite samples (a channel without any finite sample counts too)
-    hi = np.where(finite, frames, -np.inf).max(axis=1)
-    lo = np.where(finite, frames, np.inf).min(axis=1)
     constant = ~(hi > lo)
-    clipped_fraction = (np.abs(np.where(finite, frames, 0.0)) >= clip_level).mean(axis=1)
+    clipped_fraction = (magnitude >= clip_level).mean(axis=1)
     return DecodedPacket(frames=frames, names=list(keep), nonfinite=nonfinite, constant=constant,
                          clipped_fraction=clipped_fraction, clipped=clipped_fraction > max_clipped_fraction,
                          ignored_fields=ignored, missing_names=missing, byte_swapped=bool(is_bigendian))

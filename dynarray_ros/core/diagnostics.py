@@ -16,6 +16,7 @@ from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
+from dynarray_ros.core.median import median
 # diagnostic_msgs/DiagnosticStatus levels
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
 LEVEL_NAMES = {OK: 'OK', WARN: 'WARN', ERROR: 'ERROR', STALE: 'STALE'}
@@ -92,7 +93,7 @@ class LatencyStats:
 
     def median(self) -> float:
         """Median latency of the kept samples, s; NaN if none."""
-        return float(np.median(self._values)) if self._values else math.nan
+        return median(self._values) if self._values else math.nan
 
     def p99(self) -> float:
         """99th percentile latency of the kept samples, s; NaN if none."""

@@ -35,9 +35,11 @@ def normalize_quaternion(q, tolerance=QUATERNION_NORM_TOLERANCE):
     q = np.asarray(q, dtype=float)
     if q.shape != (4,):
         raise ValueError(f'quaternion must have shape (4,) as (x, y, z, w), got {q.shape}')
-    if not np.all(np.isfinite(q)):
+    # scalar math: this runs for every odometry message, where numpy's per-call cost dominates
+    x, y, z, w = q.tolist()
+    if not all(map(math.isfinite, (x, y, z, w))):
         raise ValueError(f'quaternion is not finite: {q.tolist()}')
-    norm = float(np.linalg.norm(q))
+    norm = math.sqrt(x * x + y * y + z * z + w * w)
     if abs(norm - 1.0) > tolerance:
         raise ValueError(f'quaternion {q.tolist()} is not a unit quaternion (norm {norm:.6g}, '
                          f'tolerance {tolerance:g})')
@@ -50,7 +52,12 @@ def quaternion_to_matrix(q):
 
     Nearly-unit quaternions are renormalised; see ``normalize_quaternion`` for the errors.
     """
-    x, y, z, w = normalize_quaternion(q)
+    return _unit_quaternion_matrix(normalize_quaternion(q))
+
+
+def _unit_quaternion_matrix(q):
+    """Rotation matrix (3, 3) of a unit-norm quaternion (4,): a proper rotation by construction."""
+    x, y, z, w = q.tolist()
     return np.array([
         [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
         [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
@@ -78,7 +85,11 @@ def matrix_to_quaternion(R):
     Uses the numerically stable largest-diagonal branch (Shepperd).  Raises ``ValueError`` when
     ``R`` is not orthonormal with determinant +1 (tolerance 1e-6).
     """
-    R = _check_rotation(R)
+    return _rotation_quaternion(_check_rotation(R))
+
+
+def _rotation_quaternion(R):
+    """Return the unit quaternion (4,), ``w >= 0``, of a proper rotation matrix ``R`` (3, 3), checked."""
     tr = np.trace(R)
     diag = np.diag(R)
     if tr >= diag.max():
@@ -138,8 +149,10 @@ class Transform:
     translation: np.ndarray
 
     def __post_init__(self):
-        R = _check_rotation(self.rotation)
-        t = np.asarray(self.translation, dtype=float)
+        self._freeze(_check_rotation(self.rotation), self.translation)
+
+    def _freeze(self, R, translation):
+        t = np.asarray(translation, dtype=float)
         if t.shape != (3,):
             raise ValueError(f'translation must have shape (3,), got {t.shape}')
         if not np.all(np.isfinite(t)):
@@ -159,12 +172,25 @@ class Transform:
     @classmethod
     def from_pose(cls, position, quaternion):
         """Transform from a position (3,) in metres and an orientation quaternion (x, y, z, w) (4,)."""
-        return cls(quaternion_to_matrix(quaternion), np.asarray(position, dtype=float))
+        q = normalize_quaternion(quaternion)
+        # a unit quaternion's matrix is a proper rotation: no orthonormality check (odometry rate path)
+        transform = cls.__new__(cls)
+        transform._freeze(_unit_quaternion_matrix(q), position)
+        if q[3] < 0:
+            q = -q
+        q.setflags(write=False)
+        object.__setattr__(transform, '_quaternion', q)
+        return transform
 
     @property
     def quaternion(self):
-        """Return the orientation as a unit quaternion, shape (4,) ordered x, y, z, w."""
-        return matrix_to_quaternion(self.rotation)
+        """Return the orientation as a unit quaternion, shape (4,) ordered x, y, z, w, read-only."""
+        q = getattr(self, '_quaternion', None)
+        if q is None:
+            q = _rotation_quaternion(self.rotation)     # checked when the transform was made
+            q.setflags(write=False)
+            object.__setattr__(self, '_quaternion', q)
+        return q
 
     def as_matrix(self):
         """Homogeneous 4x4 matrix, shape (4, 4)."""

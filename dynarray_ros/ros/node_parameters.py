@@ -73,7 +73,8 @@ SOURCE_LOCALIZER = (
     P('min_log_likelihood', 0.0, 'Acceptance threshold on the best cluster\'s combined log-likelihood L_c '
       'before `source` is published (`extraction.min_log_likelihood` instead leaves clusters below it out '
       'of `sources` as well).', -1e9, 1e12),
-    P('evidence_period', 1.0, 'Minimum stamp time between two `evidence_grid` clouds (s).', 0.0, 3600.0),
+    P('evidence_period', 1.0, 'Minimum time between two `evidence_grid` clouds, of packet stamps and of '
+      'wall time (s).', 0.0, 3600.0),
     P('evidence_threshold', 0.6, 'Cells with a probability above this go into `evidence_grid`.', 0.0, 1.0),
     P('queue_size', LIVE_PACKET_QUEUE, 'Packets buffered between the subscription and the worker; beyond '
       'this the oldest are dropped and counted (bounds the lag when fusion cannot keep up; a replay that '

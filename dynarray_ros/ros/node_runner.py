@@ -12,7 +12,9 @@ status is 0 and nothing is printed but the log.
 The executor is rclpy's events executor (C++ dispatch, in rclpy since Jazzy 7.1.4): one thread, like the
 single-threaded executor, at under half its CPU per callback (measured 170 against 440 us per odometry
 message with a trivial callback, on a 2-core machine at a load of 11), which a fusion node offered
-odometry at 600 messages/s in a 20x replay spends on every message.
+odometry at 600 messages/s in a 20x replay spends on every message. Each step hands the executor a
+future that never completes with the step's timeout, so it dispatches callbacks in C++ for the whole step
+(one ``spin_once`` per callback cost about 25 us more per odometry message).
 """
 
 import signal
@@ -26,6 +28,7 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
 
 try:  # the events executor of rclpy (module docstring)
     from rclpy.experimental import EventsExecutor as NodeExecutor
@@ -81,9 +84,10 @@ def run_node(name: str, factory: Callable[[], Node], args=None,
         return 2
     executor = NodeExecutor()
     executor.add_node(node)
+    never = Future()  # each step dispatches every callback due within SPIN_STEP_S, not just one
     try:
         while rclpy.ok() and not stop.is_set():
-            executor.spin_once(timeout_sec=SPIN_STEP_S)
+            executor.spin_until_future_complete(never, timeout_sec=SPIN_STEP_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -32,13 +32,13 @@ class Recorder:
         self.warnings.append((key, message))
 
 
-def _fusion(period=None):
+def _fusion(period=None, clock=time.monotonic):
     cfg = load_array_config()
     poses = PoseBuffer(tolerance_s=0.05)
     rec = Recorder()
     diag = Diagnostics('test')
     fusion = PacketFusion(SourceLocalizer.from_config(cfg), cfg, poses, threading.Condition(), diag,
-                          rec.log, rec.warn, period=period)
+                          rec.log, rec.warn, period=period, clock=clock)
     return fusion, cfg, poses, diag, rec
 
 
@@ -69,8 +69,9 @@ def test_a_packet_without_known_microphones_is_counted_not_used():
     assert rec.logs  # the geometry verdict of no known microphones is new: logged once
 
 
-def test_evidence_copies_follow_the_packet_stamps_and_restart_after_a_reset():
-    fusion, cfg, poses, diag, rec = _fusion()
+def test_evidence_copies_follow_the_packet_stamps_and_wall_time_and_restart_after_a_reset():
+    wall = [100.0]
+    fusion, cfg, poses, diag, rec = _fusion(clock=lambda: wall[0])
     rng = np.random.default_rng(1)
     _located(fusion, cfg, poses)
     out = _fused(fusion, cfg, 1.0, rng)
@@ -79,11 +80,17 @@ def test_evidence_copies_follow_the_packet_stamps_and_restart_after_a_reset():
     assert out.evidence is not fusion.localizer.evidence.log_odds            # a copy
     assert diag.get('packets used') == 1
     assert set(diag.values['microphones in use'].split(', ')) == set(cfg.names)
+    wall[0] += 0.5
     assert _fused(fusion, cfg, 1.5, rng).evidence is None          # 0.5 s of stamps: not due
-    assert _fused(fusion, cfg, 2.0, rng).evidence is not None      # 1 s since the last copy
+    assert _fused(fusion, cfg, 2.0, rng).evidence is None          # 1 s of stamps, 0.5 s of wall time:
+    wall[0] += 0.5                                                 # a fast replay waits for the wall
+    assert _fused(fusion, cfg, 2.1, rng).evidence is not None      # 1 s of both since the last copy
+    wall[0] += 5.0
+    assert _fused(fusion, cfg, 2.5, rng).evidence is None          # a slow replay waits for the stamps
+    assert _fused(fusion, cfg, 3.1, rng).evidence is not None
     fusion.reset()
     assert diag.get('resets') == 1 and fusion.localizer.evidence.n_updates == 0
-    assert _fused(fusion, cfg, 2.1, rng).evidence is not None      # a reset restarts the throttle
+    assert _fused(fusion, cfg, 3.2, rng).evidence is not None      # a reset restarts the throttle
     fusion.sample_diagnostics()
     assert diag.values['wireless microphones seen'] == 'wireless_a, wireless_b'
     assert diag.values['evidence updates'] == '1'

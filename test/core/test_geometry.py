@@ -48,6 +48,29 @@ def test_quaternion_rejects_bad_input():
         matrix_to_quaternion(np.diag([1.0, 1.0, -1.0]))
 
 
+def test_transform_from_pose_keeps_its_quaternion_and_checks_its_input():
+    rng = np.random.default_rng(3)
+    for _ in range(100):
+        q = rng.normal(size=4)
+        q *= 1.004 / np.linalg.norm(q)          # nearly unit, either sign of w
+        T = Transform.from_pose(rng.normal(size=3), q)
+        np.testing.assert_allclose(T.rotation @ T.rotation.T, np.eye(3), atol=1e-12)
+        assert np.linalg.det(T.rotation) > 0
+        q_matrix = matrix_to_quaternion(T.rotation)
+        np.testing.assert_allclose(T.quaternion, q_matrix, atol=1e-12)   # the same as the matrix's
+        assert T.quaternion[3] >= 0 and not T.quaternion.flags.writeable
+        plain = Transform(T.rotation, T.translation)                      # made from a matrix
+        np.testing.assert_allclose(plain.quaternion, q_matrix, atol=0)
+    with pytest.raises(ValueError, match='not finite'):
+        Transform.from_pose([0.0, np.inf, 0.0], [0, 0, 0, 1])
+    with pytest.raises(ValueError, match='shape'):
+        Transform.from_pose([0.0, 0.0], [0, 0, 0, 1])
+    with pytest.raises(ValueError, match='unit quaternion'):
+        Transform.from_pose([0.0, 0.0, 0.0], [0, 0, 0.5, 0.5])
+    with pytest.raises(ValueError, match='not finite'):
+        Transform.from_pose([0.0, 0.0, 0.0], [0, 0, np.inf, 1])
+
+
 def test_transform_compose_inverse_apply():
     rng = np.random.default_rng(2)
     qa = rng.normal(size=4)

@@ -26,11 +26,21 @@ def pose_to_transform(pose, what: str = 'pose') -> Transform:
     quaternion that is not (nearly) unit.
     """
     p, q = pose.position, pose.orientation
-    position = np.array([p.x, p.y, p.z], dtype=float)
+    return values_to_transform((p.x, p.y, p.z), (q.x, q.y, q.z, q.w), what)
+
+
+def values_to_transform(position, quaternion, what: str = 'pose') -> Transform:
+    """
+    Return the ``Transform`` of a pose: ``position`` (x, y, z) m, ``quaternion`` (x, y, z, w).
+
+    Every pose reader's rule: raises :class:`ConversionError` (its message starts with ``what``) for a
+    non-finite position or a quaternion that is not (nearly) unit.
+    """
+    position = np.array(position, dtype=float)
     if not np.all(np.isfinite(position)):
         raise ConversionError(f'{what} position is not finite: {position.tolist()}')
     try:
-        quat = normalize_quaternion([q.x, q.y, q.z, q.w])
+        quat = normalize_quaternion(quaternion)
     except ValueError as exc:
         raise ConversionError(f'{what} orientation: {exc}') from None
     return Transform.from_pose(position, quat)
