@@ -160,9 +160,8 @@ class PacketFusion:
 
         ``robot_sigma`` m: the robot microphones' position uncertainty; ``mic_timeout`` s: how old a
         wireless sighting may be; ``evidence_period`` s of stamps and of wall time between two evidence
-        copies. Returns
-        None when the packet was not used (counted with its reason); the output's clusters are None when
-        no extraction was due after it.
+        copies. Returns None when the packet was not used (counted with its reason); the output's
+        clusters are None when no extraction was due after it.
         """
         start = self.clock()
         self.diag.latency('queue wait', start - packet.arrival)

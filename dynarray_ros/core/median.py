@@ -15,10 +15,9 @@ import numpy as np
 
 def median(values) -> float:
     """
-    Median of ``values`` (array_like, any shape, read flat) as a float; NaN for an empty sample.
+    Return the median of ``values`` (array_like, any shape, read flat) as a float.
 
-    The values must be finite (NaN has no place in a partition; ``numpy.median`` returns NaN for them,
-    and so does this).
+    NaN for an empty sample and for a sample holding a NaN, as ``numpy.median`` gives.
     """
     a = np.asarray(values).ravel()
     n = a.size

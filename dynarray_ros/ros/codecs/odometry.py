@@ -5,10 +5,11 @@ The ``odom`` pose (nav_msgs/Odometry): built from and read as a stamped world <-
 
 `odometry_to_pose` reads a message; `serialized_odometry_to_pose` reads the bytes of a raw subscription
 (what a node subscribes to: odometry comes at 30-100 Hz, and rclpy's conversion of every field into
-Python objects was about half of the CPU each message cost a node). It reads the header and the pose
-straight from a little-endian CDR payload (the encapsulation Fast DDS and Cyclone DDS send from
-little-endian machines) and hands any other encapsulation to rclpy's deserializer; both readers apply
-`ros.codecs.pose.values_to_transform`'s checks.
+Python objects was about half of the CPU each message cost a node, `bench/executor_cost.py`). It reads
+the header and the pose straight from a little-endian plain CDR payload (what Jazzy's default middleware,
+Fast DDS, sends from a little-endian machine) and hands any other encapsulation (another middleware's, a
+big-endian host's) to rclpy's deserializer; both readers apply `ros.codecs.pose.values_to_transform`'s
+checks.
 """
 
 import struct
