@@ -69,6 +69,7 @@ class LikelihoodGather:
         self._blocks = []
         self._edges = None
         self._x = None
+        self._sizes, self._slots = None, []
         self._pool = None
 
     def nbytes(self):
@@ -88,9 +89,13 @@ class LikelihoodGather:
         packet is gathered pair by pair.
         """
         indices = list(indices)
-        stride = int(max(sizes))
+        sizes = [int(n) for n in sizes]
+        stride = max(sizes)
         if self._matrix is None or len(indices) != len(self._written) or stride > self._stride:
             self._allocate(len(indices), stride)
+        if sizes != self._sizes:
+            self._sizes = sizes
+            self._slots = [self._x[p * self._stride:p * self._stride + n] for p, n in enumerate(sizes)]
         stale = [p for p, index in enumerate(indices) if self._written[p] is not index]
         stable = len(indices) == len(self._previous) and all(a is b for a, b in zip(indices, self._previous))
         self._previous = indices
@@ -98,6 +103,14 @@ class LikelihoodGather:
             self._write_columns(indices, stale)
             stale = []
         self._pairwise = bool(stale)
+
+    def table_slots(self):
+        """
+        The table vector's part of each pair of the last ``use``: (size_p,) float32 views to write into.
+
+        Tables written there are not copied again by ``__call__`` (pass the views themselves).
+        """
+        return self._slots
 
     def _write_columns(self, indices, stale):
         columns = self._matrix.indices.reshape(self.n_cells, len(indices))
@@ -133,6 +146,7 @@ class LikelihoodGather:
         matrix.has_sorted_indices = True     # columns increase with the pair within each row
         self._matrix, self._stride = matrix, stride
         self._x = np.zeros(n_pairs * stride, dtype=np.float32)
+        self._sizes, self._slots = None, []
         self._written = [None] * n_pairs
         self._blocks = [matrix]
         self.n_rebuilds += 1
@@ -149,14 +163,19 @@ class LikelihoodGather:
                 for a, b in zip(edges[:-1], edges[1:])]
 
     def __call__(self, tables, out):
-        """Write the gather of ``tables`` (float32, one per pair of ``use``) into ``out`` (n_cells,)."""
+        """
+        Write the gather of ``tables`` (float32, one per pair of ``use``) into ``out`` (n_cells,).
+
+        A table that is its pair's ``table_slots`` view is used where it is; any other is copied there.
+        """
         if self._pairwise:
             self.last_path = 'pairs'
             return self._pair_by_pair(tables, out)
         self.last_path = 'matrix'
         x, stride = self._x, self._stride
         for p, table in enumerate(tables):
-            x[p * stride:p * stride + table.size] = table
+            if table is not self._slots[p]:        # not written in place (``table_slots``)
+                x[p * stride:p * stride + table.size] = table
         if len(self._blocks) == 1:
             np.copyto(out, self._matrix @ x)
             return out

@@ -80,11 +80,11 @@ import time
 from typing import ClassVar, Optional, Tuple
 
 import numpy as np
-from scipy.ndimage import maximum_filter1d
 
 from dynarray_ros.acoustics.gcc_phat import (advance_spectra, band_bins, bin_omegas, channel_spectra,
                                              DEFAULT_EPS, DEFAULT_N_DELAYS, DelayTablePlan, direct_energy,
                                              evaluate_plans, phat_cross_spectra)
+from dynarray_ros.acoustics.level_stack import LevelStacker
 from dynarray_ros.acoustics.likelihood_gather import LikelihoodGather
 from dynarray_ros.acoustics.stream_inclusion import DEFAULT_MIN_SEPARATION, microphone_pairs
 from dynarray_ros.core.spatial_grid import GridSpec
@@ -239,6 +239,7 @@ class SpatialLikelihood:
         self._lookups = OrderedDict()
         self._bins_cache = {}
         self._gather = LikelihoodGather(grid.n_cells, settings.gather_threads)
+        self._stacker = LevelStacker()
 
     # geometry ------------------------------------------------------------------------------------------
 
@@ -405,21 +406,17 @@ class SpatialLikelihood:
             out[p] = self._slab_entries(layout, dist[sa], dist[sb], unit.get(sa), unit.get(sb), scratch)
         return [layout for layout, _ in layouts], out
 
-    def level_tables(self, level0, layouts):
+    def level_tables(self, level0, layouts, outs=None):
         """
         Stacked (level, delay) tables of pairs from their weighted level-0 tables, for this grid's cells.
 
         ``level0``: list of (n_table_p,) float32 weighted GCC-PHAT tables (``last_pair_tables`` of any grid:
         level 0 does not depend on the cells); ``layouts``: the pairs' layouts on this grid
-        (``cell_indices``).  Returns the tables ``pair_energies`` would give on this grid (the same bits).
+        (``cell_indices``); ``outs``: arrays (n_levels_p * n_table_p,) to write into, or None.  Returns the
+        tables ``pair_energies`` would give on this grid (the same bits).
         """
-        out = []
-        for raw, layout in zip(level0, layouts):
-            stacked = _stack_levels(raw, layout[3], layout[4])
-            if self.settings.level_background and len(level0) > 1:
-                _subtract_level_background(stacked, layout[4], layout[1])
-            out.append(stacked)
-        return out
+        background = self.settings.level_background and len(level0) > 1
+        return self._stacker.stack(level0, [(lay[3], lay[4]) for lay in layouts], background, outs)
 
     def _stale(self, key, pos_a, pos_b):
         entry = self._lookups.get(key)
@@ -512,7 +509,7 @@ class SpatialLikelihood:
         self.last_pair_weights = weights
         return frames, oriented, keys, weights / weights.sum(), entries
 
-    def pair_energies(self, frames, oriented, entries, weights=None, latencies=None):
+    def pair_energies(self, frames, oriented, entries, weights=None, latencies=None, outs=None):
         """
         GCC-PHAT energy tables of each pair on its cached delay table.
 
@@ -521,7 +518,9 @@ class SpatialLikelihood:
         (n_levels_p * n_table_p,) float64 arrays: level ``j`` is the table max-filtered over
         ``+-j * level_step`` entries (level 0 is the energy itself), shifted to level 0's median with
         ``level_background``.  With ``weights`` (n_pairs,) the
-        tables are scaled by them and returned as float32.
+        tables are scaled by them and returned as float32.  ``outs``: arrays (n_levels_p * n_table_p,) to
+        write the tables into (the gather's table slots), or None.  The level-0 tables are kept in
+        ``_level0`` (own arrays, not views of ``outs``).
         """
         n_fft = frames.shape[1]
         bins = self._bins(n_fft)
@@ -533,15 +532,12 @@ class SpatialLikelihood:
                 entry.plan = DelayTablePlan(bins, n_fft, self.sample_rate, -entry.max_delay, dt,
                                             entry.n_table)
                 entry.plan_key = key
-        tables = []
-        for p, (entry, raw) in enumerate(zip(entries, evaluate_plans([e.plan for e in entries], cross))):
-            if weights is not None:
-                raw = (raw * weights[p]).astype(np.float32)
-            stacked = _stack_levels(raw, entry.level_step, entry.n_levels)
-            if self.settings.level_background and len(entries) > 1:
-                _subtract_level_background(stacked, entry.n_levels, entry.n_table)
-            tables.append(stacked)
-        return tables
+        raws = evaluate_plans([e.plan for e in entries], cross)
+        if weights is not None:
+            raws = [(raw * weights[p]).astype(np.float32) for p, raw in enumerate(raws)]
+        self._level0 = raws
+        background = self.settings.level_background and len(entries) > 1
+        return self._stacker.stack(raws, [(e.level_step, e.n_levels) for e in entries], background, outs)
 
     def compute(self, frames, mic_ids, positions, position_sigmas=None, pairs=None, out=None):
         """
@@ -571,7 +567,9 @@ class SpatialLikelihood:
         frames, oriented, keys, weights, entries = self._prepare(frames, mic_ids, positions, position_sigmas,
                                                                  pairs)
         t1 = time.perf_counter()
-        tables = self.pair_energies(frames, oriented, entries, weights, self.row_latencies(mic_ids))
+        self._gather.use([e.index for e in entries], [e.n_levels * e.n_table for e in entries])
+        tables = self.pair_energies(frames, oriented, entries, weights, self.row_latencies(mic_ids),
+                                    self._gather.table_slots())
         t2 = time.perf_counter()
         n_cells = self.grid.n_cells
         if out is None:
@@ -582,8 +580,7 @@ class SpatialLikelihood:
             acc = out
         # level 0 of each pair (its weighted GCC-PHAT energy on the table), for callers that evaluate
         # further delays of the same packet (``SourceLocalizer``'s floor-reflection check)
-        self.last_pair_tables = [(e, t[:e.n_table]) for e, t in zip(entries, tables)]
-        self._gather.use([e.index for e in entries], [t.size for t in tables])
+        self.last_pair_tables = list(zip(entries, self._level0))
         self._gather(tables, acc)
         t3 = time.perf_counter()
         self.last_timing = {'lookup_s': t1 - t0, 'gcc_s': t2 - t1, 'gather_s': t3 - t2}
@@ -647,52 +644,3 @@ def delay_variances(positions, uncertainty, cells) -> np.ndarray:
     if u.shape != (n,) or not np.all(np.isfinite(u)) or np.any(u < 0):
         raise ValueError(f'position_sigmas must be ({n},) finite values >= 0 m or ({n}, 3, 3) covariances')
     return u ** 2
-
-
-def _stack_levels(raw, step, n_levels):
-    """Flat (n_levels * n,) stack of ``raw`` (n,) max-filtered over +-j*step entries, j = 0..n_levels-1."""
-    n = raw.size
-    if n_levels == 1:
-        return raw
-    if n < 2 * step:
-        out = np.empty((n_levels, n), dtype=raw.dtype)
-        out[0] = raw
-        for j in range(1, n_levels):
-            maximum_filter1d(raw, 2 * j * step + 1, output=out[j], mode='nearest')
-        return out.ravel()
-    # the table extended by its end values on both sides (a window clamped to the table, as
-    # mode='nearest', has the maximum of the extended window), far enough for the widest level: each
-    # level is then one maximum of two shifted copies of the previous one, over the part still exact
-    pad = (n_levels - 1) * step
-    m = n + 2 * pad
-    buf = np.empty((n_levels, m), dtype=raw.dtype)
-    buf[0, pad:pad + n] = raw
-    buf[0, :pad] = raw[0]
-    buf[0, pad + n:] = raw[-1]
-    maximum_filter1d(buf[0], 2 * step + 1, output=buf[1], mode='nearest')
-    for j in range(2, n_levels):
-        # widening +-(j-1)*step by +-step: the two shifted windows overlap, so two maxima suffice
-        lo = (j - 1) * step
-        np.maximum(buf[j - 1, lo - step:m - lo - step], buf[j - 1, lo + step:m - lo + step],
-                   out=buf[j, lo:m - lo])
-    return buf[:, pad:pad + n].ravel()
-
-
-def _subtract_level_background(stacked, n_levels, n_table, max_sample=128):
-    """
-    Shift each level >= 1 of ``stacked`` ((n_levels * n_table,), changed in place) to level 0's background.
-
-    A level's background is its median over delays; level 0 (the plain energy) is left as it is, so a
-    cell of zero span keeps its GCC-PHAT energy and the levels' wider maxima lose only their bias.
-    """
-    if n_levels < 2:
-        return stacked
-    out = stacked.reshape(n_levels, n_table)
-    # a strided sample of ~max_sample delays spread over the whole table (the median of a few hundred
-    # entries is as good a background as all of them, at a fraction of the per-packet cost)
-    stride = max(1, n_table // max_sample)
-    sample = out[:, ::stride]
-    mid = sample.shape[1] // 2
-    med = np.partition(sample, mid, axis=1)[:, mid]
-    out[1:] -= (med[1:] - med[0])[:, None]
-    return stacked
