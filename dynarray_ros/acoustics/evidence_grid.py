@@ -57,6 +57,25 @@ class EvidenceSettings:
         check_settings(self)
 
 
+def sample_median(values):
+    """
+    Median of ``values`` (1-D, finite, float), the value ``numpy.median`` gives (same bits).
+
+    One partition at the upper middle, the lower middle being the largest entry before it: numpy's
+    median partitions at both middles, which on a few thousand float32 values costs several times more.
+    """
+    v = np.array(values)                  # a copy to partition in place
+    n = v.size
+    if n == 0:
+        return math.nan
+    k = n // 2
+    v.partition(k)
+    upper = v[k]
+    if n % 2:
+        return float(upper)
+    return float(np.mean(np.array([v[:k].max(), upper], dtype=v.dtype)))
+
+
 def logit(p):
     """Log-odds ``log(p / (1 - p))`` of probabilities ``p`` (any shape)."""
     p = np.asarray(p)
@@ -193,7 +212,7 @@ class EvidenceGrid:
         return self._sample
 
     def _background(self, f):
-        return float(np.median(f[self._sample])) if self.scaling == 'median' else math.nan
+        return sample_median(f[self._sample]) if self.scaling == 'median' else math.nan
 
     def sensor_model(self, f_max, f_min, background):
         """

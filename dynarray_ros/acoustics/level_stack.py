@@ -98,8 +98,8 @@ class LevelStacker:
     def _group(self, step, raws, n_levels, outs, background):
         """The levels of tables of one ``step``, each in the scratch array, written into ``outs``."""
         top = max(n_levels)
-        pad = (top - 1) * step
-        flat = self._buffer((top * (max(r.size for r in raws) + 2 * pad),), raws[0].dtype)
+        longest = max(r.size for r in raws) + 2 * (top - 1) * step
+        flat = self._buffer(((top + 1) * longest,), raws[0].dtype)
         for raw, n_lev, out in zip(raws, n_levels, outs):
             n = raw.size
             pad = (n_lev - 1) * step
@@ -108,9 +108,9 @@ class LevelStacker:
             buf[0, :pad] = raw[0]
             buf[0, pad:pad + n] = raw
             buf[0, pad + n:] = raw[-1]
-            maximum_filter1d(buf[0], 2 * step + 1, output=buf[1], mode='nearest')
+            _centred_max(buf[0], step, buf[1], flat[n_lev * width:(n_lev + 1) * width])
             for j in range(2, n_lev):
-                lo = (j - 1) * step      # the part of level j - 1 still exact, shifted by -step and +step
+                lo = j * step            # level j is exact on [lo, width - lo): level j - 1 shifted by +-step
                 np.maximum(buf[j - 1, lo - step:width - lo - step], buf[j - 1, lo + step:width - lo + step],
                            out=buf[j, lo:width - lo])
             levels = out.reshape(n_lev, n)
@@ -120,3 +120,23 @@ class LevelStacker:
                 np.subtract(wide, _shift_of(buf[:, pad:pad + n], n), out=levels[1:])
             else:
                 levels[1:] = wide
+
+
+def _centred_max(src, half, row, scratch):
+    """
+    ``row[i] = max(src[i - half:i + half + 1])`` for ``half <= i < src.size - half``; other entries undefined.
+
+    ``row`` and ``scratch``: arrays as long as ``src``.  By doubling: maxima over 2, 4, ... entries (in
+    ``row`` and ``scratch`` in turn, the last in ``scratch``), then one maximum of two overlapping windows
+    of the widest: a few whole-array maxima instead of a filter's loop over the window.
+    """
+    m, window = src.size, 2 * half + 1
+    doublings = window.bit_length() - 1
+    bufs = (scratch, row) if doublings % 2 else (row, scratch)
+    cur, width = src, 1
+    for k in range(doublings):
+        n = m - 2 * width + 1
+        np.maximum(cur[:n], cur[width:width + n], out=bufs[k % 2][:n])
+        cur, width = bufs[k % 2], 2 * width
+    count = m - window + 1
+    np.maximum(cur[:count], cur[window - width:window - width + count], out=row[half:half + count])
