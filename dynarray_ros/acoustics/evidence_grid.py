@@ -57,25 +57,6 @@ class EvidenceSettings:
         check_settings(self)
 
 
-def sample_median(values):
-    """
-    Median of ``values`` (1-D, finite, float), the value ``numpy.median`` gives (same bits).
-
-    One partition at the upper middle, the lower middle being the largest entry before it: numpy's
-    median partitions at both middles, which on a few thousand float32 values costs several times more.
-    """
-    v = np.array(values)                  # a copy to partition in place
-    n = v.size
-    if n == 0:
-        return math.nan
-    k = n // 2
-    v.partition(k)
-    upper = v[k]
-    if n % 2:
-        return float(upper)
-    return float(np.mean(np.array([v[:k].max(), upper], dtype=v.dtype)))
-
-
 def logit(p):
     """Log-odds ``log(p / (1 - p))`` of probabilities ``p`` (any shape)."""
     p = np.asarray(p)
@@ -212,7 +193,7 @@ class EvidenceGrid:
         return self._sample
 
     def _background(self, f):
-        return sample_median(f[self._sample]) if self.scaling == 'median' else math.nan
+        return float(np.median(f[self._sample])) if self.scaling == 'median' else math.nan
 
     def sensor_model(self, f_max, f_min, background):
         """
@@ -249,14 +230,14 @@ class EvidenceGrid:
         if scratch is None:
             # reused between updates: fresh multi-MB arrays would page-fault on every packet
             scratch = self._scratch[f.shape] = (np.empty(f.shape, np.float32), np.empty(f.shape, np.float32))
-        d, pos = scratch
+        d, other = scratch
         np.subtract(f, np.float32(b), out=d, dtype=np.float32)
-        # two affine maps: slope lo below the background, hi above it
-        np.maximum(d, np.float32(0.0), out=pos)
-        d -= pos                                   # the negative part
-        d *= np.float32(lo) * factor
-        pos *= np.float32(hi) * factor
-        x = np.add(d, pos, out=d)
+        # two affine maps, slope lo below the background and hi above it: d * hi and d * lo are ordered as
+        # the slopes above 0 and the other way below, so the larger (or, with hi < lo, the smaller) of the
+        # two products is each entry's own
+        np.multiply(d, np.float32(lo) * factor, out=other)
+        d *= np.float32(hi) * factor
+        x = (np.maximum if hi >= lo else np.minimum)(d, other, out=d)
         np.clip(x, np.float32(self.p_min - 0.5) * factor, np.float32(self.p_max - 0.5) * factor, out=x)
         return x
 
@@ -266,11 +247,15 @@ class EvidenceGrid:
 
         Valid until the next call with values of the same shape.
         """
-        x = self._centred_probability(values, model, scale=2.0)
-        # log(p / (1 - p)) with p = 0.5 + x is 2 atanh(2 x): one transcendental pass (x holds 2 x already)
-        np.arctanh(x, out=x)
-        x *= np.float32(2.0)
-        return x
+        y = self._centred_probability(values, model, scale=2.0)
+        # log(p / (1 - p)) with p = 0.5 + y / 2 is log((1 + y) / (1 - y)): one logarithm, which numpy
+        # vectorises (float32 arctanh is a scalar loop, 4 times the cost); absolute error <= 4e-7, as
+        # float32 arctanh's (y is at most 0.98 in magnitude: the clip to [p_min, p_max])
+        other = self._scratch[values.shape][1]
+        np.subtract(np.float32(1.0), y, out=other)
+        y += np.float32(1.0)
+        y /= other
+        return np.log(y, out=y)
 
     def begin_update(self, model):
         """
