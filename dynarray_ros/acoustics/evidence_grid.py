@@ -247,15 +247,11 @@ class EvidenceGrid:
 
         Valid until the next call with values of the same shape.
         """
-        y = self._centred_probability(values, model, scale=2.0)
-        # log(p / (1 - p)) with p = 0.5 + y / 2 is log((1 + y) / (1 - y)): one logarithm, which numpy
-        # vectorises (float32 arctanh is a scalar loop, 4 times the cost); absolute error <= 4e-7, as
-        # float32 arctanh's (y is at most 0.98 in magnitude: the clip to [p_min, p_max])
-        other = self._scratch[values.shape][1]
-        np.subtract(np.float32(1.0), y, out=other)
-        y += np.float32(1.0)
-        y /= other
-        return np.log(y, out=y)
+        x = self._centred_probability(values, model, scale=2.0)
+        # log(p / (1 - p)) with p = 0.5 + x is 2 atanh(2 x): one transcendental pass (x holds 2 x already)
+        np.arctanh(x, out=x)
+        x *= np.float32(2.0)
+        return x
 
     def begin_update(self, model):
         """
