@@ -58,6 +58,7 @@ import time
 import numpy as np
 
 from dynarray_ros.acoustics.evidence_grid import EvidenceGrid
+from dynarray_ros.acoustics.likelihood_gather import CellRowGather
 from dynarray_ros.acoustics.spatial_likelihood import LikelihoodSettings, SpatialLikelihood
 from dynarray_ros.core.spatial_grid import GridSpec
 
@@ -330,8 +331,8 @@ class CoarseToFineLikelihood:
         self._used_layouts = [None] * len(keys)
         self._blocks = np.zeros(0, dtype=np.intp)
         self._cell_buf = np.zeros(0, dtype=np.intp)
-        self._row_buf = np.zeros((len(keys), 0), dtype=np.intp)
-        self._cells, self._rows = self._cell_buf, self._row_buf
+        self._cells = self._cell_buf
+        self._rows = CellRowGather(len(keys))     # the refined cells' table entries, as CSR columns
 
     @property
     def cached_pairs(self):
@@ -341,7 +342,7 @@ class CoarseToFineLikelihood:
     def cache_bytes(self):
         """Bytes of the cached lookups (coarse, and full-resolution ones of few-pair packets) and indices."""
         return (self.coarse.cache_bytes() + self.fine.cache_bytes()
-                + int(self._row_buf.nbytes + self._cell_buf.nbytes))
+                + int(self._rows.nbytes() + self._cell_buf.nbytes))
 
     def clear_cache(self):
         """Drop every cached lookup and refined index (rebuilt on demand)."""
@@ -392,7 +393,9 @@ class CoarseToFineLikelihood:
         stale = [p for p, e in enumerate(entries) if self._entries[p] is not e]
         if stale and self._cells.size:
             moved = [(entries[p].pos_a, entries[p].pos_b) for p in stale]
-            self._rows[stale] = self.fine.cell_indices(moved, self._cells)[1]
+            layouts, rows = self.fine.cell_indices(moved, self._cells)
+            self._rows.widen(max(lay[1] * lay[4] for lay in layouts))
+            self._rows.rewrite(stale, rows)
         new = wanted.copy()
         new[self._blocks] = False
         new = np.flatnonzero(new)
@@ -400,6 +403,7 @@ class CoarseToFineLikelihood:
         if new.size or stale:
             cells = self.layout.cells_of(new)
             self._layouts, rows = self.fine.cell_indices([(e.pos_a, e.pos_b) for e in entries], cells)
+            self._rows.widen(max(lay[1] * lay[4] for lay in self._layouts))
             self._entries = list(entries)
             self._store(None, cells, rows)
             self._blocks = np.concatenate([self._blocks, new])
@@ -409,7 +413,7 @@ class CoarseToFineLikelihood:
         if new.size or stale:
             # the levels the refined cells use: only those are stacked per packet (dropped cells can only
             # lower it, so it stays an upper bound until the next change)
-            used = self._rows.max(axis=1) // np.array([lay[1] for lay in self._layouts]) + 1 \
+            used = self._rows.max_rows() // np.array([lay[1] for lay in self._layouts]) + 1 \
                 if self._cells.size else np.ones(len(self._layouts), dtype=int)
             self._used_layouts = [lay[:4] + (int(min(lay[4], u)),) for lay, u in zip(self._layouts, used)]
 
@@ -419,17 +423,16 @@ class CoarseToFineLikelihood:
         if kept is not None:
             m = int(np.count_nonzero(kept))
             self._cell_buf[:m] = self._cells[kept]
-            self._row_buf[:, :m] = self._rows[:, kept]
+            self._rows.keep(kept)
         else:
             m = n + cells.size
             if m > self._cell_buf.size:      # grown by doubling: appending copies nothing as a rule
-                cap = max(2 * self._cell_buf.size, m)
-                cell_buf = np.empty(cap, dtype=np.intp)
-                row_buf = np.empty((rows.shape[0], cap), dtype=np.intp)
-                cell_buf[:n], row_buf[:, :n] = self._cells, self._rows
-                self._cell_buf, self._row_buf = cell_buf, row_buf
-            self._cell_buf[n:m], self._row_buf[:, n:m] = cells, rows
-        self._cells, self._rows = self._cell_buf[:m], self._row_buf[:, :m]
+                cell_buf = np.empty(max(2 * self._cell_buf.size, m), dtype=np.intp)
+                cell_buf[:n] = self._cells
+                self._cell_buf = cell_buf
+            self._cell_buf[n:m] = cells
+            self._rows.append(rows)
+        self._cells = self._cell_buf[:m]
         return m
 
     def compute(self, frames, mic_ids, positions, position_sigmas=None, pairs=None, evidence=None):
@@ -451,16 +454,11 @@ class CoarseToFineLikelihood:
         entries = [e for e, _ in self.coarse.last_pair_tables]
         self._refresh(entries, self.select(coarse, evidence))
         t1 = time.perf_counter()
-        tables = self.fine.level_tables([t for _, t in self.coarse.last_pair_tables], self._used_layouts)
+        slots = self._rows.table_slots([lay[1] * lay[4] for lay in self._used_layouts])
+        tables = self.fine.level_tables([t for _, t in self.coarse.last_pair_tables], self._used_layouts, slots)
         t2 = time.perf_counter()
-        values = np.empty(self._cells.size, dtype=np.float32)
-        if self._cells.size:
-            # pair by pair in pair order: the float32 sums of the full-resolution gather
-            np.take(tables[0], self._rows[0], out=values)
-            buf = np.empty_like(values)
-            for table, row in zip(tables[1:], self._rows[1:]):
-                np.take(table, row, out=buf)
-                values += buf
+        # pair by pair in pair order: the float32 sums of the full-resolution gather
+        values = self._rows(tables)
         t3 = time.perf_counter()
         timing = dict(self.coarse.last_timing)
         timing['lookup_s'] += t1 - t0

@@ -199,3 +199,93 @@ class LikelihoodGather:
             np.take(table, index, out=self._buf)
             np.add(out, self._buf, out=out)
         return out
+
+
+class CellRowGather:
+    """
+    ``out[i] = sum_p tables[p][rows[p, i]]`` for a set of cells that grows and shrinks, as one CSR product.
+
+    The coarse-to-fine likelihood's refined cells: their rows (each cell's entry in each pair's stacked
+    table) are kept here as the columns of a CSR matrix, ``p * stride + row`` (int32, one row of the
+    matrix per cell, its pairs in order), appended, compacted or rewritten per pair as the cells and the
+    microphones change, so a packet's gather is one compiled loop (the same float32 sums, in pair order,
+    as a ``take`` and an ``add`` per pair).  ``stride`` only grows: the tables' lengths change with the
+    levels in use.
+    """
+
+    def __init__(self, n_pairs):
+        self.n_pairs = int(n_pairs)
+        self.stride = 0
+        self.size = 0                       # cells held
+        self._cols = np.zeros((0, self.n_pairs), dtype=np.int32)
+        self._ones = np.ones(0, dtype=np.float32)
+        self._indptr = np.zeros(1, dtype=np.int32)
+        self._x = np.zeros(0, dtype=np.float32)
+        self._sizes, self._slots = None, []
+
+    def nbytes(self):
+        """Bytes held by the columns, the ones, the row pointers and the table vector."""
+        return int(self._cols.nbytes + self._ones.nbytes + self._indptr.nbytes + self._x.nbytes)
+
+    def _offsets(self, pairs=None):
+        p = np.arange(self.n_pairs, dtype=np.int32) if pairs is None else np.asarray(pairs, dtype=np.int32)
+        return p * np.int32(self.stride)
+
+    def widen(self, stride):
+        """Make room for tables of up to ``stride`` entries (the held columns are moved along)."""
+        stride = int(stride)
+        if stride <= self.stride:
+            return
+        if self.size:
+            self._cols[:self.size] += np.arange(self.n_pairs, dtype=np.int32) * np.int32(stride - self.stride)
+        self.stride = stride
+        self._x = np.zeros(self.n_pairs * stride, dtype=np.float32)
+        self._sizes, self._slots = None, []
+
+    def keep(self, kept):
+        """Keep the held cells where ``kept`` (bool (size,)) is True, in order."""
+        m = int(np.count_nonzero(kept))
+        self._cols[:m] = self._cols[:self.size][kept]
+        self.size = m
+
+    def append(self, rows):
+        """Append cells of ``rows`` (n_pairs, k) table entries (after ``widen`` to their tables' lengths)."""
+        n, m = self.size, self.size + rows.shape[1]
+        if m > self._cols.shape[0]:        # grown by doubling: appending copies nothing as a rule
+            cap = max(2 * self._cols.shape[0], m)
+            cols = np.empty((cap, self.n_pairs), dtype=np.int32)
+            cols[:n] = self._cols[:n]
+            self._cols = cols
+            self._ones = np.ones(cap * self.n_pairs, dtype=np.float32)
+            self._indptr = np.arange(0, (cap + 1) * self.n_pairs, self.n_pairs, dtype=np.int32)
+        np.add(rows.T, self._offsets(), out=self._cols[n:m], casting='unsafe')
+        self.size = m
+
+    def rewrite(self, pairs, rows):
+        """Replace the entries of ``pairs`` (list) of every held cell with ``rows`` (len(pairs), size)."""
+        self._cols[:self.size, pairs] = rows.T + self._offsets(pairs)
+
+    def max_rows(self):
+        """Each pair's largest held table entry (n_pairs,) (cells must be held)."""
+        return self._cols[:self.size].max(axis=0) - self._offsets()
+
+    def table_slots(self, sizes):
+        """Views (sizes[p],) of the table vector to write each pair's table into (``__call__`` reads them)."""
+        sizes = [int(n) for n in sizes]
+        if sizes != self._sizes:
+            self._sizes = sizes
+            self._slots = [self._x[p * self.stride:p * self.stride + n] for p, n in enumerate(sizes)]
+        return self._slots
+
+    def __call__(self, tables):
+        """Gather (size,) float32 of the held cells from ``tables`` (one per pair, ``table_slots`` or not)."""
+        for p, table in enumerate(tables):
+            if p >= len(self._slots) or table is not self._slots[p]:
+                self._x[p * self.stride:p * self.stride + table.size] = table
+        if not self.size:
+            return np.zeros(0, dtype=np.float32)
+        m, k = self.size, self.n_pairs
+        matrix = scipy.sparse.csr_matrix((self._ones[:m * k], self._cols[:m].reshape(-1), self._indptr[:m + 1]),
+                                         shape=(m, k * self.stride), copy=False)
+        matrix.has_sorted_indices = True
+        return matrix @ self._x
