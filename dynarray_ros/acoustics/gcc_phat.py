@@ -242,28 +242,65 @@ class DelayTablePlan:
         return (conv * self._post).real
 
 
+class PlanBatch:
+    """
+    Several pairs' ``DelayTablePlan`` evaluated together: ``[plans[p].evaluate(cross[p]) for p]``, batched.
+
+    Pairs whose plans share an FFT length go through one forward and one inverse FFT of all their rows
+    (numpy's FFT of a stack transforms each row as on its own, measured bit for bit in ``test_gcc_phat``),
+    and their chirps and kernels are stacked once, when the batch is made (a batch lives as long as its
+    plans: the likelihood keeps one per geometry): a packet then costs a few whole-array operations per
+    FFT length, not a few per pair.  Every entry is computed by the same operations as ``evaluate``, so
+    the energies have its bits.
+    """
+
+    def __init__(self, plans):
+        self.plans = list(plans)
+        groups = {}
+        for p, plan in enumerate(self.plans):
+            groups.setdefault(plan.fft_len, []).append(p)
+        self._groups = []
+        for fft_len, rows in groups.items():
+            longest = max(self.plans[p].n_delays for p in rows)
+            post = np.zeros((len(rows), longest), dtype=complex)   # zero beyond a pair's own table
+            for r, p in enumerate(rows):
+                post[r, :self.plans[p].n_delays] = self.plans[p]._post
+            self._groups.append((fft_len, np.array(rows, dtype=np.intp),
+                                 np.stack([self.plans[p]._pre for p in rows]),
+                                 np.stack([self.plans[p]._kernel_fft for p in rows]), post))
+
+    def same_plans(self, plans):
+        """Whether ``plans`` are this batch's plans (the same objects in the same order)."""
+        return len(plans) == len(self.plans) and all(a is b for a, b in zip(plans, self.plans))
+
+    def evaluate(self, cross, weights=None):
+        """
+        Energies of the pairs: list of (n_delays_p,) float arrays, ``cross`` (n_pairs, n_used) complex.
+
+        With ``weights`` (n_pairs,) each pair's energies are multiplied by its weight (in float64) and
+        returned as float32: the values of ``(energies * weight).astype(np.float32)``.
+        """
+        out = [None] * len(self.plans)
+        for fft_len, rows, pre, kernel, post in self._groups:
+            a = scipy.fft.fft(cross[rows] * pre, n=fft_len, axis=-1)
+            a *= kernel
+            conv = scipy.fft.ifft(a, axis=-1)
+            energies = (conv[:, :post.shape[1]] * post).real
+            if weights is not None:
+                energies = np.multiply(energies, weights[rows][:, None]).astype(np.float32)
+            for r, p in enumerate(rows):
+                out[p] = energies[r, :self.plans[p].n_delays]
+        return out
+
+
 def evaluate_plans(plans, cross):
     """
     Energies of several pairs, each on its own plan: ``[plans[p].evaluate(cross[p]) for p]``, batched.
 
-    ``plans`` list of ``DelayTablePlan``; ``cross`` (n_pairs, n_used) complex.  Pairs whose plans share
-    an FFT length go through one forward and one inverse FFT of all their rows (numpy's FFT of a stack
-    transforms each row as on its own, measured bit for bit in ``test_gcc_phat``), which saves the
-    per-call overhead of the small transforms; returns the list of (n_delays_p,) float arrays.
+    ``plans`` list of ``DelayTablePlan``; ``cross`` (n_pairs, n_used) complex; returns the list of
+    (n_delays_p,) float arrays (``PlanBatch``, made for this call).
     """
-    groups = {}
-    for p, plan in enumerate(plans):
-        groups.setdefault(plan.fft_len, []).append(p)
-    out = [None] * len(plans)
-    for fft_len, rows in groups.items():
-        pre = np.stack([cross[p] * plans[p]._pre for p in rows])
-        a = scipy.fft.fft(pre, n=fft_len, axis=-1)
-        a *= np.stack([plans[p]._kernel_fft for p in rows])
-        conv = scipy.fft.ifft(a, axis=-1)
-        for row, p in enumerate(rows):
-            plan = plans[p]
-            out[p] = (conv[row, :plan.n_delays] * plan._post).real
-    return out
+    return PlanBatch(plans).evaluate(cross)
 
 
 def _check_pair_inputs(frames, sample_rate, pairs):

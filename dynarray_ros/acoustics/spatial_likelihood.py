@@ -83,7 +83,7 @@ import numpy as np
 
 from dynarray_ros.acoustics.gcc_phat import (advance_spectra, band_bins, bin_omegas, channel_spectra,
                                              DEFAULT_EPS, DEFAULT_N_DELAYS, DelayTablePlan, direct_energy,
-                                             evaluate_plans, phat_cross_spectra)
+                                             phat_cross_spectra, PlanBatch)
 from dynarray_ros.acoustics.level_stack import LevelStacker
 from dynarray_ros.acoustics.likelihood_gather import LikelihoodGather
 from dynarray_ros.acoustics.stream_inclusion import DEFAULT_MIN_SEPARATION, microphone_pairs
@@ -240,6 +240,7 @@ class SpatialLikelihood:
         self._bins_cache = {}
         self._gather = LikelihoodGather(grid.n_cells, settings.gather_threads)
         self._stacker = LevelStacker()
+        self._plans = None            # the PlanBatch of the last packet's pairs
 
     # geometry ------------------------------------------------------------------------------------------
 
@@ -532,9 +533,10 @@ class SpatialLikelihood:
                 entry.plan = DelayTablePlan(bins, n_fft, self.sample_rate, -entry.max_delay, dt,
                                             entry.n_table)
                 entry.plan_key = key
-        raws = evaluate_plans([e.plan for e in entries], cross)
-        if weights is not None:
-            raws = [(raw * weights[p]).astype(np.float32) for p, raw in enumerate(raws)]
+        plans = [e.plan for e in entries]
+        if self._plans is None or not self._plans.same_plans(plans):
+            self._plans = PlanBatch(plans)
+        raws = self._plans.evaluate(cross, weights)
         self._level0 = raws
         background = self.settings.level_background and len(entries) > 1
         return self._stacker.stack(raws, [(e.level_step, e.n_levels) for e in entries], background, outs)
