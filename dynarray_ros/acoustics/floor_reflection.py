@@ -30,14 +30,16 @@ import numpy as np
 class _PairGeometry:
     """A pair's positions (3,) m, table half range (s) and table length, as its lookup was built."""
 
-    __slots__ = ('pos_a', 'pos_b', 'max_delay', 'n_table')
+    __slots__ = ('pos_a', 'pos_b', 'max_delay', 'n_table', 'key')
 
     def __init__(self, pos_a, pos_b, max_delay, n_table):
         self.pos_a, self.pos_b, self.max_delay, self.n_table = pos_a, pos_b, max_delay, n_table
+        # compared as plain floats: a packet compares every pair with the last geometry's, and a tuple
+        # comparison costs a fraction of two numpy array comparisons
+        self.key = (n_table, max_delay) + tuple(pos_a.tolist()) + tuple(pos_b.tolist())
 
     def same_as(self, other):
-        return (self.n_table == other.n_table and self.max_delay == other.max_delay
-                and np.array_equal(self.pos_a, other.pos_a) and np.array_equal(self.pos_b, other.pos_b))
+        return self.key == other.key
 
 
 class _Group:
