@@ -263,12 +263,14 @@ class BlockPeaks:
             self._seen = (id(evidence.stored_log_odds), evidence.n_updates)
         return self.values
 
-    def follow(self, evidence: EvidenceGrid, before, increments=None, measurement=None, deferred=None):
+    def follow(self, evidence: EvidenceGrid, before, increments=None, measurement=None, deferred=None,
+               stored=None):
         """
         Follow one update of ``evidence`` from the maxima ``before`` it (``of``, changed in place).
 
         Forgetting, then block ``increments`` (n_blocks,) added, the refined cells of ``measurement`` taken
-        (their stored log-odds plus their block's sum in ``deferred``, a ``DeferredBlocks``, if given).
+        (their stored log-odds, ``stored`` if given (read off the grid otherwise), plus their block's sum in
+        ``deferred``, a ``DeferredBlocks``, if given).
         """
         if evidence.forgetting > 0.0:
             before *= 1.0 - evidence.forgetting
@@ -276,7 +278,9 @@ class BlockPeaks:
             before += increments
             m = measurement.blocks.size
             if m:
-                cells = evidence.stored_log_odds[measurement.cells].reshape(m, -1).max(axis=1)
+                if stored is None:
+                    stored = evidence.stored_log_odds[measurement.cells]
+                cells = stored.reshape(m, -1).max(axis=1)
                 if deferred is not None and deferred.pending:
                     cells += deferred.values[measurement.blocks]
                 before[measurement.blocks] = cells
@@ -493,9 +497,12 @@ def fuse_blocks(evidence: EvidenceGrid, measurement: BlockMeasurement):
         measurement._layout.add_blocks(evidence.log_odds, blocks)
     else:
         deferred.add(evidence, blocks)
-    evidence.stored_log_odds[measurement.cells] += evidence.log_odds_increment(measurement.values, model)
+    # the refined cells' new log-odds gathered once: written back, and their blocks' maxima taken from them
+    cells = evidence.stored_log_odds[measurement.cells]
+    cells += evidence.log_odds_increment(measurement.values, model)
+    evidence.stored_log_odds[measurement.cells] = cells
     if peaks is not None:
-        peaks.follow(evidence, before, blocks, measurement, deferred)
+        peaks.follow(evidence, before, blocks, measurement, deferred, cells)
     return True
 
 

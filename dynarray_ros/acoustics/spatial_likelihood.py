@@ -241,6 +241,7 @@ class SpatialLikelihood:
         self._gather = LikelihoodGather(grid.n_cells, settings.gather_threads)
         self._stacker = LevelStacker()
         self._plans = None            # the PlanBatch of the last packet's pairs
+        self._last_request = (None, [], None)   # keys, lookups and their positions of the last packet
 
     # geometry ------------------------------------------------------------------------------------------
 
@@ -427,13 +428,25 @@ class SpatialLikelihood:
 
     def _lookups_for(self, keys, pos_pairs):
         """Return the lookups of ``keys`` (id pairs) at ``pos_pairs`` (m), rebuilding the stale ones."""
-        stale = [p for p, (k, (a, b)) in enumerate(zip(keys, pos_pairs)) if self._stale(k, a, b)]
+        requested = np.array(pos_pairs, dtype=float).reshape(len(keys), 6)
+        last_keys, last_entries, last_pos = self._last_request
+        if last_keys == keys and all(self._lookups.get(k) is e for k, e in zip(keys, last_entries)):
+            # a pair whose microphones are exactly where its lookup was built for is not stale (the usual
+            # case: static microphones), so only the others are measured
+            moved = np.flatnonzero((requested != last_pos).any(axis=1)).tolist()
+        else:
+            moved = range(len(keys))
+        stale = [p for p in moved if self._stale(keys[p], *pos_pairs[p])]
         if stale:
             for p, entry in zip(stale, self._build_lookups([pos_pairs[p] for p in stale])):
                 self._lookups[keys[p]] = entry
         for k in keys:
             self._lookups.move_to_end(k)
-        return [self._lookups[k] for k in keys]
+        entries = [self._lookups[k] for k in keys]
+        if stale or last_keys != keys or any(a is not b for a, b in zip(entries, last_entries)):
+            self._last_request = (list(keys), entries,
+                                  np.array([np.concatenate([e.pos_a, e.pos_b]) for e in entries]).reshape(-1, 6))
+        return entries
 
     def _evict(self, keep):
         while len(self._lookups) > max(self.settings.max_cached_pairs, keep):
