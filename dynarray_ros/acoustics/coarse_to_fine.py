@@ -459,7 +459,8 @@ class CoarseToFineLikelihood:
         self._refresh(entries, self.select(coarse, evidence))
         t1 = time.perf_counter()
         slots = self._rows.table_slots([lay[1] * lay[4] for lay in self._used_layouts])
-        tables = self.fine.level_tables([t for _, t in self.coarse.last_pair_tables], self._used_layouts, slots)
+        level0 = [t for _, t in self.coarse.last_pair_tables]
+        tables = self.fine.level_tables(level0, self._used_layouts, slots)
         t2 = time.perf_counter()
         # pair by pair in pair order: the float32 sums of the full-resolution gather
         values = self._rows(tables)

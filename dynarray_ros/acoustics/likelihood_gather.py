@@ -279,13 +279,13 @@ class CellRowGather:
 
     def __call__(self, tables):
         """Gather (size,) float32 of the held cells from ``tables`` (one per pair, ``table_slots`` or not)."""
+        if not self.size:
+            return np.zeros(0, dtype=np.float32)
         for p, table in enumerate(tables):
             if p >= len(self._slots) or table is not self._slots[p]:
                 self._x[p * self.stride:p * self.stride + table.size] = table
-        if not self.size:
-            return np.zeros(0, dtype=np.float32)
         m, k = self.size, self.n_pairs
-        matrix = scipy.sparse.csr_matrix((self._ones[:m * k], self._cols[:m].reshape(-1), self._indptr[:m + 1]),
-                                         shape=(m, k * self.stride), copy=False)
+        arrays = (self._ones[:m * k], self._cols[:m].reshape(-1), self._indptr[:m + 1])
+        matrix = scipy.sparse.csr_matrix(arrays, shape=(m, k * self.stride), copy=False)
         matrix.has_sorted_indices = True
         return matrix @ self._x

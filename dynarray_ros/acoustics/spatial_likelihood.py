@@ -444,8 +444,8 @@ class SpatialLikelihood:
             self._lookups.move_to_end(k)
         entries = [self._lookups[k] for k in keys]
         if stale or last_keys != keys or any(a is not b for a, b in zip(entries, last_entries)):
-            self._last_request = (list(keys), entries,
-                                  np.array([np.concatenate([e.pos_a, e.pos_b]) for e in entries]).reshape(-1, 6))
+            built = np.array([np.concatenate([e.pos_a, e.pos_b]) for e in entries]).reshape(-1, 6)
+            self._last_request = (list(keys), entries, built)
         return entries
 
     def _evict(self, keep):

@@ -7,7 +7,7 @@ import pytest
 
 from dynarray_ros.acoustics.gcc_phat import (band_bins, bin_omegas, channel_spectra, delay_table,
                                              DelayTablePlan, direct_energy, evaluate_plans, gcc_phat,
-                                             gcc_phat_pairs, phat_cross_spectra)
+                                             gcc_phat_pairs, phat_cross_spectra, PlanBatch)
 
 FS = 11025.0
 N = 2048
@@ -142,3 +142,18 @@ def test_evaluate_plans_matches_each_plan_bit_for_bit():
     for plan, row, got in zip(plans, cross, batched):
         assert got.shape == (plan.n_delays,)
         assert got.tobytes() == plan.evaluate(row).tobytes()
+
+
+def test_plan_batch_weights_give_the_bits_of_weighting_each_pair():
+    rng = np.random.default_rng(8)
+    n_fft, fs = 2048, 11025.0
+    bins = band_bins(n_fft, fs)
+    layouts = [(0.02, 3826), (0.001, 2000), (0.015, 3000), (0.001, 2000)]
+    plans = [DelayTablePlan(bins, n_fft, fs, -d, 2 * d / (n - 1), n) for d, n in layouts]
+    cross = rng.normal(size=(len(plans), bins.size)) + 1j * rng.normal(size=(len(plans), bins.size))
+    weights = rng.random(len(plans))
+    batch = PlanBatch(plans)
+    assert batch.same_plans(list(plans)) and not batch.same_plans(plans[::-1])
+    for p, got in enumerate(batch.evaluate(cross, weights)):
+        want = (plans[p].evaluate(cross[p]) * weights[p]).astype(np.float32)
+        assert got.dtype == np.float32 and got.tobytes() == want.tobytes()

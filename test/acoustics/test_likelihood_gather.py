@@ -5,7 +5,7 @@
 import numpy as np
 import pytest
 
-from dynarray_ros.acoustics.likelihood_gather import LikelihoodGather, MIN_THREAD_CELLS
+from dynarray_ros.acoustics.likelihood_gather import CellRowGather, LikelihoodGather, MIN_THREAD_CELLS
 
 N_CELLS = 3 * MIN_THREAD_CELLS + 123      # room for three row blocks, and a ragged last one
 
@@ -76,3 +76,58 @@ def test_rebuilt_pair_waits_for_a_second_packet_and_new_sets_rebuild():
 def test_small_grids_use_one_thread():
     assert LikelihoodGather(MIN_THREAD_CELLS - 1, threads=4).threads == 1
     assert LikelihoodGather(2 * MIN_THREAD_CELLS, threads=4).threads == 2
+
+
+def _row_reference(tables, rows):
+    """The per-pair loop over held cells: float32 take of each pair's rows, added pair by pair."""
+    acc = np.take(tables[0], rows[0])
+    for table, row in zip(tables[1:], rows[1:]):
+        acc += np.take(table, row)
+    return acc
+
+
+def test_cell_rows_gather_follows_appends_compaction_rewrites_and_wider_tables():
+    rng = np.random.default_rng(4)
+    sizes = [3000, 500, 12000]
+    tables = [rng.normal(size=n).astype(np.float32) for n in sizes]
+    gather = CellRowGather(len(sizes))
+    assert gather(tables).size == 0
+    gather.widen(max(sizes))
+    held = np.zeros((len(sizes), 0), dtype=np.intp)
+    for k in (700, 1, 4000):                      # appends past the capacity, by doubling
+        rows = np.stack([rng.integers(0, n, k) for n in sizes])
+        gather.append(rows)
+        held = np.concatenate([held, rows], axis=1)
+        assert gather(tables).tobytes() == _row_reference(tables, held).tobytes()
+    np.testing.assert_array_equal(gather.max_rows(), held.max(axis=1))
+    kept = rng.random(held.shape[1]) < 0.6
+    gather.keep(kept)
+    held = held[:, kept]
+    assert gather.size == held.shape[1]
+    assert gather(tables).tobytes() == _row_reference(tables, held).tobytes()
+    # a pair's microphones moved: its rows rewritten, into a table longer than the stride so far
+    tables[1] = rng.normal(size=20000).astype(np.float32)
+    gather.widen(20000)
+    held[1] = rng.integers(0, 20000, held.shape[1])
+    gather.rewrite([1], held[[1]])
+    assert gather(tables).tobytes() == _row_reference(tables, held).tobytes()
+    # tables written into the gather's own slots are used where they are
+    slots = gather.table_slots([t.size for t in tables])
+    for slot, table in zip(slots, tables):
+        slot[:] = table
+    assert gather(slots).tobytes() == _row_reference(tables, held).tobytes()
+
+
+def test_tables_written_into_the_slots_are_gathered_in_place():
+    rng = np.random.default_rng(5)
+    tables, indices = _pairs(rng, [2000, 3000])
+    gather = LikelihoodGather(N_CELLS)
+    out = np.empty(N_CELLS, dtype=np.float32)
+    for _ in range(2):                           # pair by pair, then the matrix
+        gather.use(indices, [t.size for t in tables])
+        slots = gather.table_slots()
+        assert [s.size for s in slots] == [t.size for t in tables]
+        for slot, table in zip(slots, tables):
+            slot[:] = table
+        gather(slots, out)
+        assert out.tobytes() == _reference(tables, indices).tobytes()
