@@ -334,6 +334,7 @@ class CoarseToFineLikelihood:
         self._layouts = [None] * len(keys)
         self._used_layouts = [None] * len(keys)
         self._blocks = np.zeros(0, dtype=np.intp)
+        self.layout.slots[:] = -1
         self._cell_buf = np.zeros(0, dtype=np.intp)
         self._cells = self._cell_buf
         self._rows = CellRowGather(len(keys))     # the refined cells' table entries, as CSR columns
@@ -391,9 +392,11 @@ class CoarseToFineLikelihood:
         if keys != self._keys:
             self._clear_refined(keys)
         keep = wanted[self._blocks]
-        if keep.size - np.count_nonzero(keep) > COMPACT_SHARE * keep.size:
+        compacted = keep.size - np.count_nonzero(keep) > COMPACT_SHARE * keep.size
+        if compacted:
             self._store(np.repeat(keep, self.layout.children))
             self._blocks = self._blocks[keep]
+        held = self._blocks.size
         stale = [p for p, e in enumerate(entries) if self._entries[p] is not e]
         if stale and self._cells.size:
             moved = [(entries[p].pos_a, entries[p].pos_b) for p in stale]
@@ -411,13 +414,15 @@ class CoarseToFineLikelihood:
             self._entries = list(entries)
             self._store(None, cells, rows)
             self._blocks = np.concatenate([self._blocks, new])
-        if new.size or keep.size != self._blocks.size:
+        if compacted:
             self.layout.slots[:] = -1
             self.layout.slots[self._blocks] = np.arange(self._blocks.size)
+        elif new.size:                        # appended: the held blocks keep their slots
+            self.layout.slots[new] = np.arange(held, held + new.size)
         if new.size or stale:
             # the levels the refined cells use: only those are stacked per packet (dropped cells can only
             # lower it, so it stays an upper bound until the next change)
-            used = self._rows.max_rows() // np.array([lay[1] for lay in self._layouts]) + 1 \
+            used = self._rows.row_bound() // np.array([lay[1] for lay in self._layouts]) + 1 \
                 if self._cells.size else np.ones(len(self._layouts), dtype=int)
             self._used_layouts = [lay[:4] + (int(min(lay[4], u)),) for lay, u in zip(self._layouts, used)]
 

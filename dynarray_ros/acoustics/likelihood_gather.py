@@ -222,6 +222,7 @@ class CellRowGather:
         self._indptr = np.zeros(1, dtype=np.int32)
         self._x = np.zeros(0, dtype=np.float32)
         self._sizes, self._slots = None, []
+        self._bound = np.zeros(self.n_pairs, dtype=np.intp)
 
     def nbytes(self):
         """Bytes held by the columns, the ones, the row pointers and the table vector."""
@@ -259,15 +260,23 @@ class CellRowGather:
             self._ones = np.ones(cap * self.n_pairs, dtype=np.float32)
             self._indptr = np.arange(0, (cap + 1) * self.n_pairs, self.n_pairs, dtype=np.int32)
         np.add(rows.T, self._offsets(), out=self._cols[n:m], casting='unsafe')
+        if rows.shape[1]:
+            np.maximum(self._bound, rows.max(axis=1), out=self._bound)
         self.size = m
 
     def rewrite(self, pairs, rows):
         """Replace the entries of ``pairs`` (list) of every held cell with ``rows`` (len(pairs), size)."""
         self._cols[:self.size, pairs] = rows.T + self._offsets(pairs)
+        if self.size:
+            self._bound[pairs] = rows.max(axis=1)
 
-    def max_rows(self):
-        """Each pair's largest held table entry (n_pairs,) (cells must be held)."""
-        return self._cols[:self.size].max(axis=0) - self._offsets()
+    def row_bound(self):
+        """
+        An upper bound (n_pairs,) of each pair's largest held table entry, without a pass over the cells.
+
+        Exact after appends and rewrites; ``keep`` leaves it as it was (dropped cells can only lower it).
+        """
+        return self._bound.copy()
 
     def table_slots(self, sizes):
         """Views (sizes[p],) of the table vector to write each pair's table into (``__call__`` reads them)."""

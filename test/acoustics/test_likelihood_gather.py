@@ -99,17 +99,19 @@ def test_cell_rows_gather_follows_appends_compaction_rewrites_and_wider_tables()
         gather.append(rows)
         held = np.concatenate([held, rows], axis=1)
         assert gather(tables).tobytes() == _row_reference(tables, held).tobytes()
-    np.testing.assert_array_equal(gather.max_rows(), held.max(axis=1))
+    np.testing.assert_array_equal(gather.row_bound(), held.max(axis=1))
     kept = rng.random(held.shape[1]) < 0.6
     gather.keep(kept)
     held = held[:, kept]
     assert gather.size == held.shape[1]
+    assert np.all(gather.row_bound() >= held.max(axis=1))
     assert gather(tables).tobytes() == _row_reference(tables, held).tobytes()
     # a pair's microphones moved: its rows rewritten, into a table longer than the stride so far
     tables[1] = rng.normal(size=20000).astype(np.float32)
     gather.widen(20000)
     held[1] = rng.integers(0, 20000, held.shape[1])
     gather.rewrite([1], held[[1]])
+    assert gather.row_bound()[1] == held[1].max()
     assert gather(tables).tobytes() == _row_reference(tables, held).tobytes()
     # tables written into the gather's own slots are used where they are
     slots = gather.table_slots([t.size for t in tables])
