@@ -27,7 +27,14 @@ the matrix takes over.  ``last_path`` says which way the last packet went.  A ne
 table longer than the stride, allocates the matrix afresh (its first filling also faults its pages in:
 about 0.4 s for 28 pairs x 864 000 cells on a loaded machine, once).  With ``threads`` > 1 the matrix's
 cells are split into that many row blocks multiplied at once on a thread pool; every row is the same
-computation, so the result is the same.
+computation, so the result is the same.  The pairs' tables are laid end to end in the matrix's table
+vector; ``table_slots`` gives the part of each pair, so the stacked tables are written there directly
+(``level_stack``) rather than copied in per packet.
+
+``CellRowGather`` is the same product for a set of cells that changes from packet to packet (the
+coarse-to-fine likelihood's refined cells): their columns are appended, compacted or rewritten per pair
+in place, and the product is one ``csr_matvec`` over the held rows (measured 0.5 against 0.9 ms for a
+``take`` and an ``add`` per pair on 28 000 cells x 28 pairs).
 """
 
 from concurrent.futures import ThreadPoolExecutor
