@@ -23,9 +23,9 @@ steps:
    gets its full-resolution likelihood, its lookups computed directly from the microphone positions
    (``SpatialLikelihood.cell_indices``: the arithmetic of a full lookup, so the same index) and kept for
    the next packet while the block stays refined and its pairs' microphones stay put (as the columns of a
-   CSR matrix, ``likelihood_gather.CellRowGather``: a packet's refined cells are one product).  A refined block
-   stays so while among the highest ``KEEP_FACTOR * refine_fraction`` (the blocks near the threshold would
-   otherwise come and go with every packet); the hot blocks of the evidence come from each block's
+   CSR matrix, ``likelihood_gather.CellRowGather``: a packet's refined cells are one product).  A refined
+   block stays so while among the highest ``KEEP_FACTOR * refine_fraction`` (the blocks near the threshold
+   would otherwise come and go with every packet); the hot blocks of the evidence come from each block's
    largest log-odds, followed through the updates (``BlockPeaks``) rather than read off the grid.
 
 A cell of a block that is not refined takes the block's value.  The measurement (``BlockMeasurement``)

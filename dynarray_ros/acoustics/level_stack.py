@@ -87,7 +87,7 @@ class LevelStacker:
 
     @staticmethod
     def _narrow(raw, step, n_levels, out, background):
-        """A table shorter than two steps: each level filtered on its own (the extension would not pay)."""
+        """Stack a table shorter than two steps: each level filtered on its own (no extension)."""
         levels = out.reshape(n_levels, raw.size)
         levels[0] = raw
         for j in range(1, n_levels):
@@ -96,7 +96,7 @@ class LevelStacker:
             levels[1:] -= _shift_of(levels, raw.size)
 
     def _group(self, step, raws, n_levels, outs, background):
-        """The levels of tables of one ``step``, each in the scratch array, written into ``outs``."""
+        """Stack the tables of one ``step``, each in the scratch array first, into ``outs``."""
         top = max(n_levels)
         longest = max(r.size for r in raws) + 2 * (top - 1) * step
         flat = self._buffer(((top + 1) * longest,), raws[0].dtype)

@@ -113,7 +113,7 @@ class LikelihoodGather:
 
     def table_slots(self):
         """
-        The table vector's part of each pair of the last ``use``: (size_p,) float32 views to write into.
+        Return the table vector's part of each pair of the last ``use``: (size_p,) float32 views.
 
         Tables written there are not copied again by ``__call__`` (pass the views themselves).
         """
@@ -279,14 +279,14 @@ class CellRowGather:
 
     def row_bound(self):
         """
-        An upper bound (n_pairs,) of each pair's largest held table entry, without a pass over the cells.
+        Return an upper bound (n_pairs,) of each pair's largest held table entry (no pass over the cells).
 
         Exact after appends and rewrites; ``keep`` leaves it as it was (dropped cells can only lower it).
         """
         return self._bound.copy()
 
     def table_slots(self, sizes):
-        """Views (sizes[p],) of the table vector to write each pair's table into (``__call__`` reads them)."""
+        """Return views (sizes[p],) of the table vector to write each pair's table into (read by a call)."""
         sizes = [int(n) for n in sizes]
         if sizes != self._sizes:
             self._sizes = sizes

@@ -31,8 +31,8 @@ edge ``r`` varies by ``+-(r / 2) * ||grad tau||_1`` with ``grad tau = (u_b - u_a
 unit vectors from the microphones to the cell).  That half width is quantised to a few levels per
 pair; each level is the delay table max-filtered over that width, and the cached index points into
 the stacked levels, so the per-packet cost stays one gather per pair and cell.  The levels are stacked
-by ``level_stack`` straight into the gather's table vector (``LikelihoodGather.table_slots``).  A source anywhere in
-a cell then scores every pair's peak in that cell.  ``cell_response='center'`` samples the centre
+by ``level_stack`` straight into the gather's table vector (``LikelihoodGather.table_slots``).  A source
+anywhere in a cell then scores every pair's peak in that cell.  ``cell_response='center'`` samples the centre
 delay only (the paper's formulation).
 
 Span bias (``level_background=True``, default): the maximum of a noisy correlation over a wide delay
