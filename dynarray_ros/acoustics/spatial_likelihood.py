@@ -164,7 +164,7 @@ class LikelihoodSettings:
 
 
 class _PairLookup:
-    """Cached geometry of one pair: the positions it was built for, its table and cell indices."""
+    """Cached geometry of one pair: the positions it was built for, its table, cell indices, levels used."""
 
     __slots__ = ('pos_a', 'pos_b', 'max_delay', 'n_table', 'index', 'level_step', 'n_levels', 'plan',
                  'plan_key')
@@ -312,8 +312,10 @@ class SpatialLikelihood:
                 entry = self._slab_entries(layout, dist[sa], dist[sb], unit.get(sa), unit.get(sb), scratch)
                 indices[p][x0 * ny * nz:x1 * ny * nz] = entry.ravel()
         self.n_lookup_rebuilds += len(requests)
+        # only the levels some cell points into are stacked per packet: the layout's count comes from a bound
+        # on every cell's span, which the grid's cells need not reach (measured: 10-14 % of the entries)
         return [_PairLookup(np.array(pos_a, dtype=float), np.array(pos_b, dtype=float), layout[0], layout[1],
-                            index, layout[3], layout[4])
+                            index, layout[3], min(layout[4], int(index.max()) // layout[1] + 1))
                 for (pos_a, pos_b), (layout, _), index in zip(requests, layouts, indices)]
 
     def _pair_slots(self, requests):
