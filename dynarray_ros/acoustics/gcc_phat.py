@@ -282,9 +282,12 @@ class PlanBatch:
         """
         out = [None] * len(self.plans)
         for fft_len, rows, pre, kernel, post in self._groups:
-            a = scipy.fft.fft(cross[rows] * pre, n=fft_len, axis=-1)
+            # zero-padded in place and transformed in place: no copy of the rows between the steps
+            padded = np.zeros((rows.size, fft_len), dtype=complex)
+            np.multiply(cross[rows], pre, out=padded[:, :pre.shape[1]])
+            a = scipy.fft.fft(padded, axis=-1, overwrite_x=True)
             a *= kernel
-            conv = scipy.fft.ifft(a, axis=-1)
+            conv = scipy.fft.ifft(a, axis=-1, overwrite_x=True)
             energies = (conv[:, :post.shape[1]] * post).real
             if weights is not None:
                 energies = np.multiply(energies, weights[rows][:, None]).astype(np.float32)
