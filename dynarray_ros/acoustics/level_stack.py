@@ -10,12 +10,14 @@ table, ``n`` entries) has level step ``s`` and ``L`` levels, level ``j`` is the 
 stack is the ``L`` levels laid end to end, ``(L * n,)``, which the cells' cached indices point into.
 
 How it is computed: the table is extended by its end values far enough for the widest level (a clamped
-window then has the maximum of the extended one), level 1 is one ``maximum_filter1d`` and every further
-level one maximum of two copies of the previous one shifted by ``+-s`` (the two windows overlap, so they
-cover the widened one).  The pairs of one step are stacked as rows of one array, so each level is one
-operation for all of them (numpy's per-call cost is most of a small table's), and each pair's levels are
-written once, straight into the array the caller gives (the gather's table vector): no copy of the
-stack afterwards.  Max filters are exact, so the result has the bits of filtering each table on its own.
+window then has the maximum of the extended one), in a scratch array kept between packets; level 1 is a
+few whole-array maxima of shifted copies (doubling windows: 2, 4, ... entries; about half the cost of
+``maximum_filter1d``'s loop over the window) and every further level one maximum of two copies of the
+previous one shifted by ``+-s`` (the two windows overlap, so they cover the widened one).  Each pair's
+levels are then written once, shifted by their background, straight into the array the caller gives (the
+gather's table vector): no copy of the stack afterwards.  (Stacking the pairs of one step as rows of one
+array, one operation per level for all of them, measured slower: the rows leave the cache.)  Max
+filters are exact, so the result has the bits of filtering each table on its own.
 
 Level background (``background=True``): level ``j >= 1`` is shifted by its median over delays minus
 level 0's (on a strided sample of about ``BACKGROUND_SAMPLE`` delays), so that a wide level keeps only
@@ -28,8 +30,8 @@ from scipy.ndimage import maximum_filter1d
 #: delays sampled per level for its background median: the median of ~128 spread entries is as good a
 #: background as all of them, at a fraction of the per-packet cost
 BACKGROUND_SAMPLE = 128
-# scratch arrays kept between packets (one per step group); more shapes than this mean the geometry
-# changed, and the old ones are dropped
+# scratch arrays kept between packets (one per step and dtype); more than this mean the geometry changed,
+# and the old ones are dropped
 _MAX_SCRATCH = 16
 
 
