@@ -53,6 +53,7 @@ on 108 000 cells and 6 pairs), every axis of more than one cell has an even numb
 is a single cell of non-zero extent; else the full-resolution ``SpatialLikelihood``.
 """
 
+import dataclasses
 import math
 import time
 
@@ -307,8 +308,13 @@ class CoarseToFineLikelihood:
                              'axis)')
         self.grid = grid
         self.coarse_grid, factors = made
-        self.coarse = SpatialLikelihood(self.coarse_grid, sample_rate, speed_of_sound, settings,
-                                        latencies=latencies)
+        # the blocks' levels are capped by coarse_max_levels: coarser steps of a block's span, half the
+        # stacking and a smaller table vector per packet (bench/coarse_to_fine_accuracy.py: the same
+        # estimates)
+        levels = min(settings.max_levels, settings.coarse_max_levels)
+        self.coarse = SpatialLikelihood(self.coarse_grid, sample_rate, speed_of_sound,
+                                        dataclasses.replace(settings, max_levels=levels), latencies=latencies)
+        self._settings = settings
         # the fine likelihood lays out tables and computes the refined cells' indices; it caches lookups only
         # for packets of fewer than coarse_min_pairs pairs
         self.fine = SpatialLikelihood(grid, sample_rate, speed_of_sound, settings, latencies=latencies)
@@ -325,7 +331,9 @@ class CoarseToFineLikelihood:
             return getattr(self._last, name)      # of the last packet (full resolution for few pairs)
         if name == 'n_lookup_rebuilds':
             return self.coarse.n_lookup_rebuilds + self.fine.n_lookup_rebuilds
-        if name in ('settings', 'band', 'latencies', 'speed_of_sound', 'sample_rate', 'tau_resolution'):
+        if name == 'settings':
+            return self.__dict__['_settings']
+        if name in ('band', 'latencies', 'speed_of_sound', 'sample_rate', 'tau_resolution'):
             return getattr(self.coarse, name)
         raise AttributeError(name)
 

@@ -147,6 +147,9 @@ class LikelihoodSettings:
                                            'likelihood, refined to full resolution', lo=0, hi=1)
     refine_evidence: float = tunable(0.5, 'blocks holding a cell at or above this fraction of the peak '
                                           'log-odds are refined too (1: none for the evidence)', lo=0, hi=1)
+    coarse_max_levels: int = tunable(8, "cap on the cell-width levels per pair of the coarse-to-fine path's "
+                                        'blocks (their values only choose the refined blocks and bound the '
+                                        'others; max_levels still caps it)', lo=1, hi=1024)
 
     def __post_init__(self):
         """Check every field against its declaration, then the relation between the band's edges."""

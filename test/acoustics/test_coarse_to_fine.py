@@ -192,3 +192,19 @@ def test_deferred_block_log_odds_equal_adding_each_packet_at_once():
     assert not sl.deferred.pending
     # the other grid holds only its own packet's log-odds
     np.testing.assert_array_equal(other.log_odds, reference.log_odds)
+
+
+@pytest.mark.parametrize('coarse_levels', [1, 3, 8])
+def test_blocks_have_at_most_coarse_max_levels_and_the_cells_keep_theirs(coarse_levels):
+    rng = np.random.default_rng(12)
+    settings = LikelihoodSettings(coarse_min_cells=0, coarse_max_levels=coarse_levels, refine_fraction=1.0)
+    blocks, full = localizer(**vars(settings)), localizer(coarse_to_fine=False)
+    for k in range(2):
+        frames = free_field(SOURCE, MICS, rng)
+        blocks.process_packet(frames, IDS, 0.1 * k, known(MICS))
+        full.process_packet(frames, IDS, 0.1 * k, known(MICS))
+    sl = blocks.likelihood
+    assert sl.settings == settings                 # the settings as given, not the blocks' capped copy
+    assert max(e.n_levels for e, _ in sl.last_pair_tables) <= coarse_levels
+    # every block refined: the cells' log-odds are the full path's whatever the blocks' levels
+    np.testing.assert_array_equal(blocks.evidence.log_odds, full.evidence.log_odds)
