@@ -14,6 +14,9 @@ steps:
    ``cell_response='max'`` a block scores each pair's largest energy over the delays the block spans, which
    contain the delays of each of its cells: a block's value bounds its cells' from above (to the first
    order of the span, and up to the level background, which brings every level to the same median).
+   A block's span is quantised to at most ``coarse_max_levels`` levels (8; the cells' ``max_levels``
+   is 16): the blocks only choose the refined ones and bound the others, and half the levels halve
+   their stacking per packet.
    A packet of fewer than ``coarse_min_pairs`` pairs is computed at full resolution instead: one pair's
    likelihood is a wide shell (a hyperboloid), not a compact peak, so a fixed share of blocks misses most
    of its high cells, and few pairs cost little at full resolution.  (Measured: robot-only scenes, one
