@@ -14,6 +14,9 @@ steps:
    ``cell_response='max'`` a block scores each pair's largest energy over the delays the block spans, which
    contain the delays of each of its cells: a block's value bounds its cells' from above (to the first
    order of the span, and up to the level background, which brings every level to the same median).
+   A block's span is quantised to at most ``coarse_max_levels`` levels (8; the cells' ``max_levels``
+   is 16): the blocks only choose the refined ones and bound the others, and half the levels halve
+   their stacking per packet.
    A packet of fewer than ``coarse_min_pairs`` pairs is computed at full resolution instead: one pair's
    likelihood is a wide shell (a hyperboloid), not a compact peak, so a fixed share of blocks misses most
    of its high cells, and few pairs cost little at full resolution.  (Measured: robot-only scenes, one
@@ -22,9 +25,10 @@ steps:
    holding a cell at or above ``refine_evidence`` of the peak log-odds are refined: each of their cells
    gets its full-resolution likelihood, its lookups computed directly from the microphone positions
    (``SpatialLikelihood.cell_indices``: the arithmetic of a full lookup, so the same index) and kept for
-   the next packet while the block stays refined and its pairs' microphones stay put.  A refined block
-   stays so while among the highest ``KEEP_FACTOR * refine_fraction`` (the blocks near the threshold would
-   otherwise come and go with every packet); the hot blocks of the evidence come from each block's
+   the next packet while the block stays refined and its pairs' microphones stay put (as the columns of a
+   CSR matrix, ``likelihood_gather.CellRowGather``: a packet's refined cells are one product).  A refined
+   block stays so while among the highest ``KEEP_FACTOR * refine_fraction`` (the blocks near the threshold
+   would otherwise come and go with every packet); the hot blocks of the evidence come from each block's
    largest log-odds, followed through the updates (``BlockPeaks``) rather than read off the grid.
 
 A cell of a block that is not refined takes the block's value.  The measurement (``BlockMeasurement``)
@@ -52,12 +56,14 @@ on 108 000 cells and 6 pairs), every axis of more than one cell has an even numb
 is a single cell of non-zero extent; else the full-resolution ``SpatialLikelihood``.
 """
 
+import dataclasses
 import math
 import time
 
 import numpy as np
 
 from dynarray_ros.acoustics.evidence_grid import EvidenceGrid
+from dynarray_ros.acoustics.likelihood_gather import CellRowGather
 from dynarray_ros.acoustics.spatial_likelihood import LikelihoodSettings, SpatialLikelihood
 from dynarray_ros.core.spatial_grid import GridSpec
 
@@ -262,12 +268,14 @@ class BlockPeaks:
             self._seen = (id(evidence.stored_log_odds), evidence.n_updates)
         return self.values
 
-    def follow(self, evidence: EvidenceGrid, before, increments=None, measurement=None, deferred=None):
+    def follow(self, evidence: EvidenceGrid, before, increments=None, measurement=None, deferred=None,
+               stored=None):
         """
         Follow one update of ``evidence`` from the maxima ``before`` it (``of``, changed in place).
 
         Forgetting, then block ``increments`` (n_blocks,) added, the refined cells of ``measurement`` taken
-        (their stored log-odds plus their block's sum in ``deferred``, a ``DeferredBlocks``, if given).
+        (their stored log-odds, ``stored`` if given (read off the grid otherwise), plus their block's sum in
+        ``deferred``, a ``DeferredBlocks``, if given).
         """
         if evidence.forgetting > 0.0:
             before *= 1.0 - evidence.forgetting
@@ -275,7 +283,9 @@ class BlockPeaks:
             before += increments
             m = measurement.blocks.size
             if m:
-                cells = evidence.stored_log_odds[measurement.cells].reshape(m, -1).max(axis=1)
+                if stored is None:
+                    stored = evidence.stored_log_odds[measurement.cells]
+                cells = stored.reshape(m, -1).max(axis=1)
                 if deferred is not None and deferred.pending:
                     cells += deferred.values[measurement.blocks]
                 before[measurement.blocks] = cells
@@ -301,8 +311,13 @@ class CoarseToFineLikelihood:
                              'axis)')
         self.grid = grid
         self.coarse_grid, factors = made
-        self.coarse = SpatialLikelihood(self.coarse_grid, sample_rate, speed_of_sound, settings,
-                                        latencies=latencies)
+        # the blocks' levels are capped by coarse_max_levels: coarser steps of a block's span, half the
+        # stacking and a smaller table vector per packet (bench/coarse_to_fine_accuracy.py: the same
+        # estimates)
+        levels = min(settings.max_levels, settings.coarse_max_levels)
+        self.coarse = SpatialLikelihood(self.coarse_grid, sample_rate, speed_of_sound,
+                                        dataclasses.replace(settings, max_levels=levels), latencies=latencies)
+        self._settings = settings
         # the fine likelihood lays out tables and computes the refined cells' indices; it caches lookups only
         # for packets of fewer than coarse_min_pairs pairs
         self.fine = SpatialLikelihood(grid, sample_rate, speed_of_sound, settings, latencies=latencies)
@@ -319,7 +334,9 @@ class CoarseToFineLikelihood:
             return getattr(self._last, name)      # of the last packet (full resolution for few pairs)
         if name == 'n_lookup_rebuilds':
             return self.coarse.n_lookup_rebuilds + self.fine.n_lookup_rebuilds
-        if name in ('settings', 'band', 'latencies', 'speed_of_sound', 'sample_rate', 'tau_resolution'):
+        if name == 'settings':
+            return self.__dict__['_settings']
+        if name in ('band', 'latencies', 'speed_of_sound', 'sample_rate', 'tau_resolution'):
             return getattr(self.coarse, name)
         raise AttributeError(name)
 
@@ -329,9 +346,10 @@ class CoarseToFineLikelihood:
         self._layouts = [None] * len(keys)
         self._used_layouts = [None] * len(keys)
         self._blocks = np.zeros(0, dtype=np.intp)
+        self.layout.slots[:] = -1
         self._cell_buf = np.zeros(0, dtype=np.intp)
-        self._row_buf = np.zeros((len(keys), 0), dtype=np.intp)
-        self._cells, self._rows = self._cell_buf, self._row_buf
+        self._cells = self._cell_buf
+        self._rows = CellRowGather(len(keys))     # the refined cells' table entries, as CSR columns
 
     @property
     def cached_pairs(self):
@@ -341,7 +359,7 @@ class CoarseToFineLikelihood:
     def cache_bytes(self):
         """Bytes of the cached lookups (coarse, and full-resolution ones of few-pair packets) and indices."""
         return (self.coarse.cache_bytes() + self.fine.cache_bytes()
-                + int(self._row_buf.nbytes + self._cell_buf.nbytes))
+                + int(self._rows.nbytes() + self._cell_buf.nbytes))
 
     def clear_cache(self):
         """Drop every cached lookup and refined index (rebuilt on demand)."""
@@ -386,13 +404,17 @@ class CoarseToFineLikelihood:
         if keys != self._keys:
             self._clear_refined(keys)
         keep = wanted[self._blocks]
-        if keep.size - np.count_nonzero(keep) > COMPACT_SHARE * keep.size:
+        compacted = keep.size - np.count_nonzero(keep) > COMPACT_SHARE * keep.size
+        if compacted:
             self._store(np.repeat(keep, self.layout.children))
             self._blocks = self._blocks[keep]
+        held = self._blocks.size
         stale = [p for p, e in enumerate(entries) if self._entries[p] is not e]
         if stale and self._cells.size:
             moved = [(entries[p].pos_a, entries[p].pos_b) for p in stale]
-            self._rows[stale] = self.fine.cell_indices(moved, self._cells)[1]
+            layouts, rows = self.fine.cell_indices(moved, self._cells)
+            self._rows.widen(max(lay[1] * lay[4] for lay in layouts))
+            self._rows.rewrite(stale, rows)
         new = wanted.copy()
         new[self._blocks] = False
         new = np.flatnonzero(new)
@@ -400,16 +422,19 @@ class CoarseToFineLikelihood:
         if new.size or stale:
             cells = self.layout.cells_of(new)
             self._layouts, rows = self.fine.cell_indices([(e.pos_a, e.pos_b) for e in entries], cells)
+            self._rows.widen(max(lay[1] * lay[4] for lay in self._layouts))
             self._entries = list(entries)
             self._store(None, cells, rows)
             self._blocks = np.concatenate([self._blocks, new])
-        if new.size or keep.size != self._blocks.size:
+        if compacted:
             self.layout.slots[:] = -1
             self.layout.slots[self._blocks] = np.arange(self._blocks.size)
+        elif new.size:                        # appended: the held blocks keep their slots
+            self.layout.slots[new] = np.arange(held, held + new.size)
         if new.size or stale:
             # the levels the refined cells use: only those are stacked per packet (dropped cells can only
             # lower it, so it stays an upper bound until the next change)
-            used = self._rows.max(axis=1) // np.array([lay[1] for lay in self._layouts]) + 1 \
+            used = self._rows.row_bound() // np.array([lay[1] for lay in self._layouts]) + 1 \
                 if self._cells.size else np.ones(len(self._layouts), dtype=int)
             self._used_layouts = [lay[:4] + (int(min(lay[4], u)),) for lay, u in zip(self._layouts, used)]
 
@@ -419,17 +444,16 @@ class CoarseToFineLikelihood:
         if kept is not None:
             m = int(np.count_nonzero(kept))
             self._cell_buf[:m] = self._cells[kept]
-            self._row_buf[:, :m] = self._rows[:, kept]
+            self._rows.keep(kept)
         else:
             m = n + cells.size
             if m > self._cell_buf.size:      # grown by doubling: appending copies nothing as a rule
-                cap = max(2 * self._cell_buf.size, m)
-                cell_buf = np.empty(cap, dtype=np.intp)
-                row_buf = np.empty((rows.shape[0], cap), dtype=np.intp)
-                cell_buf[:n], row_buf[:, :n] = self._cells, self._rows
-                self._cell_buf, self._row_buf = cell_buf, row_buf
-            self._cell_buf[n:m], self._row_buf[:, n:m] = cells, rows
-        self._cells, self._rows = self._cell_buf[:m], self._row_buf[:, :m]
+                cell_buf = np.empty(max(2 * self._cell_buf.size, m), dtype=np.intp)
+                cell_buf[:n] = self._cells
+                self._cell_buf = cell_buf
+            self._cell_buf[n:m] = cells
+            self._rows.append(rows)
+        self._cells = self._cell_buf[:m]
         return m
 
     def compute(self, frames, mic_ids, positions, position_sigmas=None, pairs=None, evidence=None):
@@ -451,16 +475,12 @@ class CoarseToFineLikelihood:
         entries = [e for e, _ in self.coarse.last_pair_tables]
         self._refresh(entries, self.select(coarse, evidence))
         t1 = time.perf_counter()
-        tables = self.fine.level_tables([t for _, t in self.coarse.last_pair_tables], self._used_layouts)
+        slots = self._rows.table_slots([lay[1] * lay[4] for lay in self._used_layouts])
+        level0 = [t for _, t in self.coarse.last_pair_tables]
+        tables = self.fine.level_tables(level0, self._used_layouts, slots)
         t2 = time.perf_counter()
-        values = np.empty(self._cells.size, dtype=np.float32)
-        if self._cells.size:
-            # pair by pair in pair order: the float32 sums of the full-resolution gather
-            np.take(tables[0], self._rows[0], out=values)
-            buf = np.empty_like(values)
-            for table, row in zip(tables[1:], self._rows[1:]):
-                np.take(table, row, out=buf)
-                values += buf
+        # pair by pair in pair order: the float32 sums of the full-resolution gather
+        values = self._rows(tables)
         t3 = time.perf_counter()
         timing = dict(self.coarse.last_timing)
         timing['lookup_s'] += t1 - t0
@@ -495,9 +515,12 @@ def fuse_blocks(evidence: EvidenceGrid, measurement: BlockMeasurement):
         measurement._layout.add_blocks(evidence.log_odds, blocks)
     else:
         deferred.add(evidence, blocks)
-    evidence.stored_log_odds[measurement.cells] += evidence.log_odds_increment(measurement.values, model)
+    # the refined cells' new log-odds gathered once: written back, and their blocks' maxima taken from them
+    cells = evidence.stored_log_odds[measurement.cells]
+    cells += evidence.log_odds_increment(measurement.values, model)
+    evidence.stored_log_odds[measurement.cells] = cells
     if peaks is not None:
-        peaks.follow(evidence, before, blocks, measurement, deferred)
+        peaks.follow(evidence, before, blocks, measurement, deferred, cells)
     return True
 
 

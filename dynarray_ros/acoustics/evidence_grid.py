@@ -231,14 +231,14 @@ class EvidenceGrid:
         if scratch is None:
             # reused between updates: fresh multi-MB arrays would page-fault on every packet
             scratch = self._scratch[f.shape] = (np.empty(f.shape, np.float32), np.empty(f.shape, np.float32))
-        d, pos = scratch
+        d, other = scratch
         np.subtract(f, np.float32(b), out=d, dtype=np.float32)
-        # two affine maps: slope lo below the background, hi above it
-        np.maximum(d, np.float32(0.0), out=pos)
-        d -= pos                                   # the negative part
-        d *= np.float32(lo) * factor
-        pos *= np.float32(hi) * factor
-        x = np.add(d, pos, out=d)
+        # two affine maps, slope lo below the background and hi above it: d * hi and d * lo are ordered as
+        # the slopes above 0 and the other way below, so the larger (or, with hi < lo, the smaller) of the
+        # two products is each entry's own
+        np.multiply(d, np.float32(lo) * factor, out=other)
+        d *= np.float32(hi) * factor
+        x = (np.maximum if hi >= lo else np.minimum)(d, other, out=d)
         np.clip(x, np.float32(self.p_min - 0.5) * factor, np.float32(self.p_max - 0.5) * factor, out=x)
         return x
 

@@ -27,7 +27,14 @@ the matrix takes over.  ``last_path`` says which way the last packet went.  A ne
 table longer than the stride, allocates the matrix afresh (its first filling also faults its pages in:
 about 0.4 s for 28 pairs x 864 000 cells on a loaded machine, once).  With ``threads`` > 1 the matrix's
 cells are split into that many row blocks multiplied at once on a thread pool; every row is the same
-computation, so the result is the same.
+computation, so the result is the same.  The pairs' tables are laid end to end in the matrix's table
+vector; ``table_slots`` gives the part of each pair, so the stacked tables are written there directly
+(``level_stack``) rather than copied in per packet.
+
+``CellRowGather`` is the same product for a set of cells that changes from packet to packet (the
+coarse-to-fine likelihood's refined cells): their columns are appended, compacted or rewritten per pair
+in place, and the product is one ``csr_matvec`` over the held rows (measured 0.5 against 0.9 ms for a
+``take`` and an ``add`` per pair on 28 000 cells x 28 pairs).
 """
 
 from concurrent.futures import ThreadPoolExecutor
@@ -69,6 +76,7 @@ class LikelihoodGather:
         self._blocks = []
         self._edges = None
         self._x = None
+        self._sizes, self._slots = None, []
         self._pool = None
 
     def nbytes(self):
@@ -88,9 +96,13 @@ class LikelihoodGather:
         packet is gathered pair by pair.
         """
         indices = list(indices)
-        stride = int(max(sizes))
+        sizes = [int(n) for n in sizes]
+        stride = max(sizes)
         if self._matrix is None or len(indices) != len(self._written) or stride > self._stride:
             self._allocate(len(indices), stride)
+        if sizes != self._sizes:
+            self._sizes = sizes
+            self._slots = [self._x[p * self._stride:p * self._stride + n] for p, n in enumerate(sizes)]
         stale = [p for p, index in enumerate(indices) if self._written[p] is not index]
         stable = len(indices) == len(self._previous) and all(a is b for a, b in zip(indices, self._previous))
         self._previous = indices
@@ -98,6 +110,14 @@ class LikelihoodGather:
             self._write_columns(indices, stale)
             stale = []
         self._pairwise = bool(stale)
+
+    def table_slots(self):
+        """
+        Return the table vector's part of each pair of the last ``use``: (size_p,) float32 views.
+
+        Tables written there are not copied again by ``__call__`` (pass the views themselves).
+        """
+        return self._slots
 
     def _write_columns(self, indices, stale):
         columns = self._matrix.indices.reshape(self.n_cells, len(indices))
@@ -133,6 +153,7 @@ class LikelihoodGather:
         matrix.has_sorted_indices = True     # columns increase with the pair within each row
         self._matrix, self._stride = matrix, stride
         self._x = np.zeros(n_pairs * stride, dtype=np.float32)
+        self._sizes, self._slots = None, []
         self._written = [None] * n_pairs
         self._blocks = [matrix]
         self.n_rebuilds += 1
@@ -149,14 +170,19 @@ class LikelihoodGather:
                 for a, b in zip(edges[:-1], edges[1:])]
 
     def __call__(self, tables, out):
-        """Write the gather of ``tables`` (float32, one per pair of ``use``) into ``out`` (n_cells,)."""
+        """
+        Write the gather of ``tables`` (float32, one per pair of ``use``) into ``out`` (n_cells,).
+
+        A table that is its pair's ``table_slots`` view is used where it is; any other is copied there.
+        """
         if self._pairwise:
             self.last_path = 'pairs'
             return self._pair_by_pair(tables, out)
         self.last_path = 'matrix'
         x, stride = self._x, self._stride
         for p, table in enumerate(tables):
-            x[p * stride:p * stride + table.size] = table
+            if table is not self._slots[p]:        # not written in place (``table_slots``)
+                x[p * stride:p * stride + table.size] = table
         if len(self._blocks) == 1:
             np.copyto(out, self._matrix @ x)
             return out
@@ -180,3 +206,102 @@ class LikelihoodGather:
             np.take(table, index, out=self._buf)
             np.add(out, self._buf, out=out)
         return out
+
+
+class CellRowGather:
+    """
+    ``out[i] = sum_p tables[p][rows[p, i]]`` for a set of cells that grows and shrinks, as one CSR product.
+
+    The coarse-to-fine likelihood's refined cells: their rows (each cell's entry in each pair's stacked
+    table) are kept here as the columns of a CSR matrix, ``p * stride + row`` (int32, one row of the
+    matrix per cell, its pairs in order), appended, compacted or rewritten per pair as the cells and the
+    microphones change, so a packet's gather is one compiled loop (the same float32 sums, in pair order,
+    as a ``take`` and an ``add`` per pair).  ``stride`` only grows: the tables' lengths change with the
+    levels in use.
+    """
+
+    def __init__(self, n_pairs):
+        self.n_pairs = int(n_pairs)
+        self.stride = 0
+        self.size = 0                       # cells held
+        self._cols = np.zeros((0, self.n_pairs), dtype=np.int32)
+        self._ones = np.ones(0, dtype=np.float32)
+        self._indptr = np.zeros(1, dtype=np.int32)
+        self._x = np.zeros(0, dtype=np.float32)
+        self._sizes, self._slots = None, []
+        self._bound = np.zeros(self.n_pairs, dtype=np.intp)
+
+    def nbytes(self):
+        """Bytes held by the columns, the ones, the row pointers and the table vector."""
+        return int(self._cols.nbytes + self._ones.nbytes + self._indptr.nbytes + self._x.nbytes)
+
+    def _offsets(self, pairs=None):
+        p = np.arange(self.n_pairs, dtype=np.int32) if pairs is None else np.asarray(pairs, dtype=np.int32)
+        return p * np.int32(self.stride)
+
+    def widen(self, stride):
+        """Make room for tables of up to ``stride`` entries (the held columns are moved along)."""
+        stride = int(stride)
+        if stride <= self.stride:
+            return
+        if self.size:
+            self._cols[:self.size] += np.arange(self.n_pairs, dtype=np.int32) * np.int32(stride - self.stride)
+        self.stride = stride
+        self._x = np.zeros(self.n_pairs * stride, dtype=np.float32)
+        self._sizes, self._slots = None, []
+
+    def keep(self, kept):
+        """Keep the held cells where ``kept`` (bool (size,)) is True, in order."""
+        m = int(np.count_nonzero(kept))
+        self._cols[:m] = self._cols[:self.size][kept]
+        self.size = m
+
+    def append(self, rows):
+        """Append cells of ``rows`` (n_pairs, k) table entries (after ``widen`` to their tables' lengths)."""
+        n, m = self.size, self.size + rows.shape[1]
+        if m > self._cols.shape[0]:        # grown by doubling: appending copies nothing as a rule
+            cap = max(2 * self._cols.shape[0], m)
+            cols = np.empty((cap, self.n_pairs), dtype=np.int32)
+            cols[:n] = self._cols[:n]
+            self._cols = cols
+            self._ones = np.ones(cap * self.n_pairs, dtype=np.float32)
+            self._indptr = np.arange(0, (cap + 1) * self.n_pairs, self.n_pairs, dtype=np.int32)
+        np.add(rows.T, self._offsets(), out=self._cols[n:m], casting='unsafe')
+        if rows.shape[1]:
+            np.maximum(self._bound, rows.max(axis=1), out=self._bound)
+        self.size = m
+
+    def rewrite(self, pairs, rows):
+        """Replace the entries of ``pairs`` (list) of every held cell with ``rows`` (len(pairs), size)."""
+        self._cols[:self.size, pairs] = rows.T + self._offsets(pairs)
+        if self.size:
+            self._bound[pairs] = rows.max(axis=1)
+
+    def row_bound(self):
+        """
+        Return an upper bound (n_pairs,) of each pair's largest held table entry (no pass over the cells).
+
+        Exact after appends and rewrites; ``keep`` leaves it as it was (dropped cells can only lower it).
+        """
+        return self._bound.copy()
+
+    def table_slots(self, sizes):
+        """Return views (sizes[p],) of the table vector to write each pair's table into (read by a call)."""
+        sizes = [int(n) for n in sizes]
+        if sizes != self._sizes:
+            self._sizes = sizes
+            self._slots = [self._x[p * self.stride:p * self.stride + n] for p, n in enumerate(sizes)]
+        return self._slots
+
+    def __call__(self, tables):
+        """Gather (size,) float32 of the held cells from ``tables`` (one per pair, ``table_slots`` or not)."""
+        if not self.size:
+            return np.zeros(0, dtype=np.float32)
+        for p, table in enumerate(tables):
+            if p >= len(self._slots) or table is not self._slots[p]:
+                self._x[p * self.stride:p * self.stride + table.size] = table
+        m, k = self.size, self.n_pairs
+        arrays = (self._ones[:m * k], self._cols[:m].reshape(-1), self._indptr[:m + 1])
+        matrix = scipy.sparse.csr_matrix(arrays, shape=(m, k * self.stride), copy=False)
+        matrix.has_sorted_indices = True
+        return matrix @ self._x
