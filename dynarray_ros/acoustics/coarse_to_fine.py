@@ -65,6 +65,7 @@ import numpy as np
 from dynarray_ros.acoustics.evidence_grid import EvidenceGrid
 from dynarray_ros.acoustics.likelihood_gather import CellRowGather
 from dynarray_ros.acoustics.spatial_likelihood import LikelihoodSettings, SpatialLikelihood
+from dynarray_ros.core.median import median
 from dynarray_ros.core.spatial_grid import GridSpec
 
 #: cells per block along an axis of more than one cell
@@ -150,10 +151,10 @@ class BlockMeasurement:
     def median(self, cells):
         """Median of the measurement on ``cells``; a slice's is kept (the update and the stats ask for it)."""
         if not isinstance(cells, slice):
-            return float(np.median(self.at(cells)))
+            return median(self.at(cells))
         key = (cells.start, cells.stop, cells.step)
         if key not in self._medians:
-            self._medians[key] = float(np.median(self.at(cells)))
+            self._medians[key] = median(self.at(cells))
         return self._medians[key]
 
 
