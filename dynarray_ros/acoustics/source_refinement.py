@@ -17,7 +17,10 @@ a source at the point, summed over packets.
 For every cluster (the first ``max_clusters`` by ``L_c``), its cells and the cells around it at or above
 ``search_fraction`` of the peak log-odds (within ``search_reach``, nearer to it than to another refined
 cluster; of all these its ``max_cells`` highest), the energy ``E = E_direct + image_weight * E_image`` is
-evaluated on ``subdivisions ** 3`` points per cell;
+evaluated on ``subdivisions ** 3`` points per cell (default 4 per edge, 2.5 cm apart on a 0.1 m grid:
+where a pair's microphones lie on both sides of the source its path difference changes by up to twice a
+point's displacement, so a direct-path energy peak can be 1.5-3 cm wide in space, and a coarser lattice
+can step over it and start the local search at another intersection of the shells);
 up to ``per_cluster`` maxima at least ``separation`` apart are taken and each is refined on a cube of
 +-``search_radius`` at ``search_step``.  Each cluster is then placed at its best point (``centroid``; the
 weighted centroid is kept in ``weighted_centroid``), scored with ``E`` (``score``) and given ``margin``:
@@ -58,8 +61,8 @@ class RefinementSettings:
     floor_height: float = tunable(0.0, 'world z of the floor', 'm', lo=-100, hi=100)
     mirror_tie: float = tunable(0.02, 'without refinement: clusters whose peak log-odds is within this '
                                       'fraction of the best peak count as tied', lo=0, hi=1)
-    subdivisions: int = tunable(3, 'points per cell edge (3: 3.3 cm apart on a 0.1 m grid, about a GCC-PHAT '
-                                   'main lobe of path)', lo=1, hi=16)
+    subdivisions: int = tunable(4, 'points per cell edge (4: 2.5 cm apart on a 0.1 m grid, finer than the '
+                                   '1.5-3 cm width of a direct-path energy peak)', lo=1, hi=16)
     separation: float = tunable(0.2, 'candidate points closer than this count as one hypothesis', 'm',
                                 lo=0, hi=100)
     per_cluster: int = tunable(4, 'candidate maxima taken per cluster', lo=1, hi=64)
