@@ -36,10 +36,11 @@ def errors():
 def test_mean_error_with_wireless_microphones_is_within_15_cm(errors):
     wireless, _ = errors
     assert np.all(np.isfinite(wireless)), 'a scene produced no source estimate'
-    # measured: 0.028 m with the sub-cell refinement searching beside the clusters (refine_sources;
-    # 0.033 m confined to the clusters' cells, the robot alone 0.658 / 0.690 m); 0.128 m with the weighted
-    # centroid (scene 7, a source 4-5 m from all microphones at RT60 0.48 s, was 0.9 m off, now 0.06 m);
-    # before the span-bias correction of spatial_likelihood 0.31 m
+    # measured: 0.027 m with the sub-cell refinement on 4 x 4 x 4 points per cell searching beside the
+    # clusters (refine_sources; 0.028 m with 3 x 3 x 3, 0.033 m confined to the clusters' cells, the robot
+    # alone 0.665 / 0.658 / 0.690 m); 0.128 m with the weighted centroid (scene 7, a source 4-5 m from all
+    # microphones at RT60 0.48 s, 0.9 m off with it, 0.008 m refined); before the span-bias correction of
+    # spatial_likelihood 0.31 m
     assert wireless.mean() <= 0.15
 
 

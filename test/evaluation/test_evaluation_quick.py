@@ -5,8 +5,9 @@ The evaluation: its building blocks, and ``evaluate --quick`` against the issue'
 
 ``--quick`` runs 2 experiment-A trials (all 3/4/5-position combinations of 17 pair positions), 3
 experiment-B trials and 4 Figure 3 points. Every target is asserted as it stands in the issue (no slack):
-the quick run measured (camera positions, m) A 3D 0.145 / 0.041 / 0.026, 2D of 3D 0.115 / 0.035 / 0.022
-for 3 / 4 / 5 positions, B 0.027, so each sits at 60 % or less of its target; the full run
+the quick run measured (camera positions, m) A 3D 0.108 / 0.040 / 0.031, 2D of 3D 0.085 / 0.033 / 0.026
+for 3 / 4 / 5 positions, B 0.009 (earlier code with 3 sub-cell subdivisions: 0.145 / 0.041 / 0.026,
+0.115 / 0.035 / 0.022, 0.027), so each sits at 60 % or less of its target; the full run
 (docs/evaluation.md) is the reference. The 3-position target was missed until the sub-cell refinement
 with floor-image scoring (``source_refinement.refine_sources``): the weighted centroid of the
 largest-``L_c`` cluster gave 0.35 m in the full run.
@@ -122,7 +123,8 @@ def test_quick_run_meets_the_targets(tmp_path):
             assert float(r['mean_plane']) <= TARGET_2D[n], (variant, n)
             assert float(r['mean_3d_margin']) <= TARGET_3D[n], (variant, n, r)
         # where the geometry is ambiguous (3 positions) accepting by the ambiguity margin rejects the
-        # ghosts that L_c accepts: measured 0.060 vs 0.145 m (camera), 0.020 vs 0.074 m (known)
+        # ghosts that L_c accepts: measured 0.049 vs 0.108 m (camera), 0.013 vs 0.034 m (known); earlier
+        # code with 3 subdivisions 0.060 vs 0.145 m and 0.020 vs 0.074 m
         r3 = table[(variant, 3)]
         assert float(r3['mean_3d_margin']) < 0.7 * float(r3['mean_3d']), (variant, r3)
         # the refinement is what meets the 3-position target: the paper's centroid estimate of the

@@ -50,7 +50,10 @@ def test_every_robot_holds_the_same_team_estimate(outcomes):
     """Each robot's team grid and floor store hold the same evidence (own + team-mates')."""
     for o in outcomes[False] + outcomes[True]:
         estimates = np.array([r.team_estimate for r in o.robots])
-        assert np.abs(estimates - estimates[0]).max() < 0.02, o.seed
+        # a robot's own evidence is exact and its team-mates' quantized, so the refined points may differ
+        # by steps of the 1 cm local search; measured at most 0.02 m (scene 0, robot microphones only;
+        # 0.01 m with 3 subdivisions), within one spacing of the 2.5 cm sub-cell lattice
+        assert np.abs(estimates - estimates[0]).max() < 0.025, o.seed
 
 
 def test_increments_fit_the_network_budget(outcomes):
