@@ -236,6 +236,19 @@ def decode_packet(fields, data, width, height, point_step, row_step, is_bigendia
     frames = np.empty((len(keep), width), dtype=np.float32)
     for i, n in enumerate(keep):
         frames[i] = points[n]  # converts to native byte order
+    nonfinite, constant, clipped_fraction = _channel_flags(frames, clip_level)
+    return DecodedPacket(frames=frames, names=list(keep), nonfinite=nonfinite, constant=constant,
+                         clipped_fraction=clipped_fraction, clipped=clipped_fraction > max_clipped_fraction,
+                         ignored_fields=ignored, missing_names=missing, byte_swapped=bool(is_bigendian))
+
+
+def _channel_flags(frames, clip_level):
+    """
+    Per channel of ``frames`` (n_ch, n): (has a non-finite sample, constant, fraction clipped) arrays.
+
+    Constant = no variation among the finite samples (a channel without any finite sample counts too);
+    clipped = magnitude at or above ``clip_level``, among the finite samples.
+    """
     finite = np.isfinite(frames)
     nonfinite = ~finite.all(axis=1)
     if nonfinite.any():  # statistics of the finite samples only
@@ -244,12 +257,7 @@ def decode_packet(fields, data, width, height, point_step, row_step, is_bigendia
         magnitude = np.abs(np.where(finite, frames, 0.0))
     else:                # a good packet (nearly all) needs no masked copies
         hi, lo, magnitude = frames.max(axis=1), frames.min(axis=1), np.abs(frames)
-    # constant = no variation among the finite samples (a channel without any finite sample counts too)
-    constant = ~(hi > lo)
-    clipped_fraction = (magnitude >= clip_level).mean(axis=1)
-    return DecodedPacket(frames=frames, names=list(keep), nonfinite=nonfinite, constant=constant,
-                         clipped_fraction=clipped_fraction, clipped=clipped_fraction > max_clipped_fraction,
-                         ignored_fields=ignored, missing_names=missing, byte_swapped=bool(is_bigendian))
+    return nonfinite, ~(hi > lo), (magnitude >= clip_level).mean(axis=1)
 
 
 def _checked_fields(fields, point_step):
