@@ -14,7 +14,9 @@ caller's ``ROS_DOMAIN_ID``; plays the paper's case (`paper_case`: 4 microphones,
 - ``source`` messages received while the packets were offered, their rate (count over the time from the
   first to the last packet published) and the longest gap between two;
 - the node's median processing, extraction and queue-wait times, extractions, and its CPU per packet
-  (user + system of the process, all threads: decoding, DDS, core, extraction);
+  (user + system of the process, all threads: decoding, DDS, core, extraction), and that of its four
+  busiest threads (``main``: the executor, every message's callback; the worker, a Python thread under
+  the process's name; DDS's own);
 - the machine line (`machine_line`).
 
 Exit status 0 when >= 95 % of the offered packets were processed by the end of the offering (the node
