@@ -121,6 +121,7 @@ class EvidenceGrid:
         self._deferred = None
         self.n_updates = 0
         self.n_flat = 0
+        self.last_statistics = (math.nan, math.nan, math.nan)   # of the last ``update``
         stride = max(1, grid.n_cells // _BACKGROUND_SAMPLE)
         self._sample = slice(0, None, stride)
         self._scratch = {}
@@ -282,10 +283,12 @@ class EvidenceGrid:
         """
         Fuse one measurement (n_cells,): forget, then add its inverse-sensor-model log-odds.
 
-        Returns True when the measurement was informative, False when flat (nothing added).
+        Returns True when the measurement was informative, False when flat (nothing added). Its
+        ``(max, min, background median)`` are kept in ``last_statistics`` (the median NaN with 'minmax').
         """
         f = self._check(likelihood)
-        model = self.sensor_model(float(f.max()), float(f.min()), self._background(f))
+        self.last_statistics = (float(f.max()), float(f.min()), self._background(f))
+        model = self.sensor_model(*self.last_statistics)
         if not self.begin_update(model):
             return False
         self.log_odds += self.log_odds_increment(f, model)

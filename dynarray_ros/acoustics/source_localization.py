@@ -34,8 +34,6 @@ COUNTER_NAMES = ('packets_in', 'packets_used', 'skipped_too_few_mics', 'skipped_
 #: the settings dataclasses of the pipeline, by their constructor keyword (and array-file section)
 SETTINGS_CLASSES = {'likelihood': LikelihoodSettings, 'evidence': EvidenceSettings,
                     'extraction': ExtractionSettings, 'refinement': RefinementSettings, 'air': AirSettings}
-# the likelihood median in the packet statistics is taken over about this many cells
-_STATS_SAMPLE = 8192
 
 
 @dataclass
@@ -346,11 +344,13 @@ class SourceLocalizer:
         if isinstance(measured, BlockMeasurement):
             informative = fuse_blocks(self.evidence, measured)
             extremes = (measured.max, measured.min)
-            median = measured.median(slice(0, None, max(1, self.grid.n_cells // _STATS_SAMPLE)))
+            median = measured.median(self.evidence.background_cells)   # kept from the update
         else:
             informative = self.evidence.update(measured)
-            extremes = (float(measured.max()), float(measured.min()))
-            median = sample_median(measured[::max(1, measured.size // _STATS_SAMPLE)])
+            f_max, f_min, median = self.evidence.last_statistics         # the update's own passes
+            extremes = (f_max, f_min)
+            if not math.isfinite(median):                                 # 'minmax' scaling takes none
+                median = sample_median(measured[self.evidence.background_cells])
         if self.floor is not None and informative:
             self.floor.add(self.likelihood.last_pair_tables)
         t2 = time.perf_counter()

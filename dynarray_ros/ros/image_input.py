@@ -13,15 +13,16 @@ without distortion (`vision.image_intake.camera_info_intrinsics`).
 
 Images are taken serialised: one with more bytes than the node's ``max_image_bytes`` (plus the header's
 share) is refused before it is deserialised, warned and counted (``oversize images``); the others are
-deserialised and handed on.
+deserialised and handed on. `checked_image` decodes one for a camera, or says why it is refused.
 """
 
-from typing import Callable
+from typing import Callable, Optional, Tuple
 
 from rclpy.qos import HistoryPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 
+from dynarray_ros.ros.codecs.image import message_to_gray
 from dynarray_ros.ros.node_base import ParameterSpec
 
 #: images and camera_infos the subscriptions keep: a replay's burst fits, a live camera is read at once
@@ -82,3 +83,22 @@ def subscribe_camera(node, on_image: Callable, on_camera_info: Callable,
                              SerializedImages(node, message_class, on_image, warn), qos, raw=True)
     node.create_subscription(CameraInfo, 'camera_info', on_camera_info, qos)
     return qos
+
+
+def checked_image(msg, camera) -> Tuple[Optional[object], Optional[Tuple[str, str]]]:
+    """
+    Decode an image message for ``camera`` (a ``vision.camera_model.CameraModel``).
+
+    Returns ``(decoded, None)`` (``ros.codecs.image.message_to_gray``'s result; a Bayer image keeps its raw
+    mosaic for the corner refinement), or ``(None, (warning key, message))`` for an image that cannot be
+    decoded or whose size is not the camera's.
+    """
+    try:
+        decoded = message_to_gray(msg)
+    except ValueError as exc:  # ImageEncodingError is a ValueError
+        return None, ('bad images', f'image refused: {exc}')
+    height, width = decoded.gray.shape[:2]
+    if (width, height) != (camera.width, camera.height):
+        return None, ('image size mismatch', f'image is {width}x{height} but camera_info says '
+                      f'{camera.width}x{camera.height}; image skipped')
+    return decoded, None

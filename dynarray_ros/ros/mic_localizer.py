@@ -3,19 +3,15 @@
 """
 The visual microphone localizer: camera images of fiducials -> world positions of wireless microphones.
 
-Subscribes ``image_raw`` (or ``image_raw/compressed``) + ``camera_info`` (`ros.image_input`: QoS, type and
-rectified images by parameter) and ``odom`` (world<-base, `ros.pose_input`: its frame is the world frame);
-runs the core `MicLocalizer` (detection, marker pose with covariance, microphone offset, camera->base->world
-at the image stamp, tracking); publishes ``microphones`` (`ros.codecs.microphones`: per microphone seen in an
-image one sphere stamped with the image stamp, a DELETE once it has not been seen for
-``tracker.mic_timeout_s``) and, before it, ``microphone_table`` (`ros.codecs.microphone_table`: every
-microphone the tracker holds, full covariance and age, `vision.located_microphones`), and after every
-image it finished (used or skipped) ``microphones_progress`` (`ros.codecs.progress`), which a fusion node
-waits for before it uses a packet.
-
-A message that arrives twice (same stamp and frame) is taken once, counted; images before the first
-camera_info are held (`vision.image_intake`). Images wait for their odometry in a `vision.image_work_queue`;
-the worker thread processes them and publishes what `vision.localization_report` picks from each result.
+Subscribes ``image_raw`` (or ``image_raw/compressed``) + ``camera_info`` (`ros.image_input`) and ``odom``
+(`ros.pose_input`: its frame is the world frame); runs the core `MicLocalizer` (detection, marker pose with
+covariance, microphone offset, camera->base->world at the image stamp, tracking); publishes
+``microphone_table`` (every microphone the tracker holds, `vision.located_microphones`), then ``microphones``
+(a sphere per microphone seen in an image, a DELETE once unseen for ``tracker.mic_timeout_s``) and, after
+every image finished (used or skipped), ``microphones_progress``, which a fusion node waits for. Duplicates
+are taken once and counted; images before the first camera_info are held (`vision.image_intake`); images
+wait for their odometry in a `vision.image_work_queue`; the worker processes them and publishes what
+`vision.localization_report` picks from each result.
 """
 
 from dynarray_ros.core import blas_threads  # noqa: F401,I100 - before numpy and cv2: one thread each
@@ -27,16 +23,14 @@ from std_msgs.msg import Header
 from visualization_msgs.msg import MarkerArray
 
 from dynarray_ros.core.array_config import default_array_file, load_array_config
-from dynarray_ros.core.microphone import isotropic_sigma
 from dynarray_ros.core.odometry_intake import OdometryIntake
 from dynarray_ros.core.stall_watch import StallWatch
 from dynarray_ros.ros.codecs.camera_info import camera_info_to_dict
-from dynarray_ros.ros.codecs.image import message_to_gray
 from dynarray_ros.ros.codecs.microphone_table import microphone_table, MicrophoneRow
-from dynarray_ros.ros.codecs.microphones import lost_marker, microphone_marker
+from dynarray_ros.ros.codecs.microphones import lost_marker, track_markers
 from dynarray_ros.ros.codecs.progress import progress_header
 from dynarray_ros.ros.codecs.stamps import time_to_ns, time_to_seconds, to_time
-from dynarray_ros.ros.image_input import subscribe_camera
+from dynarray_ros.ros.image_input import checked_image, subscribe_camera
 from dynarray_ros.ros.node_base import declare_parameters, NodeBase
 from dynarray_ros.ros.node_parameters import MIC_LOCALIZER
 from dynarray_ros.ros.node_runner import run_node
@@ -82,9 +76,9 @@ class MicLocalizerNode(NodeBase):
         self.pub_progress = self.create_publisher(Header, 'microphones_progress', 10)
         self.start_diagnostics(float(self.param('diagnostics_period')))
         self.start_worker(self._work, 'mic_localizer_worker')
-        self.get_logger().info(
-            f'array {path}: fiducial microphones {", ".join(sorted(channels)) or "none"} '
-            f'({self.config.fiducials.dictionary}, {self.config.fiducials.size} m)')
+        fid = self.config.fiducials
+        self.get_logger().info(f'array {path}: fiducial microphones {", ".join(sorted(channels)) or "none"} '
+                               f'({fid.dictionary}, {fid.size} m)')
 
     # ----------------------------------------------------------------- inputs (executor thread)
     def _on_camera_info(self, msg):
@@ -142,20 +136,12 @@ class MicLocalizerNode(NodeBase):
             return
         self._accept_image(msg, camera)
 
-    def _accept_image(self, msg, camera):
-        try:
-            decoded = message_to_gray(msg)
-        except ValueError as exc:  # ImageEncodingError is a ValueError
-            self._warn('bad images', f'image refused: {exc}')
+    def _accept_image(self, msg, camera):  # decoded and size-checked, queued for its odometry
+        decoded, refusal = checked_image(msg, camera)
+        if refusal is not None:
+            self._warn(*refusal)
             self._skip(msg.header.stamp)
             return
-        gray = decoded.gray
-        if (gray.shape[1], gray.shape[0]) != (camera.width, camera.height):
-            self._warn('image size mismatch', f'image is {gray.shape[1]}x{gray.shape[0]} but camera_info '
-                       f'says {camera.width}x{camera.height}; image skipped')
-            self._skip(msg.header.stamp)
-            return
-        # the decoded image: a Bayer image keeps its raw mosaic for the corner refinement
         work = ImageWork(time_to_seconds(msg.header.stamp), decoded, camera, time.monotonic(),
                          msg.header.stamp)
         with self._cv:
@@ -216,9 +202,7 @@ class MicLocalizerNode(NodeBase):
             self.get_logger().warning(w, throttle_duration_sec=5.0)
         for key, message in id_warnings(result):
             self._warn(key, message)
-        markers = [microphone_marker(name, track.channel, track.position, isotropic_sigma(track.covariance),
-                                     self.world_frame, item.header_stamp)
-                   for name, track in published_tracks(result)]
+        markers = track_markers(published_tracks(result), self.world_frame, item.header_stamp)
         if self._publish(markers, result.events, item.header_stamp):
             self._promised = item.stamp  # the progress of this image promises these markers
 

@@ -34,6 +34,20 @@ def test_inverse_sensor_model_range_and_background():
     assert np.all(np.diff(p[order]) >= -1e-7)
 
 
+def test_update_keeps_the_statistics_of_its_measurement():
+    rng = np.random.default_rng(5)
+    f = _measurement(rng).astype(np.float32)
+    ev = EvidenceGrid(GRID)
+    assert all(math.isnan(v) for v in ev.last_statistics)
+    assert ev.update(f)
+    f_max, f_min, background = ev.last_statistics
+    assert (f_max, f_min) == (float(f.max()), float(f.min()))
+    assert background == float(np.median(f[ev.background_cells]))
+    minmax = EvidenceGrid(GRID, scaling='minmax')
+    minmax.update(f)
+    assert minmax.last_statistics[:2] == (f_max, f_min) and math.isnan(minmax.last_statistics[2])
+
+
 def test_two_updates_add_in_log_odds():
     rng = np.random.default_rng(2)
     f1, f2 = _measurement(rng), _measurement(rng, peak_cell=20)

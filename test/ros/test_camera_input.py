@@ -14,7 +14,9 @@ from sensor_msgs.msg import CompressedImage  # noqa: E402
 from dynarray_ros.ros.codecs.image import (  # noqa: E402
     compressed_to_gray, message_to_gray, pixels_to_compressed, pixels_to_image)
 from dynarray_ros.ros.codecs.stamps import time_to_ns  # noqa: E402
-from dynarray_ros.ros.image_input import CAMERA_PARAMETERS, IMAGE_DEPTH, image_qos  # noqa: E402
+from dynarray_ros.ros.image_input import (CAMERA_PARAMETERS, checked_image, IMAGE_DEPTH,  # noqa: E402
+                                          image_qos)
+from dynarray_ros.vision.camera_model import CameraModel  # noqa: E402
 from dynarray_ros.vision.image_encoding import ImageEncodingError  # noqa: E402
 
 
@@ -68,3 +70,18 @@ def test_image_qos_by_name():
     assert image_qos('reliable').depth == IMAGE_DEPTH
     qos = {p.name: p for p in CAMERA_PARAMETERS}['image_qos']
     assert qos.default == 'sensor_data' and set(qos.choices) == {'sensor_data', 'reliable'}
+
+
+def test_checked_image_decodes_for_its_camera_and_refuses_bad_or_mis_sized_images():
+    camera = CameraModel(64, 48, [[50.0, 0.0, 32.0], [0.0, 50.0, 24.0], [0.0, 0.0, 1.0]])
+    gray = cv2.cvtColor(_smooth(), cv2.COLOR_BGR2GRAY)
+    good = pixels_to_image(gray, 'mono8', 'cam', 1.5)
+    decoded, refusal = checked_image(good, camera)
+    assert refusal is None and decoded.gray.shape == (48, 64)
+    small = pixels_to_image(gray[:24, :32].copy(), 'mono8', 'cam', 1.5)
+    assert checked_image(small, camera) == (None, ('image size mismatch', 'image is 32x24 but camera_info '
+                                                   'says 64x48; image skipped'))
+    broken = pixels_to_image(gray, 'mono8', 'cam', 1.5)
+    broken.data = bytes(10)                                   # truncated: the step says 64 bytes a row
+    decoded, (key, message) = checked_image(broken, camera)
+    assert decoded is None and key == 'bad images' and message.startswith('image refused: ')

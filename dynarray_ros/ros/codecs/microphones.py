@@ -18,6 +18,7 @@ from rclpy.serialization import deserialize_message
 from visualization_msgs.msg import Marker, MarkerArray
 
 from dynarray_ros.acoustics.wireless_microphones import BAD, CLEAR, LOCATED, LOST
+from dynarray_ros.core.microphone import isotropic_sigma
 from dynarray_ros.ros.codecs.markers import capped, delete_marker, sphere_marker
 from dynarray_ros.ros.codecs.stamps import ConversionError, time_to_ns, time_to_seconds
 
@@ -66,6 +67,12 @@ def microphone_marker(name: str, channel: int, position, sigma: float, frame_id:
     """Build the SPHERE of one located microphone: ``position`` (3,) m, isotropic 1-sigma ``sigma`` m."""
     return sphere_marker(MICROPHONE_NS, int(channel), frame_id, stamp, position,
                          SIGMAS_PER_DIAMETER * float(sigma), text=str(name))
+
+
+def track_markers(tracks: Iterable, frame_id: str, stamp) -> List[Marker]:
+    """Build the ``microphone_marker`` of each ``(name, track)`` (with channel, position, covariance)."""
+    return [microphone_marker(name, t.channel, t.position, isotropic_sigma(t.covariance), frame_id, stamp)
+            for name, t in tracks]
 
 
 def lost_marker(name: str, channel: int, frame_id: str, stamp) -> Marker:
