@@ -10,10 +10,10 @@ Run from the repository root::
 
 Cases (free-field broadband packets of 2048 samples at 11025 Hz, rendered before timing):
   (a) the paper's case: 6 x 6 x 3 m at 0.1 m cells, 4 microphones (6 pairs), target <= 2.5 ms and
-      <= 2x the plain numpy gather below;
+      <= 2x the plain numpy gather below, with one thread;
   (b) stress case: 6 x 6 x 3 m at 0.05 m cells, 8 microphones (28 pairs), target <= 20 ms, <= 0.25x
-      the plain numpy gather, <= 60 ms while the robot drives, evidence update <= 2 ms, and peak
-      memory <= 500 MB.
+      the plain numpy gather (with both cores), <= 60 ms while the robot drives, evidence update
+      <= 2 ms, and peak memory <= 500 MB.
 A packet's time is GCC-PHAT of all pairs + spatial likelihood + evidence update, measured around
 ``SourceLocalizer.process_packet`` with source extraction switched off (timed separately).  The
 lookup build of the first packet is reported separately.  BLAS/OpenMP run one thread (set before
@@ -21,10 +21,12 @@ numpy is imported); the packets are timed with one likelihood gather thread (the
 one per core (``LikelihoodSettings.gather_threads``, the same likelihood bit for bit).  CPU time is
 the whole process's (every thread).
 
-References measured in the same run, between the timed packets (medians, so a busy machine shifts
-them together with the figures): reading the case's cached lookups once (the memory limit of the
-table design) and a plain numpy fancy-index gather ``table[index]`` of the same lookups (flat
+References measured in the same run, in blocks between blocks of timed packets (medians, so a busy
+machine shifts them together with the figures): reading the case's cached lookups once (the memory
+limit of the table design) and a plain numpy fancy-index gather ``table[index]`` of the same lookups (flat
 uint16/uint32 indices, one per pair and cell); every per-packet figure is printed as a ratio to them.
+The packets are timed back to back; the default path is also timed cache-cold, each packet right after
+a numpy gather of the lookups (as after other work between two packets of a live node).
 
 Speed-up: the paper's baseline evaluates, for every cell and pair, the GCC-PHAT sum over all
 frequency bins at the cell's exact delay.  It is timed on a random sample of cells in the same run
@@ -39,6 +41,7 @@ for _var in ('OMP_NUM_THREADS', 'OPENBLAS_NUM_THREADS', 'MKL_NUM_THREADS', 'NUME
     os.environ[_var] = '1'
 
 import argparse  # noqa: E402
+import math  # noqa: E402
 from pathlib import Path  # noqa: E402
 import resource  # noqa: E402
 import sys  # noqa: E402
@@ -108,13 +111,25 @@ def reference_gathers(loc):
     return read + (time.perf_counter() - t0, time.process_time() - c0)
 
 
+#: packets timed back to back between two blocks of reference measurements: the references see the
+#: same load as the packets (a busy machine shifts both), and neither evicts the other's working set
+#: from the caches on every packet
+REFERENCE_BLOCK = 10
+#: untimed packets before the timed ones: the gather writes its matrix on the second packet of a geometry
+#: (the first goes pair by pair), which costs that packet about 1 ms more here
+WARM_UP = 2
+
+
 def time_packets(loc, packets, names, known, threads, refs=None, refs_from=None):
     """
-    Median figures of ``packets[1:]`` through ``loc`` (built with ``threads`` gather threads).
+    Median figures of ``packets[1:]`` through ``loc`` (built with ``threads`` gather threads), after
+    ``WARM_UP`` untimed packets.
 
     With ``refs`` (a list) the two references are measured on the full-resolution lookups of ``refs_from``
-    (a localiser) after every packet and appended to it.
+    (a localiser), ``REFERENCE_BLOCK`` times after every ``REFERENCE_BLOCK`` packets, and appended to it.
     """
+    for k in range(1, 1 + WARM_UP):
+        loc.process_packet(packets[k], names, k * N / FS, known)
     rows = []
     for k in range(1, len(packets)):
         c0 = time.process_time()
@@ -123,12 +138,27 @@ def time_packets(loc, packets, names, known, threads, refs=None, refs_from=None)
         rows.append((time.perf_counter() - t0, time.process_time() - c0,
                      r.stats['time_gcc_s'] + r.stats['time_lookup_s'], r.stats['time_gather_s'],
                      r.stats['time_update_s'], r.stats['refined_cells'] or 0))
-        if refs is not None:
-            refs.append(reference_gathers(refs_from))
+        if refs is not None and (k % REFERENCE_BLOCK == 0 or k == len(packets) - 1):
+            refs.extend(reference_gathers(refs_from) for _ in range(REFERENCE_BLOCK))
     a = np.array(rows)
     t = a[:, :5] * 1e3
     return {'wall': t[:, 0], 'cpu': t[:, 1], 'gcc': np.median(t[:, 2]), 'gather': np.median(t[:, 3]),
             'update': np.median(t[:, 4]), 'threads': threads, 'refined': float(np.median(a[:, 5]))}
+
+
+def cache_cold(loc, packets, names, known, refs_from):
+    """
+    Median wall ms of ``packets[1:]`` through ``loc``, each right after a numpy gather of ``refs_from``'s
+    lookups (which evicts the packet's tables and lookups from the caches, as other work between two
+    packets of a live node does).
+    """
+    times = []
+    for k in range(1, len(packets)):
+        reference_gathers(refs_from)
+        t0 = time.perf_counter()
+        loc.process_packet(packets[k], names, k * N / FS, known)
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times)) * 1e3
 
 
 def driving(loc, packets, names, known, mics, n_packets):
@@ -204,12 +234,14 @@ def timing_lines(label, t, refs_ms):
           f'read once{refined}), evidence update {t["update"]:.2f} ms')
 
 
-def print_timing(default, full, refs, targets):
+def print_timing(default, full, refs, targets, both_cores):
     """
     Print the per-packet lines of both paths (one and two gather threads), the ratios, the targets.
 
     ``default`` and ``full``: ``time_packets`` results for one thread and one per core; ``refs``: the
-    reference tuples of ``reference_gathers``.  Returns the best median wall ms of the default path.
+    reference tuples of ``reference_gathers``; ``both_cores``: the targets may be met with one gather
+    thread per core (else with one thread).  Returns the median wall ms of the default path the targets
+    are judged on.
     """
     refs_ms = tuple(float(np.median([r[i] for r in refs])) * 1e3 for i in range(4))
     read_ms, _, numpy_ms, numpy_cpu = refs_ms
@@ -221,7 +253,7 @@ def print_timing(default, full, refs, targets):
         for t in runs:
             timing_lines(label, t, refs_ms)
     one, several = default
-    best = min(float(np.median(one['wall'])), float(np.median(several['wall'])))
+    best = min(float(np.median(one['wall'])), float(np.median(several['wall'])) if both_cores else math.inf)
     full_best = min(float(np.median(t['wall'])) for t in full)
     cpu_ratio = float(np.median(one['cpu'])) / numpy_cpu
     same = ' (the same path on this grid: the difference is the load)' if default[0]['refined'] == 0 else ''
@@ -279,7 +311,8 @@ def timed_paths(grid, packets, names, known):
     return out, refs
 
 
-def run_case(label, grid, mics, n_packets, n_sample_cells, rng, targets, memory_target_mb=None):
+def run_case(label, grid, mics, n_packets, n_sample_cells, rng, targets, memory_target_mb=None,
+             both_cores=False):
     names = [f'mic{i}' for i in range(len(mics))]
     known = {n: KnownMicrophone(n, i, mics[i], 0.005) for i, n in enumerate(names)}
     source = np.array([1.23, -0.77, 1.41])
@@ -306,6 +339,7 @@ def run_case(label, grid, mics, n_packets, n_sample_cells, rng, targets, memory_
     t_extract = time.perf_counter() - t0
     full_clusters = full.sources()
     bandwidth = gather_bandwidth(full, runs['full'][0]['gather'])
+    cold = cache_cold(loc, packets, names, known, full)
     del full, runs['full_loc']
     drive_wall, drive_cpu = driving(loc, packets, names, known, mics, n_packets)
     n_moved, together, alone = rebuild_passes(loc, mics)
@@ -315,7 +349,9 @@ def run_case(label, grid, mics, n_packets, n_sample_cells, rng, targets, memory_
 
     print(f'first packet (builds {first.stats["n_pairs"]} pair lookups): {t_first * 1e3:.1f} ms')
     print(f'per-packet path (default settings): {path}')
-    best = print_timing(runs['default'], runs['full'], refs, targets[:3])
+    best = print_timing(runs['default'], runs['full'], refs, targets[:3], both_cores)
+    print(f'  cache-cold (default, one thread, each packet right after a numpy gather of the lookups): '
+          f'median wall {cold:.2f} ms ({met(cold, targets[0])} against <= {targets[0]:g} ms)')
     print(bandwidth)
     print(f'  source extraction (not part of the per-packet target): {t_extract * 1e3:.2f} ms')
     drive_line = (f'  while the robot drives (its 2 microphones move 5 cm per packet, {2 * len(mics) - 3} '
@@ -407,7 +443,7 @@ def main(argv=None):
                                [0.7, 2.6, 2.3], [-0.4, -2.7, 2.6]])
     grid_b = GridSpec([-3.0, -3.0, 0.0], [3.0, 3.0, 3.0], 0.05)
     run_case('(b)', grid_b, mics_b, max(5, n_packets // 2), n_sample, rng, (20.0, 0.25, 2.0, 60.0),
-             memory_target_mb=500)
+             memory_target_mb=500, both_cores=True)
 
 
 if __name__ == '__main__':

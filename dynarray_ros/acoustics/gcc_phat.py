@@ -43,6 +43,10 @@ import scipy.signal
 
 DEFAULT_N_DELAYS = 2000
 DEFAULT_EPS = 1e-10
+#: the weighted (single-precision) energies of ``PlanBatch`` lie within this many float32 rounding steps
+#: of the table's largest magnitude from the float64 evaluation: the FFTs' error grows with log2 of their
+#: length (about 12 here), and the tables are stored as float32 anyway
+SINGLE_PRECISION_ULPS = 16
 
 
 def delay_table(max_delay_s, n_delays=DEFAULT_N_DELAYS):
@@ -147,15 +151,18 @@ def phat_cross_spectra(spectra, pairs, bins, eps=DEFAULT_EPS, n_fft_is_odd=False
     if bins.size and bins[-1] == n_freq - 1 and not n_fft_is_odd:
         weights[-1] = 1.0
     weights /= weights.sum()
-    xs = spectra[:, bins]
+    # a band is a run of bins: a slice, not a copy
+    consecutive = bins.size > 1 and bool(np.all(np.diff(bins) == 1))
+    xs = spectra[:, bins[0]:bins[-1] + 1] if consecutive else spectra[:, bins]
     g = xs[pairs[:, 1]] * np.conj(xs[pairs[:, 0]])
     mag = np.abs(g)
     floor = eps * mag.max(axis=1, keepdims=True)
     # all-zero pair: floor 0 and g 0 -> keep 0 instead of 0 / 0
     floor[floor == 0] = 1.0
-    mag = np.maximum(mag, floor)
+    np.maximum(mag, floor, out=mag)
     if beta == 1.0:
-        return g * (weights / mag)
+        g *= np.divide(weights, mag, out=mag)
+        return g
     c = g * (weights[None, :] / mag ** beta)
     norm = np.sum(np.abs(c), axis=1, keepdims=True)
     norm[norm == 0] = 1.0
@@ -250,8 +257,10 @@ class PlanBatch:
     (numpy's FFT of a stack transforms each row as on its own, measured bit for bit in ``test_gcc_phat``),
     and their chirps and kernels are stacked once, when the batch is made (a batch lives as long as its
     plans: the likelihood keeps one per geometry): a packet then costs a few whole-array operations per
-    FFT length, not a few per pair.  Every entry is computed by the same operations as ``evaluate``, so
-    the energies have its bits.
+    FFT length, not a few per pair.  Without weights every entry is computed by the same operations as
+    ``evaluate``, so the energies have its bits.  With weights the result is float32, and so is the
+    arithmetic: the chirps, kernels and FFTs in complex64 (about 0.7 of the complex128 time), within a few
+    float32 rounding steps of weighting ``evaluate``'s energies (``SINGLE_PRECISION_ULPS``).
     """
 
     def __init__(self, plans):
@@ -268,6 +277,8 @@ class PlanBatch:
             self._groups.append((fft_len, np.array(rows, dtype=np.intp),
                                  np.stack([self.plans[p]._pre for p in rows]),
                                  np.stack([self.plans[p]._kernel_fft for p in rows]), post))
+        self._single = [(fft_len, rows, pre.astype(np.complex64), kernel.astype(np.complex64),
+                         post.astype(np.complex64)) for fft_len, rows, pre, kernel, post in self._groups]
 
     def same_plans(self, plans):
         """Whether ``plans`` are this batch's plans (the same objects in the same order)."""
@@ -277,20 +288,26 @@ class PlanBatch:
         """
         Energies of the pairs: list of (n_delays_p,) float arrays, ``cross`` (n_pairs, n_used) complex.
 
-        With ``weights`` (n_pairs,) each pair's energies are multiplied by its weight (in float64) and
-        returned as float32: the values of ``(energies * weight).astype(np.float32)``.
+        With ``weights`` (n_pairs,) each pair's energies are multiplied by its weight and returned as
+        float32, computed in single precision (class docstring).
         """
         out = [None] * len(self.plans)
-        for fft_len, rows, pre, kernel, post in self._groups:
+        if weights is None:
+            groups, dtype = self._groups, complex
+        else:
+            groups, dtype = self._single, np.complex64
+            cross = np.asarray(cross).astype(np.complex64)
+            scale = np.asarray(weights, dtype=np.float32)
+        for fft_len, rows, pre, kernel, post in groups:
             # zero-padded in place and transformed in place: no copy of the rows between the steps
-            padded = np.zeros((rows.size, fft_len), dtype=complex)
+            padded = np.zeros((rows.size, fft_len), dtype=dtype)
             np.multiply(cross[rows], pre, out=padded[:, :pre.shape[1]])
             a = scipy.fft.fft(padded, axis=-1, overwrite_x=True)
             a *= kernel
             conv = scipy.fft.ifft(a, axis=-1, overwrite_x=True)
             energies = (conv[:, :post.shape[1]] * post).real
             if weights is not None:
-                energies = np.multiply(energies, weights[rows][:, None]).astype(np.float32)
+                energies = np.multiply(energies, scale[rows][:, None])     # contiguous float32
             for r, p in enumerate(rows):
                 out[p] = energies[r, :self.plans[p].n_delays]
         return out

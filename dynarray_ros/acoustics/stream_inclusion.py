@@ -47,7 +47,8 @@ def select_streams(channel_names, known, exclude=()):
         mic = known.get(name)
         if mic is None or name in excluded:
             continue
-        if not np.all(np.isfinite(mic.position)) or not math.isfinite(mic.sigma):
+        # three scalars: math.isfinite on each is several times cheaper than a numpy call per microphone
+        if not all(map(math.isfinite, mic.position)) or not math.isfinite(mic.sigma):
             continue
         idx.append(i)
         ids.append(name)
@@ -68,10 +69,11 @@ def microphone_pairs(mic_ids, positions, min_separation=DEFAULT_MIN_SEPARATION):
     positions = np.asarray(positions, dtype=float).reshape(-1, 3)
     if len(mic_ids) != positions.shape[0]:
         raise ValueError(f'{len(mic_ids)} microphone ids for {positions.shape[0]} positions')
+    points = positions.tolist()        # plain floats: math.dist per pair costs a fraction of a numpy call
     pairs, dropped = [], []
-    for a in range(positions.shape[0]):
-        for b in range(a + 1, positions.shape[0]):
-            dist = float(np.linalg.norm(positions[a] - positions[b]))
+    for a in range(len(points)):
+        for b in range(a + 1, len(points)):
+            dist = math.dist(points[a], points[b])
             if dist < min_separation:
                 dropped.append((mic_ids[a], mic_ids[b], dist))
             else:

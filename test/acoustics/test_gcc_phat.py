@@ -7,7 +7,8 @@ import pytest
 
 from dynarray_ros.acoustics.gcc_phat import (band_bins, bin_omegas, channel_spectra, delay_table,
                                              DelayTablePlan, direct_energy, evaluate_plans, gcc_phat,
-                                             gcc_phat_pairs, phat_cross_spectra, PlanBatch)
+                                             gcc_phat_pairs, phat_cross_spectra, PlanBatch,
+                                             SINGLE_PRECISION_ULPS)
 
 FS = 11025.0
 N = 2048
@@ -144,16 +145,22 @@ def test_evaluate_plans_matches_each_plan_bit_for_bit():
         assert got.tobytes() == plan.evaluate(row).tobytes()
 
 
-def test_plan_batch_weights_give_the_bits_of_weighting_each_pair():
+def test_plan_batch_weights_are_single_precision_weighted_energies():
     rng = np.random.default_rng(8)
     n_fft, fs = 2048, 11025.0
     bins = band_bins(n_fft, fs)
     layouts = [(0.02, 3826), (0.001, 2000), (0.015, 3000), (0.001, 2000)]
     plans = [DelayTablePlan(bins, n_fft, fs, -d, 2 * d / (n - 1), n) for d, n in layouts]
-    cross = rng.normal(size=(len(plans), bins.size)) + 1j * rng.normal(size=(len(plans), bins.size))
-    weights = rng.random(len(plans))
     batch = PlanBatch(plans)
     assert batch.same_plans(list(plans)) and not batch.same_plans(plans[::-1])
-    for p, got in enumerate(batch.evaluate(cross, weights)):
-        want = (plans[p].evaluate(cross[p]) * weights[p]).astype(np.float32)
-        assert got.dtype == np.float32 and got.tobytes() == want.tobytes()
+    worst = 0.0
+    for trial in range(5):
+        cross = rng.normal(size=(len(plans), bins.size)) + 1j * rng.normal(size=(len(plans), bins.size))
+        weights = rng.random(len(plans))
+        for p, got in enumerate(batch.evaluate(cross, weights)):
+            want = plans[p].evaluate(cross[p]) * weights[p]
+            assert got.dtype == np.float32 and got.flags.c_contiguous and got.shape == want.shape
+            ulp = np.spacing(np.float32(np.abs(want).max()))
+            worst = max(worst, float(np.abs(got - want).max() / ulp))
+    # within the stated rounding, and not exact: the single-precision path is the one taken
+    assert 0.0 < worst <= SINGLE_PRECISION_ULPS
