@@ -16,3 +16,4 @@ microphones:
   - {name: wireless_a,  channel: 2, mount: fiducial, fiducial_id: 7, offset: [0.0, -0.1, 0.0]}  # marker frame
   - {name: wireless_b,  channel: 3, mount: fiducial, fiducial_id: 8, offset: [0.0, -0.1, 0.0]}
 grid: {min: [-3.0, -3.0, 0.0], max: [3.0, 3.0, 3.0], resolution: 0.1}   # world frame, metres
+ego_noise: [[-0.2, 0.0, 0.4]]   # the robot's fan, base frame, metres (as the simulator's scenario)

@@ -301,11 +301,11 @@ class CoarseToFineLikelihood:
     returns a ``BlockMeasurement`` (a full-resolution likelihood for a packet of few pairs); the attributes
     the pipeline reads of a ``SpatialLikelihood`` are there too: ``last_pair_tables``, ``last_pair_ids``,
     ``last_pair_weights``, ``last_dropped_pairs`` of the last packet, ``n_lookup_rebuilds`` of both
-    grids, ``settings``, ``band``, ``latencies``, ``speed_of_sound``, ``sample_rate``.
+    grids, ``settings``, ``band``, ``latencies``, ``ego_notch``, ``speed_of_sound``, ``sample_rate``.
     """
 
     def __init__(self, grid: GridSpec, sample_rate, speed_of_sound=343.0,
-                 settings: LikelihoodSettings = LikelihoodSettings(), latencies=None):
+                 settings: LikelihoodSettings = LikelihoodSettings(), latencies=None, ego_lags=None):
         made = coarse_grid(grid)
         if made is None:
             raise ValueError(f'{grid} has no blocks of {BLOCK_EDGE} cells (an odd number of cells on an '
@@ -317,11 +317,13 @@ class CoarseToFineLikelihood:
         # estimates)
         levels = min(settings.max_levels, settings.coarse_max_levels)
         self.coarse = SpatialLikelihood(self.coarse_grid, sample_rate, speed_of_sound,
-                                        dataclasses.replace(settings, max_levels=levels), latencies=latencies)
+                                        dataclasses.replace(settings, max_levels=levels), latencies=latencies,
+                                        ego_lags=ego_lags)
         self._settings = settings
         # the fine likelihood lays out tables and computes the refined cells' indices; it caches lookups only
         # for packets of fewer than coarse_min_pairs pairs
-        self.fine = SpatialLikelihood(grid, sample_rate, speed_of_sound, settings, latencies=latencies)
+        self.fine = SpatialLikelihood(grid, sample_rate, speed_of_sound, settings, latencies=latencies,
+                                      ego_lags=ego_lags)
         self.layout = _BlockLayout(grid, self.coarse_grid, factors)
         self.peaks = BlockPeaks(self.layout)
         self.deferred = DeferredBlocks(self.layout)
@@ -337,7 +339,7 @@ class CoarseToFineLikelihood:
             return self.coarse.n_lookup_rebuilds + self.fine.n_lookup_rebuilds
         if name == 'settings':
             return self.__dict__['_settings']
-        if name in ('band', 'latencies', 'speed_of_sound', 'sample_rate', 'tau_resolution'):
+        if name in ('band', 'latencies', 'speed_of_sound', 'sample_rate', 'tau_resolution', 'ego_notch'):
             return getattr(self.coarse, name)
         raise AttributeError(name)
 
@@ -526,9 +528,14 @@ def fuse_blocks(evidence: EvidenceGrid, measurement: BlockMeasurement):
 
 
 def likelihood_for(grid: GridSpec, sample_rate, speed_of_sound=343.0,
-                   settings: LikelihoodSettings = LikelihoodSettings(), latencies=None):
-    """Return the coarse-to-fine likelihood of ``grid`` if ``settings`` ask for it and it can, else full."""
+                   settings: LikelihoodSettings = LikelihoodSettings(), latencies=None, ego_lags=None):
+    """
+    Return the coarse-to-fine likelihood of ``grid`` if ``settings`` ask for it and it can, else full.
+
+    ``latencies`` and ``ego_lags``: as ``SpatialLikelihood``'s.
+    """
     if (settings.coarse_to_fine and grid.n_cells >= settings.coarse_min_cells
             and coarse_grid(grid) is not None):
-        return CoarseToFineLikelihood(grid, sample_rate, speed_of_sound, settings, latencies)
-    return SpatialLikelihood(grid, sample_rate, speed_of_sound, settings, latencies=latencies)
+        return CoarseToFineLikelihood(grid, sample_rate, speed_of_sound, settings, latencies, ego_lags)
+    return SpatialLikelihood(grid, sample_rate, speed_of_sound, settings, latencies=latencies,
+                             ego_lags=ego_lags)

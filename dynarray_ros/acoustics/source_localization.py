@@ -17,6 +17,7 @@ import numpy as np
 
 from dynarray_ros.acoustics.air import AirSettings
 from dynarray_ros.acoustics.coarse_to_fine import BlockMeasurement, fuse_blocks, likelihood_for
+from dynarray_ros.acoustics.ego_noise import EgoNoise
 from dynarray_ros.acoustics.evidence_grid import EvidenceGrid, EvidenceSettings
 from dynarray_ros.acoustics.floor_reflection import EnergyCache
 from dynarray_ros.acoustics.peak_candidates import peak_candidates
@@ -68,6 +69,15 @@ class PacketResult:
         return self.clusters[0] if self.clusters else None
 
 
+def ego_noise_of(config) -> Optional[EgoNoise]:
+    """The ``EgoNoise`` of an ArrayConfig-like object's ``ego_noise`` and robot microphones (None: none)."""
+    sources = getattr(config, 'ego_noise', None)
+    if sources is None or len(sources) == 0:
+        return None
+    robot = {m.name: m.position for m in getattr(config, 'microphones', ()) if m.mount == 'robot'}
+    return EgoNoise(robot, sources)
+
+
 class SourceLocalizer:
     """
     GCC-PHAT spatial likelihood + log-odds evidence grid + source extraction for a dynamic array.
@@ -103,6 +113,10 @@ class SourceLocalizer:
         The speed of sound from the air temperature instead of ``speed_of_sound`` (the ``speed_of_sound``
         attribute holds the one used), and the search around it (``speed_search``: ``SpeedSearch`` or
         None; its ``speed_of_sound`` is the speed of the last refined sources).
+    ego_noise : EgoNoise or None
+        The robot's ego-noise sources and microphones (base frame): their delays on each pair of robot
+        microphones are notched out of its GCC-PHAT (``likelihood.ego_notch``; ``from_config``: the array
+        file's ``ego_noise``).  None: no notch.
 
     """
 
@@ -111,7 +125,8 @@ class SourceLocalizer:
                  evidence: EvidenceSettings = EvidenceSettings(),
                  extraction: ExtractionSettings = ExtractionSettings(),
                  refinement: RefinementSettings = RefinementSettings(), expected_pairs=None,
-                 memory_budget_bytes=None, latencies=None, air: AirSettings = AirSettings()):
+                 memory_budget_bytes=None, latencies=None, air: AirSettings = AirSettings(),
+                 ego_noise: Optional[EgoNoise] = None):
         if not isinstance(grid, GridSpec):
             raise TypeError(f'grid must be a GridSpec, got {type(grid).__name__}')
         for name, value in (('likelihood', likelihood), ('evidence', evidence), ('extraction', extraction),
@@ -128,7 +143,11 @@ class SourceLocalizer:
         self.min_separation = float(likelihood.min_separation)
         self.speed_of_sound = speed_of_sound = air.speed_of_sound(speed_of_sound)
         # full resolution, or coarse to fine (``likelihood.coarse_to_fine`` on a large enough grid)
-        self.likelihood = likelihood_for(grid, sample_rate, speed_of_sound, likelihood, latencies=latencies)
+        if ego_noise is not None and not isinstance(ego_noise, EgoNoise):
+            raise TypeError(f'ego_noise must be EgoNoise or None, got {type(ego_noise).__name__}')
+        ego_lags = None if ego_noise is None else ego_noise.lags(speed_of_sound)
+        self.likelihood = likelihood_for(grid, sample_rate, speed_of_sound, likelihood, latencies=latencies,
+                                         ego_lags=ego_lags)
         self.evidence = EvidenceGrid.from_settings(grid, evidence)
         self.floor = refinement.floor_store(speed_of_sound)
         self.speed_search = (SpeedSearch(speed_of_sound, air.speed_range, air.speed_step,
@@ -148,7 +167,8 @@ class SourceLocalizer:
         Each settings section comes from the array file's ``tuning`` (``config.settings``, when the object
         has it) with the values of ``tuning[<section>]`` applied on top (e.g. node parameters), checked
         and named ``<section>.<key>`` when bad; the microphones' ``latency`` values (when the object has
-        ``latencies``) are removed from their channels; ``overrides`` are further constructor keywords.
+        ``latencies``) are removed from their channels; the ``ego_noise`` sources (when it has them) and its
+        robot-mounted microphones give the ``ego_noise``; ``overrides`` are further constructor keywords.
         """
         tuning = dict(tuning or {})
         unknown = set(tuning) - set(SETTINGS_CLASSES)
@@ -156,7 +176,7 @@ class SourceLocalizer:
             raise ValueError(f'unknown settings sections {sorted(unknown)} '
                              f'(known: {", ".join(SETTINGS_CLASSES)})')
         kwargs = {'speed_of_sound': float(config.speed_of_sound),
-                  'latencies': dict(getattr(config, 'latencies', {}))}
+                  'latencies': dict(getattr(config, 'latencies', {})), 'ego_noise': ego_noise_of(config)}
         n_mics = len(getattr(config, 'microphones', ()))
         if n_mics >= 2:
             kwargs['expected_pairs'] = n_mics * (n_mics - 1) // 2

@@ -82,6 +82,7 @@ from typing import ClassVar, Optional, Tuple
 
 import numpy as np
 
+from dynarray_ros.acoustics.ego_noise import EgoNoiseNotch
 from dynarray_ros.acoustics.gcc_phat import (advance_spectra, band_bins, bin_omegas, channel_spectra,
                                              DEFAULT_EPS, DEFAULT_N_DELAYS, DelayTablePlan, direct_energy,
                                              phat_cross_spectra, PlanBatch)
@@ -147,6 +148,11 @@ class LikelihoodSettings:
                                            'likelihood, refined to full resolution', lo=0, hi=1)
     refine_evidence: float = tunable(0.5, 'blocks holding a cell at or above this fraction of the peak '
                                           'log-odds are refined too (1: none for the evidence)', lo=0, hi=1)
+    ego_notch: float = tunable(1.25, 'half width of the notch at each known ego-noise delay of a pair of '
+                                     'robot microphones (acoustics.ego_noise; applies when the array file '
+                                     'lists ego_noise sources; 0: off)', 'samples', lo=0, hi=64)
+    ego_notch_mixed: bool = tunable(False, 'notch the robot pairs also in packets with other pairs (a '
+                                           'wireless microphone); off: only when the robot pairs are alone')
     coarse_max_levels: int = tunable(8, "cap on the cell-width levels per pair of the coarse-to-fine path's "
                                         'blocks (their values only choose the refined blocks and bound the '
                                         'others; max_levels still caps it)', lo=1, hi=1024)
@@ -203,11 +209,17 @@ class SpatialLikelihood:
     latencies : mapping or None
         ``{id: s}``: the fixed delay (>= 0 s) of a microphone's channel, removed before GCC-PHAT
         (module docstring); microphones not listed have none.
+    ego_lags : mapping or None
+        ``{(id_a, id_b): delays s}`` of the robot's ego-noise on pairs of robot microphones
+        (``ego_noise.EgoNoise.lags``): with ``settings.ego_notch`` > 0 those delays are notched out of the
+        pairs' tables (``ego_noise.EgoNoiseNotch``) in the packets whose pairs are all such pairs (or in
+        every packet, ``ego_notch_mixed``); ``compute_direct``, the reference sum, is not notched.
 
     """
 
     def __init__(self, grid: GridSpec, sample_rate, speed_of_sound=343.0,
-                 settings: LikelihoodSettings = LikelihoodSettings(), pair_weights=None, latencies=None):
+                 settings: LikelihoodSettings = LikelihoodSettings(), pair_weights=None, latencies=None,
+                 ego_lags=None):
         if not isinstance(grid, GridSpec):
             raise TypeError(f'grid must be a GridSpec, got {type(grid).__name__}')
         if not isinstance(settings, LikelihoodSettings):
@@ -234,6 +246,9 @@ class SpatialLikelihood:
                 self.latencies[str(mic_id)] = float(d)
         f_high = self.sample_rate / 2 if self.band is None else min(self.band[1], self.sample_rate / 2)
         self.tau_resolution = 1.0 / (2.0 * f_high)
+        self.ego_notch = (EgoNoiseNotch(ego_lags, settings.ego_notch / self.sample_rate)
+                          if ego_lags and settings.ego_notch > 0 else None)
+        self._ego_rows = []
         self.n_lookup_rebuilds = 0
         self.last_dropped_pairs = []
         self.last_pair_ids = []
@@ -527,6 +542,9 @@ class SpatialLikelihood:
         self._evict(len(entries))
         self.last_pair_ids = keys
         self.last_pair_weights = weights
+        self._ego_rows = [] if self.ego_notch is None else self.ego_notch.rows(keys)
+        if len(self._ego_rows) < len(keys) and not self.settings.ego_notch_mixed:
+            self._ego_rows = []      # other pairs outvote the ego-noise's delay (acoustics.ego_noise)
         return frames, oriented, keys, weights / weights.sum(), entries
 
     def pair_energies(self, frames, oriented, entries, weights=None, latencies=None, outs=None):
@@ -536,7 +554,8 @@ class SpatialLikelihood:
         ``frames`` (n_mics, n_samples); ``oriented`` (n_pairs, 2) int; ``latencies`` (n_mics,) s or None,
         removed from the rows before the cross-spectra (``row_latencies``); returns a list of
         (n_levels_p * n_table_p,) float64 arrays: level ``j`` is the table max-filtered over
-        ``+-j * level_step`` entries (level 0 is the energy itself), shifted to level 0's median with
+        ``+-j * level_step`` entries (level 0 is the energy itself, with the known ego-noise delays of
+        the last ``_prepare``'s robot pairs notched), shifted to level 0's median with
         ``level_background``.  With ``weights`` (n_pairs,) the
         tables are scaled by them and returned as float32.  ``outs``: arrays (n_levels_p * n_table_p,) to
         write the tables into (the gather's table slots), or None.  The level-0 tables are kept in
@@ -556,6 +575,8 @@ class SpatialLikelihood:
         if self._plans is None or not self._plans.same_plans(plans):
             self._plans = PlanBatch(plans)
         raws = self._plans.evaluate(cross, weights)
+        if self._ego_rows:
+            self.ego_notch.apply(raws, [(e.max_delay, e.n_table) for e in entries], self._ego_rows)
         self._level0 = raws
         background = self.settings.level_background and len(entries) > 1
         return self._stacker.stack(raws, [(e.level_step, e.n_levels) for e in entries], background, outs)

@@ -39,7 +39,7 @@ TUNING_SECTIONS = ('likelihood', 'evidence', 'extraction', 'refinement', 'air', 
 # microphone): other keys are warned about and ignored, other tuning sections refused;
 # config/array.schema.json names the same keys
 TOP_KEYS = ('sample_rate', 'packet_samples', 'speed_of_sound', 'frames', 'camera', 'fiducials', 'microphones',
-            'grid', 'tuning')
+            'grid', 'ego_noise', 'tuning')
 FRAMES_KEYS = ('world', 'base')
 CAMERA_KEYS = ('frame', 'position', 'orientation')
 FIDUCIALS_KEYS = ('dictionary', 'size')
@@ -142,6 +142,7 @@ class ArrayConfig:
     fiducials: FiducialConfig
     microphones: List[MicrophoneConfig]
     grid: GridSpec
+    ego_noise: List[np.ndarray] = field(default_factory=list)
     tuning: Dict[str, dict] = field(default_factory=dict)
     warnings: List[str] = field(default_factory=list)
     source: str = ''
@@ -362,6 +363,7 @@ def parse_array_config(doc) -> ArrayConfig:
     except ValueError as exc:
         raise ArrayConfigError(f'grid: {exc}') from None
 
+    ego_noise = _parse_ego_noise(p, top.get('ego_noise'))
     tuning = _parse_tuning(p, top.get('tuning'))
     for w in p.warnings:
         warnings.warn(f'array file: {w}', ArrayConfigWarning, stacklevel=2)
@@ -369,7 +371,7 @@ def parse_array_config(doc) -> ArrayConfig:
                        world_frame=world, base_frame=base,
                        camera=camera,
                        fiducials=FiducialConfig(dictionary, size), microphones=mics, grid=grid,
-                       tuning=tuning, warnings=list(p.warnings))
+                       ego_noise=ego_noise, tuning=tuning, warnings=list(p.warnings))
 
 
 def _parse_camera(p, doc) -> CameraMount:
@@ -396,6 +398,16 @@ def _check_unique(mics):
                 raise ArrayConfigError(f'microphones[{i}].{attr}: {value!r} is already used by '
                                        f'microphones[{seen[value]}]')
             seen[value] = i
+
+
+def _parse_ego_noise(p, doc) -> List[np.ndarray]:
+    # base-frame positions of the robot's own noise sources (fan, motors); absent: none
+    if doc is None:
+        return []
+    if not isinstance(doc, list):
+        raise ArrayConfigError(f'ego_noise: must be a list of base-frame positions [x, y, z], '
+                               f'got {_kind(doc)}')
+    return [p.vector(v, f'ego_noise[{i}]', 3) for i, v in enumerate(doc)]
 
 
 def _parse_tuning(p, doc) -> Dict[str, dict]:

@@ -23,7 +23,7 @@ import time
 
 import numpy as np
 
-from dynarray_ros.acoustics.source_localization import SETTINGS_CLASSES
+from dynarray_ros.acoustics.source_localization import ego_noise_of, SETTINGS_CLASSES
 from dynarray_ros.core.geometry import Transform
 
 #: where the wireless microphones' positions come from: the truth, or the camera
@@ -40,10 +40,12 @@ def localizer_settings(config):
 
     Each section comes from the file's ``tuning`` (``config.settings``; the defaults without one), so a
     trial localizes as the node would with that file; extraction runs once, when a trial asks for the
-    sources (``every_packet`` off), which does not change what ``sources()`` returns.
+    sources (``every_packet`` off), which does not change what ``sources()`` returns; ``ego_noise`` is the
+    file's (``source_localization.ego_noise_of``), as the node's.
     """
     out = {name: config.settings(cls) for name, cls in SETTINGS_CLASSES.items()}
     out['extraction'] = replace(out['extraction'], every_packet=False)
+    out['ego_noise'] = ego_noise_of(config)
     return out
 
 

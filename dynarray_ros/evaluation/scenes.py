@@ -20,6 +20,7 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
+from dynarray_ros.acoustics.ego_noise import EgoNoise
 from dynarray_ros.acoustics.source_extraction import ExtractionSettings
 from dynarray_ros.acoustics.source_localization import SourceLocalizer
 from dynarray_ros.acoustics.stop_turns import StopTurns
@@ -160,6 +161,10 @@ class EvaluationScene:
     def mic_positions(self, k):
         """Return the true world positions (n_channels, 3) m of all microphones at location ``k``."""
         return np.vstack([self.robot_mic_positions(k), self.wireless_positions])
+
+    def ego_noise(self) -> EgoNoise:
+        """The robot's ego-noise source and microphones in its base frame, as the localizer knows them."""
+        return EgoNoise(self.robot_microphones, self.ego_noise_offset)
 
     def ego_position(self, k):
         """World position (3,) m of the ego-noise source at location ``k``."""
@@ -455,13 +460,15 @@ def localize_scene(scene, recordings, use_wireless=True, keep_localizer=False, *
         Return the localizer (with its evidence grid) in the result.
     **settings
         Settings of ``SourceLocalizer`` (``likelihood``, ``evidence``, ``refinement``: its settings
-        dataclasses); extraction runs once, after the last packet.
+        dataclasses; ``ego_noise``: default the scene's, ``scene.ego_noise()``, which the robot knows
+        whether or not the scene renders it); extraction runs once, after the last packet.
 
     Returns
     -------
     LocalizationResult
 
     """
+    settings.setdefault('ego_noise', scene.ego_noise())
     loc = SourceLocalizer(scene.grid, scene.sample_rate, speed_of_sound=scene.speed_of_sound,
                           extraction=ExtractionSettings(every_packet=False), **settings)
     names = scene.channel_names

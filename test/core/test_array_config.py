@@ -145,3 +145,23 @@ def test_channels_may_skip_indices_and_offset_defaults_to_zero(doc):
     assert cfg.n_channels == 8
     np.testing.assert_array_equal(cfg.microphone('wireless_a').offset, np.zeros(3))
     assert cfg.by_channel()[7].name == 'wireless_b'
+
+
+def test_ego_noise_is_a_list_of_base_frame_positions_and_optional(doc):
+    doc['ego_noise'] = [[-0.2, 0.0, 0.4], [0.1, 0.05, 0.2]]
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')          # a known key: no unknown-key warning
+        cfg = parse_array_config(doc)
+    np.testing.assert_array_equal(np.array(cfg.ego_noise), [[-0.2, 0.0, 0.4], [0.1, 0.05, 0.2]])
+    del doc['ego_noise']
+    assert parse_array_config(doc).ego_noise == []
+
+
+@pytest.mark.parametrize('value, message', [([-0.2, 0.0, 0.4], r'ego_noise\[0\]: must be a list of 3'),
+                                            ('fan', 'ego_noise: must be a list of base-frame positions'),
+                                            ([[0.0, 0.0]], r'ego_noise\[0\]: must be a list of 3'),
+                                            ([[0.0, 'x', 0.0]], r'ego_noise\[0\]\[1\]')])
+def test_bad_ego_noise_is_refused_with_the_key(doc, value, message):
+    doc['ego_noise'] = value
+    with pytest.raises(ArrayConfigError, match=message):
+        parse_array_config(doc)
