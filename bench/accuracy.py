@@ -20,6 +20,9 @@ cardioids, an extended or a second source, 0 dB SNR): ``bench/model_mismatch.py`
 Turning at the stops (``--stop-headings N``, ``--stop-turn RAD``): the robot records each stop's packets
 at ``N`` headings ``RAD`` apart (``acoustics.stop_turns``; default 1 heading, the paper's protocol).
 
+The robot's ego-noise notch (``--ego-notch SAMPLES``): ``likelihood.ego_notch`` of the localizer (default
+the setting's default; 0: no notch; ``acoustics.ego_noise``).
+
 Rooms (``--room``): ``ours`` (``simulation.room_acoustics``) or ``pra``, the same rooms rendered by the
 independent image-source simulator pyroomacoustics (``bench/pra_rooms.py``; needs
 ``python -m pip install pyroomacoustics==0.10.1``).
@@ -31,6 +34,7 @@ Usage::
     python bench/accuracy.py --scenes 60 --conditions base --room pra
     python bench/accuracy.py --scenes 30 --conditions base --room pra --floor-reflection 0.5
     python bench/accuracy.py --conditions base --stop-headings 2     # turning 90 degrees at each stop
+    python bench/accuracy.py --conditions ego --ego-notch 0          # without the ego-noise notch
 """
 
 import argparse
@@ -44,6 +48,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from machine_line import machine_line  # noqa: E402
 
+from dynarray_ros.acoustics.spatial_likelihood import LikelihoodSettings  # noqa: E402
 from dynarray_ros.acoustics.stop_turns import StopTurns, StopTurnSettings  # noqa: E402
 from dynarray_ros.evaluation import scenes  # noqa: E402
 
@@ -91,7 +96,10 @@ def main(argv=None):
                     help='headings the robot records at at each stop (default 1: no turn)')
     ap.add_argument('--stop-turn', type=float, default=StopTurnSettings.turn,
                     help='turn between those headings, rad (default pi/2)')
+    ap.add_argument('--ego-notch', type=float, default=LikelihoodSettings.ego_notch,
+                    help='likelihood.ego_notch, samples (default %(default)s; 0: no ego-noise notch)')
     args = ap.parse_args(argv)
+    likelihood = LikelihoodSettings(ego_notch=args.ego_notch)
     turns = StopTurns(StopTurnSettings(headings=args.stop_headings, turn=args.stop_turn))
     print(machine_line())
     record = _recorder(args.room, args.floor_reflection)
@@ -119,8 +127,8 @@ def main(argv=None):
                         s2 = scenes.with_stop_turns(scenes.random_scene(seed, wireless_sigma=sigma), turns)
                         variants.append((c, s2))
             for c, sc in variants:
-                w = scenes.localize_scene(sc, rec, use_wireless=True)
-                r = scenes.localize_scene(sc, rec, use_wireless=False)
+                w = scenes.localize_scene(sc, rec, use_wireless=True, likelihood=likelihood)
+                r = scenes.localize_scene(sc, rec, use_wireless=False, likelihood=likelihood)
                 for lst, v in zip(results[c], (w.error, r.error, w.error_2d, r.error_2d)):
                     lst.append(v)
                 localize_s.append(w.seconds + r.seconds)
@@ -131,9 +139,9 @@ def main(argv=None):
             render_s.append(t_render)
     print()
     print('%d scenes (seeds %d..%d), %s rooms, floor R %s, %d heading(s) per stop %.3f rad apart, '
-          '3D errors of the best source:'
+          'ego_notch %g samples, 3D errors of the best source:'
           % (len(seeds), seeds[0], seeds[-1], args.room, args.floor_reflection or "as the walls",
-             args.stop_headings, args.stop_turn))
+             args.stop_headings, args.stop_turn, args.ego_notch))
     for c in conditions:
         print(_summary(c, results[c][0], results[c][1]))
         print('%-9s 2D:       mean %.3f m  median %.3f m            | robot only 2D: mean %.3f m  '

@@ -134,9 +134,10 @@ class EgoNoiseNotch:
 
     def apply(self, tables, layouts, rows):
         """
-        Notch ``tables`` in place: list of (n_table_p,) level-0 tables; ``layouts`` one ``(max_delay s,
-        n_table)`` per table; ``rows`` from ``rows``.  Each notched entry takes its table's median (of the
-        table before the notch).
+        Notch ``tables`` in place, each notched entry set to its table's median (before the notch).
+
+        ``tables``: list of (n_table_p,) level-0 tables; ``layouts``: one ``(max_delay s, n_table)`` per
+        table; ``rows``: from ``rows``.
         """
         for p, taus in rows:
             table = tables[p]

@@ -70,7 +70,7 @@ class PacketResult:
 
 
 def ego_noise_of(config) -> Optional[EgoNoise]:
-    """The ``EgoNoise`` of an ArrayConfig-like object's ``ego_noise`` and robot microphones (None: none)."""
+    """Return the ``EgoNoise`` of an ArrayConfig-like object's ``ego_noise`` and robot microphones or None."""
     sources = getattr(config, 'ego_noise', None)
     if sources is None or len(sources) == 0:
         return None

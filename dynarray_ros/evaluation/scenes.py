@@ -163,7 +163,7 @@ class EvaluationScene:
         return np.vstack([self.robot_mic_positions(k), self.wireless_positions])
 
     def ego_noise(self) -> EgoNoise:
-        """The robot's ego-noise source and microphones in its base frame, as the localizer knows them."""
+        """Return the robot's ego-noise source and microphones (base frame), as the localizer knows them."""
         return EgoNoise(self.robot_microphones, self.ego_noise_offset)
 
     def ego_position(self, k):

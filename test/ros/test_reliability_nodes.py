@@ -807,6 +807,14 @@ def _big_grid_file(tmp):
     return path
 
 
+def _bad_ego_noise_file(tmp):
+    data = yaml.safe_load((ROOT / 'config' / 'array.yaml').read_text())
+    data['ego_noise'] = [[-0.2, 0.0]]
+    path = tmp / 'bad_ego_noise.yaml'
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
 def test_invalid_start_up_values_exit_2(rig, tmp_path):
     cases = [
         (SL, {'mic_timeout': -1.0}, 'mic_timeout'),
@@ -817,6 +825,8 @@ def test_invalid_start_up_values_exit_2(rig, tmp_path):
         (SL, {'likelihood.n_delays': 1}, 'likelihood.n_delays'),
         (SL, {'refinement.image_weight': -1.0}, 'refinement.image_weight'),
         (SL, {'air.use_temperature': True, 'air.temperature': 80.0}, 'air.temperature'),
+        (SL, {'likelihood.ego_notch': -1.0}, 'likelihood.ego_notch'),
+        (SL, {'array_file': str(_bad_ego_noise_file(tmp_path))}, 'ego_noise[0]'),
         (ML, {'array_file': str(tmp_path / 'missing.yaml')}, 'missing.yaml'),
         ('simulator', {'rate_factor': -1.0}, 'rate_factor'),
         ('audio_capture', {'sample_rate': -5.0}, 'sample_rate'),
