@@ -18,7 +18,11 @@ def test_without_tuning_the_trials_use_the_defaults_extracting_once():
     assert settings['refinement'] == RefinementSettings()
     assert settings['extraction'] == ExtractionSettings(every_packet=False)
     assert settings['air'] == AirSettings()
-    assert set(settings) == {'likelihood', 'evidence', 'extraction', 'refinement', 'air'}
+    assert set(settings) == {'likelihood', 'evidence', 'extraction', 'refinement', 'air', 'ego_noise'}
+    # the file's fan and robot microphones, as the node's localizer has them
+    assert settings['ego_noise'].robot_microphones == {'robot_left': (0.0, 0.15, 1.2),
+                                                       'robot_right': (0.0, -0.15, 1.2)}
+    assert settings['ego_noise'].sources.tolist() == [[-0.2, 0.0, 0.4]]
 
 
 def test_the_array_files_tuning_reaches_the_trials_localizers(tmp_path):

@@ -74,3 +74,12 @@ def test_stop_turns_split_each_stop_into_headings_at_the_same_place():
     assert with_stop_turns(scene, StopTurns()) is scene
     with pytest.raises(ValueError, match='evenly'):
         with_stop_turns(scene, StopTurns(StopTurnSettings(headings=3)))
+
+
+def test_the_localizer_knows_the_scenes_fan_whether_or_not_it_is_rendered():
+    for ego in (None, 2.0):
+        scene = random_scene(3, ego_to_ambient_db=ego)
+        lags = scene.ego_noise().lags(scene.speed_of_sound)
+        # the fan behind the pair is equidistant from both robot microphones, as is its floor image
+        assert list(lags) == [('robot_left', 'robot_right')]
+        assert lags[('robot_left', 'robot_right')].tolist() == [0.0]
