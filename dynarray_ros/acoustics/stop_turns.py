@@ -9,8 +9,11 @@ and elevation ``el`` of the source seen from the pair, ``yaw`` the axis's headin
 axis, the same for every azimuth mirrored across it.  Recording part of a stop's packets after turning
 the robot by 90 degrees adds ``cos(el) sin(az - yaw)`` from the same place: the two give the source's
 azimuth without the mirror ambiguity, and ``cos(el)``.  Four stops at one heading each leave four cones
-that often meet at a grazing angle; four stops at two headings each leave eight.  The recording time at
-a stop stays the same (its packets are split between the headings), so only the turn costs time (about
+that often meet at a grazing angle; four stops at two headings each leave eight.  With ``headings`` N
+and ``turn`` pi / N the axis takes N directions evenly spread over half a turn (a pair measures at
+``yaw + pi`` what it measures at ``yaw``, negated), so no source is within ``pi / (2 N)`` of broadside
+at more than one of them unless it is nearly above or below the stop (``docs/evaluation.md``: 5 headings
+localize a robot's own pair best).  The recording time at a stop stays the same (its packets are split between the headings), so only the turn costs time (about
 3 s for 90 degrees at 0.5 rad/s).
 
 The plan is what a user's motion code follows: at a stop reached with heading ``yaw``, record
