@@ -13,8 +13,8 @@ that often meet at a grazing angle; four stops at two headings each leave eight.
 and ``turn`` pi / N the axis takes N directions evenly spread over half a turn (a pair measures at
 ``yaw + pi`` what it measures at ``yaw``, negated), so no source is within ``pi / (2 N)`` of broadside
 at more than one of them unless it is nearly above or below the stop (``docs/evaluation.md``: 5 headings
-localize a robot's own pair best).  The recording time at a stop stays the same (its packets are split between the headings), so only the turn costs time (about
-3 s for 90 degrees at 0.5 rad/s).
+serve a robot's own pair best).  The recording time at a stop stays the same (its packets are split
+between the headings), so only the turn costs time (about 3 s for 90 degrees at 0.5 rad/s).
 
 The plan is what a user's motion code follows: at a stop reached with heading ``yaw``, record
 ``packets_per_heading(n)[j]`` packets at ``headings(yaw)[j]`` for each ``j`` in turn.  The localizer
