@@ -73,6 +73,11 @@ Channel latencies (optional, ``latencies``: microphone id -> s): a channel its h
 advanced by its latency in the frequency domain before the cross-spectra (``gcc_phat.advance_spectra``),
 so every pair table -- the likelihood's and ``last_pair_tables``, which the floor-reflection store
 evaluates -- holds the corrected delays.
+
+Ego-noise notch (optional, ``ego_lags``: the known delays of the robot's own noise on pairs of robot
+microphones, ``ego_noise``): in a packet whose pairs are all such pairs, each pair's level-0 table is
+set to its median within ``ego_notch`` samples of those delays before the levels are stacked, so the
+likelihood, ``last_pair_tables`` and the floor-reflection store all see the notched table.
 """
 
 from collections import OrderedDict
