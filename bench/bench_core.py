@@ -122,11 +122,11 @@ WARM_UP = 2
 
 def time_packets(loc, packets, names, known, threads, refs=None, refs_from=None):
     """
-    Median figures of ``packets[1:]`` through ``loc`` (built with ``threads`` gather threads), after
-    ``WARM_UP`` untimed packets.
+    Median figures of ``packets[1:]`` through ``loc`` (``threads`` gather threads), after a warm-up.
 
-    With ``refs`` (a list) the two references are measured on the full-resolution lookups of ``refs_from``
-    (a localiser), ``REFERENCE_BLOCK`` times after every ``REFERENCE_BLOCK`` packets, and appended to it.
+    ``WARM_UP`` untimed packets go first.  With ``refs`` (a list) the two references are measured on the
+    full-resolution lookups of ``refs_from`` (a localiser), ``REFERENCE_BLOCK`` times after every
+    ``REFERENCE_BLOCK`` packets, and appended to it.
     """
     for k in range(1, 1 + WARM_UP):
         loc.process_packet(packets[k], names, k * N / FS, known)
@@ -148,9 +148,10 @@ def time_packets(loc, packets, names, known, threads, refs=None, refs_from=None)
 
 def cache_cold(loc, packets, names, known, refs_from):
     """
-    Median wall ms of ``packets[1:]`` through ``loc``, each right after a numpy gather of ``refs_from``'s
-    lookups (which evicts the packet's tables and lookups from the caches, as other work between two
-    packets of a live node does).
+    Median wall ms of ``packets[1:]`` through ``loc``, each right after a numpy gather of lookups.
+
+    The gather of ``refs_from``'s lookups evicts the packet's tables and lookups from the caches, as other
+    work between two packets of a live node does.
     """
     times = []
     for k in range(1, len(packets)):

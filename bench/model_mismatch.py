@@ -277,7 +277,7 @@ def main(argv=None):
     ap.add_argument('--scenes', type=int, default=10, help='number of scenes (default 10)')
     ap.add_argument('--first', type=int, default=0, help='first seed (default 0)')
     ap.add_argument('--conditions', default=','.join(CONDITIONS),
-                    help='comma-separated subset of %s' % (', '.join(CONDITIONS),))
+                    help='comma-separated subset of ' + ', '.join(CONDITIONS).replace('%', '%%'))
     ap.add_argument('--room', choices=ROOMS, default='ours', help='room simulator (default ours)')
     ap.add_argument('--peak-candidates', type=int, default=None,
                     help="the localizer's refinement.peak_candidates (default: the setting's default)")
