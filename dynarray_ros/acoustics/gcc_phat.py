@@ -19,7 +19,9 @@ Evaluating 2000 fractional delays is done exactly (to float64 rounding) with a c
 of the cross-spectrum with a chirp, computed with FFTs of length >= n_bins + n_delays - 1.  This
 costs two FFTs per pair instead of n_bins * n_delays complex exponentials, and has no
 interpolation error (``test_gcc_phat.py`` and ``bench/bench_core.py`` measure the difference from
-the direct sum: ~1e-12).
+the direct sum: ~1e-12).  The spatial likelihood's weighted tables (``PlanBatch`` with weights) are
+computed in single precision, as they are stored: within ``SINGLE_PRECISION_ULPS`` float32 rounding
+steps of the float64 values.
 
 A channel that its hardware delays by a fixed latency ``d`` (s; e.g. a digital wireless receiver) is
 advanced before the cross-spectra are formed: ``advance_spectra`` multiplies its spectrum by

@@ -623,7 +623,10 @@ def test_images_that_waited_longer_than_max_image_lag_are_skipped_and_counted(ri
         last = t + 0.1 * (n - 1)
         ok = rig.spin_until(lambda: _seen(rig, last) == all_mics
                             and rig.count(ML, 'images skipped (stale)') > before, 30.0)
-        assert ok, (sorted(rig.diag[ML].items()), rig.logs())
+        # which of the two conditions failed first, then the diagnostics and logs
+        assert ok, ({'newest image saw': sorted(_seen(rig, last)), 'of': sorted(all_mics),
+                     'skipped (stale) since the burst': rig.count(ML, 'images skipped (stale)') - before},
+                    sorted(rig.diag[ML].items()), rig.logs())
 
         def tally():
             return (sum(bool(_seen(rig, t + 0.1 * i)) for i in range(n)),

@@ -55,8 +55,9 @@ def test_three_nodes_localize_together_with_a_clock_offset_and_a_killed_robot(ro
             rb.play(k)
             spin_until(lambda: False, 0.2)
         if k == KILLED_AFTER - 1:
-            # let robot 3 process what it has and share it, then kill it mid-run
-            done = spin_until(lambda: robots[KILLED].n_source >= 10 * KILLED_AFTER, 120.0)
+            # let robot 3 process what it has and share it, then kill it mid-run; every packet gives a
+            # source but the first of its stream (no pose before it yet), as for the survivors below
+            done = spin_until(lambda: robots[KILLED].n_source >= 10 * KILLED_AFTER - 1, 120.0)
             assert done, procs[KILLED].log()
             spin_until(lambda: False, 2.0)
             procs[KILLED].proc.kill()
