@@ -610,8 +610,10 @@ def test_images_that_waited_longer_than_max_image_lag_are_skipped_and_counted(ri
     rig.image_t += 10.0
     rig.odom(t - 0.5, t + 5.0, pub=rig.pub_cam_odom)
     _ensure_camera_info(rig)
-    # still markers cost a few ms an image (the static-track shortcut), so the burst must outrun that
-    assert rig.set_params('/cam/' + ML, max_image_lag=0.02)[0].successful
+    # still markers cost a few ms an image (the static-track shortcut), not much more than publishing one
+    # takes here, so the burst's backlog grows slowly: a lag of 5 ms is passed within a few images (with
+    # 20 ms the test failed once, on a quiet machine)
+    assert rig.set_params('/cam/' + ML, max_image_lag=0.005)[0].successful
     try:
         before = rig.count(ML, 'images skipped (stale)')
         gray = rig.world.render_image().gray

@@ -396,6 +396,13 @@ def test_sigint_and_sigterm_under_load_exit_0_without_a_traceback_several_times(
         status.values.pop(ML, None)
         procs = [ros_process(SL, params={'diagnostics_period': 0.3}),
                  ros_process(ML, params={'diagnostics_period': 0.3})]
+        # the new processes' own start-up lines (logged after rclpy.init has installed its signal
+        # handlers), then their own counters: a late /diagnostics of the previous round's processes
+        # must not let the signal reach a process still starting
+        assert spin_until(lambda: all('array ' in p.log() for p in procs), 60.0), \
+            (round_, [p.log() for p in procs])
+        status.values.pop(SL, None)
+        status.values.pop(ML, None)
         assert spin_until(lambda: status.count(SL, 'audio packets received') >= 5
                           and status.count(ML, 'images received') >= 2, 60.0), (round_, status.values)
         for p in procs:
