@@ -165,9 +165,8 @@ class MicLocalizerNode(NodeBase):
                                            float(self.param('max_image_lag')))
             pose = None if item is None else self.poses.at(item.stamp)
         if stale and item is not None:
-            self.diag.count('images skipped (stale)', stale - 1)
             self._warn('images skipped (stale)', f'image processing cannot keep up with the camera: {stale} '
-                       f'image(s) waited more than max_image_lag and were skipped (a newer one waits)')
+                       f'image(s) waited more than max_image_lag and were skipped (a newer one waits)', stale)
         return item, pose
 
     def _work(self):

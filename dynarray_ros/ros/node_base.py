@@ -156,10 +156,10 @@ class NodeBase(Node):
                        'graph: their outputs mix and their parameters and services are ambiguous; give each '
                        'its own name or namespace')
 
-    def _warn(self, key: str, message: str):
-        """Count ``key``, raise the status to WARN and log ``message`` (at most every warning period)."""
+    def _warn(self, key: str, message: str, n: int = 1):
+        """Add ``n`` to counter ``key``, set the status to WARN, log ``message`` (once a warning period)."""
         now = time.monotonic()
-        self.diag.count(key)
+        self.diag.count(key, n)
         self.diag.report(WARN, key, now)
         period = (float(self.get_parameter('warning_period').value) if self.has_parameter('warning_period')
                   else DEFAULT_WARNING_PERIOD)
