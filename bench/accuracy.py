@@ -21,7 +21,8 @@ Turning at the stops (``--stop-headings N``, ``--stop-turn RAD``): the robot rec
 at ``N`` headings ``RAD`` apart (``acoustics.stop_turns``; default 1 heading, the paper's protocol).
 
 The robot's ego-noise notch (``--ego-notch SAMPLES``): ``likelihood.ego_notch`` of the localizer (default
-the setting's default; 0: no notch; ``acoustics.ego_noise``).
+the setting's default; 0: no notch; ``acoustics.ego_noise``), applied while the ego-noise is heard
+(``--ego-audible SHARE``: ``likelihood.ego_audible``; 0: in every robot-only packet).
 
 Rooms (``--room``): ``ours`` (``simulation.room_acoustics``) or ``pra``, the same rooms rendered by the
 independent image-source simulator pyroomacoustics (``bench/pra_rooms.py``; needs
@@ -35,6 +36,7 @@ Usage::
     python bench/accuracy.py --scenes 30 --conditions base --room pra --floor-reflection 0.5
     python bench/accuracy.py --conditions base --stop-headings 2     # turning 90 degrees at each stop
     python bench/accuracy.py --conditions ego --ego-notch 0          # without the ego-noise notch
+    python bench/accuracy.py --conditions base --ego-audible 0       # the notch whether or not a fan is heard
 """
 
 import argparse
@@ -98,8 +100,11 @@ def main(argv=None):
                     help='turn between those headings, rad (default pi/2)')
     ap.add_argument('--ego-notch', type=float, default=LikelihoodSettings.ego_notch,
                     help='likelihood.ego_notch, samples (default %(default)s; 0: no ego-noise notch)')
+    ap.add_argument('--ego-audible', type=float, default=LikelihoodSettings.ego_audible,
+                    help='likelihood.ego_audible (default %(default)s; 0: notch whether or not the ego-noise '
+                         'is heard)')
     args = ap.parse_args(argv)
-    likelihood = LikelihoodSettings(ego_notch=args.ego_notch)
+    likelihood = LikelihoodSettings(ego_notch=args.ego_notch, ego_audible=args.ego_audible)
     turns = StopTurns(StopTurnSettings(headings=args.stop_headings, turn=args.stop_turn))
     print(machine_line())
     record = _recorder(args.room, args.floor_reflection)
@@ -139,9 +144,9 @@ def main(argv=None):
             render_s.append(t_render)
     print()
     print('%d scenes (seeds %d..%d), %s rooms, floor R %s, %d heading(s) per stop %.3f rad apart, '
-          'ego_notch %g samples, 3D errors of the best source:'
+          'ego_notch %g samples (ego_audible %g), 3D errors of the best source:'
           % (len(seeds), seeds[0], seeds[-1], args.room, args.floor_reflection or "as the walls",
-             args.stop_headings, args.stop_turn, args.ego_notch))
+             args.stop_headings, args.stop_turn, args.ego_notch, args.ego_audible))
     for c in conditions:
         print(_summary(c, results[c][0], results[c][1]))
         print('%-9s 2D:       mean %.3f m  median %.3f m            | robot only 2D: mean %.3f m  '

@@ -20,6 +20,20 @@ gain and lose nothing from the pair (the evidence grid maps a packet's backgroun
 A source whose delay falls into the notch is not seen by that pair at that heading; the same source is
 seen again after the robot turns or moves.  Pairs with a wireless microphone are left alone: there
 the ego-noise's delay changes as the robot moves, and its evidence does not pile up in one place.
+
+Audibility (optional, ``audible_share`` > 0; the likelihood's ``ego_audible``, 0 by default): the notch
+applies only while the ego-noise is heard.  A table's prominence at the ego-noise delays is its largest
+entry in the notch above its median, over its largest entry anywhere above its median (1: the table
+peaks in the notch; near 0: nothing stands out there).  Each pair keeps the mean of it over its packets
+so far, exponential over the last ``memory`` packets once it has seen that many, and its table is notched
+while that mean is at least ``audible_share``.  Whatever the share, the mean is kept and reported
+(``report``: the fusion's ``ego-noise`` diagnostic), so a robot can see whether its fan is heard.  Why it
+is off by default: a running fan puts the pair's peak at its delay packet after packet, but a source near
+the pair's broadside at most stops does too.  Per-scene means (``bench/accuracy.py``'s scenes, robot
+microphones alone): with the simulated fan 0.60-0.98 at fixed stops and 0.69-0.96 turning at each stop
+(seeds 0-19); without a fan 0.34-0.49 in our rooms (seeds 0-4, turning) and 0.23-0.73 in
+pyroomacoustics' (seeds 0-19, fixed stops).  ``docs/evaluation.md`` compares the accuracy with a share of
+0.65.
 """
 
 from dataclasses import dataclass
@@ -28,6 +42,10 @@ from typing import Dict, List, Mapping, Sequence, Tuple
 import numpy as np
 
 from dynarray_ros.core.median import median
+
+#: packets over which a pair's ego-noise prominence is averaged: about four stops of ten packets, so a
+#: source lying at the ego-noise delay through one stop does not switch the notch on
+DEFAULT_MEMORY = 40.0
 
 
 def _positions(points, what):
@@ -100,13 +118,31 @@ class EgoNoiseNotch:
         for the order given).
     half_width : float
         Half width of each notch, s (> 0).
+    audible_share : float
+        The pair's table is notched while its mean prominence at the ego-noise delays is at least this
+        (module docstring; 0: in every packet), in [0, 1].
+    memory : float
+        Packets over which the prominence is averaged (exponential mean, >= 1).
+
+    Attributes
+    ----------
+    prominence : dict
+        ``{(id_a, id_b): mean prominence}`` of the pairs seen so far.
+    n_notched, n_inaudible : int
+        Tables notched, and tables left alone because their pair's ego-noise was not heard.
 
     """
 
-    def __init__(self, lags: Mapping[Tuple[str, str], Sequence[float]], half_width):
+    def __init__(self, lags: Mapping[Tuple[str, str], Sequence[float]], half_width, audible_share=0.0,
+                 memory=DEFAULT_MEMORY):
         self.half_width = float(half_width)
         if not (np.isfinite(self.half_width) and self.half_width > 0):
             raise ValueError(f'half_width must be a positive number of seconds, got {half_width}')
+        self.audible_share, self.memory = float(audible_share), float(memory)
+        if not 0.0 <= self.audible_share <= 1.0:
+            raise ValueError(f'audible_share must be in [0, 1], got {audible_share}')
+        if not (np.isfinite(self.memory) and self.memory >= 1.0):
+            raise ValueError(f'memory must be a number of packets >= 1, got {memory}')
         self.lags = {}
         for (ia, ib), taus in dict(lags).items():
             taus = np.asarray(taus, dtype=float).ravel()
@@ -114,11 +150,14 @@ class EgoNoiseNotch:
                 raise ValueError(f'ego-noise delays of ({ia}, {ib}) must be finite, got {taus}')
             key, sign = ((str(ia), str(ib)), 1.0) if str(ia) < str(ib) else ((str(ib), str(ia)), -1.0)
             self.lags[key] = sign * taus
+        self.prominence = {}
+        self._packets = {}
         self.n_notched = 0
+        self.n_inaudible = 0
 
-    def rows(self, keys) -> List[Tuple[int, np.ndarray]]:
-        """``(pair index, delays s)`` of the pairs among ``keys`` (oriented id pairs) that have a notch."""
-        return [(p, self.lags[k]) for p, k in enumerate(keys) if k in self.lags]
+    def rows(self, keys) -> List[Tuple[int, Tuple[str, str], np.ndarray]]:
+        """``(pair index, key, delays s)`` of the pairs among ``keys`` (oriented id pairs) with a notch."""
+        return [(p, k, self.lags[k]) for p, k in enumerate(keys) if k in self.lags]
 
     def slices(self, taus, max_delay, n_table) -> List[slice]:
         """Table entries within ``half_width`` of each of ``taus`` (s) on a table over +-``max_delay`` s."""
@@ -137,15 +176,49 @@ class EgoNoiseNotch:
         Notch ``tables`` in place, each notched entry set to its table's median (before the notch).
 
         ``tables``: list of (n_table_p,) level-0 tables; ``layouts``: one ``(max_delay s, n_table)`` per
-        table; ``rows``: from ``rows``.
+        table; ``rows``: from ``rows``.  A pair whose ego-noise is not heard (``audible_share``) is left
+        as it is.
         """
-        for p, taus in rows:
+        for p, key, taus in rows:
             table = tables[p]
             max_delay, n_table = layouts[p]
             spans = self.slices(taus, max_delay, n_table)
             if not spans:
                 continue
             background = median(table)
+            if not self._heard(key, prominence(table, spans, background)):
+                self.n_inaudible += 1
+                continue
             for s in spans:
                 table[s] = background
             self.n_notched += 1
+
+    def report(self) -> str:
+        """Each pair's mean prominence and whether it is heard, for diagnostics (one line)."""
+        if not self.prominence:
+            return 'not measured yet (no packet of robot pairs alone)'
+        return ', '.join(f'{a}-{b} {m:.2f} ' + ('heard: notched' if m >= self.audible_share else 'not heard')
+                         for (a, b), m in sorted(self.prominence.items()))
+
+    def _heard(self, key, value):
+        """Update the pair's mean prominence with this packet's ``value``; whether its notch applies."""
+        mean, n = self.prominence.get(key, 0.0), self._packets.get(key, 0) + 1
+        # the plain mean of the first ``memory`` packets, then exponential: one packet at the start
+        # weighs no more than any other
+        mean += (value - mean) / min(n, self.memory)
+        self.prominence[key], self._packets[key] = mean, n
+        return mean >= self.audible_share
+
+
+def prominence(table, spans, background) -> float:
+    """
+    Return the table's peak in ``spans`` over its peak anywhere, both above ``background``.
+
+    ``table`` (n,) float; ``spans``: slices of it; ``background``: its median.  In [0, 1]; 0 for a table
+    with nothing above its background.
+    """
+    top = float(np.max(table)) - background
+    if not top > 0.0:
+        return 0.0
+    inside = max(float(np.max(table[s])) for s in spans) - background
+    return min(max(inside / top, 0.0), 1.0)

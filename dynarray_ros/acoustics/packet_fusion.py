@@ -222,12 +222,15 @@ class PacketFusion:
                                                                             best.log_likelihood))
 
     def sample_diagnostics(self):
-        """Set the sampled values: wireless microphones seen, channel latencies removed, evidence updates."""
+        """Set the sampled values: wireless microphones, channel latencies, evidence updates, ego-noise."""
         self.diag.set_value('wireless microphones seen', ', '.join(self.wireless.names()) or 'none')
         latencies = sorted(self.localizer.likelihood.latencies.items())
         self.diag.set_value('channel latencies', ', '.join(f'{n} {d * 1e3:.3f} ms' for n, d in latencies)
                             or 'none')
         self.diag.set_value('evidence updates', int(self.localizer.evidence.n_updates))
+        notch = self.localizer.likelihood.ego_notch
+        if notch is not None:
+            self.diag.set_value('ego-noise', notch.report())
 
     def reset(self):
         """Clear the evidence grid (counted as 'resets'); the next packet used gets an evidence copy again."""

@@ -77,7 +77,9 @@ evaluates -- holds the corrected delays.
 Ego-noise notch (optional, ``ego_lags``: the known delays of the robot's own noise on pairs of robot
 microphones, ``ego_noise``): in a packet whose pairs are all such pairs, each pair's level-0 table is
 set to its median within ``ego_notch`` samples of those delays before the levels are stacked, so the
-likelihood, ``last_pair_tables`` and the floor-reflection store all see the notched table.
+likelihood, ``last_pair_tables`` and the floor-reflection store all see the notched table; a pair is
+notched only while its ego-noise is heard when ``ego_audible`` > 0 (the mean prominence of those delays
+in its tables over ``ego_audible_packets`` packets; off by default).
 """
 
 from collections import OrderedDict
@@ -87,7 +89,7 @@ from typing import ClassVar, Optional, Tuple
 
 import numpy as np
 
-from dynarray_ros.acoustics.ego_noise import EgoNoiseNotch
+from dynarray_ros.acoustics.ego_noise import DEFAULT_MEMORY, EgoNoiseNotch
 from dynarray_ros.acoustics.gcc_phat import (advance_spectra, band_bins, bin_omegas, channel_spectra,
                                              DEFAULT_EPS, DEFAULT_N_DELAYS, DelayTablePlan, direct_energy,
                                              phat_cross_spectra, PlanBatch)
@@ -158,6 +160,11 @@ class LikelihoodSettings:
                                      'lists ego_noise sources; 0: off)', 'samples', lo=0, hi=64)
     ego_notch_mixed: bool = tunable(False, 'notch the robot pairs also in packets with other pairs (a '
                                            'wireless microphone); off: only when the robot pairs are alone')
+    ego_audible: float = tunable(0.0, "a robot pair is notched while its table's mean prominence at the "
+                                      'ego-noise delays is at least this (acoustics.ego_noise: the fan is '
+                                      'heard; 0: in every packet of robot pairs alone)', lo=0, hi=1)
+    ego_audible_packets: float = tunable(DEFAULT_MEMORY, 'packets over which that prominence is averaged '
+                                                         '(exponential mean)', 'packets', lo=1, hi=1e6)
     coarse_max_levels: int = tunable(8, "cap on the cell-width levels per pair of the coarse-to-fine path's "
                                         'blocks (their values only choose the refined blocks and bound the '
                                         'others; max_levels still caps it)', lo=1, hi=1024)
@@ -251,7 +258,8 @@ class SpatialLikelihood:
                 self.latencies[str(mic_id)] = float(d)
         f_high = self.sample_rate / 2 if self.band is None else min(self.band[1], self.sample_rate / 2)
         self.tau_resolution = 1.0 / (2.0 * f_high)
-        self.ego_notch = (EgoNoiseNotch(ego_lags, settings.ego_notch / self.sample_rate)
+        self.ego_notch = (EgoNoiseNotch(ego_lags, settings.ego_notch / self.sample_rate, settings.ego_audible,
+                                        settings.ego_audible_packets)
                           if ego_lags and settings.ego_notch > 0 else None)
         self._ego_rows = []
         self.n_lookup_rebuilds = 0

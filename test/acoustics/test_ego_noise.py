@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import yaml
 
-from dynarray_ros.acoustics.ego_noise import EgoNoise, EgoNoiseNotch
+from dynarray_ros.acoustics.ego_noise import EgoNoise, EgoNoiseNotch, prominence
 from dynarray_ros.acoustics.source_localization import ego_noise_of, SourceLocalizer
 from dynarray_ros.acoustics.spatial_likelihood import LikelihoodSettings, SpatialLikelihood
 from dynarray_ros.core.array_config import default_array_file, parse_array_config
@@ -54,7 +54,7 @@ def test_the_notch_sets_the_entries_near_the_delay_to_the_median_and_nothing_els
     table = np.cos(taus * 5e3).astype(np.float32)
     before = table.copy()
     rows = notch.rows([('x', 'y'), ('a', 'b')])
-    assert [p for p, _ in rows] == [1]
+    assert [(p, k) for p, k, _ in rows] == [(1, ('a', 'b'))]
     tables = [np.zeros(n, np.float32), table]
     notch.apply(tables, [(max_delay, n), (max_delay, n)], rows)
     inside = np.abs(taus + 1e-4) <= 2.0 / FS + 1e-12
@@ -135,3 +135,73 @@ def test_a_packet_with_a_wireless_pair_is_notched_only_when_asked(mixed):
     (entry, table), = [t for t, k in zip(lik.last_pair_tables, lik.last_pair_ids) if k == robot]
     taus = np.linspace(-entry.max_delay, entry.max_delay, entry.n_table) * FS
     assert (abs(taus[np.argmax(table)]) < 0.3) == (not mixed)
+
+
+def test_prominence_is_the_peak_in_the_notch_over_the_peak_anywhere_above_the_median():
+    table = np.zeros(100)
+    table[40:45] = [0.1, 0.3, 1.0, 0.3, 0.1]
+    assert prominence(table, [slice(38, 47)], 0.0) == 1.0
+    assert prominence(table, [slice(0, 10), slice(60, 70)], 0.0) == 0.0
+    table[5] = 0.25
+    assert prominence(table, [slice(0, 10)], 0.0) == pytest.approx(0.25)
+    assert prominence(np.full(50, 0.2), [slice(0, 5)], 0.2) == 0.0        # nothing above the background
+
+
+def _peaked(n, at):
+    table = np.full(n, 0.05, np.float32)
+    table[at - 2:at + 3] = [0.2, 0.6, 1.0, 0.6, 0.2]
+    return table
+
+
+def test_the_notch_follows_whether_the_ego_noise_is_heard():
+    """A fan peak at the ego delay packet after packet is notched; once only a source elsewhere is heard,
+    the mean prominence falls below audible_share within a few packets and the tables are left alone."""
+    max_delay, n = 1e-3, 2001
+    notch = EgoNoiseNotch({('a', 'b'): [0.0]}, 2.0 / FS, audible_share=0.65, memory=4)
+    rows = notch.rows([('a', 'b')])
+    for _ in range(3):                                   # the fan: its peak is the table's
+        table = _peaked(n, n // 2)
+        notch.apply([table], [(max_delay, n)], rows)
+        assert table[n // 2] == pytest.approx(0.05)
+    assert (notch.n_notched, notch.n_inaudible) == (3, 0)
+    assert notch.prominence[('a', 'b')] == pytest.approx(1.0)
+    notched = []
+    for _ in range(8):                                   # the fan stopped: a source beyond the notch
+        table = _peaked(n, n // 2 + 300)
+        before = notch.n_notched
+        notch.apply([table], [(max_delay, n)], rows)
+        notched.append(notch.n_notched > before)
+        assert table[n // 2 + 300] == 1.0
+    # the mean of the first 4 packets, then exponential over 4: 1 -> 0.75 -> 0.56: notched once more
+    assert notched == [True] + [False] * 7
+    assert notch.n_inaudible == 7 and notch.prominence[('a', 'b')] < 0.65
+    assert notch.report() == f"a-b {notch.prominence[('a', 'b')]:.2f} not heard"
+    assert EgoNoiseNotch({('a', 'b'): [0.0]}, 1e-4).report().startswith('not measured yet')
+    with pytest.raises(ValueError, match='audible_share'):
+        EgoNoiseNotch({}, 1e-4, audible_share=1.5)
+    with pytest.raises(ValueError, match='memory'):
+        EgoNoiseNotch({}, 1e-4, memory=0.5)
+
+
+def test_a_source_at_the_ego_delay_without_a_fan_keeps_its_evidence():
+    """With ego_audible, without a fan the first packets set the mean low; a source then lying at the
+    ego-noise delay (the pair's broadside) for a few packets does not switch the notch on: the likelihood
+    keeps its peak.  By default (ego_audible 0) the same packets are notched."""
+    grid = GridSpec(np.array([-2.0, -2.0, 1.2]), np.array([2.0, 2.0, 1.2]), 0.1)
+    lags = EgoNoise(ROBOT, [[-0.2, 0.0, 0.4]]).lags(C)
+    lik = SpatialLikelihood(grid, FS, C, LikelihoodSettings(ego_audible=0.65), ego_lags=lags)
+    pos = np.array([ROBOT['robot_left'], ROBOT['robot_right']])
+    rng = np.random.default_rng(5)
+    for _ in range(10):                                   # a source 5 samples off broadside, no fan
+        src = rng.standard_normal(N + 64)
+        lik.compute(np.stack([src[32:32 + N], src[27:27 + N]]), ['robot_left', 'robot_right'], pos)
+    for _ in range(5):                                    # the source at broadside (delay 0)
+        src = rng.standard_normal(N)
+        lik.compute(np.stack([src, src + 0.3 * rng.standard_normal(N)]), ['robot_left', 'robot_right'], pos)
+        entry, table = lik.last_pair_tables[0]
+        taus = np.linspace(-entry.max_delay, entry.max_delay, entry.n_table) * FS
+        assert abs(taus[np.argmax(table)]) < 0.3
+    assert lik.ego_notch.n_notched == 0 and lik.ego_notch.n_inaudible == 15
+    always = SpatialLikelihood(grid, FS, C, LikelihoodSettings(), ego_lags=lags)
+    always.compute(np.stack([src, src + 0.3 * rng.standard_normal(N)]), ['robot_left', 'robot_right'], pos)
+    assert always.ego_notch.n_notched == 1

@@ -94,6 +94,8 @@ def test_evidence_copies_follow_the_packet_stamps_and_wall_time_and_restart_afte
     fusion.sample_diagnostics()
     assert diag.values['wireless microphones seen'] == 'wireless_a, wireless_b'
     assert diag.values['evidence updates'] == '1'
+    # the shipped array file lists the robot's fan; its packets had wireless pairs, so no prominence yet
+    assert diag.values['ego-noise'].startswith('not measured yet')
 
 
 def test_sources_are_extracted_by_wall_time_and_the_newest_evidence_at_last():
