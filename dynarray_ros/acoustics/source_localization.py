@@ -22,7 +22,7 @@ from dynarray_ros.acoustics.evidence_grid import EvidenceGrid, EvidenceSettings
 from dynarray_ros.acoustics.floor_reflection import EnergyCache
 from dynarray_ros.acoustics.peak_candidates import peak_candidates
 from dynarray_ros.acoustics.source_extraction import extract_sources, ExtractionSettings, SourceCluster
-from dynarray_ros.acoustics.source_refinement import refine_sources, RefinementSettings
+from dynarray_ros.acoustics.source_refinement import refine_sources, RefinementSettings, search_reach
 from dynarray_ros.acoustics.speed_search import SpeedSearch
 from dynarray_ros.acoustics.spatial_likelihood import LikelihoodSettings, SpatialLikelihood
 from dynarray_ros.acoustics.stream_inclusion import microphone_pairs, select_streams
@@ -234,8 +234,8 @@ class SourceLocalizer:
         """``refine_sources`` of the clusters and of the ``peak_candidates`` beside them (that module)."""
         rs = self.refinement
         head = clusters[:rs.max_clusters]
-        extra = peak_candidates(self.grid, lo, head, rs.peak_fraction, rs.search_reach, rs.peak_candidates,
-                                searched=rs.search_fraction)
+        extra = peak_candidates(self.grid, lo, head, rs.peak_fraction, search_reach(head, rs),
+                                rs.peak_candidates, searched=rs.search_fraction)
         if extra:
             refined = refine_sources(self.grid, lo, head + extra, floor,
                                      replace(rs, max_clusters=len(head) + len(extra)), cache=cache)

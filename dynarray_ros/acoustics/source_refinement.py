@@ -15,8 +15,9 @@ each packet's GCC-PHAT energy at a delay taken as a log-likelihood, the score is
 a source at the point, summed over packets.
 
 For every cluster (the first ``max_clusters`` by ``L_c``), its cells and the cells around it at or above
-``search_fraction`` of the peak log-odds (within ``search_reach``, nearer to it than to another refined
-cluster; of all these its ``max_cells`` highest), the energy ``E = E_direct + image_weight * E_image`` is
+``search_fraction`` of the peak log-odds (within ``search_reach``, or ``search_spread`` times the refined
+clusters' spread where the evidence is scattered; nearer to it than to another refined cluster; of all
+these its ``max_cells`` highest), the energy ``E = E_direct + image_weight * E_image`` is
 evaluated on ``subdivisions ** 3`` points per cell (default 4 per edge, 2.5 cm apart on a 0.1 m grid:
 where a pair's microphones lie on both sides of the source its path difference changes by up to twice a
 point's displacement, so a direct-path energy peak can be 1.5-3 cm wide in space, and a coarser lattice
@@ -73,7 +74,13 @@ class RefinementSettings:
                                           "within search_reach of a cluster (and nearer to it than to any "
                                           "other) are scored with it (1: the cluster's own cells only)",
                                      lo=0, hi=1)
-    search_reach: float = tunable(0.3, "how far from a cluster's cells its search extends", 'm', lo=0, hi=100)
+    search_reach: float = tunable(0.3, "how far from a cluster's cells its search extends (at least)", 'm',
+                                  lo=0, hi=100)
+    search_spread: float = tunable(0.5, "the search extends to this multiple of the refined clusters' spread "
+                                        '(their L_c-weighted rms distance from their weighted mean) where '
+                                        'that is farther than search_reach: packets that disagree on the '
+                                        'position break the evidence into scattered clusters (0: '
+                                        'search_reach only)', lo=0, hi=100)
     alternative_fraction: float = tunable(0.9, "a cluster's other candidate points (farther than separation "
                                                'from its best) scoring at least this fraction of the best '
                                                'score of all are listed too, as clusters of the same cells '
@@ -161,6 +168,31 @@ class _CandidatePoints:
         return [self.cells([(None, key[1])])[0][key[2]] + self.fine for key in keys]
 
 
+def cluster_spread(clusters) -> float:
+    """
+    L_c-weighted rms distance (m) of the ``clusters``' centroids from their weighted mean (0 for one).
+
+    Why: where the packets agree on the source the evidence above the extraction's cut is one compact
+    cluster (or a source and its mirror); where they disagree (a far source, low SNR, a physics the model
+    does not assume) it breaks into clusters scattered over a metre or more, and the source's own cell can
+    lie half a metre from the nearest of them, below the cut. Their spread is the scale of that
+    disagreement.
+    """
+    if len(clusters) < 2:
+        return 0.0
+    c = np.array([x.centroid for x in clusters], dtype=float)
+    w = np.array([max(float(x.log_likelihood), 0.0) for x in clusters])
+    if not w.sum() > 0.0:
+        return 0.0
+    mean = (w[:, None] * c).sum(axis=0) / w.sum()
+    return float(np.sqrt((w * ((c - mean) ** 2).sum(axis=1)).sum() / w.sum()))
+
+
+def search_reach(head, settings: RefinementSettings) -> float:
+    """How far (m) the search extends from the refined clusters ``head``: ``search_reach`` or the spread's."""
+    return max(float(settings.search_reach), float(settings.search_spread) * cluster_spread(head))
+
+
 def _search_cells(grid, log_odds, head, settings):
     """
     Cells (flat indices) scored for each cluster of ``head``: its own plus its share of the cells around.
@@ -168,12 +200,14 @@ def _search_cells(grid, log_odds, head, settings):
     Why: the log-odds of a cell count how often packets put the source there, the summed energies how
     strongly they did; in a reverberant room with the source far from every microphone the source's own
     cell can fall just below the extraction's cut (0.8 of the peak, say) while a neighbouring cell one to
-    three cells away stays above it. A cell at or above ``search_fraction`` of the peak within
-    ``search_reach`` of a refined cluster's cells, and nearer to it than to any other refined cluster, is
-    scored with it; so are the cells of the clusters beyond ``max_clusters`` (which stay listed, unrefined).
+    three cells away stays above it. A cell at or above ``search_fraction`` of the peak within the reach
+    (``search_reach``, farther where the clusters are scattered: ``search_reach()``) of a refined cluster's
+    cells, and nearer to it than to any other refined cluster, is scored with it; so are the cells of the
+    clusters beyond ``max_clusters`` (which stay listed, unrefined).
     """
     own = [c.cell_indices for c in head]
-    if settings.search_fraction >= 1.0 or settings.search_reach <= 0.0:
+    reach = search_reach(head, settings)
+    if settings.search_fraction >= 1.0 or reach <= 0.0:
         return own
     head_cells = np.concatenate(own)
     owner_of = np.repeat(np.arange(len(own)), [len(c) for c in own])
@@ -183,12 +217,12 @@ def _search_cells(grid, log_odds, head, settings):
         return own
     centres = grid.centers_of(extra)
     head_centres = grid.centers_of(head_cells)
-    near = np.all((centres >= head_centres.min(axis=0) - settings.search_reach)
-                  & (centres <= head_centres.max(axis=0) + settings.search_reach), axis=1)
+    near = np.all((centres >= head_centres.min(axis=0) - reach)
+                  & (centres <= head_centres.max(axis=0) + reach), axis=1)
     extra, centres = extra[near], centres[near]
     if not extra.size:
         return own
-    dist, nearest = cKDTree(head_centres).query(centres, distance_upper_bound=settings.search_reach + _EPS)
+    dist, nearest = cKDTree(head_centres).query(centres, distance_upper_bound=reach + _EPS)
     ok = np.isfinite(dist)
     owner = owner_of[nearest[ok]]
     extra = extra[ok]

@@ -19,7 +19,8 @@ import pytest
 
 from dynarray_ros.acoustics.floor_reflection import FloorReflection
 from dynarray_ros.acoustics.source_extraction import extract_sources
-from dynarray_ros.acoustics.source_refinement import refine_sources, RefinementSettings
+from dynarray_ros.acoustics.source_refinement import (cluster_spread, refine_sources, RefinementSettings,
+                                                      search_reach)
 from dynarray_ros.core.array_config import load_array_config
 from dynarray_ros.core.spatial_grid import GridSpec
 from dynarray_ros.evaluation import hand_trials
@@ -136,6 +137,53 @@ def test_the_search_reaches_the_source_cell_just_below_the_cut():
     assert np.linalg.norm(far[0].centroid - source) > 0.1
     low = refine_sources(grid, lo, clusters, store, RefinementSettings(search_fraction=0.85))
     assert np.linalg.norm(low[0].centroid - source) > 0.1
+
+
+def test_cluster_spread_is_the_weighted_rms_distance_from_the_weighted_mean():
+    one = SimpleNamespace(centroid=np.array([1.0, 2.0, 0.5]), log_likelihood=30.0)
+    assert cluster_spread([one]) == 0.0 and cluster_spread([]) == 0.0
+    two = [SimpleNamespace(centroid=np.array([0.0, 0.0, 1.0]), log_likelihood=10.0),
+           SimpleNamespace(centroid=np.array([2.0, 0.0, 1.0]), log_likelihood=10.0)]
+    assert cluster_spread(two) == pytest.approx(1.0)
+    # weights 3:1 put the mean at x = 0.5: rms sqrt((3 * 0.25 + 2.25) / 4)
+    two[0].log_likelihood = 30.0
+    assert cluster_spread(two) == pytest.approx(np.sqrt(0.75))
+    settings = RefinementSettings(search_reach=0.3, search_spread=0.5)
+    assert search_reach([one], settings) == 0.3
+    assert search_reach(two, settings) == pytest.approx(0.5 * np.sqrt(0.75))
+    assert search_reach(two, replace(settings, search_spread=0.0)) == 0.3
+
+
+def _scattered(source, with_others):
+    """Log-odds (grid, lo): the source's cell at 0.8 of the peak, 0.4 m from the highest cluster's cell."""
+    grid = GridSpec([-2.0, -2.0, 0.0], [2.0, 2.0, 2.0], 0.1)
+    lo = np.zeros(grid.n_cells)
+    lo[grid.index_of((source + [0.4, 0.0, 0.0])[None])[0]] = 10.0
+    if with_others:                     # packets that disagree: clusters scattered over metres
+        lo[grid.index_of((source + [-1.5, 0.9, 0.0])[None])[0]] = 9.8
+        lo[grid.index_of((source + [0.2, 1.4, -0.6])[None])[0]] = 9.6
+    lo[grid.index_of(source[None])[0]] = 8.0
+    return grid, lo
+
+
+def test_the_search_reaches_farther_where_the_clusters_are_scattered():
+    """A far source or a mismatched model: the evidence breaks up, the source's cell lies beyond 0.3 m."""
+    source = np.array([0.52, -0.33, 1.23])
+    store = _source_store(source, np.random.default_rng(5))
+    grid, lo = _scattered(source, with_others=True)
+    clusters = extract_sources(grid, lo, 0.9)
+    assert len(clusters) == 3 and 0.5 * cluster_spread(clusters) > 0.45
+    out = refine_sources(grid, lo, clusters, store)
+    assert np.linalg.norm(out[0].centroid - source) < 0.05
+    # with the reach fixed at 0.3 m the source's cell is not scored
+    fixed = refine_sources(grid, lo, clusters, store, RefinementSettings(search_spread=0.0))
+    assert min(np.linalg.norm(c.centroid - source) for c in fixed) > 0.3
+    # one compact cluster (packets that agree): the reach stays 0.3 m, the cell 0.4 m away is not scored
+    grid, lo = _scattered(source, with_others=False)
+    compact = extract_sources(grid, lo, 0.9)
+    assert len(compact) == 1
+    out = refine_sources(grid, lo, compact, store)
+    assert np.linalg.norm(out[0].centroid - source) > 0.3
 
 
 def test_cells_of_clusters_beyond_max_clusters_are_searched_by_the_nearest_refined_one():
