@@ -12,7 +12,10 @@ assume, localized with the wireless microphones:
   brings each scene back within 1 cm of its nominal error, and the speed search (``air.estimate_speed``,
   the localizer at 343 m/s) to within 1 cm of it or below;
 - in scene 7 at c - 1.5 % with that speed given, the source's log-odds fall below the extraction's cut (0.76
-  of a ridge 1.2 m away): the peak candidates (``refinement.peak_candidates`` = 8) put it back within 1 cm.
+  of a ridge 1.2 m away): the peak candidates (``refinement.peak_candidates`` = 8) put it back within 1 cm;
+- in scene 7 at 0 dB SNR the evidence breaks into 10 clusters and the source lies 0.47 m from the nearest:
+  the search reach that grows with the clusters' spread (``refinement.search_spread``, on by default) finds
+  it, the fixed 0.3 m reach does not.
 """
 
 from pathlib import Path
@@ -20,6 +23,7 @@ import sys
 
 import numpy as np
 
+from dynarray_ros.acoustics.source_refinement import RefinementSettings
 from dynarray_ros.evaluation import scenes
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / 'bench'))
@@ -29,11 +33,13 @@ import model_mismatch  # noqa: E402
 SEEDS = (0, 1)
 
 
-def _errors(condition, seeds=SEEDS, peak_candidates=None):
+def _errors(condition, seeds=SEEDS, peak_candidates=None, refinement=None):
     out = []
     for seed in seeds:
         rec, scene = model_mismatch.record_mismatched(scenes.random_scene(seed), condition)
         settings = model_mismatch.localizer_settings(condition, peak_candidates)
+        if refinement is not None:
+            settings['refinement'] = refinement
         out.append(scenes.localize_scene(scene, rec, use_wireless=True, **settings).error)
     return np.array(out)
 
@@ -52,6 +58,12 @@ def test_a_source_below_the_extraction_cut_is_found_by_the_peak_candidates():
     assert _errors('c-1.5%told', (7,))[0] > 1.0            # by default the source is not even scored
     with_peaks = _errors('c-1.5%told', (7,), peak_candidates=8)
     np.testing.assert_allclose(with_peaks, _errors('nominal', (7,)), atol=0.01)
+
+
+def test_scattered_evidence_at_0_db_is_searched_as_far_as_its_clusters_spread():
+    assert _errors('snr0dB', (7,))[0] < 0.05                 # measured 0.015 m
+    fixed = _errors('snr0dB', (7,), refinement=RefinementSettings(search_spread=0.0))
+    assert fixed[0] > 0.5                                      # measured 1.116 m
 
 
 def test_unknown_condition_is_refused():
