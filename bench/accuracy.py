@@ -21,8 +21,8 @@ Turning at the stops (``--stop-headings N``, ``--stop-turn RAD``): the robot rec
 at ``N`` headings ``RAD`` apart (``acoustics.stop_turns``; default 1 heading, the paper's protocol).
 
 The robot's ego-noise notch (``--ego-notch SAMPLES``): ``likelihood.ego_notch`` of the localizer (default
-the setting's default; 0: no notch; ``acoustics.ego_noise``), applied while the ego-noise is heard
-(``--ego-audible SHARE``: ``likelihood.ego_audible``; 0: in every robot-only packet).
+the setting's default; 0: no notch; ``acoustics.ego_noise``); with ``--ego-audible SHARE`` > 0
+(``likelihood.ego_audible``) only while the ego-noise is heard (default 0: in every robot-only packet).
 
 Rooms (``--room``): ``ours`` (``simulation.room_acoustics``) or ``pra``, the same rooms rendered by the
 independent image-source simulator pyroomacoustics (``bench/pra_rooms.py``; needs
@@ -36,7 +36,7 @@ Usage::
     python bench/accuracy.py --scenes 30 --conditions base --room pra --floor-reflection 0.5
     python bench/accuracy.py --conditions base --stop-headings 2     # turning 90 degrees at each stop
     python bench/accuracy.py --conditions ego --ego-notch 0          # without the ego-noise notch
-    python bench/accuracy.py --conditions base --ego-audible 0       # the notch whether or not a fan is heard
+    python bench/accuracy.py --conditions base --ego-audible 0.65    # the notch only while a fan is heard
 """
 
 import argparse
@@ -101,8 +101,8 @@ def main(argv=None):
     ap.add_argument('--ego-notch', type=float, default=LikelihoodSettings.ego_notch,
                     help='likelihood.ego_notch, samples (default %(default)s; 0: no ego-noise notch)')
     ap.add_argument('--ego-audible', type=float, default=LikelihoodSettings.ego_audible,
-                    help='likelihood.ego_audible (default %(default)s; 0: notch whether or not the ego-noise '
-                         'is heard)')
+                    help='likelihood.ego_audible: notch only while the ego-noise is heard this much (default '
+                         '%(default)s: in every robot-only packet)')
     args = ap.parse_args(argv)
     likelihood = LikelihoodSettings(ego_notch=args.ego_notch, ego_audible=args.ego_audible)
     turns = StopTurns(StopTurnSettings(headings=args.stop_headings, turn=args.stop_turn))

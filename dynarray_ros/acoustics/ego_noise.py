@@ -122,7 +122,8 @@ class EgoNoiseNotch:
         The pair's table is notched while its mean prominence at the ego-noise delays is at least this
         (module docstring; 0: in every packet), in [0, 1].
     memory : float
-        Packets over which the prominence is averaged (exponential mean, >= 1).
+        Packets over which the prominence is averaged (>= 1): a plain mean of the first ``memory``
+        packets, then exponential.
 
     Attributes
     ----------
@@ -197,7 +198,8 @@ class EgoNoiseNotch:
         """Each pair's mean prominence and whether it is heard, for diagnostics (one line)."""
         if not self.prominence:
             return 'not measured yet (no packet of robot pairs alone)'
-        return ', '.join(f'{a}-{b} {m:.2f} ' + ('heard: notched' if m >= self.audible_share else 'not heard')
+        state = {True: 'notched', False: 'not heard, not notched'}
+        return ', '.join(f'{a}-{b} {m:.2f} {state[m >= self.audible_share]}'
                          for (a, b), m in sorted(self.prominence.items()))
 
     def _heard(self, key, value):

@@ -164,7 +164,8 @@ class LikelihoodSettings:
                                       'ego-noise delays is at least this (acoustics.ego_noise: the fan is '
                                       'heard; 0: in every packet of robot pairs alone)', lo=0, hi=1)
     ego_audible_packets: float = tunable(DEFAULT_MEMORY, 'packets over which that prominence is averaged '
-                                                         '(exponential mean)', 'packets', lo=1, hi=1e6)
+                                                         '(a plain mean of the first ones, then exponential)',
+                                         'packets', lo=1, hi=1e6)
     coarse_max_levels: int = tunable(8, "cap on the cell-width levels per pair of the coarse-to-fine path's "
                                         'blocks (their values only choose the refined blocks and bound the '
                                         'others; max_levels still caps it)', lo=1, hi=1024)

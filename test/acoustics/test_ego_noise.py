@@ -175,7 +175,7 @@ def test_the_notch_follows_whether_the_ego_noise_is_heard():
     # the mean of the first 4 packets, then exponential over 4: 1 -> 0.75 -> 0.56: notched once more
     assert notched == [True] + [False] * 7
     assert notch.n_inaudible == 7 and notch.prominence[('a', 'b')] < 0.65
-    assert notch.report() == f"a-b {notch.prominence[('a', 'b')]:.2f} not heard"
+    assert notch.report() == f"a-b {notch.prominence[('a', 'b')]:.2f} not heard, not notched"
     assert EgoNoiseNotch({('a', 'b'): [0.0]}, 1e-4).report().startswith('not measured yet')
     with pytest.raises(ValueError, match='audible_share'):
         EgoNoiseNotch({}, 1e-4, audible_share=1.5)
