@@ -324,6 +324,9 @@ class CoarseToFineLikelihood:
         # for packets of fewer than coarse_min_pairs pairs
         self.fine = SpatialLikelihood(grid, sample_rate, speed_of_sound, settings, latencies=latencies,
                                       ego_lags=ego_lags)
+        # one ego-noise notch for both paths: packets of the robot pair alone go the fine way, larger ones the
+        # coarse way, and each pair's mean prominence (and its diagnostic) must see them all
+        self.fine.ego_notch = self.coarse.ego_notch
         self.layout = _BlockLayout(grid, self.coarse_grid, factors)
         self.peaks = BlockPeaks(self.layout)
         self.deferred = DeferredBlocks(self.layout)

@@ -208,3 +208,15 @@ def test_blocks_have_at_most_coarse_max_levels_and_the_cells_keep_theirs(coarse_
     assert max(e.n_levels for e, _ in sl.last_pair_tables) <= coarse_levels
     # every block refined: the cells' log-odds are the full path's whatever the blocks' levels
     np.testing.assert_array_equal(blocks.evidence.log_odds, full.evidence.log_odds)
+
+
+def test_both_paths_share_one_ego_noise_notch():
+    """Packets of the robot pair alone go the fine way, larger ones the coarse way: one notch sees them all,
+    so the pair's mean prominence (the fusion's ego-noise diagnostic) counts every robot-only packet."""
+    lags = {('mic0', 'mic1'): [0.0]}
+    sl = CoarseToFineLikelihood(GRID, FS, C, LikelihoodSettings(coarse_min_cells=0), ego_lags=lags)
+    assert sl.ego_notch is sl.fine.ego_notch is sl.coarse.ego_notch
+    rng = np.random.default_rng(6)
+    for _ in range(3):
+        sl.compute(free_field(SOURCE, MICS[:2], rng), IDS[:2], MICS[:2])      # one pair: full resolution
+    assert sl.ego_notch.n_notched == 3 and list(sl.ego_notch.prominence) == [('mic0', 'mic1')]
