@@ -42,6 +42,8 @@ def test_node_reports_the_latencies_it_removes(ros_process, ros_node, tmp_path):
     node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 100)
     assert spin_until(lambda: 'channel latencies' in seen.get(SL, {}), 40.0), fusion.log()
     assert seen[SL]['channel latencies'] == 'wireless_a 3.100 ms, wireless_b 1.750 ms'
+    # the shipped array file lists the robot's fan: the node reports whether it is heard (no packet yet)
+    assert seen[SL]['ego-noise'].startswith('not measured yet')
 
 
 def test_a_latency_out_of_bounds_refuses_the_array_file(ros_process, tmp_path):
