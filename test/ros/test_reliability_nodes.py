@@ -608,19 +608,20 @@ def test_images_that_waited_longer_than_max_image_lag_are_skipped_and_counted(ri
     """A camera faster than the processing: with max_image_lag the lag stays bounded, the newest is used."""
     t = rig.image_t
     rig.image_t += 10.0
-    rig.odom(t - 0.5, t + 5.0, pub=rig.pub_cam_odom)
     _ensure_camera_info(rig)
-    # still markers cost a few ms an image (the static-track shortcut), not much more than publishing one
-    # takes here, so the burst's backlog grows slowly: a lag of 5 ms is passed within a few images (with
-    # 20 ms the test failed once, on a quiet machine)
+    # still markers cost a few ms an image (the static-track shortcut), about what publishing one takes
+    # here, so a burst alone may never build a backlog (a 5 ms lag was not reached once, a 20 ms one once).
+    # So the burst comes before its odometry: the first image waits for it (odom_wait), the others queue
+    # behind it, and once the odometry is there every waiting image but the newest is older than the lag.
     assert rig.set_params('/cam/' + ML, max_image_lag=0.005)[0].successful
     try:
         before = rig.count(ML, 'images skipped (stale)')
         gray = rig.world.render_image().gray
-        n = 40   # a burst: 40 images of processing (>= 40 x 5 ms) arrive within about 0.1 s
+        n = 40   # a burst of 40 images within about 0.1 s
         for i in range(n):
             rig.pub_img.publish(_image(rig, t + 0.1 * i, gray))
             rig.spin(0.001)
+        rig.odom(t - 0.5, t + 5.0, pub=rig.pub_cam_odom)
         all_mics = {w.name for w in rig.world.scenario.wireless}
         last = t + 0.1 * (n - 1)
         ok = rig.spin_until(lambda: _seen(rig, last) == all_mics
