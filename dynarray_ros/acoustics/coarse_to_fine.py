@@ -322,8 +322,7 @@ class CoarseToFineLikelihood:
         self._settings = settings
         # the fine likelihood lays out tables and computes the refined cells' indices; it caches lookups only
         # for packets of fewer than coarse_min_pairs pairs
-        self.fine = SpatialLikelihood(grid, sample_rate, speed_of_sound, settings, latencies=latencies,
-                                      ego_lags=ego_lags)
+        self.fine = SpatialLikelihood(grid, sample_rate, speed_of_sound, settings, latencies=latencies)
         # one ego-noise notch for both paths: packets of the robot pair alone go the fine way, larger ones the
         # coarse way, and each pair's mean prominence (and its diagnostic) must see them all
         self.fine.ego_notch = self.coarse.ego_notch

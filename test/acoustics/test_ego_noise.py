@@ -181,6 +181,9 @@ def test_the_notch_follows_whether_the_ego_noise_is_heard():
         EgoNoiseNotch({}, 1e-4, audible_share=1.5)
     with pytest.raises(ValueError, match='memory'):
         EgoNoiseNotch({}, 1e-4, memory=0.5)
+    for bad in ({'ego_audible': -0.1}, {'ego_audible': float('nan')}, {'ego_audible_packets': 0.0}):
+        with pytest.raises(ValueError, match='ego_audible'):
+            LikelihoodSettings(**bad)
 
 
 def test_a_source_at_the_ego_delay_without_a_fan_keeps_its_evidence():
