@@ -13,7 +13,9 @@
 
   <!-- Every dependency is a rosdep key checked against ros/rosdistro for Jazzy on Ubuntu 24.04:
        test/lint/rosdep_keys.yaml says where each was found, test/lint/test_package_xml.py checks this
-       list against the imports of dynarray_ros/, launch/ and test/. -->
+       list against the imports of dynarray_ros/, launch/ and test/, and the C files the build compiles.
+       A C compiler is assumed, as for every ROS package with compiled code (Ubuntu: build-essential). -->
+  <build_depend>python3-dev</build_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>

@@ -4,7 +4,7 @@
 
 from glob import glob
 
-from setuptools import find_packages, setup
+from setuptools import Extension, find_packages, setup
 
 PACKAGE = 'dynarray_ros'
 
@@ -23,6 +23,12 @@ EXECUTABLES = {
     'calibrate_latency': 'dynarray_ros.cli.calibrate_latency:main',
 }
 
+# compiled loops (plain C over the buffer protocol: no numpy headers, so any numpy the robot has works)
+EXTENSIONS = [
+    Extension('dynarray_ros.acoustics.gather_loops', ['dynarray_ros/acoustics/gather_loops.c'],
+              extra_compile_args=['-O3']),
+]
+
 setup(
     name=PACKAGE,
     version='0.1.0',
@@ -34,7 +40,8 @@ setup(
         ('share/' + PACKAGE + '/launch', glob('launch/*.py')),
     ],
     install_requires=['setuptools'],
-    zip_safe=True,
+    ext_modules=EXTENSIONS,
+    zip_safe=False,
     maintainer='dynarray_ros developers',
     maintainer_email='dynarray-ros@example.org',
     description='Dynamic microphone arrays: fiducial-tracked wireless microphones fused with '

@@ -211,14 +211,15 @@ def met(value, target):
 
 
 def gather_bandwidth(full, gather_ms):
-    """Return the line on what bounds the full-resolution gather: its matrix's bytes and their rate."""
-    sl = full.likelihood
-    # the private gather is read for its size only (one CSR matrix: int32 column + float32 one per nonzero)
-    matrix_bytes = sl._gather.nbytes()
-    return (f'  full-resolution gather: its CSR matrix holds {matrix_bytes / 1e6:.0f} MB (8 bytes per cell '
-            f'and pair), read once per packet: {matrix_bytes / gather_ms / 1e6:.1f} GB/s at the one-thread '
-            'gather time, next to the machine line\'s copy bandwidth; a second thread only divides the '
-            'rows, not the bytes')
+    """Return the line on what bounds the full-resolution gather: the lookup bytes it reads and their rate."""
+    entries = [e for e, _ in full.likelihood.last_pair_tables]
+    index_bytes = sum(e.index.nbytes for e in entries)
+    table_bytes = sum(4 * e.n_levels * e.n_table for e in entries)
+    rate = index_bytes / gather_ms / 1e6
+    return (f'  full-resolution gather: reads {index_bytes / 1e6:.1f} MB of cached indices (2 bytes per cell '
+            f'and pair, 4 for tables over 65 536 entries) once per packet: {rate:.1f} GB/s at the '
+            'one-thread gather time, next to the machine line\'s copy bandwidth; its lookups land in '
+            f'{table_bytes / 1e6:.2f} MB of stacked tables')
 
 
 def timing_lines(label, t, refs_ms):

@@ -48,6 +48,9 @@ rm -rf build/dynarray_ros install/dynarray_ros
 mkdir -p log; colcon build --base-paths "$ROOT" --event-handlers console_direct- >log/colcon-build.txt 2>&1 \
   || { mkdir -p log; cat log/colcon-build.txt >&2 || true; echo "[setup] colcon build failed" >&2; exit 1; }
 test -x install/dynarray_ros/lib/dynarray_ros/demo || { echo "[setup] executables missing" >&2; exit 1; }
+# the compiled loops also beside the sources, for the tests and benches that import the source tree
+python setup.py -q build_ext --inplace --build-lib build/inplace/lib --build-temp build/inplace/temp >log/build-ext.txt 2>&1 \
+  || { cat log/build-ext.txt >&2; echo "[setup] building the compiled loops failed (a C compiler and python3-dev are needed)" >&2; exit 1; }
 echo "[setup] done: source .venv/bin/activate && source install/setup.bash"
 
 if ((RUN_DEMO)); then

@@ -6,7 +6,8 @@ ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( (RANDOM % 100) + 100 ))}"
-if [[ ! -x .venv/bin/python || ! -x install/dynarray_ros/lib/dynarray_ros/demo ]]; then
+if [[ ! -x .venv/bin/python || ! -x install/dynarray_ros/lib/dynarray_ros/demo ]] \
+   || ! compgen -G 'dynarray_ros/acoustics/gather_loops*.so' >/dev/null; then
   bash scripts/setup.sh --no-demo
 fi
 # shellcheck disable=SC1091

@@ -25,8 +25,8 @@ steps:
    holding a cell at or above ``refine_evidence`` of the peak log-odds are refined: each of their cells
    gets its full-resolution likelihood, its lookups computed directly from the microphone positions
    (``SpatialLikelihood.cell_indices``: the arithmetic of a full lookup, so the same index) and kept for
-   the next packet while the block stays refined and its pairs' microphones stay put (as the columns of a
-   CSR matrix, ``likelihood_gather.CellRowGather``: a packet's refined cells are one product).  A refined
+   the next packet while the block stays refined and its pairs' microphones stay put (as the rows of
+   ``likelihood_gather.CellRowGather``: a packet's refined cells are one compiled loop).  A refined
    block stays so while among the highest ``KEEP_FACTOR * refine_fraction`` (the blocks near the threshold
    would otherwise come and go with every packet); the hot blocks of the evidence come from each block's
    largest log-odds, followed through the updates (``BlockPeaks``) rather than read off the grid.
@@ -354,7 +354,7 @@ class CoarseToFineLikelihood:
         self.layout.slots[:] = -1
         self._cell_buf = np.zeros(0, dtype=np.intp)
         self._cells = self._cell_buf
-        self._rows = CellRowGather(len(keys))     # the refined cells' table entries, as CSR columns
+        self._rows = CellRowGather(len(keys))     # the refined cells' table entries, one row per cell
 
     @property
     def cached_pairs(self):

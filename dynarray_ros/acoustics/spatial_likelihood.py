@@ -17,9 +17,9 @@ entries, so nearest-entry lookup is off by at most ``1 / (2 * table_oversampling
 samples by default): at that point nearest and interpolated values coincide to well below the
 GCC-PHAT noise (``bench/bench_core.py`` prints the measured difference from the exact per-cell sum).
 
-The gather of all pairs is one sparse matrix-vector product (``likelihood_gather``): a compiled loop
-over each cell's pairs in order, the same float32 sums as one ``numpy.take`` per pair, about twice as
-fast.  With ``gather_threads`` > 1 its rows are split between that many threads (same result).  One
+The gather of all pairs is one compiled loop over the cached indices (``likelihood_gather``): each
+cell's pairs in order, the same float32 sums as one ``numpy.take`` per pair.  With ``gather_threads`` > 1
+its cells are split between that many threads (same result).  One
 thread is the default: the nodes share a small robot computer, and a second thread only helps when a
 core is idle.
 
@@ -31,7 +31,7 @@ edge ``r`` varies by ``+-(r / 2) * ||grad tau||_1`` with ``grad tau = (u_b - u_a
 unit vectors from the microphones to the cell).  That half width is quantised to a few levels per
 pair; each level is the delay table max-filtered over that width, and the cached index points into
 the stacked levels, so the per-packet cost stays one gather per pair and cell.  The levels are stacked
-by ``level_stack`` straight into the gather's table vector (``LikelihoodGather.table_slots``).  A source
+by ``level_stack`` straight into the gather's table slots (``LikelihoodGather.table_slots``).  A source
 anywhere in a cell then scores every pair's peak in that cell.  ``cell_response='center'`` samples the centre
 delay only (the paper's formulation).
 
@@ -497,7 +497,7 @@ class SpatialLikelihood:
         return list(self._lookups.keys())
 
     def cache_bytes(self):
-        """Bytes held by the cached lookups and the gather matrix built from them."""
+        """Bytes held by the cached lookups and the gather's table slots."""
         return int(sum(e.index.nbytes for e in self._lookups.values())) + self._gather.nbytes()
 
     # per-packet ----------------------------------------------------------------------------------------

@@ -177,13 +177,13 @@ class GridSpec:
         flat[~ok] = -1
         return flat[0] if single else flat
 
-    def memory_bytes(self, n_pairs, lookup_itemsize=10):
+    def memory_bytes(self, n_pairs, lookup_itemsize=4):
         """
         Estimated peak memory (bytes, int) of localising on this grid with ``n_pairs`` microphone pairs.
 
         Counts the cached per-pair cell -> delay-table lookups (``lookup_itemsize`` bytes per cell and
-        pair: 10 for ``SpatialLikelihood``: its uint16 indices and their int32 column and float32 entry in
-        the gather matrix of ``likelihood_gather``), the per-cell likelihood,
+        pair: 4 for ``SpatialLikelihood``, whose indices are uint16, or uint32 where a pair's stacked table
+        passes 65 536 entries; ``likelihood_gather`` reads them as they are), the per-cell likelihood,
         log-odds and scratch arrays, and the bounded transient of a lookup rebuild.  Call it before
         constructing a localiser to refuse a grid too large for memory.
         """

@@ -57,5 +57,5 @@ def test_memory_estimate_scales_with_pairs():
     g = GridSpec([-3.0, -3.0, 0.0], [3.0, 3.0, 3.0], 0.05)
     assert g.n_cells == 864000
     m28 = g.memory_bytes(28)
-    assert m28 - g.memory_bytes(0) == 864000 * 28 * 10
+    assert m28 - g.memory_bytes(0) == 864000 * 28 * 4
     assert 50e6 < m28 < 500e6

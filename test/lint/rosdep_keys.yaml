@@ -15,6 +15,7 @@
 #   imports     top-level Python modules this key provides
 #   launched    a launch file starts an executable of this package
 #   runs        the files that need it to run (a glob, relative to the package root)
+#   builds      the files the build compiles with it (a glob): a build_depend
 #   needed_by   keys that cannot work without this one
 # not_keys: names looked up that must not be declared, and why.
 
@@ -72,6 +73,8 @@ keys:
   python3-pytest: {file: rosdep/python.yaml, noble: [python3-pytest], imports: [pytest]}
   python3-hypothesis: {file: rosdep/python.yaml, noble: [python3-hypothesis], imports: [hypothesis]}
   python3-jsonschema: {file: rosdep/python.yaml, noble: [python3-jsonschema], imports: [jsonschema]}
+  # the headers the compiled loops (C extensions over the buffer protocol) are built against
+  python3-dev: {file: rosdep/python.yaml, noble: [python3-dev], builds: 'dynarray_ros/*/*.c'}
 
   # System libraries (rosdep/base.yaml)
   # portaudio19-dev depends on libportaudio2, the shared library sounddevice opens with ctypes

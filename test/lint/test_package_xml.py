@@ -9,6 +9,8 @@ Read from the source with ``ast`` (every ``import`` and ``from ... import``, als
   ``exec_depend``; every package a launch file starts (``Node(package=...)``) too;
 - every third-party module imported under ``test/`` is provided by an ``exec_depend`` or ``test_depend``;
 - nothing declared is unused, and a key only the tests use is a ``test_depend``;
+- every key whose recorded ``builds`` files exist (the C sources the build compiles) is a
+  ``build_depend``, and a ``build_depend`` nothing builds is reported;
 - every declared key is listed in ``rosdep_keys.yaml`` beside this file, which records where in
   ros/rosdistro it was found and what it installs on Ubuntu 24.04 (noble).
 
@@ -37,10 +39,11 @@ LOCAL_MODULE_DIRS = ('test', 'bench', 'docs')
 # package.xml format 3 dependency tags; `depend` is build + exec + test
 EXEC_TAGS = ('exec_depend', 'depend')
 TEST_TAGS = ('test_depend', 'depend')
+BUILD_TAGS = ('build_depend', 'depend')
 DEPENDENCY_TAGS = ('buildtool_depend', 'build_depend', 'build_export_depend', 'exec_depend', 'depend',
                    'test_depend', 'doc_depend')
 # what a key may record as its reason to be declared
-USE_FIELDS = ('imports', 'launched', 'runs', 'needed_by')
+USE_FIELDS = ('imports', 'launched', 'runs', 'builds', 'needed_by')
 
 
 @dataclass(frozen=True)
@@ -109,7 +112,7 @@ def code_use(verified):
         for name in launched_packages_of_source(path.read_text(encoding='utf-8')):
             if name != PACKAGE:
                 launched.setdefault(name, rel)
-    patterns = {entry['runs'] for entry in verified.values() if 'runs' in entry}
+    patterns = {entry[f] for entry in verified.values() for f in ('runs', 'builds') if f in entry}
     files = frozenset(p.relative_to(ROOT).as_posix() for pattern in patterns for p in ROOT.glob(pattern))
     return CodeUse(run_imports=_third_party_imports(RUN_TIME_DIRS, local),
                    test_imports=_third_party_imports(TEST_DIRS, local),
@@ -198,7 +201,22 @@ def find_problems(xml_text, use, verified, not_keys):
             problems.append(f'{key} is declared but nothing uses it')
     for key in sorted(test_keys - exec_keys - set(run_need) - set(test_need)):
         problems.append(f'{key} is declared but nothing uses it')
+    _check_build_keys(declared, use, verified, problems)
     return problems
+
+
+def _check_build_keys(declared, use, verified, problems):
+    build_keys = {key for tag, key in declared if tag in BUILD_TAGS}
+    build_need = {}
+    for key, entry in verified.items():
+        hits = sorted(f for f in use.files if 'builds' in entry and fnmatch(f, entry['builds']))
+        if hits:
+            build_need[key] = f'the build compiles {hits[0]}'
+    for key, why in build_need.items():
+        if key not in build_keys:
+            problems.append(f'{key} must be a build_depend: {why}')
+    for key in sorted(build_keys - set(build_need)):
+        problems.append(f'{key} is a build_depend but nothing is built with it')
 
 
 def _load_keys():
@@ -298,6 +316,11 @@ PLANTED = [
      'python3-numpy is declared more than once'),
     ('import-without-key', '', '', {}, {'pandas': 'dynarray_ros/core/table.py'},
      'dynarray_ros/core/table.py imports pandas, which no verified key provides'),
+    ('build-headers-missing', '<build_depend>python3-dev</build_depend>', '', {}, {},
+     'python3-dev must be a build_depend: the build compiles dynarray_ros/acoustics/gather_loops.c'),
+    ('build-key-unused', '<build_depend>python3-dev</build_depend>',
+     '<build_depend>python3-dev</build_depend><build_depend>python3-numpy</build_depend>', {}, {},
+     'python3-numpy is a build_depend but nothing is built with it'),
 ]
 
 
