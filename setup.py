@@ -27,6 +27,8 @@ EXECUTABLES = {
 EXTENSIONS = [
     Extension('dynarray_ros.acoustics.gather_loops', ['dynarray_ros/acoustics/gather_loops.c'],
               extra_compile_args=['-O3']),
+    Extension('dynarray_ros.acoustics.level_loops', ['dynarray_ros/acoustics/level_loops.c'],
+              extra_compile_args=['-O3']),
 ]
 
 setup(
