@@ -29,6 +29,8 @@ EXTENSIONS = [
               extra_compile_args=['-O3']),
     Extension('dynarray_ros.acoustics.level_loops', ['dynarray_ros/acoustics/level_loops.c'],
               extra_compile_args=['-O3']),
+    Extension('dynarray_ros.acoustics.evidence_loops', ['dynarray_ros/acoustics/evidence_loops.c'],
+              extra_compile_args=['-O3']),
 ]
 
 setup(

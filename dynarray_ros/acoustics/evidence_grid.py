@@ -26,6 +26,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from dynarray_ros.acoustics import evidence_loops
 from dynarray_ros.core.median import median
 from dynarray_ros.core.spatial_grid import GridSpec
 from dynarray_ros.core.tunables import check_settings, OPEN_MARGIN, tunable
@@ -224,24 +225,28 @@ class EvidenceGrid:
         ``scale * (p - 0.5)`` float32 of the sensor ``model`` for values ``f`` (1-D), in a scratch buffer.
 
         ``scale`` a power of two: it is folded into the slopes and clip bounds, where multiplying by it is
-        exact, so the result has the bits of scaling ``p - 0.5`` afterwards, one pass fewer.
+        exact, so the result has the bits of scaling ``p - 0.5`` afterwards.  Two affine maps, slope lo
+        below the background and hi above it: ``d * hi`` and ``d * lo`` are ordered as the slopes above 0
+        and the other way below, so the larger (or, with hi < lo, the smaller) of the two products is each
+        entry's own; then the clip to ``[p_min, p_max] - 0.5``.  One compiled pass
+        (``evidence_loops.sensor_map``: numpy's float32 operations in numpy's order, so its bits).
         """
         b, lo, hi = model
         factor = np.float32(scale)
-        scratch = self._scratch.get(f.shape)
-        if scratch is None:
+        out = self._scratch.get(f.shape)
+        if out is None:
             # reused between updates: fresh multi-MB arrays would page-fault on every packet
-            scratch = self._scratch[f.shape] = (np.empty(f.shape, np.float32), np.empty(f.shape, np.float32))
-        d, other = scratch
-        np.subtract(f, np.float32(b), out=d, dtype=np.float32)
-        # two affine maps, slope lo below the background and hi above it: d * hi and d * lo are ordered as
-        # the slopes above 0 and the other way below, so the larger (or, with hi < lo, the smaller) of the
-        # two products is each entry's own
-        np.multiply(d, np.float32(lo) * factor, out=other)
-        d *= np.float32(hi) * factor
-        x = (np.maximum if hi >= lo else np.minimum)(d, other, out=d)
-        np.clip(x, np.float32(self.p_min - 0.5) * factor, np.float32(self.p_max - 0.5) * factor, out=x)
-        return x
+            out = self._scratch[f.shape] = np.empty(f.shape, np.float32)
+        bottom, top = (float(np.float32(p - 0.5) * factor) for p in (self.p_min, self.p_max))
+        evidence_loops.sensor_map(f, float(np.float32(b)), float(np.float32(lo) * factor),
+                                  float(np.float32(hi) * factor), bottom, top, hi >= lo, out)
+        return out
+
+    def _half_log_odds(self, values, model):
+        """``atanh(2 (p - 0.5))`` float32 (a scratch buffer): half the log-odds ``log(p / (1 - p))``."""
+        x = self._centred_probability(values, model, scale=2.0)
+        # log(p / (1 - p)) with p = 0.5 + x is 2 atanh(2 x): one transcendental pass (x holds 2 x already)
+        return np.arctanh(x, out=x)
 
     def log_odds_increment(self, values, model):
         """
@@ -249,9 +254,7 @@ class EvidenceGrid:
 
         Valid until the next call with values of the same shape.
         """
-        x = self._centred_probability(values, model, scale=2.0)
-        # log(p / (1 - p)) with p = 0.5 + x is 2 atanh(2 x): one transcendental pass (x holds 2 x already)
-        np.arctanh(x, out=x)
+        x = self._half_log_odds(values, model)
         x *= np.float32(2.0)
         return x
 
@@ -291,7 +294,8 @@ class EvidenceGrid:
         model = self.sensor_model(*self.last_statistics)
         if not self.begin_update(model):
             return False
-        self.log_odds += self.log_odds_increment(f, model)
+        # += log_odds_increment, in one pass: the doubling and the float64 sum (the same bits)
+        evidence_loops.add_doubled(self.log_odds, self._half_log_odds(f, model))
         return True
 
     def add_probability(self, p):

@@ -180,3 +180,48 @@ def test_deferred_addition_is_applied_when_read_scaled_by_forgetting_and_dropped
     np.testing.assert_array_equal(ev.log_odds, 5.0)
     ev.release(other)                             # no longer registered: nothing twice
     np.testing.assert_array_equal(ev.log_odds, 5.0)
+
+
+def _numpy_increment(f, model, p_min, p_max):
+    """The sensor model's log-odds (float32) in plain numpy operations, one per pass."""
+    b, lo, hi = model
+    two = np.float32(2.0)
+    d = np.subtract(f, np.float32(b), dtype=np.float32)
+    other = d * (np.float32(lo) * two)
+    d = d * (np.float32(hi) * two)
+    x = (np.maximum if hi >= lo else np.minimum)(d, other)
+    x = np.clip(x, np.float32(p_min - 0.5) * two, np.float32(p_max - 0.5) * two)
+    return np.arctanh(x) * two
+
+
+@pytest.mark.parametrize('dtype', [np.float32, np.float64])
+@pytest.mark.parametrize('scaling', ['median', 'minmax'])
+def test_update_has_the_bits_of_the_numpy_passes(dtype, scaling):
+    """The compiled sensor map and log-odds sum give numpy's float32 operations' bits, both slope orders."""
+    rng = np.random.default_rng(9)
+    ev = EvidenceGrid(GRID, scaling=scaling)
+    expected = np.zeros(GRID.n_cells)
+    for skew in (3.0, 0.2, 1.0):                  # hi > lo, hi < lo, and ties at the background itself
+        f = (rng.gamma(skew, size=GRID.n_cells) - rng.random()).astype(dtype)
+        f[:50] = np.median(f)
+        model = ev.sensor_model(float(f.max()), float(f.min()), ev._background(f))
+        increment = _numpy_increment(f, model, ev.p_min, ev.p_max)
+        assert ev.log_odds_increment(f, model).tobytes() == increment.tobytes()
+        expected = expected + increment
+        assert ev.update(f)
+        assert ev.log_odds.tobytes() == expected.tobytes()
+
+
+def test_sensor_map_refuses_mismatched_buffers():
+    from dynarray_ros.acoustics import evidence_loops
+    f = np.zeros(10, dtype=np.float32)
+    with pytest.raises(ValueError, match='entries'):
+        evidence_loops.sensor_map(f, 0.0, 1.0, 1.0, -0.5, 0.5, True, np.empty(9, dtype=np.float32))
+    with pytest.raises(TypeError, match='float32'):
+        evidence_loops.sensor_map(f, 0.0, 1.0, 1.0, -0.5, 0.5, True, np.empty(10))
+    with pytest.raises(TypeError, match='float32 or float64'):
+        evidence_loops.sensor_map(f.astype(np.int32), 0.0, 1.0, 1.0, -0.5, 0.5, True, np.empty(10, 'f4'))
+    with pytest.raises(TypeError, match='float64'):
+        evidence_loops.add_doubled(np.zeros(10, dtype=np.float32), f)
+    with pytest.raises(ValueError, match='entries'):
+        evidence_loops.add_doubled(np.zeros(11), f)

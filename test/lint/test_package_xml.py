@@ -317,7 +317,7 @@ PLANTED = [
     ('import-without-key', '', '', {}, {'pandas': 'dynarray_ros/core/table.py'},
      'dynarray_ros/core/table.py imports pandas, which no verified key provides'),
     ('build-headers-missing', '<build_depend>python3-dev</build_depend>', '', {}, {},
-     'python3-dev must be a build_depend: the build compiles dynarray_ros/acoustics/gather_loops.c'),
+     'python3-dev must be a build_depend: the build compiles dynarray_ros/acoustics/'),
     ('build-key-unused', '<build_depend>python3-dev</build_depend>',
      '<build_depend>python3-dev</build_depend><build_depend>python3-numpy</build_depend>', {}, {},
      'python3-numpy is a build_depend but nothing is built with it'),
