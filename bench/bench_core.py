@@ -56,6 +56,7 @@ from machine_line import machine_line  # noqa: E402
 
 from dynarray_ros.acoustics.gcc_phat import (band_bins, bin_omegas, channel_spectra,  # noqa: E402
                                              delay_table, direct_energy, gcc_phat_pairs, phat_cross_spectra)
+from dynarray_ros.acoustics.likelihood_gather import MIN_THREAD_LOOKUPS  # noqa: E402
 from dynarray_ros.acoustics.source_extraction import ExtractionSettings  # noqa: E402
 from dynarray_ros.acoustics.source_localization import SourceLocalizer  # noqa: E402
 from dynarray_ros.acoustics.spatial_likelihood import LikelihoodSettings, SpatialLikelihood  # noqa: E402
@@ -115,8 +116,7 @@ def reference_gathers(loc):
 #: same load as the packets (a busy machine shifts both), and neither evicts the other's working set
 #: from the caches on every packet
 REFERENCE_BLOCK = 10
-#: untimed packets before the timed ones: the gather writes its matrix on the second packet of a geometry
-#: (the first goes pair by pair), which costs that packet about 1 ms more here
+#: untimed packets before the timed ones: they fill the caches and the scratch arrays the packets reuse
 WARM_UP = 2
 
 
@@ -142,8 +142,11 @@ def time_packets(loc, packets, names, known, threads, refs=None, refs_from=None)
             refs.extend(reference_gathers(refs_from) for _ in range(REFERENCE_BLOCK))
     a = np.array(rows)
     t = a[:, :5] * 1e3
+    # the coarse-to-fine likelihood's block gather is its coarse SpatialLikelihood's
+    used = getattr(loc.likelihood, 'coarse', loc.likelihood).gather_threads_used
     return {'wall': t[:, 0], 'cpu': t[:, 1], 'gcc': np.median(t[:, 2]), 'gather': np.median(t[:, 3]),
-            'update': np.median(t[:, 4]), 'threads': threads, 'refined': float(np.median(a[:, 5]))}
+            'update': np.median(t[:, 4]), 'threads': threads, 'used': used,
+            'refined': float(np.median(a[:, 5]))}
 
 
 def cache_cold(loc, packets, names, known, refs_from):
@@ -231,6 +234,9 @@ def timing_lines(label, t, refs_ms):
           f'wall {med:.2f} ms (p90 {p90:.2f}) = {med / numpy_ms:.2f}x numpy gather, {med / read_ms:.1f}x '
           f'read once; CPU {cpu:.2f} ms = {cpu / numpy_cpu:.2f}x numpy gather CPU')
     refined = f', {t["refined"]:.0f} cells refined' if t['refined'] else ''
+    if t['used'] != t['threads']:
+        refined += (f', on {t["used"]} thread: under {MIN_THREAD_LOOKUPS:,} lookups per thread '
+                    '(likelihood_gather.MIN_THREAD_LOOKUPS)')
     print(f'  breakdown (median wall): gcc-phat + lookups {t["gcc"]:.2f} ms, likelihood gather '
           f'{t["gather"]:.2f} ms ({t["gather"] / numpy_ms:.2f}x numpy gather, {t["gather"] / read_ms:.1f}x '
           f'read once{refined}), evidence update {t["update"]:.2f} ms')

@@ -496,6 +496,11 @@ class SpatialLikelihood:
         """Ids ``(id_a, id_b)`` of the pairs whose lookups are cached, least recently used first."""
         return list(self._lookups.keys())
 
+    @property
+    def gather_threads_used(self):
+        """Threads the last packet's gather ran on (``likelihood_gather.MIN_THREAD_LOOKUPS`` per range)."""
+        return self._gather.last_threads
+
     def cache_bytes(self):
         """Bytes held by the cached lookups and the gather's table slots."""
         return int(sum(e.index.nbytes for e in self._lookups.values())) + self._gather.nbytes()
