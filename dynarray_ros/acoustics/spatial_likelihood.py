@@ -19,9 +19,9 @@ GCC-PHAT noise (``bench/bench_core.py`` prints the measured difference from the 
 
 The gather of all pairs is one compiled loop over the cached indices (``likelihood_gather``): each
 cell's pairs in order, the same float32 sums as one ``numpy.take`` per pair.  With ``gather_threads`` > 1
-its cells are split between that many threads (same result).  One
-thread is the default: the nodes share a small robot computer, and a second thread only helps when a
-core is idle.
+its cells are split between up to that many threads (same result), each getting at least
+``likelihood_gather.MIN_THREAD_LOOKUPS`` lookups.  One thread is the default: the nodes share a small
+robot computer, and a second thread only helps when a core is idle.
 
 Cells are volumes, not points: the GCC-PHAT peak is about one sample wide (3 cm of path at
 11025 Hz) while the delay inside a 0.1 m cell varies by up to 0.5 ms, so sampling only the cell
@@ -141,8 +141,9 @@ class LikelihoodSettings:
                                                             'degenerate', 'm', lo=0, hi=1)
     max_cached_pairs: int = tunable(64, 'least recently used pair lookups beyond this many are freed',
                                     'pairs', lo=1, hi=100000)
-    gather_threads: int = tunable(1, 'threads gathering the likelihood, each over its own range of cells '
-                                     '(same result; more only help with idle cores)', 'threads', lo=1, hi=64)
+    gather_threads: int = tunable(1, 'threads gathering the likelihood at most, each over its own range of '
+                                     'cells of at least a million lookups (same result; more only help with '
+                                     'idle cores)', 'threads', lo=1, hi=64)
     coarse_to_fine: bool = tunable(True, 'likelihood on blocks of 2 x 2 x 2 cells, full resolution only in '
                                          'the refined blocks (acoustics.coarse_to_fine); off: every cell at '
                                          'full resolution')
