@@ -6,8 +6,10 @@ ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( (RANDOM % 100) + 100 ))}"
-if [[ ! -x .venv/bin/python || ! -x install/dynarray_ros/lib/dynarray_ros/demo ]] \
-   || ! compgen -G 'dynarray_ros/acoustics/gather_loops*.so' >/dev/null; then
+# every C loop built beside its source (the tests import the source tree)
+built=1
+for c in dynarray_ros/*/*.c; do compgen -G "${c%.c}*.so" >/dev/null || built=0; done
+if [[ ! -x .venv/bin/python || ! -x install/dynarray_ros/lib/dynarray_ros/demo || $built -eq 0 ]]; then
   bash scripts/setup.sh --no-demo
 fi
 # shellcheck disable=SC1091

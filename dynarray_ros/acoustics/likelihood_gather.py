@@ -17,8 +17,9 @@ Same bits: every cell adds float32 values in pair order starting from 0, as a nu
 per pair does (``0 + a == a`` but for the sign of a zero); ``test_likelihood_gather`` checks it.
 
 Safety: the loop does not check entries (a check in it halves its speed), so ``use`` checks each index
-array's largest entry against its table's length, once per array (the lookup cache makes a new array
-when it rebuilds a pair, so arrays are recognised by identity), and refuses a table too short for it.
+array's largest entry against its table's length, once per array (the lookup cache makes a new, read-only
+array when it rebuilds a pair, so arrays are recognised by identity; a writable one is checked on every
+call), and refuses a table too short for it.
 
 With ``threads`` > 1 the cells are split into that many ranges summed at once on a thread pool (the loop
 releases the GIL); every cell is the same computation, so the result is the same.  ``table_slots`` gives
@@ -95,7 +96,7 @@ class LikelihoodGather:
             raise ValueError(f'{len(indices)} index arrays for {len(sizes)} table sizes')
         checked = []
         for p, index in enumerate(indices):
-            if p < len(self._checked) and self._checked[p][0] is index:
+            if p < len(self._checked) and self._checked[p][0] is index and not index.flags.writeable:
                 checked.append(self._checked[p])
                 continue
             index = np.asarray(index)

@@ -345,6 +345,9 @@ class SpatialLikelihood:
                 entry = self._slab_entries(layout, dist[sa], dist[sb], unit.get(sa), unit.get(sb), scratch)
                 indices[p][x0 * ny * nz:x1 * ny * nz] = entry.ravel()
         self.n_lookup_rebuilds += len(requests)
+        for index in indices:
+            # never changed in place: the gather checks an index array's entries once, when it first sees it
+            index.setflags(write=False)
         # only the levels some cell points into are stacked per packet: the layout's count comes from a bound
         # on every cell's span, which the grid's cells need not reach (measured: 10-14 % of the entries)
         return [_PairLookup(np.array(pos_a, dtype=float), np.array(pos_b, dtype=float), layout[0], layout[1],

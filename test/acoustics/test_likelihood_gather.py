@@ -203,3 +203,32 @@ def test_cell_rows_refuse_entries_beyond_the_stride_and_tables_too_short_for_the
         [tables[0][:299], tables[1]], rows[:, [0, 2]]).tobytes()
     with pytest.raises(ValueError, match='2 pairs'):
         gather(tables[:1])
+
+
+def test_a_writable_index_array_is_checked_again_on_every_use():
+    """An array changed in place after its check cannot make the loop read beyond its table."""
+    rng = np.random.default_rng(8)
+    tables, indices = _pairs(rng, [300, 400])
+    gather = LikelihoodGather(N_CELLS)
+    gather.use(indices, [300, 400])
+    indices[1][5] = 400                             # past the end of its table, in place
+    with pytest.raises(ValueError, match='points at entry 400'):
+        gather.use(indices, [300, 400])
+    indices[1][5] = 0
+    frozen = [i.copy() for i in indices]
+    for index in frozen:
+        index.setflags(write=False)                 # as the lookup cache hands them over
+    _packet(gather, tables, frozen)
+    _packet(gather, tables, frozen)
+
+
+def test_the_lookup_cache_hands_over_read_only_index_arrays():
+    from dynarray_ros.acoustics.spatial_likelihood import SpatialLikelihood
+    from dynarray_ros.core.spatial_grid import GridSpec
+    sl = SpatialLikelihood(GridSpec([0.0, 0.0, 0.0], [1.0, 1.0, 1.0], 0.1), 16000.0, 343.0)
+    frames = np.random.default_rng(9).normal(size=(2, 1024))
+    sl.compute(frames, ['a', 'b'], np.array([[0.2, 0.5, 0.5], [0.8, 0.5, 0.5]]))
+    entry, _ = sl.last_pair_tables[0]
+    assert not entry.index.flags.writeable
+    with pytest.raises(ValueError, match='read-only'):
+        entry.index[0] = 0
