@@ -238,7 +238,7 @@ class EvidenceGrid:
             # reused between updates: fresh multi-MB arrays would page-fault on every packet
             out = self._scratch[f.shape] = np.empty(f.shape, np.float32)
         bottom, top = (float(np.float32(p - 0.5) * factor) for p in (self.p_min, self.p_max))
-        evidence_loops.sensor_map(f, float(np.float32(b)), float(np.float32(lo) * factor),
+        evidence_loops.sensor_map(np.ascontiguousarray(f), float(np.float32(b)), float(np.float32(lo) * factor),
                                   float(np.float32(hi) * factor), bottom, top, hi >= lo, out)
         return out
 

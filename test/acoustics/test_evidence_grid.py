@@ -225,3 +225,10 @@ def test_sensor_map_refuses_mismatched_buffers():
         evidence_loops.add_doubled(np.zeros(10, dtype=np.float32), f)
     with pytest.raises(ValueError, match='entries'):
         evidence_loops.add_doubled(np.zeros(11), f)
+
+
+def test_a_strided_measurement_is_mapped_like_a_contiguous_one():
+    f = np.random.default_rng(10).normal(size=2 * GRID.n_cells)
+    strided, dense = EvidenceGrid(GRID), EvidenceGrid(GRID)
+    assert strided.update(f[::2]) and dense.update(f[::2].copy())
+    assert strided.log_odds.tobytes() == dense.log_odds.tobytes()
