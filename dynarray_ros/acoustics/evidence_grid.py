@@ -238,8 +238,9 @@ class EvidenceGrid:
             # reused between updates: fresh multi-MB arrays would page-fault on every packet
             out = self._scratch[f.shape] = np.empty(f.shape, np.float32)
         bottom, top = (float(np.float32(p - 0.5) * factor) for p in (self.p_min, self.p_max))
-        evidence_loops.sensor_map(np.ascontiguousarray(f), float(np.float32(b)), float(np.float32(lo) * factor),
-                                  float(np.float32(hi) * factor), bottom, top, hi >= lo, out)
+        slopes = (float(np.float32(lo) * factor), float(np.float32(hi) * factor))
+        f = np.ascontiguousarray(f)
+        evidence_loops.sensor_map(f, float(np.float32(b)), *slopes, bottom, top, hi >= lo, out)
         return out
 
     def _half_log_odds(self, values, model):
