@@ -26,11 +26,11 @@ EXECUTABLES = {
 # compiled loops (plain C over the buffer protocol: no numpy headers, so any numpy the robot has works)
 EXTENSIONS = [
     Extension('dynarray_ros.acoustics.gather_loops', ['dynarray_ros/acoustics/gather_loops.c'],
-              extra_compile_args=['-O3']),
+              extra_compile_args=['-O3'], depends=['dynarray_ros/acoustics/buffer_checks.h']),
     Extension('dynarray_ros.acoustics.level_loops', ['dynarray_ros/acoustics/level_loops.c'],
-              extra_compile_args=['-O3']),
+              extra_compile_args=['-O3'], depends=['dynarray_ros/acoustics/buffer_checks.h']),
     Extension('dynarray_ros.acoustics.evidence_loops', ['dynarray_ros/acoustics/evidence_loops.c'],
-              extra_compile_args=['-O3']),
+              extra_compile_args=['-O3'], depends=['dynarray_ros/acoustics/buffer_checks.h']),
 ]
 
 setup(

@@ -26,7 +26,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from dynarray_ros.acoustics import evidence_loops
+from dynarray_ros.acoustics.compiled_loops import evidence_loops
 from dynarray_ros.core.median import median
 from dynarray_ros.core.spatial_grid import GridSpec
 from dynarray_ros.core.tunables import check_settings, OPEN_MARGIN, tunable

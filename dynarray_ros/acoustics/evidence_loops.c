@@ -18,32 +18,8 @@
 
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
-#include <string.h>
 
-static char format_code(const Py_buffer *view)
-{
-    const char *f = view->format ? view->format : "B";
-    if (*f == '<' || *f == '=' || *f == '@') {
-        f++;
-    }
-    return f[0] != '\0' && f[1] == '\0' ? f[0] : '?';
-}
-
-static int get_array(PyObject *obj, Py_buffer *view, int writable, char code, const char *what)
-{
-    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
-    if (PyObject_GetBuffer(obj, view, flags) < 0) {
-        return -1;
-    }
-    char got = format_code(view);
-    if (got != code && !(code == 'F' && (got == 'f' || got == 'd'))) {
-        PyErr_Format(PyExc_TypeError, "%s must be a contiguous %s array", what,
-                     code == 'd' ? "float64" : (code == 'f' ? "float32" : "float32 or float64"));
-        PyBuffer_Release(view);
-        return -1;
-    }
-    return 0;
-}
+#include "buffer_checks.h"
 
 static inline float mapped(float d, float lo, float hi, float bottom, float top, int take_max)
 {
@@ -63,10 +39,10 @@ static PyObject *sensor_map(PyObject *self, PyObject *args)
         return NULL;
     }
     Py_buffer f, out;
-    if (get_array(f_obj, &f, 0, 'F', "f") < 0) {
+    if (take_buffer(f_obj, &f, 0, "fd", "f", "float32 or float64") < 0) {
         return NULL;
     }
-    if (get_array(out_obj, &out, 1, 'f', "out") < 0) {
+    if (take_buffer(out_obj, &out, 1, "f", "out", "float32") < 0) {
         PyBuffer_Release(&f);
         return NULL;
     }
@@ -105,10 +81,10 @@ static PyObject *add_doubled(PyObject *self, PyObject *args)
         return NULL;
     }
     Py_buffer acc, x;
-    if (get_array(acc_obj, &acc, 1, 'd', "log_odds") < 0) {
+    if (take_buffer(acc_obj, &acc, 1, "d", "log_odds", "float64") < 0) {
         return NULL;
     }
-    if (get_array(x_obj, &x, 0, 'f', "x") < 0) {
+    if (take_buffer(x_obj, &x, 0, "f", "x", "float32") < 0) {
         PyBuffer_Release(&acc);
         return NULL;
     }

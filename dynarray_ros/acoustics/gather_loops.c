@@ -29,6 +29,8 @@
 #include <stdint.h>
 #include <string.h>
 
+#include "buffer_checks.h"
+
 /* cells per block: 4 KiB of partial sums, well inside L1 beside the streamed indices */
 #define BLOCK 1024
 /* more pairs than this is refused (a grid has at most a few hundred) */
@@ -40,30 +42,6 @@ typedef struct {
     const void *index;
     int wide;            /* 0: uint16 indices, 1: uint32 */
 } Lookup;
-
-/* The format character of a buffer without its byte-order prefix (numpy gives native order). */
-static char format_code(const Py_buffer *view)
-{
-    const char *f = view->format ? view->format : "B";
-    if (*f == '<' || *f == '=' || *f == '@') {
-        f++;
-    }
-    return f[0] != '\0' && f[1] == '\0' ? f[0] : '?';
-}
-
-static int get_float32(PyObject *obj, Py_buffer *view, int writable, const char *what)
-{
-    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
-    if (PyObject_GetBuffer(obj, view, flags) < 0) {
-        return -1;
-    }
-    if (format_code(view) != 'f' || view->itemsize != 4) {
-        PyErr_Format(PyExc_TypeError, "%s must be a contiguous float32 array", what);
-        PyBuffer_Release(view);
-        return -1;
-    }
-    return 0;
-}
 
 static void add_pair(float *acc, Py_ssize_t m, Py_ssize_t a, const Lookup *l)
 {
@@ -126,20 +104,15 @@ static Py_ssize_t take_lookups(PyObject *tables, PyObject *indices, Py_ssize_t n
     for (Py_ssize_t p = 0; p < n; p++) {
         PyObject *t = PySequence_Fast_GET_ITEM(tables, p);
         PyObject *ix = PySequence_Fast_GET_ITEM(indices, p);
-        if (get_float32(t, &views[taken], 0, "every table") < 0) {
+        if (take_buffer(t, &views[taken], 0, "f", "every table", "float32") < 0) {
             return -1 - taken;
         }
         taken++;
-        if (PyObject_GetBuffer(ix, &views[taken], PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) {
+        if (take_buffer(ix, &views[taken], 0, "HI", "every index array", "uint16 or uint32") < 0) {
             return -1 - taken;
         }
         taken++;
         Py_buffer *iv = &views[taken - 1];
-        char code = format_code(iv);
-        if (!((code == 'H' && iv->itemsize == 2) || (code == 'I' && iv->itemsize == 4))) {
-            PyErr_SetString(PyExc_TypeError, "every index array must be a contiguous uint16 or uint32 array");
-            return -1 - taken;
-        }
         if (iv->len / iv->itemsize < stop) {
             PyErr_Format(PyExc_ValueError, "index array %zd has %zd entries, fewer than stop (%zd)",
                          p, iv->len / iv->itemsize, stop);
@@ -196,7 +169,7 @@ static PyObject *sum_lookups(PyObject *self, PyObject *args)
         taken = -1 - taken;
         goto done;
     }
-    if (get_float32(out_obj, &out, 1, "out") < 0) {
+    if (take_buffer(out_obj, &out, 1, "f", "out", "float32") < 0) {
         goto done;
     }
     if (out.len / 4 < stop) {
@@ -240,22 +213,21 @@ static PyObject *sum_rows(PyObject *self, PyObject *args)
         return NULL;
     }
     Py_buffer x, cols, out;
-    if (get_float32(x_obj, &x, 0, "x") < 0) {
+    if (take_buffer(x_obj, &x, 0, "f", "x", "float32") < 0) {
         return NULL;
     }
-    if (PyObject_GetBuffer(cols_obj, &cols, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_ND) < 0) {
+    if (take_buffer(cols_obj, &cols, 0, "i", "cols", "int32") < 0) {
         PyBuffer_Release(&x);
         return NULL;
     }
-    if (get_float32(out_obj, &out, 1, "out") < 0) {
+    if (take_buffer(out_obj, &out, 1, "f", "out", "float32") < 0) {
         PyBuffer_Release(&cols);
         PyBuffer_Release(&x);
         return NULL;
     }
     PyObject *result = NULL;
-    char code = format_code(&cols);
-    if (!(code == 'i' && cols.itemsize == 4) || cols.ndim != 2) {
-        PyErr_SetString(PyExc_TypeError, "cols must be a C-contiguous int32 array of shape (m, k)");
+    if (cols.ndim != 2) {
+        PyErr_SetString(PyExc_TypeError, "cols must be an int32 array of shape (m, k)");
     } else if (out.len / 4 < cols.shape[0]) {
         PyErr_Format(PyExc_ValueError, "out has %zd entries for %zd rows", out.len / 4, cols.shape[0]);
     } else {

@@ -28,6 +28,8 @@
 #include <stdint.h>
 #include <string.h>
 
+#include "buffer_checks.h"
+
 /* more pairs than this is refused */
 #define MAX_TABLES 4096
 
@@ -161,24 +163,6 @@ static void stack_one(const Stack *st, int background, Py_ssize_t spread, float 
     }
 }
 
-static int get_float32(PyObject *obj, Py_buffer *view, int writable, const char *what)
-{
-    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
-    if (PyObject_GetBuffer(obj, view, flags) < 0) {
-        return -1;
-    }
-    const char *f = view->format ? view->format : "B";
-    if (*f == '<' || *f == '=' || *f == '@') {
-        f++;
-    }
-    if (strcmp(f, "f") != 0 || view->itemsize != 4) {
-        PyErr_Format(PyExc_TypeError, "%s must be a contiguous float32 array", what);
-        PyBuffer_Release(view);
-        return -1;
-    }
-    return 0;
-}
-
 /* Take pair p's buffers into views[2p], views[2p + 1] and describe it in st; returns buffers taken. */
 static int take_pair(PyObject *raws, PyObject *steps, PyObject *levels, PyObject *outs, Py_ssize_t p,
                      Py_buffer *views, Stack *st)
@@ -193,10 +177,10 @@ static int take_pair(PyObject *raws, PyObject *steps, PyObject *levels, PyObject
                      n_levels);
         return 0;
     }
-    if (get_float32(PySequence_Fast_GET_ITEM(raws, p), &views[0], 0, "every table") < 0) {
+    if (take_buffer(PySequence_Fast_GET_ITEM(raws, p), &views[0], 0, "f", "every table", "float32") < 0) {
         return 0;
     }
-    if (get_float32(PySequence_Fast_GET_ITEM(outs, p), &views[1], 1, "every out") < 0) {
+    if (take_buffer(PySequence_Fast_GET_ITEM(outs, p), &views[1], 1, "f", "every out", "float32") < 0) {
         return 1;
     }
     Py_ssize_t n = views[0].len / 4;

@@ -26,12 +26,7 @@ from noise (``spatial_likelihood`` explains the span bias).
 
 import numpy as np
 
-try:
-    from dynarray_ros.acoustics import level_loops
-except ImportError as err:        # a source tree whose C loops were not built
-    raise ImportError('dynarray_ros.acoustics.level_loops (the compiled level stacks, level_loops.c) is not '
-                      'built: run `bash scripts/setup.sh`, or `python setup.py build_ext --inplace` for the '
-                      'source tree, or `colcon build` for an install') from err
+from dynarray_ros.acoustics.compiled_loops import level_loops
 
 #: delays sampled per level for its background median: the median of ~128 spread entries is as good a
 #: background as all of them, at a fraction of the per-packet cost

@@ -31,12 +31,7 @@ import weakref
 
 import numpy as np
 
-try:
-    from dynarray_ros.acoustics import gather_loops
-except ImportError as err:        # a source tree whose C loops were not built
-    raise ImportError('dynarray_ros.acoustics.gather_loops (the compiled gather, gather_loops.c) is not '
-                      'built: run `bash scripts/setup.sh`, or `python setup.py build_ext --inplace` for the '
-                      'source tree, or `colcon build` for an install') from err
+from dynarray_ros.acoustics.compiled_loops import gather_loops
 
 # a range of a threaded gather gets at least this many cells: below it the hand-over costs more
 MIN_THREAD_CELLS = 16384
