@@ -75,6 +75,8 @@ EXTENT_HALF_M = 0.05
 #: level of the second source re the first, dB (at 1 m), and its least distance from the first, m
 SECOND_SOURCE_DB = -6.0
 SECOND_SOURCE_MIN_DISTANCE_M = 1.5
+#: a source counts as found when an entry lies this close, m (Table 1's "within 0.2 m")
+FOUND_WITHIN_M = 0.2
 
 
 def _unit(rng):
@@ -233,21 +235,23 @@ def nearest_errors(result, points):
 
 def _run(scene, cond, room, peak_candidates=None):
     """
-    Return the errors of one scene under ``cond``: ``[(error, near), ...]`` for use_wireless True, False.
+    Return the errors of one scene under ``cond``: ``[(error, near, further), ...]``, wireless then not.
 
     ``error``: the best entry's, m; ``near``: for ``second``, the nearest entries' errors to the first and
-    the second source (2,) m and the number of entries, else None.
+    the second source (2,) m and the number of entries, else None; ``further``: the further sources
+    explaining away listed (``acoustics.explaining_away``).
     """
     rec, nominal = record_mismatched(scene, cond, room)
     out = []
     for use_wireless in (True, False):
-        res = scenes.localize_scene(nominal, rec, use_wireless=use_wireless, keep_localizer=cond == 'second',
+        res = scenes.localize_scene(nominal, rec, use_wireless=use_wireless, keep_localizer=True,
                                     **localizer_settings(cond, peak_candidates))
+        report = res.localizer.last_explaining_away
         near = None
         if cond == 'second':
             points = np.array([scene.source_position, second_source_position(scene)])
             near = (nearest_errors(res, points), len(res.localizer.sources()))
-        out.append((res.error, near))
+        out.append((res.error, near, 0 if report is None else report.found))
     return out
 
 
@@ -260,16 +264,21 @@ def _summary(results, conditions, seeds, room):
         w, r = (np.array([x[k][0] for x in results[c]]) for k in (0, 1))
         ratio = ('  x%.2f  x%.2f' % (w.mean() / np.mean([x[0][0] for x in ref]),
                                      r.mean() / np.mean([x[1][0] for x in ref]))) if ref else ''
-        print('%-11s wireless %.3f (%.3f, %.3f) | robot only %.3f (%.3f, %.3f)%s'
-              % (c, w.mean(), np.median(w), w.max(), r.mean(), np.median(r), r.max(), ratio))
+        further = ['%d in %d' % (sum(x[k][2] for x in results[c]), sum(x[k][2] > 0 for x in results[c]))
+                   for k in (0, 1)]
+        print('%-11s wireless %.3f (%.3f, %.3f) | robot only %.3f (%.3f, %.3f)%s | further sources: wireless '
+              '%s scenes, robot only %s'
+              % (c, w.mean(), np.median(w), w.max(), r.mean(), np.median(r), r.max(), ratio, *further))
         if c == 'second':
             for k, name in ((0, 'wireless'), (1, 'robot only')):
                 near = np.array([x[k][1][0] for x in results[c]])
                 print('  second, %s: nearest entry to the first source %.3f (%.3f, %.3f), to the second '
-                      '%.3f (%.3f, %.3f), %.1f entries' % (name, near[:, 0].mean(), np.median(near[:, 0]),
-                                                           near[:, 0].max(), near[:, 1].mean(),
-                                                           np.median(near[:, 1]), near[:, 1].max(),
-                                                           np.mean([x[k][1][1] for x in results[c]])))
+                      '%.3f (%.3f, %.3f), %.1f entries; an entry within %.1f m of the first in %d scenes, of '
+                      'the second in %d' % (name, near[:, 0].mean(), np.median(near[:, 0]), near[:, 0].max(),
+                                            near[:, 1].mean(), np.median(near[:, 1]), near[:, 1].max(),
+                                            np.mean([x[k][1][1] for x in results[c]]), FOUND_WITHIN_M,
+                                            (near[:, 0] <= FOUND_WITHIN_M).sum(),
+                                            (near[:, 1] <= FOUND_WITHIN_M).sum()))
 
 
 def main(argv=None):
@@ -289,17 +298,17 @@ def main(argv=None):
     print(machine_line())
     seeds = list(range(args.first, args.first + args.scenes))
     results = {c: [] for c in conditions}
-    print('seed cond        | wireless 3D | robot-only 3D | s')
+    print('seed cond        | wireless 3D | robot-only 3D | s     | further sources (wireless, robot only)')
     for seed in seeds:
         scene = scenes.random_scene(seed)
         for cond in conditions:
             t0 = time.perf_counter()
-            (w, wn), (r, rn) = _run(scene, cond, args.room, args.peak_candidates)
-            results[cond].append(((w, wn), (r, rn)))
+            (w, wn, wf), (r, rn, rf) = _run(scene, cond, args.room, args.peak_candidates)
+            results[cond].append(((w, wn, wf), (r, rn, rf)))
             extra = '' if wn is None else (' | nearest first/second: wireless %.3f %.3f (%d entries), robot '
                                            'only %.3f %.3f (%d)' % (*wn[0], wn[1], *rn[0], rn[1]))
-            print('%4d %-11s | %6.3f      | %6.3f        | %5.1f%s'
-                  % (seed, cond, w, r, time.perf_counter() - t0, extra), flush=True)
+            print('%4d %-11s | %6.3f      | %6.3f        | %5.1f | further %d %d%s'
+                  % (seed, cond, w, r, time.perf_counter() - t0, wf, rf, extra), flush=True)
     _summary(results, conditions, seeds, args.room)
     return 0
 

@@ -27,6 +27,11 @@ from collections import deque
 import numpy as np
 
 
+#: strided entries of a summed table its background (median) is taken over: a table has 100-3000 entries,
+#: and the median of 256 of them is within a few percent of the whole table's spread of the exact one
+BACKGROUND_SAMPLES = 256
+
+
 class _PairGeometry:
     """A pair's positions (3,) m, table half range (s) and table length, as its lookup was built."""
 
@@ -96,6 +101,53 @@ class _Group:
         if images is not None and min_separation > 0.0:
             e[np.abs(tau - self._delays(pts, speed_of_sound)) < min_separation] = 0.0
         return e.sum(axis=1)
+
+    def background(self):
+        """Return the median of each pair's summed table, (p,), over at most BACKGROUND_SAMPLES entries."""
+        out = np.empty(len(self.offset))
+        for j, (start, n) in enumerate(zip(self.offset, self.last + 1)):
+            out[j] = np.median(self.flat[start:start + n:max(1, n // BACKGROUND_SAMPLES)])
+        return out
+
+    def peak_intervals(self, delays, lobe, reach):
+        """
+        Intervals (lo, hi), each (k, p) s, around each pair's ``delays`` (k, p) s and its table's peak.
+
+        The peak is the table's largest value within ``reach`` s of the delay; the interval runs from the
+        smaller of the two to the larger, widened by ``lobe`` s each side.
+        """
+        idx = np.clip(np.rint((delays + self.max_delay) * self.scale).astype(np.intp), 0, self.last)
+        width = np.ceil(reach * self.scale).astype(np.intp)
+        peak = np.empty_like(delays)
+        for j, (start, last, w) in enumerate(zip(self.offset, self.last, width)):
+            for k in range(len(delays)):
+                a, b = max(idx[k, j] - w, 0), min(idx[k, j] + w, last)
+                peak[k, j] = (a + int(np.argmax(self.flat[start + a:start + b + 1]))) / self.scale[j]
+        peak -= self.max_delay
+        return np.minimum(delays, peak) - lobe, np.maximum(delays, peak) + lobe
+
+    def residual(self, pts, images, intervals, speed_of_sound, min_separation, bg):
+        """
+        Direct and floor-image sums, each (n,), at ``pts`` with the ``intervals`` (lo, hi: (k, p) s) out.
+
+        A pair's value at a point whose delay lies in one of the pair's intervals is ``bg`` (p,), its
+        table's ``background``; ``images`` None: the image sums are zeros.
+        """
+        lo, hi = intervals
+
+        def values(q):
+            tau = self._delays(q, speed_of_sound)
+            i = np.rint((tau + self.max_delay) * self.scale).astype(np.intp)
+            np.clip(i, 0, self.last, out=i)
+            inside = ((tau[:, None, :] >= lo[None]) & (tau[:, None, :] <= hi[None])).any(axis=1)
+            return np.where(inside, bg[None, :], self.flat[i + self.offset]), tau
+
+        direct, tau = values(pts)
+        if images is None:
+            return direct.sum(axis=1), np.zeros(len(pts))
+        image, tau_image = values(images)
+        image[np.abs(tau_image - tau) < min_separation] = 0.0
+        return direct.sum(axis=1), image.sum(axis=1)
 
 
 class FloorReflection:
@@ -216,10 +268,7 @@ class FloorReflection:
         total = np.zeros(len(pts))
         if not len(groups) or not len(pts):
             return total
-        images = None
-        if image_weight is not None:
-            images = pts.copy()
-            images[:, 2] = 2.0 * self.floor_height - pts[:, 2]
+        images = None if image_weight is None else self._images(pts)
         sep = self.image_separation / self.speed_of_sound
         for g in groups:
             if image_weight is None or image_weight > 0.0:
@@ -228,6 +277,16 @@ class FloorReflection:
                 e = g.energy(pts, self.speed_of_sound, images, sep)
                 total += e if image_weight == 0.0 else image_weight * e
         return total
+
+    def backgrounds(self):
+        """Each stored geometry's pair-table medians (``_Group.background``): a list of (p,) arrays."""
+        return [g.background() for g in self._groups]
+
+    def _images(self, pts):
+        """Floor images (n, 3) m of ``pts`` (n, 3) m: ``(x, y, 2 f - z)``."""
+        out = np.array(pts, dtype=float).reshape(-1, 3)
+        out[:, 2] = 2.0 * self.floor_height - out[:, 2]
+        return out
 
     def refine(self, point):
         """
@@ -250,6 +309,67 @@ class FloorReflection:
         share; the image energy is then read at that one position, so no search over noise inflates it.
         """
         return self.refine(point)[2]
+
+
+class ResidualView:
+    """
+    A store's energies with the evidence of located sources taken out (``acoustics.explaining_away``).
+
+    Each located source has, on every pair of every stored geometry, a direct and a floor-image delay. The
+    table's largest value within ``reach`` m of path of each is taken as that source's peak there (the
+    located position can be a centimetre or two off, and its delays with it), and the interval from the
+    delay to that peak, widened by ``lobe`` m of path each side, is set to the table's background, its
+    median over BACKGROUND_SAMPLES entries: there the table holds the located source's peak, not evidence
+    of another point.
+
+    Parameters
+    ----------
+    floor : FloorReflection
+    explained : array-like (k, 3)
+        The located sources, m.
+    lobe, reach : float
+        m of path.
+    speed_of_sound : float or None
+        m/s (None: the store's; the speed search's view passes its own).
+    backgrounds : list of (p,) arrays or None
+        ``backgrounds()`` of the store's current tables, when the caller keeps them for several views.
+
+    """
+
+    def __init__(self, floor, explained, lobe, reach, speed_of_sound=None, backgrounds=None):
+        self.floor = floor
+        self.speed_of_sound = floor.speed_of_sound if speed_of_sound is None else float(speed_of_sound)
+        c = self.speed_of_sound
+        groups = list(floor._groups)
+        self.backgrounds = floor.backgrounds() if backgrounds is None else list(backgrounds)
+        if len(self.backgrounds) != len(groups):
+            raise ValueError(f'{len(self.backgrounds)} backgrounds for {len(groups)} stored geometries')
+        src = np.array(explained, dtype=float).reshape(-1, 3)
+        both = np.vstack([src, floor._images(src)])
+        self.intervals = [g.peak_intervals(g._delays(both, c), float(lobe) / c, float(reach) / c)
+                          for g in groups]
+        self._groups = groups
+
+    def energy(self, points, image_weight):
+        """
+        Energies (n,) at ``points`` (n, 3) m, with the located sources' intervals taken out.
+
+        Direct + ``image_weight`` x floor image, as ``FloorReflection._sum`` weighs them (None: direct path
+        only, 0: image only).
+        """
+        pts = np.array(points, dtype=float).reshape(-1, 3)
+        total = np.zeros(len(pts))
+        if not len(pts):
+            return total
+        c, floor = self.speed_of_sound, self.floor
+        images = None if image_weight is None else floor._images(pts)
+        for g, iv, bg in zip(self._groups, self.intervals, self.backgrounds):
+            direct, image = g.residual(pts, images, iv, c, floor.image_separation / c, bg)
+            if image_weight is None or image_weight > 0.0:
+                total += direct
+            if image_weight is not None:
+                total += image if image_weight == 0.0 else image_weight * image
+        return total
 
 
 class EnergyCache:

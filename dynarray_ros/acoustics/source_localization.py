@@ -19,6 +19,7 @@ from dynarray_ros.acoustics.air import AirSettings
 from dynarray_ros.acoustics.coarse_to_fine import BlockMeasurement, fuse_blocks, likelihood_for
 from dynarray_ros.acoustics.ego_noise import EgoNoise
 from dynarray_ros.acoustics.evidence_grid import EvidenceGrid, EvidenceSettings
+from dynarray_ros.acoustics.explaining_away import explain_away, ExplainingAwaySettings
 from dynarray_ros.acoustics.floor_reflection import EnergyCache
 from dynarray_ros.acoustics.peak_candidates import peak_candidates
 from dynarray_ros.acoustics.source_extraction import extract_sources, ExtractionSettings, SourceCluster
@@ -34,7 +35,8 @@ COUNTER_NAMES = ('packets_in', 'packets_used', 'skipped_too_few_mics', 'skipped_
                  'bad_channels', 'dropped_pairs', 'flat_measurements')
 #: the settings dataclasses of the pipeline, by their constructor keyword (and array-file section)
 SETTINGS_CLASSES = {'likelihood': LikelihoodSettings, 'evidence': EvidenceSettings,
-                    'extraction': ExtractionSettings, 'refinement': RefinementSettings, 'air': AirSettings}
+                    'extraction': ExtractionSettings, 'refinement': RefinementSettings, 'air': AirSettings,
+                    'explaining_away': ExplainingAwaySettings}
 
 
 @dataclass
@@ -100,6 +102,9 @@ class SourceLocalizer:
         Floor-reflection store and sub-cell refinement: ``sources()`` places and ranks the clusters with
         ``refine_sources`` when both are on; refinement off: the weighted centroids by ``L_c`` with the
         ``mirror_tie`` rule; floor reflection off: by ``L_c`` alone.
+    explaining_away : ExplainingAwaySettings
+        With the refinement: further sources listed once the located ones are explained away
+        (``acoustics.explaining_away``; ``last_explaining_away`` holds the last search's report).
     expected_pairs : int or None
         Microphone pairs whose lookups may be held at once, for the memory check (``from_config`` uses
         ``n (n - 1) / 2`` of the array's ``n`` microphones; None: 1, which only refuses hopeless grids).
@@ -126,11 +131,12 @@ class SourceLocalizer:
                  extraction: ExtractionSettings = ExtractionSettings(),
                  refinement: RefinementSettings = RefinementSettings(), expected_pairs=None,
                  memory_budget_bytes=None, latencies=None, air: AirSettings = AirSettings(),
-                 ego_noise: Optional[EgoNoise] = None):
+                 ego_noise: Optional[EgoNoise] = None,
+                 explaining_away: ExplainingAwaySettings = ExplainingAwaySettings()):
         if not isinstance(grid, GridSpec):
             raise TypeError(f'grid must be a GridSpec, got {type(grid).__name__}')
         for name, value in (('likelihood', likelihood), ('evidence', evidence), ('extraction', extraction),
-                            ('refinement', refinement), ('air', air)):
+                            ('refinement', refinement), ('air', air), ('explaining_away', explaining_away)):
             if not isinstance(value, SETTINGS_CLASSES[name]):
                 raise TypeError(f'{name} must be {SETTINGS_CLASSES[name].__name__}, '
                                 f'got {type(value).__name__}')
@@ -140,6 +146,8 @@ class SourceLocalizer:
         self.sample_rate = float(sample_rate)
         self.extraction = extraction
         self.refinement = refinement
+        self.explaining_away = explaining_away
+        self.last_explaining_away = None
         self.min_separation = float(likelihood.min_separation)
         self.speed_of_sound = speed_of_sound = air.speed_of_sound(speed_of_sound)
         # full resolution, or coarse to fine (``likelihood.coarse_to_fine`` on a large enough grid)
@@ -208,7 +216,9 @@ class SourceLocalizer:
         and score with these instead of the own evidence and store (a team's: ``acoustics.team_member``).
 
         With refinement (default) and a floor: ``refine_sources`` (sub-cell positions, ranked by direct +
-        floor-image energy, with ``score`` and ``margin``).  Otherwise by ``L_c``, except that the clusters
+        floor-image energy, with ``score`` and ``margin``), the first's ambiguity set followed by the further
+        sources explaining away finds (``acoustics.explaining_away``), then the other clusters.  Otherwise
+        by ``L_c``, except that the clusters
         whose peak log-odds equal the first one's within the fraction ``mirror_tie`` (e.g. a source and its
         mirror image across a flat array) are put first, in the order of their floor-reflection evidence;
         ``last_mirror_check`` records that decision.
@@ -217,7 +227,7 @@ class SourceLocalizer:
         log_odds = self.evidence.log_odds if log_odds is None else log_odds
         floor, cache = (self.floor, self._energy_cache) if floor is None else (floor, cache)
         clusters = extract_sources(self.grid, log_odds, ex.cluster_fraction, ex.min_log_likelihood)
-        self.last_mirror_check = None
+        self.last_mirror_check = self.last_explaining_away = None
         if floor is None or not clusters or floor.n_geometries == 0:
             return clusters
         if self.refinement.enabled:
@@ -225,10 +235,19 @@ class SourceLocalizer:
         return self._mirror_ranked(clusters, log_odds, floor)
 
     def _refined(self, clusters, lo, floor, cache):
-        """``_refined_at`` the configured speed of sound, or at the best of ``speed_search``'s speeds."""
+        """
+        ``_refined_at`` the configured speed of sound, or at the best of ``speed_search``'s speeds.
+
+        Then the further sources that explaining away the first finds, at that speed.
+        """
         if self.speed_search is None:
-            return self._refined_at(clusters, lo, floor, cache)
-        return self.speed_search.best(lambda f, c: self._refined_at(clusters, lo, f, c), floor, cache)
+            refined, speed = self._refined_at(clusters, lo, floor, cache), None
+        else:
+            refined = self.speed_search.best(lambda f, c: self._refined_at(clusters, lo, f, c), floor, cache)
+            speed = self.speed_search.speed_of_sound
+        out, self.last_explaining_away = explain_away(self.grid, lo, floor, refined, self.explaining_away,
+                                                      self.refinement, speed)
+        return out
 
     def _refined_at(self, clusters, lo, floor, cache):
         """``refine_sources`` of the clusters and of the ``peak_candidates`` beside them (that module)."""

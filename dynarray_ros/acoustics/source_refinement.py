@@ -130,7 +130,7 @@ class RefinementSettings:
                                image_separation=self.image_separation)
 
 
-def _offsets(grid, n, step):
+def lattice_offsets(grid, n, step):
     """Offsets (k, 3) m: ``n`` points per axis ``step`` m apart, centred; none along single-layer axes."""
     axes = []
     for i in range(3):
@@ -152,9 +152,9 @@ class _CandidatePoints:
     def __init__(self, grid: GridSpec, settings: RefinementSettings):
         subdivisions = int(settings.subdivisions)
         self.grid = grid
-        self.sub = _offsets(grid, subdivisions, grid.resolution / subdivisions)
+        self.sub = lattice_offsets(grid, subdivisions, grid.resolution / subdivisions)
         n_fine = int(round(2 * settings.search_radius / settings.search_step)) + 1
-        self.fine = _offsets(grid, n_fine, settings.search_step)
+        self.fine = lattice_offsets(grid, n_fine, settings.search_step)
         self.cell_key = ('cell', subdivisions)
         self.fine_key = ('fine', subdivisions, n_fine, float(settings.search_step))
 

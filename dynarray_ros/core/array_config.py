@@ -33,8 +33,8 @@ SPEED_OF_SOUND_RANGE = (200.0, 500.0)
 #: path) is far beyond any receiver and catches a value typed in ms instead of s
 MAX_LATENCY_S = 0.1
 # sections of the optional ``tuning`` mapping; each is read by the settings dataclass whose SECTION it is
-TUNING_SECTIONS = ('likelihood', 'evidence', 'extraction', 'refinement', 'air', 'detector', 'marker_pose',
-                   'tracker')
+TUNING_SECTIONS = ('likelihood', 'evidence', 'extraction', 'refinement', 'air', 'explaining_away', 'detector',
+                   'marker_pose', 'tracker')
 # the keys the loader knows in each mapping of the file, by key path ('' the top level, 'microphones[]' every
 # microphone): other keys are warned about and ignored, other tuning sections refused;
 # config/array.schema.json names the same keys

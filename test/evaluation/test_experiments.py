@@ -18,7 +18,8 @@ def test_without_tuning_the_trials_use_the_defaults_extracting_once():
     assert settings['refinement'] == RefinementSettings()
     assert settings['extraction'] == ExtractionSettings(every_packet=False)
     assert settings['air'] == AirSettings()
-    assert set(settings) == {'likelihood', 'evidence', 'extraction', 'refinement', 'air', 'ego_noise'}
+    assert set(settings) == {'likelihood', 'evidence', 'extraction', 'refinement', 'air', 'explaining_away',
+                             'ego_noise'}
     # the file's fan and robot microphones, as the node's localizer has them
     assert settings['ego_noise'].robot_microphones == {'robot_left': (0.0, 0.15, 1.2),
                                                        'robot_right': (0.0, -0.15, 1.2)}
