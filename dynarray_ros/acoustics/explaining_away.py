@@ -23,8 +23,8 @@ search repeats, up to ``further_sources`` times.
 Candidates: the listed entries below the first's ambiguity set (those scoring under the refinement's
 ``alternative_fraction`` of the best; at most ``candidates`` of them), and the highest local maxima of the
 log-odds at or above ``candidate_fraction`` of the peak, farther than the refinement's ``search_reach`` from
-every entry (``peak_candidates``; at most ``candidates``). Each is placed at the best point of a
-4 x 4 x 4 lattice over its cell, then of a 3 x 3 x 3 one an eighth of a cell apart around it; one placed
+every entry (``peak_candidates``; at most ``candidates``). Each is placed at the best point of a 3 x 3 x 3
+lattice a third of a cell apart, then of a 3 x 3 x 3 one an eighth of a cell apart around it; one placed
 within ``search_reach`` of a located source is dropped (where that source's position is a few centimetres
 off, the lobes miss part of its peaks, and what is left of them is no further source).
 
@@ -55,8 +55,9 @@ from dynarray_ros.core.tunables import check_settings, OPEN_MARGIN, tunable
 NULL_SEED = 20261218
 #: a median absolute deviation times this is the standard deviation of a normal distribution
 MAD_TO_SIGMA = 1.4826
-#: points per cell edge of the first placement lattice, and of the finer one around its best point
-COARSE_POINTS, FINE_POINTS = 4, 3
+#: points per cell edge of the first placement lattice (a third of a cell apart), and of the finer one
+#: around its best point (an eighth of a cell apart): together they reach about half a cell each way
+COARSE_POINTS, FINE_POINTS = 3, 3
 
 
 @dataclass(frozen=True)
@@ -122,19 +123,21 @@ def null_points(grid: GridSpec, n: int) -> np.ndarray:
 
 
 class _Residual:
-    """Residual energies of one search: the store, the located sources, the tables' backgrounds (kept)."""
+    """Residual energies of one search: the store, the located sources and their ``ResidualView``."""
 
     def __init__(self, grid, floor, settings, weight, speed):
         self.grid, self.floor, self.settings, self.weight, self.speed = grid, floor, settings, weight, speed
-        self.backgrounds = floor.backgrounds()
         self.explained, self.view = [], None
 
     def explain(self, point):
         """Take the evidence of a source located at ``point`` (3,) m out of what follows."""
-        self.explained.append(np.asarray(point, dtype=float))
+        point = np.asarray(point, dtype=float)
+        self.explained.append(point)
         st = self.settings
-        self.view = ResidualView(self.floor, self.explained, st.lobe, st.peak_reach, self.speed,
-                                 self.backgrounds)
+        if self.view is None:
+            self.view = ResidualView(self.floor, [point], st.lobe, st.peak_reach, self.speed)
+        else:
+            self.view = self.view.explaining(point)
 
     def background(self, points):
         """Median and robust standard deviation of the residual energy at ``points`` (n, 3) m."""
@@ -146,8 +149,8 @@ class _Residual:
         """
         Each of ``starts`` (k, 3) m moved to its best lattice point: points (k, 3) m, energies (k,).
 
-        A 4 x 4 x 4 lattice over a cell around each start, then a 3 x 3 x 3 one an eighth of a cell apart
-        around its best point; all starts are scored in one call per lattice.
+        A 3 x 3 x 3 lattice a third of a cell apart around each start, then a 3 x 3 x 3 one an eighth of
+        a cell apart around its best point; all starts are scored in one call per lattice.
         """
         best = np.asarray(starts, dtype=float).reshape(-1, 3)
         res = self.grid.resolution

@@ -23,6 +23,7 @@ is read there.
 """
 
 from collections import deque
+import copy
 
 import numpy as np
 
@@ -55,7 +56,8 @@ class _Group:
     ``flat`` holds the p tables end to end from ``offset`` (p,) on.
     """
 
-    __slots__ = ('geometry', 'mics', 'ia', 'ib', 'max_delay', 'scale', 'last', 'offset', 'flat')
+    __slots__ = ('geometry', 'mics', 'ia', 'ib', 'max_delay', 'scale', 'last', 'offset', 'flat',
+                 '_background')
 
     def __init__(self, geometry, tables):
         self.geometry = geometry
@@ -77,11 +79,13 @@ class _Group:
         self.last = n_table - 1
         self.offset = np.concatenate([[0], np.cumsum(n_table)[:-1]]).astype(np.intp)
         self.flat = np.concatenate([np.asarray(t, dtype=np.float64) for t in tables])
+        self._background = None
 
     def add(self, tables):
         # one concatenation of the tables as they are (float32 to float64 is exact in the add): a float64
         # copy of each of the 28 small tables first cost 8 times as much
         self.flat += np.concatenate(tables)
+        self._background = None
 
     def _delays(self, pts, speed_of_sound):
         dist = np.sqrt(((pts[:, None, :] - self.mics[None, :, :]) ** 2).sum(axis=2))      # (n, m)
@@ -103,51 +107,42 @@ class _Group:
         return e.sum(axis=1)
 
     def background(self):
-        """Return the median of each pair's summed table, (p,), over at most BACKGROUND_SAMPLES entries."""
-        out = np.empty(len(self.offset))
-        for j, (start, n) in enumerate(zip(self.offset, self.last + 1)):
-            out[j] = np.median(self.flat[start:start + n:max(1, n // BACKGROUND_SAMPLES)])
-        return out
-
-    def peak_intervals(self, delays, lobe, reach):
         """
-        Intervals (lo, hi), each (k, p) s, around each pair's ``delays`` (k, p) s and its table's peak.
+        Return the median of each pair's summed table, (p,), over at most BACKGROUND_SAMPLES entries.
 
-        The peak is the table's largest value within ``reach`` s of the delay; the interval runs from the
-        smaller of the two to the larger, widened by ``lobe`` s each side.
+        Kept until the tables change (a ``masked`` copy keeps its original's).
         """
+        if self._background is None:
+            out = np.empty(len(self.offset))
+            for j, (start, n) in enumerate(zip(self.offset, self.last + 1)):
+                out[j] = np.median(self.flat[start:start + n:max(1, n // BACKGROUND_SAMPLES)])
+            self._background = out
+        return self._background
+
+    def masked(self, delays, lobe, reach):
+        """
+        A copy of this geometry whose tables hold their ``background`` around each pair's ``delays`` and peak.
+
+        ``delays`` (k, p) s. The peak is the table's largest value within ``reach`` s of a delay; the
+        entries from the smaller of the two to the larger, widened by ``lobe`` s each side, are set to the
+        table's median. The copy shares everything but ``flat``, and keeps this geometry's ``background``.
+        """
+        background = self.background()
+        out = _Group.__new__(_Group)
+        for name in _Group.__slots__:
+            setattr(out, name, getattr(self, name))
+        out.flat = self.flat.copy()
         idx = np.clip(np.rint((delays + self.max_delay) * self.scale).astype(np.intp), 0, self.last)
         width = np.ceil(reach * self.scale).astype(np.intp)
-        peak = np.empty_like(delays)
-        for j, (start, last, w) in enumerate(zip(self.offset, self.last, width)):
-            for k in range(len(delays)):
-                a, b = max(idx[k, j] - w, 0), min(idx[k, j] + w, last)
-                peak[k, j] = (a + int(np.argmax(self.flat[start + a:start + b + 1]))) / self.scale[j]
-        peak -= self.max_delay
-        return np.minimum(delays, peak) - lobe, np.maximum(delays, peak) + lobe
-
-    def residual(self, pts, images, intervals, speed_of_sound, min_separation, bg):
-        """
-        Direct and floor-image sums, each (n,), at ``pts`` with the ``intervals`` (lo, hi: (k, p) s) out.
-
-        A pair's value at a point whose delay lies in one of the pair's intervals is ``bg`` (p,), its
-        table's ``background``; ``images`` None: the image sums are zeros.
-        """
-        lo, hi = intervals
-
-        def values(q):
-            tau = self._delays(q, speed_of_sound)
-            i = np.rint((tau + self.max_delay) * self.scale).astype(np.intp)
-            np.clip(i, 0, self.last, out=i)
-            inside = ((tau[:, None, :] >= lo[None]) & (tau[:, None, :] <= hi[None])).any(axis=1)
-            return np.where(inside, bg[None, :], self.flat[i + self.offset]), tau
-
-        direct, tau = values(pts)
-        if images is None:
-            return direct.sum(axis=1), np.zeros(len(pts))
-        image, tau_image = values(images)
-        image[np.abs(tau_image - tau) < min_separation] = 0.0
-        return direct.sum(axis=1), image.sum(axis=1)
+        pad = np.ceil(lobe * self.scale).astype(np.intp)
+        for j, (start, last, w, bg) in enumerate(zip(self.offset, self.last, width, background)):
+            table = self.flat[start:start + last + 1]
+            for i in idx[:, j]:
+                a, b = max(i - w, 0), min(i + w, last)
+                peak = a + int(np.argmax(table[a:b + 1]))
+                lo, hi = max(min(i, peak) - pad[j], 0), min(max(i, peak) + pad[j], last)
+                out.flat[start + lo:start + hi + 1] = bg
+        return out
 
 
 class FloorReflection:
@@ -278,10 +273,6 @@ class FloorReflection:
                 total += e if image_weight == 0.0 else image_weight * e
         return total
 
-    def backgrounds(self):
-        """Each stored geometry's pair-table medians (``_Group.background``): a list of (p,) arrays."""
-        return [g.background() for g in self._groups]
-
     def _images(self, pts):
         """Floor images (n, 3) m of ``pts`` (n, 3) m: ``(x, y, 2 f - z)``."""
         out = np.array(pts, dtype=float).reshape(-1, 3)
@@ -317,10 +308,10 @@ class ResidualView:
 
     Each located source has, on every pair of every stored geometry, a direct and a floor-image delay. The
     table's largest value within ``reach`` m of path of each is taken as that source's peak there (the
-    located position can be a centimetre or two off, and its delays with it), and the interval from the
-    delay to that peak, widened by ``lobe`` m of path each side, is set to the table's background, its
+    located position can be a centimetre or two off, and its delays with it), and the entries from the
+    delay to that peak, widened by ``lobe`` m of path each side, are set to the table's background, its
     median over BACKGROUND_SAMPLES entries: there the table holds the located source's peak, not evidence
-    of another point.
+    of another point. The view holds masked copies of the tables (the store is left as it is).
 
     Parameters
     ----------
@@ -331,45 +322,38 @@ class ResidualView:
         m of path.
     speed_of_sound : float or None
         m/s (None: the store's; the speed search's view passes its own).
-    backgrounds : list of (p,) arrays or None
-        ``backgrounds()`` of the store's current tables, when the caller keeps them for several views.
 
     """
 
-    def __init__(self, floor, explained, lobe, reach, speed_of_sound=None, backgrounds=None):
+    def __init__(self, floor, explained, lobe, reach, speed_of_sound=None):
         self.floor = floor
         self.speed_of_sound = floor.speed_of_sound if speed_of_sound is None else float(speed_of_sound)
+        self.lobe, self.reach = float(lobe), float(reach)
+        self._groups = self._masked(floor._groups, explained)
+        # the store's settings at this view's speed of sound (its tables are not read through it)
+        self._reader = copy.copy(floor)
+        self._reader.speed_of_sound = self.speed_of_sound
+
+    def _masked(self, groups, explained):
         c = self.speed_of_sound
-        groups = list(floor._groups)
-        self.backgrounds = floor.backgrounds() if backgrounds is None else list(backgrounds)
-        if len(self.backgrounds) != len(groups):
-            raise ValueError(f'{len(self.backgrounds)} backgrounds for {len(groups)} stored geometries')
         src = np.array(explained, dtype=float).reshape(-1, 3)
-        both = np.vstack([src, floor._images(src)])
-        self.intervals = [g.peak_intervals(g._delays(both, c), float(lobe) / c, float(reach) / c)
-                          for g in groups]
-        self._groups = groups
+        both = np.vstack([src, self.floor._images(src)])
+        return [g.masked(g._delays(both, c), self.lobe / c, self.reach / c) for g in groups]
+
+    def explaining(self, point):
+        """Return this view with one more located source, at ``point`` (3,) m, taken out as well."""
+        out = copy.copy(self)
+        out._groups = self._masked(self._groups, np.asarray(point, dtype=float).reshape(1, 3))
+        return out
 
     def energy(self, points, image_weight):
         """
-        Energies (n,) at ``points`` (n, 3) m, with the located sources' intervals taken out.
+        Energies (n,) at ``points`` (n, 3) m, with the located sources' peaks taken out.
 
         Direct + ``image_weight`` x floor image, as ``FloorReflection._sum`` weighs them (None: direct path
-        only, 0: image only).
+        only, 0: image only), at this view's speed of sound.
         """
-        pts = np.array(points, dtype=float).reshape(-1, 3)
-        total = np.zeros(len(pts))
-        if not len(pts):
-            return total
-        c, floor = self.speed_of_sound, self.floor
-        images = None if image_weight is None else floor._images(pts)
-        for g, iv, bg in zip(self._groups, self.intervals, self.backgrounds):
-            direct, image = g.residual(pts, images, iv, c, floor.image_separation / c, bg)
-            if image_weight is None or image_weight > 0.0:
-                total += direct
-            if image_weight is not None:
-                total += image if image_weight == 0.0 else image_weight * image
-        return total
+        return self._reader._sum(self._groups, np.array(points, dtype=float).reshape(-1, 3), image_weight)
 
 
 class EnergyCache:

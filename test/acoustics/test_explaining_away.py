@@ -71,15 +71,15 @@ def test_with_nothing_explained_the_residual_is_the_energy():
 
 def test_at_an_explained_source_only_the_background_is_left():
     floor = _store([(FIRST, 1.0)])
-    backgrounds = floor.backgrounds()
+    backgrounds = [g.background() for g in floor._groups]
     off = FIRST + [0.01, -0.01, 0.01]           # a located position a centimetre or two off
     direct = ResidualView(floor, off[None], 0.03, 0.06).energy(FIRST[None], None)[0]
     assert direct == pytest.approx(sum(float(b.sum()) for b in backgrounds), rel=1e-9)
     assert floor.energy(FIRST[None])[0] > 20 * abs(direct)          # the peaks were there
     # without the peak search the lobes around the off position miss part of the peaks
     assert ResidualView(floor, off[None], 0.01, 0.0).energy(FIRST[None], None)[0] > 5 * abs(direct)
-    with pytest.raises(ValueError, match='backgrounds'):
-        ResidualView(floor, FIRST[None], 0.03, 0.06, backgrounds=backgrounds[:1])
+    # the store itself is left as it was
+    np.testing.assert_array_equal(floor.energy(FIRST[None]), _store([(FIRST, 1.0)]).energy(FIRST[None]))
 
 
 def test_a_weaker_second_source_is_listed_after_the_first():
