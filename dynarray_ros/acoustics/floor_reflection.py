@@ -121,7 +121,7 @@ class _Group:
 
     def masked(self, delays, lobe, reach):
         """
-        A copy of this geometry whose tables hold their ``background`` around each pair's ``delays`` and peak.
+        Return a copy of this geometry whose tables hold their ``background`` around ``delays`` and peaks.
 
         ``delays`` (k, p) s. The peak is the table's largest value within ``reach`` s of a delay; the
         entries from the smaller of the two to the larger, widened by ``lobe`` s each side, are set to the

@@ -15,7 +15,10 @@ assume, localized with the wireless microphones:
   of a ridge 1.2 m away): the peak candidates (``refinement.peak_candidates`` = 8) put it back within 1 cm;
 - in scene 7 at 0 dB SNR the evidence breaks into 10 clusters and the source lies 0.47 m from the nearest:
   the search reach that grows with the clusters' spread (``refinement.search_spread``, on by default) finds
-  it, the fixed 0.3 m reach does not.
+  it, the fixed 0.3 m reach does not;
+- in scene 0 with a second source 6 dB weaker, the extraction keeps the first source only; explaining it
+  away (``acoustics.explaining_away``, on by default) lists the second as a further source, and the
+  one-source scenes 0 and 1 get none.
 """
 
 from pathlib import Path
@@ -23,6 +26,7 @@ import sys
 
 import numpy as np
 
+from dynarray_ros.acoustics.explaining_away import ExplainingAwaySettings
 from dynarray_ros.acoustics.source_refinement import RefinementSettings
 from dynarray_ros.evaluation import scenes
 
@@ -64,6 +68,25 @@ def test_scattered_evidence_at_0_db_is_searched_as_far_as_its_clusters_spread():
     assert _errors('snr0dB', (7,))[0] < 0.05                 # measured 0.015 m
     fixed = _errors('snr0dB', (7,), refinement=RefinementSettings(search_spread=0.0))
     assert fixed[0] > 0.5                                      # measured 1.116 m
+
+
+def _localized(condition, seed, **settings):
+    rec, scene = model_mismatch.record_mismatched(scenes.random_scene(seed), condition)
+    res = scenes.localize_scene(scene, rec, use_wireless=True, keep_localizer=True, **settings)
+    return res.localizer.sources(), res.localizer.last_explaining_away
+
+
+def test_a_weaker_second_source_is_found_by_explaining_the_first_away():
+    scene = scenes.random_scene(0)
+    first, second = scene.source_position, model_mismatch.second_source_position(scene)
+    entries, report = _localized('second', 0)
+    assert report.found == 1 and report.z[0] >= ExplainingAwaySettings().detection_z     # measured 11.8
+    assert np.linalg.norm(entries[0].centroid - first) < 0.05
+    assert np.linalg.norm(entries[1].centroid - second) < 0.05 and entries[1].margin >= 0.0
+    off, _ = _localized('second', 0, explaining_away=ExplainingAwaySettings(further_sources=0))
+    assert min(np.linalg.norm(e.centroid - second) for e in off) > 1.0       # not listed without it
+    for seed in SEEDS:
+        assert _localized('nominal', seed)[1].found == 0
 
 
 def test_unknown_condition_is_refused():
