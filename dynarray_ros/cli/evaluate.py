@@ -279,6 +279,10 @@ def _experiment_a_outputs(a, out, summary):
         lines += ['Camera-located microphone error per image: median '
                   f'{np.median(cam) * 1000:.1f} mm, 95th percentile '
                   f'{np.percentile(cam, 95) * 1000:.1f} mm, max {cam.max() * 1000:.1f} mm.', '']
+    combos = [c for r in a for c in r.combinations]
+    further = [c.further_sources for c in combos]
+    lines += [f'Further sources listed by explaining away (each a false source: one source per trial): '
+              f'{sum(further)} in {sum(f > 0 for f in further)} of {len(combos)} combinations.', '']
     return lines + _table1_lines(rows) + _other_readings_lines(rows)
 
 
@@ -319,6 +323,12 @@ def _experiment_b_outputs(b, out, summary):
         lines.append(f'| {r["configuration"]} | {r["trials"]} | {r["mean_3d"]:.3f} | '
                      f'{r["median_3d"]:.3f} | {r["max_3d"]:.3f} | {r["mean_2d"]:.3f} | {paper:.2f} | '
                      f'{target} |')
+    further = {}
+    for r in b:
+        for v, n in r.further_sources.items():
+            further[v] = further.get(v, 0) + n
+    lines += ['', 'Further sources listed by explaining away (one source per trial: each a false one): '
+              + ', '.join(f'{v} {n}' for v, n in sorted(further.items())) + '.']
     return lines + ['']
 
 

@@ -181,6 +181,8 @@ class DiscoveryTrialResult:
     in_view : list of list of str
     camera_errors : dict
         name -> distance (m) of the position used at the end of the trial from the truth.
+    further_sources : dict
+        Configuration -> sources explaining away listed besides the first (one source: each a false one).
     seconds : dict
 
     """
@@ -191,6 +193,7 @@ class DiscoveryTrialResult:
     in_view: list = field(default_factory=list)
     camera_errors: dict = field(default_factory=dict)
     counters: dict = field(default_factory=dict)
+    further_sources: dict = field(default_factory=dict)
     seconds: dict = field(default_factory=dict)
 
 
@@ -319,6 +322,8 @@ def run_discovery_trial(trial, config, variants=VARIANTS, grid=DEFAULT_GRID, lev
         timings['images'] = rig.n_images
     for v in configs:
         out.errors[v] = _best_errors(locs[v], scene.source_position)
+        report = locs[v].last_explaining_away
+        out.further_sources[v] = 0 if report is None else report.found
         out.counters[v] = locs[v].counters
     timings['total'] = time.perf_counter() - t_start
     out.seconds = timings

@@ -200,7 +200,9 @@ class CombinationResult:
     horizontal distance of the estimate from the source; ``error_3d_centroid``: the same for the
     paper's estimate (the weighted centroid of the cluster with the largest ``L_c``, no refinement);
     ``error_plane`` / ``log_likelihood_plane``: the same combination localized in 2D, on a one-layer grid
-    at the source's height (the paper's 2D localization), horizontal error and ``L_c``.
+    at the source's height (the paper's 2D localization), horizontal error and ``L_c``;
+    ``further_sources``: the sources explaining away listed besides the first (``acoustics.explaining_away``;
+    a trial has one source, so each is a false one).
     """
 
     trial: int
@@ -219,6 +221,7 @@ class CombinationResult:
     margin: float = math.nan
     error_3d_centroid: float = math.inf
     error_2d_centroid: float = math.inf
+    further_sources: int = 0
 
 
 @dataclass
@@ -268,6 +271,7 @@ class _PositionEvidence:
         lo = np.sum([self.log_odds[i] for i in combo], axis=0)
         raw = extract_sources(grid, lo, fraction)
         clusters = self.loc.sources(lo, _merge_floors([self.floors[i] for i in combo]))
+        report = self.loc.last_explaining_away
         plo = np.sum([self.plane_log_odds[i] for i in combo], axis=0)
         pclusters = self.plane_loc.sources(plo, _merge_floors([self.plane_floors[i] for i in combo]))
         truth = trial.source_position
@@ -277,7 +281,8 @@ class _PositionEvidence:
         else:
             ep, Lp = math.inf, -math.inf
         out = CombinationResult(trial.seed, variant, len(combo), tuple(recorded[i] for i in combo), None,
-                                -math.inf, math.inf, math.inf, 0, math.nan, len(clusters), ep, Lp)
+                                -math.inf, math.inf, math.inf, 0, math.nan, len(clusters), ep, Lp,
+                                further_sources=0 if report is None else report.found)
         if clusters:
             best = clusters[0]
             d = np.asarray(best.centroid, float) - truth
