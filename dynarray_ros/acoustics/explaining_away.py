@@ -101,8 +101,8 @@ class ExplainingAwayReport:
     level, scale : float
         The last round's residual median and robust standard deviation at the random points.
     z : tuple of float
-        Each round's best candidate, in deviations above ``level`` (the last below ``detection_z`` unless
-        ``further_sources`` rounds all found one).
+        Each round's best candidate, in deviations above ``level`` (the last one refused, below
+        ``detection_z`` or ``min_fraction``, unless ``further_sources`` rounds all found one).
     found : int
         Further sources listed.
 
@@ -196,13 +196,16 @@ def explain_away(grid: GridSpec, log_odds, floor, entries: List[SourceCluster],
     -------
     (list[SourceCluster], ExplainingAwayReport or None)
         The first's ambiguity set, the further sources found (in the order found), then the other entries;
-        the report is None when no search ran (nothing stored, no entries, ``further_sources`` 0).
+        the report is None when no search ran (nothing stored, no entries, the first not refined,
+        ``further_sources`` 0).
 
     """
     entries = list(entries)
     if settings.further_sources == 0 or not entries or floor is None or floor.n_geometries == 0:
         return entries, None
     best = float(entries[0].score)
+    if not np.isfinite(best):           # not refined: there is no energy to compare with
+        return entries, None
     lead = [e for e in entries if np.isfinite(e.score) and e.score >= refinement.alternative_fraction * best]
     rest = [e for e in entries if not any(e is x for x in lead)]
     lo = np.asarray(log_odds, dtype=float)

@@ -28,8 +28,8 @@ import copy
 import numpy as np
 
 
-#: strided entries of a summed table its background (median) is taken over: a table has 100-3000 entries,
-#: and the median of 256 of them is within a few percent of the whole table's spread of the exact one
+#: at most this many strided entries of a summed table (100-3000 entries) give its background, their
+#: median: a peak spans a few of them, and the median of 256 costs a fraction of the whole table's
 BACKGROUND_SAMPLES = 256
 
 

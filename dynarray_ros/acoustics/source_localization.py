@@ -218,10 +218,9 @@ class SourceLocalizer:
         With refinement (default) and a floor: ``refine_sources`` (sub-cell positions, ranked by direct +
         floor-image energy, with ``score`` and ``margin``), the first's ambiguity set followed by the further
         sources explaining away finds (``acoustics.explaining_away``), then the other clusters.  Otherwise
-        by ``L_c``, except that the clusters
-        whose peak log-odds equal the first one's within the fraction ``mirror_tie`` (e.g. a source and its
-        mirror image across a flat array) are put first, in the order of their floor-reflection evidence;
-        ``last_mirror_check`` records that decision.
+        by ``L_c``, except that the clusters whose peak log-odds equal the first one's within the fraction
+        ``mirror_tie`` (e.g. a source and its mirror image across a flat array) are put first, in the order
+        of their floor-reflection evidence; ``last_mirror_check`` records that decision.
         """
         ex = self.extraction
         log_odds = self.evidence.log_odds if log_odds is None else log_odds

@@ -110,6 +110,8 @@ def test_one_source_gives_no_further_source_and_none_when_switched_off():
     assert none is None and len(off) == len(_entries(floor2, _log_odds(floor2)))
     assert explain_away(GRID, lo, FloorReflection(), entries, ExplainingAwaySettings())[1] is None
     assert explain_away(GRID, lo, floor, [], ExplainingAwaySettings()) == ([], None)
+    unrefined = extract_sources(GRID, lo, 0.9)                  # score NaN: nothing to compare with
+    assert explain_away(GRID, lo, floor, unrefined, ExplainingAwaySettings())[1] is None
 
 
 def test_null_points_are_inside_the_grid_and_fixed():
