@@ -34,7 +34,7 @@ and its ``margin`` that energy minus the detection level (median + ``detection_z
 The thresholds (``bench/model_mismatch.py``, our rooms, 2 + 2 microphones and the robot's 2 alone, seeds
 0-29): over the seven one-source conditions (nominal, 1 cm offsets, cardioids, 10 cm extent, 0 dB SNR,
 c +- 1.5 %, 420 localizations) the best candidate of a scene reached at most 6.5 deviations; in the
-``second`` condition the further sources found were 7.2-13.9 deviations and 0.33-0.95 of the first
+``second`` condition the further sources found were 7.2-14.0 deviations and 0.32-0.95 of the first
 source's score.
 """
 
@@ -69,12 +69,12 @@ class ExplainingAwaySettings:
                                       'are explained away (0: none)', lo=0, hi=64)
     detection_z: float = tunable(7.0, 'a candidate is a source when its residual energy lies this many '
                                       'robust standard deviations above the residual at random points '
-                                      '(one-source scenes reached 6.5, second sources 7.2-13.9)',
+                                      '(one-source scenes reached 6.5, second sources 7.2-14.0)',
                                  lo=0, hi=1e6)
     min_fraction: float = tunable(0.15, "and when its residual energy is at least this fraction of the first "
                                         "source's score (what the lobes leave of a strong source whose "
                                         'position is off is a few percent of it; second sources seen: '
-                                        '0.33-0.95)', lo=0, hi=1)
+                                        '0.32-0.95)', lo=0, hi=1)
     candidate_fraction: float = tunable(0.2, 'local maxima of the log-odds at or above this fraction of the '
                                              'peak are candidates', lo=OPEN_MARGIN, hi=1)
     candidates: int = tunable(8, 'at most this many local maxima, and this many listed entries, are '
