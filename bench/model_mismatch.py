@@ -226,8 +226,8 @@ def record_mismatched(scene, condition, room_kind='ours'):
 
 
 def nearest_errors(result, points):
-    """Distance (m) from each of ``points`` (k, 3) to the nearest entry of a kept localizer's sources (k,)."""
-    entries = np.array([c.centroid for c in result.localizer.sources()]).reshape(-1, 3)
+    """Distance (m) from each of ``points`` (k, 3) to the nearest entry of a localization's sources (k,)."""
+    entries = np.array([c.centroid for c in result.clusters]).reshape(-1, 3)
     if not len(entries):
         return np.full(len(points), np.inf)
     return np.linalg.norm(np.asarray(points)[:, None, :] - entries[None, :, :], axis=2).min(axis=1)
@@ -250,7 +250,7 @@ def _run(scene, cond, room, peak_candidates=None):
         near = None
         if cond == 'second':
             points = np.array([scene.source_position, second_source_position(scene)])
-            near = (nearest_errors(res, points), len(res.localizer.sources()))
+            near = (nearest_errors(res, points), res.n_clusters)
         out.append((res.error, near, 0 if report is None else report.found))
     return out
 

@@ -201,6 +201,10 @@ def explain_away(grid: GridSpec, log_odds, floor, entries: List[SourceCluster],
 
     """
     entries = list(entries)
+    lo = np.asarray(log_odds, dtype=float)
+    if lo.shape != (grid.n_cells,) or not np.all(np.isfinite(lo)):
+        raise ValueError(f'log_odds must be {grid.n_cells} finite values (one per cell), '
+                         f'got shape {lo.shape}')
     if settings.further_sources == 0 or not entries or floor is None or floor.n_geometries == 0:
         return entries, None
     best = float(entries[0].score)
@@ -208,7 +212,6 @@ def explain_away(grid: GridSpec, log_odds, floor, entries: List[SourceCluster],
         return entries, None
     lead = [e for e in entries if np.isfinite(e.score) and e.score >= refinement.alternative_fraction * best]
     rest = [e for e in entries if not any(e is x for x in lead)]
-    lo = np.asarray(log_odds, dtype=float)
     maxima = peak_candidates(grid, lo, entries, settings.candidate_fraction, refinement.search_reach,
                              settings.candidates, searched=0.0)
     pool = rest[:settings.candidates] + maxima

@@ -336,7 +336,10 @@ class ResidualView:
 
     def _masked(self, groups, explained):
         c = self.speed_of_sound
-        src = np.array(explained, dtype=float).reshape(-1, 3)
+        src = np.asarray(explained, dtype=float)
+        if src.size and (src.ndim != 2 or src.shape[1] != 3 or not np.all(np.isfinite(src))):
+            raise ValueError(f'located sources must be finite points (k, 3) m, got shape {src.shape}')
+        src = src.reshape(-1, 3)
         both = np.vstack([src, self.floor._images(src)])
         return [g.masked(g._delays(both, c), self.lobe / c, self.reach / c) for g in groups]
 

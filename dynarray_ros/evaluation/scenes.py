@@ -431,6 +431,10 @@ class LocalizationResult:
     packets_used : int
     seconds : float
         Processing time of all packets (not rendering), s.
+    localizer : SourceLocalizer or None
+        The localizer, when kept (``keep_localizer``).
+    clusters : tuple of SourceCluster
+        Every entry of its ``sources()`` after the last packet, best first.
 
     """
 
@@ -442,6 +446,7 @@ class LocalizationResult:
     packets_used: int
     seconds: float
     localizer: object = None
+    clusters: tuple = ()
 
 
 def localize_scene(scene, recordings, use_wireless=True, keep_localizer=False, **settings):
@@ -487,4 +492,4 @@ def localize_scene(scene, recordings, use_wireless=True, keep_localizer=False, *
     d = best.centroid - scene.source_position
     return LocalizationResult(np.asarray(best.centroid, float), float(np.linalg.norm(d)),
                               float(np.linalg.norm(d[:2])), float(best.log_likelihood), len(clusters), used,
-                              seconds, loc if keep_localizer else None)
+                              seconds, loc if keep_localizer else None, tuple(clusters))

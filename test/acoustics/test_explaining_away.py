@@ -126,3 +126,18 @@ def test_null_points_are_inside_the_grid_and_fixed():
 def test_bad_settings_are_refused(bad):
     with pytest.raises(ValueError):
         ExplainingAwaySettings(**bad)
+
+
+def test_malformed_evidence_and_sources_are_refused_clearly():
+    floor = _store([(FIRST, 1.0)])
+    lo = _log_odds(floor)
+    entries = _entries(floor, lo)
+    with pytest.raises(ValueError, match='log_odds must be'):
+        explain_away(GRID, lo[:-1], floor, entries, ExplainingAwaySettings())
+    bad = lo.copy()
+    bad[5] = np.nan
+    with pytest.raises(ValueError, match='log_odds must be'):
+        explain_away(GRID, bad, floor, entries, ExplainingAwaySettings())
+    for points in ([[1.0, 2.0]], [[1.0, np.inf, 0.5]]):
+        with pytest.raises(ValueError, match='located sources'):
+            ResidualView(floor, points, 0.03, 0.06)

@@ -73,7 +73,7 @@ def test_scattered_evidence_at_0_db_is_searched_as_far_as_its_clusters_spread():
 def _localized(condition, seed, **settings):
     rec, scene = model_mismatch.record_mismatched(scenes.random_scene(seed), condition)
     res = scenes.localize_scene(scene, rec, use_wireless=True, keep_localizer=True, **settings)
-    return res.localizer.sources(), res.localizer.last_explaining_away
+    return res.clusters, res.localizer.last_explaining_away
 
 
 def test_a_weaker_second_source_is_found_by_explaining_the_first_away():
