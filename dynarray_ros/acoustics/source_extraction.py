@@ -117,6 +117,11 @@ class SourceCluster:
     posterior_mean: Optional[np.ndarray] = None
 
     @property
+    def relative_margin(self) -> float:
+        """``margin / score`` (``relative_margin``; NaN unless refined)."""
+        return relative_margin(self.margin, self.score)
+
+    @property
     def covariance(self) -> Optional[np.ndarray]:
         """
         The position covariance, m^2 (3, 3), about ``centroid`` (module docstring); None without ``spread``.
@@ -127,6 +132,18 @@ class SourceCluster:
             return None
         d = np.asarray(self.centroid, dtype=float) - self.posterior_mean
         return self.spread + np.outer(d, d)
+
+
+def relative_margin(margin, score) -> float:
+    """
+    ``margin / score`` of a refined entry: the share of its energy by which it beats its best rival.
+
+    NaN when either is NaN or ``score`` is not positive (nothing vouches for the entry). Small values mark
+    the estimates to doubt (``bench/model_mismatch.py``: below 0.1 for 17 of the 19 one-source estimates
+    off by more than 0.5 m over its 60 scenes with the wireless microphones, for 91 of the 690 within 0.1 m).
+    """
+    margin, score = float(margin), float(score)
+    return margin / score if score > 0.0 else math.nan
 
 
 def _posteriors(lab, w, centers, peak_lo, n, resolution):

@@ -3,11 +3,12 @@
 """Source extraction on synthetic evidence: clusters, ranking by L_c, weighted centroids."""
 
 from dataclasses import replace
+import math
 
 import numpy as np
 import pytest
 
-from dynarray_ros.acoustics.source_extraction import extract_sources, SourceCluster
+from dynarray_ros.acoustics.source_extraction import extract_sources, relative_margin, SourceCluster
 from dynarray_ros.core.spatial_grid import GridSpec
 
 GRID = GridSpec([0.0, 0.0, 0.0], [4.0, 4.0, 2.0], 0.1)
@@ -118,3 +119,11 @@ def test_one_cell_cluster_has_the_cell_variance_and_a_refined_point_adds_its_off
     expected = np.eye(3) * 0.01 / 12.0 + np.outer([0.03, 0.0, -0.04], [0.03, 0.0, -0.04])
     np.testing.assert_allclose(moved.covariance, expected, atol=1e-15)
     assert SourceCluster(np.zeros(3), 1.0, 1, 0.9, np.zeros(1, dtype=int)).covariance is None
+
+
+def test_relative_margin_is_the_share_of_the_score_no_rival_reaches():
+    c = SourceCluster(np.zeros(3), 10.0, 1, 0.9, np.array([0]))
+    assert np.isnan(c.relative_margin)                              # not refined: nothing vouches for it
+    assert replace(c, score=2.0, margin=0.5).relative_margin == pytest.approx(0.25)
+    assert np.isnan(replace(c, score=0.0, margin=0.0).relative_margin)
+    assert np.isnan(relative_margin(math.nan, 2.0)) and relative_margin(-0.1, 1.0) == pytest.approx(-0.1)

@@ -25,27 +25,32 @@ from dynarray_ros.ros.codecs.stamps import ConversionError, time_to_ns  # noqa: 
 COV = np.array([[4e-3, 1e-3, -5e-4], [1e-3, 2e-3, 2e-4], [-5e-4, 2e-4, 1e-3]])
 
 
-def _cluster(pos, lc, n, spread=COV, margin=0.5):
+def _cluster(pos, lc, n, spread=COV, margin=0.5, score=2.0):
     return SourceCluster(np.array(pos, dtype=float), lc, n, 0.9, np.arange(n), spread=spread,
-                         posterior_mean=np.array(pos, dtype=float), margin=margin)
+                         posterior_mean=np.array(pos, dtype=float), margin=margin, score=score)
 
 
 def test_source_table_round_trip_with_the_documented_fields():
     clusters = [_cluster([1.0, -2.0, 0.5], 120.5, 14),
-                _cluster([0.25, 0.75, 1.5], 80.0, 3, COV * 2, math.nan)]
+                _cluster([0.25, 0.75, 1.5], 80.0, 3, COV * 2, math.nan, math.nan)]
     msg = source_table(clusters, [7, 2], 'map', 3.5)
     assert [(f.name, f.datatype, f.count) for f in msg.fields] == [(n, t, 1) for n, t in SOURCE_TABLE_FIELDS]
-    assert [f.name for f in msg.fields] == ['x', 'y', 'z', 'id', 'log_likelihood', 'margin', 'n_cells',
-                                            'cov_xx', 'cov_xy', 'cov_xz', 'cov_yy', 'cov_yz', 'cov_zz']
+    assert [f.name for f in msg.fields] == ['x', 'y', 'z', 'id', 'log_likelihood', 'margin', 'score',
+                                            'n_cells', 'cov_xx', 'cov_xy', 'cov_xz', 'cov_yy', 'cov_yz',
+                                            'cov_zz']
     types = {f.name: f.datatype for f in msg.fields}
-    assert types['id'] == types['n_cells'] == PointField.UINT32 and types['margin'] == PointField.FLOAT32
+    assert types['id'] == types['n_cells'] == PointField.UINT32
+    assert types['margin'] == types['score'] == PointField.FLOAT32
     assert msg.header.frame_id == 'map' and time_to_ns(msg.header.stamp) == 3_500_000_000
-    assert (msg.width, msg.height, msg.point_step) == (2, 1, 52) and not msg.is_dense  # NaN margin
+    assert (msg.width, msg.height, msg.point_step) == (2, 1, 56) and not msg.is_dense  # NaN margin
     rows = source_table_rows(msg)
     assert [(r.id, r.n_cells) for r in rows] == [(7, 14), (2, 3)]
     np.testing.assert_allclose(rows[0].position, [1.0, -2.0, 0.5])
     assert rows[0].log_likelihood == pytest.approx(120.5) and rows[0].margin == pytest.approx(0.5)
-    assert math.isnan(rows[1].margin)
+    assert rows[0].score == pytest.approx(2.0) and rows[0].relative_margin == pytest.approx(0.25)
+    assert math.isnan(rows[1].margin) and math.isnan(rows[1].score) and math.isnan(rows[1].relative_margin)
+    zero = source_table_rows(source_table([_cluster([0, 0, 1], 5.0, 1, score=0.0)], [1], 'map', 0))[0]
+    assert math.isnan(zero.relative_margin)          # no energy at the point: nothing vouches for it
     np.testing.assert_allclose(rows[0].covariance, COV, rtol=1e-6)
     np.testing.assert_allclose(rows[1].covariance, 2 * COV, rtol=1e-6)
     assert source_table_rows(source_table([], [], 'map', 0)) == []
