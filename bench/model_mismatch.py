@@ -35,6 +35,11 @@ Usage::
     python bench/model_mismatch.py --scenes 10                       # every condition, our rooms
     python bench/model_mismatch.py --scenes 10 --room pra --conditions nominal,cardioid
     python bench/model_mismatch.py --scenes 10 --peak-candidates 8        # with the peak candidates
+    python bench/model_mismatch.py --scenes 10 --phat-beta 0.85           # PHAT-beta instead of PHAT
+
+Each line also gives the best entry's relative margin (its ``margin`` over its ``score``), and the summary
+how many gross errors (> ``GROSS_ERROR_M``) and how many good estimates (< ``GOOD_ERROR_M``) of the one-source
+conditions have one below ``UNCERTAIN_MARGIN``: how far the margin tells a user which estimates to doubt.
 """
 
 import argparse
@@ -52,6 +57,7 @@ from machine_line import machine_line  # noqa: E402
 
 from dynarray_ros.acoustics.air import AirSettings  # noqa: E402
 from dynarray_ros.acoustics.source_refinement import RefinementSettings  # noqa: E402
+from dynarray_ros.acoustics.spatial_likelihood import LikelihoodSettings  # noqa: E402
 from dynarray_ros.evaluation import scenes  # noqa: E402
 from dynarray_ros.simulation.acoustic_simulator import AcousticScene  # noqa: E402
 from dynarray_ros.simulation.noise_signals import seed_from  # noqa: E402
@@ -77,6 +83,19 @@ SECOND_SOURCE_DB = -6.0
 SECOND_SOURCE_MIN_DISTANCE_M = 1.5
 #: a source counts as found when an entry lies this close, m (Table 1's "within 0.2 m")
 FOUND_WITHIN_M = 0.2
+#: a best entry whose margin is below this fraction of its score is one to doubt: chosen on seeds 0-29 of the
+#: one-source conditions in our rooms, with the wireless microphones (below it: 11 of the 13 estimates off by
+#: > 0.5 m, 38 of the 333 within 0.1 m), held out on seeds 30-59 (6 of 6; 52 of 357)
+UNCERTAIN_MARGIN = 0.1
+#: an estimate this far off is a gross error, m (a wrong point of the room, not an imprecise one)
+GROSS_ERROR_M = 0.5
+#: an estimate this close is a good one, m
+GOOD_ERROR_M = 0.1
+#: resamples of the paired bootstrap of a ratio to nominal (at this count its 5th and 95th percentiles move
+#: by at most 2 % between bootstrap seeds 0-4, over the 60-scene rows)
+BOOTSTRAP_RESAMPLES = 20000
+#: the bootstrap's resamples are drawn from this seed: the same per-scene errors give the same interval
+BOOTSTRAP_SEED = 0
 
 
 def _unit(rng):
@@ -125,16 +144,52 @@ def _offset_scene(scene, rng):
     return dataclasses.replace(scene, robot_microphones=robot, wireless_positions=wireless)
 
 
-def localizer_settings(condition, peak_candidates=None):
+def localizer_settings(condition, peak_candidates=None, phat_beta=None):
     """
     Return ``scenes.localize_scene`` settings of ``condition``: the speed search for ``est`` rows.
 
-    ``peak_candidates``: ``refinement.peak_candidates`` (None: its default).
+    ``peak_candidates``: ``refinement.peak_candidates``; ``phat_beta``: ``likelihood.phat_beta`` (None: the
+    setting's default).
     """
     out = {'air': AirSettings(estimate_speed=True)} if condition.endswith('est') else {}
     if peak_candidates is not None:
         out['refinement'] = RefinementSettings(peak_candidates=int(peak_candidates))
+    if phat_beta is not None:
+        out['likelihood'] = LikelihoodSettings(phat_beta=float(phat_beta))
     return out
+
+
+def relative_margin(entries):
+    """``SourceCluster.relative_margin`` of the best of ``entries`` (best first; NaN: no entry)."""
+    return entries[0].relative_margin if entries else math.nan
+
+
+def ratio_interval(values, reference, level=0.9):
+    """
+    Paired-bootstrap interval (lo, hi) of ``mean(values) / mean(reference)``, both (n,) per scene.
+
+    The same scenes are drawn for both means (``BOOTSTRAP_RESAMPLES`` resamples of the n scenes, from
+    ``BOOTSTRAP_SEED``); ``level`` is the interval's central probability.
+    """
+    values, reference = np.asarray(values, float), np.asarray(reference, float)
+    n = len(values)
+    idx = np.random.default_rng(BOOTSTRAP_SEED).integers(0, n, (BOOTSTRAP_RESAMPLES, n))
+    ratios = values[idx].mean(axis=1) / reference[idx].mean(axis=1)
+    return tuple(float(q) for q in np.percentile(ratios, [50.0 * (1 - level), 50.0 * (1 + level)]))
+
+
+def margin_flags(errors, margins):
+    """
+    How the relative margin sorts estimates: ``(gross flagged, gross, good flagged, good)`` counts.
+
+    ``errors`` (n,) m and ``margins`` (n,) relative margins of one-source localizations; gross: error >
+    ``GROSS_ERROR_M``, good: error < ``GOOD_ERROR_M``, flagged: margin below ``UNCERTAIN_MARGIN`` (NaN
+    counts as flagged: nothing vouches for the estimate).
+    """
+    errors, margins = np.asarray(errors, float), np.asarray(margins, float)
+    flagged = ~(margins >= UNCERTAIN_MARGIN)
+    gross, good = errors > GROSS_ERROR_M, errors < GOOD_ERROR_M
+    return int((gross & flagged).sum()), int(gross.sum()), int((good & flagged).sum()), int(good.sum())
 
 
 def second_source_position(scene):
@@ -233,37 +288,55 @@ def nearest_errors(result, points):
     return np.linalg.norm(np.asarray(points)[:, None, :] - entries[None, :, :], axis=2).min(axis=1)
 
 
-def _run(scene, cond, room, peak_candidates=None):
+def _run(scene, cond, room, peak_candidates=None, phat_beta=None):
     """
-    Return the errors of one scene under ``cond``: ``[(error, near, further), ...]``, wireless then not.
+    Return one scene's results under ``cond``: ``[(error, near, further, margin), ...]``, wireless then not.
 
     ``error``: the best entry's, m; ``near``: for ``second``, the nearest entries' errors to the first and
     the second source (2,) m and the number of entries, else None; ``further``: the further sources
-    explaining away listed (``acoustics.explaining_away``).
+    explaining away listed (``acoustics.explaining_away``); ``margin``: the best entry's ``relative_margin``.
     """
     rec, nominal = record_mismatched(scene, cond, room)
     out = []
     for use_wireless in (True, False):
         res = scenes.localize_scene(nominal, rec, use_wireless=use_wireless, keep_localizer=True,
-                                    **localizer_settings(cond, peak_candidates))
+                                    **localizer_settings(cond, peak_candidates, phat_beta))
         report = res.localizer.last_explaining_away
         near = None
         if cond == 'second':
             points = np.array([scene.source_position, second_source_position(scene)])
             near = (nearest_errors(res, points), res.n_clusters)
-        out.append((res.error, near, 0 if report is None else report.found))
+        out.append((res.error, near, 0 if report is None else report.found, relative_margin(res.clusters)))
     return out
+
+
+def _margin_summary(results, conditions):
+    """Print how the relative margin sorts the one-source conditions' estimates (``margin_flags``)."""
+    single = [c for c in conditions if c != 'second']
+    for k, name in ((0, 'wireless'), (1, 'robot only')):
+        errors = [x[k][0] for c in single for x in results[c]]
+        margins = [x[k][3] for c in single for x in results[c]]
+        gross_flagged, gross, good_flagged, good = margin_flags(errors, margins)
+        print('  relative margin < %.2f, %s, one-source conditions: %d of %d gross errors (> %.1f m), %d of '
+              '%d good estimates (< %.1f m)'
+              % (UNCERTAIN_MARGIN, name, gross_flagged, gross, GROSS_ERROR_M, good_flagged, good,
+                 GOOD_ERROR_M))
 
 
 def _summary(results, conditions, seeds, room):
     print()
     print('%d scenes (seeds %d..%d), %s rooms; mean (median, max) 3D error of the best cluster, m; '
-          'ratio to nominal' % (len(seeds), seeds[0], seeds[-1], room))
+          'ratio to nominal [90 %% paired-bootstrap interval], wireless then robot only'
+          % (len(seeds), seeds[0], seeds[-1], room))
     ref = results.get('nominal')
     for c in conditions:
         w, r = (np.array([x[k][0] for x in results[c]]) for k in (0, 1))
-        ratio = ('  x%.2f  x%.2f' % (w.mean() / np.mean([x[0][0] for x in ref]),
-                                     r.mean() / np.mean([x[1][0] for x in ref]))) if ref else ''
+        ratio = ''
+        for k, errors in ((0, w), (1, r)):
+            if ref:
+                nominal = np.array([x[k][0] for x in ref])
+                lo, hi = ratio_interval(errors, nominal)
+                ratio += '  x%.2f [%.2f, %.2f]' % (errors.mean() / nominal.mean(), lo, hi)
         further = ['%d in %d' % (sum(x[k][2] for x in results[c]), sum(x[k][2] > 0 for x in results[c]))
                    for k in (0, 1)]
         print('%-11s wireless %.3f (%.3f, %.3f) | robot only %.3f (%.3f, %.3f)%s | further sources: wireless '
@@ -279,6 +352,7 @@ def _summary(results, conditions, seeds, room):
                                             np.mean([x[k][1][1] for x in results[c]]), FOUND_WITHIN_M,
                                             (near[:, 0] <= FOUND_WITHIN_M).sum(),
                                             (near[:, 1] <= FOUND_WITHIN_M).sum()))
+    _margin_summary(results, conditions)
 
 
 def main(argv=None):
@@ -290,25 +364,31 @@ def main(argv=None):
     ap.add_argument('--room', choices=ROOMS, default='ours', help='room simulator (default ours)')
     ap.add_argument('--peak-candidates', type=int, default=None,
                     help="the localizer's refinement.peak_candidates (default: the setting's default)")
+    ap.add_argument('--phat-beta', type=float, default=None,
+                    help="the localizer's likelihood.phat_beta (default: the setting's default, 1: PHAT)")
     args = ap.parse_args(argv)
     conditions = [c for c in args.conditions.split(',') if c]
     bad = set(conditions) - set(CONDITIONS)
     if bad:
         ap.error('unknown conditions %s' % sorted(bad))
     print(machine_line())
+    print('localizer: refinement.peak_candidates %s, likelihood.phat_beta %s (None: the default)'
+          % (args.peak_candidates, args.phat_beta))
     seeds = list(range(args.first, args.first + args.scenes))
     results = {c: [] for c in conditions}
-    print('seed cond        | wireless 3D | robot-only 3D | s     | further sources (wireless, robot only)')
+    print('seed cond        | wireless 3D | robot-only 3D | s     | further sources (wireless, robot only) | '
+          'relative margin (wireless, robot only)')
     for seed in seeds:
         scene = scenes.random_scene(seed)
         for cond in conditions:
             t0 = time.perf_counter()
-            (w, wn, wf), (r, rn, rf) = _run(scene, cond, args.room, args.peak_candidates)
-            results[cond].append(((w, wn, wf), (r, rn, rf)))
+            (w, wn, wf, wm), (r, rn, rf, rm) = _run(scene, cond, args.room, args.peak_candidates,
+                                                    args.phat_beta)
+            results[cond].append(((w, wn, wf, wm), (r, rn, rf, rm)))
             extra = '' if wn is None else (' | nearest first/second: wireless %.3f %.3f (%d entries), robot '
                                            'only %.3f %.3f (%d)' % (*wn[0], wn[1], *rn[0], rn[1]))
-            print('%4d %-11s | %6.3f      | %6.3f        | %5.1f | further %d %d%s'
-                  % (seed, cond, w, r, time.perf_counter() - t0, wf, rf, extra), flush=True)
+            print('%4d %-11s | %6.3f      | %6.3f        | %5.1f | further %d %d | margin %.3f %.3f%s'
+                  % (seed, cond, w, r, time.perf_counter() - t0, wf, rf, wm, rm, extra), flush=True)
     _summary(results, conditions, seeds, args.room)
     return 0
 

@@ -35,7 +35,9 @@ The thresholds (``bench/model_mismatch.py``, our rooms, 2 + 2 microphones and th
 0-29): over the seven one-source conditions (nominal, 1 cm offsets, cardioids, 10 cm extent, 0 dB SNR,
 c +- 1.5 %, 420 localizations) the best candidate of a scene reached at most 6.5 deviations; in the
 ``second`` condition the further sources found were 7.2-14.0 deviations and 0.32-0.95 of the first
-source's score.
+source's score. On seeds 30-59, which the thresholds were not chosen on, 6 of the 390 one-source
+localizations with the wireless microphones listed a (false) further source (seed 34 in five conditions),
+none of the 390 with the robot's microphones alone.
 """
 
 from dataclasses import dataclass, replace

@@ -13,6 +13,8 @@ assume, localized with the wireless microphones:
   the localizer at 343 m/s) to within 1 cm of it or below;
 - in scene 7 at c - 1.5 % with that speed given, the source's log-odds fall below the extraction's cut (0.76
   of a ridge 1.2 m away): the peak candidates (``refinement.peak_candidates`` = 8) put it back within 1 cm;
+  without them the wrong estimate's margin is below a tenth of its score (the bench's ``UNCERTAIN_MARGIN``),
+  where the nominal scenes 0 and 1 hold about a third;
 - in scene 7 at 0 dB SNR the evidence breaks into 10 clusters and the source lies 0.47 m from the nearest:
   the search reach that grows with the clusters' spread (``refinement.search_spread``, on by default) finds
   it, the fixed 0.3 m reach does not;
@@ -48,6 +50,12 @@ def _errors(condition, seeds=SEEDS, peak_candidates=None, refinement=None):
     return np.array(out)
 
 
+def _localized(condition, seed, **settings):
+    rec, scene = model_mismatch.record_mismatched(scenes.random_scene(seed), condition)
+    res = scenes.localize_scene(scene, rec, use_wireless=True, keep_localizer=True, **settings)
+    return res.clusters, res.localizer.last_explaining_away
+
+
 def test_gains_speed_of_sound_and_its_remedy():
     nominal = _errors('nominal')
     assert np.all(nominal < 0.05), nominal
@@ -64,16 +72,36 @@ def test_a_source_below_the_extraction_cut_is_found_by_the_peak_candidates():
     np.testing.assert_allclose(with_peaks, _errors('nominal', (7,)), atol=0.01)
 
 
+def test_a_gross_error_has_a_small_relative_margin():
+    entries, _ = _localized('c-1.5%told', 7)
+    assert np.linalg.norm(entries[0].centroid - scenes.random_scene(7).source_position) > 1.0
+    assert model_mismatch.relative_margin(entries) < model_mismatch.UNCERTAIN_MARGIN       # measured 0.094
+    for seed in SEEDS:
+        entries, _ = _localized('nominal', seed)
+        assert model_mismatch.relative_margin(entries) > 2 * model_mismatch.UNCERTAIN_MARGIN  # 0.30, 0.38
+
+
+def test_margin_flags_count_gross_and_good_estimates_below_the_uncertain_margin():
+    errors = [0.01, 0.8, 1.2, 0.05, 0.3]
+    margins = [0.3, 0.05, np.nan, 0.02, 0.01]        # NaN: an unrefined estimate, nothing vouches for it
+    assert model_mismatch.margin_flags(errors, margins) == (2, 2, 1, 2)
+    assert np.isnan(model_mismatch.relative_margin([]))                                  # no entry
+
+
+def test_ratio_interval_is_a_paired_bootstrap():
+    reference = np.random.default_rng(1).uniform(0.01, 1.0, 30)
+    np.testing.assert_allclose(model_mismatch.ratio_interval(2 * reference, reference), (2.0, 2.0))
+    heavy = reference.copy()
+    heavy[3] += 5.0                     # one gross scene: the ratio is 1.32
+    lo, hi = model_mismatch.ratio_interval(heavy, reference)
+    # the resamples that miss that scene ((29/30)^30, 36 % of them) give exactly 1: the interval reaches 1
+    assert lo == 1.0 and hi > heavy.mean() / reference.mean() + 0.3
+
+
 def test_scattered_evidence_at_0_db_is_searched_as_far_as_its_clusters_spread():
     assert _errors('snr0dB', (7,))[0] < 0.05                 # measured 0.015 m
     fixed = _errors('snr0dB', (7,), refinement=RefinementSettings(search_spread=0.0))
     assert fixed[0] > 0.5                                      # measured 1.116 m
-
-
-def _localized(condition, seed, **settings):
-    rec, scene = model_mismatch.record_mismatched(scenes.random_scene(seed), condition)
-    res = scenes.localize_scene(scene, rec, use_wireless=True, keep_localizer=True, **settings)
-    return res.clusters, res.localizer.last_explaining_away
 
 
 def test_a_weaker_second_source_is_found_by_explaining_the_first_away():
