@@ -36,8 +36,10 @@ The thresholds (``bench/model_mismatch.py``, our rooms, 2 + 2 microphones and th
 c +- 1.5 %, 420 localizations) the best candidate of a scene reached at most 6.5 deviations; in the
 ``second`` condition the further sources found were 7.2-14.0 deviations and 0.32-0.95 of the first
 source's score. On seeds 30-59, which the thresholds were not chosen on, 6 of the 390 one-source
-localizations with the wireless microphones listed a (false) further source (seed 34 in five conditions),
-none of the 390 with the robot's microphones alone.
+localizations with the wireless microphones listed a (false) further source (seed 34 in five conditions,
+seed 46 once), none of the 390 with the robot's microphones alone. Those scored 7.2-9.5 deviations and
+0.30-0.39 of the first source's score, overlapping the real second sources: no threshold on either
+removes them without losing some of those.
 """
 
 from dataclasses import dataclass, replace
