@@ -172,6 +172,9 @@ def ratio_interval(values, reference, level=0.9):
     ``BOOTSTRAP_SEED``); ``level`` is the interval's central probability.
     """
     values, reference = np.asarray(values, float), np.asarray(reference, float)
+    if values.ndim != 1 or values.shape != reference.shape or not len(values):
+        raise ValueError(f'need the same scenes for both means, got shapes {values.shape} and '
+                         f'{reference.shape}')
     n = len(values)
     idx = np.random.default_rng(BOOTSTRAP_SEED).integers(0, n, (BOOTSTRAP_RESAMPLES, n))
     ratios = values[idx].mean(axis=1) / reference[idx].mean(axis=1)

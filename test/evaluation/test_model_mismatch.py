@@ -27,6 +27,7 @@ from pathlib import Path
 import sys
 
 import numpy as np
+import pytest
 
 from dynarray_ros.acoustics.explaining_away import ExplainingAwaySettings
 from dynarray_ros.acoustics.source_refinement import RefinementSettings
@@ -96,6 +97,9 @@ def test_ratio_interval_is_a_paired_bootstrap():
     lo, hi = model_mismatch.ratio_interval(heavy, reference)
     # the resamples that miss that scene ((29/30)^30, 36 % of them) give exactly 1: the interval reaches 1
     assert lo == 1.0 and hi > heavy.mean() / reference.mean() + 0.3
+    for bad in (reference[:-1], [], reference.reshape(5, 6)):
+        with pytest.raises(ValueError, match='same scenes'):
+            model_mismatch.ratio_interval(bad, reference if len(bad) else [])
 
 
 def test_scattered_evidence_at_0_db_is_searched_as_far_as_its_clusters_spread():

@@ -86,6 +86,11 @@ def test_tables_of_other_fields_are_refused():
     msg.fields = fields
     with pytest.raises(ConversionError, match="'id'"):
         source_table_rows(msg)
+    # a table without the score field (as published before it was added) is refused, naming the field
+    old = [(n, t) for n, t in SOURCE_TABLE_FIELDS if n != 'score']
+    rec = np.zeros(1, dtype=[(n, '<u4' if t == PointField.UINT32 else '<f4') for n, t in old])
+    with pytest.raises(ConversionError, match="no field 'score'"):
+        source_table_rows(records_cloud(rec, 'map', 0))
     msg = microphone_table([MicrophoneRow(1, np.zeros(3), COV, 0.0)], 'odom', 0)
     msg.data = bytes(msg.data)[:-1]
     with pytest.raises(ConversionError, match='truncated'):
