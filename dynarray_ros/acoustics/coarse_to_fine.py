@@ -299,9 +299,10 @@ class CoarseToFineLikelihood:
 
     Same parameters as ``SpatialLikelihood``; ``grid`` must have blocks (``coarse_grid``).  ``compute``
     returns a ``BlockMeasurement`` (a full-resolution likelihood for a packet of few pairs); the attributes
-    the pipeline reads of a ``SpatialLikelihood`` are there too: ``last_pair_tables``, ``last_pair_ids``,
-    ``last_pair_weights``, ``last_dropped_pairs`` of the last packet, ``n_lookup_rebuilds`` of both
-    grids, ``settings``, ``band``, ``latencies``, ``ego_notch``, ``speed_of_sound``, ``sample_rate``.
+    the pipeline reads of a ``SpatialLikelihood`` are there too: ``last_pair_tables``, ``last_cross_power``,
+    ``last_pair_ids``, ``last_pair_weights``, ``last_dropped_pairs`` of the last packet,
+    ``n_lookup_rebuilds`` of both grids, ``settings``, ``band``, ``latencies``, ``ego_notch``,
+    ``speed_of_sound``, ``sample_rate``.
     """
 
     def __init__(self, grid: GridSpec, sample_rate, speed_of_sound=343.0,
@@ -335,7 +336,8 @@ class CoarseToFineLikelihood:
         self._clear_refined([])
 
     def __getattr__(self, name):
-        if name in ('last_pair_tables', 'last_pair_ids', 'last_pair_weights', 'last_dropped_pairs'):
+        if name in ('last_pair_tables', 'last_cross_power', 'last_pair_ids', 'last_pair_weights',
+                    'last_dropped_pairs'):
             return getattr(self._last, name)      # of the last packet (full resolution for few pairs)
         if name == 'n_lookup_rebuilds':
             return self.coarse.n_lookup_rebuilds + self.fine.n_lookup_rebuilds

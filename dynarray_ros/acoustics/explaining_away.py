@@ -89,6 +89,10 @@ class ExplainingAwaySettings:
                                       'position can be a centimetre or two off)', 'm', lo=0, hi=1)
     null_points: int = tunable(512, 'random points of the grid the residual background is measured on',
                                lo=16, hi=1000000)
+    level_lead: float = tunable(2.0, "a further source whose level (acoustics.source_level) is at least this "
+                                     "many times the first's is put first (louder sources listed second "
+                                     'were 3.1-12.3 times, the others 0.15-0.98; 0: never)', 'ratio',
+                                lo=0, hi=1e6)
 
     def __post_init__(self):
         """Check every field against its declaration (the fields have no relations to check)."""
@@ -109,6 +113,8 @@ class ExplainingAwayReport:
         ``detection_z`` or ``min_fraction``, unless ``further_sources`` rounds all found one).
     found : int
         Further sources listed.
+    ambiguity : int
+        Entries of the first's ambiguity set, before the further sources in the list.
 
     """
 
@@ -116,6 +122,7 @@ class ExplainingAwayReport:
     scale: float
     z: Tuple[float, ...]
     found: int
+    ambiguity: int = 1
 
 
 def null_points(grid: GridSpec, n: int) -> np.ndarray:
@@ -248,5 +255,5 @@ def explain_away(grid: GridSpec, log_odds, floor, entries: List[SourceCluster],
                              margin=float(energies[k]) - (level + settings.detection_z * scale)))
         residual.explain(points[k])
     others = [e for e in rest if not any(e is t for t in taken)]
-    report = ExplainingAwayReport(level, scale, tuple(zs), len(found))
+    report = ExplainingAwayReport(level, scale, tuple(zs), len(found), len(lead))
     return lead + found + others, report

@@ -89,6 +89,12 @@ def _window(name, n):
     return w
 
 
+@lru_cache(maxsize=16)
+def _window_power(name, n):
+    """``sum(w^2)`` of the ``n``-sample window ``name`` (None or ``'boxcar'``: rectangular, ``n``)."""
+    return float(n) if name is None or name == 'boxcar' else float(np.sum(_window(name, n) ** 2))
+
+
 def channel_spectra(frames, window='hann', n_fft=None):
     """
     One-sided spectra (n_mics, n_fft // 2 + 1) complex of the rows of ``frames`` (n_mics, n_samples).
@@ -169,6 +175,30 @@ def phat_cross_spectra(spectra, pairs, bins, eps=DEFAULT_EPS, n_fft_is_odd=False
     norm = np.sum(np.abs(c), axis=1, keepdims=True)
     norm[norm == 0] = 1.0
     return c / norm
+
+
+def cross_power_spectra(spectra, pairs, bins, n_samples, window='hann'):
+    """
+    Un-whitened cross-power spectra (n_pairs, n_used) complex64 on the used ``bins``, in channel units^2.
+
+    ``spectra`` (n_mics, n_freq) from ``channel_spectra`` of ``n_samples``-sample frames with ``window``;
+    ``pairs`` (n_pairs, 2) int rows (a, b).  Entry ``P[p, i]`` is ``X_b conj(X_a)`` at bin ``bins[i]`` (the
+    orientation of ``phat_cross_spectra``) times ``2 / (n_samples * sum(w^2))``, so that
+    ``Re sum_i P[p, i] exp(j omega_i tau)`` is the band's cross-covariance of the two channels with b
+    delayed by ``tau``: for one plane of sound reaching a at ``t_a`` and b at ``t_b``, the product of its
+    two in-band RMS amplitudes at ``tau = t_b - t_a`` (one-sided bins count twice; a Nyquist bin's few
+    percent of the band are not corrected).
+    """
+    spectra = np.asarray(spectra)
+    pairs = np.asarray(pairs, dtype=np.intp).reshape(-1, 2)
+    bins = np.asarray(bins, dtype=np.intp)
+    consecutive = bins.size > 1 and bool(np.all(np.diff(bins) == 1))
+    # single precision: a level is compared by factors of 2, and the products cost a tenth of complex128's
+    # (28 pairs of 1024 bins: 38 against 490 us)
+    xs = (spectra[:, bins[0]:bins[-1] + 1] if consecutive else spectra[:, bins]).astype(np.complex64)
+    out = xs[pairs[:, 1]] * np.conj(xs[pairs[:, 0]])
+    out *= np.float32(2.0 / (int(n_samples) * _window_power(window, int(n_samples))))
+    return out
 
 
 def bin_omegas(bins, n_fft, sample_rate):

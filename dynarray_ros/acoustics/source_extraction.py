@@ -102,6 +102,9 @@ class SourceCluster:
         included, m^2 (module docstring; None for a cluster built without it).
     posterior_mean : ndarray (3,) or None
         Mean of that posterior, m (world frame).
+    level : float
+        With the refinement (else NaN): the source's level at ``centroid``, the mean square of its direct
+        sound at 1 m in the band, full scale 1 (``acoustics.source_level``).
 
     """
 
@@ -115,6 +118,7 @@ class SourceCluster:
     margin: float = math.nan
     spread: Optional[np.ndarray] = None
     posterior_mean: Optional[np.ndarray] = None
+    level: float = math.nan
 
     @property
     def relative_margin(self) -> float:

@@ -23,6 +23,7 @@ from dynarray_ros.acoustics.explaining_away import explain_away, ExplainingAwayS
 from dynarray_ros.acoustics.floor_reflection import EnergyCache
 from dynarray_ros.acoustics.peak_candidates import peak_candidates
 from dynarray_ros.acoustics.source_extraction import extract_sources, ExtractionSettings, SourceCluster
+from dynarray_ros.acoustics.source_level import rank_by_level, SourceLevels
 from dynarray_ros.acoustics.source_refinement import refine_sources, RefinementSettings, search_reach
 from dynarray_ros.acoustics.speed_search import SpeedSearch
 from dynarray_ros.acoustics.spatial_likelihood import LikelihoodSettings, SpatialLikelihood
@@ -158,6 +159,9 @@ class SourceLocalizer:
                                          ego_lags=ego_lags)
         self.evidence = EvidenceGrid.from_settings(grid, evidence)
         self.floor = refinement.floor_store(speed_of_sound)
+        # the levels PHAT takes out, beside the floor store and for as many geometries
+        self.levels = (None if self.floor is None
+                       else SourceLevels(sample_rate, speed_of_sound, self.floor.max_geometries))
         self.speed_search = (SpeedSearch(speed_of_sound, air.speed_range, air.speed_step,
                                          refinement.cache_weight) if air.estimate_speed else None)
         # the node asks for sources after every packet: keep the scored points' energies between calls
@@ -207,6 +211,7 @@ class SourceLocalizer:
         self.evidence.reset()
         if self.floor is not None:
             self.floor.reset()
+            self.levels.reset()
 
     def sources(self, log_odds=None, floor=None, cache=None):
         """
@@ -217,27 +222,31 @@ class SourceLocalizer:
 
         With refinement (default) and a floor: ``refine_sources`` (sub-cell positions, ranked by direct +
         floor-image energy, with ``score`` and ``margin``), the first's ambiguity set followed by the further
-        sources explaining away finds (``acoustics.explaining_away``), then the other clusters.  Otherwise
+        sources explaining away finds (``acoustics.explaining_away``), then the other clusters, each with its
+        ``level`` and a further source ``explaining_away.level_lead`` times louder than the first put first
+        (``acoustics.source_level``; not for a team's evidence, whose levels are not shared).  Otherwise
         by ``L_c``, except that the clusters whose peak log-odds equal the first one's within the fraction
         ``mirror_tie`` (e.g. a source and its mirror image across a flat array) are put first, in the order
         of their floor-reflection evidence; ``last_mirror_check`` records that decision.
         """
         ex = self.extraction
         log_odds = self.evidence.log_odds if log_odds is None else log_odds
+        levels = self.levels if floor is None else None
         floor, cache = (self.floor, self._energy_cache) if floor is None else (floor, cache)
         clusters = extract_sources(self.grid, log_odds, ex.cluster_fraction, ex.min_log_likelihood)
         self.last_mirror_check = self.last_explaining_away = None
         if floor is None or not clusters or floor.n_geometries == 0:
             return clusters
         if self.refinement.enabled:
-            return self._refined(clusters, log_odds, floor, cache)
+            return self._refined(clusters, log_odds, floor, cache, levels)
         return self._mirror_ranked(clusters, log_odds, floor)
 
-    def _refined(self, clusters, lo, floor, cache):
+    def _refined(self, clusters, lo, floor, cache, levels=None):
         """
         ``_refined_at`` the configured speed of sound, or at the best of ``speed_search``'s speeds.
 
-        Then the further sources that explaining away the first finds, at that speed.
+        Then the further sources that explaining away the first finds, at that speed, and with ``levels``
+        (``SourceLevels``) every entry's level and the rank it gives (``_leveled``).
         """
         if self.speed_search is None:
             refined, speed = self._refined_at(clusters, lo, floor, cache), None
@@ -246,7 +255,17 @@ class SourceLocalizer:
             speed = self.speed_search.speed_of_sound
         out, self.last_explaining_away = explain_away(self.grid, lo, floor, refined, self.explaining_away,
                                                       self.refinement, speed)
-        return out
+        return self._leveled(out, self.last_explaining_away, levels, speed)
+
+    def _leveled(self, entries, report, levels, speed):
+        """``entries`` leveled at ``speed`` m/s, the loudest further source first (``rank_by_level``)."""
+        if levels is None or not levels.n_geometries or not entries:
+            return entries
+        values = levels.levels([e.centroid for e in entries], speed)
+        entries = [replace(e, level=float(v)) for e, v in zip(entries, values)]
+        if report is None:
+            return entries
+        return rank_by_level(entries, values, report.ambiguity, report.found, self.explaining_away.level_lead)
 
     def _refined_at(self, clusters, lo, floor, cache):
         """``refine_sources`` of the clusters and of the ``peak_candidates`` beside them (that module)."""
@@ -390,7 +409,9 @@ class SourceLocalizer:
             if not math.isfinite(median):                                 # 'minmax' scaling takes none
                 median = sample_median(measured[self.evidence.background_cells])
         if self.floor is not None and informative:
-            self.floor.add(self.likelihood.last_pair_tables)
+            tables = self.likelihood.last_pair_tables
+            self.floor.add(tables)
+            self.levels.add([lookup for lookup, _ in tables], self.likelihood.last_cross_power)
         t2 = time.perf_counter()
         if not informative:
             self._counters['flat_measurements'] += 1

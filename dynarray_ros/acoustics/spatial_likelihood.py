@@ -91,8 +91,8 @@ import numpy as np
 
 from dynarray_ros.acoustics.ego_noise import DEFAULT_MEMORY, EgoNoiseNotch
 from dynarray_ros.acoustics.gcc_phat import (advance_spectra, band_bins, bin_omegas, channel_spectra,
-                                             DEFAULT_EPS, DEFAULT_N_DELAYS, DelayTablePlan, direct_energy,
-                                             phat_cross_spectra, PlanBatch)
+                                             cross_power_spectra, DEFAULT_EPS, DEFAULT_N_DELAYS,
+                                             DelayTablePlan, direct_energy, phat_cross_spectra, PlanBatch)
 from dynarray_ros.acoustics.level_stack import LevelStacker
 from dynarray_ros.acoustics.likelihood_gather import LikelihoodGather
 from dynarray_ros.acoustics.stream_inclusion import DEFAULT_MIN_SEPARATION, microphone_pairs
@@ -270,6 +270,7 @@ class SpatialLikelihood:
         self.last_pair_weights = np.zeros(0)
         self.last_timing = {}
         self.last_pair_tables = []
+        self.last_cross_power = (np.zeros(0, dtype=np.intp), 0, np.zeros((0, 0), dtype=complex))
         self._lookups = OrderedDict()
         self._bins_cache = {}
         self._gather = LikelihoodGather(grid.n_cells, settings.gather_threads)
@@ -526,12 +527,20 @@ class SpatialLikelihood:
         return out if out.any() else None
 
     def _cross_spectra(self, frames, oriented, bins, latencies=None):
-        """PHAT cross-spectra (n_pairs, n_used) of ``oriented`` pairs, rows advanced by ``latencies``."""
+        """
+        PHAT cross-spectra (n_pairs, n_used) of ``oriented`` pairs, rows advanced by ``latencies``.
+
+        The same pairs' un-whitened cross-power spectra are kept in ``last_cross_power`` (``(bins
+        (n_used,) int, n_fft, power (n_pairs, n_used) complex)``, ``gcc_phat.cross_power_spectra``): the
+        level PHAT takes out, for ``acoustics.source_level`` (n_pairs * n_used products per packet).
+        """
         st = self.settings
+        n = frames.shape[1]
         spectra = channel_spectra(frames, st.window)
         if latencies is not None:
-            spectra = advance_spectra(spectra, latencies, frames.shape[1], self.sample_rate)
-        return phat_cross_spectra(spectra, oriented, bins, st.eps, frames.shape[1] % 2 == 1, st.phat_beta)
+            spectra = advance_spectra(spectra, latencies, n, self.sample_rate)
+        self.last_cross_power = (bins, n, cross_power_spectra(spectra, oriented, bins, n, st.window))
+        return phat_cross_spectra(spectra, oriented, bins, st.eps, n % 2 == 1, st.phat_beta)
 
     def _prepare(self, frames, mic_ids, positions, position_sigmas, pairs):
         frames = np.asarray(frames, dtype=float)

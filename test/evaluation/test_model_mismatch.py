@@ -20,7 +20,10 @@ assume, localized with the wireless microphones:
   it, the fixed 0.3 m reach does not;
 - in scene 0 with a second source 6 dB weaker, the extraction keeps the first source only; explaining it
   away (``acoustics.explaining_away``, on by default) lists the second as a further source, and the
-  one-source scenes 0 and 1 get none.
+  one-source scenes 0 and 1 get none;
+- in scene 10 the weaker second source holds more of the evidence and is listed first, the louder first
+  source as a further one: ranked by their levels (``acoustics.source_level``: 5.1 dB apart, rendered 6)
+  the louder is put first, with ``explaining_away.level_lead`` 0 it stays second.
 """
 
 from pathlib import Path
@@ -119,6 +122,19 @@ def test_a_weaker_second_source_is_found_by_explaining_the_first_away():
     assert min(np.linalg.norm(e.centroid - second) for e in off) > 1.0       # not listed without it
     for seed in SEEDS:
         assert _localized('nominal', seed)[1].found == 0
+
+
+def test_a_louder_source_listed_second_is_put_first_by_its_level():
+    scene = scenes.random_scene(10)
+    first, second = scene.source_position, model_mismatch.second_source_position(scene)
+    entries, report = _localized('second', 10)
+    assert report.found == 1 and np.linalg.norm(entries[0].centroid - first) < 0.05    # measured 0.011 m
+    assert np.linalg.norm(entries[1].centroid - second) < 0.05
+    louder = 10 * np.log10(entries[0].level / entries[1].level)
+    assert 3.0 < louder < 9.0, louder                                    # rendered 6 dB; measured 5.1 dB
+    unranked, _ = _localized('second', 10, explaining_away=ExplainingAwaySettings(level_lead=0.0))
+    assert np.linalg.norm(unranked[0].centroid - second) < 0.05        # the weaker, by its evidence
+    assert np.linalg.norm(unranked[1].centroid - first) < 0.05
 
 
 def test_unknown_condition_is_refused():

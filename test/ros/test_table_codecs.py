@@ -25,30 +25,33 @@ from dynarray_ros.ros.codecs.stamps import ConversionError, time_to_ns  # noqa: 
 COV = np.array([[4e-3, 1e-3, -5e-4], [1e-3, 2e-3, 2e-4], [-5e-4, 2e-4, 1e-3]])
 
 
-def _cluster(pos, lc, n, spread=COV, margin=0.5, score=2.0):
+def _cluster(pos, lc, n, spread=COV, margin=0.5, score=2.0, level=0.01):
     return SourceCluster(np.array(pos, dtype=float), lc, n, 0.9, np.arange(n), spread=spread,
-                         posterior_mean=np.array(pos, dtype=float), margin=margin, score=score)
+                         posterior_mean=np.array(pos, dtype=float), margin=margin, score=score, level=level)
 
 
 def test_source_table_round_trip_with_the_documented_fields():
     clusters = [_cluster([1.0, -2.0, 0.5], 120.5, 14),
-                _cluster([0.25, 0.75, 1.5], 80.0, 3, COV * 2, math.nan, math.nan)]
+                _cluster([0.25, 0.75, 1.5], 80.0, 3, COV * 2, math.nan, math.nan, math.nan)]
     msg = source_table(clusters, [7, 2], 'map', 3.5)
     assert [(f.name, f.datatype, f.count) for f in msg.fields] == [(n, t, 1) for n, t in SOURCE_TABLE_FIELDS]
     assert [f.name for f in msg.fields] == ['x', 'y', 'z', 'id', 'log_likelihood', 'margin', 'score',
-                                            'n_cells', 'cov_xx', 'cov_xy', 'cov_xz', 'cov_yy', 'cov_yz',
-                                            'cov_zz']
+                                            'level_db', 'n_cells', 'cov_xx', 'cov_xy', 'cov_xz', 'cov_yy',
+                                            'cov_yz', 'cov_zz']
     types = {f.name: f.datatype for f in msg.fields}
     assert types['id'] == types['n_cells'] == PointField.UINT32
-    assert types['margin'] == types['score'] == PointField.FLOAT32
+    assert types['margin'] == types['score'] == types['level_db'] == PointField.FLOAT32
     assert msg.header.frame_id == 'map' and time_to_ns(msg.header.stamp) == 3_500_000_000
-    assert (msg.width, msg.height, msg.point_step) == (2, 1, 56) and not msg.is_dense  # NaN margin
+    assert (msg.width, msg.height, msg.point_step) == (2, 1, 60) and not msg.is_dense  # NaN margin
     rows = source_table_rows(msg)
     assert [(r.id, r.n_cells) for r in rows] == [(7, 14), (2, 3)]
     np.testing.assert_allclose(rows[0].position, [1.0, -2.0, 0.5])
     assert rows[0].log_likelihood == pytest.approx(120.5) and rows[0].margin == pytest.approx(0.5)
     assert rows[0].score == pytest.approx(2.0) and rows[0].relative_margin == pytest.approx(0.25)
     assert math.isnan(rows[1].margin) and math.isnan(rows[1].score) and math.isnan(rows[1].relative_margin)
+    assert rows[0].level_db == pytest.approx(-20.0) and math.isnan(rows[1].level_db)   # 0.01: -20 dB
+    silent = source_table_rows(source_table([_cluster([0, 0, 1], 5.0, 1, level=0.0)], [1], 'map', 0))[0]
+    assert math.isnan(silent.level_db)               # no cross-power at the point: no level in dB
     zero = source_table_rows(source_table([_cluster([0, 0, 1], 5.0, 1, score=0.0)], [1], 'map', 0))[0]
     assert math.isnan(zero.relative_margin)          # no energy at the point: nothing vouches for it
     np.testing.assert_allclose(rows[0].covariance, COV, rtol=1e-6)
@@ -86,11 +89,13 @@ def test_tables_of_other_fields_are_refused():
     msg.fields = fields
     with pytest.raises(ConversionError, match="'id'"):
         source_table_rows(msg)
-    # a table without the score field (as published before it was added) is refused, naming the field
-    old = [(n, t) for n, t in SOURCE_TABLE_FIELDS if n != 'score']
-    rec = np.zeros(1, dtype=[(n, '<u4' if t == PointField.UINT32 else '<f4') for n, t in old])
-    with pytest.raises(ConversionError, match="no field 'score'"):
-        source_table_rows(records_cloud(rec, 'map', 0))
+    # a table without the score or level_db field (as published before they were added) is refused, naming
+    # the field
+    for name in ('score', 'level_db'):
+        old = [(n, t) for n, t in SOURCE_TABLE_FIELDS if n != name]
+        rec = np.zeros(1, dtype=[(n, '<u4' if t == PointField.UINT32 else '<f4') for n, t in old])
+        with pytest.raises(ConversionError, match=f"no field '{name}'"):
+            source_table_rows(records_cloud(rec, 'map', 0))
     msg = microphone_table([MicrophoneRow(1, np.zeros(3), COV, 0.0)], 'odom', 0)
     msg.data = bytes(msg.data)[:-1]
     with pytest.raises(ConversionError, match='truncated'):

@@ -10,6 +10,8 @@ types, frame, the packet's stamp, ids kept across updates), ignores markers once
 and still works from the ``microphones`` MarkerArray when no table comes.
 """
 
+import math
+
 import numpy as np
 import pytest
 
@@ -135,8 +137,8 @@ def test_table_alone_localizes_and_the_outputs_follow_their_contract(ros_process
     tables = graph.got['source_table']
     types = {f.name: f.datatype for f in tables[-1].fields}
     assert [f.name for f in tables[-1].fields] == ['x', 'y', 'z', 'id', 'log_likelihood', 'margin', 'score',
-                                                   'n_cells', 'cov_xx', 'cov_xy', 'cov_xz', 'cov_yy',
-                                                   'cov_yz', 'cov_zz']
+                                                   'level_db', 'n_cells', 'cov_xx', 'cov_xy', 'cov_xz',
+                                                   'cov_yy', 'cov_yz', 'cov_zz']
     assert types['id'] == types['n_cells'] == PointField.UINT32
     assert all(t == PointField.FLOAT32 for n, t in types.items() if n not in ('id', 'n_cells'))
     assert all(t.header.frame_id == 'odom' for t in tables)
@@ -146,6 +148,7 @@ def test_table_alone_localizes_and_the_outputs_follow_their_contract(ros_process
     np.testing.assert_allclose(rows[-1][0].position, position, atol=1e-5)
     np.testing.assert_allclose(rows[-1][0].covariance, cov, rtol=1e-5)
     assert rows[-1][0].score > 0.0 and rows[-1][0].relative_margin >= 0.0   # the best: margin >= 0
+    assert math.isfinite(rows[-1][0].level_db)                      # its level was measured
     # the best source keeps its id from update to update
     assert len({r[0].id for r in rows}) == 1, [[(x.id, x.position.round(2).tolist()) for x in r]
                                                for r in rows]
