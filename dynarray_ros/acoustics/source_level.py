@@ -76,9 +76,7 @@ class _Geometry:
         self._table = None
 
     def table(self):
-        """
-        Mean cross-correlation (p, 2 reach + 1) float32 of each pair; entry ``reach + m`` at ``m / (U fs)`` s.
-        """
+        """Mean cross-correlation (p, 2 reach + 1) float32 per pair; entry ``reach + m``: ``m / (U fs)`` s."""
         if self._table is None:
             n = UPSAMPLE * self.n_fft
             spectrum = np.zeros((len(self.power), n // 2 + 1), dtype=complex)

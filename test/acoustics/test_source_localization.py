@@ -1,12 +1,13 @@
 # Copyright 2026 dynarray_ros developers
 # Licensed under the Apache License, Version 2.0
-"""The whole audio path: free-field localisation from several robot poses, skips and counters."""
+"""The whole audio path: free-field localisation from several robot poses, source levels, skips, counters."""
 
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
+from dynarray_ros.acoustics.floor_reflection import EnergyCache
 from dynarray_ros.acoustics.source_localization import SourceLocalizer
 from dynarray_ros.core.microphone import KnownMicrophone
 from dynarray_ros.core.spatial_grid import GridSpec
@@ -55,6 +56,14 @@ def test_robot_pair_plus_two_wireless_from_four_poses(seed):
     assert counters['packets_in'] == counters['packets_used'] == 20
     # 6 pairs at the first pose, then the 5 pairs involving a robot microphone at each new pose
     assert counters['lookup_rebuilds'] == 6 + 3 * 5
+    # the source's level: unit RMS at 1 m in free field (acoustics.source_level), one geometry per pose
+    assert loc.levels.n_geometries == 4
+    assert result.best.level == pytest.approx(1.0, rel=0.15), result.best.level
+    # evidence and store given from outside (a team's): their levels are not known here
+    shared = loc.sources(loc.evidence.log_odds.copy(), loc.floor, EnergyCache(loc.refinement.cache_weight))
+    assert np.linalg.norm(shared[0].centroid - source) < 0.1 and np.isnan(shared[0].level)
+    loc.reset()
+    assert loc.levels.n_geometries == 0 and loc.floor.n_geometries == 0
 
 
 def test_skips_and_exclusions_are_counted_with_reasons():
