@@ -36,6 +36,7 @@ summed spectra (complex64, n_pairs * n_used) and, once read, the tables (n_pairs
 5) float32, d the farthest pair's distance); 28 pairs of 1024 bins, 6 m at 11025 Hz: 229 + 216 kB.
 """
 
+from collections import deque
 from typing import List, Optional, Sequence
 
 import numpy as np
@@ -127,7 +128,7 @@ class SourceLevels:
         self.max_geometries = int(max_geometries)
         if self.max_geometries < 1:
             raise ValueError(f'max_geometries must be >= 1, got {max_geometries}')
-        self._geometries = []
+        self._geometries = deque(maxlen=self.max_geometries)
 
     @property
     def n_geometries(self):
@@ -136,7 +137,7 @@ class SourceLevels:
 
     def reset(self):
         """Forget every stored spectrum."""
-        self._geometries = []
+        self._geometries.clear()
 
     def add(self, lookups, cross_power):
         """
@@ -161,7 +162,6 @@ class SourceLevels:
             return
         self._geometries.append(_Geometry(pos_a, pos_b, np.array(bins, dtype=np.intp), int(n_fft), power,
                                           self.sample_rate, self.speed_of_sound))
-        del self._geometries[:-self.max_geometries]
 
     def levels(self, points, speed_of_sound: Optional[float] = None) -> np.ndarray:
         """

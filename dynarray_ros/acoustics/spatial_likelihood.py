@@ -270,7 +270,7 @@ class SpatialLikelihood:
         self.last_pair_weights = np.zeros(0)
         self.last_timing = {}
         self.last_pair_tables = []
-        self.last_cross_power = (np.zeros(0, dtype=np.intp), 0, np.zeros((0, 0), dtype=complex))
+        self._last_spectra = None     # the last packet's channel spectra, pairs, bins, n_fft
         self._lookups = OrderedDict()
         self._bins_cache = {}
         self._gather = LikelihoodGather(grid.n_cells, settings.gather_threads)
@@ -530,17 +530,29 @@ class SpatialLikelihood:
         """
         PHAT cross-spectra (n_pairs, n_used) of ``oriented`` pairs, rows advanced by ``latencies``.
 
-        The same pairs' un-whitened cross-power spectra are kept in ``last_cross_power`` (``(bins
-        (n_used,) int, n_fft, power (n_pairs, n_used) complex)``, ``gcc_phat.cross_power_spectra``): the
-        level PHAT takes out, for ``acoustics.source_level`` (n_pairs * n_used products per packet).
+        The channel spectra are kept for ``last_cross_power``.
         """
         st = self.settings
         n = frames.shape[1]
         spectra = channel_spectra(frames, st.window)
         if latencies is not None:
             spectra = advance_spectra(spectra, latencies, n, self.sample_rate)
-        self.last_cross_power = (bins, n, cross_power_spectra(spectra, oriented, bins, n, st.window))
+        self._last_spectra = (spectra, oriented, bins, n)
         return phat_cross_spectra(spectra, oriented, bins, st.eps, n % 2 == 1, st.phat_beta)
+
+    @property
+    def last_cross_power(self):
+        """
+        The last packet's un-whitened cross-power: ``(bins (n_used,) int, n_fft, power (n_pairs, n_used))``.
+
+        The level PHAT takes out, for ``acoustics.source_level`` (``gcc_phat.cross_power_spectra`` of the
+        pairs of ``last_pair_tables``, in their order); computed when read, so a pipeline without a level
+        store does not pay for it.
+        """
+        if self._last_spectra is None:
+            return np.zeros(0, dtype=np.intp), 0, np.zeros((0, 0), dtype=np.complex64)
+        spectra, oriented, bins, n = self._last_spectra
+        return bins, n, cross_power_spectra(spectra, oriented, bins, n, self.settings.window)
 
     def _prepare(self, frames, mic_ids, positions, position_sigmas, pairs):
         frames = np.asarray(frames, dtype=float)
