@@ -36,6 +36,7 @@ Usage::
     python bench/model_mismatch.py --scenes 10 --room pra --conditions nominal,cardioid
     python bench/model_mismatch.py --scenes 10 --peak-candidates 8        # with the peak candidates
     python bench/model_mismatch.py --scenes 10 --phat-beta 0.85           # PHAT-beta instead of PHAT
+    python bench/model_mismatch.py --scenes 10 --search-height 0          # the search within its reach only
 
 Each line also gives the best entry's relative margin (its ``margin`` over its ``score``), and the summary
 how many gross errors (> ``GROSS_ERROR_M``) and how many good estimates (< ``GOOD_ERROR_M``) of the one-source
@@ -144,16 +145,21 @@ def _offset_scene(scene, rng):
     return dataclasses.replace(scene, robot_microphones=robot, wireless_positions=wireless)
 
 
-def localizer_settings(condition, peak_candidates=None, phat_beta=None):
+def localizer_settings(condition, peak_candidates=None, phat_beta=None, search_height=None):
     """
     Return ``scenes.localize_scene`` settings of ``condition``: the speed search for ``est`` rows.
 
-    ``peak_candidates``: ``refinement.peak_candidates``; ``phat_beta``: ``likelihood.phat_beta`` (None: the
-    setting's default).
+    ``peak_candidates``: ``refinement.peak_candidates``; ``phat_beta``: ``likelihood.phat_beta``;
+    ``search_height``: ``refinement.search_height`` (None: the setting's default).
     """
     out = {'air': AirSettings(estimate_speed=True)} if condition.endswith('est') else {}
+    refinement = {}
     if peak_candidates is not None:
-        out['refinement'] = RefinementSettings(peak_candidates=int(peak_candidates))
+        refinement['peak_candidates'] = int(peak_candidates)
+    if search_height is not None:
+        refinement['search_height'] = float(search_height)
+    if refinement:
+        out['refinement'] = RefinementSettings(**refinement)
     if phat_beta is not None:
         out['likelihood'] = LikelihoodSettings(phat_beta=float(phat_beta))
     return out
@@ -291,7 +297,7 @@ def nearest_errors(result, points):
     return np.linalg.norm(np.asarray(points)[:, None, :] - entries[None, :, :], axis=2).min(axis=1)
 
 
-def _run(scene, cond, room, peak_candidates=None, phat_beta=None):
+def _run(scene, cond, room, **tuning):
     """
     Return one scene's results under ``cond``: ``[(error, near, further, margin), ...]``, wireless then not.
 
@@ -303,7 +309,7 @@ def _run(scene, cond, room, peak_candidates=None, phat_beta=None):
     out = []
     for use_wireless in (True, False):
         res = scenes.localize_scene(nominal, rec, use_wireless=use_wireless, keep_localizer=True,
-                                    **localizer_settings(cond, peak_candidates, phat_beta))
+                                    **localizer_settings(cond, **tuning))
         report = res.localizer.last_explaining_away
         near = None
         if cond == 'second':
@@ -369,14 +375,18 @@ def main(argv=None):
                     help="the localizer's refinement.peak_candidates (default: the setting's default)")
     ap.add_argument('--phat-beta', type=float, default=None,
                     help="the localizer's likelihood.phat_beta (default: the setting's default, 1: PHAT)")
+    ap.add_argument('--search-height', type=float, default=None,
+                    help="the localizer's refinement.search_height, m (default: the setting's default)")
     args = ap.parse_args(argv)
     conditions = [c for c in args.conditions.split(',') if c]
     bad = set(conditions) - set(CONDITIONS)
     if bad:
         ap.error('unknown conditions %s' % sorted(bad))
     print(machine_line())
-    print('localizer: refinement.peak_candidates %s, likelihood.phat_beta %s (None: the default)'
-          % (args.peak_candidates, args.phat_beta))
+    tuning = {'peak_candidates': args.peak_candidates, 'phat_beta': args.phat_beta,
+              'search_height': args.search_height}
+    print('localizer: refinement.peak_candidates %s, likelihood.phat_beta %s, refinement.search_height %s '
+          '(None: the default)' % (args.peak_candidates, args.phat_beta, args.search_height))
     seeds = list(range(args.first, args.first + args.scenes))
     results = {c: [] for c in conditions}
     print('seed cond        | wireless 3D | robot-only 3D | s     | further sources (wireless, robot only) | '
@@ -385,8 +395,7 @@ def main(argv=None):
         scene = scenes.random_scene(seed)
         for cond in conditions:
             t0 = time.perf_counter()
-            (w, wn, wf, wm), (r, rn, rf, rm) = _run(scene, cond, args.room, args.peak_candidates,
-                                                    args.phat_beta)
+            (w, wn, wf, wm), (r, rn, rf, rm) = _run(scene, cond, args.room, **tuning)
             results[cond].append(((w, wn, wf, wm), (r, rn, rf, rm)))
             extra = '' if wn is None else (' | nearest first/second: wireless %.3f %.3f (%d entries), robot '
                                            'only %.3f %.3f (%d)' % (*wn[0], wn[1], *rn[0], rn[1]))

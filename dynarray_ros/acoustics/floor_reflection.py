@@ -197,6 +197,13 @@ class FloorReflection:
         """Geometries currently stored."""
         return len(self._groups)
 
+    def microphone_height_span(self):
+        """Height range (m) of the microphones of every stored geometry (0 when nothing is stored)."""
+        if not self._groups:
+            return 0.0
+        z = np.concatenate([g.mics[:, 2] for g in self._groups])
+        return float(z.max() - z.min())
+
     def add(self, pair_tables):
         """
         Add one packet's tables: list of ``(lookup, table (n_table,))`` from ``SpatialLikelihood``.

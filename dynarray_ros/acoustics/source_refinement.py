@@ -76,6 +76,16 @@ class RefinementSettings:
                                      lo=0, hi=1)
     search_reach: float = tunable(0.3, "how far from a cluster's cells its search extends (at least)", 'm',
                                   lo=0, hi=100)
+    search_height: float = tunable(1.5, "the search extends this far above and below a cluster's cells "
+                                        '(where farther than its reach) when the microphones span at least '
+                                        'min_height_span in height: with a source far from them the '
+                                        'direct paths fix its height least, the log-odds keep a second '
+                                        'lobe above or below it, and the floor image decides between them '
+                                        '(0: the reach only)', 'm', lo=0, hi=100)
+    min_height_span: float = tunable(0.2, 'least height range of the microphones for the taller search: '
+                                          'microphones at one height hear a point and its mirror image '
+                                          'across their plane alike, so both lobes are extracted '
+                                          'together', 'm', lo=0, hi=100)
     search_spread: float = tunable(0.5, "the search extends to this multiple of the refined clusters' spread "
                                         '(their L_c-weighted rms distance from their weighted mean) where '
                                         'that is farther than search_reach: packets that disagree on the '
@@ -193,7 +203,7 @@ def search_reach(head, settings: RefinementSettings) -> float:
     return max(float(settings.search_reach), float(settings.search_spread) * cluster_spread(head))
 
 
-def _search_cells(grid, log_odds, head, settings):
+def _search_cells(grid, log_odds, head, settings, height_span=0.0):
     """
     Cells (flat indices) scored for each cluster of ``head``: its own plus its share of the cells around.
 
@@ -203,7 +213,8 @@ def _search_cells(grid, log_odds, head, settings):
     three cells away stays above it. A cell at or above ``search_fraction`` of the peak within the reach
     (``search_reach``, farther where the clusters are scattered: ``search_reach()``) of a refined cluster's
     cells, and nearer to it than to any other refined cluster, is scored with it; so are the cells of the
-    clusters beyond ``max_clusters`` (which stay listed, unrefined).
+    clusters beyond ``max_clusters`` (which stay listed, unrefined). Vertically the reach is
+    ``search_height`` where the microphones' ``height_span`` (m) is at least ``min_height_span``.
     """
     own = [c.cell_indices for c in head]
     reach = search_reach(head, settings)
@@ -217,12 +228,16 @@ def _search_cells(grid, log_odds, head, settings):
         return own
     centres = grid.centers_of(extra)
     head_centres = grid.centers_of(head_cells)
-    near = np.all((centres >= head_centres.min(axis=0) - reach)
-                  & (centres <= head_centres.max(axis=0) + reach), axis=1)
+    tall = settings.search_height if height_span >= settings.min_height_span else 0.0
+    bounds = np.array([reach, reach, max(reach, float(tall))])
+    near = np.all((centres >= head_centres.min(axis=0) - bounds)
+                  & (centres <= head_centres.max(axis=0) + bounds), axis=1)
     extra, centres = extra[near], centres[near]
     if not extra.size:
         return own
-    dist, nearest = cKDTree(head_centres).query(centres, distance_upper_bound=reach + _EPS)
+    # heights shrunk so that the ball of radius reach spans the taller search vertically
+    squash = np.array([1.0, 1.0, reach / bounds[2]])
+    dist, nearest = cKDTree(head_centres * squash).query(centres * squash, distance_upper_bound=reach + _EPS)
     ok = np.isfinite(dist)
     owner = owner_of[nearest[ok]]
     extra = extra[ok]
@@ -318,6 +333,6 @@ def refine_sources(grid: GridSpec, log_odds, clusters, floor: FloorReflection,
     points = _CandidatePoints(grid, settings)
     head, tail = clusters[:settings.max_clusters], clusters[settings.max_clusters:]
     candidates = []      # (score, point (3,), cluster index)
-    for k, cells in enumerate(_search_cells(grid, lo, head, settings)):
+    for k, cells in enumerate(_search_cells(grid, lo, head, settings, floor.microphone_height_span())):
         candidates += _cluster_candidates(k, cells, lo, points, cache, settings)
     return _placed(head, candidates, settings.separation, settings.alternative_fraction) + tail

@@ -139,6 +139,43 @@ def test_the_search_reaches_the_source_cell_just_below_the_cut():
     assert np.linalg.norm(low[0].centroid - source) > 0.1
 
 
+def _lobes(offset):
+    """Log-odds (grid, lo), source (3,) m: the peak cell at ``offset`` (3,) m from the source (0.8 of it)."""
+    grid = GridSpec([-2.0, -2.0, 0.0], [2.0, 2.0, 2.0], 0.1)
+    source = np.array([0.52, -0.33, 0.53])
+    lo = np.zeros(grid.n_cells)
+    lo[grid.index_of((source + offset)[None])[0]] = 10.0
+    lo[grid.index_of(source[None])[0]] = 8.0
+    return grid, lo, source
+
+
+def test_the_search_reaches_a_second_lobe_above_or_below_where_the_microphones_span_heights():
+    """A far source's height is fixed least: its own lobe 1.1 m below the peak, the floor image decides."""
+    grid, lo, source = _lobes([0.0, 0.0, 1.1])
+    clusters = extract_sources(grid, lo, 0.9)
+    assert len(clusters) == 1 and np.linalg.norm(clusters[0].centroid - source) > 1.0
+    store = _source_store(source, np.random.default_rng(5))
+    assert FloorReflection().microphone_height_span() == 0.0                 # nothing stored
+    assert store.microphone_height_span() > RefinementSettings().min_height_span
+    out = refine_sources(grid, lo, clusters, store)
+    assert np.linalg.norm(out[0].centroid - source) < 0.05
+    # without the taller search the estimate stays at the peak's lobe
+    flat = refine_sources(grid, lo, clusters, store, RefinementSettings(search_height=0.0))
+    assert np.linalg.norm(flat[0].centroid - source) > 1.0
+    # microphones at one height: the search stays within the reach (a mirror lobe is extracted with its twin)
+    level = FloorReflection(0.0, 343.0)
+    rng = np.random.default_rng(5)
+    for _ in range(4):
+        a, b = rng.uniform([-1.8, -1.8, 1.2], [1.8, 1.8, 1.2], (2, 3))
+        level.extend(_pair_store(a, b, [(source, 1.0, 0.4)]))
+    assert level.microphone_height_span() == 0.0
+    assert np.linalg.norm(refine_sources(grid, lo, clusters, level)[0].centroid - source) > 1.0
+    # the taller search is vertical only: the same lobe 1.1 m to the side is not searched
+    grid, lo, source = _lobes([1.1, 0.0, 0.0])
+    side = refine_sources(grid, lo, extract_sources(grid, lo, 0.9), store)
+    assert np.linalg.norm(side[0].centroid - source) > 1.0
+
+
 def test_cluster_spread_is_the_weighted_rms_distance_from_the_weighted_mean():
     one = SimpleNamespace(centroid=np.array([1.0, 2.0, 0.5]), log_likelihood=30.0)
     assert cluster_spread([one]) == 0.0 and cluster_spread([]) == 0.0

@@ -12,9 +12,10 @@ assume, localized with the wireless microphones:
   brings each scene back within 1 cm of its nominal error, and the speed search (``air.estimate_speed``,
   the localizer at 343 m/s) to within 1 cm of it or below;
 - in scene 7 at c - 1.5 % with that speed given, the source's log-odds fall below the extraction's cut (0.76
-  of a ridge 1.2 m away): the peak candidates (``refinement.peak_candidates`` = 8) put it back within 1 cm;
-  without them the wrong estimate's margin is below a tenth of its score (the bench's ``UNCERTAIN_MARGIN``),
-  where the nominal scenes 0 and 1 hold about a third;
+  of a lobe 1.2 m above it): the search's vertical extent (``refinement.search_height``, on by default)
+  finds it within 1 cm, and so do the peak candidates (``refinement.peak_candidates`` = 8); with neither the
+  wrong estimate's margin is below a tenth of its score (the bench's ``UNCERTAIN_MARGIN``), where the
+  nominal scenes 0 and 1 hold about a third;
 - in scene 7 at 0 dB SNR the evidence breaks into 10 clusters and the source lies 0.47 m from the nearest:
   the search reach that grows with the clusters' spread (``refinement.search_spread``, on by default) finds
   it, the fixed 0.3 m reach does not;
@@ -26,6 +27,7 @@ assume, localized with the wireless microphones:
   the louder is put first, with ``explaining_away.level_lead`` 0 it stays second.
 """
 
+from dataclasses import replace
 from pathlib import Path
 import sys
 
@@ -43,11 +45,11 @@ import model_mismatch  # noqa: E402
 SEEDS = (0, 1)
 
 
-def _errors(condition, seeds=SEEDS, peak_candidates=None, refinement=None):
+def _errors(condition, seeds=SEEDS, refinement=None):
     out = []
     for seed in seeds:
         rec, scene = model_mismatch.record_mismatched(scenes.random_scene(seed), condition)
-        settings = model_mismatch.localizer_settings(condition, peak_candidates)
+        settings = model_mismatch.localizer_settings(condition)
         if refinement is not None:
             settings['refinement'] = refinement
         out.append(scenes.localize_scene(scene, rec, use_wireless=True, **settings).error)
@@ -70,14 +72,20 @@ def test_gains_speed_of_sound_and_its_remedy():
     assert np.all(estimated <= nominal + 0.01), (estimated, nominal)
 
 
-def test_a_source_below_the_extraction_cut_is_found_by_the_peak_candidates():
-    assert _errors('c-1.5%told', (7,))[0] > 1.0            # by default the source is not even scored
-    with_peaks = _errors('c-1.5%told', (7,), peak_candidates=8)
-    np.testing.assert_allclose(with_peaks, _errors('nominal', (7,)), atol=0.01)
+#: the refinement searching within its reach only (``search_height`` 0), as before its vertical extent
+REACH_ONLY = RefinementSettings(search_height=0.0)
+
+
+def test_a_source_below_the_extraction_cut_is_found_by_the_vertical_search_or_the_peak_candidates():
+    nominal = _errors('nominal', (7,))
+    np.testing.assert_allclose(_errors('c-1.5%told', (7,)), nominal, atol=0.01)     # measured 0.010 m
+    assert _errors('c-1.5%told', (7,), refinement=REACH_ONLY)[0] > 1.0      # the source is not even scored
+    with_peaks = _errors('c-1.5%told', (7,), refinement=replace(REACH_ONLY, peak_candidates=8))
+    np.testing.assert_allclose(with_peaks, nominal, atol=0.01)
 
 
 def test_a_gross_error_has_a_small_relative_margin():
-    entries, _ = _localized('c-1.5%told', 7)
+    entries, _ = _localized('c-1.5%told', 7, refinement=REACH_ONLY)
     assert np.linalg.norm(entries[0].centroid - scenes.random_scene(7).source_position) > 1.0
     assert model_mismatch.relative_margin(entries) < model_mismatch.UNCERTAIN_MARGIN       # measured 0.094
     for seed in SEEDS:
