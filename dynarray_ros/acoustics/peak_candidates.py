@@ -10,7 +10,8 @@ individual maxima scatter and the log-odds at the source can fall to 0.6-0.8 of 
 the extraction's ``cluster_fraction`` (0.9) and beyond the refinement's ``search_reach`` (0.3 m) of every
 cluster, while its summed energy is still the highest of the grid (``bench/model_mismatch.py``, seed 7 at
 c - 1.5 %: energy 2.15 at the source, log-odds 0.76 of the peak, against 1.87 at the 1.2 m-off ridge that
-was reported). So the highest local maxima of the log-odds at or above a lower fraction of the peak
+was reported; the search's height, ``refinement.search_height``, now reaches the source there, 1.2 m below
+the reported lobe). So the highest local maxima of the log-odds at or above a lower fraction of the peak
 that the refinement's search around the clusters does not reach are offered to the refinement as
 one-cell clusters; the refinement's score decides, and a candidate is reported only when it scores at
 least ``alternative_fraction`` of the best (``SourceLocalizer`` then refines the clusters once more with
