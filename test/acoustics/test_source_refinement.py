@@ -12,6 +12,7 @@ the source where the centroid does not.
 
 from dataclasses import replace
 from pathlib import Path
+import re
 from types import SimpleNamespace
 
 import numpy as np
@@ -23,6 +24,7 @@ from dynarray_ros.acoustics.source_refinement import (cluster_spread, refine_sou
                                                       search_reach)
 from dynarray_ros.core.array_config import load_array_config
 from dynarray_ros.core.spatial_grid import GridSpec
+from dynarray_ros.core.tunables import settings_from_mapping, TunableError
 from dynarray_ros.evaluation import hand_trials
 from dynarray_ros.evaluation.sound_levels import Levels
 
@@ -174,6 +176,19 @@ def test_the_search_reaches_a_second_lobe_above_or_below_where_the_microphones_s
     grid, lo, source = _lobes([1.1, 0.0, 0.0])
     side = refine_sources(grid, lo, extract_sources(grid, lo, 0.9), store)
     assert np.linalg.norm(side[0].centroid - source) > 1.0
+
+
+@pytest.mark.parametrize('values, message', [
+    ({'search_height': -0.5}, 'search_height: -0.5 is outside 0 .. 100 m'),
+    ({'search_height': float('nan')}, 'search_height: must be finite'),
+    ({'min_height_span': 'tall'}, "min_height_span: must be a number, got 'tall'"),
+    ({'min_height_span': 1e9}, 'min_height_span: 1e+09 is outside 0 .. 100 m'),
+])
+def test_bad_search_heights_are_refused_by_name(values, message):
+    with pytest.raises(TunableError, match=re.escape(message)):
+        RefinementSettings(**values)
+    with pytest.raises(TunableError, match=re.escape('refinement.' + message)):     # as an array file sets it
+        settings_from_mapping(RefinementSettings, values, 'refinement')
 
 
 def test_cluster_spread_is_the_weighted_rms_distance_from_the_weighted_mean():
