@@ -23,7 +23,8 @@ Remedies, where the localizer is told what differs (no longer nominal):
 
   ``c+1.5%told``, ``c-1.5%told``  the speed of sound rendered, given to the localizer (a robot sets the
                   array file's ``speed_of_sound`` from the air temperature, ``core.geometry.speed_of_sound``);
-  ``mic1cm-sigma``  ``mic1cm`` with the localizer claiming the 1 cm as every microphone's uncertainty;
+  ``mic1cm-sigma``  ``mic1cm`` with the localizer claiming the 1 cm as every microphone's uncertainty (1-sigma
+                  per axis), which lets the delay fit (``acoustics.delay_fit``) fit the offsets;
   ``c+1.5%est``, ``c-1.5%est``  rendered at the other speed, the localizer still at 343 m/s but searching
                   the speed (``air.estimate_speed``, ``acoustics.speed_search``).
 
@@ -37,6 +38,7 @@ Usage::
     python bench/model_mismatch.py --scenes 10 --peak-candidates 8        # with the peak candidates
     python bench/model_mismatch.py --scenes 10 --phat-beta 0.85           # PHAT-beta instead of PHAT
     python bench/model_mismatch.py --scenes 10 --search-height 0          # the search within its reach only
+    python bench/model_mismatch.py --scenes 10 --no-delay-fit             # the delay fit off
 
 Each line also gives the best entry's relative margin (its ``margin`` over its ``score``), and the summary
 how many gross errors (> ``GROSS_ERROR_M``) and how many good estimates (< ``GOOD_ERROR_M``) of the one-source
@@ -145,12 +147,13 @@ def _offset_scene(scene, rng):
     return dataclasses.replace(scene, robot_microphones=robot, wireless_positions=wireless)
 
 
-def localizer_settings(condition, peak_candidates=None, phat_beta=None, search_height=None):
+def localizer_settings(condition, peak_candidates=None, phat_beta=None, search_height=None, delay_fit=None):
     """
     Return ``scenes.localize_scene`` settings of ``condition``: the speed search for ``est`` rows.
 
     ``peak_candidates``: ``refinement.peak_candidates``; ``phat_beta``: ``likelihood.phat_beta``;
-    ``search_height``: ``refinement.search_height`` (None: the setting's default).
+    ``search_height``: ``refinement.search_height``; ``delay_fit``: ``refinement.delay_fit`` (None: the
+    setting's default).
     """
     out = {'air': AirSettings(estimate_speed=True)} if condition.endswith('est') else {}
     refinement = {}
@@ -158,6 +161,8 @@ def localizer_settings(condition, peak_candidates=None, phat_beta=None, search_h
         refinement['peak_candidates'] = int(peak_candidates)
     if search_height is not None:
         refinement['search_height'] = float(search_height)
+    if delay_fit is not None:
+        refinement['delay_fit'] = bool(delay_fit)
     if refinement:
         out['refinement'] = RefinementSettings(**refinement)
     if phat_beta is not None:
@@ -377,6 +382,9 @@ def main(argv=None):
                     help="the localizer's likelihood.phat_beta (default: the setting's default, 1: PHAT)")
     ap.add_argument('--search-height', type=float, default=None,
                     help="the localizer's refinement.search_height, m (default: the setting's default)")
+    ap.add_argument('--no-delay-fit', action='store_true',
+                    help="the localizer's refinement.delay_fit off (it runs where a microphone claims an "
+                         "uncertainty: the mic1cm-sigma row)")
     args = ap.parse_args(argv)
     conditions = [c for c in args.conditions.split(',') if c]
     bad = set(conditions) - set(CONDITIONS)
@@ -384,9 +392,10 @@ def main(argv=None):
         ap.error('unknown conditions %s' % sorted(bad))
     print(machine_line())
     tuning = {'peak_candidates': args.peak_candidates, 'phat_beta': args.phat_beta,
-              'search_height': args.search_height}
-    print('localizer: refinement.peak_candidates %s, likelihood.phat_beta %s, refinement.search_height %s '
-          '(None: the default)' % (args.peak_candidates, args.phat_beta, args.search_height))
+              'search_height': args.search_height, 'delay_fit': False if args.no_delay_fit else None}
+    print('localizer: refinement.peak_candidates %s, likelihood.phat_beta %s, refinement.search_height %s, '
+          'refinement.delay_fit %s (None: the default)' % (args.peak_candidates, args.phat_beta,
+                                                           args.search_height, tuning['delay_fit']))
     seeds = list(range(args.first, args.first + args.scenes))
     results = {c: [] for c in conditions}
     print('seed cond        | wireless 3D | robot-only 3D | s     | further sources (wireless, robot only) | '

@@ -33,6 +33,28 @@ import numpy as np
 BACKGROUND_SAMPLES = 256
 
 
+def _covariances(mics, microphones):
+    """
+    Position covariance (m, 3, 3) m^2 of each of ``mics`` (m, 3) m from ``microphones``.
+
+    ``microphones``: None (all exact) or ``(positions (n, 3) m, uncertainty)`` with ``uncertainty`` None,
+    (n,) 1-sigma m or (n, 3, 3) m^2, as ``SpatialLikelihood.compute`` takes them; each of ``mics`` takes the
+    nearest position's (a lookup is kept while its microphones move less than its tolerance).
+    """
+    out = np.zeros((len(mics), 3, 3))
+    if microphones is None or microphones[1] is None:
+        return out
+    positions = np.asarray(microphones[0], dtype=float).reshape(-1, 3)
+    u = np.asarray(microphones[1], dtype=float)
+    cov = u if u.shape == (len(positions), 3, 3) else u.reshape(-1)[:, None, None] ** 2 * np.eye(3)
+    if cov.shape != (len(positions), 3, 3) or not np.all(np.isfinite(cov)):
+        raise ValueError(f'microphone uncertainties must be ({len(positions)},) sigmas or '
+                         f'({len(positions)}, 3, 3) finite covariances')
+    for i, p in enumerate(mics):
+        out[i] = cov[int(np.argmin(np.linalg.norm(positions - p, axis=1)))]
+    return out
+
+
 class _PairGeometry:
     """A pair's positions (3,) m, table half range (s) and table length, as its lookup was built."""
 
@@ -53,13 +75,14 @@ class _Group:
     One microphone geometry: its pairs and their summed tables, laid out for one gather per point.
 
     ``mics`` (m, 3) are the distinct microphone positions, ``ia`` / ``ib`` (p,) index them per pair;
-    ``flat`` holds the p tables end to end from ``offset`` (p,) on.
+    ``flat`` holds the p tables end to end from ``offset`` (p,) on; ``covariance`` (m, 3, 3) m^2 is each
+    microphone's claimed position covariance (zeros: exact).
     """
 
     __slots__ = ('geometry', 'mics', 'ia', 'ib', 'max_delay', 'scale', 'last', 'offset', 'flat',
-                 '_background')
+                 'covariance', '_background')
 
-    def __init__(self, geometry, tables):
+    def __init__(self, geometry, tables, microphones=None):
         self.geometry = geometry
         pos = []
 
@@ -79,6 +102,7 @@ class _Group:
         self.last = n_table - 1
         self.offset = np.concatenate([[0], np.cumsum(n_table)[:-1]]).astype(np.intp)
         self.flat = np.concatenate([np.asarray(t, dtype=np.float64) for t in tables])
+        self.covariance = _covariances(self.mics, microphones)
         self._background = None
 
     def add(self, tables):
@@ -204,13 +228,20 @@ class FloorReflection:
         z = np.concatenate([g.mics[:, 2] for g in self._groups])
         return float(z.max() - z.min())
 
-    def add(self, pair_tables):
+    @property
+    def groups(self):
+        """The stored geometries, oldest first (``_Group``: microphones, pairs, summed tables)."""
+        return tuple(self._groups)
+
+    def add(self, pair_tables, microphones=None):
         """
         Add one packet's tables: list of ``(lookup, table (n_table,))`` from ``SpatialLikelihood``.
 
         ``lookup`` carries ``pos_a``, ``pos_b`` (3,) m, ``max_delay`` s and ``n_table``; the table samples
         ``[-max_delay, max_delay]`` regularly.  A packet whose pairs were built for the same positions as
         the last geometry's (lookups not rebuilt: microphones within the move tolerance) is summed into it.
+        ``microphones``: the packet's ``(positions (n, 3) m, uncertainty)`` (``_covariances``), kept with
+        a new geometry for ``delay_fit`` (None: every position exact).
         """
         if not pair_tables:
             return
@@ -227,7 +258,7 @@ class FloorReflection:
         if same:
             last.add([t for _, t in pair_tables])
         else:
-            self._groups.append(_Group(geometry, [t for _, t in pair_tables]))
+            self._groups.append(_Group(geometry, [t for _, t in pair_tables], microphones))
         self.n_packets += 1
 
     def extend(self, other):

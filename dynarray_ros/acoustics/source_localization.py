@@ -410,7 +410,7 @@ class SourceLocalizer:
                 median = sample_median(measured[self.evidence.background_cells])
         if self.floor is not None and informative:
             tables = self.likelihood.last_pair_tables
-            self.floor.add(tables)
+            self.floor.add(tables, (positions, sigmas))
             self.levels.add([lookup for lookup, _ in tables], self.likelihood.last_cross_power)
         t2 = time.perf_counter()
         if not informative:

@@ -31,6 +31,11 @@ competitor.  A cluster's other candidates scoring at least ``alternative_fractio
 listed as well, as entries with the same cells: where the data cannot tell two points of one cluster apart (a
 source and its mirror image across a flat array, two exact intersections), both are reported, with small
 margins, rather than one of them with confidence.
+
+Where some microphone claims a position uncertainty, each placed entry scoring at least
+``alternative_fraction`` of the best score is then moved by ``delay_fit.fit_position`` (``delay_fit``):
+the source and those microphones' offsets fitted to the pairs' GCC-PHAT peaks near the point, each
+offset held to its claimed covariance.  ``score`` and ``margin`` stay the lattice point's.
 """
 
 from dataclasses import dataclass, replace
@@ -39,6 +44,7 @@ from typing import ClassVar, List, Optional
 import numpy as np
 from scipy.spatial import cKDTree
 
+from dynarray_ros.acoustics.delay_fit import fit_position
 from dynarray_ros.acoustics.floor_reflection import EnergyCache, FloorReflection
 from dynarray_ros.acoustics.source_extraction import SourceCluster
 from dynarray_ros.core.spatial_grid import GridSpec
@@ -118,6 +124,18 @@ class RefinementSettings:
     image_separation: float = tunable(0.06, "path difference below which a pair's floor-image TDOA is not "
                                             'counted (two samples at 11025 Hz, the GCC-PHAT main lobe)', 'm',
                                       lo=0, hi=1)
+    delay_fit: bool = tunable(True, 'where a microphone claims a position uncertainty, fit the position of '
+                                    'each entry scoring alternative_fraction of the best and those '
+                                    "microphones' offsets to the pairs' GCC-PHAT peaks (acoustics.delay_fit; "
+                                    'with every position exact nothing changes)')
+    fit_window: float = tunable(6e-5, "how far from a pair's predicted delay its peak is looked for (two "
+                                      'thirds of a sample at 11025 Hz: a microphone 1 cm off shifts a delay '
+                                      'by up to 29 us; a wider window reaches other peaks)', 's',
+                                lo=1e-6, hi=0.01)
+    fit_delay_sigma: float = tunable(2.5e-5, "spread of a peak's delay about the true one: weighs the delays "
+                                             "against the offsets' prior", 's', lo=1e-7, hi=0.01)
+    fit_max_shift: float = tunable(0.1, 'a fit moving an entry farther than this is discarded (the lattice '
+                                        'point kept)', 'm', lo=0, hi=10)
 
     def __post_init__(self):
         """Check every field against its declaration, then that the local search step fits its cube."""
@@ -335,4 +353,18 @@ def refine_sources(grid: GridSpec, log_odds, clusters, floor: FloorReflection,
     candidates = []      # (score, point (3,), cluster index)
     for k, cells in enumerate(_search_cells(grid, lo, head, settings, floor.microphone_height_span())):
         candidates += _cluster_candidates(k, cells, lo, points, cache, settings)
-    return _placed(head, candidates, settings.separation, settings.alternative_fraction) + tail
+    placed = _placed(head, candidates, settings.separation, settings.alternative_fraction)
+    if settings.delay_fit and placed:
+        # the entries that may be the source; the rest keep their lattice points (a fit costs ~5 ms)
+        listable = settings.alternative_fraction * placed[0].score
+        held = [axis for axis in range(3) if grid.shape[axis] == 1]
+        placed = [_fitted(c, floor, settings, held) if c.score >= listable else c for c in placed]
+    return placed + tail
+
+
+def _fitted(cluster, floor, settings, held_axes):
+    """``cluster`` at its ``delay_fit`` position (unchanged where the fit is not used)."""
+    fit = fit_position(floor.groups, cluster.centroid, settings.fit_window, settings.fit_delay_sigma,
+                       settings.fit_max_shift, floor.floor_height, floor.speed_of_sound,
+                       floor.image_separation, settings.image_weight, held_axes)
+    return replace(cluster, centroid=fit.position) if fit.used else cluster

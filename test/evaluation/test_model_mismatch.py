@@ -24,7 +24,10 @@ assume, localized with the wireless microphones:
   one-source scenes 0 and 1 get none;
 - in scene 10 the weaker second source holds more of the evidence and is listed first, the louder first
   source as a further one: ranked by their levels (``acoustics.source_level``: 5.1 dB apart, rendered 6)
-  the louder is put first, with ``explaining_away.level_lead`` 0 it stays second.
+  the louder is put first, with ``explaining_away.level_lead`` 0 it stays second;
+- in scenes 3 and 10 with every microphone 1 cm off, claiming that 1 cm as the microphones' uncertainty
+  lets the delay fit (``acoustics.delay_fit``, ``refinement.delay_fit``, on by default) take each estimate
+  from about 2 cm off to under 1 cm; with the fit off the claim changes nothing.
 """
 
 from dataclasses import replace
@@ -143,6 +146,15 @@ def test_a_louder_source_listed_second_is_put_first_by_its_level():
     unranked, _ = _localized('second', 10, explaining_away=ExplainingAwaySettings(level_lead=0.0))
     assert np.linalg.norm(unranked[0].centroid - second) < 0.05        # the weaker, by its evidence
     assert np.linalg.norm(unranked[1].centroid - first) < 0.05
+
+
+def test_microphones_off_by_a_claimed_centimetre_are_fitted_by_the_delay_fit():
+    untold = _errors('mic1cm', seeds=(3, 10))
+    claimed = _errors('mic1cm-sigma', seeds=(3, 10))
+    unfitted = _errors('mic1cm-sigma', seeds=(3, 10), refinement=RefinementSettings(delay_fit=False))
+    assert np.all(untold > 0.015), untold
+    assert np.all(claimed < 0.01) and np.all(claimed < 0.5 * untold), (claimed, untold)
+    np.testing.assert_array_equal(unfitted, untold)
 
 
 def test_unknown_condition_is_refused():
