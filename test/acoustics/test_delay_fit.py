@@ -86,7 +86,7 @@ def test_with_exact_positions_claimed_uncertain_the_fit_finds_the_source():
 
 
 @pytest.mark.parametrize('seed', [0, 1, 2, 3])
-def test_wireless_offsets_heard_from_every_stop_are_fitted_away(seed):
+def test_wireless_offsets_heard_from_every_stop_are_partly_fitted(seed):
     """
     The wireless microphones 1 cm off and claimed so, the robot's exact: each wireless offset is shared
     by the 4 stops' pairs, so it is partly found; taken as exact (a claim of 0.1 mm) it moves the source
