@@ -242,16 +242,25 @@ def _normal_equations(res, jacobian, n):
 
 def fit_position(groups, start, window, delay_sigma, max_shift, floor_height=0.0, speed_of_sound=343.0,
                  image_separation=0.06, image_weight=0.5, held_axes=()):
+    """``fit_positions`` of one start: its ``DelayFit``."""
+    return fit_positions(groups, [start], window, delay_sigma, max_shift, floor_height, speed_of_sound,
+                         image_separation, image_weight, held_axes)[0]
+
+
+def fit_positions(groups, starts, window, delay_sigma, max_shift, floor_height=0.0, speed_of_sound=343.0,
+                  image_separation=0.06, image_weight=0.5, held_axes=()):
     """
-    Fit a source position and the microphones' offsets to the peaks of ``groups`` (module docstring).
+    Fit a source position and the microphones' offsets to the peaks of ``groups`` from each of ``starts``.
+
+    The geometries are stacked once for all the starts (module docstring for one fit).
 
     Parameters
     ----------
     groups : sequence of ``floor_reflection._Group``
         The stored geometries (``FloorReflection.groups``), each with its microphones' ``covariance``
         (m, 3, 3) m^2.
-    start : array_like (3,)
-        Where to start, m (the refinement's point).
+    starts : sequence of array_like (3,)
+        Where to start, m (the refinement's points), each fitted on its own.
     window : float
         s: how far from its predicted delay a pair's peak is looked for.
     delay_sigma : float
@@ -268,19 +277,25 @@ def fit_position(groups, start, window, delay_sigma, max_shift, floor_height=0.0
 
     Returns
     -------
-    DelayFit
+    list[DelayFit]
+        One per start, in order.
 
     """
-    start = np.asarray(start, dtype=float).reshape(3)
-    none = DelayFit(start.copy(), False, 0, np.zeros((0, 3)))
+    starts = [np.asarray(p, dtype=float).reshape(3) for p in starts]
     groups = list(groups)
-    if not groups:
-        return none
-    pairs = _Pairs(groups)
-    if not len(pairs.free):
-        return none
+    pairs = _Pairs(groups) if groups else None
+    if pairs is None or not len(pairs.free):
+        return [DelayFit(p.copy(), False, 0, np.zeros((0, 3))) for p in starts]
+    settings = (window, delay_sigma, max_shift, floor_height, speed_of_sound,
+                image_separation / speed_of_sound, image_weight, held_axes)
+    return [_fit_one(pairs, p, *settings) for p in starts]
+
+
+def _fit_one(pairs, start, window, delay_sigma, max_shift, floor_height, speed_of_sound, separation,
+             image_weight, held_axes):
+    """One start's ``DelayFit`` on the stacked ``pairs`` (``fit_positions``; ``separation`` in s)."""
+    none = DelayFit(start.copy(), False, 0, np.zeros((0, 3)))
     source, offsets = start.copy(), np.zeros((pairs.n_ids, 3))
-    separation = image_separation / speed_of_sound
     delays = None
     for _ in range(ITERATIONS):
         delays = _Delays(pairs, offsets, source, window, floor_height, speed_of_sound, separation)

@@ -44,7 +44,7 @@ from typing import ClassVar, List, Optional
 import numpy as np
 from scipy.spatial import cKDTree
 
-from dynarray_ros.acoustics.delay_fit import fit_position
+from dynarray_ros.acoustics.delay_fit import fit_positions
 from dynarray_ros.acoustics.floor_reflection import EnergyCache, FloorReflection
 from dynarray_ros.acoustics.source_extraction import SourceCluster
 from dynarray_ros.core.spatial_grid import GridSpec
@@ -355,16 +355,24 @@ def refine_sources(grid: GridSpec, log_odds, clusters, floor: FloorReflection,
         candidates += _cluster_candidates(k, cells, lo, points, cache, settings)
     placed = _placed(head, candidates, settings.separation, settings.alternative_fraction)
     if settings.delay_fit and placed:
-        # the entries that may be the source; the rest keep their lattice points (a fit costs ~5 ms)
-        listable = settings.alternative_fraction * placed[0].score
-        held = [axis for axis in range(3) if grid.shape[axis] == 1]
-        placed = [_fitted(c, floor, settings, held) if c.score >= listable else c for c in placed]
+        placed = _fitted(placed, floor, settings, [axis for axis in range(3) if grid.shape[axis] == 1])
     return placed + tail
 
 
-def _fitted(cluster, floor, settings, held_axes):
-    """``cluster`` at its ``delay_fit`` position (unchanged where the fit is not used)."""
-    fit = fit_position(floor.groups, cluster.centroid, settings.fit_window, settings.fit_delay_sigma,
-                       settings.fit_max_shift, floor.floor_height, floor.speed_of_sound,
-                       floor.image_separation, settings.image_weight, held_axes)
-    return replace(cluster, centroid=fit.position) if fit.used else cluster
+def _fitted(placed, floor, settings, held_axes):
+    """
+    Return ``placed`` (best first) with the entries that may be the source at their fitted positions.
+
+    Those are the entries scoring ``alternative_fraction`` of the best; the others, and those the fit is
+    not used for, are unchanged.
+    """
+    # only the entries that may be the source: a fit costs about 10 ms on a driving robot's 64 geometries
+    listable = [i for i, c in enumerate(placed) if c.score >= settings.alternative_fraction * placed[0].score]
+    fits = fit_positions(floor.groups, [placed[i].centroid for i in listable], settings.fit_window,
+                         settings.fit_delay_sigma, settings.fit_max_shift, floor.floor_height,
+                         floor.speed_of_sound, floor.image_separation, settings.image_weight, held_axes)
+    out = list(placed)
+    for i, fit in zip(listable, fits):
+        if fit.used:
+            out[i] = replace(out[i], centroid=fit.position)
+    return out
