@@ -20,13 +20,18 @@ whose residual energy lies ``detection_z`` of those deviations above the median,
 ``min_fraction`` of the first source's score, is a further source; it is explained away in turn and the
 search repeats, up to ``further_sources`` times.
 
-Candidates: the listed entries below the first's ambiguity set (those scoring under the refinement's
-``alternative_fraction`` of the best; at most ``candidates`` of them), and the highest local maxima of the
-log-odds at or above ``candidate_fraction`` of the peak, farther than the refinement's ``search_reach`` from
-every entry (``peak_candidates``; at most ``candidates``). Each is placed at the best point of a 3 x 3 x 3
-lattice a third of a cell apart, then of a 3 x 3 x 3 one an eighth of a cell apart around it; one placed
-within ``search_reach`` of a located source is dropped (where that source's position is a few centimetres
-off, the lobes miss part of its peaks, and what is left of them is no further source).
+Candidates: the entries of the first's ambiguity set after the first (those scoring at least the
+refinement's ``alternative_fraction`` of the best: a mirror of the first shares its delays and loses its
+energy with it, another source of about the same energy keeps its own), the listed entries below that set
+(at most ``candidates`` of them), and the highest local maxima of the log-odds at or above
+``candidate_fraction`` of the peak, farther than the refinement's ``search_reach`` from every entry
+(``peak_candidates``; at most ``candidates``). Each is placed at the best point of a 3 x 3 x 3 lattice a
+third of a cell apart, then of one an eighth of a cell apart around it; the ``CLIMBERS`` of highest
+residual energy then climb it on the coarse lattice, up to ``climb_reach`` from where they started (a
+source 4-5 m from the microphones, heard beside a nearer one, held its log-odds maximum 0.26 m below its
+energy peak), and take the fine lattice again. One placed within ``search_reach`` of a located source is
+dropped (where that source's position is a few centimetres off, the lobes miss part of its
+peaks, and what is left of them is no further source).
 
 A further source is an entry placed after the first's ambiguity set: its ``score`` is its residual energy
 and its ``margin`` that energy minus the detection level (median + ``detection_z`` deviations), so >= 0.
@@ -39,7 +44,10 @@ source's score. On seeds 30-59, which the thresholds were not chosen on, 6 of th
 localizations with the wireless microphones listed a (false) further source (seed 34 in five conditions,
 seed 46 once), none of the 390 with the robot's microphones alone. Those scored 7.2-9.5 deviations and
 0.30-0.39 of the first source's score, overlapping the real second sources: no threshold on either
-removes them without losing some of those.
+removes them without losing some of those. With the climb and the tied entries searched, 8 of the 780
+one-source localizations with the wireless microphones (seeds 0-59, thirteen conditions) list one (seed 34
+in seven: an entry of its ambiguity set 0.8-0.9 m from the source), none with the robot's alone; the
+``second`` condition's first source is listed within 0.2 m in 58 of 60 scenes (55 before).
 """
 
 from dataclasses import dataclass, replace
@@ -59,9 +67,12 @@ from dynarray_ros.core.tunables import check_settings, OPEN_MARGIN, tunable
 NULL_SEED = 20261218
 #: a median absolute deviation times this is the standard deviation of a normal distribution
 MAD_TO_SIGMA = 1.4826
-#: points per cell edge of the first placement lattice (a third of a cell apart), and of the finer one
-#: around its best point (an eighth of a cell apart): together they reach about half a cell each way
-COARSE_POINTS, FINE_POINTS = 3, 3
+#: spacing of the coarse placement lattice, in cells (a third: about the GCC-PHAT main lobe's half width
+#: in path, 3 cm, at 0.1 m cells), of the fine one around its best point (an eighth), and points per edge
+COARSE_STEP, FINE_STEP, LATTICE_POINTS = 1.0 / 3.0, 1.0 / 8.0, 3
+#: candidates of highest energy that climb, each round (the real sources whose log-odds peak was off
+#: were among the round's three best)
+CLIMBERS = 3
 
 
 @dataclass(frozen=True)
@@ -87,11 +98,14 @@ class ExplainingAwaySettings:
                                 'at 11025 Hz: the GCC-PHAT main lobe)', 'm', lo=0, hi=1)
     peak_reach: float = tunable(0.06, "how far from a located source's delay its peak is looked for (its "
                                       'position can be a centimetre or two off)', 'm', lo=0, hi=1)
+    climb_reach: float = tunable(0.3, "how far a candidate's placement climbs the residual energy from where "
+                                      "it starts (a far source's log-odds peak lay 0.26 m from its "
+                                      'energy peak)', 'm', lo=0, hi=10)
     null_points: int = tunable(512, 'random points of the grid the residual background is measured on',
                                lo=16, hi=1000000)
-    level_lead: float = tunable(2.0, "a further source whose level (acoustics.source_level) is at least this "
-                                     "many times the first's is put first (louder sources listed second "
-                                     'were 3.1-12.3 times, the others 0.15-0.98; 0: never)', 'ratio',
+    level_lead: float = tunable(1.25, "a further source whose level (acoustics.source_level) is at least "
+                                      "this many times the first's is put first (louder sources listed "
+                                      'second were 1.58-13.9 times, the others 0.18-0.97; 0: never)', 'ratio',
                                 lo=0, hi=1e6)
 
     def __post_init__(self):
@@ -114,7 +128,8 @@ class ExplainingAwayReport:
     found : int
         Further sources listed.
     ambiguity : int
-        Entries of the first's ambiguity set, before the further sources in the list.
+        Entries of the first's ambiguity set left in it (those not found to be further sources), before
+        the further sources in the list.
 
     """
 
@@ -156,22 +171,57 @@ class _Residual:
         level = float(np.median(e))
         return level, MAD_TO_SIGMA * float(np.median(np.abs(e - level)))
 
-    def place(self, starts):
+    def place(self, starts, reach):
         """
-        Each of ``starts`` (k, 3) m moved to its best lattice point: points (k, 3) m, energies (k,).
+        Each of ``starts`` (k, 3) m moved to its best nearby point: points (k, 3) m, energies (k,).
 
-        A 3 x 3 x 3 lattice a third of a cell apart around each start, then a 3 x 3 x 3 one an eighth of
-        a cell apart around its best point; all starts are scored in one call per lattice.
+        Every start takes the best point of the coarse lattice around it (3 x 3 x 3, a third of a cell
+        apart). Of the ``CLIMBERS`` of highest energy, those that moved climb on (``_climb``) while they
+        stay within ``reach`` m of their starts: a far source's log-odds peak can lie a few cells from its
+        energy peak. Then every point takes the best of the fine lattice around it (an eighth of a cell
+        apart). Each lattice is one call for all the points it moves: with many stored geometries the
+        calls, not the points, cost most.
         """
-        best = np.asarray(starts, dtype=float).reshape(-1, 3)
-        res = self.grid.resolution
-        for n, step in ((COARSE_POINTS, res / COARSE_POINTS), (FINE_POINTS, res / 8.0)):
-            offsets = lattice_offsets(self.grid, n, step)
-            pts = best[:, None, :] + offsets[None, :, :]
-            e = self.view.energy(pts.reshape(-1, 3), self.weight).reshape(len(best), len(offsets))
-            k = np.argmax(e, axis=1)
-            best, energy = pts[np.arange(len(best)), k], e[np.arange(len(best)), k]
+        origin = np.asarray(starts, dtype=float).reshape(-1, 3)
+        best, energy = self._lattice(origin, COARSE_STEP)
+        top = np.argsort(-energy, kind='stable')[:CLIMBERS]
+        top = top[np.any(best[top] != origin[top], axis=1)]
+        if reach > 0.0 and len(top):
+            best[top], energy[top] = self._climb(best[top], energy[top], origin[top], reach)
+        return self._lattice(best, FINE_STEP)
+
+    def _climb(self, points, energy, origin, reach):
+        """
+        Climb ``points`` (k, 3) m of ``energy`` (k,): the points reached (k, 3) m and their energies (k,).
+
+        Each step takes the best point of the coarse lattice around a point while it beats that point and
+        lies within ``reach`` m of its ``origin`` (k, 3) m.
+        """
+        best, energy = points.copy(), energy.copy()
+        moving = np.ones(len(best), dtype=bool)
+        for _ in range(_max_climb_steps(reach, self.grid.resolution)):
+            idx = np.flatnonzero(moving)
+            if not len(idx):
+                break
+            pts, e = self._lattice(best[idx], COARSE_STEP)
+            ahead = (e > energy[idx]) & (np.linalg.norm(pts - origin[idx], axis=1) <= reach)
+            best[idx[ahead]], energy[idx[ahead]] = pts[ahead], e[ahead]
+            moving[idx[~ahead]] = False
         return best, energy
+
+    def _lattice(self, centres, step):
+        """Return the best point (k, 3) m and energy (k,) of each centre's lattice, ``step`` cells apart."""
+        offsets = lattice_offsets(self.grid, LATTICE_POINTS, step * self.grid.resolution)
+        pts = centres[:, None, :] + offsets[None, :, :]
+        e = self.view.energy(pts.reshape(-1, 3), self.weight).reshape(len(centres), len(offsets))
+        k = np.argmax(e, axis=1)
+        rows = np.arange(len(centres))
+        return pts[rows, k], e[rows, k]
+
+
+def _max_climb_steps(reach, resolution):
+    """Return how many coarse steps a climb of ``reach`` m may take (out and back along one axis)."""
+    return int(np.ceil(2.0 * reach / (COARSE_STEP * resolution))) + 1
 
 
 def _near_any(points, sources, reach):
@@ -225,7 +275,9 @@ def explain_away(grid: GridSpec, log_odds, floor, entries: List[SourceCluster],
     rest = [e for e in entries if not any(e is x for x in lead)]
     maxima = peak_candidates(grid, lo, entries, settings.candidate_fraction, refinement.search_reach,
                              settings.candidates, searched=0.0)
-    pool = rest[:settings.candidates] + maxima
+    # an entry of the first's ambiguity set that keeps its energy once the first is explained away is not
+    # the first's other lobe (a mirror shares its delays) but a source of its own
+    pool = lead[1:] + rest[:settings.candidates] + maxima
     nulls = null_points(grid, settings.null_points)
     residual = _Residual(grid, floor, settings, refinement.cache_weight, speed_of_sound)
     residual.explain(entries[0].centroid)
@@ -237,7 +289,7 @@ def explain_away(grid: GridSpec, log_odds, floor, entries: List[SourceCluster],
         level, scale = residual.background(nulls)
         if not scale > 0.0:
             break
-        points, energies = residual.place([c.centroid for c in pool])
+        points, energies = residual.place([c.centroid for c in pool], settings.climb_reach)
         # a candidate that the lattice moved next to a located source is that source's leftover, not another
         near = _near_any(points, residual.explained, refinement.search_reach)
         pool = [c for c, n in zip(pool, near) if not n]
@@ -254,6 +306,7 @@ def explain_away(grid: GridSpec, log_odds, floor, entries: List[SourceCluster],
                              score=float(energies[k]),
                              margin=float(energies[k]) - (level + settings.detection_z * scale)))
         residual.explain(points[k])
+    lead = [e for e in lead if not any(e is t for t in taken)]
     others = [e for e in rest if not any(e is t for t in taken)]
     report = ExplainingAwayReport(level, scale, tuple(zs), len(found), len(lead))
     return lead + found + others, report

@@ -31,6 +31,9 @@ import numpy as np
 #: at most this many strided entries of a summed table (100-3000 entries) give its background, their
 #: median: a peak spans a few of them, and the median of 256 costs a fraction of the whole table's
 BACKGROUND_SAMPLES = 256
+#: a residual view scores at most this many points per pass over all stored pairs: 64 geometries of 28
+#: pairs make (256, 1792) arrays of 3.7 MB each
+STACKED_POINTS = 256
 
 
 def _covariances(mics, microphones):
@@ -142,6 +145,30 @@ class _Group:
                 out[j] = np.median(self.flat[start:start + n:max(1, n // BACKGROUND_SAMPLES)])
             self._background = out
         return self._background
+
+    @classmethod
+    def stacked(cls, groups):
+        """
+        Return one group holding every pair of ``groups`` (list of ``_Group``), tables end to end.
+
+        Its ``energy`` is the sum of theirs, in one pass over all pairs instead of one pass per geometry:
+        with 64 stored geometries the passes, not the points, cost most. Read only (``add`` and
+        ``masked`` are for a store's own groups).
+        """
+        out = cls.__new__(cls)
+        n_mics = np.cumsum([0] + [len(g.mics) for g in groups])
+        sizes = np.cumsum([0] + [len(g.flat) for g in groups])
+        out.geometry = tuple(x for g in groups for x in g.geometry)
+        out.mics = np.vstack([g.mics for g in groups]).reshape(-1, 3)
+        out.ia = np.concatenate([g.ia + k for g, k in zip(groups, n_mics)]).astype(np.intp)
+        out.ib = np.concatenate([g.ib + k for g, k in zip(groups, n_mics)]).astype(np.intp)
+        for name in ('max_delay', 'scale', 'last'):
+            setattr(out, name, np.concatenate([getattr(g, name) for g in groups]))
+        out.offset = np.concatenate([g.offset + k for g, k in zip(groups, sizes)]).astype(np.intp)
+        out.flat = np.concatenate([g.flat for g in groups])
+        out.covariance = np.concatenate([g.covariance for g in groups]).reshape(-1, 3, 3)
+        out._background = np.concatenate([g.background() for g in groups])
+        return out
 
     def masked(self, delays, lobe, reach):
         """
@@ -349,7 +376,8 @@ class ResidualView:
     located position can be a centimetre or two off, and its delays with it), and the entries from the
     delay to that peak, widened by ``lobe`` m of path each side, are set to the table's background, its
     median over BACKGROUND_SAMPLES entries: there the table holds the located source's peak, not evidence
-    of another point. The view holds masked copies of the tables (the store is left as it is).
+    of another point. The view holds masked copies of the tables (the store is left as it is), stacked
+    into one group so that each ``energy`` call is one pass over every stored pair.
 
     Parameters
     ----------
@@ -368,6 +396,7 @@ class ResidualView:
         self.speed_of_sound = floor.speed_of_sound if speed_of_sound is None else float(speed_of_sound)
         self.lobe, self.reach = float(lobe), float(reach)
         self._groups = self._masked(floor._groups, explained)
+        self._stacked = [_Group.stacked(self._groups)] if self._groups else []
         # the store's settings at this view's speed of sound (its tables are not read through it)
         self._reader = copy.copy(floor)
         self._reader.speed_of_sound = self.speed_of_sound
@@ -385,6 +414,7 @@ class ResidualView:
         """Return this view with one more located source, at ``point`` (3,) m, taken out as well."""
         out = copy.copy(self)
         out._groups = self._masked(self._groups, np.asarray(point, dtype=float).reshape(1, 3))
+        out._stacked = [_Group.stacked(out._groups)] if out._groups else []
         return out
 
     def energy(self, points, image_weight):
@@ -394,7 +424,11 @@ class ResidualView:
         Direct + ``image_weight`` x floor image, as ``FloorReflection._sum`` weighs them (None: direct path
         only, 0: image only), at this view's speed of sound.
         """
-        return self._reader._sum(self._groups, np.array(points, dtype=float).reshape(-1, 3), image_weight)
+        pts = np.array(points, dtype=float).reshape(-1, 3)
+        # a bounded number of points per pass: each pass holds (points, all stored pairs) arrays
+        out = [self._reader._sum(self._stacked, pts[i:i + STACKED_POINTS], image_weight)
+               for i in range(0, len(pts), STACKED_POINTS)]
+        return np.concatenate(out) if out else np.zeros(0)
 
 
 class EnergyCache:

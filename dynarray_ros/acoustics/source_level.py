@@ -19,9 +19,9 @@ over the band, at 1 m; ``level_db`` is ``10 log10`` of it (dB re full scale at 1
 
 Ranking (``rank_by_level``): a further source of explaining away whose level is at least ``level_lead``
 times the first's is put first. Measured with the wireless microphones on seeds 0-59 of
-``bench/model_mismatch.py``: in the ``second`` condition the louder sources listed second held 3.1-12.3
-times the first entry's level, the weaker second sources listed after the first 0.15-0.61 times; the false
-further sources of the one-source conditions 0.32-0.98 times. Only further sources compete: an entry that
+``bench/model_mismatch.py``: in the ``second`` condition the louder sources listed second held 1.58-13.9
+times the first entry's level, the weaker second sources listed after the first 0.18-0.58 times; the false
+further sources of the one-source conditions 0.29-0.97 times. Only further sources compete: an entry that
 explaining away did not confirm can be a ghost where shells cross, and such a point far from the
 microphones can be "louder" than the source (the room's reverberant cross-power times its larger ``r_a
 r_b``): with those competing at the same lead, 1-4 of the 60 localizations (wireless or robot only) of the

@@ -7,7 +7,7 @@ import pytest
 
 from dynarray_ros.acoustics.explaining_away import (explain_away, ExplainingAwaySettings, null_points,
                                                     NULL_SEED)
-from dynarray_ros.acoustics.floor_reflection import FloorReflection, ResidualView
+from dynarray_ros.acoustics.floor_reflection import FloorReflection, ResidualView, STACKED_POINTS
 from dynarray_ros.acoustics.source_extraction import extract_sources
 from dynarray_ros.acoustics.source_refinement import refine_sources, RefinementSettings
 from dynarray_ros.core.spatial_grid import GridSpec
@@ -22,8 +22,8 @@ FIRST = np.array([1.35, 2.45, 1.45])
 SECOND = np.array([2.95, 1.25, 0.75])
 
 
-def _tables(store_mics, sources, rng, n_table=801, max_delay=0.012, width_s=4e-5):
-    """``(lookup, table)`` pairs: each source a Gaussian peak at its direct and (half) floor-image delays."""
+def _tables(store_mics, sources, rng, n_table=801, max_delay=0.012, width_s=4e-5, image_gain=0.5):
+    """``(lookup, table)`` pairs: each source a Gaussian peak at its direct and floor-image delays."""
     out = []
     t = np.linspace(-max_delay, max_delay, n_table)
     for a in range(len(store_mics)):
@@ -32,7 +32,7 @@ def _tables(store_mics, sources, rng, n_table=801, max_delay=0.012, width_s=4e-5
             table = 0.02 * rng.standard_normal(n_table)
             for pos, gain in sources:
                 image = pos * [1, 1, -1]
-                for q, g in ((pos, gain), (image, 0.5 * gain)):
+                for q, g in ((pos, gain), (image, image_gain * gain)):
                     tau = (np.linalg.norm(q - pb) - np.linalg.norm(q - pa)) / C
                     table += g * np.exp(-0.5 * ((t - tau) / width_s) ** 2)
             lookup = type('L', (), {'pos_a': pa, 'pos_b': pb, 'max_delay': max_delay, 'n_table': n_table})
@@ -40,12 +40,12 @@ def _tables(store_mics, sources, rng, n_table=801, max_delay=0.012, width_s=4e-5
     return out
 
 
-def _store(sources, packets=6, seed=3):
+def _store(sources, packets=6, seed=3, stops=STOPS, image_gain=0.5, width_s=4e-5):
     rng = np.random.default_rng(seed)
     floor = FloorReflection(0.0, C)
-    for mics in STOPS:
+    for mics in stops:
         for _ in range(packets):
-            floor.add(_tables(mics, sources, rng))
+            floor.add(_tables(mics, sources, rng, image_gain=image_gain, width_s=width_s))
     return floor
 
 
@@ -67,6 +67,18 @@ def test_with_nothing_explained_the_residual_is_the_energy():
     for weight in (None, 0.0, 0.5):
         np.testing.assert_allclose(view.energy(pts, weight), floor._sum(floor._groups, pts, weight),
                                    rtol=1e-12)
+
+
+def test_the_view_scores_every_geometry_in_one_pass_as_the_sum_of_each():
+    floor = _store([(FIRST, 1.0), (SECOND, 0.6)])
+    view = ResidualView(floor, FIRST[None], 0.03, 0.06).explaining(SECOND)
+    # more points than one pass takes, so the passes' results are joined in order
+    pts = np.random.default_rng(1).uniform([0, 0, 0], [4, 4, 2], (2 * STACKED_POINTS + 17, 3))
+    for weight in (None, 0.0, 0.5):
+        per_geometry = floor._sum(view._groups, pts, weight)
+        np.testing.assert_allclose(view.energy(pts, weight), per_geometry, rtol=1e-12, atol=1e-12)
+    assert view.energy(np.zeros((0, 3)), 0.5).shape == (0,)
+    assert ResidualView(FloorReflection(), FIRST[None], 0.03, 0.06).energy(pts[:3], 0.5).tolist() == [0, 0, 0]
 
 
 def test_at_an_explained_source_only_the_background_is_left():
@@ -114,6 +126,62 @@ def test_one_source_gives_no_further_source_and_none_when_switched_off():
     assert explain_away(GRID, lo, floor, unrefined, ExplainingAwaySettings())[1] is None
 
 
+def _with_bump(log_odds, point, fraction):
+    """``log_odds`` with the cell of ``point`` (3,) m raised to ``fraction`` of the peak (a local maximum)."""
+    out = log_odds.copy()
+    out[int(GRID.index_of(np.atleast_2d(point))[0])] = fraction * log_odds.max()
+    return out
+
+
+def test_a_candidate_climbs_to_the_residual_peak_a_few_cells_from_where_it_starts():
+    # the second source's only candidate is a log-odds maximum 0.25 m above it (a far source's lobe); peaks
+    # one sample wide at 11025 Hz, as GCC-PHAT's main lobe
+    floor = _store([(FIRST, 1.0), (SECOND, 0.6)], width_s=9e-5)
+    start = SECOND + [0.0, 0.0, 0.25]
+    lo = _with_bump(_log_odds(_store([(FIRST, 1.0)])), start, 0.5)
+    entries = _entries(floor, lo)
+    assert all(np.linalg.norm(e.centroid - SECOND) > 0.2 for e in entries)
+    out, report = explain_away(GRID, lo, floor, entries, ExplainingAwaySettings())
+    assert report.found == 1 and np.linalg.norm(out[1].centroid - SECOND) < 0.03
+    # without the climb the placement reaches half a cell: 0.2 m or more from the source, if it is listed
+    still, near = explain_away(GRID, lo, floor, entries, ExplainingAwaySettings(climb_reach=0.0))
+    assert near.found == 0 or np.linalg.norm(still[1].centroid - SECOND) > 0.15
+    assert near.z[0] < report.z[0]
+    # the climb stays within its reach of the start (then the fine lattice, an eighth of a cell each way)
+    short, within = explain_away(GRID, lo, floor, entries, ExplainingAwaySettings(climb_reach=0.1))
+    fine = np.sqrt(3) * GRID.resolution / 8
+    assert within.found == 1 and np.linalg.norm(short[1].centroid - start) <= 0.1 + fine + 1e-9
+    assert np.linalg.norm(short[1].centroid - SECOND) > 0.1
+
+
+def test_an_entry_tied_with_the_first_that_keeps_its_energy_is_a_source_of_its_own():
+    floor = _store([(FIRST, 1.0), (SECOND, 0.97)])
+    lo = _log_odds(floor)
+    entries = _entries(floor, lo)
+    tied = [e for e in entries if e.score >= RefinementSettings().alternative_fraction * entries[0].score]
+    assert len(tied) == 2            # both sources in the first's ambiguity set
+    out, report = explain_away(GRID, lo, floor, entries, ExplainingAwaySettings())
+    assert report.ambiguity == 1 and report.found == 1
+    assert {tuple(np.round(out[0].centroid, 1)), tuple(np.round(out[1].centroid, 1))} == \
+        {tuple(np.round(tied[0].centroid, 1)), tuple(np.round(tied[1].centroid, 1))}
+    assert out[1].margin >= 0.0
+
+
+def test_a_mirror_tied_with_the_first_stays_in_its_ambiguity_set():
+    # every microphone at one height and no floor image: a point and its mirror across that plane have the
+    # same delays, so explaining away the first takes the mirror's energy too
+    flat = [m * [1.0, 1.0, 0.0] + [0.0, 0.0, 1.0] for m in STOPS]
+    floor = _store([(FIRST, 1.0)], stops=flat, image_gain=0.0)
+    lo = _log_odds(floor)
+    entries = _entries(floor, lo)
+    a, b = entries[0].centroid, entries[1].centroid         # each other's mirror across z = 1 m
+    assert np.linalg.norm(a[:2] - b[:2]) < 0.03 and abs(a[2] + b[2] - 2.0) < 0.03 and abs(a[2] - b[2]) > 0.5
+    assert entries[1].score >= RefinementSettings().alternative_fraction * entries[0].score
+    out, report = explain_away(GRID, lo, floor, entries, ExplainingAwaySettings())
+    assert report.found == 0 and report.ambiguity >= 2
+    assert [id(e) for e in out] == [id(e) for e in entries]
+
+
 def test_null_points_are_inside_the_grid_and_fixed():
     a, b = null_points(GRID, 300), null_points(GRID, 300)
     np.testing.assert_array_equal(a, b)
@@ -122,7 +190,8 @@ def test_null_points_are_inside_the_grid_and_fixed():
 
 
 @pytest.mark.parametrize('bad', [{'detection_z': -1.0}, {'further_sources': -1}, {'lobe': 2.0},
-                                 {'candidate_fraction': 0.0}, {'null_points': 3}])
+                                 {'candidate_fraction': 0.0}, {'null_points': 3},
+                                 {'climb_reach': -0.1}, {'climb_reach': float('nan')}])
 def test_bad_settings_are_refused(bad):
     with pytest.raises(ValueError):
         ExplainingAwaySettings(**bad)

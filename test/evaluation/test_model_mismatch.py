@@ -25,6 +25,11 @@ assume, localized with the wireless microphones:
 - in scene 10 the weaker second source holds more of the evidence and is listed first, the louder first
   source as a further one: ranked by their levels (``acoustics.source_level``: 5.1 dB apart, rendered 6)
   the louder is put first, with ``explaining_away.level_lead`` 0 it stays second;
+- in scene 33 the louder first source, 3.4-4.6 m from the microphones, is listed 0.26 m above itself and
+  scores less than the second: climbing the residual energy (``explaining_away.climb_reach``) takes it to
+  within 5 cm, and it is put first by its level; without the climb it is not found; in scene 55 the two
+  sources tie in energy (the first source in the second's ambiguity set): the first keeps its energy once
+  the second is explained away, so it is a further source, and it is put first by its level;
 - in scenes 3 and 10 with every microphone 1 cm off, claiming that 1 cm as the microphones' uncertainty
   lets the delay fit (``acoustics.delay_fit``, ``refinement.delay_fit``, on by default) take each estimate
   from about 2 cm off to under 1 cm; with the fit off the claim changes nothing.
@@ -146,6 +151,22 @@ def test_a_louder_source_listed_second_is_put_first_by_its_level():
     unranked, _ = _localized('second', 10, explaining_away=ExplainingAwaySettings(level_lead=0.0))
     assert np.linalg.norm(unranked[0].centroid - second) < 0.05        # the weaker, by its evidence
     assert np.linalg.norm(unranked[1].centroid - first) < 0.05
+
+
+def test_a_louder_source_held_off_its_lobe_or_tied_with_the_weaker_is_found_and_put_first():
+    for seed in (33, 55):
+        scene = scenes.random_scene(seed)
+        first, second = scene.source_position, model_mismatch.second_source_position(scene)
+        entries, report = _localized('second', seed)
+        assert report.found >= 1 and report.ambiguity == 1
+        assert np.linalg.norm(entries[0].centroid - first) < 0.06            # measured 0.042, 0.035 m
+        assert np.linalg.norm(entries[1].centroid - second) < 0.05
+        assert entries[0].level > 2.0 * entries[1].level                     # measured 3.5, 2.6 times
+    scene = scenes.random_scene(33)
+    first, second = scene.source_position, model_mismatch.second_source_position(scene)
+    held, _ = _localized('second', 33, explaining_away=ExplainingAwaySettings(climb_reach=0.0))
+    assert np.linalg.norm(held[0].centroid - second) < 0.05                  # the weaker first
+    assert min(np.linalg.norm(e.centroid - first) for e in held) > 0.2       # measured 0.26 m
 
 
 def test_microphones_off_by_a_claimed_centimetre_are_fitted_by_the_delay_fit():
