@@ -103,9 +103,10 @@ class ExplainingAwaySettings:
                                       'energy peak)', 'm', lo=0, hi=10)
     null_points: int = tunable(512, 'random points of the grid the residual background is measured on',
                                lo=16, hi=1000000)
-    level_lead: float = tunable(1.25, "a further source whose level (acoustics.source_level) is at least "
-                                      "this many times the first's is put first (louder sources listed "
-                                      'second were 1.58-13.9 times, the others 0.18-0.97; 0: never)', 'ratio',
+    level_lead: float = tunable(2.0, "a further source whose level (acoustics.source_level) is at least this "
+                                     "many times the first's is put first (louder sources listed second "
+                                     'were 1.58-13.9 times, the others 0.18-0.97, but a false one in '
+                                     'the simulated world of the node tests 1.25-2; 0: never)', 'ratio',
                                 lo=0, hi=1e6)
 
     def __post_init__(self):

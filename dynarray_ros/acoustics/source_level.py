@@ -21,7 +21,9 @@ Ranking (``rank_by_level``): a further source of explaining away whose level is 
 times the first's is put first. Measured with the wireless microphones on seeds 0-59 of
 ``bench/model_mismatch.py``: in the ``second`` condition the louder sources listed second held 1.58-13.9
 times the first entry's level, the weaker second sources listed after the first 0.18-0.58 times; the false
-further sources of the one-source conditions 0.29-0.97 times. Only further sources compete: an entry that
+further sources of the one-source conditions 0.29-0.97 times; but a false further source in the simulated
+world of the node tests held 1.25-2 times, so the lead (2) does not sit in that gap and the louder source
+at 1.58 times stays second. Only further sources compete: an entry that
 explaining away did not confirm can be a ghost where shells cross, and such a point far from the
 microphones can be "louder" than the source (the room's reverberant cross-power times its larger ``r_a
 r_b``): with those competing at the same lead, 1-4 of the 60 localizations (wireless or robot only) of the
