@@ -25,12 +25,12 @@ refinement's ``alternative_fraction`` of the best: a mirror of the first shares 
 energy with it, another source of about the same energy keeps its own), the listed entries below that set
 (at most ``candidates`` of them), and the highest local maxima of the log-odds at or above
 ``candidate_fraction`` of the peak, farther than the refinement's ``search_reach`` from every entry
-(``peak_candidates``; at most ``candidates``). Each is placed at the best point of a 3 x 3 x 3 lattice a
-third of a cell apart, then of one an eighth of a cell apart around it; the ``CLIMBERS`` of highest
-residual energy then climb it on the coarse lattice, up to ``climb_reach`` from where they started (a
-source 4-5 m from the microphones, heard beside a nearer one, held its log-odds maximum 0.26 m below its
-energy peak), and take the fine lattice again. One placed within ``search_reach`` of a located source is
-dropped (where that source's position is a few centimetres off, the lobes miss part of its
+(``peak_candidates``; at most ``candidates``). Each moves to the best point of a 3 x 3 x 3 lattice a
+third of a cell apart; the ``CLIMBERS`` of highest residual energy that it moved climb on, step by step
+on that lattice, up to ``climb_reach`` from where they started (a source 4-5 m from the microphones,
+heard beside a nearer one, held its log-odds maximum 0.26 m below its energy peak); then each takes the
+best point of a 3 x 3 x 3 lattice an eighth of a cell apart. One placed within ``search_reach`` of a
+located source is dropped (where that source's position is a few centimetres off, the lobes miss part of its
 peaks, and what is left of them is no further source).
 
 A further source is an entry placed after the first's ambiguity set: its ``score`` is its residual energy
