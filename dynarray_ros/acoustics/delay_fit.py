@@ -38,6 +38,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dynarray_ros.acoustics.floor_reflection import stacked_geometries
+
 
 #: microphones of two geometries closer than this are one microphone: closer than any two microphones of
 #: an array (robot pairs are 0.1 m apart and more), farther than a camera's jitter on a marker at rest
@@ -90,17 +92,10 @@ class _Pairs:
     """
 
     def __init__(self, groups):
-        base = np.cumsum([0] + [len(g.mics) for g in groups])
-        table = np.cumsum([0] + [len(g.flat) for g in groups])
-        self.mics = np.concatenate([g.mics for g in groups])
-        self.ia = np.concatenate([g.ia + b for g, b in zip(groups, base)])
-        self.ib = np.concatenate([g.ib + b for g, b in zip(groups, base)])
-        self.max_delay = np.concatenate([g.max_delay for g in groups])
-        self.scale = np.concatenate([g.scale for g in groups])
-        self.last = np.concatenate([g.last for g in groups])
-        self.offset = np.concatenate([g.offset + t for g, t in zip(groups, table)])
-        self.flat = np.concatenate([g.flat for g in groups])
-        cov = np.concatenate([g.covariance for g in groups])
+        one = stacked_geometries(groups)
+        self.mics, self.ia, self.ib, self.flat = one.mics, one.ia, one.ib, one.flat
+        self.max_delay, self.scale, self.last, self.offset = one.max_delay, one.scale, one.last, one.offset
+        cov = one.covariance
         # the first microphone within SAME_MICROPHONE_M of each stands for it
         near = np.linalg.norm(self.mics[:, None, :] - self.mics[None, :, :], axis=2) < SAME_MICROPHONE_M
         first = np.argmax(near, axis=1)

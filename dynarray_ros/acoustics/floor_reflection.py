@@ -146,30 +146,6 @@ class _Group:
             self._background = out
         return self._background
 
-    @classmethod
-    def stacked(cls, groups):
-        """
-        Return one group holding every pair of ``groups`` (list of ``_Group``), tables end to end.
-
-        Its ``energy`` is the sum of theirs, in one pass over all pairs instead of one pass per geometry:
-        with 64 stored geometries the passes, not the points, cost most. Read only (``add`` and
-        ``masked`` are for a store's own groups).
-        """
-        out = cls.__new__(cls)
-        n_mics = np.cumsum([0] + [len(g.mics) for g in groups])
-        sizes = np.cumsum([0] + [len(g.flat) for g in groups])
-        out.geometry = tuple(x for g in groups for x in g.geometry)
-        out.mics = np.vstack([g.mics for g in groups]).reshape(-1, 3)
-        out.ia = np.concatenate([g.ia + k for g, k in zip(groups, n_mics)]).astype(np.intp)
-        out.ib = np.concatenate([g.ib + k for g, k in zip(groups, n_mics)]).astype(np.intp)
-        for name in ('max_delay', 'scale', 'last'):
-            setattr(out, name, np.concatenate([getattr(g, name) for g in groups]))
-        out.offset = np.concatenate([g.offset + k for g, k in zip(groups, sizes)]).astype(np.intp)
-        out.flat = np.concatenate([g.flat for g in groups])
-        out.covariance = np.concatenate([g.covariance for g in groups]).reshape(-1, 3, 3)
-        out._background = np.concatenate([g.background() for g in groups])
-        return out
-
     def masked(self, delays, lobe, reach):
         """
         Return a copy of this geometry whose tables hold their ``background`` around ``delays`` and peaks.
@@ -194,6 +170,32 @@ class _Group:
                 lo, hi = max(min(i, peak) - pad[j], 0), min(max(i, peak) + pad[j], last)
                 out.flat[start + lo:start + hi + 1] = bg
         return out
+
+
+def stacked_geometries(groups):
+    """
+    Return one ``_Group`` holding every pair of ``groups`` (sequence of ``_Group``), tables end to end.
+
+    Its ``energy`` is the sum of theirs in one pass over all pairs, where a pass per geometry costs most
+    with 64 stored geometries; its microphones are each geometry's, in order (``mics`` (sum m, 3) m,
+    ``covariance`` (sum m, 3, 3) m^2), and ``ia`` / ``ib`` index them. A copy: the store is left as it is.
+    """
+    groups = list(groups)
+    out = _Group.__new__(_Group)
+    n_mics = np.cumsum([0] + [len(g.mics) for g in groups])
+    sizes = np.cumsum([0] + [len(g.flat) for g in groups])
+    out.geometry = tuple(x for g in groups for x in g.geometry)
+    out.mics = np.vstack([g.mics for g in groups]).reshape(-1, 3)
+    out.ia = np.concatenate([g.ia + k for g, k in zip(groups, n_mics)]).astype(np.intp)
+    out.ib = np.concatenate([g.ib + k for g, k in zip(groups, n_mics)]).astype(np.intp)
+    for name in ('max_delay', 'scale', 'last'):
+        setattr(out, name, np.concatenate([getattr(g, name) for g in groups]))
+    out.offset = np.concatenate([g.offset + k for g, k in zip(groups, sizes)]).astype(np.intp)
+    out.flat = np.concatenate([g.flat for g in groups])
+    out.covariance = np.concatenate([g.covariance for g in groups]).reshape(-1, 3, 3)
+    # each group keeps its background until its tables change: only a new geometry's is computed here
+    out._background = np.concatenate([g.background() for g in groups])
+    return out
 
 
 class FloorReflection:
@@ -395,8 +397,8 @@ class ResidualView:
         self.floor = floor
         self.speed_of_sound = floor.speed_of_sound if speed_of_sound is None else float(speed_of_sound)
         self.lobe, self.reach = float(lobe), float(reach)
-        self._groups = self._masked(floor._groups, explained)
-        self._stacked = [_Group.stacked(self._groups)] if self._groups else []
+        # every stored geometry as one group: each energy call is one pass over all pairs
+        self._groups = self._masked([stacked_geometries(floor._groups)] if floor._groups else [], explained)
         # the store's settings at this view's speed of sound (its tables are not read through it)
         self._reader = copy.copy(floor)
         self._reader.speed_of_sound = self.speed_of_sound
@@ -414,7 +416,6 @@ class ResidualView:
         """Return this view with one more located source, at ``point`` (3,) m, taken out as well."""
         out = copy.copy(self)
         out._groups = self._masked(self._groups, np.asarray(point, dtype=float).reshape(1, 3))
-        out._stacked = [_Group.stacked(out._groups)] if out._groups else []
         return out
 
     def energy(self, points, image_weight):
@@ -426,7 +427,7 @@ class ResidualView:
         """
         pts = np.array(points, dtype=float).reshape(-1, 3)
         # a bounded number of points per pass: each pass holds (points, all stored pairs) arrays
-        out = [self._reader._sum(self._stacked, pts[i:i + STACKED_POINTS], image_weight)
+        out = [self._reader._sum(self._groups, pts[i:i + STACKED_POINTS], image_weight)
                for i in range(0, len(pts), STACKED_POINTS)]
         return np.concatenate(out) if out else np.zeros(0)
 

@@ -72,10 +72,15 @@ def test_with_nothing_explained_the_residual_is_the_energy():
 def test_the_view_scores_every_geometry_in_one_pass_as_the_sum_of_each():
     floor = _store([(FIRST, 1.0), (SECOND, 0.6)])
     view = ResidualView(floor, FIRST[None], 0.03, 0.06).explaining(SECOND)
+    # each geometry masked on its own, as the view's one stacked group is
+    each = list(floor._groups)
+    for src in (FIRST, SECOND):
+        both = np.vstack([src, src * [1, 1, -1]])
+        each = [g.masked(g._delays(both, C), 0.03 / C, 0.06 / C) for g in each]
     # more points than one pass takes, so the passes' results are joined in order
     pts = np.random.default_rng(1).uniform([0, 0, 0], [4, 4, 2], (2 * STACKED_POINTS + 17, 3))
     for weight in (None, 0.0, 0.5):
-        per_geometry = floor._sum(view._groups, pts, weight)
+        per_geometry = floor._sum(each, pts, weight)
         np.testing.assert_allclose(view.energy(pts, weight), per_geometry, rtol=1e-12, atol=1e-12)
     assert view.energy(np.zeros((0, 3)), 0.5).shape == (0,)
     assert ResidualView(FloorReflection(), FIRST[None], 0.03, 0.06).energy(pts[:3], 0.5).tolist() == [0, 0, 0]
